@@ -1,0 +1,107 @@
+//! File formats at the edge of the engine: the SGP, torso and trajectory TOML files and the CSV
+//! tables. Every error names the file, the line and the key.
+
+pub mod csv_table;
+pub mod sgp_toml;
+pub mod torso_toml;
+pub mod trajectory_toml;
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// A file that could not be read or does not describe a valid model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FileError {
+    pub file: PathBuf,
+    /// 1-based line, where known.
+    pub line: Option<usize>,
+    /// Dotted key path, where known (e.g. `limb.piston_mass`).
+    pub key: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for FileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        if let Some(key) = &self.key {
+            write!(f, ": `{key}`")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for FileError {}
+
+/// The text of a TOML document and where it came from, for located errors.
+pub(crate) struct Source<'a> {
+    pub path: &'a Path,
+    pub text: &'a str,
+}
+
+impl Source<'_> {
+    pub fn line_of(&self, offset: usize) -> usize {
+        self.text[..offset.min(self.text.len())]
+            .bytes()
+            .filter(|&b| b == b'\n')
+            .count()
+            + 1
+    }
+
+    pub fn error(&self, span: Option<std::ops::Range<usize>>, key: &str, message: impl Into<String>) -> FileError {
+        FileError {
+            file: self.path.to_path_buf(),
+            line: span.map(|s| self.line_of(s.start)),
+            key: (!key.is_empty()).then(|| key.to_string()),
+            message: message.into(),
+        }
+    }
+
+    /// Parse the document into `T`, turning a syntax or schema error into a located [`FileError`].
+    pub fn parse<T: serde::de::DeserializeOwned>(&self) -> Result<T, FileError> {
+        toml::from_str(self.text).map_err(|e| self.error(e.span(), "", e.message().to_string()))
+    }
+
+    /// A finite number or a located error.
+    pub fn finite(&self, v: &toml::Spanned<f64>, key: &str) -> Result<f64, FileError> {
+        let x = *v.get_ref();
+        if x.is_finite() {
+            Ok(x)
+        } else {
+            Err(self.error(Some(v.span()), key, format!("{x} is not a finite number")))
+        }
+    }
+
+    /// Six finite numbers or a located error naming the element.
+    pub fn finite6(&self, v: &toml::Spanned<[f64; 6]>, key: &str) -> Result<[f64; 6], FileError> {
+        self.finite_n(v, key)
+    }
+
+    pub fn finite3(&self, v: &toml::Spanned<[f64; 3]>, key: &str) -> Result<[f64; 3], FileError> {
+        self.finite_n(v, key)
+    }
+
+    fn finite_n<const N: usize>(&self, v: &toml::Spanned<[f64; N]>, key: &str) -> Result<[f64; N], FileError> {
+        let arr = *v.get_ref();
+        match arr.iter().position(|x| !x.is_finite()) {
+            None => Ok(arr),
+            Some(k) => Err(self.error(
+                Some(v.span()),
+                &format!("{key}[{k}]"),
+                format!("{} is not a finite number", arr[k]),
+            )),
+        }
+    }
+}
+
+/// Read a file to a string, with the error naming it.
+pub fn read_text(path: &Path) -> Result<String, FileError> {
+    std::fs::read_to_string(path).map_err(|e| FileError {
+        file: path.to_path_buf(),
+        line: None,
+        key: None,
+        message: format!("cannot read: {e}"),
+    })
+}

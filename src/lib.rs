@@ -1,0 +1,11 @@
+//! scolio-studio: the engine and studio of a robotic spine exoskeleton, three Stewart-Gough
+//! platforms in series on four rings (hip, T11, T7, T4). See ARCHITECTURE.md.
+//!
+//! - [`model`]: the immutable SGP model and its algorithms (kinematics, eqs 1-18). No I/O.
+//! - [`sim`]: runs over time on the model.
+//! - [`io`]: TOML and CSV at the edge.
+
+pub mod cli;
+pub mod io;
+pub mod model;
+pub mod sim;

@@ -1,0 +1,11 @@
+//! The engine core: one SGP's immutable model and the algorithms over it, each a free function
+//! named after the paper's concept. No GUI, file or network dependency (nalgebra and std only).
+
+pub mod bodies;
+pub mod dynamics;
+pub mod integrator;
+pub mod kinematics;
+pub mod pose;
+pub mod sgp;
+pub mod torso;
+pub mod trajectory;

@@ -1,0 +1,127 @@
+//! The torso as the platform's environment, eq 18:
+//! F_e = K_e (chi - chi_e) + C_e (chi_d - chi_e_d) + M_e (chi_dd - chi_e_dd),
+//! built from one-dimensional mass-spring-dampers at contact points on the moving ring.
+//!
+//! Each element j sits at a point c_j of the ring (given in {B}) and acts along a direction n_j
+//! that is fixed in {A} at the rest pose chi_e (n_j = R_e n_j^B). Its deflection is
+//! delta_j = n_j . (P_j - P_j,e) with P_j = p + R c_j, and the ring pushes the torso with
+//! f_j = (k_j delta_j + c_j delta_j_dot + m_j delta_j_dd) n_j at P_j. The tissue rests
+//! (chi_e_d = chi_e_dd = 0). Two forms ship as files (`crate::io::torso_toml`):
+//! - assets/torso/sagittal.toml: the single equivalent spring of the paper's section 5.1 at O_B
+//!   along the ring's x axis at rest (k 3866.5 N/m, c 100 N s/m, m 0.27 kg);
+//! - assets/torso/six_pads.toml: six elements where the force sensors touch the torso.
+
+use super::pose::{Accel, Mat6, Pose, Twist, Vec3, Vec6};
+
+/// One mass-spring-damper of tissue under a force-sensor pad.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactElement {
+    /// c_j, the contact point in {B} (m).
+    pub point: Vec3,
+    /// n_j^B, unit direction in {B} at rest along which the ring pushes the torso.
+    pub direction: Vec3,
+    /// k_j (N/m).
+    pub stiffness: f64,
+    /// c_j (N s/m).
+    pub damping: f64,
+    /// m_j, tissue mass moving with the pad (kg).
+    pub mass: f64,
+}
+
+/// The torso model: a set of contact elements and the rest pose chi_e (the platform's pose at
+/// the start of a run).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Torso {
+    pub elements: Vec<ContactElement>,
+    pub rest: Pose,
+}
+
+/// F_e split as M_e chi_dd + f: M_e = sum m_j w_j w_j^T, w_j = [n_j; (R c_j) x n_j].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TorsoTerms {
+    pub mass: Mat6,
+    pub force: Vec6,
+}
+
+/// Per-element state, for the scene and the sensor models.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ElementState {
+    pub deflection: f64,
+    pub rate: f64,
+    /// Force magnitude along n_j (N), positive pushing into the torso.
+    pub force: f64,
+}
+
+impl Torso {
+    /// No environment (free motion).
+    pub fn none(rest: Pose) -> Self {
+        Self {
+            elements: Vec::new(),
+            rest,
+        }
+    }
+
+    /// Deflection, rate and force of element j at a state (acceleration term included).
+    pub fn element_state(&self, j: usize, pose: &Pose, twist: &Twist, accel: &Accel) -> ElementState {
+        let e = &self.elements[j];
+        let (w, n, arm, delta) = self.geometry(e, pose);
+        let rate = w.dot(&twist.to_vector());
+        let bias = n.dot(&twist.angular.cross(&twist.angular.cross(&arm)));
+        let delta_dd = w.dot(&accel.to_vector()) + bias;
+        ElementState {
+            deflection: delta,
+            rate,
+            force: e.stiffness * delta + e.damping * rate + e.mass * delta_dd,
+        }
+    }
+
+    #[inline]
+    fn geometry(&self, e: &ContactElement, pose: &Pose) -> (Vec6, Vec3, Vec3, f64) {
+        let n = self.rest.rotation * e.direction;
+        let arm = pose.rotation * e.point;
+        let rest_point = self.rest.transform_point(&e.point);
+        let delta = n.dot(&(pose.position + arm - rest_point));
+        let m = arm.cross(&n);
+        let w = Vec6::new(n.x, n.y, n.z, m.x, m.y, m.z);
+        (w, n, arm, delta)
+    }
+
+    /// Eq 18 split into M_e chi_dd + f at a pose and twist.
+    pub fn terms(&self, pose: &Pose, twist: &Twist) -> TorsoTerms {
+        let mut mass = Mat6::zeros();
+        let mut force = Vec6::zeros();
+        let chi_d = twist.to_vector();
+        for e in &self.elements {
+            let (w, n, arm, delta) = self.geometry(e, pose);
+            let rate = w.dot(&chi_d);
+            // delta_dd = w . chi_dd + n . (omega x (omega x R c_j))
+            let bias = n.dot(&twist.angular.cross(&twist.angular.cross(&arm)));
+            force += w * (e.stiffness * delta + e.damping * rate + e.mass * bias);
+            mass += w * w.transpose() * e.mass;
+        }
+        TorsoTerms { mass, force }
+    }
+
+    /// F_e (eq 18): the wrench the platform exerts on the torso, at O_B, in {A}.
+    pub fn wrench(&self, pose: &Pose, twist: &Twist, accel: &Accel) -> Vec6 {
+        let t = self.terms(pose, twist);
+        t.mass * accel.to_vector() + t.force
+    }
+
+    /// Elastic energy stored in the tissue springs (J).
+    pub fn potential_energy(&self, pose: &Pose) -> f64 {
+        self.elements
+            .iter()
+            .map(|e| 0.5 * e.stiffness * self.geometry(e, pose).3.powi(2))
+            .sum()
+    }
+
+    /// Kinetic energy of the tissue masses (J), 0.5 m_j delta_j_dot^2.
+    pub fn kinetic_energy(&self, pose: &Pose, twist: &Twist) -> f64 {
+        let chi_d = twist.to_vector();
+        self.elements
+            .iter()
+            .map(|e| 0.5 * e.mass * self.geometry(e, pose).0.dot(&chi_d).powi(2))
+            .sum()
+    }
+}
