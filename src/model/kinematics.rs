@@ -77,6 +77,11 @@ pub fn condition_number(j: &Mat6) -> f64 {
     }
 }
 
+/// Largest 1-norm condition number of J accepted by default. SGP2's J has cond 25 at q0; the
+/// corners of the +-50 mm, +-20 deg box come close to a singularity (docs/model.md, "Forward
+/// kinematics"), where assembly modes meet and forces grow without bound.
+pub const DEFAULT_MAX_CONDITION: f64 = 250.0;
+
 /// Settings of the Newton-Raphson forward kinematics.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FkOptions {
@@ -92,7 +97,7 @@ impl Default for FkOptions {
         Self {
             tolerance: 1e-12,
             max_iterations: 30,
-            max_condition: 1e6,
+            max_condition: DEFAULT_MAX_CONDITION,
         }
     }
 }

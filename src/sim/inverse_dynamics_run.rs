@@ -3,7 +3,7 @@
 //! (eq 1). Any sample that is out of reach or near a singularity stops the run with its time.
 
 use crate::model::dynamics::{DynamicsError, inverse_dynamics};
-use crate::model::kinematics::{condition_number, jacobian};
+use crate::model::kinematics::{DEFAULT_MAX_CONDITION, condition_number, jacobian};
 use crate::model::pose::{Twist, Vec6};
 use crate::model::sgp::Sgp;
 use crate::model::torso::Torso;
@@ -38,7 +38,7 @@ impl Default for AnalysisOptions {
     fn default() -> Self {
         Self {
             dt: 1e-3,
-            max_condition: 1e6,
+            max_condition: DEFAULT_MAX_CONDITION,
             check_stroke: true,
         }
     }

@@ -1,0 +1,70 @@
+//! Shared helpers of the integration tests.
+#![allow(dead_code)]
+
+use scolio_studio::io::sgp_toml::paper_sgp2;
+use scolio_studio::model::pose::{Pose, Twist, Vec3};
+use scolio_studio::model::sgp::{CoriolisForm, Sgp, TransverseInertia};
+use scolio_studio::model::trajectory::{PAPER_Q0, Segment, SegmentKind, Trajectory};
+
+/// Deterministic pseudo-random numbers (SplitMix64), so every run tests the same poses.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [lo, hi).
+    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    pub fn vec3(&mut self, half: f64) -> Vec3 {
+        Vec3::new(self.uniform(-half, half), self.uniform(-half, half), self.uniform(-half, half))
+    }
+}
+
+pub fn sgp2() -> Sgp {
+    paper_sgp2()
+}
+
+pub fn sgp2_with(coriolis: CoriolisForm, transverse: TransverseInertia) -> Sgp {
+    let mut s = paper_sgp2();
+    s.coriolis = coriolis;
+    s.transverse_inertia = transverse;
+    s
+}
+
+/// A pose within the required workspace around q0: +-50 mm, +-20 deg.
+pub fn workspace_pose(rng: &mut Rng) -> Pose {
+    let deg20 = 20f64.to_radians();
+    let mut chi = PAPER_Q0;
+    for (k, c) in chi.iter_mut().enumerate() {
+        *c += if k < 3 { rng.uniform(-0.05, 0.05) } else { rng.uniform(-deg20, deg20) };
+    }
+    Pose::from_xyz_angles(&chi)
+}
+
+pub fn random_twist(rng: &mut Rng) -> Twist {
+    Twist::new(rng.vec3(0.3), rng.vec3(3.0))
+}
+
+/// The fast rotating sine of the model-core issue, from q0.
+pub fn issue_sine() -> Trajectory {
+    Trajectory::new(
+        PAPER_Q0,
+        vec![Segment {
+            kind: SegmentKind::Sine {
+                amplitude: [0.01, 0.01, 0.005, 0.1, 0.05, 0.1],
+                frequency: 1.5,
+            },
+            duration: 1.0,
+        }],
+    )
+    .unwrap()
+}
