@@ -6,7 +6,7 @@ mod common;
 use common::*;
 use scolio_studio::io::torso_toml::shipped_torso;
 use scolio_studio::model::bodies::{inverse_dynamics_newton_euler, mechanical_energy};
-use scolio_studio::model::dynamics::{dynamics_terms, forward_dynamics, inverse_dynamics};
+use scolio_studio::model::dynamics::{dynamics_terms, forward_dynamics, inverse_dynamics, mass_matrix, task_force};
 use scolio_studio::model::integrator::{PlatformState, rk4_step};
 use scolio_studio::model::kinematics::{inverse_kinematics, limb_rates};
 use scolio_studio::model::pose::{Mat6, Pose, Twist, Vec3, Vec6};
@@ -18,6 +18,28 @@ const VARIANTS: [TransverseInertia; 2] = [TransverseInertia::CylinderPlusPiston,
 
 fn mass_at(sgp: &Sgp, pose: &Pose) -> Mat6 {
     dynamics_terms(sgp, pose, &Twist::default(), &inverse_kinematics(sgp, pose)).mass
+}
+
+/// The vector form used at the control rate equals the matrix form M chi_dd + C chi_d + G.
+#[test]
+fn vector_form_equals_matrix_form() {
+    let mut rng = Rng::new(13);
+    for ti in VARIANTS {
+        for cf in [CoriolisForm::Derived, CoriolisForm::PaperEq14] {
+            let sgp = sgp2_with(cf, ti);
+            for _ in 0..50 {
+                let pose = workspace_pose(&mut rng);
+                let tw = random_twist(&mut rng);
+                let acc = Twist::new(rng.vec3(2.0), rng.vec3(20.0));
+                let limbs = inverse_kinematics(&sgp, &pose);
+                let t = dynamics_terms(&sgp, &pose, &tw, &limbs);
+                let matrix = t.mass * acc.to_vector() + t.coriolis * tw.to_vector() + t.gravity;
+                let vector = task_force(&sgp, &pose, &tw, &acc, &limbs);
+                assert!((matrix - vector).norm() < 1e-12 * matrix.norm().max(1.0), "{matrix} vs {vector}");
+                assert!((mass_matrix(&sgp, &pose, &limbs) - t.mass).norm() < 1e-15);
+            }
+        }
+    }
 }
 
 #[test]

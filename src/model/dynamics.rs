@@ -147,6 +147,66 @@ pub fn dynamics_terms(sgp: &Sgp, pose: &Pose, twist: &Twist, limbs: &Limbs) -> D
     }
 }
 
+/// J_bi^T f = [f; (R b_i) x f].
+#[inline]
+fn wrench_at(arm: &Vec3, f: &Vec3) -> Vec6 {
+    let m = arm.cross(f);
+    Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z)
+}
+
+/// M chi_dd + C chi_d + G (eq 1's left side without the environment), evaluated limb by limb as
+/// sum_i J_bi^T (M_i x_dd_i + C_i x_d_i + G_i) with x_dd_i = J_bi chi_dd + J_bi_dot chi_d
+/// (eqs 8-17 applied to vectors, no 6x6 assembly). Equal to the matrix form of
+/// [`dynamics_terms`] (tested); this is the form the control rate uses.
+pub fn task_force(sgp: &Sgp, pose: &Pose, twist: &Twist, accel: &Accel, limbs: &Limbs) -> Vec6 {
+    let r = pose.rotation_matrix();
+    let inertia_a = r * sgp.platform_inertia * r.transpose();
+    let (v_dot, w, w_dot) = (accel.linear, twist.angular, accel.angular);
+    let g = sgp.gravity;
+    let lb = &sgp.limb;
+    let (m2, c2, ixx) = (lb.piston_mass, lb.piston_com, sgp.ixx());
+    // Platform, eqs 5-7.
+    let f = (v_dot - g) * sgp.platform_mass;
+    let m = inertia_a * w_dot + w.cross(&(inertia_a * w));
+    let mut out = Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z);
+    for i in 0..6 {
+        let (arm, s, l) = (limbs.arm[i], limbs.unit[i], limbs.length[i]);
+        let x_d = twist.linear + w.cross(&arm);
+        let x_dd = v_dot + w_dot.cross(&arm) + w.cross(&w.cross(&arm));
+        let l_d = s.dot(&x_d);
+        // (s x)^2 y = s (s . y) - y
+        let sx2 = |y: &Vec3| s * s.dot(y) - y;
+        let mu = m2 - m_ce(sgp, l) - ixx / (l * l);
+        let inertial = x_dd * m2 + sx2(&x_dd) * mu; // (12)
+        let coriolis = sx2(&x_d) * (-(2.0 / l) * m_co(sgp, l) * l_d)
+            - s * (m2 * c2 / (l * l) * (l_d * l_d - x_d.norm_squared())); // (14)
+        let s_g = s.dot(&g);
+        let gravity = sx2(&g) * m_ge(sgp, l) - s * (m2 * s_g); // (16)
+        out += wrench_at(&arm, &(inertial + coriolis + gravity));
+    }
+    out
+}
+
+/// M(chi) alone (eqs 2, 5, 8, 12), for the forward dynamics.
+pub fn mass_matrix(sgp: &Sgp, pose: &Pose, limbs: &Limbs) -> Mat6 {
+    let r = pose.rotation_matrix();
+    let zero = Mat3::zeros();
+    let mut mass = blocks(
+        &(Mat3::identity() * sgp.platform_mass),
+        &zero,
+        &zero,
+        &(r * sgp.platform_inertia * r.transpose()),
+    );
+    let m2 = sgp.limb.piston_mass;
+    for i in 0..6 {
+        let (s, l) = (limbs.unit[i], limbs.length[i]);
+        let sx = skew(&s);
+        let mi = sx * sx * (m2 - m_ce(sgp, l) - sgp.ixx() / (l * l)) + Mat3::identity() * m2;
+        mass += congruence(&mi, &skew(&limbs.arm[i]));
+    }
+    mass
+}
+
 fn check_limbs(limbs: &Limbs) -> Result<(), DynamicsError> {
     for (i, &l) in limbs.length.iter().enumerate() {
         if !(l.is_finite() && l > 1e-9) {
@@ -194,11 +254,7 @@ pub fn inverse_dynamics(
     }
     let limbs = inverse_kinematics(sgp, pose);
     check_limbs(&limbs)?;
-    let terms = dynamics_terms(sgp, pose, twist, &limbs);
-    let task_force = terms.mass * accel.to_vector()
-        + terms.coriolis * twist.to_vector()
-        + terms.gravity
-        + external;
+    let task_force = task_force(sgp, pose, twist, accel, &limbs) + external;
     let jt = jacobian(&limbs).transpose();
     let tau = jt
         .lu()
@@ -224,13 +280,11 @@ pub fn forward_dynamics(
 ) -> Result<Accel, DynamicsError> {
     let limbs = inverse_kinematics(sgp, pose);
     check_limbs(&limbs)?;
-    let terms = dynamics_terms(sgp, pose, twist, &limbs);
-    let rhs = jacobian(&limbs).transpose() * Vec6::from(*tau)
-        - terms.coriolis * twist.to_vector()
-        - terms.gravity
-        - f_ext;
+    // C chi_d + G is the task force at zero acceleration.
+    let bias = task_force(sgp, pose, twist, &Accel::default(), &limbs);
+    let rhs = jacobian(&limbs).transpose() * Vec6::from(*tau) - bias - f_ext;
     check_finite(&rhs, "generalised force")?;
-    let chol = (terms.mass + env_mass)
+    let chol = (mass_matrix(sgp, pose, &limbs) + env_mass)
         .cholesky()
         .ok_or(DynamicsError::MassNotPositiveDefinite)?;
     let acc = chol.solve(&rhs);
