@@ -1,16 +1,20 @@
 //! The `scolio` command line: thin wrappers that load files, call the library and report.
 
+use crate::io::csv_table::write_inverse_dynamics;
 use crate::io::sgp_toml::{load_sgp, paper_sgp2};
 use crate::io::torso_toml::{load_torso, shipped_torso};
 use crate::io::trajectory_toml::load_trajectory;
-use crate::io::csv_table::write_inverse_dynamics;
 use crate::model::trajectory::run_a;
 use crate::sim::inverse_dynamics_run::{AnalysisOptions, run_inverse_dynamics};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
-#[command(name = "scolio", version, about = "Engine and studio of a robotic spine exoskeleton")]
+#[command(
+    name = "scolio",
+    version,
+    about = "Engine and studio of a robotic spine exoskeleton"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -86,7 +90,10 @@ fn inverse_dynamics_command(args: &InverseDynamicsArgs) -> Result<(), String> {
         (None, None) => unreachable!("clap requires --run or --trajectory"),
     };
     let rest = trajectory.sample(0.0).pose;
-    let torso = match (&args.torso_file, args.torso.unwrap_or(TorsoChoice::Sagittal)) {
+    let torso = match (
+        &args.torso_file,
+        args.torso.unwrap_or(TorsoChoice::Sagittal),
+    ) {
         (Some(path), _) => load_torso(path, rest).map_err(|e| e.to_string())?,
         (None, choice) => {
             let name = match choice {
@@ -102,11 +109,17 @@ fn inverse_dynamics_command(args: &InverseDynamicsArgs) -> Result<(), String> {
         check_stroke: !args.no_stroke_check,
         ..AnalysisOptions::default()
     };
-    let samples = run_inverse_dynamics(&sgp, &torso, &trajectory, &options).map_err(|e| e.to_string())?;
+    let samples =
+        run_inverse_dynamics(&sgp, &torso, &trajectory, &options).map_err(|e| e.to_string())?;
     write_inverse_dynamics(&args.out, &samples).map_err(|e| e.to_string())?;
     let peak = samples
         .iter()
-        .flat_map(|s| s.tau.iter().enumerate().map(move |(i, f)| (f.abs(), i, s.t)))
+        .flat_map(|s| {
+            s.tau
+                .iter()
+                .enumerate()
+                .map(move |(i, f)| (f.abs(), i, s.t))
+        })
         .fold((0.0, 0, 0.0), |a, b| if b.0 > a.0 { b } else { a });
     eprintln!(
         "{}: {} samples over {:.3} s written to {}; peak |tau| {:.3} N (limb {} at t = {:.3} s, limit {:.0} N)",

@@ -8,7 +8,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn scolio(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_scolio")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -22,7 +25,12 @@ fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
     let header = r.headers().unwrap().iter().map(String::from).collect();
     let rows = r
         .records()
-        .map(|rec| rec.unwrap().iter().map(|x| x.parse::<f64>().unwrap()).collect())
+        .map(|rec| {
+            rec.unwrap()
+                .iter()
+                .map(|x| x.parse::<f64>().unwrap())
+                .collect()
+        })
         .collect();
     (header, rows)
 }
@@ -30,7 +38,13 @@ fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
 #[test]
 fn run_a_writes_the_documented_table() {
     let out = tmp("run_a.csv");
-    let o = scolio(&["inverse-dynamics", "--run", "A", "--out", out.to_str().unwrap()]);
+    let o = scolio(&[
+        "inverse-dynamics",
+        "--run",
+        "A",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (header, rows) = read_csv(&out);
     let expected = "t px py pz alpha beta gamma vx vy vz wx wy wz l1 l2 l3 l4 l5 l6 tau1 tau2 tau3 tau4 tau5 tau6 fex fey fez fmx fmy fmz";
@@ -38,7 +52,14 @@ fn run_a_writes_the_documented_table() {
     assert_eq!(rows.len(), 2001, "2 s at the default 1 ms");
     // At least 10 significant digits in every number.
     let text = std::fs::read_to_string(&out).unwrap();
-    let field = text.lines().nth(500).unwrap().split(',').nth(20).unwrap().to_string();
+    let field = text
+        .lines()
+        .nth(500)
+        .unwrap()
+        .split(',')
+        .nth(20)
+        .unwrap()
+        .to_string();
     let mantissa = field.split('e').next().unwrap().replace(['-', '.'], "");
     assert!(mantissa.len() >= 10, "{field}");
 
@@ -47,15 +68,27 @@ fn run_a_writes_the_documented_table() {
     let row = &rows[500];
     assert!((row[0] - 0.5).abs() < 1e-12);
     assert!((row[1] - (PAPER_Q0[0] - 0.01)).abs() < 1e-12);
-    let (u, vx, ax) = (0.5f64, -0.02 * (6.0 * 0.5 - 6.0 * 0.25), -0.02 * (6.0 - 12.0 * 0.5));
+    let (u, vx, ax) = (
+        0.5f64,
+        -0.02 * (6.0 * 0.5 - 6.0 * 0.25),
+        -0.02 * (6.0 - 12.0 * 0.5),
+    );
     assert!((row[7] - vx).abs() < 1e-12 && u > 0.0);
     let rest = scolio_studio::model::pose::Pose::from_xyz_angles(&PAPER_Q0);
     let n = rest.rotation * nalgebra::Vector3::x();
     let delta = n.x * -0.01;
     let f = 3866.5 * delta + 100.0 * n.x * vx + 0.27 * n.x * ax;
     for k in 0..3 {
-        assert!((row[25 + k] - f * n[k]).abs() < 1e-9, "fe {k}: {} vs {}", row[25 + k], f * n[k]);
-        assert!(row[28 + k].abs() < 1e-12, "a spring at O_B exerts no moment");
+        assert!(
+            (row[25 + k] - f * n[k]).abs() < 1e-9,
+            "fe {k}: {} vs {}",
+            row[25 + k],
+            f * n[k]
+        );
+        assert!(
+            row[28 + k].abs() < 1e-12,
+            "a spring at O_B exerts no moment"
+        );
     }
     let sgp = paper_sgp2();
     let torso = shipped_torso("sagittal", rest).unwrap();
@@ -65,7 +98,12 @@ fn run_a_writes_the_documented_table() {
         let fe = torso.wrench(&p.pose, &p.twist, &p.accel);
         let ne = inverse_dynamics_newton_euler(&sgp, &p.pose, &p.twist, &p.accel, &fe).unwrap();
         for i in 0..6 {
-            assert!((row[19 + i] - ne[i]).abs() < 1e-9, "t {} tau{}", row[0], i + 1);
+            assert!(
+                (row[19 + i] - ne[i]).abs() < 1e-9,
+                "t {} tau{}",
+                row[0],
+                i + 1
+            );
         }
     }
 }
@@ -73,15 +111,39 @@ fn run_a_writes_the_documented_table() {
 #[test]
 fn trajectory_file_with_options() {
     let out = tmp("sine.csv");
-    let traj = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/trajectories/sine_fast.toml");
-    let o = scolio(&["inverse-dynamics", "--trajectory", traj, "--torso", "six", "--dt", "0.005", "--out", out.to_str().unwrap()]);
+    let traj = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/assets/trajectories/sine_fast.toml"
+    );
+    let o = scolio(&[
+        "inverse-dynamics",
+        "--trajectory",
+        traj,
+        "--torso",
+        "six",
+        "--dt",
+        "0.005",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (_, rows) = read_csv(&out);
     assert_eq!(rows.len(), 251);
-    let o = scolio(&["inverse-dynamics", "--trajectory", traj, "--torso", "none", "--out", out.to_str().unwrap()]);
+    let o = scolio(&[
+        "inverse-dynamics",
+        "--trajectory",
+        traj,
+        "--torso",
+        "none",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success());
     let (_, rows) = read_csv(&out);
-    assert!(rows.iter().all(|r| r[25..31].iter().all(|f| *f == 0.0)), "no torso, no wrench");
+    assert!(
+        rows.iter().all(|r| r[25..31].iter().all(|f| *f == 0.0)),
+        "no torso, no wrench"
+    );
 }
 
 #[test]
@@ -90,7 +152,13 @@ fn bad_input_stops_with_a_clear_message() {
     let out_s = out.to_str().unwrap();
     let bad = tmp("bad.toml");
     std::fs::write(&bad, "start = [0, 0, 0.1, 0, 0, 0]\n[[segment]]\nkind = \"cubic\"\nduration = 1.0\nto = [0, 0, 0.1, 0, 0]\n").unwrap();
-    let o = scolio(&["inverse-dynamics", "--trajectory", bad.to_str().unwrap(), "--out", out_s]);
+    let o = scolio(&[
+        "inverse-dynamics",
+        "--trajectory",
+        bad.to_str().unwrap(),
+        "--out",
+        out_s,
+    ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("bad.toml:5"), "{err}");
@@ -98,16 +166,39 @@ fn bad_input_stops_with_a_clear_message() {
     // 6 cm in -x leaves the 50 mm strokes.
     let far = tmp("far.toml");
     std::fs::write(&far, "start = [-0.0653, 0.0025, 0.1168, 0.0221, 0.1819, -0.0495]\n[[segment]]\nkind = \"quintic\"\nduration = 1.0\nto = [-0.1253, 0.0025, 0.1168, 0.0221, 0.1819, -0.0495]\n").unwrap();
-    let o = scolio(&["inverse-dynamics", "--trajectory", far.to_str().unwrap(), "--out", out_s]);
+    let o = scolio(&[
+        "inverse-dynamics",
+        "--trajectory",
+        far.to_str().unwrap(),
+        "--out",
+        out_s,
+    ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1));
-    assert!(err.contains("out of reach") && err.contains("limb"), "{err}");
+    assert!(
+        err.contains("out of reach") && err.contains("limb"),
+        "{err}"
+    );
 
-    let o = scolio(&["inverse-dynamics", "--run", "A", "--dt", "0", "--out", out_s]);
+    let o = scolio(&[
+        "inverse-dynamics",
+        "--run",
+        "A",
+        "--dt",
+        "0",
+        "--out",
+        out_s,
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("sample period"));
 
-    let o = scolio(&["inverse-dynamics", "--trajectory", "/nonexistent/x.toml", "--out", out_s]);
+    let o = scolio(&[
+        "inverse-dynamics",
+        "--trajectory",
+        "/nonexistent/x.toml",
+        "--out",
+        out_s,
+    ]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/x.toml"));
     assert!(!o.status.success());
     assert!(!out.exists(), "no output file on failure");

@@ -6,7 +6,9 @@ mod common;
 use common::*;
 use scolio_studio::io::torso_toml::shipped_torso;
 use scolio_studio::model::bodies::{inverse_dynamics_newton_euler, mechanical_energy};
-use scolio_studio::model::dynamics::{dynamics_terms, forward_dynamics, inverse_dynamics, mass_matrix, task_force};
+use scolio_studio::model::dynamics::{
+    dynamics_terms, forward_dynamics, inverse_dynamics, mass_matrix, task_force,
+};
 use scolio_studio::model::integrator::{PlatformState, rk4_step};
 use scolio_studio::model::kinematics::{inverse_kinematics, limb_rates};
 use scolio_studio::model::pose::{Mat6, Pose, Twist, Vec3, Vec6};
@@ -14,7 +16,10 @@ use scolio_studio::model::sgp::{CoriolisForm, Sgp, TransverseInertia};
 use scolio_studio::model::torso::Torso;
 use scolio_studio::model::trajectory::PAPER_Q0;
 
-const VARIANTS: [TransverseInertia; 2] = [TransverseInertia::CylinderPlusPiston, TransverseInertia::Cylinder];
+const VARIANTS: [TransverseInertia; 2] = [
+    TransverseInertia::CylinderPlusPiston,
+    TransverseInertia::Cylinder,
+];
 
 fn mass_at(sgp: &Sgp, pose: &Pose) -> Mat6 {
     dynamics_terms(sgp, pose, &Twist::default(), &inverse_kinematics(sgp, pose)).mass
@@ -35,7 +40,10 @@ fn vector_form_equals_matrix_form() {
                 let t = dynamics_terms(&sgp, &pose, &tw, &limbs);
                 let matrix = t.mass * acc.to_vector() + t.coriolis * tw.to_vector() + t.gravity;
                 let vector = task_force(&sgp, &pose, &tw, &acc, &limbs);
-                assert!((matrix - vector).norm() < 1e-12 * matrix.norm().max(1.0), "{matrix} vs {vector}");
+                assert!(
+                    (matrix - vector).norm() < 1e-12 * matrix.norm().max(1.0),
+                    "{matrix} vs {vector}"
+                );
                 assert!((mass_matrix(&sgp, &pose, &limbs) - t.mass).norm() < 1e-15);
             }
         }
@@ -70,12 +78,21 @@ fn gravity_is_the_gradient_of_the_potential_energy() {
     let h = 1e-6;
     for _ in 0..30 {
         let pose = workspace_pose(&mut rng);
-        let g = dynamics_terms(&sgp, &pose, &Twist::default(), &inverse_kinematics(&sgp, &pose)).gravity;
+        let g = dynamics_terms(
+            &sgp,
+            &pose,
+            &Twist::default(),
+            &inverse_kinematics(&sgp, &pose),
+        )
+        .gravity;
         for k in 0..6 {
             let mut e = Vec6::zeros();
             e[k] = h;
             let step = |s: f64| {
-                let p = pose.retract(&(Vec3::new(e[0], e[1], e[2]) * s), &(Vec3::new(e[3], e[4], e[5]) * s));
+                let p = pose.retract(
+                    &(Vec3::new(e[0], e[1], e[2]) * s),
+                    &(Vec3::new(e[3], e[4], e[5]) * s),
+                );
                 mechanical_energy(&sgp, &p, &Twist::default()).potential
             };
             let fd = (step(1.0) - step(-1.0)) / (2.0 * h);
@@ -114,7 +131,10 @@ fn coriolis_satisfies_the_energy_identity() {
 /// The paper's eq 14 as printed (m_co with m1 c1 / l) breaks the identity: kept as a variant only.
 #[test]
 fn paper_eq14_as_printed_fails_the_energy_identity() {
-    let sgp = sgp2_with(CoriolisForm::PaperEq14, TransverseInertia::CylinderPlusPiston);
+    let sgp = sgp2_with(
+        CoriolisForm::PaperEq14,
+        TransverseInertia::CylinderPlusPiston,
+    );
     let mut rng = Rng::new(9);
     let mut worst: f64 = 0.0;
     for _ in 0..50 {
@@ -123,7 +143,10 @@ fn paper_eq14_as_printed_fails_the_energy_identity() {
         let (r, scale) = coriolis_identity_residual(&sgp, &pose, &tw);
         worst = worst.max(r.abs() / scale);
     }
-    assert!(worst > 1e-3, "the printed eq 14 unexpectedly passes ({worst})");
+    assert!(
+        worst > 1e-3,
+        "the printed eq 14 unexpectedly passes ({worst})"
+    );
 }
 
 fn free_motion_energy_drift(sgp: &Sgp, seconds: f64, dt: f64) -> f64 {
@@ -152,10 +175,16 @@ fn free_motion_under_gravity_conserves_the_energy_of_the_13_bodies() {
         eprintln!("free motion, {ti:?}: max |E - E0| = {drift:.3e} J");
         assert!(drift < 1e-9, "{ti:?}: energy drifts by {drift} J");
     }
-    let paper = sgp2_with(CoriolisForm::PaperEq14, TransverseInertia::CylinderPlusPiston);
+    let paper = sgp2_with(
+        CoriolisForm::PaperEq14,
+        TransverseInertia::CylinderPlusPiston,
+    );
     let drift = free_motion_energy_drift(&paper, 0.1, 1e-4);
     eprintln!("free motion, printed eq 14: max |E - E0| = {drift:.3e} J");
-    assert!(drift > 1e-6, "printed eq 14 should not conserve energy: {drift} J");
+    assert!(
+        drift > 1e-6,
+        "printed eq 14 should not conserve energy: {drift} J"
+    );
 }
 
 #[test]
@@ -178,7 +207,10 @@ fn rk4_converges_at_fourth_order() {
     let e1 = (a.pose.position - b.pose.position).norm();
     let e2 = (b.pose.position - c.pose.position).norm();
     let ratio = e1 / e2;
-    assert!(ratio > 12.0 && ratio < 20.0, "error ratio {ratio} (16 expected)");
+    assert!(
+        ratio > 12.0 && ratio < 20.0,
+        "error ratio {ratio} (16 expected)"
+    );
 }
 
 fn torsos() -> Vec<(&'static str, Torso)> {
@@ -215,9 +247,17 @@ fn power_balance_on_the_fast_rotating_sine() {
                 worst = worst.max((actuator_power - de_dt - env_power).abs());
                 peak = peak.max(actuator_power.abs());
             }
-            eprintln!("power balance {name} {ti:?}: worst {worst:.3e} W, peak actuator power {peak:.3} W");
-            assert!(peak > 0.1, "{name}: the test motion must do real work ({peak} W)");
-            assert!(worst < 1e-5, "{name} {ti:?}: power balance off by {worst} W (peak {peak} W)");
+            eprintln!(
+                "power balance {name} {ti:?}: worst {worst:.3e} W, peak actuator power {peak:.3} W"
+            );
+            assert!(
+                peak > 0.1,
+                "{name}: the test motion must do real work ({peak} W)"
+            );
+            assert!(
+                worst < 1e-5,
+                "{name} {ti:?}: power balance off by {worst} W (peak {peak} W)"
+            );
         }
     }
 }
@@ -241,7 +281,13 @@ fn torso_wrench_is_consistent_with_its_energy() {
                 .elements
                 .iter()
                 .enumerate()
-                .map(|(j, e)| e.damping * torso.element_state(j, &p.pose, &p.twist, &p.accel).rate.powi(2))
+                .map(|(j, e)| {
+                    e.damping
+                        * torso
+                            .element_state(j, &p.pose, &p.twist, &p.accel)
+                            .rate
+                            .powi(2)
+                })
                 .sum();
             let power = fe.dot(&p.twist.to_vector());
             assert!((power - de_dt - losses).abs() < 1e-6, "{name} t {t}");
@@ -257,7 +303,13 @@ fn six_pads_are_as_stiff_in_x_as_the_sagittal_spring() {
     for name in ["sagittal", "six"] {
         let torso = shipped_torso(name, rest).unwrap();
         let h = 1e-6;
-        let f = |s: f64| torso.wrench(&rest.retract(&(x_axis * s), &Vec3::zeros()), &Twist::default(), &Twist::default());
+        let f = |s: f64| {
+            torso.wrench(
+                &rest.retract(&(x_axis * s), &Vec3::zeros()),
+                &Twist::default(),
+                &Twist::default(),
+            )
+        };
         let k = (f(h) - f(-h)).fixed_rows::<3>(0).dot(&x_axis) / (2.0 * h);
         assert!((k - 3866.5).abs() < 1e-4, "{name}: {k}");
     }
@@ -274,8 +326,11 @@ fn closed_form_agrees_with_newton_euler() {
             for k in 0..=200 {
                 let p = traj.sample(k as f64 * 0.005);
                 let fe = torso.wrench(&p.pose, &p.twist, &p.accel);
-                let cf = inverse_dynamics(&sgp, &p.pose, &p.twist, &p.accel, &fe).unwrap().tau;
-                let ne = inverse_dynamics_newton_euler(&sgp, &p.pose, &p.twist, &p.accel, &fe).unwrap();
+                let cf = inverse_dynamics(&sgp, &p.pose, &p.twist, &p.accel, &fe)
+                    .unwrap()
+                    .tau;
+                let ne =
+                    inverse_dynamics_newton_euler(&sgp, &p.pose, &p.twist, &p.accel, &fe).unwrap();
                 for i in 0..6 {
                     worst = worst.max((cf[i] - ne[i]).abs());
                 }
@@ -285,12 +340,18 @@ fn closed_form_agrees_with_newton_euler() {
         }
     }
     // The printed eq 14 differs from Newton-Euler by far more.
-    let paper = sgp2_with(CoriolisForm::PaperEq14, TransverseInertia::CylinderPlusPiston);
+    let paper = sgp2_with(
+        CoriolisForm::PaperEq14,
+        TransverseInertia::CylinderPlusPiston,
+    );
     let mut worst: f64 = 0.0;
     for k in 0..=200 {
         let p = traj.sample(k as f64 * 0.005);
-        let cf = inverse_dynamics(&paper, &p.pose, &p.twist, &p.accel, &Vec6::zeros()).unwrap().tau;
-        let ne = inverse_dynamics_newton_euler(&paper, &p.pose, &p.twist, &p.accel, &Vec6::zeros()).unwrap();
+        let cf = inverse_dynamics(&paper, &p.pose, &p.twist, &p.accel, &Vec6::zeros())
+            .unwrap()
+            .tau;
+        let ne = inverse_dynamics_newton_euler(&paper, &p.pose, &p.twist, &p.accel, &Vec6::zeros())
+            .unwrap();
         for i in 0..6 {
             worst = worst.max((cf[i] - ne[i]).abs());
         }
@@ -324,11 +385,27 @@ fn bad_states_are_errors_not_panics() {
     let pose = Pose::from_xyz_angles(&PAPER_Q0);
     let nan = Twist::new(Vec3::new(f64::NAN, 0.0, 0.0), Vec3::zeros());
     assert!(inverse_dynamics(&sgp, &pose, &nan, &Twist::default(), &Vec6::zeros()).is_err());
-    assert!(inverse_dynamics(&sgp, &pose, &Twist::default(), &Twist::default(), &Vec6::repeat(f64::INFINITY)).is_err());
+    assert!(
+        inverse_dynamics(
+            &sgp,
+            &pose,
+            &Twist::default(),
+            &Twist::default(),
+            &Vec6::repeat(f64::INFINITY)
+        )
+        .is_err()
+    );
     // A pose that puts B_1 on A_1.
     let mut degenerate = pose;
     degenerate.position = sgp.base_joints[0] - pose.rotation * sgp.platform_joints[0];
-    let err = inverse_dynamics(&sgp, &degenerate, &Twist::default(), &Twist::default(), &Vec6::zeros()).unwrap_err();
+    let err = inverse_dynamics(
+        &sgp,
+        &degenerate,
+        &Twist::default(),
+        &Twist::default(),
+        &Vec6::zeros(),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("limb 1"), "{err}");
     let state = PlatformState { pose, twist: nan };
     let torso = Torso::none(pose);

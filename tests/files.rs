@@ -1,7 +1,7 @@
 //! The TOML files: the shipped ones load, and broken ones are refused with the file, key and line.
 
 use scolio_studio::io::FileError;
-use scolio_studio::io::sgp_toml::{SGP2_TOML, parse_sgp, paper_sgp2};
+use scolio_studio::io::sgp_toml::{SGP2_TOML, paper_sgp2, parse_sgp};
 use scolio_studio::io::torso_toml::{SIX_PADS_TOML, parse_torso};
 use scolio_studio::io::trajectory_toml::{load_trajectory, parse_trajectory};
 use scolio_studio::model::pose::Pose;
@@ -15,7 +15,11 @@ fn sgp_err(edit: impl Fn(&str) -> String) -> FileError {
 
 /// Line number (1-based) of the first line of the shipped SGP2 file that starts with `prefix`.
 fn line_of(prefix: &str) -> usize {
-    SGP2_TOML.lines().position(|l| l.starts_with(prefix)).unwrap() + 1
+    SGP2_TOML
+        .lines()
+        .position(|l| l.starts_with(prefix))
+        .unwrap()
+        + 1
 }
 
 #[test]
@@ -53,7 +57,12 @@ fn millimetres_and_grams_convert() {
 
 #[test]
 fn unknown_key_is_refused_with_its_line() {
-    let e = sgp_err(|t| t.replace("piston_mass = 0.0475", "piston_mass = 0.0475\npiston_mas = 1.0"));
+    let e = sgp_err(|t| {
+        t.replace(
+            "piston_mass = 0.0475",
+            "piston_mass = 0.0475\npiston_mas = 1.0",
+        )
+    });
     let s = e.to_string();
     assert!(s.starts_with("bad/sgp.toml:"), "{s}");
     assert!(s.contains("piston_mas"), "{s}");
@@ -89,7 +98,12 @@ fn non_finite_numbers_are_refused_with_key_and_line() {
 
 #[test]
 fn wrong_shapes_and_syntax_are_refused() {
-    let e = sgp_err(|t| t.replace("z = [0.02263, -0.01075, -0.00455, -0.00455, -0.01075, 0.02263]", "z = [0.02263]"));
+    let e = sgp_err(|t| {
+        t.replace(
+            "z = [0.02263, -0.01075, -0.00455, -0.00455, -0.01075, 0.02263]",
+            "z = [0.02263]",
+        )
+    });
     assert!(e.line.is_some() && e.to_string().contains("length"), "{e}");
     let e = sgp_err(|t| t.replace("[limb]", "[limb"));
     assert!(e.line.is_some(), "{e}");
@@ -119,11 +133,33 @@ fn broken_trajectories_are_refused() {
     let p = Path::new("t.toml");
     let start = "start = [0, 0, 0.1, 0, 0, 0]\n";
     let cases = [
-        (format!("{start}[[segment]]\nkind = \"cubic\"\nduration = 1.0\n"), "segment[0].to", 3),
-        (format!("{start}[[segment]]\nkind = \"spline\"\nduration = 1.0\n"), "segment[0].kind", 3),
-        (format!("{start}[[segment]]\nkind = \"hold\"\nduration = -1.0\n"), "segment[0].duration", 4),
-        (format!("{start}[[segment]]\nkind = \"hold\"\nduration = 1.0\nto = [0,0,0,0,0,0]\n"), "segment[0].to", 5),
-        (format!("{start}[[segment]]\nkind = \"sine\"\nduration = 1.0\namplitude = [0,0,0,0,0,nan]\nfrequency = 1.0\n"), "segment[0].amplitude[5]", 5),
+        (
+            format!("{start}[[segment]]\nkind = \"cubic\"\nduration = 1.0\n"),
+            "segment[0].to",
+            3,
+        ),
+        (
+            format!("{start}[[segment]]\nkind = \"spline\"\nduration = 1.0\n"),
+            "segment[0].kind",
+            3,
+        ),
+        (
+            format!("{start}[[segment]]\nkind = \"hold\"\nduration = -1.0\n"),
+            "segment[0].duration",
+            4,
+        ),
+        (
+            format!("{start}[[segment]]\nkind = \"hold\"\nduration = 1.0\nto = [0,0,0,0,0,0]\n"),
+            "segment[0].to",
+            5,
+        ),
+        (
+            format!(
+                "{start}[[segment]]\nkind = \"sine\"\nduration = 1.0\namplitude = [0,0,0,0,0,nan]\nfrequency = 1.0\n"
+            ),
+            "segment[0].amplitude[5]",
+            5,
+        ),
     ];
     for (text, key, line) in cases {
         let e = parse_trajectory(&text, p).unwrap_err();
@@ -139,7 +175,11 @@ fn torso_pads_are_validated() {
     let rest = Pose::from_xyz_angles(&PAPER_Q0);
     let t = parse_torso(SIX_PADS_TOML, Path::new("six.toml"), rest).unwrap();
     assert_eq!(t.elements.len(), 6);
-    let bad = SIX_PADS_TOML.replacen("direction = [-1.0, 0.0, 0.0]", "direction = [0.0, 0.0, 0.0]", 1);
+    let bad = SIX_PADS_TOML.replacen(
+        "direction = [-1.0, 0.0, 0.0]",
+        "direction = [0.0, 0.0, 0.0]",
+        1,
+    );
     let e = parse_torso(&bad, Path::new("six.toml"), rest).unwrap_err();
     assert_eq!(e.key.as_deref(), Some("pad[0].direction"), "{e}");
     let bad = SIX_PADS_TOML.replacen("stiffness = 1288.8333333333333", "stiffness = -1.0", 1);

@@ -45,7 +45,11 @@ fn jacobian_matches_finite_differences_of_inverse_kinematics() {
             let minus = inverse_kinematics(&sgp, &pose.retract(&(-dp * h), &(-dphi * h)));
             for i in 0..6 {
                 let fd = (plus.length[i] - minus.length[i]) / (2.0 * h);
-                assert!((fd - j[(i, k)]).abs() < 1e-7, "row {i} col {k}: {fd} vs {}", j[(i, k)]);
+                assert!(
+                    (fd - j[(i, k)]).abs() < 1e-7,
+                    "row {i} col {k}: {fd} vs {}",
+                    j[(i, k)]
+                );
             }
         }
         let twist = random_twist(&mut rng);
@@ -74,7 +78,8 @@ fn forward_kinematics_inverts_inverse_kinematics_across_the_workspace() {
         let steps = 25;
         for k in 1..=steps {
             let u = k as f64 / steps as f64;
-            let chi: [f64; 6] = std::array::from_fn(|c| PAPER_Q0[c] + u * (target[c] - PAPER_Q0[c]));
+            let chi: [f64; 6] =
+                std::array::from_fn(|c| PAPER_Q0[c] + u * (target[c] - PAPER_Q0[c]));
             let truth = Pose::from_xyz_angles(&chi);
             let lengths = inverse_kinematics(&sgp, &truth).length;
             let sol = match forward_kinematics(&sgp, &lengths, &pose, &options) {
@@ -93,13 +98,22 @@ fn forward_kinematics_inverts_inverse_kinematics_across_the_workspace() {
             for i in 0..6 {
                 assert!((back[i] - lengths[i]).abs() <= 1e-12);
             }
-            assert!((sol.pose.position - truth.position).norm() < 1e-9, "{chi:?}");
-            assert!(sol.pose.rotation.angle_to(&truth.rotation) < 1e-9, "{chi:?}");
+            assert!(
+                (sol.pose.position - truth.position).norm() < 1e-9,
+                "{chi:?}"
+            );
+            assert!(
+                sol.pose.rotation.angle_to(&truth.rotation) < 1e-9,
+                "{chi:?}"
+            );
             worst_iterations = worst_iterations.max(sol.iterations);
             pose = sol.pose;
         }
     }
-    assert!(worst_iterations <= 6, "Newton-Raphson should converge quadratically: {worst_iterations}");
+    assert!(
+        worst_iterations <= 6,
+        "Newton-Raphson should converge quadratically: {worst_iterations}"
+    );
     // The near-singular corners of the box are a few per cent of it.
     assert!(refused < 30, "{refused} of 300 paths refused");
     eprintln!("{refused} of 300 paths reached a near-singular pose");
@@ -115,12 +129,19 @@ fn forward_kinematics_from_q0_recovers_nearby_poses_and_never_returns_a_wrong_on
     for _ in 0..300 {
         let mut chi = PAPER_Q0;
         for (k, c) in chi.iter_mut().enumerate() {
-            *c += if k < 3 { rng.uniform(-0.02, 0.02) } else { rng.uniform(-0.14, 0.14) };
+            *c += if k < 3 {
+                rng.uniform(-0.02, 0.02)
+            } else {
+                rng.uniform(-0.14, 0.14)
+            };
         }
         let truth = Pose::from_xyz_angles(&chi);
         let lengths = inverse_kinematics(&sgp, &truth).length;
         let sol = forward_kinematics(&sgp, &lengths, &q0, &FkOptions::default()).unwrap();
-        assert!((sol.pose.position - truth.position).norm() < 1e-9, "{chi:?}");
+        assert!(
+            (sol.pose.position - truth.position).norm() < 1e-9,
+            "{chi:?}"
+        );
         assert!(sol.pose.rotation.angle_to(&truth.rotation) < 1e-9);
     }
     for _ in 0..300 {
@@ -153,12 +174,23 @@ fn forward_kinematics_reports_failure_instead_of_a_wrong_pose() {
     // Lengths no pose can have: every limb 1 mm while the joints are ~20 cm apart.
     let err = forward_kinematics(&sgp, &[0.001; 6], &q0, &FkOptions::default()).unwrap_err();
     assert!(
-        matches!(err, KinematicsError::NoConvergence { .. } | KinematicsError::NearSingular { .. }),
+        matches!(
+            err,
+            KinematicsError::NoConvergence { .. } | KinematicsError::NearSingular { .. }
+        ),
         "{err:?}"
     );
-    let err = forward_kinematics(&sgp, &[f64::NAN, 0.2, 0.2, 0.2, 0.2, 0.2], &q0, &FkOptions::default())
-        .unwrap_err();
-    assert!(matches!(err, KinematicsError::InvalidInput { limb: Some(0), .. }), "{err:?}");
+    let err = forward_kinematics(
+        &sgp,
+        &[f64::NAN, 0.2, 0.2, 0.2, 0.2, 0.2],
+        &q0,
+        &FkOptions::default(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(err, KinematicsError::InvalidInput { limb: Some(0), .. }),
+        "{err:?}"
+    );
     assert!(err.to_string().contains("limb 1"));
 }
 
@@ -177,11 +209,22 @@ fn near_singular_pose_is_refused() {
     let guess = flat.retract(&Vec3::new(0.0, 0.0, 1e-6), &Vec3::zeros());
     let err = forward_kinematics(&sgp, &limbs.length, &guess, &FkOptions::default()).unwrap_err();
     assert!(
-        matches!(err, KinematicsError::NearSingular { .. } | KinematicsError::NoConvergence { .. }),
+        matches!(
+            err,
+            KinematicsError::NearSingular { .. } | KinematicsError::NoConvergence { .. }
+        ),
         "{err:?}"
     );
     // The same SGP lifted off its base plane is fine.
     let lifted = Pose::from_xyz_angles(&[0.01, 0.0, 0.12, 0.0, 0.0, 0.1]);
     let l = inverse_kinematics(&sgp, &lifted).length;
-    assert!(forward_kinematics(&sgp, &l, &lifted.retract(&Vec3::new(0.003, 0.0, 0.0), &Vec3::zeros()), &FkOptions::default()).is_ok());
+    assert!(
+        forward_kinematics(
+            &sgp,
+            &l,
+            &lifted.retract(&Vec3::new(0.003, 0.0, 0.0), &Vec3::zeros()),
+            &FkOptions::default()
+        )
+        .is_ok()
+    );
 }

@@ -39,7 +39,10 @@ fn a_step_allocates_nothing() {
     let torso = shipped_torso("six", rest).unwrap();
     let traj = run_a();
     let options = FkOptions::default();
-    let mut state = PlatformState { pose: rest, twist: Default::default() };
+    let mut state = PlatformState {
+        pose: rest,
+        twist: Default::default(),
+    };
     let mut checksum = 0.0;
 
     let before = ALLOCATIONS.load(Ordering::SeqCst);

@@ -6,9 +6,9 @@ use std::path::Path;
 
 /// Columns of the inverse-dynamics table, in order (docs/cli.md).
 pub const INVERSE_DYNAMICS_COLUMNS: [&str; 31] = [
-    "t", "px", "py", "pz", "alpha", "beta", "gamma", "vx", "vy", "vz", "wx", "wy", "wz", "l1", "l2",
-    "l3", "l4", "l5", "l6", "tau1", "tau2", "tau3", "tau4", "tau5", "tau6", "fex", "fey", "fez",
-    "fmx", "fmy", "fmz",
+    "t", "px", "py", "pz", "alpha", "beta", "gamma", "vx", "vy", "vz", "wx", "wy", "wz", "l1",
+    "l2", "l3", "l4", "l5", "l6", "tau1", "tau2", "tau3", "tau4", "tau5", "tau6", "fex", "fey",
+    "fez", "fmx", "fmy", "fmz",
 ];
 
 fn number(x: f64) -> String {
@@ -25,9 +25,13 @@ fn write_error(path: &Path, e: impl std::fmt::Display) -> FileError {
 }
 
 /// Write the inverse-dynamics table to `path`.
-pub fn write_inverse_dynamics(path: &Path, samples: &[InverseDynamicsSample]) -> Result<(), FileError> {
+pub fn write_inverse_dynamics(
+    path: &Path,
+    samples: &[InverseDynamicsSample],
+) -> Result<(), FileError> {
     let mut w = csv::Writer::from_path(path).map_err(|e| write_error(path, e))?;
-    w.write_record(INVERSE_DYNAMICS_COLUMNS).map_err(|e| write_error(path, e))?;
+    w.write_record(INVERSE_DYNAMICS_COLUMNS)
+        .map_err(|e| write_error(path, e))?;
     let mut row: Vec<String> = Vec::with_capacity(INVERSE_DYNAMICS_COLUMNS.len());
     for s in samples {
         row.clear();

@@ -50,7 +50,12 @@ impl Source<'_> {
             + 1
     }
 
-    pub fn error(&self, span: Option<std::ops::Range<usize>>, key: &str, message: impl Into<String>) -> FileError {
+    pub fn error(
+        &self,
+        span: Option<std::ops::Range<usize>>,
+        key: &str,
+        message: impl Into<String>,
+    ) -> FileError {
         FileError {
             file: self.path.to_path_buf(),
             line: span.map(|s| self.line_of(s.start)),
@@ -83,7 +88,11 @@ impl Source<'_> {
         self.finite_n(v, key)
     }
 
-    fn finite_n<const N: usize>(&self, v: &toml::Spanned<[f64; N]>, key: &str) -> Result<[f64; N], FileError> {
+    fn finite_n<const N: usize>(
+        &self,
+        v: &toml::Spanned<[f64; N]>,
+        key: &str,
+    ) -> Result<[f64; N], FileError> {
         let arr = *v.get_ref();
         match arr.iter().position(|x| !x.is_finite()) {
             None => Ok(arr),

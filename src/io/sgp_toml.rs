@@ -4,9 +4,7 @@
 
 use super::{FileError, Source, read_text};
 use crate::model::pose::{Mat3, Vec3};
-use crate::model::sgp::{
-    Actuator, CoriolisForm, Limb, Provenance, Sgp, TransverseInertia,
-};
+use crate::model::sgp::{Actuator, CoriolisForm, Limb, Provenance, Sgp, TransverseInertia};
 use serde::Deserialize;
 use std::path::Path;
 use toml::Spanned;
@@ -79,7 +77,12 @@ struct ModelFile {
     gravity: Spanned<[f64; 3]>,
 }
 
-fn unit(src: &Source, v: &Spanned<String>, key: &str, table: &[(&str, f64)]) -> Result<f64, FileError> {
+fn unit(
+    src: &Source,
+    v: &Spanned<String>,
+    key: &str,
+    table: &[(&str, f64)],
+) -> Result<f64, FileError> {
     table
         .iter()
         .find(|(name, _)| *name == v.get_ref().as_str())
@@ -89,12 +92,21 @@ fn unit(src: &Source, v: &Spanned<String>, key: &str, table: &[(&str, f64)]) -> 
             src.error(
                 Some(v.span()),
                 key,
-                format!("unknown unit \"{}\", expected one of {}", v.get_ref(), known.join(", ")),
+                format!(
+                    "unknown unit \"{}\", expected one of {}",
+                    v.get_ref(),
+                    known.join(", ")
+                ),
             )
         })
 }
 
-fn choice<T: Copy>(src: &Source, v: &Spanned<String>, key: &str, table: &[(&str, T)]) -> Result<T, FileError> {
+fn choice<T: Copy>(
+    src: &Source,
+    v: &Spanned<String>,
+    key: &str,
+    table: &[(&str, T)],
+) -> Result<T, FileError> {
     table
         .iter()
         .find(|(name, _)| *name == v.get_ref().as_str())
@@ -104,7 +116,11 @@ fn choice<T: Copy>(src: &Source, v: &Spanned<String>, key: &str, table: &[(&str,
             src.error(
                 Some(v.span()),
                 key,
-                format!("unknown value \"{}\", expected one of {}", v.get_ref(), known.join(", ")),
+                format!(
+                    "unknown value \"{}\", expected one of {}",
+                    v.get_ref(),
+                    known.join(", ")
+                ),
             )
         })
 }
@@ -130,7 +146,11 @@ fn positive(src: &Source, v: &Spanned<f64>, key: &str, allow_zero: bool) -> Resu
 fn moments(src: &Source, v: &Spanned<[f64; 3]>, key: &str, scale: f64) -> Result<Vec3, FileError> {
     let m = src.finite3(v, key)?;
     if let Some(k) = m.iter().position(|x| *x < 0.0) {
-        return Err(src.error(Some(v.span()), &format!("{key}[{k}]"), "an inertia cannot be negative"));
+        return Err(src.error(
+            Some(v.span()),
+            &format!("{key}[{k}]"),
+            "an inertia cannot be negative",
+        ));
     }
     Ok(Vec3::from(m) * scale)
 }
@@ -139,8 +159,18 @@ fn moments(src: &Source, v: &Spanned<[f64; 3]>, key: &str, scale: f64) -> Result
 pub fn parse_sgp(text: &str, path: &Path) -> Result<Sgp, FileError> {
     let src = Source { path, text };
     let f: File = src.parse()?;
-    let length = unit(&src, &f.units.length, "units.length", &[("m", 1.0), ("mm", 1e-3)])?;
-    let mass = unit(&src, &f.units.mass, "units.mass", &[("kg", 1.0), ("g", 1e-3)])?;
+    let length = unit(
+        &src,
+        &f.units.length,
+        "units.length",
+        &[("m", 1.0), ("mm", 1e-3)],
+    )?;
+    let mass = unit(
+        &src,
+        &f.units.mass,
+        "units.mass",
+        &[("kg", 1.0), ("g", 1e-3)],
+    )?;
     let inertia = unit(
         &src,
         &f.units.inertia,
@@ -172,13 +202,24 @@ pub fn parse_sgp(text: &str, path: &Path) -> Result<Sgp, FileError> {
         base_joints: points(&src, &f.base_joints, "base_joints", length)?,
         platform_joints: points(&src, &f.platform_joints, "platform_joints", length)?,
         platform_mass: positive(&src, &f.platform.mass, "platform.mass", false)? * mass,
-        platform_inertia: Mat3::from_diagonal(&moments(&src, &f.platform.inertia, "platform.inertia", inertia)?),
+        platform_inertia: Mat3::from_diagonal(&moments(
+            &src,
+            &f.platform.inertia,
+            "platform.inertia",
+            inertia,
+        )?),
         limb: Limb {
-            cylinder_mass: positive(&src, &f.limb.cylinder_mass, "limb.cylinder_mass", false)? * mass,
+            cylinder_mass: positive(&src, &f.limb.cylinder_mass, "limb.cylinder_mass", false)?
+                * mass,
             piston_mass: positive(&src, &f.limb.piston_mass, "limb.piston_mass", false)? * mass,
             cylinder_com: positive(&src, &f.limb.cylinder_com, "limb.cylinder_com", true)? * length,
             piston_com: positive(&src, &f.limb.piston_com, "limb.piston_com", true)? * length,
-            cylinder_inertia: moments(&src, &f.limb.cylinder_inertia, "limb.cylinder_inertia", inertia)?,
+            cylinder_inertia: moments(
+                &src,
+                &f.limb.cylinder_inertia,
+                "limb.cylinder_inertia",
+                inertia,
+            )?,
             piston_inertia: moments(&src, &f.limb.piston_inertia, "limb.piston_inertia", inertia)?,
         },
         actuator: Actuator {
@@ -193,17 +234,24 @@ pub fn parse_sgp(text: &str, path: &Path) -> Result<Sgp, FileError> {
             "model.transverse_inertia",
             &[
                 ("cylinder", TransverseInertia::Cylinder),
-                ("cylinder_plus_piston", TransverseInertia::CylinderPlusPiston),
+                (
+                    "cylinder_plus_piston",
+                    TransverseInertia::CylinderPlusPiston,
+                ),
             ],
         )?,
         coriolis: choice(
             &src,
             &f.model.coriolis,
             "model.coriolis",
-            &[("derived", CoriolisForm::Derived), ("paper_eq14", CoriolisForm::PaperEq14)],
+            &[
+                ("derived", CoriolisForm::Derived),
+                ("paper_eq14", CoriolisForm::PaperEq14),
+            ],
         )?,
     };
-    sgp.validate().map_err(|e| src.error(None, "", e.to_string()))?;
+    sgp.validate()
+        .map_err(|e| src.error(None, "", e.to_string()))?;
     Ok(sgp)
 }
 

@@ -41,14 +41,22 @@ pub fn parse_torso(text: &str, path: &Path, rest: Pose) -> Result<Torso, FileErr
         let non_negative = |v: &Spanned<f64>, name: &str| -> Result<f64, FileError> {
             let x = src.finite(v, &key(name))?;
             if x < 0.0 {
-                return Err(src.error(Some(v.span()), &key(name), format!("must be >= 0, got {x}")));
+                return Err(src.error(
+                    Some(v.span()),
+                    &key(name),
+                    format!("must be >= 0, got {x}"),
+                ));
             }
             Ok(x)
         };
         let direction = Vec3::from(src.finite3(&pad.direction, &key("direction"))?);
         let norm = direction.norm();
         if norm < 1e-9 {
-            return Err(src.error(Some(pad.direction.span()), &key("direction"), "must not be zero"));
+            return Err(src.error(
+                Some(pad.direction.span()),
+                &key("direction"),
+                "must not be zero",
+            ));
         }
         elements.push(ContactElement {
             point: Vec3::from(src.finite3(&pad.point, &key("point"))?),

@@ -49,7 +49,12 @@ struct SegmentFile {
     frequency: Option<Spanned<f64>>,
 }
 
-fn scale(src: &Source, v: &Option<Spanned<String>>, key: &str, table: &[(&str, f64)]) -> Result<f64, FileError> {
+fn scale(
+    src: &Source,
+    v: &Option<Spanned<String>>,
+    key: &str,
+    table: &[(&str, f64)],
+) -> Result<f64, FileError> {
     let Some(v) = v else { return Ok(1.0) };
     table
         .iter()
@@ -59,7 +64,12 @@ fn scale(src: &Source, v: &Option<Spanned<String>>, key: &str, table: &[(&str, f
             src.error(
                 Some(v.span()),
                 key,
-                format!("unknown unit \"{}\", expected \"{}\" or \"{}\"", v.get_ref(), table[0].0, table[1].0),
+                format!(
+                    "unknown unit \"{}\", expected \"{}\" or \"{}\"",
+                    v.get_ref(),
+                    table[0].0,
+                    table[1].0
+                ),
             )
         })
 }
@@ -71,7 +81,12 @@ pub fn parse_trajectory(text: &str, path: &Path) -> Result<Trajectory, FileError
     let (ls, angle) = match &f.units {
         Some(u) => (
             scale(&src, &u.length, "units.length", &[("m", 1.0), ("mm", 1e-3)])?,
-            scale(&src, &u.angle, "units.angle", &[("rad", 1.0), ("deg", std::f64::consts::PI / 180.0)])?,
+            scale(
+                &src,
+                &u.angle,
+                "units.angle",
+                &[("rad", 1.0), ("deg", std::f64::consts::PI / 180.0)],
+            )?,
         ),
         None => (1.0, 1.0),
     };
@@ -84,7 +99,11 @@ pub fn parse_trajectory(text: &str, path: &Path) -> Result<Trajectory, FileError
         let key = |name: &str| format!("segment[{k}].{name}");
         let duration = src.finite(&s.duration, &key("duration"))?;
         if duration <= 0.0 {
-            return Err(src.error(Some(s.duration.span()), &key("duration"), format!("must be > 0 s, got {duration}")));
+            return Err(src.error(
+                Some(s.duration.span()),
+                &key("duration"),
+                format!("must be > 0 s, got {duration}"),
+            ));
         }
         let kind_name = s.kind.get_ref().as_str();
         // Which optional keys each kind takes.
@@ -102,15 +121,33 @@ pub fn parse_trajectory(text: &str, path: &Path) -> Result<Trajectory, FileError
         };
         let misplaced = [
             ("to", s.to.as_ref().map(|v| v.span()), wants_to),
-            ("amplitude", s.amplitude.as_ref().map(|v| v.span()), wants_sine),
-            ("frequency", s.frequency.as_ref().map(|v| v.span()), wants_sine),
+            (
+                "amplitude",
+                s.amplitude.as_ref().map(|v| v.span()),
+                wants_sine,
+            ),
+            (
+                "frequency",
+                s.frequency.as_ref().map(|v| v.span()),
+                wants_sine,
+            ),
         ];
         for (name, span, wanted) in misplaced {
             if span.is_some() && !wanted {
-                return Err(src.error(span, &key(name), format!("a \"{kind_name}\" segment takes no `{name}`")));
+                return Err(src.error(
+                    span,
+                    &key(name),
+                    format!("a \"{kind_name}\" segment takes no `{name}`"),
+                ));
             }
         }
-        let missing = |name: &str| src.error(Some(s.kind.span()), &key(name), format!("a \"{kind_name}\" segment needs `{name}`"));
+        let missing = |name: &str| {
+            src.error(
+                Some(s.kind.span()),
+                &key(name),
+                format!("a \"{kind_name}\" segment needs `{name}`"),
+            )
+        };
         let kind = match kind_name {
             "cubic" | "quintic" => {
                 let to = s.to.as_ref().ok_or_else(|| missing("to"))?;
@@ -126,7 +163,11 @@ pub fn parse_trajectory(text: &str, path: &Path) -> Result<Trajectory, FileError
                 let frequency = s.frequency.as_ref().ok_or_else(|| missing("frequency"))?;
                 let f_hz = src.finite(frequency, &key("frequency"))?;
                 if f_hz < 0.0 {
-                    return Err(src.error(Some(frequency.span()), &key("frequency"), "must be >= 0 Hz"));
+                    return Err(src.error(
+                        Some(frequency.span()),
+                        &key("frequency"),
+                        "must be >= 0 Hz",
+                    ));
                 }
                 SegmentKind::Sine {
                     amplitude: to_si(src.finite6(amplitude, &key("amplitude"))?),
@@ -138,7 +179,11 @@ pub fn parse_trajectory(text: &str, path: &Path) -> Result<Trajectory, FileError
         segments.push(Segment { kind, duration });
     }
     if segments.is_empty() {
-        return Err(src.error(None, "segment", "a trajectory needs at least one [[segment]]"));
+        return Err(src.error(
+            None,
+            "segment",
+            "a trajectory needs at least one [[segment]]",
+        ));
     }
     Trajectory::new(start, segments).map_err(|e| src.error(None, "", e.to_string()))
 }

@@ -2,10 +2,10 @@
 //! Newton-Euler inverse dynamics. This is the second, independent formulation against which the
 //! closed form of `dynamics` (eqs 1-17) is checked; it never uses M, C or G.
 
+use super::dynamics::DynamicsError;
 use super::kinematics::{inverse_kinematics, jacobian};
 use super::pose::{Accel, Pose, Twist, Vec3, Vec6};
 use super::sgp::Sgp;
-use super::dynamics::DynamicsError;
 
 /// Velocities of one limb's bodies.
 #[derive(Clone, Copy, Debug)]

@@ -210,10 +210,7 @@ pub fn mass_matrix(sgp: &Sgp, pose: &Pose, limbs: &Limbs) -> Mat6 {
 fn check_limbs(limbs: &Limbs) -> Result<(), DynamicsError> {
     for (i, &l) in limbs.length.iter().enumerate() {
         if !(l.is_finite() && l > 1e-9) {
-            return Err(DynamicsError::DegenerateLimb {
-                limb: i,
-                length: l,
-            });
+            return Err(DynamicsError::DegenerateLimb { limb: i, length: l });
         }
     }
     Ok(())

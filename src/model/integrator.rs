@@ -95,9 +95,7 @@ pub fn rk4_step(
         ),
     };
     let next = advance(state, &sum, dt);
-    if !(next.pose.is_finite()
-        && next.twist.to_vector().iter().all(|v| v.is_finite()))
-    {
+    if !(next.pose.is_finite() && next.twist.to_vector().iter().all(|v| v.is_finite())) {
         return Err(DynamicsError::NonFinite {
             what: "integrated state",
         });

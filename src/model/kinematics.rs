@@ -130,7 +130,11 @@ impl fmt::Display for KinematicsError {
             Self::InvalidInput {
                 limb: Some(i),
                 value,
-            } => write!(f, "limb {} length {value} m is not a finite positive number", i + 1),
+            } => write!(
+                f,
+                "limb {} length {value} m is not a finite positive number",
+                i + 1
+            ),
             Self::InvalidInput { limb: None, .. } => write!(f, "the warm-start pose is not finite"),
             Self::NoConvergence {
                 iterations,

@@ -55,14 +55,7 @@ impl Pose {
     /// Back to chi = [x y z alpha beta gamma], beta in [-pi/2, pi/2].
     pub fn to_xyz_angles(&self) -> [f64; 6] {
         let (a, b, g) = self.rotation.euler_angles();
-        [
-            self.position.x,
-            self.position.y,
-            self.position.z,
-            a,
-            b,
-            g,
-        ]
+        [self.position.x, self.position.y, self.position.z, a, b, g]
     }
 
     #[inline]
@@ -234,7 +227,9 @@ mod tests {
         let b = Pose::from_xyz_angles(&[-0.1, 0.05, 0.1, -0.2, 0.1, 0.4]);
         let ab = a.compose(&b);
         let pt = Vec3::new(0.3, -0.2, 0.1);
-        assert!((ab.transform_point(&pt) - a.transform_point(&b.transform_point(&pt))).norm() < 1e-14);
+        assert!(
+            (ab.transform_point(&pt) - a.transform_point(&b.transform_point(&pt))).norm() < 1e-14
+        );
         let r = a.retract(&Vec3::zeros(), &Vec3::new(0.0, 0.0, 0.5));
         let expected = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.5) * a.rotation;
         assert!(r.rotation.angle_to(&expected) < 1e-14);

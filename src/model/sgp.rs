@@ -127,7 +127,12 @@ impl Sgp {
                 why: why.to_string(),
             })
         };
-        for (i, (a, b)) in self.base_joints.iter().zip(&self.platform_joints).enumerate() {
+        for (i, (a, b)) in self
+            .base_joints
+            .iter()
+            .zip(&self.platform_joints)
+            .enumerate()
+        {
             if !a.iter().chain(b.iter()).all(|v| v.is_finite()) {
                 return err(&format!("joint {}", i + 1), "non-finite coordinate");
             }

@@ -62,7 +62,13 @@ impl Torso {
     }
 
     /// Deflection, rate and force of element j at a state (acceleration term included).
-    pub fn element_state(&self, j: usize, pose: &Pose, twist: &Twist, accel: &Accel) -> ElementState {
+    pub fn element_state(
+        &self,
+        j: usize,
+        pose: &Pose,
+        twist: &Twist,
+        accel: &Accel,
+    ) -> ElementState {
         let e = &self.elements[j];
         let (w, n, arm, delta) = self.geometry(e, pose);
         let rate = w.dot(&twist.to_vector());

@@ -74,7 +74,11 @@ fn finite(v: &[f64; 6]) -> bool {
 /// Blend polynomial s(u) and its derivatives with respect to u.
 fn blend(kind: &SegmentKind, u: f64) -> (f64, f64, f64) {
     match kind {
-        SegmentKind::Cubic { .. } => (3.0 * u * u - 2.0 * u.powi(3), 6.0 * u - 6.0 * u * u, 6.0 - 12.0 * u),
+        SegmentKind::Cubic { .. } => (
+            3.0 * u * u - 2.0 * u.powi(3),
+            6.0 * u - 6.0 * u * u,
+            6.0 - 12.0 * u,
+        ),
         SegmentKind::Quintic { .. } => (
             10.0 * u.powi(3) - 15.0 * u.powi(4) + 6.0 * u.powi(5),
             30.0 * u * u - 60.0 * u.powi(3) + 30.0 * u.powi(4),

@@ -46,17 +46,40 @@ impl Default for AnalysisOptions {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum AnalysisError {
-    InvalidStep { dt: f64 },
-    OutOfReach { t: f64, limb: usize, length: f64, min: f64, max: f64 },
-    NearSingular { t: f64, condition: f64, limit: f64 },
-    Dynamics { t: f64, source: DynamicsError },
+    InvalidStep {
+        dt: f64,
+    },
+    OutOfReach {
+        t: f64,
+        limb: usize,
+        length: f64,
+        min: f64,
+        max: f64,
+    },
+    NearSingular {
+        t: f64,
+        condition: f64,
+        limit: f64,
+    },
+    Dynamics {
+        t: f64,
+        source: DynamicsError,
+    },
 }
 
 impl fmt::Display for AnalysisError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::InvalidStep { dt } => write!(f, "sample period must be finite and > 0 s, got {dt}"),
-            Self::OutOfReach { t, limb, length, min, max } => write!(
+            Self::InvalidStep { dt } => {
+                write!(f, "sample period must be finite and > 0 s, got {dt}")
+            }
+            Self::OutOfReach {
+                t,
+                limb,
+                length,
+                min,
+                max,
+            } => write!(
                 f,
                 "pose out of reach at t = {t:.4} s: limb {} needs {:.2} mm, its actuator spans {:.2}..{:.2} mm",
                 limb + 1,
@@ -64,7 +87,11 @@ impl fmt::Display for AnalysisError {
                 min * 1e3,
                 max * 1e3
             ),
-            Self::NearSingular { t, condition, limit } => write!(
+            Self::NearSingular {
+                t,
+                condition,
+                limit,
+            } => write!(
                 f,
                 "pose near a singularity at t = {t:.4} s: cond(J) = {condition:.3e} exceeds {limit:.1e}"
             ),
@@ -104,13 +131,23 @@ pub fn run_inverse_dynamics(
             for (i, &l) in id.limbs.length.iter().enumerate() {
                 let (min, max) = sgp.length_range(i);
                 if l < min - 1e-12 || l > max + 1e-12 {
-                    return Err(AnalysisError::OutOfReach { t, limb: i, length: l, min, max });
+                    return Err(AnalysisError::OutOfReach {
+                        t,
+                        limb: i,
+                        length: l,
+                        min,
+                        max,
+                    });
                 }
             }
         }
         let condition = condition_number(&jacobian(&id.limbs));
         if condition > options.max_condition {
-            return Err(AnalysisError::NearSingular { t, condition, limit: options.max_condition });
+            return Err(AnalysisError::NearSingular {
+                t,
+                condition,
+                limit: options.max_condition,
+            });
         }
         out.push(InverseDynamicsSample {
             t,

@@ -25,7 +25,11 @@ impl Rng {
         lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
     pub fn vec3(&mut self, half: f64) -> Vec3 {
-        Vec3::new(self.uniform(-half, half), self.uniform(-half, half), self.uniform(-half, half))
+        Vec3::new(
+            self.uniform(-half, half),
+            self.uniform(-half, half),
+            self.uniform(-half, half),
+        )
     }
 }
 
@@ -45,7 +49,11 @@ pub fn workspace_pose(rng: &mut Rng) -> Pose {
     let deg20 = 20f64.to_radians();
     let mut chi = PAPER_Q0;
     for (k, c) in chi.iter_mut().enumerate() {
-        *c += if k < 3 { rng.uniform(-0.05, 0.05) } else { rng.uniform(-deg20, deg20) };
+        *c += if k < 3 {
+            rng.uniform(-0.05, 0.05)
+        } else {
+            rng.uniform(-deg20, deg20)
+        };
     }
     Pose::from_xyz_angles(&chi)
 }
