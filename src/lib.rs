@@ -6,6 +6,7 @@
 //! - [`io`]: TOML and CSV at the edge.
 
 pub mod cli;
+pub mod control;
 pub mod io;
 pub mod model;
 pub mod sim;

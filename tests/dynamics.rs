@@ -373,7 +373,7 @@ fn forward_dynamics_inverts_inverse_dynamics() {
         let acc = Twist::new(rng.vec3(2.0), rng.vec3(20.0));
         let fe = torso.wrench(&pose, &tw, &acc);
         let id = inverse_dynamics(&sgp, &pose, &tw, &acc, &fe).unwrap();
-        let env = torso.terms(&pose, &tw);
+        let env = torso.split(&pose, &tw);
         let back = forward_dynamics(&sgp, &pose, &tw, &id.tau, &env.mass, &env.force).unwrap();
         assert!((back.to_vector() - acc.to_vector()).norm() < 1e-9 * acc.to_vector().norm());
     }

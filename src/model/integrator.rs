@@ -1,11 +1,12 @@
-//! Fixed-step RK4 integration of the forward dynamics (eq 1 solved for chi_dd), the torso of
-//! eq 18 included. The orientation is integrated as a unit quaternion, q_dot = 1/2 [0; omega] q
+//! Fixed-step RK4 integration of the forward dynamics (eq 1 solved for chi_dd), the
+//! environment (the torso of eq 18, a contact plane) included. The orientation is integrated as
+//! a unit quaternion, q_dot = 1/2 [0; omega] q
 //! with omega in {A}, and renormalised after each step. No heap allocation.
 
 use super::dynamics::{DynamicsError, forward_dynamics};
 use super::pose::{Accel, Pose, Twist, Vec6};
 use super::sgp::Sgp;
-use super::torso::Torso;
+use super::torso::Environment;
 use nalgebra::{Quaternion, UnitQuaternion};
 
 /// The mutable state of one SGP's platform.
@@ -16,21 +17,21 @@ pub struct PlatformState {
 }
 
 /// chi_dd at a state for actuator forces `tau` and disturbance wrench `f_d` (at O_B, in {A}).
-pub fn acceleration(
+pub fn acceleration<E: Environment + ?Sized>(
     sgp: &Sgp,
-    torso: &Torso,
+    env: &E,
     state: &PlatformState,
     tau: &[f64; 6],
     f_d: &Vec6,
 ) -> Result<Accel, DynamicsError> {
-    let env = torso.terms(&state.pose, &state.twist);
+    let terms = env.terms(&state.pose, &state.twist);
     forward_dynamics(
         sgp,
         &state.pose,
         &state.twist,
         tau,
-        &env.mass,
-        &(env.force + f_d),
+        &terms.mass,
+        &(terms.force + f_d),
     )
 }
 
@@ -41,14 +42,14 @@ struct Derivative {
     accel: Accel,
 }
 
-fn derivative(
+fn derivative<E: Environment + ?Sized>(
     sgp: &Sgp,
-    torso: &Torso,
+    env: &E,
     state: &PlatformState,
     tau: &[f64; 6],
     f_d: &Vec6,
 ) -> Result<Derivative, DynamicsError> {
-    let accel = acceleration(sgp, torso, state, tau, f_d)?;
+    let accel = acceleration(sgp, env, state, tau, f_d)?;
     let w = state.twist.angular;
     let q_dot = Quaternion::new(0.0, w.x, w.y, w.z) * state.pose.rotation.into_inner() * 0.5;
     Ok(Derivative {
@@ -73,18 +74,18 @@ fn advance(state: &PlatformState, d: &Derivative, h: f64) -> PlatformState {
 }
 
 /// One classical RK4 step of length `dt` with `tau` and `f_d` held constant over the step.
-pub fn rk4_step(
+pub fn rk4_step<E: Environment + ?Sized>(
     sgp: &Sgp,
-    torso: &Torso,
+    env: &E,
     state: &PlatformState,
     tau: &[f64; 6],
     f_d: &Vec6,
     dt: f64,
 ) -> Result<PlatformState, DynamicsError> {
-    let k1 = derivative(sgp, torso, state, tau, f_d)?;
-    let k2 = derivative(sgp, torso, &advance(state, &k1, 0.5 * dt), tau, f_d)?;
-    let k3 = derivative(sgp, torso, &advance(state, &k2, 0.5 * dt), tau, f_d)?;
-    let k4 = derivative(sgp, torso, &advance(state, &k3, dt), tau, f_d)?;
+    let k1 = derivative(sgp, env, state, tau, f_d)?;
+    let k2 = derivative(sgp, env, &advance(state, &k1, 0.5 * dt), tau, f_d)?;
+    let k3 = derivative(sgp, env, &advance(state, &k2, 0.5 * dt), tau, f_d)?;
+    let k4 = derivative(sgp, env, &advance(state, &k3, dt), tau, f_d)?;
     let sum = Derivative {
         v: (k1.v + (k2.v + k3.v) * 2.0 + k4.v) / 6.0,
         q_dot: (k1.q_dot + (k2.q_dot + k3.q_dot) * 2.0 + k4.q_dot) / 6.0,

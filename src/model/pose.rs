@@ -159,6 +159,18 @@ pub fn twist_from_chi_rates(chi: &[f64; 6], chi_d: &[f64; 6], chi_dd: &[f64; 6])
     (twist, accel)
 }
 
+/// The inverse conversion: angle rates from the twist, [alpha_d beta_d gamma_d] = E^-1 omega.
+/// `None` at the gimbal lock of the angles (cos beta = 0), where the rates are undefined.
+pub fn chi_rates_from_twist(chi: &[f64; 6], twist: &Twist) -> Option<[f64; 6]> {
+    let angles = Vec3::new(chi[3], chi[4], chi[5]);
+    if angles.y.cos().abs() < 1e-9 {
+        return None;
+    }
+    let rates = angle_rate_matrix(&angles).try_inverse()? * twist.angular;
+    let v = twist.linear;
+    Some([v.x, v.y, v.z, rates.x, rates.y, rates.z])
+}
+
 /// Rotation matrix from the angles, without going through a quaternion (used by tests as a
 /// second construction).
 pub fn rotation_from_angles(alpha: f64, beta: f64, gamma: f64) -> Mat3 {
@@ -219,6 +231,19 @@ mod tests {
         let omega_dot_fd = (om(h) - om(-h)) / (2.0 * h);
         let omega_dot = angle_rate_matrix(&a0) * accel + angle_rate_matrix_dot(&a0, &rates) * rates;
         assert!((omega_dot - omega_dot_fd).norm() < 1e-7);
+    }
+
+    #[test]
+    fn twist_and_angle_rates_convert_both_ways() {
+        let chi = [0.1, -0.2, 0.3, 0.0221, 0.1819, -0.0495];
+        let rates = [0.01, -0.02, 0.03, 0.4, -0.5, 0.6];
+        let (tw, _) = twist_from_chi_rates(&chi, &rates, &[0.0; 6]);
+        let back = chi_rates_from_twist(&chi, &tw).unwrap();
+        for k in 0..6 {
+            assert!((back[k] - rates[k]).abs() < 1e-14);
+        }
+        let lock = [0.0, 0.0, 0.0, 0.3, std::f64::consts::FRAC_PI_2, 0.1];
+        assert!(chi_rates_from_twist(&lock, &tw).is_none());
     }
 
     #[test]

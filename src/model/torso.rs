@@ -36,9 +36,10 @@ pub struct Torso {
     pub rest: Pose,
 }
 
-/// F_e split as M_e chi_dd + f: M_e = sum m_j w_j w_j^T, w_j = [n_j; (R c_j) x n_j].
+/// An environment's wrench split as F_e = M_e chi_dd + f (for the torso,
+/// M_e = sum m_j w_j w_j^T, w_j = [n_j; (R c_j) x n_j]).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TorsoTerms {
+pub struct EnvironmentTerms {
     pub mass: Mat6,
     pub force: Vec6,
 }
@@ -93,7 +94,7 @@ impl Torso {
     }
 
     /// Eq 18 split into M_e chi_dd + f at a pose and twist.
-    pub fn terms(&self, pose: &Pose, twist: &Twist) -> TorsoTerms {
+    pub fn split(&self, pose: &Pose, twist: &Twist) -> EnvironmentTerms {
         let mut mass = Mat6::zeros();
         let mut force = Vec6::zeros();
         let chi_d = twist.to_vector();
@@ -105,12 +106,12 @@ impl Torso {
             force += w * (e.stiffness * delta + e.damping * rate + e.mass * bias);
             mass += w * w.transpose() * e.mass;
         }
-        TorsoTerms { mass, force }
+        EnvironmentTerms { mass, force }
     }
 
     /// F_e (eq 18): the wrench the platform exerts on the torso, at O_B, in {A}.
     pub fn wrench(&self, pose: &Pose, twist: &Twist, accel: &Accel) -> Vec6 {
-        let t = self.terms(pose, twist);
+        let t = self.split(pose, twist);
         t.mass * accel.to_vector() + t.force
     }
 
@@ -129,5 +130,16 @@ impl Torso {
             .iter()
             .map(|e| 0.5 * e.mass * self.geometry(e, pose).0.dot(&chi_d).powi(2))
             .sum()
+    }
+}
+
+/// Anything the platform pushes on: its wrench F_e (at O_B, in {A}) as M_e chi_dd + f.
+pub trait Environment {
+    fn terms(&self, pose: &Pose, twist: &Twist) -> EnvironmentTerms;
+}
+
+impl Environment for Torso {
+    fn terms(&self, pose: &Pose, twist: &Twist) -> EnvironmentTerms {
+        self.split(pose, twist)
     }
 }

@@ -1,4 +1,11 @@
-//! Runs over time built on the model core. This issue's part: the inverse-dynamics analysis of a
-//! desired trajectory (the paper's run A). The closed-loop plant arrives with the control issue.
+//! Runs over time built on the model core: the inverse-dynamics analysis of a trajectory, and
+//! the closed loop (plant, environment, noise, the controller's perturbed model, the paper's
+//! runs B-D).
 
+pub mod closed_loop;
+pub mod contact;
 pub mod inverse_dynamics_run;
+pub mod noise;
+pub mod perturb;
+pub mod plant;
+pub mod runs;

@@ -1,0 +1,271 @@
+//! A closed-loop run: at each control tick the plant's state is measured (with seeded noise),
+//! the controller maps it to actuator forces, the plant applies them (after the limits) for one
+//! control period, and the Kalman estimate of the realised impedance is updated. The samples
+//! are preallocated: a step allocates nothing.
+
+use super::noise::SplitMix64;
+use super::plant::{EnvironmentModel, Plant, PlantError};
+use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
+use crate::control::{ControlError, ControlInput, Controller, tracking_error};
+use crate::model::pose::{Pose, Twist, Vec3, Vec6};
+use crate::model::sgp::Sgp;
+use crate::model::trajectory::Trajectory;
+use nalgebra::UnitQuaternion;
+use std::fmt;
+
+/// Measurement noise: value + scale * u, u uniform in [0, 1) as in the paper (`centered` false)
+/// or in [-1/2, 1/2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NoiseModel {
+    /// Position (m) and rotation (rad, as a rotation vector) noise scales.
+    pub pose: Vec6,
+    pub twist: Vec6,
+    /// Wrench noise scales (N, N m).
+    pub wrench: Vec6,
+    pub centered: bool,
+    pub seed: u64,
+}
+
+impl NoiseModel {
+    pub fn none() -> Self {
+        Self {
+            pose: Vec6::zeros(),
+            twist: Vec6::zeros(),
+            wrench: Vec6::zeros(),
+            centered: false,
+            seed: 0,
+        }
+    }
+}
+
+/// Everything a run needs but the controller.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub name: String,
+    /// The true plant model.
+    pub sgp: Sgp,
+    pub trajectory: Trajectory,
+    pub environment: EnvironmentModel,
+    pub noise: NoiseModel,
+    /// Control period (s).
+    pub dt: f64,
+    /// Plant RK4 substeps per control period.
+    pub substeps: usize,
+    /// Total simulated time (s); defaults to the trajectory's duration.
+    pub duration: f64,
+    pub disturbance: Vec6,
+    pub kalman: KalmanSettings,
+}
+
+/// One control tick, at time t (state at t, forces applied over [t, t + dt]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    pub t: f64,
+    pub chi_d: [f64; 6],
+    /// The plant's true pose and twist.
+    pub chi: [f64; 6],
+    pub twist: Twist,
+    /// True tracking error e and the reference model's em.
+    pub e: Vec6,
+    pub em: Vec6,
+    /// True wrench the platform exerts on the environment.
+    pub fe: Vec6,
+    /// Applied actuator forces.
+    pub tau: [f64; 6],
+    pub a_hat: Vec6,
+    pub b_hat: Vec6,
+    pub c_hat: Vec6,
+    pub kal_md: Vec6,
+    pub kal_cd: Vec6,
+    pub kal_kd: Vec6,
+    pub contact: bool,
+    /// Measured wrench F_m.
+    pub fm: Vec6,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum RunError {
+    Plant { t: f64, source: PlantError },
+    Control { t: f64, source: ControlError },
+    BadSettings(String),
+}
+
+impl fmt::Display for RunError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Plant { t, source } => write!(f, "run stopped at t = {t:.4} s: {source}"),
+            Self::Control { t, source } => write!(f, "run stopped at t = {t:.4} s: {source}"),
+            Self::BadSettings(s) => write!(f, "{s}"),
+        }
+    }
+}
+
+impl std::error::Error for RunError {}
+
+/// The samples of a run, and how it ended. A run that stops keeps the samples up to the stop.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    pub samples: Vec<Sample>,
+    pub saturations: [u64; 6],
+    pub error: Option<RunError>,
+    pub wall_time_s: f64,
+}
+
+fn noisy_pose(pose: &Pose, s: &Vec6, rng: &mut SplitMix64, centered: bool) -> Pose {
+    let mut u = || {
+        if centered {
+            rng.unit() - 0.5
+        } else {
+            rng.unit()
+        }
+    };
+    let dp = Vec3::new(s[0] * u(), s[1] * u(), s[2] * u());
+    let dr = Vec3::new(s[3] * u(), s[4] * u(), s[5] * u());
+    Pose {
+        position: pose.position + dp,
+        rotation: UnitQuaternion::from_scaled_axis(dr) * pose.rotation,
+    }
+}
+
+fn noisy(v: &Vec6, s: &Vec6, rng: &mut SplitMix64, centered: bool) -> Vec6 {
+    Vec6::from_fn(|k, _| {
+        v[k] + s[k]
+            * if centered {
+                rng.unit() - 0.5
+            } else {
+                rng.unit()
+            }
+    })
+}
+
+/// Number of control ticks of a scenario.
+pub fn tick_count(s: &Scenario) -> usize {
+    (s.duration / s.dt + 1e-9).floor() as usize + 1
+}
+
+/// Run `controller` on `scenario` from t = 0 to its duration.
+pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResult {
+    let started = std::time::Instant::now();
+    let fail = |e: String| RunResult {
+        samples: Vec::new(),
+        saturations: [0; 6],
+        error: Some(RunError::BadSettings(e)),
+        wall_time_s: 0.0,
+    };
+    if !(scenario.dt.is_finite() && scenario.dt > 0.0) {
+        return fail(format!(
+            "control period must be finite and > 0 s, got {}",
+            scenario.dt
+        ));
+    }
+    if !(scenario.duration.is_finite() && scenario.duration >= 0.0) {
+        return fail(format!(
+            "duration must be finite and >= 0 s, got {}",
+            scenario.duration
+        ));
+    }
+    let start = scenario.trajectory.sample(0.0).pose;
+    let mut plant = Plant::new(
+        scenario.sgp.clone(),
+        scenario.environment.clone(),
+        start,
+        scenario.substeps,
+    );
+    plant.disturbance = scenario.disturbance;
+    let mut kalman = ImpedanceEstimator::new(scenario.kalman);
+    let mut rng = SplitMix64::new(scenario.noise.seed);
+    controller.reset();
+    let n = tick_count(scenario);
+    let mut samples = Vec::with_capacity(n);
+    let dt = scenario.dt;
+    let noise = &scenario.noise;
+    let mut error = None;
+    let mut last_tau = [0.0; 6];
+    for k in 0..n {
+        let t = k as f64 * dt;
+        let desired = scenario.trajectory.sample(t);
+        let truth = plant.state;
+        let fe = match plant.wrench(&last_tau) {
+            Ok(f) => f,
+            Err(source) => {
+                error = Some(RunError::Plant { t, source });
+                break;
+            }
+        };
+        let pose_m = noisy_pose(&truth.pose, &noise.pose, &mut rng, noise.centered);
+        let twist_m = Twist::from_vector(&noisy(
+            &truth.twist.to_vector(),
+            &noise.twist,
+            &mut rng,
+            noise.centered,
+        ));
+        let fm = noisy(&fe, &noise.wrench, &mut rng, noise.centered);
+        let em = controller.diagnostics().em;
+        let input = ControlInput {
+            t,
+            dt,
+            desired: &desired,
+            pose: &pose_m,
+            twist: &twist_m,
+            wrench: &fm,
+        };
+        let command = match controller.step(&input) {
+            Ok(c) => c,
+            Err(source) => {
+                error = Some(RunError::Control { t, source });
+                break;
+            }
+        };
+        let (e_m, e_d_m) = tracking_error(&desired, &pose_m, &twist_m);
+        kalman.update(&e_m, &e_d_m, &fm, dt);
+        let (e, _) = tracking_error(&desired, &truth.pose, &truth.twist);
+        let d = controller.diagnostics();
+        let (kal_md, kal_cd, kal_kd) = kalman.estimate();
+        let contact = plant.in_contact();
+        // The last tick records the state at the end; no force is applied after it.
+        let step = if k + 1 < n {
+            plant.step(&command, dt)
+        } else {
+            Ok(super::plant::PlantStep {
+                tau: command
+                    .map(|c| c.clamp(-plant.sgp.actuator.max_force, plant.sgp.actuator.max_force)),
+                saturated: false,
+            })
+        };
+        let applied = match step {
+            Ok(s) => s.tau,
+            Err(source) => {
+                error = Some(RunError::Plant { t: t + dt, source });
+                command
+            }
+        };
+        last_tau = applied;
+        samples.push(Sample {
+            t,
+            chi_d: desired.chi,
+            chi: truth.pose.to_xyz_angles(),
+            twist: truth.twist,
+            e,
+            em,
+            fe,
+            tau: applied,
+            a_hat: d.a_hat,
+            b_hat: d.b_hat,
+            c_hat: d.c_hat,
+            kal_md,
+            kal_cd,
+            kal_kd,
+            contact,
+            fm,
+        });
+        if error.is_some() {
+            break;
+        }
+    }
+    RunResult {
+        samples,
+        saturations: plant.saturations,
+        error,
+        wall_time_s: started.elapsed().as_secs_f64(),
+    }
+}
