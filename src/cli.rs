@@ -24,6 +24,80 @@ pub struct Cli {
 pub enum Command {
     /// Actuator forces for a desired motion of one SGP (eq 1 solved for tau), written as CSV.
     InverseDynamics(InverseDynamicsArgs),
+    /// Closed-loop interaction control of one SGP (IC or MRAIC) on one of the paper's runs.
+    Simulate(SimulateArgs),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ClosedLoopRun {
+    /// Figs 8-14: 10/20/10 mm towards a contact plane, contact at ~0.46 s, hold.
+    #[value(name = "B", alias = "b")]
+    B,
+    /// Fig 15: 20/30/15 mm and back.
+    #[value(name = "C", alias = "c")]
+    C,
+    /// Section 5.2.2: quintic -10 mm in y against the sagittal torso spring.
+    #[value(name = "D", alias = "d")]
+    D,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ControllerChoice {
+    /// Impedance control, eq 24.
+    Ic,
+    /// Model reference adaptive impedance control, eqs 31-46.
+    Mraic,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum KalmanChoice {
+    /// One [Md Cd Kd] for all axes (the paper's form).
+    Shared,
+    /// One [Md Cd Kd] per axis.
+    PerAxis,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ReferenceChoice {
+    /// Run D's printed Am = 50, Bm = 100.
+    Paper,
+    /// Am = Cd / Md, Bm = (Kd + Ke) / Md (eq 34).
+    Eq34,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SimulateArgs {
+    /// The paper's run: environment, gains, noise and (unless --trajectory) the motion.
+    #[arg(long, value_enum)]
+    pub run: ClosedLoopRun,
+    /// Replace the run's motion by a trajectory file.
+    #[arg(long)]
+    pub trajectory: Option<PathBuf>,
+    #[arg(long, value_enum)]
+    pub controller: ControllerChoice,
+    /// Seed of the measurement noise and of the controller's model perturbation.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Control period (s).
+    #[arg(long, default_value_t = 1e-3)]
+    pub dt: f64,
+    /// Plant RK4 substeps per control period.
+    #[arg(long, default_value_t = 1)]
+    pub substeps: usize,
+    /// Perturbation of every kinematic and inertial parameter of the controller's model.
+    #[arg(long, default_value_t = 0.3)]
+    pub perturbation: f64,
+    #[arg(long, value_enum, default_value = "per-axis")]
+    pub kalman: KalmanChoice,
+    /// Run D's reference model.
+    #[arg(long, value_enum, default_value = "paper")]
+    pub reference: ReferenceChoice,
+    /// The CSV of every control tick.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The JSON summary.
+    #[arg(long)]
+    pub summary: PathBuf,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -76,6 +150,7 @@ pub struct InverseDynamicsArgs {
 pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::InverseDynamics(args) => inverse_dynamics_command(&args),
+        Command::Simulate(args) => simulate_command(&args),
     }
 }
 
@@ -139,4 +214,87 @@ fn inverse_dynamics_command(args: &InverseDynamicsArgs) -> Result<(), String> {
         );
     }
     Ok(())
+}
+
+fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
+    use crate::control::Controller;
+    use crate::control::impedance::ImpedanceController;
+    use crate::control::kalman::KalmanForm;
+    use crate::control::mraic::MraicController;
+    use crate::io::csv_table::write_closed_loop;
+    use crate::sim::closed_loop::simulate;
+    use crate::sim::perturb::{Perturbation, perturb_model};
+    use crate::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, scenario};
+    use crate::sim::summary::Summary;
+
+    let run = match args.run {
+        ClosedLoopRun::B => PaperRun::B,
+        ClosedLoopRun::C => PaperRun::C,
+        ClosedLoopRun::D => PaperRun::D,
+    };
+    let mut sc = scenario(run, args.seed);
+    if let Some(path) = &args.trajectory {
+        sc.trajectory = load_trajectory(path).map_err(|e| e.to_string())?;
+        sc.duration = sc.trajectory.duration();
+    }
+    sc.dt = args.dt;
+    sc.substeps = args.substeps;
+    sc.kalman.form = match args.kalman {
+        KalmanChoice::Shared => KalmanForm::Shared,
+        KalmanChoice::PerAxis => KalmanForm::PerAxis,
+    };
+    if args.substeps == 0 {
+        return Err("--substeps must be at least 1".into());
+    }
+    let model = perturb_model(
+        &sc.sgp,
+        &Perturbation {
+            kinematic: args.perturbation,
+            inertial: args.perturbation,
+            seed: args.seed,
+        },
+    )?;
+    let reference = match args.reference {
+        ReferenceChoice::Paper => RunDReference::Paper,
+        ReferenceChoice::Eq34 => RunDReference::Eq34,
+    };
+    let (mut controller, am_bm): (Box<dyn Controller>, _) = match args.controller {
+        ControllerChoice::Ic => (
+            Box::new(ImpedanceController::new(model, ic_gains(run)).map_err(|e| e.to_string())?),
+            None,
+        ),
+        ControllerChoice::Mraic => {
+            let g = mraic_gains(run, reference);
+            let am_bm = Some((g.am.into(), g.bm.into()));
+            (
+                Box::new(MraicController::new(model, g).map_err(|e| e.to_string())?),
+                am_bm,
+            )
+        }
+    };
+    let result = simulate(&sc, controller.as_mut());
+    write_closed_loop(&args.out, &result.samples).map_err(|e| e.to_string())?;
+    let summary = Summary::of(&result, &sc.name, controller.name(), args.seed, am_bm);
+    let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+    std::fs::write(&args.summary, json + "\n")
+        .map_err(|e| format!("{}: cannot write: {e}", args.summary.display()))?;
+    eprintln!(
+        "{} with {}: {} steps in {:.1} ms; contact at {}; peak |tau| {:.2} N; saturations {:?}",
+        sc.name,
+        controller.name(),
+        summary.steps,
+        summary.wall_time_s * 1e3,
+        summary
+            .contact_time_s
+            .map_or("never".to_string(), |t| format!("{t:.3} s")),
+        summary.peak_actuator_force_n,
+        summary.saturations
+    );
+    match &result.error {
+        Some(e) => Err(format!(
+            "{e} (the samples up to the stop are in {})",
+            args.out.display()
+        )),
+        None => Ok(()),
+    }
 }

@@ -128,7 +128,7 @@ fn trajectory_file_with_options() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (_, rows) = read_csv(&out);
-    assert_eq!(rows.len(), 251);
+    assert_eq!(rows.len(), 351, "1.75 s at 5 ms");
     let o = scolio(&[
         "inverse-dynamics",
         "--trajectory",

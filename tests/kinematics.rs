@@ -21,10 +21,14 @@ fn inverse_kinematics_matches_table_1_by_hand() {
         assert!((limbs.length[i] - d.norm()).abs() < 1e-15);
         assert!((limbs.unit[i] - d / d.norm()).norm() < 1e-15);
     }
-    // The actuators were mounted with q0 at mid-stroke (sgp2.toml).
+    // The actuators are mounted so that the paper's runs fit their strokes (sgp2.toml): q0
+    // itself is at least 5 mm inside every stroke.
     for i in 0..6 {
         let (lo, hi) = sgp.length_range(i);
-        assert!((limbs.length[i] - 0.5 * (lo + hi)).abs() < 1e-4, "limb {i}");
+        assert!(
+            limbs.length[i] > lo + 0.005 && limbs.length[i] < hi - 0.005,
+            "limb {i}"
+        );
     }
 }
 

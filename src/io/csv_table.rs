@@ -45,3 +45,57 @@ pub fn write_inverse_dynamics(
     }
     w.flush().map_err(|e| write_error(path, e))
 }
+
+/// Column names of the closed-loop table, in order (docs/cli.md).
+pub fn closed_loop_columns() -> Vec<String> {
+    const AX: [&str; 6] = ["x", "y", "z", "alpha", "beta", "gamma"];
+    let mut c = vec!["t".to_string()];
+    for a in AX {
+        c.push(format!("chi_d_{a}"));
+        c.push(format!("chi_{a}"));
+    }
+    c.extend(["vx", "vy", "vz", "wx", "wy", "wz"].map(String::from));
+    for group in ["e", "em", "fe"] {
+        c.extend(AX.map(|a| format!("{group}_{a}")));
+    }
+    c.extend((1..=6).map(|i| format!("tau{i}")));
+    for group in ["ahat", "bhat", "chat", "kal_md", "kal_cd", "kal_kd"] {
+        c.extend(AX.map(|a| format!("{group}_{a}")));
+    }
+    c.push("contact".into());
+    c.extend(AX.map(|a| format!("fm_{a}")));
+    c
+}
+
+/// Write the samples of a closed-loop run (partial runs included) to `path`.
+pub fn write_closed_loop(
+    path: &Path,
+    samples: &[crate::sim::closed_loop::Sample],
+) -> Result<(), FileError> {
+    let mut w = csv::Writer::from_path(path).map_err(|e| write_error(path, e))?;
+    let columns = closed_loop_columns();
+    w.write_record(&columns).map_err(|e| write_error(path, e))?;
+    let mut row: Vec<String> = Vec::with_capacity(columns.len());
+    for s in samples {
+        row.clear();
+        row.push(number(s.t));
+        for k in 0..6 {
+            row.push(number(s.chi_d[k]));
+            row.push(number(s.chi[k]));
+        }
+        row.extend(s.twist.to_vector().iter().map(|&x| number(x)));
+        for v in [&s.e, &s.em, &s.fe] {
+            row.extend(v.iter().map(|&x| number(x)));
+        }
+        row.extend(s.tau.iter().map(|&x| number(x)));
+        for v in [
+            &s.a_hat, &s.b_hat, &s.c_hat, &s.kal_md, &s.kal_cd, &s.kal_kd,
+        ] {
+            row.extend(v.iter().map(|&x| number(x)));
+        }
+        row.push(if s.contact { "1" } else { "0" }.into());
+        row.extend(s.fm.iter().map(|&x| number(x)));
+        w.write_record(&row).map_err(|e| write_error(path, e))?;
+    }
+    w.flush().map_err(|e| write_error(path, e))
+}

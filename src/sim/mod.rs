@@ -9,3 +9,4 @@ pub mod noise;
 pub mod perturb;
 pub mod plant;
 pub mod runs;
+pub mod summary;

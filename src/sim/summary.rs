@@ -1,0 +1,104 @@
+//! The numbers a run is judged by (the `--summary` JSON of `scolio simulate`).
+
+use super::closed_loop::RunResult;
+use serde::Serialize;
+
+/// Per-axis values in the order x y z alpha beta gamma.
+pub type Axes = [f64; 6];
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ErrorStats {
+    pub rms: Axes,
+    pub max_abs: Axes,
+    pub samples: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub controller: String,
+    pub seed: u64,
+    /// Time of the first sample in contact (s); null when the platform never touched.
+    pub contact_time_s: Option<f64>,
+    /// |e| before the first contact and from it on (m, rad).
+    pub error_before_contact: ErrorStats,
+    pub error_after_contact: ErrorStats,
+    /// max |e - em| per axis (m, rad).
+    pub max_abs_e_minus_em: Axes,
+    pub final_a_hat: Axes,
+    pub final_b_hat: Axes,
+    /// The reference model, for MRAIC (null for IC).
+    pub am: Option<Axes>,
+    pub bm: Option<Axes>,
+    pub peak_actuator_force_n: f64,
+    /// Largest |force part of F_e| (N).
+    pub peak_contact_force_n: f64,
+    /// Steps in which each actuator's command exceeded its limit.
+    pub saturations: [u64; 6],
+    pub steps: usize,
+    pub wall_time_s: f64,
+    /// Why the run stopped early; null when it ran to the end.
+    pub error: Option<String>,
+}
+
+fn stats<'a>(it: impl Iterator<Item = &'a super::closed_loop::Sample>) -> ErrorStats {
+    let mut sq = [0.0; 6];
+    let mut mx = [0.0f64; 6];
+    let mut n = 0;
+    for s in it {
+        n += 1;
+        for k in 0..6 {
+            sq[k] += s.e[k] * s.e[k];
+            mx[k] = mx[k].max(s.e[k].abs());
+        }
+    }
+    ErrorStats {
+        rms: sq.map(|v| if n > 0 { (v / n as f64).sqrt() } else { 0.0 }),
+        max_abs: mx,
+        samples: n,
+    }
+}
+
+impl Summary {
+    pub fn of(
+        run: &RunResult,
+        scenario: &str,
+        controller: &str,
+        seed: u64,
+        reference: Option<(Axes, Axes)>,
+    ) -> Self {
+        let s = &run.samples;
+        let first = s.iter().position(|x| x.contact);
+        let split = first.unwrap_or(s.len());
+        let mut xi = [0.0f64; 6];
+        let mut peak_tau = 0.0f64;
+        let mut peak_f = 0.0f64;
+        for x in s {
+            for (k, v) in xi.iter_mut().enumerate() {
+                *v = v.max((x.e[k] - x.em[k]).abs());
+            }
+            peak_tau = x.tau.iter().fold(peak_tau, |m, t| m.max(t.abs()));
+            peak_f = peak_f.max(x.fe.fixed_rows::<3>(0).norm());
+        }
+        let last = s.last();
+        Self {
+            scenario: scenario.to_string(),
+            controller: controller.to_string(),
+            seed,
+            contact_time_s: first.map(|i| s[i].t),
+            error_before_contact: stats(s[..split].iter()),
+            error_after_contact: stats(s[split..].iter()),
+            max_abs_e_minus_em: xi,
+            final_a_hat: last.map(|x| x.a_hat.into()).unwrap_or([0.0; 6]),
+            final_b_hat: last.map(|x| x.b_hat.into()).unwrap_or([0.0; 6]),
+            am: reference.map(|r| r.0),
+            bm: reference.map(|r| r.1),
+            peak_actuator_force_n: peak_tau,
+            peak_contact_force_n: peak_f,
+            saturations: run.saturations,
+            steps: s.len(),
+            wall_time_s: run.wall_time_s,
+            error: run.error.as_ref().map(|e| e.to_string()),
+        }
+    }
+}
