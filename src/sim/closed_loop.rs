@@ -223,21 +223,16 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
         let (kal_md, kal_cd, kal_kd) = kalman.estimate();
         let contact = plant.in_contact();
         // The last tick records the state at the end; no force is applied after it.
-        let step = if k + 1 < n {
-            plant.step(&command, dt)
-        } else {
-            Ok(super::plant::PlantStep {
-                tau: command
-                    .map(|c| c.clamp(-plant.sgp.actuator.max_force, plant.sgp.actuator.max_force)),
-                saturated: false,
-            })
-        };
-        let applied = match step {
-            Ok(s) => s.tau,
-            Err(source) => {
-                error = Some(RunError::Plant { t: t + dt, source });
-                command
+        let applied = if k + 1 < n {
+            match plant.step(&command, dt) {
+                Ok(s) => s.tau,
+                Err(source) => {
+                    error = Some(RunError::Plant { t: t + dt, source });
+                    plant.limit(&command).0
+                }
             }
+        } else {
+            plant.limit(&command).0
         };
         last_tau = applied;
         samples.push(Sample {

@@ -152,23 +152,31 @@ impl Plant {
         }
     }
 
-    /// Clamp the commanded forces to +-max_force (counting saturations) and advance by dt.
-    pub fn step(&mut self, command: &[f64; 6], dt: f64) -> Result<PlantStep, PlantError> {
-        let limit = self.sgp.actuator.max_force;
+    /// The forces the actuators can apply for a command: each clamped to +-max_force (a
+    /// non-finite command gives 0), and which of them were limited.
+    pub fn limit(&self, command: &[f64; 6]) -> ([f64; 6], [bool; 6]) {
+        let max = self.sgp.actuator.max_force;
         let mut tau = [0.0; 6];
-        let mut saturated = false;
+        let mut limited = [false; 6];
         for i in 0..6 {
             let c = if command[i].is_finite() {
                 command[i]
             } else {
                 0.0
             };
-            tau[i] = c.clamp(-limit, limit);
-            if c != tau[i] || !command[i].is_finite() {
-                self.saturations[i] += 1;
-                saturated = true;
-            }
+            tau[i] = c.clamp(-max, max);
+            limited[i] = c != tau[i] || !command[i].is_finite();
         }
+        (tau, limited)
+    }
+
+    /// Apply the limited forces (counting saturations) and advance by dt.
+    pub fn step(&mut self, command: &[f64; 6], dt: f64) -> Result<PlantStep, PlantError> {
+        let (tau, limited) = self.limit(command);
+        for (count, l) in self.saturations.iter_mut().zip(limited) {
+            *count += u64::from(l);
+        }
+        let saturated = limited.iter().any(|l| *l);
         let h = dt / self.substeps as f64;
         for _ in 0..self.substeps {
             self.contact = self.environment.update(&self.state.pose);
