@@ -1,12 +1,16 @@
 //! Speed of the model core, per call. Targets (issue "Foundation", on the 2-core CI machine):
 //! - inverse_dynamics (one step: IK, M, C, G, J^T solve):  < 1 us
 //! - forward_kinematics (warm start, 1 ms of motion away): < 3 us
-//! - inverse_kinematics, dynamics_terms, rk4_step: reported, no target yet (the control issue
-//!   sets the closed-loop budget).
+//! - one closed-loop MRAIC tick (controller + plant RK4 step + Kalman):  < 5 us
+//! - run B, 2 s at 1 kHz (2001 ticks), MRAIC:                          < 20 ms
+//! - inverse_kinematics, dynamics_terms, rk4_step: reported.
 //!
 //! Run: `cargo bench --no-default-features --bench model`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use scolio_studio::control::kalman::{ImpedanceEstimator, KalmanSettings};
+use scolio_studio::control::mraic::MraicController;
+use scolio_studio::control::{ControlInput, Controller};
 use scolio_studio::io::sgp_toml::paper_sgp2;
 use scolio_studio::io::torso_toml::shipped_torso;
 use scolio_studio::model::dynamics::{dynamics_terms, inverse_dynamics};
@@ -14,6 +18,10 @@ use scolio_studio::model::integrator::{PlatformState, rk4_step};
 use scolio_studio::model::kinematics::{FkOptions, forward_kinematics, inverse_kinematics};
 use scolio_studio::model::pose::{Pose, Vec3, Vec6};
 use scolio_studio::model::trajectory::{PAPER_Q0, run_a};
+use scolio_studio::sim::closed_loop::simulate;
+use scolio_studio::sim::perturb::{Perturbation, perturb_model};
+use scolio_studio::sim::plant::Plant;
+use scolio_studio::sim::runs::{PaperRun, RunDReference, mraic_gains, scenario};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
@@ -72,5 +80,62 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
+fn closed_loop(c: &mut Criterion) {
+    let sc = scenario(PaperRun::B, 1);
+    let model = perturb_model(
+        &sc.sgp,
+        &Perturbation {
+            kinematic: 0.3,
+            inertial: 0.3,
+            seed: 1,
+        },
+    )
+    .unwrap();
+    let gains = mraic_gains(PaperRun::B, RunDReference::Paper);
+    // Target < 5 us: one tick in contact (t = 0.6 s).
+    let mut ctrl = MraicController::new(model.clone(), gains).unwrap();
+    let mut plant = Plant::new(
+        sc.sgp.clone(),
+        sc.environment.clone(),
+        sc.trajectory.sample(0.0).pose,
+        1,
+    );
+    let mut kalman = ImpedanceEstimator::new(KalmanSettings::default());
+    let desired = sc.trajectory.sample(0.6);
+    plant.state.pose = desired.pose;
+    plant.step(&[0.0; 6], 1e-3).unwrap();
+    let start = plant.state;
+    c.bench_function(
+        "closed-loop MRAIC tick (controller + plant + Kalman)",
+        |b| {
+            b.iter(|| {
+                plant.state = start;
+                let fm = plant.wrench(&[0.0; 6]).unwrap();
+                let input = ControlInput {
+                    t: 0.6,
+                    dt: 1e-3,
+                    desired: &desired,
+                    pose: &start.pose,
+                    twist: &start.twist,
+                    wrench: &fm,
+                };
+                let tau = ctrl.step(&input).unwrap();
+                let (e, e_d) =
+                    scolio_studio::control::tracking_error(&desired, &start.pose, &start.twist);
+                kalman.update(&e, &e_d, &fm, 1e-3);
+                black_box(plant.step(&tau, 1e-3).unwrap())
+            })
+        },
+    );
+    // Target < 20 ms: the whole of run B, as the studio re-runs it when a slider moves.
+    let mut group = c.benchmark_group("run B");
+    group.sample_size(20);
+    group.bench_function("MRAIC, 2001 ticks", |b| {
+        let mut ctrl = MraicController::new(model.clone(), gains).unwrap();
+        b.iter(|| simulate(black_box(&sc), &mut ctrl))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench, closed_loop);
 criterion_main!(benches);

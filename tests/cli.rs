@@ -206,3 +206,99 @@ fn bad_input_stops_with_a_clear_message() {
     let o = scolio(&["inverse-dynamics", "--out", out_s]);
     assert!(!o.status.success(), "--run or --trajectory is required");
 }
+
+#[test]
+fn simulate_writes_the_documented_table_and_summary() {
+    let out = tmp("b_mraic.csv");
+    let summary = tmp("b_mraic.json");
+    let o = scolio(&[
+        "simulate",
+        "--run",
+        "B",
+        "--controller",
+        "mraic",
+        "--seed",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+        "--summary",
+        summary.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (header, rows) = read_csv(&out);
+    let ax = ["x", "y", "z", "alpha", "beta", "gamma"];
+    let mut expected = vec!["t".to_string()];
+    for a in ax {
+        expected.push(format!("chi_d_{a}"));
+        expected.push(format!("chi_{a}"));
+    }
+    expected.extend(["vx", "vy", "vz", "wx", "wy", "wz"].map(String::from));
+    for g in ["e", "em", "fe"] {
+        expected.extend(ax.map(|a| format!("{g}_{a}")));
+    }
+    expected.extend((1..=6).map(|i| format!("tau{i}")));
+    for g in ["ahat", "bhat", "chat", "kal_md", "kal_cd", "kal_kd"] {
+        expected.extend(ax.map(|a| format!("{g}_{a}")));
+    }
+    expected.push("contact".into());
+    assert_eq!(header[..expected.len()], expected[..]);
+    assert_eq!(rows.len(), 2001);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    // The summary's contact time is the CSV's first contact row.
+    let c = header.iter().position(|h| h == "contact").unwrap();
+    let first = rows.iter().find(|r| r[c] == 1.0).unwrap()[0];
+    assert_eq!(json["contact_time_s"].as_f64().unwrap(), first);
+    assert_eq!(json["steps"].as_u64().unwrap(), 2001);
+    assert_eq!(json["am"][0].as_f64().unwrap(), 200.0);
+    for key in [
+        "error_before_contact",
+        "error_after_contact",
+        "max_abs_e_minus_em",
+        "final_a_hat",
+        "final_b_hat",
+        "peak_actuator_force_n",
+        "peak_contact_force_n",
+        "saturations",
+        "wall_time_s",
+    ] {
+        assert!(!json[key].is_null(), "{key}");
+    }
+    // Peak actuator force: the CSV's largest |tau|.
+    let t0 = header.iter().position(|h| h == "tau1").unwrap();
+    let peak = rows
+        .iter()
+        .flat_map(|r| r[t0..t0 + 6].iter().map(|v| v.abs()))
+        .fold(0.0, f64::max);
+    assert!((json["peak_actuator_force_n"].as_f64().unwrap() - peak).abs() < 1e-9 * peak);
+}
+
+#[test]
+fn simulate_keeps_the_partial_data_of_a_run_that_stops() {
+    // A trajectory 6 cm away drives a limb into its stroke end: exit 1, the message says when,
+    // and the CSV holds every tick up to the stop.
+    let far = tmp("far_sim.toml");
+    std::fs::write(&far, "start = [-0.0653, 0.0025, 0.1168, 0.0221, 0.1819, -0.0495]\n[[segment]]\nkind = \"quintic\"\nduration = 1.0\nto = [-0.1253, 0.0025, 0.1168, 0.0221, 0.1819, -0.0495]\n").unwrap();
+    let (out, summary) = (tmp("far.csv"), tmp("far.json"));
+    let o = scolio(&[
+        "simulate",
+        "--run",
+        "D",
+        "--trajectory",
+        far.to_str().unwrap(),
+        "--controller",
+        "ic",
+        "--out",
+        out.to_str().unwrap(),
+        "--summary",
+        summary.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("stroke") && err.contains("t = "), "{err}");
+    let (_, rows) = read_csv(&out);
+    assert!(rows.len() > 10 && rows.len() < 1001, "{}", rows.len());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert!(json["error"].as_str().unwrap().contains("stroke"));
+}

@@ -1,6 +1,10 @@
 //! The control-rate functions allocate nothing: a counting global allocator proves it.
 //! One test in this binary, so no other test thread allocates while it counts.
 
+use scolio_studio::control::impedance::ImpedanceController;
+use scolio_studio::control::kalman::{ImpedanceEstimator, KalmanForm, KalmanSettings};
+use scolio_studio::control::mraic::MraicController;
+use scolio_studio::control::{ControlInput, Controller, tracking_error};
 use scolio_studio::io::sgp_toml::paper_sgp2;
 use scolio_studio::io::torso_toml::shipped_torso;
 use scolio_studio::model::dynamics::inverse_dynamics;
@@ -8,6 +12,8 @@ use scolio_studio::model::integrator::{PlatformState, rk4_step};
 use scolio_studio::model::kinematics::{FkOptions, forward_kinematics, inverse_kinematics};
 use scolio_studio::model::pose::{Pose, Vec3, Vec6};
 use scolio_studio::model::trajectory::{PAPER_Q0, run_a};
+use scolio_studio::sim::plant::Plant;
+use scolio_studio::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, scenario};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -44,6 +50,25 @@ fn a_step_allocates_nothing() {
         twist: Default::default(),
     };
     let mut checksum = 0.0;
+    // The closed loop: MRAIC, the plant with run B's contact plane, the Kalman estimate.
+    let sc = scenario(PaperRun::B, 1);
+    let mut mraic = MraicController::new(
+        sc.sgp.clone(),
+        mraic_gains(PaperRun::B, RunDReference::Paper),
+    )
+    .unwrap();
+    let mut ic = ImpedanceController::new(sc.sgp.clone(), ic_gains(PaperRun::B)).unwrap();
+    let mut plant = Plant::new(
+        sc.sgp.clone(),
+        sc.environment.clone(),
+        sc.trajectory.sample(0.0).pose,
+        2,
+    );
+    let mut kalman = ImpedanceEstimator::new(KalmanSettings::default());
+    let mut shared = ImpedanceEstimator::new(KalmanSettings {
+        form: KalmanForm::Shared,
+        ..Default::default()
+    });
 
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     for k in 0..200 {
@@ -55,6 +80,23 @@ fn a_step_allocates_nothing() {
         let lengths = inverse_kinematics(&sgp, &target).length;
         let fk = forward_kinematics(&sgp, &lengths, &p.pose, &options).unwrap();
         checksum += id.tau[0] + state.pose.position.x + fk.pose.position.x;
+        let d = sc.trajectory.sample(0.4 + k as f64 * 1e-3);
+        let fm = plant.wrench(&[0.0; 6]).unwrap();
+        let input = ControlInput {
+            t: d.t,
+            dt: 1e-3,
+            desired: &d,
+            pose: &plant.state.pose,
+            twist: &plant.state.twist,
+            wrench: &fm,
+        };
+        let tau = mraic.step(&input).unwrap();
+        let tau_ic = ic.step(&input).unwrap();
+        let (e, e_d) = tracking_error(&d, &plant.state.pose, &plant.state.twist);
+        kalman.update(&e, &e_d, &fm, 1e-3);
+        shared.update(&e, &e_d, &fm, 1e-3);
+        plant.step(&tau, 1e-3).unwrap();
+        checksum += tau_ic[0] + kalman.estimate().0[0] + shared.estimate().0[0];
     }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(checksum.is_finite());

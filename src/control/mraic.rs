@@ -185,6 +185,19 @@ fn initial_state(g: &MraicGains) -> State {
     }
 }
 
+/// diag(d) + diag(q) m, without forming the diagonal matrices.
+#[inline]
+fn diag_plus_scaled_rows(d: &Vec6, q: &Vec6, m: &Mat6) -> Mat6 {
+    let mut out = *m;
+    for i in 0..6 {
+        for j in 0..6 {
+            out[(i, j)] *= q[i];
+        }
+        out[(i, i)] += d[i];
+    }
+    out
+}
+
 /// One RK4 step of the reference model em_dd = -Am em_d - Bm em (35), per axis.
 fn reference_step(am: &Vec6, bm: &Vec6, em: &Vec6, em_d: &Vec6, h: f64) -> (Vec6, Vec6) {
     let f = |x: &Vec6, v: &Vec6| -> Vec6 { -am.component_mul(v) - bm.component_mul(x) };
@@ -221,10 +234,8 @@ impl Controller for MraicController {
         s.int_a += w_ed * input.dt;
         s.int_b += w_e * input.dt;
         s.int_c += omega * input.dt;
-        let qa = Mat6::from_diagonal(&g.qa);
-        let qb = Mat6::from_diagonal(&g.qb);
-        s.a_hat = Mat6::from_diagonal(&g.a0) + qa * (s.int_a + w_ed); // (41)
-        s.b_hat = Mat6::from_diagonal(&g.b0) + qb * (s.int_b + w_e); // (42)
+        s.a_hat = diag_plus_scaled_rows(&g.a0, &g.qa, &(s.int_a + w_ed)); // (41)
+        s.b_hat = diag_plus_scaled_rows(&g.b0, &g.qb, &(s.int_b + w_e)); // (42)
         s.c_hat = g.c0 - g.qc.component_mul(&(s.int_c + omega)); // (43)
         if !(s
             .a_hat

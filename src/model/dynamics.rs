@@ -187,24 +187,31 @@ pub fn task_force(sgp: &Sgp, pose: &Pose, twist: &Twist, accel: &Accel, limbs: &
     out
 }
 
-/// M(chi) alone (eqs 2, 5, 8, 12), for the forward dynamics.
+/// M(chi) alone (eqs 2, 5, 8, 12), for the forward dynamics. With eq 12 written as
+/// M_i = alpha_i I3 + mu_i s s^T (alpha_i = m2 - mu_i, mu_i = m2 - m_ce - Ixx / l^2), each limb adds
+/// alpha_i J_bi^T J_bi + mu_i w_i w_i^T with w_i = J_bi^T s_i = [s_i; (R b_i) x s_i] (row i of J), and
+/// J_bi^T J_bi = [I, -(r x); (r x), |r|^2 I - r r^T]: 3x3 sums and six rank-one updates.
 pub fn mass_matrix(sgp: &Sgp, pose: &Pose, limbs: &Limbs) -> Mat6 {
     let r = pose.rotation_matrix();
-    let zero = Mat3::zeros();
-    let mut mass = blocks(
-        &(Mat3::identity() * sgp.platform_mass),
-        &zero,
-        &zero,
-        &(r * sgp.platform_inertia * r.transpose()),
-    );
     let m2 = sgp.limb.piston_mass;
+    let ixx = sgp.ixx();
+    let (mut sum_alpha, mut sum_alpha_r) = (0.0, Vec3::zeros());
+    let mut sum_rot = r * sgp.platform_inertia * r.transpose();
+    let mut mass = Mat6::zeros();
     for i in 0..6 {
-        let (s, l) = (limbs.unit[i], limbs.length[i]);
-        let sx = skew(&s);
-        let mi = sx * sx * (m2 - m_ce(sgp, l) - sgp.ixx() / (l * l)) + Mat3::identity() * m2;
-        mass += congruence(&mi, &skew(&limbs.arm[i]));
+        let (s, l, arm) = (limbs.unit[i], limbs.length[i], limbs.arm[i]);
+        let mu = m2 - m_ce(sgp, l) - ixx / (l * l);
+        let alpha = m2 - mu;
+        sum_alpha += alpha;
+        sum_alpha_r += arm * alpha;
+        sum_rot += (Mat3::identity() * arm.norm_squared() - arm * arm.transpose()) * alpha;
+        let m = arm.cross(&s);
+        let w = Vec6::new(s.x, s.y, s.z, m.x, m.y, m.z);
+        mass.ger(mu, &w, &w, 1.0);
     }
-    mass
+    let rx = skew(&sum_alpha_r);
+    let lin = Mat3::identity() * (sgp.platform_mass + sum_alpha);
+    mass + blocks(&lin, &(-rx), &rx, &sum_rot)
 }
 
 fn check_limbs(limbs: &Limbs) -> Result<(), DynamicsError> {
