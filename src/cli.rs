@@ -26,6 +26,18 @@ pub enum Command {
     InverseDynamics(InverseDynamicsArgs),
     /// Closed-loop interaction control of one SGP (IC or MRAIC) on one of the paper's runs.
     Simulate(SimulateArgs),
+    /// The paper's figures 8-15 redrawn from our runs B and C, as PNG (feature `figures`).
+    Figures(FiguresArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct FiguresArgs {
+    /// Where to write fig08_*.png ... fig15_*.png.
+    #[arg(long, default_value = "docs/figures")]
+    pub out_dir: PathBuf,
+    /// Seed of the noise and of the model perturbation.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -151,6 +163,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::InverseDynamics(args) => inverse_dynamics_command(&args),
         Command::Simulate(args) => simulate_command(&args),
+        Command::Figures(args) => figures_command(&args),
     }
 }
 
@@ -297,4 +310,17 @@ fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
         )),
         None => Ok(()),
     }
+}
+
+#[cfg(feature = "figures")]
+fn figures_command(args: &FiguresArgs) -> Result<(), String> {
+    for path in crate::figures::write_figures(&args.out_dir, args.seed)? {
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "figures"))]
+fn figures_command(_: &FiguresArgs) -> Result<(), String> {
+    Err("this build has no plotting: build with the `figures` feature (on by default)".into())
 }

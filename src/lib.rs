@@ -7,6 +7,8 @@
 
 pub mod cli;
 pub mod control;
+#[cfg(feature = "figures")]
+pub mod figures;
 pub mod io;
 pub mod model;
 pub mod sim;

@@ -47,10 +47,12 @@ fn both(run: PaperRun, seed: u64) -> (Summary, Summary, RunResult, RunResult) {
 
 #[test]
 fn run_b_contact_starts_at_0_46_s() {
+    let mut times = Vec::new();
     for seed in SEEDS {
         let (ic, mr, _, _) = both(PaperRun::B, seed);
         for s in [&ic, &mr] {
             let t = s.contact_time_s.expect("the platform reaches the plane");
+            times.push(t);
             assert!(
                 (t - 0.46).abs() <= 0.02,
                 "{} seed {seed}: contact at {t} s",
@@ -58,6 +60,10 @@ fn run_b_contact_starts_at_0_46_s() {
             );
         }
     }
+    let (lo, hi) = times
+        .iter()
+        .fold((1.0f64, 0.0f64), |(a, b), t| (a.min(*t), b.max(*t)));
+    eprintln!("contact times over 10 seeds, IC and MRAIC: {lo:.3} .. {hi:.3} s");
 }
 
 /// Paper: "the same tracking before contact". The two do not share gains (A^(0) = 2 Am,
@@ -107,7 +113,17 @@ fn run_b_mraic_tracks_better_than_ic_after_contact() {
         );
         y_better += usize::from(b[1] < a[1]);
         ratio_x.push(a[0] / b[0]);
+        eprintln!(
+            "seed {seed}: rms after contact IC [{:.3} {:.3} {:.3}] mm, MRAIC [{:.3} {:.3} {:.3}] mm",
+            a[0] * 1e3,
+            a[1] * 1e3,
+            a[2] * 1e3,
+            b[0] * 1e3,
+            b[1] * 1e3,
+            b[2] * 1e3
+        );
     }
+    eprintln!("MRAIC better on y on {y_better} of 10 seeds");
     assert!(y_better >= 9, "MRAIC better on y on {y_better} of 10 seeds");
     ratio_x.sort_by(|a, b| a.partial_cmp(b).unwrap());
     assert!(
@@ -127,6 +143,15 @@ fn run_b_mraic_follows_its_reference_model() {
     for seed in SEEDS {
         let (_, mr, _, _) = both(PaperRun::B, seed);
         let xi = mr.max_abs_e_minus_em;
+        eprintln!(
+            "seed {seed}: max |e - em| [{:.3} {:.3} {:.3}] mm, [{:.3} {:.3} {:.3}] deg",
+            xi[0] * 1e3,
+            xi[1] * 1e3,
+            xi[2] * 1e3,
+            xi[3].to_degrees(),
+            xi[4].to_degrees(),
+            xi[5].to_degrees()
+        );
         assert!(xi[2] < 0.5e-3, "seed {seed}: z {}", xi[2]);
         assert!(xi[0] < 0.5e-3 && xi[1] < 0.5e-3, "seed {seed}: {xi:?}");
         for angle in &xi[3..] {
@@ -172,6 +197,10 @@ fn run_b_kalman_estimate_of_ic_is_off_the_desired_impedance() {
     for seed in SEEDS {
         let (_, _, r_ic, _) = both(PaperRun::B, seed);
         let last = r_ic.samples.last().unwrap();
+        eprintln!(
+            "seed {seed}: IC's Kalman estimate x: Md {:.2} Cd {:.0} Kd {:.0}",
+            last.kal_md[0], last.kal_cd[0], last.kal_kd[0]
+        );
         for k in 0..3 {
             let off_m = (last.kal_md[k] - g.md[k]).abs() / g.md[k];
             assert!(off_m > 0.2, "seed {seed} axis {k}: Md^ {}", last.kal_md[k]);
@@ -217,6 +246,10 @@ fn exact_ic_realises_the_desired_impedance_and_the_kalman_filter_sees_it() {
         let r = simulate(&sc, &mut ic);
         let l = r.samples.last().unwrap();
         let rel = |a: f64, b: f64| (a - b).abs() / b;
+        eprintln!(
+            "exact IC, dt {dt}, {form:?}: Md {:.3} Cd {:.2} Kd {:.1}",
+            l.kal_md[0], l.kal_cd[0], l.kal_kd[0]
+        );
         let e = [
             rel(l.kal_md[0], 2.0),
             rel(l.kal_cd[0], 400.0),
