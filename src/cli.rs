@@ -90,9 +90,9 @@ pub struct SimulateArgs {
     /// Seed of the measurement noise and of the controller's model perturbation.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Control period (s).
-    #[arg(long, default_value_t = 1e-3)]
-    pub dt: f64,
+    /// Control period (s) [default: the run's, 1 ms for B and C, 0.1 ms for D].
+    #[arg(long)]
+    pub dt: Option<f64>,
     /// Plant RK4 substeps per control period.
     #[arg(long, default_value_t = 1)]
     pub substeps: usize,
@@ -250,7 +250,9 @@ fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
         sc.trajectory = load_trajectory(path).map_err(|e| e.to_string())?;
         sc.duration = sc.trajectory.duration();
     }
-    sc.dt = args.dt;
+    if let Some(dt) = args.dt {
+        sc.dt = dt;
+    }
     sc.substeps = args.substeps;
     sc.kalman.form = match args.kalman {
         KalmanChoice::Shared => KalmanForm::Shared,

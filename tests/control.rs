@@ -404,3 +404,37 @@ fn actuator_limits_are_enforced_and_counted() {
         .count() as u64;
     assert!(counted > 0 && counted >= seen, "{counted} {seen}");
 }
+
+/// Run D (the rig's gains): MRAIC's A^(0) = 9000 1/s is stable at the preset 0.1 ms period and
+/// unstable at 1 kHz (A^ dt = 9 > 2), where the run stops at a stroke end and says so.
+#[test]
+fn run_d_needs_a_fast_control_period() {
+    let mut sc = scenario(PaperRun::D, 1);
+    assert_eq!(sc.dt, 1e-4);
+    for reference in [RunDReference::Paper, RunDReference::Eq34] {
+        let g = mraic_gains(PaperRun::D, reference);
+        let mut mr = MraicController::new(perturbed(&sc, 1), g).unwrap();
+        let r = simulate(&sc, &mut mr);
+        assert!(r.error.is_none(), "{reference:?}: {:?}", r.error);
+        let s = Summary::of(&r, "D", "mraic", 1, None);
+        assert!(
+            s.error_after_contact.max_abs[1] < 1e-3,
+            "{:?}",
+            s.error_after_contact
+        );
+        assert!(s.peak_actuator_force_n < 90.0);
+    }
+    sc.dt = 1e-3;
+    let mut mr = MraicController::new(
+        perturbed(&sc, 1),
+        mraic_gains(PaperRun::D, RunDReference::Paper),
+    )
+    .unwrap();
+    let r = simulate(&sc, &mut mr);
+    let err = r.error.expect("unstable at 1 kHz");
+    assert!(err.to_string().contains("stroke"), "{err}");
+    assert!(r.samples.len() < 200);
+    // IC with run D's gains is stable at 1 kHz.
+    let mut ic = ImpedanceController::new(perturbed(&sc, 1), ic_gains(PaperRun::D)).unwrap();
+    assert!(simulate(&sc, &mut ic).error.is_none());
+}

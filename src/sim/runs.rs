@@ -106,7 +106,8 @@ pub fn scenario(run: PaperRun, seed: u64) -> Scenario {
         trajectory,
         environment,
         noise: paper_noise(seed),
-        dt: 1e-3,
+        // Run D's A^(0) = 9000 1/s needs A^ dt < 2: at 1 kHz the loop is unstable (docs/results.md).
+        dt: if run == PaperRun::D { 1e-4 } else { 1e-3 },
         substeps: 1,
         disturbance: Vec6::zeros(),
         kalman: KalmanSettings::default(),
