@@ -288,6 +288,8 @@ fn simulate_keeps_the_partial_data_of_a_run_that_stops() {
         far.to_str().unwrap(),
         "--controller",
         "ic",
+        "--dt",
+        "0.001",
         "--out",
         out.to_str().unwrap(),
         "--summary",

@@ -69,6 +69,32 @@ impl Source<'_> {
         toml::from_str(self.text).map_err(|e| self.error(e.span(), "", e.message().to_string()))
     }
 
+    /// The value a string names in `table`, or a located error listing the accepted names
+    /// (`what` is "unit" or "value").
+    pub fn choice<T: Copy>(
+        &self,
+        v: &toml::Spanned<String>,
+        key: &str,
+        what: &str,
+        table: &[(&str, T)],
+    ) -> Result<T, FileError> {
+        let name = v.get_ref().as_str();
+        match table.iter().find(|(n, _)| *n == name) {
+            Some((_, t)) => Ok(*t),
+            None => {
+                let known: Vec<_> = table.iter().map(|(n, _)| format!("\"{n}\"")).collect();
+                Err(self.error(
+                    Some(v.span()),
+                    key,
+                    format!(
+                        "unknown {what} \"{name}\", expected one of {}",
+                        known.join(", ")
+                    ),
+                ))
+            }
+        }
+    }
+
     /// A finite number or a located error.
     pub fn finite(&self, v: &toml::Spanned<f64>, key: &str) -> Result<f64, FileError> {
         let x = *v.get_ref();

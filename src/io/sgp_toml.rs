@@ -77,54 +77,6 @@ struct ModelFile {
     gravity: Spanned<[f64; 3]>,
 }
 
-fn unit(
-    src: &Source,
-    v: &Spanned<String>,
-    key: &str,
-    table: &[(&str, f64)],
-) -> Result<f64, FileError> {
-    table
-        .iter()
-        .find(|(name, _)| *name == v.get_ref().as_str())
-        .map(|(_, scale)| *scale)
-        .ok_or_else(|| {
-            let known: Vec<_> = table.iter().map(|(n, _)| format!("\"{n}\"")).collect();
-            src.error(
-                Some(v.span()),
-                key,
-                format!(
-                    "unknown unit \"{}\", expected one of {}",
-                    v.get_ref(),
-                    known.join(", ")
-                ),
-            )
-        })
-}
-
-fn choice<T: Copy>(
-    src: &Source,
-    v: &Spanned<String>,
-    key: &str,
-    table: &[(&str, T)],
-) -> Result<T, FileError> {
-    table
-        .iter()
-        .find(|(name, _)| *name == v.get_ref().as_str())
-        .map(|(_, t)| *t)
-        .ok_or_else(|| {
-            let known: Vec<_> = table.iter().map(|(n, _)| format!("\"{n}\"")).collect();
-            src.error(
-                Some(v.span()),
-                key,
-                format!(
-                    "unknown value \"{}\", expected one of {}",
-                    v.get_ref(),
-                    known.join(", ")
-                ),
-            )
-        })
-}
-
 fn points(src: &Source, c: &Columns, table: &str, scale: f64) -> Result<[Vec3; 6], FileError> {
     let x = src.finite6(&c.x, &format!("{table}.x"))?;
     let y = src.finite6(&c.y, &format!("{table}.y"))?;
@@ -159,22 +111,22 @@ fn moments(src: &Source, v: &Spanned<[f64; 3]>, key: &str, scale: f64) -> Result
 pub fn parse_sgp(text: &str, path: &Path) -> Result<Sgp, FileError> {
     let src = Source { path, text };
     let f: File = src.parse()?;
-    let length = unit(
-        &src,
+    let length = src.choice(
         &f.units.length,
         "units.length",
+        "unit",
         &[("m", 1.0), ("mm", 1e-3)],
     )?;
-    let mass = unit(
-        &src,
+    let mass = src.choice(
         &f.units.mass,
         "units.mass",
+        "unit",
         &[("kg", 1.0), ("g", 1e-3)],
     )?;
-    let inertia = unit(
-        &src,
+    let inertia = src.choice(
         &f.units.inertia,
         "units.inertia",
+        "unit",
         &[("kg m^2", 1.0), ("kg mm^2", 1e-6), ("g mm^2", 1e-9)],
     )?;
     let provenance = match f.provenance.get_ref().as_str() {
@@ -228,10 +180,10 @@ pub fn parse_sgp(text: &str, path: &Path) -> Result<Sgp, FileError> {
             retracted_length: retracted.map(|x| x * length),
         },
         gravity: Vec3::from(src.finite3(&f.model.gravity, "model.gravity")?),
-        transverse_inertia: choice(
-            &src,
+        transverse_inertia: src.choice(
             &f.model.transverse_inertia,
             "model.transverse_inertia",
+            "value",
             &[
                 ("cylinder", TransverseInertia::Cylinder),
                 (
@@ -240,10 +192,10 @@ pub fn parse_sgp(text: &str, path: &Path) -> Result<Sgp, FileError> {
                 ),
             ],
         )?,
-        coriolis: choice(
-            &src,
+        coriolis: src.choice(
             &f.model.coriolis,
             "model.coriolis",
+            "value",
             &[
                 ("derived", CoriolisForm::Derived),
                 ("paper_eq14", CoriolisForm::PaperEq14),

@@ -55,23 +55,8 @@ fn scale(
     key: &str,
     table: &[(&str, f64)],
 ) -> Result<f64, FileError> {
-    let Some(v) = v else { return Ok(1.0) };
-    table
-        .iter()
-        .find(|(n, _)| *n == v.get_ref().as_str())
-        .map(|(_, s)| *s)
-        .ok_or_else(|| {
-            src.error(
-                Some(v.span()),
-                key,
-                format!(
-                    "unknown unit \"{}\", expected \"{}\" or \"{}\"",
-                    v.get_ref(),
-                    table[0].0,
-                    table[1].0
-                ),
-            )
-        })
+    v.as_ref()
+        .map_or(Ok(1.0), |v| src.choice(v, key, "unit", table))
 }
 
 /// Parse a trajectory file.

@@ -5,24 +5,19 @@ use scolio_studio::io::sgp_toml::paper_sgp2;
 use scolio_studio::model::pose::{Pose, Twist, Vec3};
 use scolio_studio::model::sgp::{CoriolisForm, Sgp, TransverseInertia};
 use scolio_studio::model::trajectory::{PAPER_Q0, Segment, SegmentKind, Trajectory};
+use scolio_studio::sim::noise::SplitMix64;
 
-/// Deterministic pseudo-random numbers (SplitMix64), so every run tests the same poses.
-pub struct Rng(u64);
+/// Deterministic pseudo-random numbers (the engine's seeded generator), so every run tests the
+/// same poses.
+pub struct Rng(SplitMix64);
 
 impl Rng {
     pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        Self(SplitMix64::new(seed))
     }
     /// Uniform in [lo, hi).
     pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        lo + (hi - lo) * self.0.unit()
     }
     pub fn vec3(&mut self, half: f64) -> Vec3 {
         Vec3::new(
