@@ -438,3 +438,52 @@ fn run_d_needs_a_fast_control_period() {
     let mut ic = ImpedanceController::new(perturbed(&sc, 1), ic_gains(PaperRun::D)).unwrap();
     assert!(simulate(&sc, &mut ic).error.is_none());
 }
+
+/// Why figs 13-14 cannot come from eqs 41-44 with positive gains: once em has decayed, the
+/// diagonal of A^ changes by Qa [P1 (e^2(t) - e^2(t1)) / 2 + P2 int e_d^2 dt], which only grows,
+/// so A^ cannot come down from A^(0) = 2 Am to Am (docs/results.md). Checked with adaptation 1e7
+/// times the printed rate (P from eq 46, translational axes), still stable: A^ never gets 1 (of
+/// the 200 to Am) below A^(0) (the proportional term omega e_d^T dips by ~0.03), it ends above
+/// A^(0), and B^ stays within 0.01 % of B^(0).
+#[test]
+fn a_hat_cannot_approach_am_from_above() {
+    let tr = |v: f64| Vec6::new(v, v, v, 0.0, 0.0, 0.0);
+    for seed in 1..=3 {
+        let sc = scenario(PaperRun::B, seed);
+        let mut g = mraic_gains(PaperRun::B, RunDReference::Paper);
+        g.weights = AdaptationWeights::Lyapunov {
+            q_xi: Vec6::repeat(1.0),
+            q_xi_d: Vec6::repeat(1.0),
+        };
+        g.qa = tr(1e7);
+        g.qb = tr(1e9);
+        g.qc = tr(1.0);
+        let mut mr = MraicController::new(perturbed(&sc, seed), g).unwrap();
+        let r = simulate(&sc, &mut mr);
+        assert!(r.error.is_none(), "seed {seed}: {:?}", r.error);
+        let late: Vec<_> = r.samples.iter().filter(|s| s.t > 0.1).collect();
+        for k in 0..3 {
+            let min_a = late
+                .iter()
+                .map(|s| s.a_hat[k])
+                .fold(f64::INFINITY, f64::min);
+            let end_a = late.last().unwrap().a_hat[k];
+            assert!(
+                min_a >= g.a0[k] - 1.0,
+                "seed {seed} axis {k}: A^ fell to {min_a}"
+            );
+            assert!(
+                end_a > g.a0[k],
+                "seed {seed} axis {k}: A^ did not grow ({end_a})"
+            );
+            let min_b = late
+                .iter()
+                .map(|s| s.b_hat[k])
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                (min_b - g.b0[k]).abs() < 1e-4 * g.b0[k],
+                "seed {seed}: B^ {min_b}"
+            );
+        }
+    }
+}
