@@ -77,6 +77,12 @@ pub enum ReferenceChoice {
     Eq34,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ContactLimitChoice {
+    Stop,
+    Report,
+}
+
 #[derive(clap::Args, Debug)]
 pub struct SimulateArgs {
     /// The paper's run: environment, gains, noise and (unless --trajectory) the motion.
@@ -104,6 +110,9 @@ pub struct SimulateArgs {
     /// Run D's reference model.
     #[arg(long, value_enum, default_value = "paper")]
     pub reference: ReferenceChoice,
+    /// At the 70 N contact-force safety limit: stop the run (default) or only count and report.
+    #[arg(long, value_enum, default_value = "stop")]
+    pub contact_limit: ContactLimitChoice,
     /// The CSV of every control tick.
     #[arg(long)]
     pub out: PathBuf,
@@ -258,6 +267,7 @@ fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
         KalmanChoice::Shared => KalmanForm::Shared,
         KalmanChoice::PerAxis => KalmanForm::PerAxis,
     };
+    sc.contact_limit.stop = args.contact_limit == ContactLimitChoice::Stop;
     if args.substeps == 0 {
         return Err("--substeps must be at least 1".into());
     }
@@ -305,6 +315,14 @@ fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
         summary.peak_actuator_force_n,
         summary.saturations
     );
+    if let Some(t) = summary.contact_limit_exceeded_at_s {
+        eprintln!(
+            "warning: the contact force exceeded the {:.0} N safety limit from t = {t:.3} s ({} ticks, peak {:.1} N)",
+            summary.contact_force_limit_n,
+            summary.contact_limit_ticks,
+            summary.peak_contact_force_n
+        );
+    }
     match &result.error {
         Some(e) => Err(format!(
             "{e} (the samples up to the stop are in {})",

@@ -120,7 +120,9 @@ const MRAIC: RGBColor = RGBColor(30, 90, 200);
 const REF: RGBColor = RGBColor(40, 40, 40);
 
 fn runs(run: PaperRun, seed: u64) -> Result<(RunResult, RunResult), String> {
-    let sc = scenario(run, seed);
+    let mut sc = scenario(run, seed);
+    // The paper's run C exceeds the 70 N contact limit (docs/results.md); it is drawn as published.
+    sc.contact_limit.stop = false;
     let p = Perturbation {
         kinematic: 0.3,
         inertial: 0.3,

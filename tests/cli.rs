@@ -275,32 +275,51 @@ fn simulate_writes_the_documented_table_and_summary() {
 
 #[test]
 fn simulate_keeps_the_partial_data_of_a_run_that_stops() {
-    // A trajectory 6 cm away drives a limb into its stroke end: exit 1, the message says when,
-    // and the CSV holds every tick up to the stop.
+    // A trajectory 6 cm into the torso: by default the run stops when the contact force passes
+    // the 70 N safety limit; told only to report it, it goes on until a limb reaches its stroke
+    // end. Either way: exit 1, the message says when and why, and the CSV and the summary hold
+    // every tick up to the stop.
     let far = tmp("far_sim.toml");
     std::fs::write(&far, "start = [-0.0653, 0.0025, 0.1168, 0.0221, 0.1819, -0.0495]\n[[segment]]\nkind = \"quintic\"\nduration = 1.0\nto = [-0.1253, 0.0025, 0.1168, 0.0221, 0.1819, -0.0495]\n").unwrap();
     let (out, summary) = (tmp("far.csv"), tmp("far.json"));
-    let o = scolio(&[
-        "simulate",
-        "--run",
-        "D",
-        "--trajectory",
-        far.to_str().unwrap(),
-        "--controller",
-        "ic",
-        "--dt",
-        "0.001",
-        "--out",
-        out.to_str().unwrap(),
-        "--summary",
-        summary.to_str().unwrap(),
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("stroke") && err.contains("t = "), "{err}");
-    let (_, rows) = read_csv(&out);
-    assert!(rows.len() > 10 && rows.len() < 1001, "{}", rows.len());
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
-    assert!(json["error"].as_str().unwrap().contains("stroke"));
+    let mut rows_at_stop = Vec::new();
+    for (policy, cause) in [("stop", "safety limit"), ("report", "stroke")] {
+        let o = scolio(&[
+            "simulate",
+            "--run",
+            "D",
+            "--trajectory",
+            far.to_str().unwrap(),
+            "--controller",
+            "ic",
+            "--dt",
+            "0.001",
+            "--contact-limit",
+            policy,
+            "--out",
+            out.to_str().unwrap(),
+            "--summary",
+            summary.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(
+            err.contains(cause) && err.contains("t = "),
+            "{policy}: {err}"
+        );
+        let (_, rows) = read_csv(&out);
+        assert!(rows.len() > 10 && rows.len() < 1001, "{}", rows.len());
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+        assert!(json["error"].as_str().unwrap().contains(cause));
+        assert_eq!(json["steps"].as_u64().unwrap() as usize, rows.len());
+        assert!(
+            json["contact_limit_exceeded_at_s"].as_f64().unwrap() < rows.last().unwrap()[0] + 1e-12
+        );
+        rows_at_stop.push(rows.len());
+    }
+    assert!(
+        rows_at_stop[0] < rows_at_stop[1],
+        "the safety stop comes first: {rows_at_stop:?}"
+    );
 }

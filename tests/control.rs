@@ -29,7 +29,10 @@ fn perturbed(sc: &Scenario, seed: u64) -> scolio_studio::model::sgp::Sgp {
 
 /// Run `run` with IC and with MRAIC (the paper's gains, 30 % perturbed model, the paper's noise).
 fn both(run: PaperRun, seed: u64) -> (Summary, Summary, RunResult, RunResult) {
-    let sc = scenario(run, seed);
+    let mut sc = scenario(run, seed);
+    // Run C as published exceeds the 70 N contact limit: run it through and report
+    // (`run_c_exceeds_the_contact_force_limit`).
+    sc.contact_limit.stop = false;
     let mut ic = ImpedanceController::new(perturbed(&sc, seed), ic_gains(run)).unwrap();
     let r_ic = simulate(&sc, &mut ic);
     let g = mraic_gains(run, RunDReference::Paper);
@@ -485,5 +488,45 @@ fn a_hat_cannot_approach_am_from_above() {
                 "seed {seed}: B^ {min_b}"
             );
         }
+    }
+}
+
+/// The safety limit: run B stays under 70 N of contact force; the paper's run C reaches about
+/// 100 N, so by default it stops at the first tick over 70 N with the time and the force, and,
+/// run through, it reports when the limit was first exceeded.
+#[test]
+fn run_c_exceeds_the_contact_force_limit() {
+    let (ic_b, mr_b, _, _) = both(PaperRun::B, 1);
+    for s in [&ic_b, &mr_b] {
+        assert!(s.peak_contact_force_n < 70.0 && s.contact_limit_exceeded_at_s.is_none());
+    }
+    let (ic, mr, _, _) = both(PaperRun::C, 1);
+    for s in [&ic, &mr] {
+        assert!(s.peak_contact_force_n > 90.0, "{}", s.peak_contact_force_n);
+        let t = s.contact_limit_exceeded_at_s.unwrap();
+        assert!(t > s.contact_time_s.unwrap() && t < 1.0 && s.contact_limit_ticks > 0);
+    }
+    let sc = scenario(PaperRun::C, 1);
+    let mut mr = MraicController::new(
+        perturbed(&sc, 1),
+        mraic_gains(PaperRun::C, RunDReference::Paper),
+    )
+    .unwrap();
+    let r = simulate(&sc, &mut mr);
+    match r.error {
+        Some(RunError::ContactLimit { t, force, limit }) => {
+            assert_eq!(limit, 70.0);
+            assert!(
+                force > 70.0 && force < 72.0,
+                "stops at the first tick over: {force}"
+            );
+            assert_eq!(Some(t), r.contact_limit_first_s);
+            assert_eq!(
+                r.samples.last().unwrap().t,
+                t,
+                "the sample over the limit is kept"
+            );
+        }
+        other => panic!("{other:?}"),
     }
 }

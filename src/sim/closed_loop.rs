@@ -55,6 +55,25 @@ pub struct Scenario {
     pub duration: f64,
     pub disturbance: Vec6,
     pub kalman: KalmanSettings,
+    /// The safety limit on the contact force, 70 N, and what to do when it is exceeded.
+    pub contact_limit: ContactLimit,
+}
+
+/// The 70 N limit on the force the platform exerts on the torso (the force part of F_e).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactLimit {
+    pub max_force: f64,
+    /// Stop the run at the first tick over the limit (default), or only count and report.
+    pub stop: bool,
+}
+
+impl Default for ContactLimit {
+    fn default() -> Self {
+        Self {
+            max_force: 70.0,
+            stop: true,
+        }
+    }
 }
 
 /// One control tick, at time t (state at t, forces applied over [t, t + dt]).
@@ -85,8 +104,20 @@ pub struct Sample {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum RunError {
-    Plant { t: f64, source: PlantError },
-    Control { t: f64, source: ControlError },
+    Plant {
+        t: f64,
+        source: PlantError,
+    },
+    Control {
+        t: f64,
+        source: ControlError,
+    },
+    /// The contact force exceeded the safety limit (and the scenario stops there).
+    ContactLimit {
+        t: f64,
+        force: f64,
+        limit: f64,
+    },
     BadSettings(String),
 }
 
@@ -95,6 +126,10 @@ impl fmt::Display for RunError {
         match self {
             Self::Plant { t, source } => write!(f, "run stopped at t = {t:.4} s: {source}"),
             Self::Control { t, source } => write!(f, "run stopped at t = {t:.4} s: {source}"),
+            Self::ContactLimit { t, force, limit } => write!(
+                f,
+                "run stopped at t = {t:.4} s: contact force {force:.1} N exceeds the {limit:.0} N safety limit"
+            ),
             Self::BadSettings(s) => write!(f, "{s}"),
         }
     }
@@ -109,6 +144,11 @@ pub struct RunResult {
     pub saturations: [u64; 6],
     pub error: Option<RunError>,
     pub wall_time_s: f64,
+    /// Ticks with the contact force over the limit, and the first of them (s).
+    pub contact_limit_ticks: u64,
+    pub contact_limit_first_s: Option<f64>,
+    /// The limit that applied (N).
+    pub contact_force_limit: f64,
 }
 
 fn noisy_pose(pose: &Pose, s: &Vec6, rng: &mut SplitMix64, centered: bool) -> Pose {
@@ -151,6 +191,9 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
         saturations: [0; 6],
         error: Some(RunError::BadSettings(e)),
         wall_time_s: 0.0,
+        contact_limit_ticks: 0,
+        contact_limit_first_s: None,
+        contact_force_limit: scenario.contact_limit.max_force,
     };
     if !(scenario.dt.is_finite() && scenario.dt > 0.0) {
         return fail(format!(
@@ -181,6 +224,7 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
     let noise = &scenario.noise;
     let mut error = None;
     let mut last_tau = [0.0; 6];
+    let (mut limit_ticks, mut limit_first) = (0u64, None);
     for k in 0..n {
         let t = k as f64 * dt;
         let desired = scenario.trajectory.sample(t);
@@ -253,6 +297,18 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
             contact,
             fm,
         });
+        let contact_force = fe.fixed_rows::<3>(0).norm();
+        if contact_force > scenario.contact_limit.max_force {
+            limit_ticks += 1;
+            limit_first.get_or_insert(t);
+            if scenario.contact_limit.stop && error.is_none() {
+                error = Some(RunError::ContactLimit {
+                    t,
+                    force: contact_force,
+                    limit: scenario.contact_limit.max_force,
+                });
+            }
+        }
         if error.is_some() {
             break;
         }
@@ -262,5 +318,8 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
         saturations: plant.saturations,
         error,
         wall_time_s: started.elapsed().as_secs_f64(),
+        contact_limit_ticks: limit_ticks,
+        contact_limit_first_s: limit_first,
+        contact_force_limit: scenario.contact_limit.max_force,
     }
 }

@@ -1,7 +1,7 @@
 //! The paper's closed-loop runs B, C and D (MODEL.md section 5) as presets: scenario, IC gains
 //! and MRAIC gains. The controller's model is the true SGP2 perturbed by 30 % (seeded).
 
-use super::closed_loop::{NoiseModel, Scenario};
+use super::closed_loop::{ContactLimit, NoiseModel, Scenario};
 use super::contact::PlaneContact;
 use super::plant::EnvironmentModel;
 use crate::control::impedance::ImpedanceGains;
@@ -111,6 +111,7 @@ pub fn scenario(run: PaperRun, seed: u64) -> Scenario {
         substeps: 1,
         disturbance: Vec6::zeros(),
         kalman: KalmanSettings::default(),
+        contact_limit: ContactLimit::default(),
     }
 }
 

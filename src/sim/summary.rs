@@ -35,6 +35,11 @@ pub struct Summary {
     pub peak_contact_force_n: f64,
     /// Steps in which each actuator's command exceeded its limit.
     pub saturations: [u64; 6],
+    /// The contact-force safety limit (N), the ticks over it and the first time (s) it was
+    /// exceeded (null when never).
+    pub contact_force_limit_n: f64,
+    pub contact_limit_ticks: u64,
+    pub contact_limit_exceeded_at_s: Option<f64>,
     pub steps: usize,
     pub wall_time_s: f64,
     /// Why the run stopped early; null when it ran to the end.
@@ -96,6 +101,9 @@ impl Summary {
             peak_actuator_force_n: peak_tau,
             peak_contact_force_n: peak_f,
             saturations: run.saturations,
+            contact_force_limit_n: run.contact_force_limit,
+            contact_limit_ticks: run.contact_limit_ticks,
+            contact_limit_exceeded_at_s: run.contact_limit_first_s,
             steps: s.len(),
             wall_time_s: run.wall_time_s,
             error: run.error.as_ref().map(|e| e.to_string()),
