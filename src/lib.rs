@@ -11,4 +11,5 @@ pub mod control;
 pub mod figures;
 pub mod io;
 pub mod model;
+pub mod patient;
 pub mod sim;
