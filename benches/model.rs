@@ -3,6 +3,7 @@
 //! - forward_kinematics (warm start, 1 ms of motion away): < 3 us
 //! - one closed-loop MRAIC tick (controller + plant RK4 step + Kalman):  < 5 us
 //! - run B, 2 s at 1 kHz (2001 ticks), MRAIC:                          < 20 ms
+//! - load the shipped 200k-triangle scan (binary PLY, checks and hole report): < 300 ms
 //! - inverse_kinematics, dynamics_terms, rk4_step: reported.
 //!
 //! Run: `cargo bench --no-default-features --bench model`.
@@ -137,5 +138,17 @@ fn closed_loop(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench, closed_loop);
+fn patient(c: &mut Criterion) {
+    let scan = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scans/synthetic_right_thoracic_35deg.ply");
+    let mut group = c.benchmark_group("patient");
+    group.sample_size(10);
+    // Target < 300 ms.
+    group.bench_function("load the 200k-triangle scan", |b| {
+        b.iter(|| scolio_studio::io::mesh_io::load_mesh(black_box(&scan), None).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench, closed_loop, patient);
 criterion_main!(benches);

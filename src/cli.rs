@@ -28,6 +28,39 @@ pub enum Command {
     Simulate(SimulateArgs),
     /// The paper's figures 8-15 redrawn from our runs B and C, as PNG (feature `figures`).
     Figures(FiguresArgs),
+    /// Generate a synthetic patient: the torso surface (binary PLY) and its landmarks (JSON).
+    Synthesize(SynthesizeArgs),
+    /// The coronal Cobb angle from a landmark file, before and, given driven-vertebra moves, after.
+    Cobb(CobbArgs),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PatientChoice {
+    /// A right thoracic single curve, T4-T11 (the shipped default).
+    RightThoracic,
+    /// A right thoracic curve over a left lumbar one.
+    DoubleCurve,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SynthesizeArgs {
+    #[arg(long, value_enum, default_value = "right-thoracic")]
+    pub patient: PatientChoice,
+    /// The single curve's Cobb angle (deg) [default: 35].
+    #[arg(long)]
+    pub cobb: Option<f64>,
+    #[arg(long, default_value = "scans")]
+    pub out_dir: PathBuf,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct CobbArgs {
+    /// A `*.landmarks.json` file.
+    #[arg(long)]
+    pub landmarks: PathBuf,
+    /// A TOML file moving the driven vertebrae: `[T7] translation = [x, y, z]` (m, patient frame).
+    #[arg(long)]
+    pub pose_file: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -173,6 +206,8 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::InverseDynamics(args) => inverse_dynamics_command(&args),
         Command::Simulate(args) => simulate_command(&args),
         Command::Figures(args) => figures_command(&args),
+        Command::Synthesize(args) => synthesize_command(&args),
+        Command::Cobb(args) => cobb_command(&args),
     }
 }
 
@@ -343,4 +378,153 @@ fn figures_command(args: &FiguresArgs) -> Result<(), String> {
 #[cfg(not(feature = "figures"))]
 fn figures_command(_: &FiguresArgs) -> Result<(), String> {
     Err("this build has no plotting: build with the `figures` feature (on by default)".into())
+}
+
+fn synthesize_command(args: &SynthesizeArgs) -> Result<(), String> {
+    use crate::io::landmarks::write_landmarks;
+    use crate::io::mesh_io::write_ply;
+    use crate::patient::spine::Spine;
+    use crate::patient::synthetic::{CurveShape, SyntheticPatient, generate};
+
+    let mut patient = match args.patient {
+        PatientChoice::RightThoracic => SyntheticPatient::right_thoracic(),
+        PatientChoice::DoubleCurve => SyntheticPatient::double_curve(),
+    };
+    if let Some(cobb) = args.cobb {
+        if !(cobb.is_finite() && (0.0..=90.0).contains(&cobb)) {
+            return Err(format!("--cobb must be within 0..90 deg, got {cobb}"));
+        }
+        match &mut patient.curve {
+            CurveShape::Single { cobb_deg, .. } => *cobb_deg = cobb,
+            CurveShape::Double { .. } => return Err("--cobb sets a single curve's angle".into()),
+        }
+    }
+    let stem = match patient.curve {
+        CurveShape::Single { cobb_deg, .. } => format!("synthetic_right_thoracic_{cobb_deg:.0}deg"),
+        CurveShape::Double { .. } => "synthetic_double_curve".to_string(),
+    };
+    std::fs::create_dir_all(&args.out_dir)
+        .map_err(|e| format!("{}: {e}", args.out_dir.display()))?;
+    let mut g = generate(&patient);
+    g.surface.compute_normals();
+    let spine = Spine::new(g.vertebrae.iter().map(|v| v.1).collect()).map_err(|e| e.to_string())?;
+    let measured = spine.major_curve(1.0).map(|c| c.cobb_deg);
+    let ply = args.out_dir.join(format!("{stem}.ply"));
+    let json = args.out_dir.join(format!("{stem}.landmarks.json"));
+    write_ply(
+        &ply,
+        &g.surface,
+        &[
+            "SYNTHETIC patient made by scolio-studio (not a real scan)",
+            &patient.name,
+            "units m; frame: patient, x anterior, y left, z superior, origin S1",
+        ],
+    )
+    .map_err(|e| e.to_string())?;
+    let generator = serde_json::json!({
+        "tool": "scolio synthesize",
+        "curve": format!("{:?}", patient.curve),
+        "spine_length_m": patient.spine_length,
+        "rib_hump_m": patient.rib_hump,
+        "shoulder_asymmetry_m": patient.shoulder_asymmetry,
+        "waist_asymmetry_m": patient.waist_asymmetry,
+        "rows": patient.rows,
+        "columns": patient.columns,
+    });
+    write_landmarks(
+        &json,
+        &format!("SYNTHETIC: {}", patient.name),
+        true,
+        &g.vertebrae,
+        measured,
+        Some(generator),
+    )
+    .map_err(|e| e.to_string())?;
+    eprintln!(
+        "wrote {} ({} triangles) and {} (Cobb {:.2} deg)",
+        ply.display(),
+        g.surface.triangles.len(),
+        json.display(),
+        measured.unwrap_or(0.0)
+    );
+    Ok(())
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DrivenMove {
+    translation: toml::Spanned<[f64; 3]>,
+}
+
+fn cobb_command(args: &CobbArgs) -> Result<(), String> {
+    use crate::io::landmarks::load_landmarks;
+    use crate::patient::spine::{Spine, VERTEBRAE};
+
+    let lm = load_landmarks(&args.landmarks).map_err(|e| e.to_string())?;
+    let describe = |label: &str, spine: &Spine| {
+        match spine.major_curve(1.0) {
+            Some(c) => println!(
+                "{label}: Cobb {:.1} deg, {} to {}, apex {} ({:.1} mm to the {})",
+                c.cobb_deg,
+                c.upper_end,
+                c.lower_end,
+                c.apex,
+                c.apex_offset.abs() * 1e3,
+                if c.apex_offset < 0.0 { "right" } else { "left" }
+            ),
+            None => println!("{label}: no coronal curve of 1 deg or more"),
+        }
+        for c in spine.curves(1.0) {
+            println!(
+                "  curve {} to {}: {:.1} deg, apex {}",
+                c.upper_end, c.lower_end, c.cobb_deg, c.apex
+            );
+        }
+    };
+    describe("before", &lm.spine);
+    let Some(path) = &args.pose_file else {
+        return Ok(());
+    };
+    let text = crate::io::read_text(path).map_err(|e| e.to_string())?;
+    let src = crate::io::Source { path, text: &text };
+    let moves: std::collections::BTreeMap<String, DrivenMove> =
+        src.parse().map_err(|e| e.to_string())?;
+    let mut driven = Vec::new();
+    for (name, m) in &moves {
+        let Some(i) = VERTEBRAE.iter().position(|v| v == name) else {
+            return Err(src
+                .error(
+                    Some(m.translation.span()),
+                    name,
+                    "not a vertebra from C7 to S1",
+                )
+                .to_string());
+        };
+        if !["T11", "T7", "T4"].contains(&name.as_str()) {
+            return Err(src
+                .error(
+                    Some(m.translation.span()),
+                    name,
+                    "only T11, T7 and T4 are driven by rings",
+                )
+                .to_string());
+        }
+        let t = src
+            .finite3(&m.translation, &format!("{name}.translation"))
+            .map_err(|e| e.to_string())?;
+        driven.push((
+            VERTEBRAE[i],
+            lm.spine.centres[i] + crate::model::pose::Vec3::from(t),
+        ));
+    }
+    // Vertebrae not in the file stay where they are.
+    for name in ["T11", "T7", "T4"] {
+        if !driven.iter().any(|(n, _)| *n == name) {
+            let i = VERTEBRAE.iter().position(|v| *v == name).unwrap();
+            driven.push((VERTEBRAE[i], lm.spine.centres[i]));
+        }
+    }
+    let after = lm.spine.corrected(&driven).map_err(|e| e.to_string())?;
+    describe("after", &after);
+    Ok(())
 }

@@ -323,3 +323,71 @@ fn simulate_keeps_the_partial_data_of_a_run_that_stops() {
         "the safety stop comes first: {rows_at_stop:?}"
     );
 }
+
+#[test]
+fn synthesize_and_cobb() {
+    let dir = tmp("synth");
+    let o = scolio(&[
+        "synthesize",
+        "--cobb",
+        "50",
+        "--out-dir",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lm = dir.join("synthetic_right_thoracic_50deg.landmarks.json");
+    assert!(dir.join("synthetic_right_thoracic_50deg.ply").exists() && lm.exists());
+    let o = scolio(&["cobb", "--landmarks", lm.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && out.contains("before: Cobb 50.0 deg, T4 to T11"),
+        "{out}"
+    );
+    // Bring T7 towards the midline: the angle drops.
+    let moves = tmp("moves.toml");
+    std::fs::write(&moves, "[T7]\ntranslation = [0.0, 0.012, 0.0]\n").unwrap();
+    let o = scolio(&[
+        "cobb",
+        "--landmarks",
+        lm.to_str().unwrap(),
+        "--pose-file",
+        moves.to_str().unwrap(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let after: f64 = out
+        .split("after: Cobb ")
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(after < 40.0, "{out}");
+    // A vertebra no ring drives is refused with its line.
+    std::fs::write(
+        &moves,
+        "[T7]\ntranslation = [0.0, 0.012, 0.0]\n[L3]\ntranslation = [0.0, 0.0, 0.0]\n",
+    )
+    .unwrap();
+    let o = scolio(&[
+        "cobb",
+        "--landmarks",
+        lm.to_str().unwrap(),
+        "--pose-file",
+        moves.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("moves.toml:4") && err.contains("L3"),
+        "{err}"
+    );
+    let o = scolio(&[
+        "synthesize",
+        "--cobb",
+        "120",
+        "--out-dir",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+}

@@ -212,3 +212,66 @@ fn the_shipped_torso_is_about_200k_triangles_and_open_only_at_its_ends() {
         back(1.0)
     );
 }
+
+mod files {
+    use scolio_studio::io::landmarks::{load_landmarks, parse_landmarks};
+    use scolio_studio::io::mesh_io::load_mesh;
+    use std::path::Path;
+
+    fn scans() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("scans")
+    }
+
+    /// The shipped scans are what the generator makes today (regenerate with `scolio synthesize`).
+    #[test]
+    fn shipped_scans_load_and_match_the_generator() {
+        use scolio_studio::patient::synthetic::{SyntheticPatient, generate};
+        let scan = load_mesh(&scans().join("synthetic_right_thoracic_35deg.ply"), None).unwrap();
+        assert_eq!(scan.mesh.triangles.len(), 200_000);
+        assert!(scan.normals_from_file && scan.warnings.iter().any(|w| w.starts_with("2 hole")));
+        let g = generate(&SyntheticPatient::right_thoracic());
+        let worst = scan
+            .mesh
+            .positions
+            .iter()
+            .zip(&g.surface.positions)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-6,
+            "the file is the generator's output to f32 precision: {worst}"
+        );
+        let lm =
+            load_landmarks(&scans().join("synthetic_right_thoracic_35deg.landmarks.json")).unwrap();
+        assert!(lm.synthetic && lm.name.unwrap().starts_with("SYNTHETIC"));
+        let major = lm.spine.major_curve(1.0).unwrap();
+        assert!(
+            (major.cobb_deg - 35.0).abs() < 0.5
+                && (lm.cobb_deg.unwrap() - major.cobb_deg).abs() < 1e-9
+        );
+        let dbl = load_landmarks(&scans().join("synthetic_double_curve.landmarks.json")).unwrap();
+        assert!(dbl.spine.curves(5.0).len() >= 2);
+        assert!(load_mesh(&scans().join("synthetic_double_curve.ply"), None).is_ok());
+    }
+
+    #[test]
+    fn bad_landmark_files_are_refused_with_the_key() {
+        let text =
+            std::fs::read_to_string(scans().join("synthetic_right_thoracic_35deg.landmarks.json"))
+                .unwrap();
+        let p = Path::new("lm.json");
+        let e = parse_landmarks(&text.replace("\"T7\"", "\"T77\""), p).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("vertebrae.T77"), "{e}");
+        let e =
+            parse_landmarks(&text.replace("\"units\": \"m\"", "\"units\": \"cm\""), p).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("units"), "{e}");
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["vertebrae"].as_object_mut().unwrap().remove("T4");
+        let e = parse_landmarks(&v.to_string(), p).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("vertebrae.T4"), "{e}");
+        let e = parse_landmarks("{\"units\": \"m\",\n \"frame\": 3}", p).unwrap_err();
+        assert_eq!(e.line, Some(2), "{e}");
+        // JSON has no NaN; a huge exponent overflows to infinity and is refused by serde or by us.
+        assert!(parse_landmarks(&text.replacen("0.45999999999999985", "1e999", 1), p).is_err());
+    }
+}

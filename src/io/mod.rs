@@ -2,6 +2,7 @@
 //! tables. Every error names the file, the line and the key.
 
 pub mod csv_table;
+pub mod landmarks;
 pub mod mesh_io;
 pub mod sgp_toml;
 pub mod torso_toml;
