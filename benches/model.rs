@@ -4,6 +4,7 @@
 //! - one closed-loop MRAIC tick (controller + plant RK4 step + Kalman):  < 5 us
 //! - run B, 2 s at 1 kHz (2001 ticks), MRAIC:                          < 20 ms
 //! - load the shipped 200k-triangle scan (binary PLY, checks and hole report): < 300 ms
+//! - the four rings from the scan (cuts, contours, solids, mass properties):   < 2 s
 //! - inverse_kinematics, dynamics_terms, rk4_step: reported.
 //!
 //! Run: `cargo bench --no-default-features --bench model`.
@@ -146,6 +147,21 @@ fn patient(c: &mut Criterion) {
     // Target < 300 ms.
     group.bench_function("load the 200k-triangle scan", |b| {
         b.iter(|| scolio_studio::io::mesh_io::load_mesh(black_box(&scan), None).unwrap())
+    });
+    let mesh = scolio_studio::io::mesh_io::load_mesh(&scan, None)
+        .unwrap()
+        .mesh;
+    let lm = scolio_studio::io::landmarks::load_landmarks(
+        &scan.with_file_name("synthetic_right_thoracic_35deg.landmarks.json"),
+    )
+    .unwrap();
+    let settings = scolio_studio::patient::rings::RingSettings::default();
+    // Target < 2 s.
+    group.bench_function("four rings from the scan", |b| {
+        b.iter(|| {
+            scolio_studio::patient::rings::build_rings(black_box(&mesh), &lm.spine, &settings)
+                .unwrap()
+        })
     });
     group.finish();
 }

@@ -32,6 +32,23 @@ pub enum Command {
     Synthesize(SynthesizeArgs),
     /// The coronal Cobb angle from a landmark file, before and, given driven-vertebra moves, after.
     Cobb(CobbArgs),
+    /// Fit the four rings to a scan: ring STLs (mm) and the derived SGP TOMLs, with a summary.
+    Rings(RingsArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct RingsArgs {
+    /// The torso scan (STL, OBJ or PLY).
+    #[arg(long)]
+    pub scan: PathBuf,
+    /// Its `*.landmarks.json`.
+    #[arg(long)]
+    pub landmarks: PathBuf,
+    #[arg(long)]
+    pub out_dir: PathBuf,
+    /// Tissue clearance between the torso and the rings (mm).
+    #[arg(long, default_value_t = 5.0)]
+    pub clearance_mm: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -208,6 +225,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Figures(args) => figures_command(&args),
         Command::Synthesize(args) => synthesize_command(&args),
         Command::Cobb(args) => cobb_command(&args),
+        Command::Rings(args) => rings_command(&args),
     }
 }
 
@@ -526,5 +544,88 @@ fn cobb_command(args: &CobbArgs) -> Result<(), String> {
     }
     let after = lm.spine.corrected(&driven).map_err(|e| e.to_string())?;
     describe("after", &after);
+    Ok(())
+}
+
+fn rings_command(args: &RingsArgs) -> Result<(), String> {
+    use crate::io::landmarks::load_landmarks;
+    use crate::io::mesh_io::{load_mesh, write_stl};
+    use crate::io::sgp_toml::write_sgp;
+    use crate::patient::rings::{RingSettings, build_rings, derive_sgp, pad_gaps, parry_mesh};
+
+    let scan = load_mesh(&args.scan, None).map_err(|e| e.to_string())?;
+    for w in &scan.warnings {
+        eprintln!("warning: {}: {w}", args.scan.display());
+    }
+    let lm = load_landmarks(&args.landmarks).map_err(|e| e.to_string())?;
+    let settings = RingSettings {
+        clearance: args.clearance_mm * 1e-3,
+        ..RingSettings::default()
+    };
+    let rings = build_rings(&scan.mesh, &lm.spine, &settings).map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(&args.out_dir)
+        .map_err(|e| format!("{}: {e}", args.out_dir.display()))?;
+    let parry = parry_mesh(&scan.mesh)?;
+    println!("ring   z (mm)  width x depth (mm)  mass (g)  pad gaps (mm)            file");
+    for r in &rings {
+        let (lo, hi) = r.mesh.bounds();
+        let file = args.out_dir.join(format!("ring_{}.stl", r.level));
+        write_stl(&file, &r.mesh, 1000.0).map_err(|e| e.to_string())?;
+        let gaps = pad_gaps(&parry, r)
+            .map(|g| format!("{:.1}", g * 1e3))
+            .join(" ");
+        println!(
+            "{:<6} {:>6.1}  {:>7.1} x {:<7.1}   {:>7.1}  {:<24} {}",
+            r.level,
+            r.z * 1e3,
+            (hi.y - lo.y) * 1e3,
+            (hi.x - lo.x) * 1e3,
+            r.mass * 1e3,
+            gaps,
+            file.display()
+        );
+    }
+    let source = format!("rings fitted to {} by scolio rings", args.scan.display());
+    let table1 = crate::io::sgp_toml::paper_sgp2();
+    println!("\nSGP     rest limb lengths (mm)                    stroke window each (mm)   file");
+    for (k, name) in [(0, "SGP1"), (1, "SGP2 (derived)"), (2, "SGP3")] {
+        let (sgp, rest) = derive_sgp(name, &rings[k], &rings[k + 1], &table1, &source);
+        sgp.validate().map_err(|e| e.to_string())?;
+        let file = args.out_dir.join(format!(
+            "{}.toml",
+            name.to_lowercase().replace(" (derived)", "_derived")
+        ));
+        write_sgp(&file, &sgp).map_err(|e| e.to_string())?;
+        let lengths: Vec<String> = (0..6)
+            .map(|i| {
+                format!(
+                    "{:.1}",
+                    (rest + sgp.platform_joints[i] - sgp.base_joints[i]).norm() * 1e3
+                )
+            })
+            .collect();
+        println!(
+            "{:<15} {:<40} +-{:.0}                     {}",
+            name,
+            lengths.join(" "),
+            sgp.actuator.stroke * 500.0,
+            file.display()
+        );
+        if k == 1 {
+            let da: f64 = (0..6)
+                .map(|i| (sgp.base_joints[i] - table1.base_joints[i]).norm())
+                .fold(0.0, f64::max);
+            let db: f64 = (0..6)
+                .map(|i| (sgp.platform_joints[i] - table1.platform_joints[i]).norm())
+                .fold(0.0, f64::max);
+            println!(
+                "  vs Table 1: largest joint difference a_i {:.1} mm, b_i {:.1} mm; platform mass {:.3} kg vs {:.3} kg (the paper's runs keep Table 1)",
+                da * 1e3,
+                db * 1e3,
+                sgp.platform_mass,
+                table1.platform_mass
+            );
+        }
+    }
     Ok(())
 }

@@ -217,3 +217,82 @@ pub fn paper_sgp2() -> Sgp {
     parse_sgp(SGP2_TOML, Path::new("assets/exoskeleton/sgp2.toml"))
         .expect("the shipped sgp2.toml is valid (tested)")
 }
+
+/// Write an SGP in the format `parse_sgp` reads (metres, kg, kg m^2).
+pub fn write_sgp(path: &Path, sgp: &Sgp) -> Result<(), FileError> {
+    use std::fmt::Write as _;
+    let row = |v: [f64; 6]| v.map(|x| format!("{x:.6}")).join(", ");
+    let col = |pts: &[Vec3; 6], k: usize| row(std::array::from_fn(|i| pts[i][k]));
+    let tri = |v: Vec3| format!("{:.6e}, {:.6e}, {:.6e}", v.x, v.y, v.z);
+    let (provenance, source) = match &sgp.provenance {
+        Provenance::Measured(s) => ("measured", s.as_str()),
+        Provenance::Derived(s) => ("derived", s.as_str()),
+    };
+    let mut t = String::new();
+    let _ = writeln!(t, "# {} written by scolio-studio.", sgp.name);
+    let _ = writeln!(
+        t,
+        "name = \"{}\"\nprovenance = \"{provenance}\"\nsource = \"{}\"\n",
+        sgp.name,
+        source.replace('"', "'")
+    );
+    let _ = writeln!(
+        t,
+        "[units]\nlength = \"m\"\nmass = \"kg\"\ninertia = \"kg m^2\"\n"
+    );
+    for (table, pts) in [
+        ("base_joints", &sgp.base_joints),
+        ("platform_joints", &sgp.platform_joints),
+    ] {
+        let _ = writeln!(
+            t,
+            "[{table}]\nx = [{}]\ny = [{}]\nz = [{}]\n",
+            col(pts, 0),
+            col(pts, 1),
+            col(pts, 2)
+        );
+    }
+    let _ = writeln!(
+        t,
+        "[platform]\nmass = {:.6}\ninertia = [{}]   # principal moments taken as the diagonal about O_B\n",
+        sgp.platform_mass,
+        tri(sgp.platform_inertia.diagonal())
+    );
+    let l = &sgp.limb;
+    let _ = writeln!(
+        t,
+        "[limb]\ncylinder_mass = {}\npiston_mass = {}\ncylinder_com = {}\npiston_com = {}\ncylinder_inertia = [{}]\npiston_inertia = [{}]\n",
+        l.cylinder_mass,
+        l.piston_mass,
+        l.cylinder_com,
+        l.piston_com,
+        tri(l.cylinder_inertia),
+        tri(l.piston_inertia)
+    );
+    let _ = writeln!(
+        t,
+        "[actuator]\nmax_force = {}\nstroke = {}\nretracted_length = [{}]\n",
+        sgp.actuator.max_force,
+        sgp.actuator.stroke,
+        row(sgp.actuator.retracted_length)
+    );
+    let ti = match sgp.transverse_inertia {
+        TransverseInertia::Cylinder => "cylinder",
+        TransverseInertia::CylinderPlusPiston => "cylinder_plus_piston",
+    };
+    let co = match sgp.coriolis {
+        CoriolisForm::Derived => "derived",
+        CoriolisForm::PaperEq14 => "paper_eq14",
+    };
+    let _ = writeln!(
+        t,
+        "[model]\ntransverse_inertia = \"{ti}\"\ncoriolis = \"{co}\"\ngravity = [{}]",
+        tri(sgp.gravity)
+    );
+    std::fs::write(path, t).map_err(|e| FileError {
+        file: path.to_path_buf(),
+        line: None,
+        key: None,
+        message: format!("cannot write: {e}"),
+    })
+}

@@ -2,5 +2,6 @@
 //! patients the project ships. No GUI dependency.
 
 pub mod mesh;
+pub mod rings;
 pub mod spine;
 pub mod synthetic;
