@@ -49,6 +49,19 @@ pub struct RingsArgs {
     /// Tissue clearance between the torso and the rings (mm).
     #[arg(long, default_value_t = 5.0)]
     pub clearance_mm: f64,
+    /// The scan's units, instead of detecting them.
+    #[arg(long, value_enum)]
+    pub units: Option<UnitsChoice>,
+    /// The scan and landmarks are in the scanner's frame: place them in the patient frame
+    /// (origin S1, z towards C7, x anterior) before fitting.
+    #[arg(long)]
+    pub place: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum UnitsChoice {
+    M,
+    Mm,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -551,13 +564,33 @@ fn rings_command(args: &RingsArgs) -> Result<(), String> {
     use crate::io::landmarks::load_landmarks;
     use crate::io::mesh_io::{load_mesh, write_stl};
     use crate::io::sgp_toml::write_sgp;
-    use crate::patient::rings::{RingSettings, build_rings, derive_sgp, pad_gaps, parry_mesh};
+    use crate::patient::rings::{
+        RingSettings, build_rings, derive_sgp, pad_gaps, pads_torso_toml, parry_mesh,
+        patient_frame, place_in_patient_frame,
+    };
 
-    let scan = load_mesh(&args.scan, None).map_err(|e| e.to_string())?;
+    use crate::io::mesh_io::Units;
+    let units = args.units.map(|u| match u {
+        UnitsChoice::M => Units::Metres,
+        UnitsChoice::Mm => Units::Millimetres,
+    });
+    let mut scan = load_mesh(&args.scan, units).map_err(|e| e.to_string())?;
     for w in &scan.warnings {
         eprintln!("warning: {}: {w}", args.scan.display());
     }
-    let lm = load_landmarks(&args.landmarks).map_err(|e| e.to_string())?;
+    let mut lm = load_landmarks(&args.landmarks).map_err(|e| e.to_string())?;
+    if args.place {
+        let frame = patient_frame(&scan.mesh, &lm.spine).map_err(|e| e.to_string())?;
+        lm.spine =
+            place_in_patient_frame(&mut scan.mesh, &lm.spine, &frame).map_err(|e| e.to_string())?;
+        eprintln!(
+            "placed in the patient frame: origin (S1) at [{:.1}, {:.1}, {:.1}] mm of the scan's frame, turned by {:.2} deg",
+            frame.position.x * 1e3,
+            frame.position.y * 1e3,
+            frame.position.z * 1e3,
+            frame.rotation.angle().to_degrees()
+        );
+    }
     let settings = RingSettings {
         clearance: args.clearance_mm * 1e-3,
         ..RingSettings::default()
@@ -574,6 +607,10 @@ fn rings_command(args: &RingsArgs) -> Result<(), String> {
         let gaps = pad_gaps(&parry, r)
             .map(|g| format!("{:.1}", g * 1e3))
             .join(" ");
+        let pads = args.out_dir.join(format!("pads_{}.toml", r.level));
+        // Per pad a third of the section 5.1 spring, as assets/torso/six_pads.toml.
+        std::fs::write(&pads, pads_torso_toml(r, 3866.5 / 3.0, 100.0 / 3.0, 0.09))
+            .map_err(|e| format!("{}: {e}", pads.display()))?;
         println!(
             "{:<6} {:>6.1}  {:>7.1} x {:<7.1}   {:>7.1}  {:<24} {}",
             r.level,

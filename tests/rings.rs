@@ -192,3 +192,73 @@ fn the_rings_command_writes_stls_in_millimetres_and_sgp_files() {
         scolio_studio::io::sgp_toml::load_sgp(&dir.join(f)).unwrap();
     }
 }
+
+/// The patient frame follows the scan: a scan moved and turned by any rigid motion is placed
+/// back exactly where the unmoved one is placed, and its Cobb angle is unchanged.
+#[test]
+fn placing_a_moved_scan_in_the_patient_frame_undoes_the_motion() {
+    use scolio_studio::model::pose::{Pose, Vec3};
+    use scolio_studio::patient::rings::{patient_frame, place_in_patient_frame};
+    use scolio_studio::patient::spine::Spine;
+    let (scan, spine) = shipped();
+    let motion = Pose::from_xyz_angles(&[0.31, -1.2, 0.8, 0.4, -0.9, 2.1]);
+    let mut moved = scan.clone();
+    for p in &mut moved.positions {
+        *p = motion.transform_point(p);
+    }
+    let moved_spine = Spine::new(
+        spine
+            .centres
+            .iter()
+            .map(|c| motion.transform_point(c))
+            .collect(),
+    )
+    .unwrap();
+    let (mut a, mut b) = (scan.clone(), moved);
+    let fa = patient_frame(&a, &spine).unwrap();
+    let fb = patient_frame(&b, &moved_spine).unwrap();
+    let sa = place_in_patient_frame(&mut a, &spine, &fa).unwrap();
+    let sb = place_in_patient_frame(&mut b, &moved_spine, &fb).unwrap();
+    let worst = a
+        .positions
+        .iter()
+        .zip(&b.positions)
+        .map(|(p, q)| (p - q).norm())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-5, "{worst}");
+    // The shipped scan is already in the patient frame, up to the lean of C7 over S1 (< 1 deg).
+    assert!(
+        fa.rotation.angle() < 1f64.to_radians(),
+        "{} deg",
+        fa.rotation.angle().to_degrees()
+    );
+    assert_eq!(fa.position, *spine.centres.last().unwrap(), "origin at S1");
+    let (ca, cb) = (
+        sa.major_curve(1.0).unwrap().cobb_deg,
+        sb.major_curve(1.0).unwrap().cobb_deg,
+    );
+    assert!(
+        (ca - cb).abs() < 1e-4 && (ca - 35.0).abs() < 0.5,
+        "{ca} {cb}"
+    );
+    let _ = Vec3::zeros();
+}
+
+#[test]
+fn pads_become_the_six_spring_torso_of_their_ring() {
+    use scolio_studio::io::torso_toml::parse_torso;
+    use scolio_studio::model::pose::Pose;
+    use scolio_studio::patient::rings::pads_torso_toml;
+    let (scan, spine) = shipped();
+    let rings = build_rings(&scan, &spine, &RingSettings::default()).unwrap();
+    let t7 = &rings[2];
+    let text = pads_torso_toml(t7, 1288.8, 33.3, 0.09);
+    let torso = parse_torso(&text, Path::new("pads_T7.toml"), Pose::identity()).unwrap();
+    assert_eq!(torso.elements.len(), 6);
+    for (e, p) in torso.elements.iter().zip(&t7.pads) {
+        assert!((e.point - (p.position - t7.origin)).norm() < 1e-6);
+        assert!((e.direction - p.normal).norm() < 1e-5);
+        // The pads push inwards: towards the ring's centre, roughly.
+        assert!(e.direction.dot(&(-e.point)) > 0.0);
+    }
+}

@@ -416,3 +416,75 @@ pub fn derive_sgp(
     };
     (sgp, rest)
 }
+
+/// The patient frame {P} from a scan and its landmarks (both in the scan's frame): origin at S1,
+/// z from S1 towards C7, x anterior, taken as the direction from the spine to the centre of the
+/// torso's section at the pelvis (midway S1-L5, where the spine lies at the back of the torso and
+/// a scoliotic curve has not yet shifted it sideways), made perpendicular to z; y = z x x (the
+/// patient's left). Returned as the pose of {P} in the scan's frame.
+pub fn patient_frame(scan: &TriMesh, spine: &Spine) -> Result<crate::model::pose::Pose, RingError> {
+    use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
+    let c = |v: &str| spine.centres[vertebra_index(v).expect("known vertebra")];
+    let (s1, c7) = (c("S1"), c("C7"));
+    let pelvis = (c("S1") + c("L5")) * 0.5;
+    let z = (c7 - s1).normalize();
+    let parry = parry_mesh(scan).map_err(RingError::BadSettings)?;
+    // Section through the pelvis perpendicular to the spine axis.
+    let cut = parry.intersection_with_local_plane(pv(&z), z.dot(&pelvis) as f32, 1e-7);
+    let IntersectResult::Intersect(polyline) = cut else {
+        return Err(RingError::NoSection {
+            level: "hip",
+            z: z.dot(&pelvis),
+        });
+    };
+    let v = polyline.vertices();
+    let centre = v
+        .iter()
+        .map(|p| Vec3::new(p.x as f64, p.y as f64, p.z as f64))
+        .sum::<Vec3>()
+        / v.len() as f64;
+    let forward = centre - pelvis;
+    let x = (forward - z * forward.dot(&z)).normalize();
+    let y = z.cross(&x);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    Ok(crate::model::pose::Pose {
+        position: s1,
+        rotation: UnitQuaternion::from_rotation_matrix(&r),
+    })
+}
+
+/// Express a scan and its spine in the patient frame `frame` (the pose of {P} in the scan's frame).
+pub fn place_in_patient_frame(
+    scan: &mut TriMesh,
+    spine: &Spine,
+    frame: &crate::model::pose::Pose,
+) -> Result<Spine, super::spine::SpineError> {
+    let inv = frame.rotation.inverse();
+    let to_p = |p: &Vec3| inv * (p - frame.position);
+    for p in &mut scan.positions {
+        *p = to_p(p);
+    }
+    if let Some(n) = &mut scan.normals {
+        for v in n.iter_mut() {
+            *v = inv * *v;
+        }
+    }
+    Spine::new(spine.centres.iter().map(to_p).collect())
+}
+
+/// The six pads of a ring as a torso file for the six-spring model of eq 18 (`[[pad]]` tables,
+/// points and directions in the ring's frame), with per-pad tissue values.
+pub fn pads_torso_toml(ring: &Ring, stiffness: f64, damping: f64, mass: f64) -> String {
+    let mut t = format!(
+        "# Tissue under the six force-sensor pads of ring {}, placed by scolio rings.\n# Points and push directions in the ring's frame (origin at its centre of mass, axes of the patient frame).\ndescription = \"pads of ring {}\"\n",
+        ring.level, ring.level
+    );
+    for p in &ring.pads {
+        let q = p.position - ring.origin;
+        t += &format!(
+            "\n[[pad]]\npoint = [{:.6}, {:.6}, {:.6}]\ndirection = [{:.6}, {:.6}, {:.6}]\nstiffness = {stiffness}\ndamping = {damping}\nmass = {mass}\n",
+            q.x, q.y, q.z, p.normal.x, p.normal.y, p.normal.z
+        );
+    }
+    t
+}
