@@ -88,7 +88,8 @@ pub struct CobbArgs {
     /// A `*.landmarks.json` file.
     #[arg(long)]
     pub landmarks: PathBuf,
-    /// A TOML file moving the driven vertebrae: `[T7] translation = [x, y, z]` (m, patient frame).
+    /// A TOML file of ring moves: `[T7] translation = [x, y, z]` (m, patient frame), optionally
+    /// `rotation = [a, b, g]` (rad) about `centre = [x, y, z]`; the vertebra follows its ring.
     #[arg(long)]
     pub pose_file: Option<PathBuf>,
 }
@@ -484,7 +485,14 @@ fn synthesize_command(args: &SynthesizeArgs) -> Result<(), String> {
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 struct DrivenMove {
+    /// The ring's translation (m, patient frame).
     translation: toml::Spanned<[f64; 3]>,
+    /// The ring's rotation, fixed-axis X-Y-Z angles (rad), about `centre`.
+    #[serde(default)]
+    rotation: Option<toml::Spanned<[f64; 3]>>,
+    /// The ring's centre (m, patient frame) [default: the vertebra, which then only translates].
+    #[serde(default)]
+    centre: Option<toml::Spanned<[f64; 3]>>,
 }
 
 fn cobb_command(args: &CobbArgs) -> Result<(), String> {
@@ -540,13 +548,29 @@ fn cobb_command(args: &CobbArgs) -> Result<(), String> {
                 )
                 .to_string());
         }
-        let t = src
-            .finite3(&m.translation, &format!("{name}.translation"))
-            .map_err(|e| e.to_string())?;
-        driven.push((
-            VERTEBRAE[i],
-            lm.spine.centres[i] + crate::model::pose::Vec3::from(t),
-        ));
+        use crate::model::pose::{Pose, Vec3};
+        let finite = |v: &toml::Spanned<[f64; 3]>, key: &str| {
+            src.finite3(v, &format!("{name}.{key}"))
+                .map(Vec3::from)
+                .map_err(|e| e.to_string())
+        };
+        let t = finite(&m.translation, "translation")?;
+        let r = m
+            .rotation
+            .as_ref()
+            .map(|v| finite(v, "rotation"))
+            .transpose()?
+            .unwrap_or_default();
+        let vertebra = lm.spine.centres[i];
+        let c = m
+            .centre
+            .as_ref()
+            .map(|v| finite(v, "centre"))
+            .transpose()?
+            .unwrap_or(vertebra);
+        // The vertebra follows its ring: v' = c + t + R (v - c).
+        let ring = Pose::from_xyz_angles(&[0.0, 0.0, 0.0, r.x, r.y, r.z]);
+        driven.push((VERTEBRAE[i], c + t + ring.rotation * (vertebra - c)));
     }
     // Vertebrae not in the file stay where they are.
     for name in ["T11", "T7", "T4"] {

@@ -364,6 +364,35 @@ fn synthesize_and_cobb() {
         .parse()
         .unwrap();
     assert!(after < 40.0, "{out}");
+    // A ring turned about a centre 60 mm in front of T7 carries the vertebra sideways too:
+    // rotating -0.2 rad about z moves T7 by 60 mm x sin(0.2) ~ 12 mm to the left, as above.
+    let c7: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&lm).unwrap()).unwrap();
+    let t7 = c7["vertebrae"]["T7"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect::<Vec<_>>();
+    std::fs::write(&moves, format!("[T7]\ntranslation = [0.0, 0.0, 0.0]\nrotation = [0.0, 0.0, -0.2]\ncentre = [{}, {}, {}]\n", t7[0] + 0.06, t7[1], t7[2])).unwrap();
+    let o = scolio(&[
+        "cobb",
+        "--landmarks",
+        lm.to_str().unwrap(),
+        "--pose-file",
+        moves.to_str().unwrap(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let turned: f64 = out
+        .split("after: Cobb ")
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(turned < 40.0 && (turned - after).abs() < 3.0, "{out}");
     // A vertebra no ring drives is refused with its line.
     std::fs::write(
         &moves,

@@ -152,3 +152,21 @@ fn every_broken_file_is_refused_with_its_name_and_the_cause() {
             .contains("unknown mesh format")
     );
 }
+
+#[test]
+fn holes_and_non_manifold_edges_are_warnings_and_the_mesh_loads() {
+    // Three triangles sharing the edge 0-1 (non-manifold), all open (holes).
+    let ply = "ply\nformat ascii 1.0\nelement vertex 5\nproperty float x\nproperty float y\nproperty float z\nelement face 3\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n0 -1 0\n0 0 1\n3 0 1 2\n3 1 0 3\n3 0 1 4\n";
+    let m = parse_mesh(ply.as_bytes(), MeshFormat::Ply, Path::new("fin.ply"), None).unwrap();
+    assert_eq!(m.mesh.triangles.len(), 3);
+    assert!(
+        m.warnings.iter().any(|w| w.contains("1 non-manifold edge")),
+        "{:?}",
+        m.warnings
+    );
+    assert!(
+        m.warnings.iter().any(|w| w.contains("hole")),
+        "{:?}",
+        m.warnings
+    );
+}
