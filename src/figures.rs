@@ -66,7 +66,9 @@ fn draw(path: &Path, title: &str, panels: &[Panel]) -> Result<(), String> {
             .y_label_formatter(&|v| {
                 if v.abs() < 1e-12 {
                     "0".to_string()
-                } else if (1e-2..1e5).contains(&v.abs()) {
+                } else if (100.0..1e6).contains(&v.abs()) {
+                    format!("{v:.0}")
+                } else if (1e-2..100.0).contains(&v.abs()) {
                     format!("{v:.3}")
                 } else {
                     format!("{v:.2e}")
