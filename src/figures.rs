@@ -78,10 +78,11 @@ fn draw(path: &Path, title: &str, panels: &[Panel]) -> Result<(), String> {
             .map_err(|e| err(&e))?;
         for s in &panel.series {
             let color = s.color;
+            // Width 1: plotters joins thicker polylines with mitres, which spike on noisy data.
             chart
                 .draw_series(LineSeries::new(
                     s.points.iter().copied(),
-                    color.stroke_width(2),
+                    color.stroke_width(1),
                 ))
                 .map_err(|e| err(&e))?
                 .label(s.label.clone())
