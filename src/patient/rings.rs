@@ -211,13 +211,12 @@ pub fn build_rings(
     LEVELS
         .iter()
         .zip(heights)
-        .map(|(level, z)| build_ring(&parry, spine, level, z, s))
+        .map(|(level, z)| build_ring(&parry, level, z, s))
         .collect()
 }
 
 fn build_ring(
     parry: &ParryMesh,
-    spine: &Spine,
     level: &'static str,
     z: f64,
     s: &RingSettings,
@@ -298,7 +297,6 @@ fn build_ring(
     let bottom_joints = s
         .bottom_joint_angles_deg
         .map(|a| at_angle(a, &mid_band).0 - up);
-    let _ = spine;
     Ok(Ring {
         level,
         z,

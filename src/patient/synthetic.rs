@@ -257,7 +257,6 @@ pub fn generate(p: &SyntheticPatient) -> Generated {
             py -= sp.signum() * p.waist_asymmetry * waist * concave;
             // Convex-side shoulder raised.
             pz += p.shoulder_asymmetry * shoulder * side;
-            let _ = &mut px;
             positions.push(Vec3::new(px, py, pz));
         }
     }
