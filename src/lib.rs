@@ -12,4 +12,5 @@ pub mod figures;
 pub mod io;
 pub mod model;
 pub mod patient;
+pub mod scene;
 pub mod sim;

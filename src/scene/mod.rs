@@ -1,0 +1,245 @@
+//! The scene every view draws (the studio's window and the headless recorder): the patient's
+//! scan, the four rings placed in series (ring k+1 = ring k composed with SGP k+1's pose; the hip
+//! ring fixed), the 18 limbs with their forces against the 90 N limit, the pads, the contact
+//! wrench of each moving ring, the spine with its driven vertebrae, and a ghost of the desired
+//! ring poses. Built once from a source, then sampled at any time. Nothing here draws.
+
+use crate::model::kinematics::inverse_kinematics;
+use crate::model::pose::{Pose, Vec3, Vec6};
+use crate::model::sgp::Sgp;
+use crate::patient::mesh::TriMesh;
+use crate::patient::rings::{LEVELS, Ring};
+use crate::patient::spine::Spine;
+use crate::sim::closed_loop::RunResult;
+use std::sync::Arc;
+
+/// What does not change over a run.
+#[derive(Clone, Debug)]
+pub struct SceneStatic {
+    /// The torso scan in the patient frame {P}.
+    pub scan: Arc<TriMesh>,
+    /// Each ring's solid in its own frame (origin at its centre of mass), hip to T4.
+    pub rings: [Arc<TriMesh>; 4],
+    /// The three SGPs as drawn (SGP k joins ring k-1 to ring k).
+    pub sgps: [Sgp; 3],
+    /// What the viewer must be told about where the geometry and motion come from.
+    pub labels: Vec<String>,
+}
+
+/// One limb as drawn: its two joint centres in {P} and its force.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LimbView {
+    pub base: Vec3,
+    pub platform: Vec3,
+    /// Actuator force (N), positive extending; `None` when the source has none for this SGP.
+    pub force: Option<f64>,
+    /// |force| / 90 N.
+    pub utilisation: Option<f64>,
+}
+
+/// A force-sensor pad as drawn.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PadView {
+    pub position: Vec3,
+    /// Direction it pushes on the torso ({P}).
+    pub normal: Vec3,
+    /// Contact force (N) and force / 70 N, where the source measures it per pad.
+    pub force: Option<f64>,
+    pub utilisation: Option<f64>,
+}
+
+/// The wrench a moving ring exerts on the torso, at the ring's origin, in {P}.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WrenchView {
+    pub origin: Vec3,
+    pub force: Vec3,
+    pub moment: Vec3,
+}
+
+/// The state at one time.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneFrame {
+    pub t: f64,
+    /// Ring frames in {P}, hip to T4.
+    pub rings: [Pose; 4],
+    /// The desired ring frames (the ghost).
+    pub ghost: [Pose; 4],
+    pub limbs: [[LimbView; 6]; 3],
+    /// The pads of the three moving rings (T11, T7, T4).
+    pub pads: [[PadView; 6]; 3],
+    /// Contact wrench of the moving rings, where the source has one.
+    pub wrenches: [Option<WrenchView>; 3],
+    /// Vertebra centres C7..S1 in {P}, the driven ones following their rings.
+    pub spine: Vec<Vec3>,
+}
+
+/// A time-indexed scene.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub statics: SceneStatic,
+    frames: Vec<SceneFrame>,
+}
+
+impl Scene {
+    pub fn frames(&self) -> &[SceneFrame] {
+        &self.frames
+    }
+
+    /// Duration of the source (s).
+    pub fn duration(&self) -> f64 {
+        self.frames.last().map_or(0.0, |f| f.t)
+    }
+
+    /// The frame at time `t`: the last one at or before it (clamped to the run).
+    pub fn at(&self, t: f64) -> &SceneFrame {
+        let k = self.frames.partition_point(|f| f.t <= t).max(1) - 1;
+        &self.frames[k]
+    }
+}
+
+/// The patient as the scene needs it: scan, rings, the derived SGPs and their rest poses.
+#[derive(Clone, Debug)]
+pub struct PatientModel {
+    pub scan: TriMesh,
+    pub rings: Vec<Ring>,
+    pub spine: Spine,
+    /// SGP1..SGP3 joining consecutive rings, and the rest pose of each upper ring in the lower.
+    pub sgps: [Sgp; 3],
+    pub rest: [Pose; 3],
+}
+
+/// Rotate a wrench given in a frame `f` into {P}.
+fn wrench_in(f: &Pose, w: &Vec6) -> WrenchView {
+    WrenchView {
+        origin: f.position,
+        force: f.rotation * Vec3::new(w[0], w[1], w[2]),
+        moment: f.rotation * Vec3::new(w[3], w[4], w[5]),
+    }
+}
+
+/// Build the scene of a closed-loop run of SGP2 on the patient: the run's motion of the T7 ring
+/// relative to the T11 ring, taken from its rest pose `run_rest` (the run's start), is applied to
+/// the patient's SGP2 at its own rest pose; SGP1 and SGP3 stay at rest (T4 is carried by T7).
+/// The run's actuator forces and contact wrench belong to SGP2; the other limbs have no force and
+/// no pad has a per-pad force (the run's environment is not made of the pads), and the scene says so.
+pub fn from_sgp2_run(
+    patient: &PatientModel,
+    run: &RunResult,
+    run_rest: &Pose,
+    geometry_note: &str,
+) -> Scene {
+    let rings = &patient.rings;
+    let hip = Pose {
+        position: rings[0].origin,
+        rotation: Default::default(),
+    };
+    let max_force = patient.sgps[1].actuator.max_force;
+    let place = |relative_t7: &Pose| -> [Pose; 4] {
+        let t11 = hip.compose(&patient.rest[0]);
+        let t7 = t11.compose(&patient.rest[1].compose(relative_t7));
+        let t4 = t7.compose(&patient.rest[2]);
+        [hip, t11, t7, t4]
+    };
+    // Motion relative to the run's rest pose: delta = rest^-1 * pose.
+    let delta = |chi: &[f64; 6]| {
+        let p = Pose::from_xyz_angles(chi);
+        let inv = run_rest.rotation.inverse();
+        Pose {
+            position: inv * (p.position - run_rest.position),
+            rotation: inv * p.rotation,
+        }
+    };
+    let mut frames = Vec::with_capacity(run.samples.len());
+    for s in &run.samples {
+        let ring_poses = place(&delta(&s.chi));
+        let ghost = place(&delta(&s.chi_d));
+        let limbs: [[LimbView; 6]; 3] = std::array::from_fn(|k| {
+            let (lower, upper) = (&ring_poses[k], &ring_poses[k + 1]);
+            let sgp = &patient.sgps[k];
+            std::array::from_fn(|i| {
+                let force = (k == 1).then_some(s.tau[i]);
+                LimbView {
+                    base: lower.transform_point(&sgp.base_joints[i]),
+                    platform: upper.transform_point(&sgp.platform_joints[i]),
+                    force,
+                    utilisation: force.map(|f| f.abs() / max_force),
+                }
+            })
+        });
+        let pads: [[PadView; 6]; 3] = std::array::from_fn(|k| {
+            let ring = &rings[k + 1];
+            let frame = &ring_poses[k + 1];
+            ring.pads.map(|p| PadView {
+                position: frame.transform_point(&(p.position - ring.origin)),
+                normal: frame.rotation * p.normal,
+                force: None,
+                utilisation: None,
+            })
+        });
+        // SGP2's wrench is expressed in its base {A}: the T11 ring's frame.
+        let w = wrench_in(&ring_poses[1], &s.fe);
+        let wrenches = [
+            None,
+            Some(WrenchView {
+                origin: ring_poses[2].position,
+                ..w
+            }),
+            None,
+        ];
+        let spine = follow(&patient.spine, rings, &ring_poses);
+        frames.push(SceneFrame {
+            t: s.t,
+            rings: ring_poses,
+            ghost,
+            limbs,
+            pads,
+            wrenches,
+            spine,
+        });
+    }
+    let statics = SceneStatic {
+        scan: Arc::new(patient.scan.clone()),
+        rings: std::array::from_fn(|k| {
+            let mut m = rings[k].mesh.clone();
+            for p in &mut m.positions {
+                *p -= rings[k].origin;
+            }
+            Arc::new(m)
+        }),
+        sgps: patient.sgps.clone(),
+        labels: vec![
+            geometry_note.to_string(),
+            "SGP2's motion, forces and contact wrench come from the run; SGP1 and SGP3 stay at rest and carry no force in this source".into(),
+            "no per-pad forces in this source: the run's environment is not made of the pads".into(),
+        ],
+    };
+    Scene { statics, frames }
+}
+
+/// The spine with T11, T7 and T4 carried by their rings (rigidly about each ring's origin).
+fn follow(spine: &Spine, rings: &[Ring], poses: &[Pose; 4]) -> Vec<Vec3> {
+    let moves: Vec<(&str, Vec3)> = LEVELS[1..]
+        .iter()
+        .enumerate()
+        .map(|(k, level)| {
+            let i = crate::patient::spine::vertebra_index(level).expect("driven vertebra");
+            let ring = &rings[k + 1];
+            let local = spine.centres[i] - ring.origin;
+            (*level, poses[k + 1].transform_point(&local))
+        })
+        .collect();
+    match spine.corrected(&moves) {
+        Ok(s) => s.centres,
+        Err(_) => spine.centres.clone(),
+    }
+}
+
+/// Limb lengths of a frame's SGP k, for checks against the model.
+pub fn limb_lengths(frame: &SceneFrame, k: usize) -> [f64; 6] {
+    frame.limbs[k].map(|l| (l.platform - l.base).norm())
+}
+
+/// The rest poses of the patient's SGPs agree with inverse kinematics at mid-stroke.
+pub fn rest_lengths(sgp: &Sgp, rest: &Pose) -> [f64; 6] {
+    inverse_kinematics(sgp, rest).length
+}
