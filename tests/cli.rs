@@ -324,6 +324,24 @@ fn simulate_keeps_the_partial_data_of_a_run_that_stops() {
     );
 }
 
+/// `scolio cobb` with a pose file: the Cobb angle after, and the whole output.
+fn cobb_after(landmarks: &Path, moves: &Path) -> (f64, String) {
+    let o = scolio(&[
+        "cobb",
+        "--landmarks",
+        landmarks.to_str().unwrap(),
+        "--pose-file",
+        moves.to_str().unwrap(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let after = out
+        .split("after: Cobb ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|v| v.parse().ok());
+    (after.unwrap_or_else(|| panic!("{out}")), out)
+}
+
 #[test]
 fn synthesize_and_cobb() {
     let dir = tmp("synth");
@@ -346,23 +364,7 @@ fn synthesize_and_cobb() {
     // Bring T7 towards the midline: the angle drops.
     let moves = tmp("moves.toml");
     std::fs::write(&moves, "[T7]\ntranslation = [0.0, 0.012, 0.0]\n").unwrap();
-    let o = scolio(&[
-        "cobb",
-        "--landmarks",
-        lm.to_str().unwrap(),
-        "--pose-file",
-        moves.to_str().unwrap(),
-    ]);
-    let out = String::from_utf8_lossy(&o.stdout).to_string();
-    let after: f64 = out
-        .split("after: Cobb ")
-        .nth(1)
-        .unwrap()
-        .split(' ')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let (after, out) = cobb_after(&lm, &moves);
     assert!(after < 40.0, "{out}");
     // A ring turned about a centre 60 mm in front of T7 carries the vertebra sideways too:
     // rotating -0.2 rad about z moves T7 by 60 mm x sin(0.2) ~ 12 mm to the left, as above.
@@ -375,23 +377,7 @@ fn synthesize_and_cobb() {
         .map(|v| v.as_f64().unwrap())
         .collect::<Vec<_>>();
     std::fs::write(&moves, format!("[T7]\ntranslation = [0.0, 0.0, 0.0]\nrotation = [0.0, 0.0, -0.2]\ncentre = [{}, {}, {}]\n", t7[0] + 0.06, t7[1], t7[2])).unwrap();
-    let o = scolio(&[
-        "cobb",
-        "--landmarks",
-        lm.to_str().unwrap(),
-        "--pose-file",
-        moves.to_str().unwrap(),
-    ]);
-    let out = String::from_utf8_lossy(&o.stdout).to_string();
-    let turned: f64 = out
-        .split("after: Cobb ")
-        .nth(1)
-        .unwrap()
-        .split(' ')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let (turned, out) = cobb_after(&lm, &moves);
     assert!(turned < 40.0 && (turned - after).abs() < 3.0, "{out}");
     // A vertebra no ring drives is refused with its line.
     std::fs::write(

@@ -1,21 +1,17 @@
 //! Rings fitted to the patient: watertight, printable, at the clearance from the scan.
 
 use parry3d::query::PointQuery;
-use scolio_studio::io::landmarks::load_landmarks;
 use scolio_studio::io::mesh_io::load_mesh;
 use scolio_studio::patient::rings::{RingSettings, build_rings, pad_gaps, parry_mesh};
 use std::path::Path;
+
+mod common;
 
 fn shipped() -> (
     scolio_studio::patient::mesh::TriMesh,
     scolio_studio::patient::spine::Spine,
 ) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scans");
-    let scan = load_mesh(&dir.join("synthetic_right_thoracic_35deg.ply"), None)
-        .unwrap()
-        .mesh;
-    let lm = load_landmarks(&dir.join("synthetic_right_thoracic_35deg.landmarks.json")).unwrap();
-    (scan, lm.spine)
+    common::shipped_patient()
 }
 
 #[test]

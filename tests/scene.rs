@@ -1,24 +1,17 @@
 //! The scene built from a simulation on the shipped patient.
 
 use scolio_studio::control::mraic::MraicController;
-use scolio_studio::io::landmarks::load_landmarks;
-use scolio_studio::io::mesh_io::load_mesh;
 use scolio_studio::io::sgp_toml::paper_sgp2;
 use scolio_studio::model::pose::Pose;
 use scolio_studio::patient::rings::{RingSettings, build_rings, derive_sgp};
 use scolio_studio::scene::{PatientModel, from_sgp2_run, limb_lengths, rest_lengths};
 use scolio_studio::sim::closed_loop::simulate;
 use scolio_studio::sim::runs::{PaperRun, RunDReference, mraic_gains, scenario};
-use std::path::Path;
+
+mod common;
 
 fn patient() -> PatientModel {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scans");
-    let scan = load_mesh(&dir.join("synthetic_right_thoracic_35deg.ply"), None)
-        .unwrap()
-        .mesh;
-    let spine = load_landmarks(&dir.join("synthetic_right_thoracic_35deg.landmarks.json"))
-        .unwrap()
-        .spine;
+    let (scan, spine) = common::shipped_patient();
     let rings = build_rings(&scan, &spine, &RingSettings::default()).unwrap();
     let mut sgps = Vec::new();
     let mut rest = Vec::new();

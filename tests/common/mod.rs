@@ -71,3 +71,22 @@ pub fn issue_sine() -> Trajectory {
     )
     .unwrap()
 }
+
+/// The shipped default patient: its scan and its spine.
+pub fn shipped_patient() -> (
+    scolio_studio::patient::mesh::TriMesh,
+    scolio_studio::patient::spine::Spine,
+) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scans");
+    let scan = scolio_studio::io::mesh_io::load_mesh(
+        &dir.join("synthetic_right_thoracic_35deg.ply"),
+        None,
+    )
+    .unwrap()
+    .mesh;
+    let lm = scolio_studio::io::landmarks::load_landmarks(
+        &dir.join("synthetic_right_thoracic_35deg.landmarks.json"),
+    )
+    .unwrap();
+    (scan, lm.spine)
+}
