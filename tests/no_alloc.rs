@@ -1,5 +1,5 @@
 //! The control-rate functions allocate nothing: a counting global allocator proves it.
-//! One test in this binary, so no other test thread allocates while it counts.
+//! It counts per thread, so the test harness's own threads cannot disturb the count.
 
 use scolio_studio::control::impedance::ImpedanceController;
 use scolio_studio::control::kalman::{ImpedanceEstimator, KalmanForm, KalmanSettings};
@@ -15,21 +15,33 @@ use scolio_studio::model::trajectory::{PAPER_Q0, run_a};
 use scolio_studio::sim::plant::Plant;
 use scolio_studio::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, scenario};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    /// Allocations made by this thread (const-initialised: reading it never allocates).
+    static THREAD_ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count_one() {
+    let _ = THREAD_ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+fn allocations() -> usize {
+    THREAD_ALLOCATIONS.with(|c| c.get())
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count_one();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count_one();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -70,7 +82,7 @@ fn a_step_allocates_nothing() {
         ..Default::default()
     });
 
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     for k in 0..200 {
         let p = traj.sample(k as f64 * 1e-3);
         let fe = torso.wrench(&p.pose, &p.twist, &p.accel);
@@ -98,11 +110,11 @@ fn a_step_allocates_nothing() {
         plant.step(&tau, 1e-3).unwrap();
         checksum += tau_ic[0] + kalman.estimate().0[0] + shared.estimate().0[0];
     }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = allocations();
     assert!(checksum.is_finite());
     assert_eq!(after - before, 0, "heap allocations in 200 steps");
     // The counter does count: one boxed value is one allocation.
     let boxed = std::hint::black_box(Box::new(checksum));
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst) - after, 1);
+    assert_eq!(allocations() - after, 1);
     drop(boxed);
 }
