@@ -8,8 +8,7 @@ pub mod kalman;
 pub mod lyapunov;
 pub mod mraic;
 
-use crate::model::dynamics::{DynamicsError, task_force};
-use crate::model::kinematics::{inverse_kinematics, jacobian};
+use crate::model::dynamics::{DynamicsError, inverse_dynamics};
 use crate::model::pose::{Accel, Pose, Twist, Vec3, Vec6};
 use crate::model::sgp::Sgp;
 use crate::model::trajectory::TrajectoryPoint;
@@ -111,7 +110,8 @@ pub fn tracking_error(desired: &TrajectoryPoint, pose: &Pose, twist: &Twist) -> 
 }
 
 /// F_tau = M^ a + C^ chi_d + G^ + F_m, mapped to actuator forces with the model's J^:
-/// the common last stage of eqs 24 and 37.
+/// the common last stage of eqs 24 and 37. This is the model's inverse dynamics with the
+/// measured wrench as the external one; a non-finite result means the loop diverged.
 pub fn computed_torque(
     model: &Sgp,
     pose: &Pose,
@@ -119,19 +119,11 @@ pub fn computed_torque(
     accel: &Vec6,
     wrench: &Vec6,
 ) -> Result<[f64; 6], ControlError> {
-    let limbs = inverse_kinematics(model, pose);
-    let f = task_force(model, pose, twist, &Accel::from_vector(accel), &limbs) + wrench;
-    let tau = jacobian(&limbs)
-        .transpose()
-        .lu()
-        .solve(&f)
-        .ok_or(ControlError::Dynamics(DynamicsError::SingularJacobian))?;
-    if !tau.iter().all(|x| x.is_finite()) {
-        return Err(ControlError::Diverged {
-            what: "actuator force",
-        });
+    match inverse_dynamics(model, pose, twist, &Accel::from_vector(accel), wrench) {
+        Ok(id) => Ok(id.tau),
+        Err(DynamicsError::NonFinite { what }) => Err(ControlError::Diverged { what }),
+        Err(e) => Err(ControlError::Dynamics(e)),
     }
-    Ok(tau.into())
 }
 
 /// Shared parameter plumbing: a diagonal gain vector exposed as `name_x ... name_gamma`.
