@@ -44,6 +44,13 @@ pub struct EnvironmentTerms {
     pub force: Vec6,
 }
 
+struct ElementKinematics {
+    w: Vec6,
+    delta: f64,
+    rate: f64,
+    bias: f64,
+}
+
 /// Per-element state, for the scene and the sensor models.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ElementState {
@@ -71,40 +78,41 @@ impl Torso {
         accel: &Accel,
     ) -> ElementState {
         let e = &self.elements[j];
-        let (w, n, arm, delta) = self.geometry(e, pose);
-        let rate = w.dot(&twist.to_vector());
-        let bias = n.dot(&twist.angular.cross(&twist.angular.cross(&arm)));
-        let delta_dd = w.dot(&accel.to_vector()) + bias;
+        let k = self.kinematics(e, pose, twist);
+        let delta_dd = k.w.dot(&accel.to_vector()) + k.bias;
         ElementState {
-            deflection: delta,
-            rate,
-            force: e.stiffness * delta + e.damping * rate + e.mass * delta_dd,
+            deflection: k.delta,
+            rate: k.rate,
+            force: e.stiffness * k.delta + e.damping * k.rate + e.mass * delta_dd,
         }
     }
 
+    /// Element j's unit wrench w, deflection, rate, and the velocity part of its acceleration:
+    /// delta_dd = w . chi_dd + bias, bias = n . (omega x (omega x R c_j)).
     #[inline]
-    fn geometry(&self, e: &ContactElement, pose: &Pose) -> (Vec6, Vec3, Vec3, f64) {
+    fn kinematics(&self, e: &ContactElement, pose: &Pose, twist: &Twist) -> ElementKinematics {
         let n = self.rest.rotation * e.direction;
         let arm = pose.rotation * e.point;
         let rest_point = self.rest.transform_point(&e.point);
         let delta = n.dot(&(pose.position + arm - rest_point));
         let m = arm.cross(&n);
         let w = Vec6::new(n.x, n.y, n.z, m.x, m.y, m.z);
-        (w, n, arm, delta)
+        ElementKinematics {
+            w,
+            delta,
+            rate: w.dot(&twist.to_vector()),
+            bias: n.dot(&twist.angular.cross(&twist.angular.cross(&arm))),
+        }
     }
 
     /// Eq 18 split into M_e chi_dd + f at a pose and twist.
     pub fn split(&self, pose: &Pose, twist: &Twist) -> EnvironmentTerms {
         let mut mass = Mat6::zeros();
         let mut force = Vec6::zeros();
-        let chi_d = twist.to_vector();
         for e in &self.elements {
-            let (w, n, arm, delta) = self.geometry(e, pose);
-            let rate = w.dot(&chi_d);
-            // delta_dd = w . chi_dd + n . (omega x (omega x R c_j))
-            let bias = n.dot(&twist.angular.cross(&twist.angular.cross(&arm)));
-            force += w * (e.stiffness * delta + e.damping * rate + e.mass * bias);
-            mass += w * w.transpose() * e.mass;
+            let k = self.kinematics(e, pose, twist);
+            force += k.w * (e.stiffness * k.delta + e.damping * k.rate + e.mass * k.bias);
+            mass += k.w * k.w.transpose() * e.mass;
         }
         EnvironmentTerms { mass, force }
     }
@@ -119,16 +127,15 @@ impl Torso {
     pub fn potential_energy(&self, pose: &Pose) -> f64 {
         self.elements
             .iter()
-            .map(|e| 0.5 * e.stiffness * self.geometry(e, pose).3.powi(2))
+            .map(|e| 0.5 * e.stiffness * self.kinematics(e, pose, &Twist::default()).delta.powi(2))
             .sum()
     }
 
     /// Kinetic energy of the tissue masses (J), 0.5 m_j delta_j_dot^2.
     pub fn kinetic_energy(&self, pose: &Pose, twist: &Twist) -> f64 {
-        let chi_d = twist.to_vector();
         self.elements
             .iter()
-            .map(|e| 0.5 * e.mass * self.geometry(e, pose).0.dot(&chi_d).powi(2))
+            .map(|e| 0.5 * e.mass * self.kinematics(e, pose, twist).rate.powi(2))
             .sum()
     }
 }
