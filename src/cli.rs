@@ -34,6 +34,33 @@ pub enum Command {
     Cobb(CobbArgs),
     /// Fit the four rings to a scan: ring STLs (mm) and the derived SGP TOMLs, with a summary.
     Rings(RingsArgs),
+    /// A run on the patient as a Rerun recording (.rrd): meshes, motion, plots, rendered frames.
+    Record(RecordArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct RecordArgs {
+    #[command(flatten)]
+    pub spec: RunArgs,
+    /// The recording to write.
+    #[arg(long)]
+    pub rrd: PathBuf,
+    /// Frames rendered offscreen by the project's renderer, spread over the run (0: none).
+    #[arg(long, default_value_t = 60)]
+    pub frames: usize,
+    #[arg(long, default_value_t = 640)]
+    pub width: u32,
+    #[arg(long, default_value_t = 480)]
+    pub height: u32,
+    /// The torso scan, in the patient frame [default: the shipped synthetic patient].
+    #[arg(long, requires = "landmarks")]
+    pub scan: Option<PathBuf>,
+    /// Its `*.landmarks.json`.
+    #[arg(long, requires = "scan")]
+    pub landmarks: Option<PathBuf>,
+    /// Also write the rendered frames as PNG files into this folder.
+    #[arg(long)]
+    pub png_dir: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -147,8 +174,9 @@ pub enum ContactLimitChoice {
     Report,
 }
 
-#[derive(clap::Args, Debug)]
-pub struct SimulateArgs {
+/// What to run: shared by `simulate` and `record`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RunArgs {
     /// The paper's run: environment, gains, noise and (unless --trajectory) the motion.
     #[arg(long, value_enum)]
     pub run: ClosedLoopRun,
@@ -177,6 +205,47 @@ pub struct SimulateArgs {
     /// At the 70 N contact-force safety limit: stop the run (default) or only count and report.
     #[arg(long, value_enum, default_value = "stop")]
     pub contact_limit: ContactLimitChoice,
+}
+
+impl RunArgs {
+    pub fn request(&self) -> Result<crate::sim::request::RunRequest, String> {
+        use crate::control::kalman::KalmanForm;
+        use crate::sim::request::{ControllerKind, RunRequest};
+        use crate::sim::runs::{PaperRun, RunDReference};
+        let run = match self.run {
+            ClosedLoopRun::B => PaperRun::B,
+            ClosedLoopRun::C => PaperRun::C,
+            ClosedLoopRun::D => PaperRun::D,
+        };
+        let controller = match self.controller {
+            ControllerChoice::Ic => ControllerKind::Ic,
+            ControllerChoice::Mraic => ControllerKind::Mraic,
+        };
+        let mut req = RunRequest::new(run, controller);
+        if let Some(path) = &self.trajectory {
+            req.trajectory = Some(load_trajectory(path).map_err(|e| e.to_string())?);
+        }
+        req.seed = self.seed;
+        req.dt = self.dt;
+        req.substeps = self.substeps;
+        req.perturbation = self.perturbation;
+        req.kalman = match self.kalman {
+            KalmanChoice::Shared => KalmanForm::Shared,
+            KalmanChoice::PerAxis => KalmanForm::PerAxis,
+        };
+        req.reference = match self.reference {
+            ReferenceChoice::Paper => RunDReference::Paper,
+            ReferenceChoice::Eq34 => RunDReference::Eq34,
+        };
+        req.stop_at_contact_limit = self.contact_limit == ContactLimitChoice::Stop;
+        Ok(req)
+    }
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub spec: RunArgs,
     /// The CSV of every control tick.
     #[arg(long)]
     pub out: PathBuf,
@@ -240,6 +309,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Synthesize(args) => synthesize_command(&args),
         Command::Cobb(args) => cobb_command(&args),
         Command::Rings(args) => rings_command(&args),
+        Command::Record(args) => record_command(&args),
     }
 }
 
@@ -306,74 +376,27 @@ fn inverse_dynamics_command(args: &InverseDynamicsArgs) -> Result<(), String> {
 }
 
 fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
-    use crate::control::Controller;
-    use crate::control::impedance::ImpedanceController;
-    use crate::control::kalman::KalmanForm;
-    use crate::control::mraic::MraicController;
     use crate::io::csv_table::write_closed_loop;
-    use crate::sim::closed_loop::simulate;
-    use crate::sim::perturb::{Perturbation, perturb_model};
-    use crate::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, scenario};
+    use crate::sim::request::run_request;
     use crate::sim::summary::Summary;
 
-    let run = match args.run {
-        ClosedLoopRun::B => PaperRun::B,
-        ClosedLoopRun::C => PaperRun::C,
-        ClosedLoopRun::D => PaperRun::D,
-    };
-    let mut sc = scenario(run, args.seed);
-    if let Some(path) = &args.trajectory {
-        sc.trajectory = load_trajectory(path).map_err(|e| e.to_string())?;
-        sc.duration = sc.trajectory.duration();
-    }
-    if let Some(dt) = args.dt {
-        sc.dt = dt;
-    }
-    sc.substeps = args.substeps;
-    sc.kalman.form = match args.kalman {
-        KalmanChoice::Shared => KalmanForm::Shared,
-        KalmanChoice::PerAxis => KalmanForm::PerAxis,
-    };
-    sc.contact_limit.stop = args.contact_limit == ContactLimitChoice::Stop;
-    if args.substeps == 0 {
-        return Err("--substeps must be at least 1".into());
-    }
-    let model = perturb_model(
-        &sc.sgp,
-        &Perturbation {
-            kinematic: args.perturbation,
-            inertial: args.perturbation,
-            seed: args.seed,
-        },
-    )?;
-    let reference = match args.reference {
-        ReferenceChoice::Paper => RunDReference::Paper,
-        ReferenceChoice::Eq34 => RunDReference::Eq34,
-    };
-    let (mut controller, am_bm): (Box<dyn Controller>, _) = match args.controller {
-        ControllerChoice::Ic => (
-            Box::new(ImpedanceController::new(model, ic_gains(run)).map_err(|e| e.to_string())?),
-            None,
-        ),
-        ControllerChoice::Mraic => {
-            let g = mraic_gains(run, reference);
-            let am_bm = Some((g.am.into(), g.bm.into()));
-            (
-                Box::new(MraicController::new(model, g).map_err(|e| e.to_string())?),
-                am_bm,
-            )
-        }
-    };
-    let result = simulate(&sc, controller.as_mut());
+    let outcome = run_request(&args.spec.request()?)?;
+    let (sc, result) = (&outcome.scenario, &outcome.result);
     write_closed_loop(&args.out, &result.samples).map_err(|e| e.to_string())?;
-    let summary = Summary::of(&result, &sc.name, controller.name(), args.seed, am_bm);
+    let summary = Summary::of(
+        result,
+        &sc.name,
+        &outcome.controller,
+        args.spec.seed,
+        outcome.reference.map(|(a, b)| (a.into(), b.into())),
+    );
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(&args.summary, json + "\n")
         .map_err(|e| format!("{}: cannot write: {e}", args.summary.display()))?;
     eprintln!(
         "{} with {}: {} steps in {:.1} ms; contact at {}; peak |tau| {:.2} N; saturations {:?}",
         sc.name,
-        controller.name(),
+        outcome.controller,
         summary.steps,
         summary.wall_time_s * 1e3,
         summary
@@ -689,4 +712,64 @@ fn rings_command(args: &RingsArgs) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The shipped file `rel` (relative to the repository), found from the working directory or
+/// from the source tree the binary was built from.
+pub fn shipped(rel: &str) -> PathBuf {
+    let here = PathBuf::from(rel);
+    if here.exists() {
+        here
+    } else {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+    }
+}
+
+#[cfg(feature = "record")]
+fn record_command(args: &RecordArgs) -> Result<(), String> {
+    use crate::record::{RecordOptions, record};
+    use crate::scene::{DEFAULT_LANDMARKS, DEFAULT_SCAN, load_patient, scene_of_run};
+    let t0 = std::time::Instant::now();
+    let (scan, landmarks) = match (&args.scan, &args.landmarks) {
+        (Some(s), Some(l)) => (s.clone(), l.clone()),
+        _ => (shipped(DEFAULT_SCAN), shipped(DEFAULT_LANDMARKS)),
+    };
+    let patient = load_patient(&scan, &landmarks)?;
+    let outcome = crate::sim::request::run_request(&args.spec.request()?)?;
+    let scene = scene_of_run(&patient, &outcome);
+    let options = RecordOptions {
+        frames: args.frames,
+        width: args.width,
+        height: args.height,
+        png_dir: args.png_dir.clone(),
+        ..RecordOptions::default()
+    };
+    let report = record(&args.rrd, &scene, &outcome, &options)?;
+    match (&report.adapter, &report.no_images) {
+        (Some(a), _) => eprintln!("renderer: {a}"),
+        (None, Some(why)) => eprintln!("warning: no rendered frames in the recording: {why}"),
+        _ => {}
+    }
+    eprintln!(
+        "{} with {}: {} samples and {} frames ({}x{}) written to {} in {:.2} s (data {:.2} s, frames {:.2} s)",
+        outcome.scenario.name,
+        outcome.controller,
+        report.samples,
+        report.frames_rendered,
+        args.width,
+        args.height,
+        args.rrd.display(),
+        t0.elapsed().as_secs_f64(),
+        report.data_s,
+        report.render_s,
+    );
+    if let Some(e) = &outcome.result.error {
+        eprintln!("note: the run stopped early: {e}");
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "record"))]
+fn record_command(_: &RecordArgs) -> Result<(), String> {
+    Err("this build has no recorder: build with the `record` feature (on by default)".into())
 }

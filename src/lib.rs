@@ -12,5 +12,9 @@ pub mod figures;
 pub mod io;
 pub mod model;
 pub mod patient;
+#[cfg(feature = "record")]
+pub mod record;
+#[cfg(feature = "render")]
+pub mod render;
 pub mod scene;
 pub mod sim;

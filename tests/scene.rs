@@ -2,8 +2,7 @@
 
 use scolio_studio::control::mraic::MraicController;
 use scolio_studio::io::sgp_toml::paper_sgp2;
-use scolio_studio::model::pose::Pose;
-use scolio_studio::patient::rings::{RingSettings, build_rings, derive_sgp};
+use scolio_studio::patient::rings::RingSettings;
 use scolio_studio::scene::{PatientModel, from_sgp2_run, limb_lengths, rest_lengths};
 use scolio_studio::sim::closed_loop::simulate;
 use scolio_studio::sim::runs::{PaperRun, RunDReference, mraic_gains, scenario};
@@ -12,30 +11,7 @@ mod common;
 
 fn patient() -> PatientModel {
     let (scan, spine) = common::shipped_patient();
-    let rings = build_rings(&scan, &spine, &RingSettings::default()).unwrap();
-    let mut sgps = Vec::new();
-    let mut rest = Vec::new();
-    for k in 0..3 {
-        let (sgp, r) = derive_sgp(
-            &format!("SGP{}", k + 1),
-            &rings[k],
-            &rings[k + 1],
-            &paper_sgp2(),
-            "test",
-        );
-        sgps.push(sgp);
-        rest.push(Pose {
-            position: r,
-            rotation: Default::default(),
-        });
-    }
-    PatientModel {
-        scan,
-        rings,
-        spine,
-        sgps: sgps.try_into().unwrap(),
-        rest: rest.try_into().unwrap(),
-    }
+    PatientModel::build(scan, spine, &RingSettings::default(), &paper_sgp2(), "test").unwrap()
 }
 
 #[test]

@@ -108,6 +108,75 @@ pub struct PatientModel {
     pub rest: [Pose; 3],
 }
 
+impl PatientModel {
+    /// Fit the four rings to the scan and derive SGP1..SGP3 between consecutive rings, each with
+    /// the actuators and inertias of `template` (the paper's SGP2) and its upper ring at rest.
+    pub fn build(
+        scan: TriMesh,
+        spine: Spine,
+        settings: &crate::patient::rings::RingSettings,
+        template: &Sgp,
+        source: &str,
+    ) -> Result<Self, String> {
+        let rings = crate::patient::rings::build_rings(&scan, &spine, settings)
+            .map_err(|e| format!("rings of {source}: {e}"))?;
+        let mut sgps = Vec::with_capacity(3);
+        let mut rest = Vec::with_capacity(3);
+        for k in 0..3 {
+            let (sgp, r) = crate::patient::rings::derive_sgp(
+                &format!("SGP{}", k + 1),
+                &rings[k],
+                &rings[k + 1],
+                template,
+                source,
+            );
+            sgps.push(sgp);
+            rest.push(Pose {
+                position: r,
+                rotation: Default::default(),
+            });
+        }
+        Ok(Self {
+            scan,
+            rings,
+            spine,
+            sgps: sgps.try_into().expect("three SGPs"),
+            rest: rest.try_into().expect("three rest poses"),
+        })
+    }
+}
+
+/// The shipped default patient: a synthetic 35 deg right thoracic curve (scans/).
+pub const DEFAULT_SCAN: &str = "scans/synthetic_right_thoracic_35deg.ply";
+pub const DEFAULT_LANDMARKS: &str = "scans/synthetic_right_thoracic_35deg.landmarks.json";
+
+/// Load a patient (scan + landmarks, already in the patient frame) and fit its rings and SGPs.
+pub fn load_patient(
+    scan: &std::path::Path,
+    landmarks: &std::path::Path,
+) -> Result<PatientModel, String> {
+    let mesh = crate::io::mesh_io::load_mesh(scan, None).map_err(|e| e.to_string())?;
+    let lm = crate::io::landmarks::load_landmarks(landmarks).map_err(|e| e.to_string())?;
+    PatientModel::build(
+        mesh.mesh,
+        lm.spine,
+        &crate::patient::rings::RingSettings::default(),
+        &crate::io::sgp_toml::paper_sgp2(),
+        &scan.display().to_string(),
+    )
+}
+
+/// The scene of a closed-loop run of SGP2 on `patient`.
+pub fn scene_of_run(patient: &PatientModel, outcome: &crate::sim::request::RunOutcome) -> Scene {
+    let start = outcome.scenario.trajectory.sample(0.0).pose;
+    from_sgp2_run(
+        patient,
+        &outcome.result,
+        &start,
+        "the SGPs are drawn with the geometry derived from this patient's rings (joints at Table 1's angles); the run is simulated on the paper's SGP2 (Table 1)",
+    )
+}
+
 /// Rotate a wrench given in a frame `f` into {P}.
 fn wrench_in(f: &Pose, w: &Vec6) -> WrenchView {
     WrenchView {

@@ -8,5 +8,6 @@ pub mod inverse_dynamics_run;
 pub mod noise;
 pub mod perturb;
 pub mod plant;
+pub mod request;
 pub mod runs;
 pub mod summary;

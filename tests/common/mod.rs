@@ -90,3 +90,23 @@ pub fn shipped_patient() -> (
     .unwrap();
     (scan, lm.spine)
 }
+
+/// Run B with MRAIC on the shipped patient, as a scene (what `scolio record --run B` draws).
+pub fn recorded_scene() -> (
+    scolio_studio::scene::Scene,
+    scolio_studio::sim::request::RunOutcome,
+) {
+    use scolio_studio::sim::request::{ControllerKind, RunRequest, run_request};
+    use scolio_studio::sim::runs::PaperRun;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let patient = scolio_studio::scene::load_patient(
+        &dir.join(scolio_studio::scene::DEFAULT_SCAN),
+        &dir.join(scolio_studio::scene::DEFAULT_LANDMARKS),
+    )
+    .unwrap();
+    let outcome = run_request(&RunRequest::new(PaperRun::B, ControllerKind::Mraic)).unwrap();
+    (
+        scolio_studio::scene::scene_of_run(&patient, &outcome),
+        outcome,
+    )
+}

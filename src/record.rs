@@ -1,0 +1,602 @@
+//! Headless recordings (feature `record`): a scene and its run written as a Rerun `.rrd` file,
+//! with rendered frames from the project's renderer and a default blueprint. The entity paths
+//! follow docs/recording.md; the tests decode the file with Rerun's own reader.
+
+use crate::model::pose::{Pose, Vec6};
+use crate::patient::rings::LEVELS;
+use crate::render::draw::{self, ArrowScale, Layers, palette, utilisation_color};
+use crate::render::{Gpu, Offscreen};
+use crate::scene::{Scene, SceneFrame};
+use crate::sim::request::RunOutcome;
+use rerun::blueprint::{
+    Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, Tabs, TimeSeriesView,
+    Vertical,
+};
+use rerun::{RecordingStream, TimeColumn};
+use std::path::Path;
+use std::time::Instant;
+
+/// The timeline every time-varying entity is logged on (seconds of simulated time).
+pub const TIMELINE: &str = "sim_time";
+/// The application id the viewer groups recordings by.
+pub const APP_ID: &str = "scolio-studio";
+/// Names of the six pose axes in plots (positions in mm, angles in deg).
+pub const POSE_AXES: [&str; 6] = ["x", "y", "z", "alpha", "beta", "gamma"];
+/// Names of the six wrench axes in plots (N, N m).
+pub const WRENCH_AXES: [&str; 6] = ["fx", "fy", "fz", "mx", "my", "mz"];
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordOptions {
+    /// Frames rendered offscreen, evenly spread over the run (0: none).
+    pub frames: usize,
+    pub width: u32,
+    pub height: u32,
+    pub layers: Layers,
+    pub arrows: ArrowScale,
+    /// Also write each rendered frame as `frame_NNNN.png` into this folder.
+    pub png_dir: Option<std::path::PathBuf>,
+}
+
+impl Default for RecordOptions {
+    fn default() -> Self {
+        Self {
+            frames: 60,
+            width: 640,
+            height: 480,
+            layers: Layers::default(),
+            arrows: ArrowScale::default(),
+            png_dir: None,
+        }
+    }
+}
+
+/// What a recording holds and what it cost.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RecordReport {
+    pub samples: usize,
+    pub frames_rendered: usize,
+    /// The adapter the frames were drawn on.
+    pub adapter: Option<String>,
+    /// Why there are no frames, when frames were asked for and none could be drawn.
+    pub no_images: Option<String>,
+    pub data_s: f64,
+    pub render_s: f64,
+}
+
+fn err(what: &str) -> impl Fn(rerun::RecordingStreamError) -> String + '_ {
+    move |e| format!("recording {what}: {e}")
+}
+
+fn ser(what: &str) -> impl Fn(rerun::SerializationError) -> String + '_ {
+    move |e| format!("recording {what}: {e}")
+}
+
+fn rgba(c: glam::Vec3, a: f32) -> rerun::Color {
+    // Linear to sRGB, as the viewer expects 8-bit sRGB colours.
+    let s = |x: f32| {
+        let x = x.clamp(0.0, 1.0);
+        let v = if x <= 0.003_130_8 {
+            12.92 * x
+        } else {
+            1.055 * x.powf(1.0 / 2.4) - 0.055
+        };
+        (255.0 * v).round() as u8
+    };
+    rerun::Color::from_unmultiplied_rgba(s(c.x), s(c.y), s(c.z), (255.0 * a.clamp(0.0, 1.0)) as u8)
+}
+
+fn f3(v: &crate::model::pose::Vec3) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+fn mesh3d(mesh: &crate::patient::mesh::TriMesh, color: rerun::Color) -> rerun::Mesh3D {
+    let mut m = rerun::Mesh3D::new(mesh.positions.iter().map(f3))
+        .with_triangle_indices(
+            mesh.triangles
+                .iter()
+                .map(|t| rerun::TriangleIndices::from(*t)),
+        )
+        .with_albedo_factor(color.0);
+    if let Some(n) = &mesh.normals {
+        m = m.with_vertex_normals(n.iter().map(f3));
+    }
+    m
+}
+
+fn transform_columns(
+    poses: &[Pose],
+) -> Result<impl Iterator<Item = rerun::SerializedComponentColumn>, String> {
+    rerun::Transform3D::update_fields()
+        .with_many_translation(poses.iter().map(|p| f3(&p.position)))
+        .with_many_quaternion(poses.iter().map(|p| {
+            let q = p.rotation.quaternion();
+            rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32])
+        }))
+        .columns_of_unit_batches()
+        .map_err(ser("ring transforms"))
+}
+
+/// Plot units: positions in mm, angles in deg.
+pub fn pose_plot_value(v: &Vec6, axis: usize) -> f64 {
+    if axis < 3 {
+        v[axis] * 1e3
+    } else {
+        v[axis].to_degrees()
+    }
+}
+
+struct Series<'a> {
+    rec: &'a RecordingStream,
+    times: &'a [f64],
+}
+
+impl Series<'_> {
+    fn send(
+        &self,
+        path: &str,
+        name: &str,
+        values: impl Iterator<Item = f64>,
+    ) -> Result<(), String> {
+        self.rec
+            .log_static(path, &rerun::SeriesLines::new().with_names([name]))
+            .map_err(err(path))?;
+        let cols = rerun::Scalars::new(values)
+            .columns_of_unit_batches()
+            .map_err(ser(path))?;
+        self.rec
+            .send_columns(
+                path,
+                [TimeColumn::new_duration_secs(
+                    TIMELINE,
+                    self.times.iter().copied(),
+                )],
+                cols,
+            )
+            .map_err(err(path))
+    }
+}
+
+/// Write `scene` (built from `outcome`'s run) to `path` as an .rrd recording.
+pub fn record(
+    path: &Path,
+    scene: &Scene,
+    outcome: &RunOutcome,
+    options: &RecordOptions,
+) -> Result<RecordReport, String> {
+    let started = Instant::now();
+    let rec = rerun::RecordingStreamBuilder::new(APP_ID)
+        .save(path)
+        .map_err(|e| format!("{}: cannot write the recording: {e}", path.display()))?;
+    blueprint()
+        .send(
+            &rec,
+            BlueprintActivation {
+                make_active: true,
+                make_default: true,
+            },
+        )
+        .map_err(err("the blueprint"))?;
+    log_static(&rec, scene)?;
+    log_scene_frames(&rec, scene)?;
+    log_plots(&rec, outcome)?;
+    log_events(&rec, outcome)?;
+    let data_s = started.elapsed().as_secs_f64();
+    let mut report = RecordReport {
+        samples: scene.frames().len(),
+        data_s,
+        ..Default::default()
+    };
+    if options.frames > 0 {
+        let t0 = Instant::now();
+        match render_frames(&rec, scene, options) {
+            Ok((n, adapter)) => {
+                report.frames_rendered = n;
+                report.adapter = Some(adapter);
+            }
+            Err(why) => report.no_images = Some(why),
+        }
+        report.render_s = t0.elapsed().as_secs_f64();
+    }
+    rec.flush_blocking()
+        .map_err(|e| format!("{}: flushing the recording: {e}", path.display()))?;
+    Ok(report)
+}
+
+/// 3D view with the rendered frames under it, beside the plots.
+pub fn blueprint() -> Blueprint {
+    let plots = Vertical::new([
+        TimeSeriesView::new("e and em (mm, deg)")
+            .with_origin("/plots/sgp2")
+            .with_contents(["/plots/sgp2/e/**", "/plots/sgp2/em/**"])
+            .into(),
+        TimeSeriesView::new("e - em")
+            .with_origin("/plots/sgp2/e_minus_em")
+            .into(),
+        TimeSeriesView::new("contact wrench fe (N, N m)")
+            .with_origin("/plots/sgp2/fe")
+            .into(),
+        Tabs::new([
+            TimeSeriesView::new("actuator forces (N)")
+                .with_origin("/plots/sgp2/tau")
+                .into(),
+            TimeSeriesView::new("A^ and Am")
+                .with_origin("/plots/sgp2")
+                .with_contents(["/plots/sgp2/a_hat/**", "/plots/sgp2/am/**"])
+                .into(),
+            TimeSeriesView::new("B^ and Bm")
+                .with_origin("/plots/sgp2")
+                .with_contents(["/plots/sgp2/b_hat/**", "/plots/sgp2/bm/**"])
+                .into(),
+            TimeSeriesView::new("Kalman Md, Cd, Kd and desired")
+                .with_origin("/plots/sgp2")
+                .with_contents(["/plots/sgp2/kalman/**", "/plots/sgp2/desired/**"])
+                .into(),
+        ])
+        .into(),
+    ]);
+    let views = Vertical::new([
+        Spatial3DView::new("patient and exoskeleton")
+            .with_origin("/")
+            .with_contents(["/patient/**", "/exo/**"])
+            .into(),
+        Spatial2DView::new("rendered").with_origin("/render").into(),
+    ])
+    .with_row_shares([0.6, 0.4]);
+    Blueprint::new(Horizontal::new([views.into(), plots.into()]).with_column_shares([0.55, 0.45]))
+}
+
+fn log_static(rec: &RecordingStream, scene: &Scene) -> Result<(), String> {
+    let s = &scene.statics;
+    rec.log_static("/", &rerun::ViewCoordinates::FLU())
+        .map_err(err("view coordinates"))?;
+    rec.log_static("/patient/scan", &mesh3d(&s.scan, rgba(palette::SKIN, 0.45)))
+        .map_err(err("/patient/scan"))?;
+    for (k, level) in LEVELS.iter().enumerate() {
+        let ring = format!("/exo/ring/{level}/mesh");
+        rec.log_static(
+            ring.as_str(),
+            &mesh3d(&s.rings[k], rgba(palette::RING, 1.0)),
+        )
+        .map_err(err(&ring))?;
+        if k > 0 {
+            let ghost = format!("/exo/ghost/{level}/mesh");
+            rec.log_static(
+                ghost.as_str(),
+                &mesh3d(&s.rings[k], rgba(palette::GHOST, 0.25)),
+            )
+            .map_err(err(&ghost))?;
+        }
+    }
+    let notes = s
+        .labels
+        .iter()
+        .map(|l| format!("- {l}\n"))
+        .collect::<String>();
+    rec.log_static(
+        "/notes",
+        &rerun::TextDocument::new(format!("# Sources of this scene\n\n{notes}"))
+            .with_media_type(rerun::MediaType::markdown()),
+    )
+    .map_err(err("/notes"))?;
+    Ok(())
+}
+
+fn log_scene_frames(rec: &RecordingStream, scene: &Scene) -> Result<(), String> {
+    let frames = scene.frames();
+    let times: Vec<f64> = frames.iter().map(|f| f.t).collect();
+    let time = || {
+        [TimeColumn::new_duration_secs(
+            TIMELINE,
+            times.iter().copied(),
+        )]
+    };
+    for (k, level) in LEVELS.iter().enumerate() {
+        let ring: Vec<Pose> = frames.iter().map(|f| f.rings[k]).collect();
+        let path = format!("/exo/ring/{level}");
+        rec.send_columns(path.as_str(), time(), transform_columns(&ring)?)
+            .map_err(err(&path))?;
+        if k > 0 {
+            let ghost: Vec<Pose> = frames.iter().map(|f| f.ghost[k]).collect();
+            let path = format!("/exo/ghost/{level}");
+            rec.send_columns(path.as_str(), time(), transform_columns(&ghost)?)
+                .map_err(err(&path))?;
+        }
+    }
+    for k in 0..3 {
+        for i in 0..6 {
+            let path = format!("/exo/sgp{}/limb/{}", k + 1, i + 1);
+            let strips = frames.iter().map(|f| {
+                rerun::LineStrip3D::from_iter([
+                    f3(&f.limbs[k][i].base),
+                    f3(&f.limbs[k][i].platform),
+                ])
+            });
+            let colors = frames
+                .iter()
+                .map(|f| rgba(utilisation_color(f.limbs[k][i].utilisation), 1.0));
+            let cols = rerun::LineStrips3D::update_fields()
+                .with_strips(strips)
+                .with_colors(colors)
+                .with_radii(std::iter::repeat_n(0.006f32, frames.len()))
+                .columns_of_unit_batches()
+                .map_err(ser(&path))?;
+            rec.send_columns(path.as_str(), time(), cols)
+                .map_err(err(&path))?;
+        }
+        let level = LEVELS[k + 1];
+        let path = format!("/exo/pads/{level}");
+        let cols = rerun::Points3D::update_fields()
+            .with_positions(
+                frames
+                    .iter()
+                    .flat_map(|f| f.pads[k].map(|p| f3(&p.position))),
+            )
+            .with_colors(
+                frames
+                    .iter()
+                    .flat_map(|f| f.pads[k].map(|p| rgba(utilisation_color(p.utilisation), 1.0))),
+            )
+            .with_radii(std::iter::repeat_n(0.015f32, 6 * frames.len()))
+            .columns(std::iter::repeat_n(6, frames.len()))
+            .map_err(ser(&path))?;
+        rec.send_columns(path.as_str(), time(), cols)
+            .map_err(err(&path))?;
+        log_wrench(rec, frames, k, level)?;
+    }
+    let cols = rerun::LineStrips3D::update_fields()
+        .with_strips(
+            frames
+                .iter()
+                .map(|f| rerun::LineStrip3D::from_iter(f.spine.iter().map(f3))),
+        )
+        .with_colors(std::iter::repeat_n(rgba(palette::SPINE, 1.0), frames.len()))
+        .columns_of_unit_batches()
+        .map_err(ser("/patient/spine"))?;
+    rec.send_columns("/patient/spine", time(), cols)
+        .map_err(err("/patient/spine"))?;
+    let driven: Vec<usize> = LEVELS[1..]
+        .iter()
+        .filter_map(|l| crate::patient::spine::vertebra_index(l))
+        .collect();
+    let cols = rerun::Points3D::update_fields()
+        .with_positions(
+            frames
+                .iter()
+                .flat_map(|f| driven.iter().map(|&i| f3(&f.spine[i]))),
+        )
+        .with_colors(std::iter::repeat_n(
+            rgba(palette::DRIVEN, 1.0),
+            driven.len() * frames.len(),
+        ))
+        .with_radii(std::iter::repeat_n(0.01f32, driven.len() * frames.len()))
+        .columns(std::iter::repeat_n(driven.len(), frames.len()))
+        .map_err(ser("/patient/spine/driven"))?;
+    rec.send_columns("/patient/spine/driven", time(), cols)
+        .map_err(err("/patient/spine/driven"))?;
+    rec.log_static(
+        "/patient/spine/driven",
+        &rerun::Points3D::update_fields().with_labels(LEVELS[1..].iter().copied()),
+    )
+    .map_err(err("/patient/spine/driven"))?;
+    Ok(())
+}
+
+/// The contact wrench of moving ring k+1 as two arrows (force in N at 4 mm/N, moment in N m at
+/// 100 mm/(N m)), only over the frames where the source has one.
+fn log_wrench(
+    rec: &RecordingStream,
+    frames: &[SceneFrame],
+    k: usize,
+    level: &str,
+) -> Result<(), String> {
+    let scale = ArrowScale::default();
+    let with: Vec<&SceneFrame> = frames.iter().filter(|f| f.wrenches[k].is_some()).collect();
+    if with.is_empty() {
+        return Ok(());
+    }
+    let times = || {
+        [TimeColumn::new_duration_secs(
+            TIMELINE,
+            with.iter().map(|f| f.t),
+        )]
+    };
+    for (name, color, scale) in [
+        ("force", palette::FORCE, scale.force),
+        ("moment", palette::MOMENT, scale.moment),
+    ] {
+        let path = format!("/exo/wrench/{level}/{name}");
+        let vectors = with.iter().map(|f| {
+            let w = f.wrenches[k].expect("filtered");
+            let v = if name == "force" { w.force } else { w.moment };
+            f3(&(v * scale))
+        });
+        let cols = rerun::Arrows3D::update_fields()
+            .with_vectors(vectors)
+            .with_origins(
+                with.iter()
+                    .map(|f| f3(&f.wrenches[k].expect("filtered").origin)),
+            )
+            .with_colors(std::iter::repeat_n(rgba(color, 1.0), with.len()))
+            .columns_of_unit_batches()
+            .map_err(ser(&path))?;
+        rec.send_columns(path.as_str(), times(), cols)
+            .map_err(err(&path))?;
+    }
+    Ok(())
+}
+
+fn log_plots(rec: &RecordingStream, outcome: &RunOutcome) -> Result<(), String> {
+    let samples = &outcome.result.samples;
+    let times: Vec<f64> = samples.iter().map(|s| s.t).collect();
+    let series = Series { rec, times: &times };
+    for (axis, name) in POSE_AXES.iter().enumerate() {
+        for (group, get) in [
+            (
+                "e",
+                (|s: &crate::sim::closed_loop::Sample| s.e) as fn(&_) -> Vec6,
+            ),
+            ("em", |s| s.em),
+            ("e_minus_em", |s| s.e - s.em),
+        ] {
+            let path = format!("/plots/sgp2/{group}/{name}");
+            series.send(
+                &path,
+                &format!("{group} {name}"),
+                samples.iter().map(|s| pose_plot_value(&get(s), axis)),
+            )?;
+        }
+        for (group, get) in [
+            (
+                "a_hat",
+                (|s: &crate::sim::closed_loop::Sample| s.a_hat) as fn(&_) -> Vec6,
+            ),
+            ("b_hat", |s| s.b_hat),
+        ] {
+            let path = format!("/plots/sgp2/{group}/{name}");
+            series.send(
+                &path,
+                &format!("{group} {name}"),
+                samples.iter().map(|s| get(s)[axis]),
+            )?;
+        }
+        if let Some((am, bm)) = &outcome.reference {
+            for (group, v) in [("am", am), ("bm", bm)] {
+                let path = format!("/plots/sgp2/{group}/{name}");
+                series.send(
+                    &path,
+                    &format!("{group} {name}"),
+                    samples.iter().map(|_| v[axis]),
+                )?;
+            }
+        }
+        let d = &outcome.desired;
+        for (group, get, desired) in [
+            (
+                "md",
+                (|s: &crate::sim::closed_loop::Sample| s.kal_md) as fn(&_) -> Vec6,
+                d.md[axis],
+            ),
+            ("cd", |s| s.kal_cd, d.cd[axis]),
+            ("kd", |s| s.kal_kd, d.kd[axis]),
+        ] {
+            let path = format!("/plots/sgp2/kalman/{group}/{name}");
+            series.send(
+                &path,
+                &format!("Kalman {group} {name}"),
+                samples.iter().map(|s| get(s)[axis]),
+            )?;
+            let path = format!("/plots/sgp2/desired/{group}/{name}");
+            series.send(
+                &path,
+                &format!("desired {group} {name}"),
+                samples.iter().map(|_| desired),
+            )?;
+        }
+    }
+    for (axis, name) in WRENCH_AXES.iter().enumerate() {
+        let path = format!("/plots/sgp2/fe/{name}");
+        series.send(
+            &path,
+            &format!("fe {name}"),
+            samples.iter().map(|s| s.fe[axis]),
+        )?;
+    }
+    for i in 0..6 {
+        let path = format!("/plots/sgp2/tau/{}", i + 1);
+        series.send(
+            &path,
+            &format!("tau {}", i + 1),
+            samples.iter().map(|s| s.tau[i]),
+        )?;
+    }
+    series.send(
+        "/plots/sgp2/contact",
+        "in contact",
+        samples.iter().map(|s| if s.contact { 1.0 } else { 0.0 }),
+    )?;
+    Ok(())
+}
+
+/// Contact onset, limit events and the run's stop, on the timeline as text.
+fn log_events(rec: &RecordingStream, outcome: &RunOutcome) -> Result<(), String> {
+    let r = &outcome.result;
+    let mut events: Vec<(f64, rerun::TextLogLevel, String)> = Vec::new();
+    if let Some(s) = r.samples.iter().find(|s| s.contact) {
+        events.push((
+            s.t,
+            rerun::TextLogLevel::INFO.into(),
+            format!("contact at t = {:.4} s", s.t),
+        ));
+    }
+    if let Some(t) = r.contact_limit_first_s {
+        events.push((
+            t,
+            rerun::TextLogLevel::WARN.into(),
+            format!(
+                "contact force over the {:.0} N limit",
+                r.contact_force_limit
+            ),
+        ));
+    }
+    if let Some(e) = &r.error {
+        let t = r.samples.last().map_or(0.0, |s| s.t);
+        events.push((
+            t,
+            rerun::TextLogLevel::ERROR.into(),
+            format!("run stopped: {e}"),
+        ));
+    }
+    for (t, level, text) in events {
+        rec.set_duration_secs(TIMELINE, t);
+        rec.log("/events", &rerun::TextLog::new(text).with_level(level))
+            .map_err(err("/events"))?;
+    }
+    rec.reset_time();
+    Ok(())
+}
+
+/// The sample times of `n` frames spread evenly over the scene.
+pub fn frame_times(scene: &Scene, n: usize) -> Vec<f64> {
+    let d = scene.duration();
+    match n {
+        0 => Vec::new(),
+        1 => vec![0.0],
+        _ => (0..n).map(|j| d * j as f64 / (n - 1) as f64).collect(),
+    }
+}
+
+fn render_frames(
+    rec: &RecordingStream,
+    scene: &Scene,
+    options: &RecordOptions,
+) -> Result<(usize, String), String> {
+    let gpu = Gpu::headless().map_err(|e| e.to_string())?;
+    let adapter = gpu.describe();
+    let mut off = Offscreen::new(gpu, &scene.statics, options.width, options.height)
+        .map_err(|e| e.to_string())?;
+    let camera = draw::default_camera(&scene.statics);
+    if let Some(dir) = &options.png_dir {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let mut n = 0;
+    for t in frame_times(scene, options.frames) {
+        let frame = scene.at(t);
+        let list = draw::build(&scene.statics, frame, &options.layers, &options.arrows);
+        let image = off.capture(&list, &camera).map_err(|e| e.to_string())?;
+        let png = image.to_png()?;
+        if let Some(dir) = &options.png_dir {
+            let file = dir.join(format!("frame_{n:04}.png"));
+            std::fs::write(&file, &png)
+                .map_err(|e| format!("{}: cannot write: {e}", file.display()))?;
+        }
+        rec.set_duration_secs(TIMELINE, frame.t);
+        rec.log(
+            "/render/camera",
+            &rerun::EncodedImage::from_file_contents(png).with_media_type(rerun::MediaType::png()),
+        )
+        .map_err(err("/render/camera"))?;
+        n += 1;
+    }
+    rec.reset_time();
+    Ok((n, adapter))
+}

@@ -1,0 +1,120 @@
+//! One closed-loop run as every front end asks for it (the `simulate` and `record` commands, the
+//! studio): a paper run, optionally another trajectory, a controller and its settings. Building
+//! and running it lives here so the front ends stay thin and agree.
+
+use crate::control::Controller;
+use crate::control::impedance::{ImpedanceController, ImpedanceGains};
+use crate::control::kalman::KalmanForm;
+use crate::control::mraic::MraicController;
+use crate::model::pose::Vec6;
+use crate::model::trajectory::Trajectory;
+use crate::sim::closed_loop::{RunResult, Scenario, simulate};
+use crate::sim::perturb::{Perturbation, perturb_model};
+use crate::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, scenario};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ControllerKind {
+    /// Impedance control, eq 24.
+    Ic,
+    /// Model reference adaptive impedance control, eqs 31-46.
+    Mraic,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunRequest {
+    pub run: PaperRun,
+    /// Replaces the run's motion (its duration becomes the run's).
+    pub trajectory: Option<Trajectory>,
+    pub controller: ControllerKind,
+    pub seed: u64,
+    /// Control period (s); `None` keeps the run's.
+    pub dt: Option<f64>,
+    pub substeps: usize,
+    /// Relative perturbation of the controller's kinematic and inertial model.
+    pub perturbation: f64,
+    pub kalman: KalmanForm,
+    pub reference: RunDReference,
+    /// Stop at the 70 N contact-force limit (else only count).
+    pub stop_at_contact_limit: bool,
+}
+
+impl RunRequest {
+    pub fn new(run: PaperRun, controller: ControllerKind) -> Self {
+        Self {
+            run,
+            trajectory: None,
+            controller,
+            seed: 1,
+            dt: None,
+            substeps: 1,
+            perturbation: 0.3,
+            kalman: KalmanForm::PerAxis,
+            reference: RunDReference::Paper,
+            stop_at_contact_limit: true,
+        }
+    }
+}
+
+/// A finished run with what its plots need beside it.
+#[derive(Clone, Debug)]
+pub struct RunOutcome {
+    pub scenario: Scenario,
+    pub result: RunResult,
+    pub controller: String,
+    /// MRAIC's reference model Am, Bm (None for IC).
+    pub reference: Option<(Vec6, Vec6)>,
+    /// The desired impedance the Kalman estimate is compared with.
+    pub desired: ImpedanceGains,
+}
+
+/// Build the scenario and the controller of `req` and run it.
+pub fn run_request(req: &RunRequest) -> Result<RunOutcome, String> {
+    if req.substeps == 0 {
+        return Err("substeps must be at least 1".into());
+    }
+    let mut sc = scenario(req.run, req.seed);
+    if let Some(t) = &req.trajectory {
+        sc.trajectory = t.clone();
+        sc.duration = t.duration();
+    }
+    if let Some(dt) = req.dt {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(format!("control period dt = {dt} s must be positive"));
+        }
+        sc.dt = dt;
+    }
+    sc.substeps = req.substeps;
+    sc.kalman.form = req.kalman;
+    sc.contact_limit.stop = req.stop_at_contact_limit;
+    let model = perturb_model(
+        &sc.sgp,
+        &Perturbation {
+            kinematic: req.perturbation,
+            inertial: req.perturbation,
+            seed: req.seed,
+        },
+    )?;
+    let desired = ic_gains(req.run);
+    let (mut controller, reference): (Box<dyn Controller>, _) = match req.controller {
+        ControllerKind::Ic => (
+            Box::new(ImpedanceController::new(model, desired).map_err(|e| e.to_string())?),
+            None,
+        ),
+        ControllerKind::Mraic => {
+            let g = mraic_gains(req.run, req.reference);
+            let reference = Some((g.am, g.bm));
+            (
+                Box::new(MraicController::new(model, g).map_err(|e| e.to_string())?),
+                reference,
+            )
+        }
+    };
+    let result = simulate(&sc, controller.as_mut());
+    Ok(RunOutcome {
+        controller: controller.name().to_string(),
+        scenario: sc,
+        result,
+        reference,
+        desired,
+    })
+}

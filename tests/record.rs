@@ -1,0 +1,380 @@
+//! Headless recordings read back with Rerun's own decoder: entity paths of docs/recording.md, row
+//! counts, the time range, values against the simulation, the blueprint and the rendered frames.
+#![cfg(feature = "record")]
+
+use rerun::external::re_log_encoding::DecoderApp;
+use rerun::log::{Chunk, LogMsg};
+use scolio_studio::record::{RecordOptions, TIMELINE, pose_plot_value, record};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+
+mod common;
+
+/// Every chunk of the recording store, by entity path; and whether a blueprint came along.
+struct Decoded {
+    chunks: BTreeMap<String, Vec<Chunk>>,
+    blueprint_chunks: usize,
+    app_ids: Vec<String>,
+}
+
+fn decode(path: &Path) -> Decoded {
+    let file = std::fs::File::open(path).unwrap();
+    let mut d = Decoded {
+        chunks: BTreeMap::new(),
+        blueprint_chunks: 0,
+        app_ids: Vec::new(),
+    };
+    for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
+        match msg.unwrap() {
+            LogMsg::SetStoreInfo(info) => {
+                d.app_ids
+                    .push(info.info.store_id.application_id().to_string());
+            }
+            LogMsg::ArrowMsg(store, arrow) => {
+                let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+                if store.kind() == rerun::StoreKind::Blueprint {
+                    d.blueprint_chunks += 1;
+                } else {
+                    d.chunks
+                        .entry(chunk.entity_path().to_string())
+                        .or_default()
+                        .push(chunk);
+                }
+            }
+            LogMsg::BlueprintActivationCommand(_) => {}
+        }
+    }
+    d
+}
+
+impl Decoded {
+    /// Rows on the timeline (static rows apart).
+    fn rows(&self, path: &str) -> usize {
+        self.chunks.get(path).map_or(0, |c| {
+            c.iter()
+                .filter(|c| !c.is_static())
+                .map(|c| c.num_rows())
+                .sum()
+        })
+    }
+
+    fn static_rows(&self, path: &str) -> usize {
+        self.chunks.get(path).map_or(0, |c| {
+            c.iter()
+                .filter(|c| c.is_static())
+                .map(|c| c.num_rows())
+                .sum()
+        })
+    }
+
+    /// (time in s, value) of a scalar series.
+    fn scalars(&self, path: &str) -> Vec<(f64, f64)> {
+        let id = rerun::Scalars::descriptor_scalars().component;
+        let mut out = Vec::new();
+        for chunk in self
+            .chunks
+            .get(path)
+            .unwrap_or_else(|| panic!("no {path}"))
+            .iter()
+            .filter(|c| !c.is_static())
+        {
+            let times = chunk.timelines()[&TIMELINE.into()].times_raw().to_vec();
+            let values: Vec<f64> = chunk
+                .iter_component::<rerun::components::Scalar>(id)
+                .map(|row| row[0].0.0)
+                .collect();
+            assert_eq!(times.len(), values.len(), "{path}");
+            out.extend(times.iter().map(|t| *t as f64 * 1e-9).zip(values));
+        }
+        out.sort_by(|a, b| a.0.total_cmp(&b.0));
+        out
+    }
+
+    /// Times (s) at which an entity has rows.
+    fn times(&self, path: &str) -> Vec<f64> {
+        let mut t: Vec<f64> = self
+            .chunks
+            .get(path)
+            .into_iter()
+            .flatten()
+            .filter_map(|c| c.timelines().get(&TIMELINE.into()))
+            .flat_map(|tc| {
+                tc.times_raw()
+                    .iter()
+                    .map(|t| *t as f64 * 1e-9)
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        t.sort_by(f64::total_cmp);
+        t
+    }
+
+    fn texts(&self, path: &str) -> Vec<(f64, String)> {
+        let id = rerun::TextLog::descriptor_text().component;
+        let mut out = Vec::new();
+        for chunk in self.chunks.get(path).into_iter().flatten() {
+            let times = chunk.timelines()[&TIMELINE.into()].times_raw().to_vec();
+            let texts: Vec<String> = chunk
+                .iter_component::<rerun::components::Text>(id)
+                .map(|row| row[0].as_str().to_string())
+                .collect();
+            out.extend(times.iter().map(|t| *t as f64 * 1e-9).zip(texts));
+        }
+        out
+    }
+
+    fn images(&self, path: &str) -> Vec<Vec<u8>> {
+        let id = rerun::EncodedImage::descriptor_blob().component;
+        self.chunks
+            .get(path)
+            .into_iter()
+            .flatten()
+            .flat_map(|chunk| {
+                chunk
+                    .iter_component::<rerun::components::Blob>(id)
+                    .map(|row| row[0].0.to_vec())
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    }
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("scolio-record-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn a_recording_holds_the_scene_plots_events_blueprint_and_frames_of_the_run() {
+    let (scene, outcome) = common::recorded_scene();
+    let dir = tmp("full");
+    let path = dir.join("b.rrd");
+    let options = RecordOptions {
+        frames: 5,
+        width: 320,
+        height: 240,
+        ..RecordOptions::default()
+    };
+    let report = record(&path, &scene, &outcome, &options).unwrap();
+    eprintln!("{report:?}");
+    assert_eq!(report.frames_rendered, 5, "{:?}", report.no_images);
+    let d = decode(&path);
+    let samples = &outcome.result.samples;
+    let n = samples.len();
+    assert!(d.app_ids.iter().all(|a| a == "scolio-studio"));
+    assert!(
+        d.blueprint_chunks > 0,
+        "the default blueprint travels with the file"
+    );
+
+    // The scheme of docs/recording.md.
+    for p in [
+        "/patient/scan",
+        "/exo/ring/hip/mesh",
+        "/exo/ring/T4/mesh",
+        "/exo/ghost/T7/mesh",
+    ] {
+        assert_eq!(d.static_rows(p), 1, "{p}: static, logged once");
+        assert_eq!(d.rows(p), 0, "{p}: static, logged once");
+    }
+    for p in [
+        "/exo/ring/hip",
+        "/exo/ring/T11",
+        "/exo/ring/T7",
+        "/exo/ring/T4",
+        "/exo/ghost/T7",
+        "/exo/sgp1/limb/1",
+        "/exo/sgp2/limb/3",
+        "/exo/sgp3/limb/6",
+        "/exo/pads/T11",
+        "/exo/pads/T4",
+        "/exo/wrench/T7/force",
+        "/exo/wrench/T7/moment",
+        "/patient/spine",
+        "/plots/sgp2/e/x",
+        "/plots/sgp2/em/gamma",
+        "/plots/sgp2/e_minus_em/y",
+        "/plots/sgp2/fe/fz",
+        "/plots/sgp2/tau/6",
+        "/plots/sgp2/a_hat/x",
+        "/plots/sgp2/b_hat/z",
+        "/plots/sgp2/am/x",
+        "/plots/sgp2/kalman/kd/x",
+        "/plots/sgp2/desired/kd/x",
+    ] {
+        assert_eq!(d.rows(p), n, "{p}: one row per control tick");
+    }
+    // The time range is the run's.
+    let t = d.times("/exo/sgp2/limb/3");
+    assert!((t[0] - samples[0].t).abs() < 1e-9);
+    assert!((t[n - 1] - samples[n - 1].t).abs() < 1e-9);
+    // Values: the plots are the simulation's (mm and deg for poses, N for forces).
+    let ex = d.scalars("/plots/sgp2/e/x");
+    let beta = d.scalars("/plots/sgp2/e_minus_em/beta");
+    let fz = d.scalars("/plots/sgp2/fe/fz");
+    let tau3 = d.scalars("/plots/sgp2/tau/3");
+    for (k, s) in samples.iter().enumerate() {
+        assert!((ex[k].0 - s.t).abs() < 1e-9);
+        assert!((ex[k].1 - s.e[0] * 1e3).abs() < 1e-9, "e x at {}", s.t);
+        assert!((beta[k].1 - pose_plot_value(&(s.e - s.em), 4)).abs() < 1e-9);
+        assert!((fz[k].1 - s.fe[2]).abs() < 1e-9);
+        assert!((tau3[k].1 - s.tau[2]).abs() < 1e-9);
+    }
+    let kd = d.scalars("/plots/sgp2/desired/kd/x");
+    assert!(kd.iter().all(|(_, v)| *v == outcome.desired.kd[0]));
+    // The logged contact time is the simulation's.
+    let contact = samples
+        .iter()
+        .find(|s| s.contact)
+        .expect("run B reaches the plane")
+        .t;
+    let events = d.texts("/events");
+    let logged = events
+        .iter()
+        .find(|(_, text)| text.starts_with("contact at"))
+        .expect("a contact event");
+    assert!(
+        (logged.0 - contact).abs() < 1e-9,
+        "{} vs {contact}",
+        logged.0
+    );
+    eprintln!("contact at {contact} s, events {events:?}");
+
+    // Frames: five PNGs at 320x240, at the scene's sample times, with the patient in view.
+    let images = d.images("/render/camera");
+    assert_eq!(images.len(), 5);
+    assert_eq!(d.times("/render/camera").len(), 5);
+    for png in &images {
+        let decoder = png::Decoder::new(std::io::Cursor::new(png.as_slice()));
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (320, 240));
+        let bg = buf
+            .chunks(4)
+            .filter(|p| p[0] < 40 && p[1] < 40 && p[2] < 50)
+            .count() as f64
+            / (320.0 * 240.0);
+        let share = |f: &dyn Fn(i32, i32) -> bool| {
+            buf.chunks(4)
+                .filter(|p| f(p[0] as i32, p[2] as i32))
+                .count() as f64
+                / (320.0 * 240.0)
+        };
+        let skin = share(&|r, b| r > b + 20);
+        let ring = share(&|r, b| b > r + 20);
+        eprintln!("frame: background {bg:.3}, skin {skin:.3}, ring {ring:.3}");
+        // The oblique default view: the torso fills about a fifth, the rings a few per cent.
+        assert!(skin > 0.08 && skin < 0.5, "skin share {skin}");
+        assert!(ring > 0.01 && ring < 0.3, "ring share {ring}");
+        assert!(bg > 0.3, "background share {bg}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `scolio record ARGS --rrd RRD` with extra environment: (success, stderr).
+fn record_cli(args: &str, rrd: &Path, env: &[(&str, &Path)]) -> (bool, String) {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_scolio"));
+    cmd.arg("record")
+        .args(args.split_whitespace())
+        .arg("--rrd")
+        .arg(rrd);
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let out = cmd.output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn without_an_adapter_the_recording_keeps_all_data_and_says_there_are_no_frames() {
+    let dir = tmp("noadapter");
+    let path = dir.join("c.rrd");
+    // No Metal adapter on Linux.
+    let args = "--run C --controller ic --frames 3 --contact-limit report";
+    let (ok, err) = record_cli(args, &path, &[("WGPU_BACKEND", Path::new("metal"))]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("no rendered frames") && err.contains("no graphics adapter"),
+        "{err}"
+    );
+    let d = decode(&path);
+    assert!(d.rows("/plots/sgp2/e/x") > 1000);
+    assert_eq!(d.images("/render/camera").len(), 0);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_record_requests_fail_with_a_clear_message_and_write_nothing() {
+    let dir = tmp("bad");
+    let path = dir.join("x.rrd");
+    let (ok, err) = record_cli("--run B --controller mraic --dt=-1", &path, &[]);
+    assert!(!ok && err.contains("dt = -1"), "{err}");
+    assert!(!path.exists());
+    // A bad image size loses the frames, not the data.
+    let (ok, err) = record_cli("--run B --controller mraic --width 0", &path, &[]);
+    assert!(ok, "data is still written: {err}");
+    assert!(err.contains("0x480"), "{err}");
+    let args = "--run B --controller mraic --scan /nonexistent.ply --landmarks /nonexistent.json";
+    let (ok, err) = record_cli(args, &dir.join("y.rrd"), &[]);
+    assert!(!ok && err.contains("/nonexistent.ply"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn recording_phones_nowhere_and_leaves_no_analytics_state() {
+    // The SDK is built without its `analytics` feature ...
+    let manifest: toml::Table =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"))
+            .unwrap()
+            .parse()
+            .unwrap();
+    let rerun = &manifest["dependencies"]["rerun"];
+    assert_eq!(rerun["default-features"].as_bool(), Some(false));
+    let features: Vec<&str> = rerun["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap())
+        .collect();
+    assert!(!features.contains(&"analytics") && !features.contains(&"default"));
+    // ... and a recording in a fresh home writes no Rerun configuration or analytics data there
+    // (Rerun's analytics keep their id and queue under the config and data directories).
+    let home = tmp("home");
+    let (config, data, cache) = (home.join("config"), home.join("data"), home.join("cache"));
+    let env = [
+        ("HOME", home.as_path()),
+        ("XDG_CONFIG_HOME", &config),
+        ("XDG_DATA_HOME", &data),
+        ("XDG_CACHE_HOME", &cache),
+    ];
+    let (ok, err) = record_cli(
+        "--run B --controller ic --frames 0",
+        &home.join("b.rrd"),
+        &env,
+    );
+    assert!(ok, "{err}");
+    let left: Vec<_> = walk(&home)
+        .into_iter()
+        .filter(|p| p.to_string_lossy().to_lowercase().contains("rerun"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+    std::fs::remove_dir_all(&home).ok();
+}
+
+fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        }
+        out.push(p);
+    }
+    out
+}
