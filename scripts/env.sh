@@ -16,3 +16,23 @@ need_toolchain() {
     fi
   done
 }
+
+# Debian packages the tests and the renderer need: Mesa's lavapipe (a Vulkan driver on the CPU),
+# so the renderer works without a GPU. Installed only where missing.
+need_packages() {
+  local missing=()
+  for pkg in "$@"; do
+    dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+  done
+  [ "${#missing[@]}" -eq 0 ] && return 0
+  if ! command -v apt-get >/dev/null 2>&1; then
+    echo "warning: cannot install ${missing[*]} (no apt-get); the renderer needs a Vulkan or GL driver" >&2
+    return 0
+  fi
+  local sudo=""
+  [ "$(id -u)" -ne 0 ] && sudo="sudo"
+  echo "installing ${missing[*]}" >&2
+  $sudo apt-get install -y --no-install-recommends "${missing[@]}" >/dev/null \
+    || { $sudo apt-get update >/dev/null && $sudo apt-get install -y --no-install-recommends "${missing[@]}" >/dev/null; }
+}
+RENDER_PACKAGES=(mesa-vulkan-drivers libvulkan1)
