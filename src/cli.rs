@@ -36,6 +36,25 @@ pub enum Command {
     Rings(RingsArgs),
     /// A run on the patient as a Rerun recording (.rrd): meshes, motion, plots, rendered frames.
     Record(RecordArgs),
+    /// The interactive studio: the patient, the correction, the gains (feature `studio`).
+    Studio(StudioArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct StudioArgs {
+    /// A study file (patient, run, gains) to open [default: run B, MRAIC, the shipped patient].
+    #[arg(long)]
+    pub study: Option<PathBuf>,
+    /// Save a screenshot of the window to this PNG and exit.
+    #[arg(long)]
+    pub screenshot: Option<PathBuf>,
+    /// With --screenshot: frames drawn after the first run arrived before the screenshot.
+    #[arg(long, default_value_t = 3)]
+    pub exit_after_frames: u64,
+    #[arg(long, default_value_t = 1600.0)]
+    pub width: f32,
+    #[arg(long, default_value_t = 1000.0)]
+    pub height: f32,
 }
 
 #[derive(clap::Args, Debug)]
@@ -310,6 +329,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Cobb(args) => cobb_command(&args),
         Command::Rings(args) => rings_command(&args),
         Command::Record(args) => record_command(&args),
+        Command::Studio(args) => studio_command(&args),
     }
 }
 
@@ -772,4 +792,20 @@ fn record_command(args: &RecordArgs) -> Result<(), String> {
 #[cfg(not(feature = "record"))]
 fn record_command(_: &RecordArgs) -> Result<(), String> {
     Err("this build has no recorder: build with the `record` feature (on by default)".into())
+}
+
+#[cfg(feature = "studio")]
+fn studio_command(args: &StudioArgs) -> Result<(), String> {
+    crate::studio::run(crate::studio::StudioOptions {
+        study: args.study.clone(),
+        screenshot: args.screenshot.clone(),
+        exit_after_frames: args.exit_after_frames,
+        width: args.width,
+        height: args.height,
+    })
+}
+
+#[cfg(not(feature = "studio"))]
+fn studio_command(_: &StudioArgs) -> Result<(), String> {
+    Err("this build has no studio: build with the `studio` feature (on by default)".into())
 }

@@ -18,3 +18,5 @@ pub mod record;
 pub mod render;
 pub mod scene;
 pub mod sim;
+#[cfg(feature = "studio")]
+pub mod studio;

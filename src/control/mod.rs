@@ -127,7 +127,7 @@ pub fn computed_torque(
 }
 
 /// Shared parameter plumbing: a diagonal gain vector exposed as `name_x ... name_gamma`.
-pub(crate) const AXES: [&str; 6] = ["x", "y", "z", "alpha", "beta", "gamma"];
+pub const AXES: [&str; 6] = ["x", "y", "z", "alpha", "beta", "gamma"];
 
 pub(crate) fn diag_specs(
     out: &mut Vec<ParamSpec>,

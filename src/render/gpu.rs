@@ -202,6 +202,9 @@ pub struct RenderTarget {
     msaa: Option<wgpu::TextureView>,
     pub color: wgpu::Texture,
     pub color_view: wgpu::TextureView,
+    /// The same pixels viewed as plain `Rgba8Unorm`: what a compositor that works on sRGB bytes
+    /// (egui) samples, so the image is shown exactly as it is read back.
+    pub display_view: wgpu::TextureView,
     depth: wgpu::TextureView,
 }
 
@@ -216,7 +219,7 @@ impl RenderTarget {
             height,
             depth_or_array_layers: 1,
         };
-        let texture = |label, format, samples, usage| {
+        let texture = |label, format, samples, usage, view_formats: &[wgpu::TextureFormat]| {
             gpu.device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
                 size,
@@ -225,7 +228,7 @@ impl RenderTarget {
                 dimension: wgpu::TextureDimension::D2,
                 format,
                 usage,
-                view_formats: &[],
+                view_formats,
             })
         };
         let color = texture(
@@ -235,6 +238,7 @@ impl RenderTarget {
             wgpu::TextureUsages::RENDER_ATTACHMENT
                 | wgpu::TextureUsages::COPY_SRC
                 | wgpu::TextureUsages::TEXTURE_BINDING,
+            &[wgpu::TextureFormat::Rgba8Unorm],
         );
         let msaa = (samples > 1).then(|| {
             texture(
@@ -242,6 +246,7 @@ impl RenderTarget {
                 COLOR_FORMAT,
                 samples,
                 wgpu::TextureUsages::RENDER_ATTACHMENT,
+                &[],
             )
             .create_view(&Default::default())
         });
@@ -250,15 +255,21 @@ impl RenderTarget {
             DEPTH_FORMAT,
             samples,
             wgpu::TextureUsages::RENDER_ATTACHMENT,
+            &[],
         )
         .create_view(&Default::default());
         let color_view = color.create_view(&Default::default());
+        let display_view = color.create_view(&wgpu::TextureViewDescriptor {
+            format: Some(wgpu::TextureFormat::Rgba8Unorm),
+            ..Default::default()
+        });
         Ok(Self {
             width,
             height,
             msaa,
             color,
             color_view,
+            display_view,
             depth,
         })
     }

@@ -36,6 +36,12 @@ pub struct RunRequest {
     pub reference: RunDReference,
     /// Stop at the 70 N contact-force limit (else only count).
     pub stop_at_contact_limit: bool,
+    /// Controller parameters set after the preset gains, by the names of
+    /// [`Controller::parameters`] (e.g. `kd_x`, `am_z`, `p1_alpha`); each is checked by the
+    /// controller and a refused one fails the request.
+    pub parameters: Vec<(String, f64)>,
+    /// Scale of the run's measurement noise (1: the paper's, 0: none).
+    pub noise_scale: f64,
 }
 
 impl RunRequest {
@@ -51,6 +57,8 @@ impl RunRequest {
             kalman: KalmanForm::PerAxis,
             reference: RunDReference::Paper,
             stop_at_contact_limit: true,
+            parameters: Vec::new(),
+            noise_scale: 1.0,
         }
     }
 }
@@ -67,8 +75,39 @@ pub struct RunOutcome {
     pub desired: ImpedanceGains,
 }
 
+/// The scenario and the controller of a request, ready to run.
+pub struct Prepared {
+    pub scenario: Scenario,
+    pub controller: Box<dyn Controller>,
+    pub reference: Option<(Vec6, Vec6)>,
+    pub desired: ImpedanceGains,
+}
+
 /// Build the scenario and the controller of `req` and run it.
 pub fn run_request(req: &RunRequest) -> Result<RunOutcome, String> {
+    let Prepared {
+        scenario,
+        mut controller,
+        reference,
+        desired,
+    } = prepare(req)?;
+    let result = simulate(&scenario, controller.as_mut());
+    Ok(RunOutcome {
+        controller: controller.name().to_string(),
+        scenario,
+        result,
+        reference,
+        desired,
+    })
+}
+
+/// The controller's parameters (names, units, ranges, values) for a request, as set.
+pub fn parameter_specs(req: &RunRequest) -> Result<Vec<crate::control::ParamSpec>, String> {
+    Ok(prepare(req)?.controller.parameters())
+}
+
+/// Build the scenario and the controller of `req` (its parameters set and checked).
+pub fn prepare(req: &RunRequest) -> Result<Prepared, String> {
     if req.substeps == 0 {
         return Err("substeps must be at least 1".into());
     }
@@ -84,6 +123,15 @@ pub fn run_request(req: &RunRequest) -> Result<RunOutcome, String> {
         sc.dt = dt;
     }
     sc.substeps = req.substeps;
+    if !(req.noise_scale.is_finite() && req.noise_scale >= 0.0) {
+        return Err(format!(
+            "noise scale {} must be finite and not negative",
+            req.noise_scale
+        ));
+    }
+    sc.noise.pose *= req.noise_scale;
+    sc.noise.twist *= req.noise_scale;
+    sc.noise.wrench *= req.noise_scale;
     sc.kalman.form = req.kalman;
     sc.contact_limit.stop = req.stop_at_contact_limit;
     let model = perturb_model(
@@ -94,7 +142,7 @@ pub fn run_request(req: &RunRequest) -> Result<RunOutcome, String> {
             seed: req.seed,
         },
     )?;
-    let desired = ic_gains(req.run);
+    let mut desired = ic_gains(req.run);
     let (mut controller, reference): (Box<dyn Controller>, _) = match req.controller {
         ControllerKind::Ic => (
             Box::new(ImpedanceController::new(model, desired).map_err(|e| e.to_string())?),
@@ -109,11 +157,31 @@ pub fn run_request(req: &RunRequest) -> Result<RunOutcome, String> {
             )
         }
     };
-    let result = simulate(&sc, controller.as_mut());
-    Ok(RunOutcome {
-        controller: controller.name().to_string(),
+    for (name, value) in &req.parameters {
+        controller
+            .set_parameter(name, *value)
+            .map_err(|e| format!("{}: {e}", controller.name()))?;
+    }
+    if req.controller == ControllerKind::Ic {
+        // The desired impedance is IC's own gains, as set.
+        for spec in controller.parameters() {
+            let slot = match spec.name.split_once('_') {
+                Some(("md", _)) => &mut desired.md,
+                Some(("cd", _)) => &mut desired.cd,
+                Some(("kd", _)) => &mut desired.kd,
+                _ => continue,
+            };
+            if let Some(k) = crate::control::AXES
+                .iter()
+                .position(|a| spec.name.ends_with(&format!("_{a}")))
+            {
+                slot[k] = spec.value;
+            }
+        }
+    }
+    Ok(Prepared {
         scenario: sc,
-        result,
+        controller,
         reference,
         desired,
     })

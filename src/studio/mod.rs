@@ -1,0 +1,989 @@
+//! The interactive studio (feature `studio`): eframe/winit with the project's wgpu renderer in the
+//! central panel, the source and gains on the left, the plan and the selection on the right, the
+//! transport and the plots at the bottom. Every gain change re-runs the simulation on a worker
+//! thread; the window keeps drawing the last good run until the new one arrives.
+
+pub mod state;
+pub mod viewport;
+pub mod worker;
+
+use crate::control::ParamSpec;
+use crate::render::camera::{OrbitCamera, ViewPreset};
+use crate::render::draw::Layers;
+use crate::scene::{PatientModel, Scene};
+use crate::sim::request::RunOutcome;
+use state::{Study, Transport, plan_at, safety};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use viewport::{GpuView, Picked};
+use worker::Worker;
+
+/// How the studio is started.
+#[derive(Clone, Debug, Default)]
+pub struct StudioOptions {
+    /// A study file to open instead of the default (run B, MRAIC, the shipped patient).
+    pub study: Option<PathBuf>,
+    /// Save a screenshot of the whole window here and exit.
+    pub screenshot: Option<PathBuf>,
+    /// With `screenshot`: the frames drawn (after the first run arrived) before it is taken.
+    pub exit_after_frames: u64,
+    pub width: f32,
+    pub height: f32,
+}
+
+/// Open the window; returns when it closes.
+pub fn run(options: StudioOptions) -> Result<(), String> {
+    let study = match &options.study {
+        Some(p) => Study::load(p)?,
+        None => Study::default(),
+    };
+    let native = eframe::NativeOptions {
+        viewport: egui::ViewportBuilder::default()
+            .with_title("scolio-studio")
+            .with_inner_size([options.width.max(640.0), options.height.max(480.0)]),
+        renderer: eframe::Renderer::Wgpu,
+        ..Default::default()
+    };
+    eframe::run_native(
+        "scolio-studio",
+        native,
+        Box::new(move |cc| {
+            let mut app = StudioApp::new(study, cc.egui_ctx.clone());
+            app.wgpu = cc.wgpu_render_state.clone();
+            app.screenshot = options.screenshot.clone();
+            app.exit_after_frames = options.exit_after_frames;
+            Ok(Box::new(app))
+        }),
+    )
+    .map_err(|e| format!("the studio window could not open: {e}"))
+}
+
+/// Which plot the bottom panel shows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlotKind {
+    ErrorAndReference,
+    ErrorMinusReference,
+    Wrench,
+    ActuatorForces,
+    AHat,
+    BHat,
+    Kalman,
+}
+
+impl PlotKind {
+    pub const ALL: [PlotKind; 7] = [
+        Self::ErrorAndReference,
+        Self::ErrorMinusReference,
+        Self::Wrench,
+        Self::ActuatorForces,
+        Self::AHat,
+        Self::BHat,
+        Self::Kalman,
+    ];
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::ErrorAndReference => "e and em",
+            Self::ErrorMinusReference => "e - em",
+            Self::Wrench => "contact wrench",
+            Self::ActuatorForces => "actuator forces",
+            Self::AHat => "A^ and Am",
+            Self::BHat => "B^ and Bm",
+            Self::Kalman => "Kalman vs desired",
+        }
+    }
+}
+
+/// One plotted series: name and (t, value) points.
+pub type Series = (String, Vec<[f64; 2]>);
+
+const AXES: [&str; 6] = crate::control::AXES;
+
+/// The series of a plot over a run (positions in mm, angles in deg, forces in N).
+pub fn plot_series(outcome: &RunOutcome, kind: PlotKind, axis: usize) -> Vec<Series> {
+    use crate::record::pose_plot_value as pv;
+    let s = &outcome.result.samples;
+    let line = |name: String, f: &dyn Fn(&crate::sim::closed_loop::Sample) -> f64| -> Series {
+        (name, s.iter().map(|x| [x.t, f(x)]).collect())
+    };
+    match kind {
+        PlotKind::ErrorAndReference => (0..3)
+            .flat_map(|k| {
+                [
+                    line(format!("e {} (mm)", AXES[k]), &move |x| pv(&x.e, k)),
+                    line(format!("em {} (mm)", AXES[k]), &move |x| pv(&x.em, k)),
+                ]
+            })
+            .collect(),
+        PlotKind::ErrorMinusReference => (0..6)
+            .map(|k| {
+                let unit = if k < 3 { "mm" } else { "deg" };
+                line(format!("e - em {} ({unit})", AXES[k]), &move |x| {
+                    pv(&(x.e - x.em), k)
+                })
+            })
+            .collect(),
+        PlotKind::Wrench => (0..3)
+            .map(|k| line(format!("fe {} (N)", AXES[k]), &move |x| x.fe[k]))
+            .collect(),
+        PlotKind::ActuatorForces => {
+            let limit = outcome.scenario.sgp.actuator.max_force;
+            let mut v: Vec<Series> = (0..6)
+                .map(|i| line(format!("tau {} (N)", i + 1), &move |x| x.tau[i]))
+                .collect();
+            v.push(line(format!("+{limit:.0} N limit"), &move |_| limit));
+            v.push(line(format!("-{limit:.0} N limit"), &move |_| -limit));
+            v
+        }
+        PlotKind::AHat | PlotKind::BHat => {
+            let a = kind == PlotKind::AHat;
+            let mut v = vec![line(
+                format!("{} {}", if a { "A^" } else { "B^" }, AXES[axis]),
+                &move |x| if a { x.a_hat[axis] } else { x.b_hat[axis] },
+            )];
+            if let Some((am, bm)) = outcome.reference {
+                let r = if a { am[axis] } else { bm[axis] };
+                v.push(line(
+                    format!("{} {}", if a { "Am" } else { "Bm" }, AXES[axis]),
+                    &move |_| r,
+                ));
+            }
+            v
+        }
+        PlotKind::Kalman => {
+            let d = outcome.desired;
+            vec![
+                line(format!("Kalman Md {}", AXES[axis]), &move |x| {
+                    x.kal_md[axis]
+                }),
+                line(format!("desired Md {}", AXES[axis]), &move |_| d.md[axis]),
+                line(format!("Kalman Cd/100 {}", AXES[axis]), &move |x| {
+                    x.kal_cd[axis] / 100.0
+                }),
+                line(format!("desired Cd/100 {}", AXES[axis]), &move |_| {
+                    d.cd[axis] / 100.0
+                }),
+                line(format!("Kalman Kd/10^4 {}", AXES[axis]), &move |x| {
+                    x.kal_kd[axis] / 1e4
+                }),
+                line(format!("desired Kd/10^4 {}", AXES[axis]), &move |_| {
+                    d.kd[axis] / 1e4
+                }),
+            ]
+        }
+    }
+}
+
+/// The studio's whole state. `ui` draws it; everything else is plain data, so the tests can
+/// drive the real UI code in a harness without a window or a GPU.
+pub struct StudioApp {
+    pub study: Study,
+    pub patient: Option<Arc<PatientModel>>,
+    pub patient_error: Option<String>,
+    pub worker: Worker,
+    pub outcome: Option<RunOutcome>,
+    pub scene: Option<Scene>,
+    pub run_error: Option<String>,
+    /// Request-to-result time of the run shown (ms).
+    pub last_latency_ms: Option<f64>,
+    pub transport: Transport,
+    pub layers: Layers,
+    pub camera: OrbitCamera,
+    home: OrbitCamera,
+    pub wgpu: Option<egui_wgpu::RenderState>,
+    gpu: Option<GpuView>,
+    pick_meshes: Vec<parry3d::shape::TriMesh>,
+    pub picked: Option<Picked>,
+    pub plot: PlotKind,
+    pub plot_axis: usize,
+    /// The controller's parameters for the current study (names, units, ranges, values).
+    pub specs: Vec<ParamSpec>,
+    /// Set one value for all six axes of a gain.
+    pub shared_axes: bool,
+    /// What is typed in each gain's field, and why a typed value was refused.
+    pub typed: BTreeMap<String, String>,
+    pub refused: BTreeMap<String, String>,
+    pub file_path: String,
+    pub message: String,
+    screenshot: Option<PathBuf>,
+    exit_after_frames: u64,
+    frames_since_run: u64,
+    shot: Arc<Mutex<Option<Result<PathBuf, String>>>>,
+    shot_requested: bool,
+    last_frame: Option<std::time::Instant>,
+}
+
+impl StudioApp {
+    /// A studio on `study`; the first run is queued at once. `ctx` is woken when a run finishes.
+    pub fn new(study: Study, ctx: egui::Context) -> Self {
+        let worker = Worker::spawn(move || ctx.request_repaint());
+        let mut app = Self {
+            study,
+            patient: None,
+            patient_error: None,
+            worker,
+            outcome: None,
+            scene: None,
+            run_error: None,
+            last_latency_ms: None,
+            transport: Transport::default(),
+            layers: Layers::default(),
+            camera: OrbitCamera::framing(
+                glam::Vec3::splat(-0.2),
+                glam::Vec3::splat(0.2),
+                ViewPreset::Oblique,
+            ),
+            home: OrbitCamera::framing(
+                glam::Vec3::splat(-0.2),
+                glam::Vec3::splat(0.2),
+                ViewPreset::Oblique,
+            ),
+            wgpu: None,
+            gpu: None,
+            pick_meshes: Vec::new(),
+            picked: None,
+            plot: PlotKind::ErrorAndReference,
+            plot_axis: 0,
+            specs: Vec::new(),
+            shared_axes: false,
+            typed: BTreeMap::new(),
+            refused: BTreeMap::new(),
+            file_path: "study.toml".into(),
+            message: String::new(),
+            screenshot: None,
+            exit_after_frames: 0,
+            frames_since_run: 0,
+            shot: Arc::new(Mutex::new(None)),
+            shot_requested: false,
+            last_frame: None,
+        };
+        app.load_patient();
+        app.rerun();
+        app
+    }
+
+    /// (Re)load the study's patient: scan, landmarks, rings, derived SGPs.
+    pub fn load_patient(&mut self) {
+        match crate::scene::load_patient(&self.study.patient.scan, &self.study.patient.landmarks) {
+            Ok(p) => {
+                self.patient = Some(Arc::new(p));
+                self.patient_error = None;
+            }
+            Err(e) => {
+                self.patient = None;
+                self.patient_error = Some(e);
+            }
+        }
+    }
+
+    /// Queue a run of the current study (the one running, if any, is superseded).
+    pub fn rerun(&mut self) {
+        let Some(patient) = self.patient.clone() else {
+            self.run_error = Some("no patient loaded".into());
+            return;
+        };
+        match self.study.request() {
+            Ok(req) => {
+                match crate::sim::request::parameter_specs(&req) {
+                    Ok(specs) => self.specs = specs,
+                    Err(e) => {
+                        self.run_error = Some(e);
+                        return;
+                    }
+                }
+                self.worker.submit(req, patient);
+            }
+            Err(e) => self.run_error = Some(e),
+        }
+    }
+
+    /// Take a finished run if one arrived. Returns whether the shown run changed.
+    pub fn poll(&mut self) -> bool {
+        let Some(done) = self.worker.poll() else {
+            return false;
+        };
+        self.accept(done);
+        true
+    }
+
+    /// Block until the latest queued run is shown (tests, screenshots).
+    pub fn wait_for_run(&mut self, timeout: std::time::Duration) -> bool {
+        match self.worker.wait(timeout) {
+            Some(done) => {
+                self.accept(done);
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn accept(&mut self, done: worker::Done) {
+        self.last_latency_ms = Some(done.latency.as_secs_f64() * 1e3);
+        self.frames_since_run = 0;
+        match done.result {
+            Ok((outcome, scene)) => {
+                let first = self.scene.is_none();
+                if first {
+                    self.home = viewport::home(&scene, ViewPreset::Oblique);
+                    self.camera = self.home;
+                }
+                if first || self.pick_meshes.is_empty() {
+                    self.pick_meshes = viewport::pick_meshes(&scene);
+                }
+                if let Some(g) = &mut self.gpu {
+                    g.set_scene(&scene);
+                }
+                self.run_error = outcome
+                    .result
+                    .error
+                    .as_ref()
+                    .map(|e| format!("run stopped: {e}"));
+                self.transport.t = self.transport.t.min(scene.duration());
+                self.outcome = Some(outcome);
+                self.scene = Some(scene);
+            }
+            Err(e) => self.run_error = Some(e),
+        }
+    }
+
+    /// Set one gain (or the six axes of it when shared) and re-run; a value outside the
+    /// controller's range is refused here, with the reason, and nothing runs.
+    pub fn set_gain(&mut self, name: &str, value: f64) -> Result<(), String> {
+        let names: Vec<String> = if self.shared_axes {
+            let prefix = name.split('_').next().unwrap_or(name);
+            AXES.iter().map(|a| format!("{prefix}_{a}")).collect()
+        } else {
+            vec![name.to_string()]
+        };
+        for n in &names {
+            let Some(spec) = self.specs.iter().find(|s| &s.name == n) else {
+                return Err(format!("{n} is not a parameter of this controller"));
+            };
+            if !(value.is_finite() && value >= spec.min && value <= spec.max) {
+                return Err(format!(
+                    "{n} = {value} is outside [{}, {}] {}",
+                    spec.min, spec.max, spec.unit
+                ));
+            }
+        }
+        for n in names {
+            self.study.gains.insert(n, value);
+        }
+        self.rerun();
+        Ok(())
+    }
+
+    /// The whole window's contents.
+    pub fn show(&mut self, ui: &mut egui::Ui) {
+        self.poll();
+        let now = std::time::Instant::now();
+        if let (Some(last), Some(scene)) = (self.last_frame, &self.scene) {
+            self.transport
+                .advance((now - last).as_secs_f64(), scene.duration());
+        }
+        self.last_frame = Some(now);
+        if self.transport.playing || self.worker.busy() {
+            ui.ctx().request_repaint();
+        }
+        egui::Panel::top("menu").show(ui, |ui| self.top_bar(ui));
+        egui::Panel::left("source")
+            .resizable(true)
+            .default_size(300.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| self.source_panel(ui));
+            });
+        egui::Panel::right("plan")
+            .resizable(true)
+            .default_size(280.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| self.plan_panel(ui));
+            });
+        egui::Panel::bottom("transport")
+            .resizable(true)
+            .default_size(280.0)
+            .min_size(180.0)
+            .show(ui, |ui| self.bottom_panel(ui));
+        egui::CentralPanel::default_margins().show(ui, |ui| self.view_3d(ui));
+        self.screenshot_mode(ui.ctx());
+    }
+
+    fn top_bar(&mut self, ui: &mut egui::Ui) {
+        ui.horizontal(|ui| {
+            ui.strong("scolio-studio");
+            ui.separator();
+            ui.label("file");
+            ui.add(egui::TextEdit::singleline(&mut self.file_path).desired_width(220.0));
+            if ui.button("Open study").clicked() {
+                let path = PathBuf::from(&self.file_path);
+                match Study::load(&path) {
+                    Ok(s) => {
+                        self.study = s;
+                        self.load_patient();
+                        self.rerun();
+                        self.message = format!("opened {}", path.display());
+                    }
+                    Err(e) => self.message = e,
+                }
+            }
+            if ui.button("Save study").clicked() {
+                let path = PathBuf::from(&self.file_path);
+                self.message = match self.study.save(&path) {
+                    Ok(()) => format!("saved {}", path.display()),
+                    Err(e) => e,
+                };
+            }
+            if ui.button("Export CSV").clicked() {
+                self.message =
+                    self.export_csv(&PathBuf::from(&self.file_path).with_extension("csv"));
+            }
+            if ui.button("Export .rrd").clicked() {
+                self.message =
+                    self.export_rrd(&PathBuf::from(&self.file_path).with_extension("rrd"));
+            }
+            if ui.button("Screenshot").clicked() {
+                let path = PathBuf::from(&self.file_path).with_extension("png");
+                self.request_screenshot(ui.ctx(), path);
+            }
+            ui.separator();
+            ui.label(&self.message);
+        });
+    }
+
+    pub fn export_csv(&self, path: &std::path::Path) -> String {
+        match &self.outcome {
+            Some(o) => match crate::io::csv_table::write_closed_loop(path, &o.result.samples) {
+                Ok(()) => format!("wrote {}", path.display()),
+                Err(e) => e.to_string(),
+            },
+            None => "no run to export yet".into(),
+        }
+    }
+
+    pub fn export_rrd(&self, path: &std::path::Path) -> String {
+        match (&self.outcome, &self.scene) {
+            (Some(o), Some(s)) => {
+                let options = crate::record::RecordOptions {
+                    layers: self.layers,
+                    ..Default::default()
+                };
+                match crate::record::record(path, s, o, &options) {
+                    Ok(r) => format!(
+                        "wrote {} ({} samples, {} frames{})",
+                        path.display(),
+                        r.samples,
+                        r.frames_rendered,
+                        r.no_images.map(|w| format!("; {w}")).unwrap_or_default()
+                    ),
+                    Err(e) => e,
+                }
+            }
+            _ => "no run to export yet".into(),
+        }
+    }
+
+    fn request_screenshot(&mut self, ctx: &egui::Context, path: PathBuf) {
+        let slot = self.shot.clone();
+        let wake = ctx.clone();
+        ctx.request_screenshot(move |image| {
+            let result = save_color_image(&image, &path).map(|()| path);
+            if let Ok(mut s) = slot.lock() {
+                *s = Some(result);
+            }
+            wake.request_repaint();
+        });
+    }
+
+    /// `--screenshot FILE --exit-after-frames N`: once the first run is shown and N frames have
+    /// been drawn with it, take the window's screenshot, save it and close.
+    fn screenshot_mode(&mut self, ctx: &egui::Context) {
+        let taken = self.shot.lock().ok().and_then(|mut s| s.take());
+        if let Some(result) = taken {
+            self.message = match &result {
+                Ok(p) => format!("screenshot saved to {}", p.display()),
+                Err(e) => e.clone(),
+            };
+            if self.screenshot.is_some() {
+                if let Err(e) = &result {
+                    eprintln!("error: {e}");
+                } else {
+                    eprintln!("{}", self.message);
+                }
+                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+            }
+            return;
+        }
+        let Some(path) = self.screenshot.clone() else {
+            return;
+        };
+        if self.scene.is_none() && self.run_error.is_none() {
+            ctx.request_repaint();
+            return;
+        }
+        self.frames_since_run += 1;
+        if self.frames_since_run >= self.exit_after_frames.max(1) && !self.shot_requested {
+            self.shot_requested = true;
+            self.request_screenshot(ctx, path);
+        }
+        ctx.request_repaint();
+    }
+
+    fn source_panel(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Source");
+        ui.label("simulation (the live rig will be a second source here)");
+        let mut changed = false;
+        ui.horizontal(|ui| {
+            ui.label("run");
+            for r in ["B", "C", "D"] {
+                changed |= ui
+                    .selectable_value(&mut self.study.run.run, r.to_string(), r)
+                    .changed();
+            }
+        });
+        ui.horizontal(|ui| {
+            ui.label("controller");
+            for (c, label) in [("ic", "IC"), ("mraic", "MRAIC")] {
+                changed |= ui
+                    .selectable_value(&mut self.study.run.controller, c.to_string(), label)
+                    .changed();
+            }
+        });
+        let mut traj = self
+            .study
+            .run
+            .trajectory
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default();
+        ui.horizontal(|ui| {
+            ui.label("trajectory");
+            let r = ui.add(
+                egui::TextEdit::singleline(&mut traj)
+                    .hint_text("the run's own")
+                    .desired_width(160.0),
+            );
+            if r.lost_focus() {
+                self.study.run.trajectory =
+                    (!traj.trim().is_empty()).then(|| PathBuf::from(traj.trim()));
+                changed = true;
+            }
+        });
+        ui.horizontal(|ui| {
+            ui.label("seed");
+            changed |= ui
+                .add(egui::DragValue::new(&mut self.study.run.seed))
+                .changed();
+        });
+        changed |= ui
+            .add(
+                egui::Slider::new(&mut self.study.run.perturbation, 0.0..=0.5)
+                    .text("model perturbation"),
+            )
+            .changed();
+        changed |= ui
+            .add(egui::Slider::new(&mut self.study.run.noise_scale, 0.0..=3.0).text("noise scale"))
+            .changed();
+        ui.separator();
+        ui.label("patient");
+        let mut scan = self.study.patient.scan.display().to_string();
+        let mut lm = self.study.patient.landmarks.display().to_string();
+        let a = ui.add(egui::TextEdit::singleline(&mut scan).desired_width(260.0));
+        let b = ui.add(egui::TextEdit::singleline(&mut lm).desired_width(260.0));
+        if (a.lost_focus() || b.lost_focus())
+            && (scan != self.study.patient.scan.display().to_string()
+                || lm != self.study.patient.landmarks.display().to_string())
+        {
+            self.study.patient.scan = PathBuf::from(scan);
+            self.study.patient.landmarks = PathBuf::from(lm);
+            self.load_patient();
+            changed = true;
+        }
+        if let Some(e) = &self.patient_error {
+            ui.colored_label(egui::Color32::LIGHT_RED, e);
+        }
+        if changed {
+            // A new run or controller starts from its own presets.
+            let specs: Vec<String> = self.specs.iter().map(|s| s.name.clone()).collect();
+            self.study.gains.retain(|k, _| specs.contains(k));
+            self.rerun();
+        }
+        ui.separator();
+        self.gains_panel(ui);
+    }
+
+    fn gains_panel(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Gains");
+        ui.checkbox(&mut self.shared_axes, "one value for all six axes");
+        if ui.button("reset to the run's presets").clicked() {
+            self.study.gains.clear();
+            self.typed.clear();
+            self.refused.clear();
+            self.rerun();
+        }
+        let specs = self.specs.clone();
+        let mut set: Option<(String, f64)> = None;
+        let mut group = "";
+        for spec in &specs {
+            let prefix = spec.name.split('_').next().unwrap_or("");
+            if self.shared_axes && !spec.name.ends_with("_x") {
+                continue;
+            }
+            if prefix != group {
+                group = prefix;
+                ui.add_space(4.0);
+                ui.label(egui::RichText::new(format!("{prefix} ({})", spec.unit)).strong());
+            }
+            let label = if self.shared_axes {
+                prefix.to_string()
+            } else {
+                spec.name.clone()
+            };
+            let mut v = spec.value;
+            let log = spec.min > 0.0 && spec.max / spec.min > 100.0;
+            let slider = egui::Slider::new(&mut v, spec.min..=spec.max)
+                .logarithmic(log)
+                .text(label.clone());
+            if ui.add(slider).changed() {
+                set = Some((spec.name.clone(), v));
+            }
+            ui.horizontal(|ui| {
+                let l = ui.label(format!("{label} value"));
+                let text = self
+                    .typed
+                    .entry(spec.name.clone())
+                    .or_insert_with(|| format!("{}", spec.value));
+                let r = ui
+                    .add(egui::TextEdit::singleline(text).desired_width(90.0))
+                    .labelled_by(l.id);
+                if r.lost_focus() || (r.changed() && ui.input(|i| i.key_pressed(egui::Key::Enter)))
+                {
+                    match text.trim().parse::<f64>() {
+                        Ok(x) => set = Some((spec.name.clone(), x)),
+                        Err(_) => {
+                            self.refused.insert(
+                                spec.name.clone(),
+                                format!("\"{}\" is not a number", text.trim()),
+                            );
+                        }
+                    }
+                }
+            });
+            if let Some(why) = self.refused.get(&spec.name) {
+                ui.colored_label(egui::Color32::LIGHT_RED, why);
+            }
+        }
+        if let Some((name, value)) = set {
+            match self.set_gain(&name, value) {
+                Ok(()) => {
+                    self.refused.remove(&name);
+                    self.typed.insert(name, format!("{value}"));
+                }
+                Err(why) => {
+                    self.refused.insert(name, why);
+                }
+            }
+        }
+    }
+
+    fn plan_panel(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Plan");
+        match (&self.patient, &self.scene) {
+            (Some(p), Some(scene)) => {
+                let plan = plan_at(p, scene.at(0.0), scene.at(self.transport.t));
+                let f = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{x:.1} deg"));
+                ui.label(format!("Cobb angle before: {}", f(plan.cobb_before_deg)));
+                ui.label(format!(
+                    "Cobb angle at t = {:.3} s: {}",
+                    self.transport.t,
+                    f(plan.cobb_after_deg)
+                ));
+                egui::Grid::new("moves").striped(true).show(ui, |ui| {
+                    ui.label("vertebra");
+                    ui.label("coronal");
+                    ui.label("sagittal");
+                    ui.label("axial");
+                    ui.label("axial rot");
+                    ui.end_row();
+                    for m in &plan.moves {
+                        ui.label(m.level);
+                        ui.label(format!("{:+.2} mm", m.coronal_mm));
+                        ui.label(format!("{:+.2} mm", m.sagittal_mm));
+                        ui.label(format!("{:+.2} mm", m.axial_mm));
+                        ui.label(format!("{:+.2} deg", m.axial_rotation_deg));
+                        ui.end_row();
+                    }
+                });
+                ui.small("coronal + to the patient's left, sagittal + anterior, axial + cranial");
+            }
+            _ => {
+                ui.label("waiting for the first run");
+            }
+        }
+        ui.separator();
+        ui.heading("Safety");
+        if let Some(o) = &self.outcome {
+            for l in safety(o) {
+                let reached = l.reached_at.is_some();
+                let color = if reached {
+                    egui::Color32::from_rgb(230, 60, 50)
+                } else if l.utilisation() > 0.8 {
+                    egui::Color32::from_rgb(230, 180, 40)
+                } else {
+                    egui::Color32::from_rgb(80, 190, 90)
+                };
+                let when = l
+                    .reached_at
+                    .map(|t| format!(" - reached at t = {t:.3} s"))
+                    .unwrap_or_default();
+                ui.colored_label(
+                    color,
+                    format!(
+                        "{}: peak {:.1} of {:.0} {}{when}",
+                        l.name, l.peak, l.limit, l.unit
+                    ),
+                );
+            }
+            ui.small("stroke: travel from mid-stroke, doubled (50 mm at either end)");
+        }
+        if let Some(e) = &self.run_error {
+            ui.colored_label(egui::Color32::LIGHT_RED, e);
+        }
+        ui.separator();
+        ui.heading("Selection");
+        self.selection(ui);
+        ui.separator();
+        ui.heading("Layers");
+        let l = &mut self.layers;
+        ui.checkbox(&mut l.scan, "scan");
+        ui.checkbox(&mut l.rings, "rings");
+        ui.checkbox(&mut l.limbs, "limbs");
+        ui.checkbox(&mut l.pads, "pads");
+        ui.checkbox(&mut l.wrenches, "wrenches");
+        ui.checkbox(&mut l.spine, "spine");
+        ui.checkbox(&mut l.ghost, "ghost (desired)");
+        ui.checkbox(&mut l.grid, "grid");
+        ui.add(egui::Slider::new(&mut l.torso_opacity, 0.0..=1.0).text("torso opacity"));
+        if let Some(scene) = &self.scene {
+            ui.separator();
+            for label in &scene.statics.labels {
+                ui.small(label);
+            }
+        }
+    }
+
+    fn selection(&self, ui: &mut egui::Ui) {
+        let (Some(scene), Some(p)) = (&self.scene, self.picked) else {
+            ui.label("click a ring, limb or pad");
+            return;
+        };
+        let f = scene.at(self.transport.t);
+        match p {
+            Picked::Ring(k) => {
+                let [x, y, z, a, b, g] = f.rings[k].to_xyz_angles();
+                ui.label(format!("ring {}", crate::patient::rings::LEVELS[k]));
+                ui.label(format!(
+                    "position {:.1}, {:.1}, {:.1} mm",
+                    x * 1e3,
+                    y * 1e3,
+                    z * 1e3
+                ));
+                ui.label(format!(
+                    "angles {:.2}, {:.2}, {:.2} deg",
+                    a.to_degrees(),
+                    b.to_degrees(),
+                    g.to_degrees()
+                ));
+            }
+            Picked::Limb(k, i) => {
+                let l = &f.limbs[k][i];
+                ui.label(format!("SGP{} limb {}", k + 1, i + 1));
+                ui.label(format!(
+                    "length {:.1} mm",
+                    (l.platform - l.base).norm() * 1e3
+                ));
+                match (l.force, l.utilisation) {
+                    (Some(f), Some(u)) => {
+                        ui.label(format!("force {f:+.2} N ({:.0} % of 90 N)", 100.0 * u));
+                    }
+                    _ => {
+                        ui.label("no force in this source");
+                    }
+                }
+            }
+            Picked::Pad(k, i) => {
+                let pad = &f.pads[k][i];
+                ui.label(format!(
+                    "pad {} of ring {}",
+                    i + 1,
+                    crate::patient::rings::LEVELS[k + 1]
+                ));
+                match pad.force {
+                    Some(force) => ui.label(format!("contact force {force:.2} N")),
+                    None => ui.label("no per-pad force in this source"),
+                };
+            }
+        }
+    }
+
+    fn bottom_panel(&mut self, ui: &mut egui::Ui) {
+        let duration = self.scene.as_ref().map_or(0.0, |s| s.duration());
+        let dt = self.outcome.as_ref().map_or(1e-3, |o| o.scenario.dt);
+        ui.horizontal(|ui| {
+            let play = if self.transport.playing {
+                "pause"
+            } else {
+                "play"
+            };
+            if ui.button(play).clicked() {
+                self.transport.playing = !self.transport.playing;
+                if self.transport.playing && self.transport.t >= duration {
+                    self.transport.t = 0.0;
+                }
+            }
+            if ui.button("step back").clicked() {
+                self.transport.step(-1.0, dt, duration);
+            }
+            if ui.button("step").clicked() {
+                self.transport.step(1.0, dt, duration);
+            }
+            ui.checkbox(&mut self.transport.looping, "loop");
+            ui.add(
+                egui::Slider::new(&mut self.transport.speed, 0.1..=10.0)
+                    .logarithmic(true)
+                    .text("speed x"),
+            );
+            ui.add(
+                egui::Slider::new(&mut self.transport.t, 0.0..=duration.max(1e-6))
+                    .text("time (s)")
+                    .min_decimals(3),
+            );
+            if self.worker.busy() {
+                ui.spinner();
+                ui.label("re-running");
+            } else if let Some(ms) = self.last_latency_ms {
+                ui.label(format!("last run {ms:.0} ms"));
+            }
+        });
+        ui.horizontal(|ui| {
+            for k in PlotKind::ALL {
+                ui.selectable_value(&mut self.plot, k, k.label());
+            }
+            if matches!(
+                self.plot,
+                PlotKind::AHat | PlotKind::BHat | PlotKind::Kalman
+            ) {
+                ui.separator();
+                for (i, a) in AXES.iter().enumerate() {
+                    ui.selectable_value(&mut self.plot_axis, i, *a);
+                }
+            }
+        });
+        let Some(outcome) = &self.outcome else {
+            return;
+        };
+        let series = plot_series(outcome, self.plot, self.plot_axis);
+        let t = self.transport.t;
+        let response = egui_plot::Plot::new("plot")
+            .height(ui.available_height().max(140.0))
+            .legend(egui_plot::Legend::default())
+            .x_axis_label("t (s)")
+            .show(ui, |p| {
+                for (name, points) in series {
+                    p.line(egui_plot::Line::new(name, points));
+                }
+                p.vline(egui_plot::VLine::new("now", t));
+                p.pointer_coordinate()
+            });
+        // Clicking in the plot moves the time cursor there.
+        if response.response.clicked()
+            && let Some(c) = response.inner
+        {
+            self.transport.t = c.x.clamp(0.0, duration);
+        }
+    }
+
+    fn view_3d(&mut self, ui: &mut egui::Ui) {
+        ui.horizontal(|ui| {
+            for (p, label) in [
+                (ViewPreset::Anterior, "anterior"),
+                (ViewPreset::Posterior, "posterior"),
+                (ViewPreset::LateralLeft, "left"),
+                (ViewPreset::LateralRight, "right"),
+                (ViewPreset::Top, "top"),
+                (ViewPreset::Oblique, "oblique"),
+            ] {
+                if ui.button(label).clicked() {
+                    self.camera.set_preset(p);
+                }
+            }
+            if ui.button("reset").clicked() {
+                self.camera = self.home;
+            }
+            if let Some(g) = &self.gpu {
+                ui.small(g.describe());
+            }
+        });
+        let Some(scene) = &self.scene else {
+            ui.centered_and_justified(|ui| {
+                ui.label(
+                    self.run_error
+                        .as_deref()
+                        .unwrap_or("running the simulation ..."),
+                );
+            });
+            return;
+        };
+        let size = ui.available_size();
+        let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
+        if let Some(click) = viewport::handle_input(ui, &response, &mut self.camera, &self.home) {
+            let frame = scene.at(self.transport.t);
+            self.picked =
+                viewport::pick(&self.pick_meshes, frame, &self.camera, click, rect.size());
+        }
+        if self.gpu.is_none()
+            && let Some(rs) = &self.wgpu
+        {
+            self.gpu = Some(GpuView::new(rs, scene));
+        }
+        let ppp = ui.ctx().pixels_per_point();
+        let px = [
+            (rect.width() * ppp).round() as u32,
+            (rect.height() * ppp).round() as u32,
+        ];
+        let frame = scene.at(self.transport.t);
+        match &mut self.gpu {
+            Some(g) => {
+                if let Some(id) = g.draw(scene, frame, &self.layers, &self.camera, px) {
+                    egui::Image::new(egui::load::SizedTexture::new(id, rect.size()))
+                        .paint_at(ui, rect);
+                }
+            }
+            None => {
+                ui.painter().text(
+                    rect.center(),
+                    egui::Align2::CENTER_CENTER,
+                    "no GPU renderer in this context",
+                    egui::FontId::proportional(16.0),
+                    egui::Color32::GRAY,
+                );
+            }
+        }
+    }
+}
+
+impl eframe::App for StudioApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.show(ui);
+    }
+}
+
+/// Save an egui screenshot as PNG.
+pub fn save_color_image(image: &egui::ColorImage, path: &std::path::Path) -> Result<(), String> {
+    let [w, h] = image.size;
+    let pixels: Vec<u8> = image.pixels.iter().flat_map(|c| c.to_array()).collect();
+    crate::render::RgbaImage {
+        width: w as u32,
+        height: h as u32,
+        pixels,
+    }
+    .save_png(path)
+}

@@ -1,0 +1,326 @@
+//! The studio's state that is not drawing: the study (what to run, on whom, with which gains) as
+//! a TOML file, the transport, and the clinician's plan numbers and safety indicators of a run.
+//! No egui here, so the tests can hold it to the model.
+
+use crate::model::kinematics::inverse_kinematics;
+use crate::model::pose::Pose;
+use crate::patient::rings::LEVELS;
+use crate::patient::spine::{Spine, vertebra_index};
+use crate::scene::{PatientModel, SceneFrame};
+use crate::sim::request::{ControllerKind, RunOutcome, RunRequest};
+use crate::sim::runs::PaperRun;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Everything that defines a study: the patient, the run and the gains. Saved as TOML.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Study {
+    pub patient: PatientFiles,
+    pub run: RunSettings,
+    /// Controller parameters by name (e.g. `kd_x`, `am_z`); absent ones keep the run's preset.
+    #[serde(default)]
+    pub gains: BTreeMap<String, f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PatientFiles {
+    pub scan: PathBuf,
+    pub landmarks: PathBuf,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSettings {
+    /// "B", "C" or "D".
+    pub run: String,
+    /// "ic" or "mraic".
+    pub controller: String,
+    #[serde(default)]
+    pub trajectory: Option<PathBuf>,
+    #[serde(default = "one")]
+    pub seed: u64,
+    #[serde(default = "default_perturbation")]
+    pub perturbation: f64,
+    #[serde(default = "one_f")]
+    pub noise_scale: f64,
+}
+
+fn one() -> u64 {
+    1
+}
+fn one_f() -> f64 {
+    1.0
+}
+fn default_perturbation() -> f64 {
+    0.3
+}
+
+impl Default for Study {
+    fn default() -> Self {
+        Self {
+            patient: PatientFiles {
+                scan: crate::cli::shipped(crate::scene::DEFAULT_SCAN),
+                landmarks: crate::cli::shipped(crate::scene::DEFAULT_LANDMARKS),
+            },
+            run: RunSettings {
+                run: "B".into(),
+                controller: "mraic".into(),
+                trajectory: None,
+                seed: 1,
+                perturbation: 0.3,
+                noise_scale: 1.0,
+            },
+            gains: BTreeMap::new(),
+        }
+    }
+}
+
+pub fn paper_run(name: &str) -> Result<PaperRun, String> {
+    match name {
+        "B" | "b" => Ok(PaperRun::B),
+        "C" | "c" => Ok(PaperRun::C),
+        "D" | "d" => Ok(PaperRun::D),
+        other => Err(format!("run \"{other}\" is not one of B, C, D")),
+    }
+}
+
+pub fn controller_kind(name: &str) -> Result<ControllerKind, String> {
+    match name {
+        "ic" | "IC" => Ok(ControllerKind::Ic),
+        "mraic" | "MRAIC" => Ok(ControllerKind::Mraic),
+        other => Err(format!("controller \"{other}\" is not one of ic, mraic")),
+    }
+}
+
+impl Study {
+    /// The run this study asks for (the trajectory file is read here).
+    pub fn request(&self) -> Result<RunRequest, String> {
+        let mut req = RunRequest::new(
+            paper_run(&self.run.run)?,
+            controller_kind(&self.run.controller)?,
+        );
+        if let Some(path) = &self.run.trajectory {
+            req.trajectory =
+                Some(crate::io::trajectory_toml::load_trajectory(path).map_err(|e| e.to_string())?);
+        }
+        req.seed = self.run.seed;
+        req.perturbation = self.run.perturbation;
+        req.noise_scale = self.run.noise_scale;
+        req.parameters = self.gains.iter().map(|(k, v)| (k.clone(), *v)).collect();
+        Ok(req)
+    }
+
+    pub fn to_toml(&self) -> String {
+        format!(
+            "# scolio-studio study: the patient, the run and the gains\n{}",
+            toml::to_string_pretty(self).expect("a study serialises")
+        )
+    }
+
+    pub fn parse(text: &str, source: &Path) -> Result<Self, String> {
+        let study: Study =
+            toml::from_str(text).map_err(|e| format!("{}: {e}", source.display()))?;
+        paper_run(&study.run.run).map_err(|e| format!("{}: [run] {e}", source.display()))?;
+        controller_kind(&study.run.controller)
+            .map_err(|e| format!("{}: [run] {e}", source.display()))?;
+        for (k, v) in &study.gains {
+            if !v.is_finite() {
+                return Err(format!(
+                    "{}: [gains] {k} = {v} is not finite",
+                    source.display()
+                ));
+            }
+        }
+        Ok(study)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        Self::parse(&text, path)
+    }
+
+    pub fn save(&self, path: &Path) -> Result<(), String> {
+        std::fs::write(path, self.to_toml())
+            .map_err(|e| format!("{}: cannot write: {e}", path.display()))
+    }
+}
+
+/// Play, pause, speed and loop over a run of `duration` seconds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transport {
+    pub t: f64,
+    pub playing: bool,
+    /// Simulated seconds per wall second, 0.1 to 10.
+    pub speed: f64,
+    pub looping: bool,
+}
+
+pub const SPEED_RANGE: (f64, f64) = (0.1, 10.0);
+
+impl Default for Transport {
+    fn default() -> Self {
+        Self {
+            t: 0.0,
+            playing: false,
+            speed: 1.0,
+            looping: true,
+        }
+    }
+}
+
+impl Transport {
+    /// Advance by `wall` seconds of wall time.
+    pub fn advance(&mut self, wall: f64, duration: f64) {
+        if !(self.playing && wall.is_finite() && wall > 0.0) {
+            return;
+        }
+        self.t += wall * self.speed.clamp(SPEED_RANGE.0, SPEED_RANGE.1);
+        if self.t > duration {
+            if self.looping && duration > 0.0 {
+                self.t %= duration;
+            } else {
+                self.t = duration;
+                self.playing = false;
+            }
+        }
+    }
+
+    /// One control period forward (or back with `dir` < 0), pausing.
+    pub fn step(&mut self, dir: f64, dt: f64, duration: f64) {
+        self.playing = false;
+        self.t = (self.t + dir.signum() * dt).clamp(0.0, duration);
+    }
+}
+
+/// How far the driven vertebrae moved, in anatomical terms (patient frame, mm and deg).
+#[derive(Clone, Debug, PartialEq)]
+pub struct VertebraMove {
+    pub level: &'static str,
+    /// Towards the patient's left (+) or right, in the coronal plane (mm).
+    pub coronal_mm: f64,
+    /// Anterior (+) or posterior, in the sagittal plane (mm).
+    pub sagittal_mm: f64,
+    /// Cranial (+) or caudal, along the body axis (mm).
+    pub axial_mm: f64,
+    /// The ring's rotation about the body axis (axial rotation, deg), and its tilts in the coronal
+    /// (about x) and sagittal (about y) planes.
+    pub axial_rotation_deg: f64,
+    pub coronal_tilt_deg: f64,
+    pub sagittal_tilt_deg: f64,
+}
+
+/// The clinician's numbers at one time of a run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    pub cobb_before_deg: Option<f64>,
+    pub cobb_after_deg: Option<f64>,
+    pub moves: Vec<VertebraMove>,
+}
+
+pub fn major_cobb(spine: &Spine) -> Option<f64> {
+    spine.major_curve(1.0).map(|c| c.cobb_deg)
+}
+
+pub fn plan_at(patient: &PatientModel, rest: &SceneFrame, frame: &SceneFrame) -> Plan {
+    let after = Spine::new(frame.spine.clone()).ok();
+    let moves = LEVELS[1..]
+        .iter()
+        .enumerate()
+        .filter_map(|(k, level)| {
+            let i = vertebra_index(level)?;
+            let d = frame.spine.get(i)? - rest.spine.get(i)?;
+            // Ring rotation relative to its rest, in {P}.
+            let r = frame.rings[k + 1].rotation * rest.rings[k + 1].rotation.inverse();
+            let (roll, pitch, yaw) = r.euler_angles();
+            Some(VertebraMove {
+                level,
+                coronal_mm: d.y * 1e3,
+                sagittal_mm: d.x * 1e3,
+                axial_mm: d.z * 1e3,
+                axial_rotation_deg: yaw.to_degrees(),
+                coronal_tilt_deg: roll.to_degrees(),
+                sagittal_tilt_deg: pitch.to_degrees(),
+            })
+        })
+        .collect();
+    Plan {
+        cobb_before_deg: major_cobb(&patient.spine),
+        cobb_after_deg: after.as_ref().and_then(major_cobb),
+        moves,
+    }
+}
+
+/// One safety limit over a whole run: the worst use of it, and when it was first reached.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Limit {
+    pub name: &'static str,
+    pub limit: f64,
+    pub unit: &'static str,
+    pub peak: f64,
+    /// First time (s) the limit was reached; `None` if never.
+    pub reached_at: Option<f64>,
+}
+
+impl Limit {
+    pub fn utilisation(&self) -> f64 {
+        self.peak / self.limit
+    }
+}
+
+/// Stroke, actuator force and contact force of a run against their limits.
+pub fn safety(outcome: &RunOutcome) -> [Limit; 3] {
+    let sgp = &outcome.scenario.sgp;
+    let a = &sgp.actuator;
+    let samples = &outcome.result.samples;
+    // Stroke: how far each limb is from the nearer end of its travel, in mm of the 50 mm.
+    let mut stroke = Limit {
+        name: "stroke",
+        limit: a.stroke * 1e3,
+        unit: "mm",
+        peak: 0.0,
+        reached_at: None,
+    };
+    for s in samples {
+        let limbs = inverse_kinematics(sgp, &Pose::from_xyz_angles(&s.chi));
+        for i in 0..6 {
+            let ext = (limbs.length[i] - a.retracted_length[i]) * 1e3;
+            // Distance travelled from mid-stroke, doubled: reaches the stroke at either end.
+            let used = (2.0 * (ext - 0.5 * stroke.limit)).abs();
+            stroke.peak = stroke.peak.max(used);
+            if used >= stroke.limit - 1e-9 && stroke.reached_at.is_none() {
+                stroke.reached_at = Some(s.t);
+            }
+        }
+    }
+    let mut force = Limit {
+        name: "actuator force",
+        limit: a.max_force,
+        unit: "N",
+        peak: 0.0,
+        reached_at: None,
+    };
+    for s in samples {
+        for f in s.tau {
+            force.peak = force.peak.max(f.abs());
+            if f.abs() >= a.max_force - 1e-9 && force.reached_at.is_none() {
+                force.reached_at = Some(s.t);
+            }
+        }
+    }
+    let r = &outcome.result;
+    let contact = Limit {
+        name: "contact force",
+        limit: r.contact_force_limit,
+        unit: "N",
+        peak: samples
+            .iter()
+            .map(|s| (s.fe[0].powi(2) + s.fe[1].powi(2) + s.fe[2].powi(2)).sqrt())
+            .fold(0.0, f64::max),
+        reached_at: r.contact_limit_first_s,
+    };
+    [stroke, force, contact]
+}
