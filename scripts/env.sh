@@ -35,4 +35,5 @@ need_packages() {
   $sudo apt-get install -y --no-install-recommends "${missing[@]}" >/dev/null \
     || { $sudo apt-get update >/dev/null && $sudo apt-get install -y --no-install-recommends "${missing[@]}" >/dev/null; }
 }
-RENDER_PACKAGES=(mesa-vulkan-drivers libvulkan1)
+# xvfb and xauth: the studio's window test runs under a virtual X display.
+RENDER_PACKAGES=(mesa-vulkan-drivers libvulkan1 xvfb xauth libxkbcommon-x11-0)

@@ -411,8 +411,9 @@ impl StudioApp {
         ui.horizontal(|ui| {
             ui.strong("scolio-studio");
             ui.separator();
-            ui.label("file");
-            ui.add(egui::TextEdit::singleline(&mut self.file_path).desired_width(220.0));
+            let l = ui.label("file");
+            ui.add(egui::TextEdit::singleline(&mut self.file_path).desired_width(220.0))
+                .labelled_by(l.id);
             if ui.button("Open study").clicked() {
                 let path = PathBuf::from(&self.file_path);
                 match Study::load(&path) {
@@ -555,24 +556,23 @@ impl StudioApp {
             .map(|p| p.display().to_string())
             .unwrap_or_default();
         ui.horizontal(|ui| {
-            ui.label("trajectory");
-            let r = ui.add(
-                egui::TextEdit::singleline(&mut traj)
-                    .hint_text("the run's own")
-                    .desired_width(160.0),
-            );
+            let l = ui.label("trajectory");
+            let r = ui
+                .add(
+                    egui::TextEdit::singleline(&mut traj)
+                        .hint_text("the run's own")
+                        .desired_width(160.0),
+                )
+                .labelled_by(l.id);
             if r.lost_focus() {
                 self.study.run.trajectory =
                     (!traj.trim().is_empty()).then(|| PathBuf::from(traj.trim()));
                 changed = true;
             }
         });
-        ui.horizontal(|ui| {
-            ui.label("seed");
-            changed |= ui
-                .add(egui::DragValue::new(&mut self.study.run.seed))
-                .changed();
-        });
+        changed |= ui
+            .add(egui::Slider::new(&mut self.study.run.seed, 0..=1000).text("seed"))
+            .changed();
         changed |= ui
             .add(
                 egui::Slider::new(&mut self.study.run.perturbation, 0.0..=0.5)
@@ -586,8 +586,17 @@ impl StudioApp {
         ui.label("patient");
         let mut scan = self.study.patient.scan.display().to_string();
         let mut lm = self.study.patient.landmarks.display().to_string();
-        let a = ui.add(egui::TextEdit::singleline(&mut scan).desired_width(260.0));
-        let b = ui.add(egui::TextEdit::singleline(&mut lm).desired_width(260.0));
+        let a = ui.horizontal(|ui| {
+            let l = ui.label("scan");
+            ui.add(egui::TextEdit::singleline(&mut scan).desired_width(220.0))
+                .labelled_by(l.id)
+        });
+        let b = ui.horizontal(|ui| {
+            let l = ui.label("landmarks");
+            ui.add(egui::TextEdit::singleline(&mut lm).desired_width(190.0))
+                .labelled_by(l.id)
+        });
+        let (a, b) = (a.inner, b.inner);
         if (a.lost_focus() || b.lost_focus())
             && (scan != self.study.patient.scan.display().to_string()
                 || lm != self.study.patient.landmarks.display().to_string())

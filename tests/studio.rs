@@ -1,0 +1,215 @@
+//! The studio's real UI code driven in egui_kittest's harness (no window, no GPU), its state
+//! against the model, and the real window under Xvfb with lavapipe (`--screenshot`).
+#![cfg(feature = "studio")]
+
+use egui::accesskit::Role;
+use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable;
+use scolio_studio::studio::state::{Study, Transport, plan_at, safety};
+use scolio_studio::studio::{PlotKind, StudioApp, plot_series};
+use std::time::Duration;
+
+fn app(controller: &str) -> StudioApp {
+    let mut study = Study::default();
+    study.run.controller = controller.into();
+    let mut app = StudioApp::new(study, egui::Context::default());
+    assert!(
+        app.wait_for_run(Duration::from_secs(60)),
+        "the first run arrives"
+    );
+    app
+}
+
+fn harness(app: StudioApp) -> Harness<'static, StudioApp> {
+    Harness::builder()
+        .with_size(egui::vec2(1600.0, 1000.0))
+        .build_ui_state(|ui, app: &mut StudioApp| app.show(ui), app)
+}
+
+fn last_e_x(app: &StudioApp) -> f64 {
+    app.outcome
+        .as_ref()
+        .unwrap()
+        .result
+        .samples
+        .last()
+        .unwrap()
+        .e[0]
+}
+
+#[test]
+fn moving_a_gain_slider_reruns_the_simulation_and_changes_the_plots() {
+    let mut h = harness(app("ic"));
+    h.run();
+    let before_e = last_e_x(h.state());
+    let before_plot = plot_series(h.state().outcome.as_ref().unwrap(), PlotKind::Kalman, 0);
+    h.get_by_role_and_label(Role::Slider, "kd_x")
+        .set_value_accesskit(10_000.0);
+    // The run is queued and the window keeps drawing (a spinner) while it runs.
+    h.step();
+    h.step();
+    assert_eq!(h.state().study.gains.get("kd_x"), Some(&10_000.0));
+    assert!(h.state_mut().wait_for_run(Duration::from_secs(60)));
+    h.run();
+    let o = h.state().outcome.as_ref().unwrap();
+    assert_eq!(o.desired.kd[0], 10_000.0, "the run used the new gain");
+    let after_e = last_e_x(h.state());
+    // A softer Kd along x leaves a larger steady error against the plane (the run holds at the
+    // plane in x): the controller's own law, not a copy of the old run.
+    assert!((after_e - before_e).abs() > 1e-6, "{before_e} vs {after_e}");
+    let after_plot = plot_series(o, PlotKind::Kalman, 0);
+    assert_ne!(
+        before_plot, after_plot,
+        "the plotted data follow the new run"
+    );
+}
+
+#[test]
+fn scrubbing_the_timeline_moves_the_rings() {
+    let mut h = harness(app("mraic"));
+    h.run();
+    let at0 = h.state().scene.as_ref().unwrap().at(0.0).rings[2];
+    h.get_by_role_and_label(Role::Slider, "time (s)")
+        .set_value_accesskit(1.5);
+    h.run();
+    let t = h.state().transport.t;
+    assert!((t - 1.5).abs() < 1e-9, "{t}");
+    let scene = h.state().scene.as_ref().unwrap();
+    let now = scene.at(t).rings[2];
+    let moved = (now.position - at0.position).norm();
+    // Run B moves T7's ring by [-10, -20, 10] mm: at 1.5 s it has arrived (up to the plane).
+    assert!(moved > 0.015 && moved < 0.03, "{moved}");
+    // And the plan follows the scrubbed time.
+    let p = h.state().patient.clone().unwrap();
+    let plan = plan_at(&p, scene.at(0.0), scene.at(t));
+    let t7 = plan.moves.iter().find(|m| m.level == "T7").unwrap();
+    assert!(t7.coronal_mm.abs() > 5.0, "{t7:?}");
+}
+
+#[test]
+fn an_invalid_typed_gain_is_refused_where_it_is_typed_and_nothing_runs() {
+    let mut h = harness(app("ic"));
+    h.run();
+    let before = h.state().worker.shown;
+    for (typed, why) in [("-5", "outside"), ("abc", "not a number")] {
+        h.get_by_label("kd_x value").focus();
+        h.run();
+        h.get_by_label("kd_x value").set_text_value_accesskit(typed);
+        h.run();
+        h.key_press(egui::Key::Enter);
+        h.run();
+        let refused = h.state().refused.get("kd_x").cloned();
+        assert!(
+            refused.as_deref().is_some_and(|r| r.contains(why)),
+            "{typed}: {refused:?}"
+        );
+        assert!(!h.state().study.gains.contains_key("kd_x"));
+        assert!(!h.state().worker.busy(), "no run was queued");
+        assert_eq!(h.state().worker.shown, before);
+    }
+    // The API refuses the same way, naming the range.
+    let err = h.state_mut().set_gain("kd_x", 1e12).unwrap_err();
+    assert!(err.contains("kd_x") && err.contains("outside"), "{err}");
+}
+
+#[test]
+fn a_study_saves_and_opens_to_the_same_run_and_bad_files_name_the_problem() {
+    let mut study = Study::default();
+    study.run.run = "C".into();
+    study.run.controller = "ic".into();
+    study.gains.insert("kd_y".into(), 20_000.0);
+    let dir = std::env::temp_dir().join(format!("scolio-study-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("s.toml");
+    study.save(&path).unwrap();
+    assert_eq!(Study::load(&path).unwrap(), study);
+    std::fs::write(&path, "[run]\nrun = \"Q\"\ncontroller = \"ic\"\n").unwrap();
+    let err = Study::load(&path).unwrap_err();
+    assert!(err.contains("s.toml"), "{err}");
+    let text = study.to_toml().replace("noise_scale", "noise_scael");
+    let err = Study::parse(&text, &path).unwrap_err();
+    assert!(err.contains("noise_scael"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn safety_indicators_agree_with_the_run() {
+    let mut study = Study::default();
+    study.run.run = "C".into();
+    study.run.controller = "ic".into();
+    let mut a = StudioApp::new(study, egui::Context::default());
+    assert!(a.wait_for_run(Duration::from_secs(60)));
+    let o = a.outcome.as_ref().unwrap();
+    let [stroke, force, contact] = safety(o);
+    // Run C as published passes the 70 N limit and stops there (docs/results.md).
+    assert_eq!(contact.reached_at, o.result.contact_limit_first_s);
+    assert!(
+        contact.reached_at.is_some() && contact.peak >= 70.0,
+        "{contact:?}"
+    );
+    let peak_tau = o
+        .result
+        .samples
+        .iter()
+        .flat_map(|s| s.tau)
+        .fold(0.0f64, |m, f| m.max(f.abs()));
+    assert_eq!(force.peak, peak_tau);
+    assert!(stroke.peak < stroke.limit && stroke.reached_at.is_none());
+}
+
+#[test]
+fn the_transport_plays_loops_and_steps() {
+    let mut t = Transport {
+        playing: true,
+        speed: 2.0,
+        ..Transport::default()
+    };
+    t.advance(0.5, 2.0);
+    assert!((t.t - 1.0).abs() < 1e-12);
+    t.advance(0.75, 2.0);
+    assert!((t.t - 0.5).abs() < 1e-12, "looped: {}", t.t);
+    t.looping = false;
+    t.advance(5.0, 2.0);
+    assert_eq!((t.t, t.playing), (2.0, false));
+    t.step(-1.0, 1e-3, 2.0);
+    assert!((t.t - 1.999).abs() < 1e-12);
+}
+
+#[test]
+fn the_studio_window_renders_real_frames_under_xvfb() {
+    let dir = std::env::temp_dir().join(format!("scolio-shot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let shot = dir.join("studio.png");
+    let out = std::process::Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1600x1000x24"])
+        .arg(env!("CARGO_BIN_EXE_scolio"))
+        .args(["studio", "--exit-after-frames", "3", "--screenshot"])
+        .arg(&shot)
+        .output()
+        .expect("xvfb-run (Debian package xvfb) runs the studio without a display");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&shot).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (1600, 1000));
+    // The 3D view fills the middle of the window: skin and ring pixels must be there, in the
+    // proportions of the patient in view (the panels are grey and dark).
+    let (w, h) = (info.width as usize, info.height as usize);
+    let (mut skin, mut ring, mut n) = (0, 0, 0);
+    for y in h / 5..h / 2 {
+        for x in 2 * w / 5..3 * w / 5 {
+            let p = &buf[4 * (y * w + x)..4 * (y * w + x) + 3];
+            let (r, b) = (p[0] as i32, p[2] as i32);
+            skin += (r > b + 20) as usize;
+            ring += (b > r + 20) as usize;
+            n += 1;
+        }
+    }
+    let (skin, ring) = (skin as f64 / n as f64, ring as f64 / n as f64);
+    eprintln!("centre of the window: skin {skin:.3}, ring {ring:.3}");
+    assert!(skin > 0.3, "the torso is in view: {skin}");
+    assert!(ring > 0.02, "the rings are in view: {ring}");
+    std::fs::remove_dir_all(&dir).ok();
+}
