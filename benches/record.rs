@@ -2,7 +2,9 @@
 //! recordings"), on the 2-core CI machine with Mesa's lavapipe:
 //! - `scolio record --run B --controller mraic` with 60 frames at 640x480: < 15 s
 //! - the same recording without frames (the data alone):                   < 1 s
-//! - one offscreen frame at 640x480 (draw list, render, readback):         reported
+//! - the studio: a gain changed to the updated run (simulation and scene of run B): < 100 ms
+//! - one offscreen frame at 640x480 and at 1920x1080 (draw list, render, readback): reported
+//!   (the studio's 3D view at 1080p: 60 frames per second on a GPU is the studio's target)
 //!
 //! Each recording includes the closed-loop run and the scene; the patient (scan, rings) is
 //! loaded once outside. Run: `cargo bench --bench record`.
@@ -38,24 +40,41 @@ fn bench(c: &mut Criterion) {
     g.bench_function("run B, 60 frames 640x480", |b| b.iter(|| record_run(60)));
     g.finish();
 
-    let outcome = run_request(&request).unwrap();
-    let scene = scene_of_run(&patient, &outcome);
-    let gpu = Gpu::headless().unwrap();
-    eprintln!("adapter: {}", gpu.describe());
-    let mut off = Offscreen::new(gpu, &scene.statics, 640, 480).unwrap();
-    let camera = draw::default_camera(&scene.statics);
-    let options = RecordOptions::default();
-    c.bench_function("render one frame 640x480 with readback", |b| {
+    // The studio's path from a slider to new plots: set the gain (checked against its range),
+    // queue the run on the worker thread, wait for the simulation and the scene.
+    let mut study = scolio_studio::studio::state::Study::default();
+    study.run.controller = "ic".into();
+    let mut app = scolio_studio::studio::StudioApp::new(study, egui::Context::default());
+    assert!(app.wait_for_run(Duration::from_secs(60)));
+    let mut kd = 40_000.0;
+    c.bench_function("studio: gain change to updated run B", |b| {
         b.iter(|| {
-            let list = draw::build(
-                &scene.statics,
-                scene.at(1.0),
-                &options.layers,
-                &options.arrows,
-            );
-            off.capture(&list, &camera).unwrap()
+            kd = if kd > 30_000.0 { 20_000.0 } else { 40_000.0 };
+            app.set_gain("kd_x", kd).unwrap();
+            assert!(app.wait_for_run(Duration::from_secs(10)));
         })
     });
+
+    let outcome = run_request(&request).unwrap();
+    let scene = scene_of_run(&patient, &outcome);
+    let camera = draw::default_camera(&scene.statics);
+    let options = RecordOptions::default();
+    for (w, h) in [(640, 480), (1920, 1080)] {
+        let gpu = Gpu::headless().unwrap();
+        eprintln!("adapter: {}", gpu.describe());
+        let mut off = Offscreen::new(gpu, &scene.statics, w, h).unwrap();
+        c.bench_function(&format!("render one frame {w}x{h} with readback"), |b| {
+            b.iter(|| {
+                let list = draw::build(
+                    &scene.statics,
+                    scene.at(1.0),
+                    &options.layers,
+                    &options.arrows,
+                );
+                off.capture(&list, &camera).unwrap()
+            })
+        });
+    }
     std::fs::remove_file(&rrd).ok();
 }
 

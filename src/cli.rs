@@ -16,8 +16,9 @@ use std::path::PathBuf;
     about = "Engine and studio of a robotic spine exoskeleton"
 )]
 pub struct Cli {
+    /// Without a command: the studio (where there is a display).
     #[command(subcommand)]
-    pub command: Command,
+    pub command: Option<Command>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -321,7 +322,22 @@ pub struct InverseDynamicsArgs {
 
 /// Run the parsed command; the error is the message printed before a non-zero exit.
 pub fn run(cli: Cli) -> Result<(), String> {
-    match cli.command {
+    let Some(command) = cli.command else {
+        if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
+            return Err(
+                "no display for the studio; the headless mode is `scolio record --run B --controller mraic --rrd FILE.rrd` (see --help)"
+                    .into(),
+            );
+        }
+        return studio_command(&StudioArgs {
+            study: None,
+            screenshot: None,
+            exit_after_frames: 3,
+            width: 1600.0,
+            height: 1000.0,
+        });
+    };
+    match command {
         Command::InverseDynamics(args) => inverse_dynamics_command(&args),
         Command::Simulate(args) => simulate_command(&args),
         Command::Figures(args) => figures_command(&args),

@@ -530,3 +530,30 @@ fn run_c_exceeds_the_contact_force_limit() {
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn a_run_request_sets_controller_parameters_refuses_bad_ones_and_scales_the_noise() {
+    use scolio_studio::sim::request::{ControllerKind, RunRequest, run_request};
+    let mut req = RunRequest::new(PaperRun::B, ControllerKind::Ic);
+    req.parameters = vec![("kd_x".into(), -1.0)];
+    let err = run_request(&req)
+        .err()
+        .expect("a negative stiffness is refused");
+    assert!(err.contains("kd_x") && err.contains("-1"), "{err}");
+    req.parameters = vec![("kd_x".into(), 20_000.0)];
+    let o = run_request(&req).unwrap();
+    assert_eq!(o.desired.kd[0], 20_000.0);
+    // Without noise and without model perturbation the seed changes nothing; with the paper's
+    // noise it does.
+    req.parameters.clear();
+    req.noise_scale = 0.0;
+    req.perturbation = 0.0;
+    let last = |r: &RunRequest| run_request(r).unwrap().result.samples.last().unwrap().e;
+    let a = last(&req);
+    req.seed = 7;
+    assert_eq!(a, last(&req));
+    req.noise_scale = 1.0;
+    assert_ne!(a, last(&req));
+    req.noise_scale = -1.0;
+    assert!(run_request(&req).is_err());
+}

@@ -52,6 +52,10 @@ fn moving_a_gain_slider_reruns_the_simulation_and_changes_the_plots() {
     assert!(h.state_mut().wait_for_run(Duration::from_secs(60)));
     h.run();
     let o = h.state().outcome.as_ref().unwrap();
+    eprintln!(
+        "gain change to updated run: {:.1} ms",
+        h.state().last_latency_ms.unwrap()
+    );
     assert_eq!(o.desired.kd[0], 10_000.0, "the run used the new gain");
     let after_e = last_e_x(h.state());
     // A softer Kd along x leaves a larger steady error against the plane (the run holds at the
@@ -212,4 +216,41 @@ fn the_studio_window_renders_real_frames_under_xvfb() {
     assert!(skin > 0.3, "the torso is in view: {skin}");
     assert!(ring > 0.02, "the rings are in view: {ring}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn clicking_where_a_limb_is_drawn_picks_that_limb_and_empty_space_picks_nothing() {
+    use scolio_studio::render::draw;
+    use scolio_studio::studio::viewport::{Picked, pick, pick_meshes};
+    let a = app("mraic");
+    let scene = a.scene.as_ref().unwrap();
+    let frame = scene.at(1.0);
+    let camera = draw::default_camera(&scene.statics);
+    let rings = pick_meshes(scene);
+    let size = egui::vec2(800.0, 600.0);
+    let vp = camera.view_projection(size.x / size.y);
+    let mut own = 0;
+    for k in 0..3 {
+        for i in 0..6 {
+            let l = &frame.limbs[k][i];
+            let mid = draw::v3(&(0.5 * (l.base + l.platform)));
+            let c = vp * mid.extend(1.0);
+            let ndc = c.truncate() / c.w;
+            let px = egui::vec2((ndc.x + 1.0) * 0.5 * size.x, (1.0 - ndc.y) * 0.5 * size.y);
+            match pick(&rings, frame, &camera, px, size) {
+                Some(Picked::Limb(pk, pi)) if (pk, pi) == (k, i) => own += 1,
+                // Something nearer the eye covers it there: a ring, a pad or another limb.
+                Some(_) => {}
+                None => panic!("nothing picked over SGP{} limb {}", k + 1, i + 1),
+            }
+        }
+    }
+    assert!(
+        own >= 12,
+        "only {own} of 18 limbs picked at their own midpoint"
+    );
+    assert_eq!(
+        pick(&rings, frame, &camera, egui::vec2(2.0, 2.0), size),
+        None
+    );
 }
