@@ -536,9 +536,7 @@ fn a_run_request_sets_controller_parameters_refuses_bad_ones_and_scales_the_nois
     use scolio_studio::sim::request::{ControllerKind, RunRequest, run_request};
     let mut req = RunRequest::new(PaperRun::B, ControllerKind::Ic);
     req.parameters = vec![("kd_x".into(), -1.0)];
-    let err = run_request(&req)
-        .err()
-        .expect("a negative stiffness is refused");
+    let err = run_request(&req).expect_err("a negative stiffness is refused");
     assert!(err.contains("kd_x") && err.contains("-1"), "{err}");
     req.parameters = vec![("kd_x".into(), 20_000.0)];
     let o = run_request(&req).unwrap();

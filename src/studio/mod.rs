@@ -961,7 +961,14 @@ impl StudioApp {
         let frame = scene.at(self.transport.t);
         match &mut self.gpu {
             Some(g) => {
-                if let Some(id) = g.draw(scene, frame, &self.layers, &self.camera, px) {
+                if let Some(id) = g.draw(
+                    self.worker.shown,
+                    scene,
+                    frame,
+                    &self.layers,
+                    &self.camera,
+                    px,
+                ) {
                     egui::Image::new(egui::load::SizedTexture::new(id, rect.size()))
                         .paint_at(ui, rect);
                 }

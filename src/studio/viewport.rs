@@ -24,6 +24,18 @@ pub struct GpuView {
     target: Option<RenderTarget>,
     texture: Option<egui::TextureId>,
     egui_renderer: std::sync::Arc<egui::mutex::RwLock<egui_wgpu::Renderer>>,
+    /// What the texture shows now: a frame is drawn again only when this changes.
+    drawn: Option<DrawKey>,
+}
+
+/// Everything a drawn frame depends on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct DrawKey {
+    generation: u64,
+    t: f64,
+    layers: Layers,
+    camera: OrbitCamera,
+    size: [u32; 2],
 }
 
 impl GpuView {
@@ -41,6 +53,7 @@ impl GpuView {
             target: None,
             texture: None,
             egui_renderer: rs.renderer.clone(),
+            drawn: None,
         }
     }
 
@@ -50,11 +63,14 @@ impl GpuView {
 
     pub fn set_scene(&mut self, scene: &Scene) {
         self.renderer.set_statics(&self.gpu, &scene.statics);
+        self.drawn = None;
     }
 
-    /// Draw `frame` at `size` pixels; returns the texture to show.
+    /// Draw `frame` (of the run `generation`) at `size` pixels; returns the texture to show.
+    /// Nothing is drawn when nothing it depends on changed since the last call.
     pub fn draw(
         &mut self,
+        generation: u64,
         scene: &Scene,
         frame: &SceneFrame,
         layers: &Layers,
@@ -62,6 +78,16 @@ impl GpuView {
         size: [u32; 2],
     ) -> Option<egui::TextureId> {
         let [w, h] = [size[0].max(1), size[1].max(1)];
+        let key = DrawKey {
+            generation,
+            t: frame.t,
+            layers: *layers,
+            camera: *camera,
+            size: [w, h],
+        };
+        if self.drawn == Some(key) && self.texture.is_some() {
+            return self.texture;
+        }
         let resized = self
             .target
             .as_ref()
@@ -91,6 +117,7 @@ impl GpuView {
         let list = draw::build(&scene.statics, frame, layers, &ArrowScale::default());
         let target = self.target.as_ref()?;
         self.renderer.render(&self.gpu, target, &list, camera);
+        self.drawn = Some(key);
         self.texture
     }
 }
