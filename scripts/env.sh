@@ -37,3 +37,11 @@ need_packages() {
 }
 # xvfb and xauth: the studio's window test runs under a virtual X display.
 RENDER_PACKAGES=(mesa-vulkan-drivers libvulkan1 xvfb xauth libxkbcommon-x11-0)
+
+# Mesa's Vulkan loader asks libwayland for a session directory; on a machine without a login
+# session (CI) give it a private one, so it does not print an error for every adapter probe.
+if [ -z "${XDG_RUNTIME_DIR:-}" ]; then
+  XDG_RUNTIME_DIR="$(mktemp -d -t scolio-xdg-XXXXXX)"
+  chmod 700 "$XDG_RUNTIME_DIR"
+  export XDG_RUNTIME_DIR
+fi

@@ -639,7 +639,15 @@ impl StudioApp {
             if prefix != group {
                 group = prefix;
                 ui.add_space(4.0);
-                ui.label(egui::RichText::new(format!("{prefix} ({})", spec.unit)).strong());
+                let unit = if spec.unit.is_empty() {
+                    String::new()
+                } else {
+                    format!(", {}", spec.unit)
+                };
+                ui.label(
+                    egui::RichText::new(format!("{prefix} [{} .. {}{unit}]", spec.min, spec.max))
+                        .strong(),
+                );
             }
             let label = if self.shared_axes {
                 prefix.to_string()
