@@ -6,6 +6,8 @@
 //! - load the shipped 200k-triangle scan (binary PLY, checks and hole report): < 300 ms
 //! - the four rings from the scan (cuts, contours, solids, mass properties):   < 2 s
 //! - inverse_kinematics, dynamics_terms, rk4_step: reported.
+//! - rig link: decode and account one telemetry datagram (issue 7's budget for decode, FK and
+//!   the estimate together is < 10 us): reported.
 //!
 //! Run: `cargo bench --no-default-features --bench model`.
 
@@ -166,5 +168,38 @@ fn patient(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench, closed_loop, patient);
+fn rig(c: &mut Criterion) {
+    use scolio_studio::rig::link::LinkStats;
+    use scolio_studio::rig::protocol::{
+        CHANNELS, ControllerId, MAX_DATAGRAM, Message, Payload, Telemetry, encode,
+    };
+    let msg = Message {
+        sequence: 1,
+        timestamp_us: 1000,
+        payload: Payload::Telemetry(Telemetry {
+            stroke_mm: [25.0; CHANNELS],
+            adc_counts: [2048; CHANNELS],
+            contact_n: [3.0; CHANNELS],
+            duty_permille: [100; CHANNELS],
+            controller: ControllerId::Mraic,
+            status: 1,
+        }),
+    };
+    let mut buf = [0u8; MAX_DATAGRAM];
+    let n = encode(&msg, &mut buf);
+    let mut link = LinkStats::default();
+    let mut seq = 0u32;
+    c.bench_function("rig: decode and account one telemetry datagram", |b| {
+        b.iter(|| {
+            // A fresh sequence each time, so every datagram is accepted (CRC recomputed).
+            seq = seq.wrapping_add(1);
+            buf[8..12].copy_from_slice(&seq.to_le_bytes());
+            let crc = crc32fast::hash(&buf[..n - 4]);
+            buf[n - 4..n].copy_from_slice(&crc.to_le_bytes());
+            link.receive(black_box(&buf[..n]), true).unwrap()
+        })
+    });
+}
+
+criterion_group!(benches, bench, closed_loop, patient, rig);
 criterion_main!(benches);

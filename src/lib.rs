@@ -16,6 +16,7 @@ pub mod patient;
 pub mod record;
 #[cfg(feature = "render")]
 pub mod render;
+pub mod rig;
 pub mod scene;
 pub mod sim;
 #[cfg(feature = "studio")]

@@ -82,8 +82,22 @@ fn a_step_allocates_nothing() {
         ..Default::default()
     });
 
+    // The rig link: a datagram encoded, decoded and accounted per tick.
+    let mut link = scolio_studio::rig::link::LinkStats::default();
+    let mut datagram = [0u8; scolio_studio::rig::protocol::MAX_DATAGRAM];
+    let mut telemetry = scolio_studio::rig::protocol::Message {
+        sequence: 0,
+        timestamp_us: 0,
+        payload: scolio_studio::rig::protocol::Payload::Heartbeat,
+    };
+
     let before = allocations();
     for k in 0..200 {
+        telemetry.sequence = k;
+        let n = scolio_studio::rig::protocol::encode(&telemetry, &mut datagram);
+        checksum += link
+            .receive(&datagram[..n], true)
+            .map_or(1.0, |m| m.sequence as f64);
         let p = traj.sample(k as f64 * 1e-3);
         let fe = torso.wrench(&p.pose, &p.twist, &p.accel);
         let id = inverse_dynamics(&sgp, &p.pose, &p.twist, &p.accel, &fe).unwrap();

@@ -1,0 +1,510 @@
+//! The rig's UDP protocol, version 1 (docs/protocol.md): one message per datagram, little-endian,
+//! a fixed 24-byte header, a fixed payload per kind and a CRC-32 over everything before it.
+//! Encoding writes into a caller's buffer and decoding reads a borrowed slice: neither allocates,
+//! and no input, however malformed, panics.
+
+use std::fmt;
+
+/// "SCOL".
+pub const MAGIC: [u8; 4] = *b"SCOL";
+/// The version this build speaks; any other is refused.
+pub const VERSION: u8 = 1;
+pub const HEADER_LEN: usize = 24;
+pub const CRC_LEN: usize = 4;
+/// Actuators and force sensors of the three SGPs.
+pub const CHANNELS: usize = 18;
+/// Gains per message: the largest controller's parameter set (MRAIC: 10 x 6).
+pub const GAIN_SLOTS: usize = 60;
+/// The largest datagram (gains).
+pub const MAX_DATAGRAM: usize = HEADER_LEN + GAINS_LEN + CRC_LEN;
+
+pub const TELEMETRY_LEN: usize = 4 * CHANNELS + 2 * CHANNELS + 4 * CHANNELS + 2 * CHANNELS + 4;
+pub const SETPOINT_LEN: usize = 4 + 3 * 7 * 4;
+pub const GAINS_LEN: usize = 4 + 4 * GAIN_SLOTS;
+pub const STOP_LEN: usize = 4;
+pub const HEARTBEAT_LEN: usize = 4;
+
+/// Status bits of telemetry.
+pub mod status {
+    pub const ENABLED: u8 = 1 << 0;
+    pub const LIMIT_REACHED: u8 = 1 << 1;
+    pub const WATCHDOG_TRIPPED: u8 = 1 << 2;
+    pub const EMERGENCY_STOP: u8 = 1 << 3;
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Kind {
+    Telemetry = 1,
+    SetPoint = 2,
+    Gains = 3,
+    EmergencyStop = 4,
+    Heartbeat = 5,
+}
+
+impl Kind {
+    pub fn from_byte(b: u8) -> Option<Self> {
+        Some(match b {
+            1 => Self::Telemetry,
+            2 => Self::SetPoint,
+            3 => Self::Gains,
+            4 => Self::EmergencyStop,
+            5 => Self::Heartbeat,
+            _ => return None,
+        })
+    }
+
+    pub fn payload_len(self) -> usize {
+        match self {
+            Self::Telemetry => TELEMETRY_LEN,
+            Self::SetPoint => SETPOINT_LEN,
+            Self::Gains => GAINS_LEN,
+            Self::EmergencyStop => STOP_LEN,
+            Self::Heartbeat => HEARTBEAT_LEN,
+        }
+    }
+}
+
+/// The controller a rig runs (or is asked to run).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum ControllerId {
+    None = 0,
+    Ic = 1,
+    Mraic = 2,
+}
+
+impl ControllerId {
+    pub fn from_byte(b: u8) -> Option<Self> {
+        Some(match b {
+            0 => Self::None,
+            1 => Self::Ic,
+            2 => Self::Mraic,
+            _ => return None,
+        })
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Header {
+    pub kind: Kind,
+    pub sequence: u32,
+    /// Sender's clock, microseconds.
+    pub timestamp_us: u64,
+}
+
+/// Rig to host, every control tick (1 kHz).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Telemetry {
+    /// Actuator strokes from the potentiometers (mm), SGP1 limbs 1-6, SGP2, SGP3.
+    pub stroke_mm: [f32; CHANNELS],
+    /// The raw ADC counts the strokes came from (12 bit, 0..4095).
+    pub adc_counts: [u16; CHANNELS],
+    /// Contact force of each force-sensor pad (N), T11 pads 1-6, T7, T4.
+    pub contact_n: [f32; CHANNELS],
+    /// Actuator duty cycle in permille, the sign giving the direction (+ extends), -1000..1000.
+    pub duty_permille: [i16; CHANNELS],
+    pub controller: ControllerId,
+    /// [`status`] bits.
+    pub status: u8,
+}
+
+/// Target of one SGP: its platform pose in its base frame and the time to reach it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Target {
+    /// x, y, z (m) and the fixed-axis angles alpha, beta, gamma (rad).
+    pub pose: [f32; 6],
+    /// Seconds to reach it (a quintic from the present pose).
+    pub duration_s: f32,
+}
+
+/// Host to rig.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SetPoint {
+    pub enable: bool,
+    pub controller: ControllerId,
+    pub targets: [Target; 3],
+}
+
+/// Host to rig: the parameters of one SGP's controller, in the documented order (IC: Md, Cd, Kd;
+/// MRAIC: Am, Bm, A^(0), B^(0), c^(0), Qa, Qb, Qc, P1, P2; each x, y, z, alpha, beta, gamma);
+/// unused slots are zero.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Gains {
+    /// 1, 2 or 3.
+    pub sgp: u8,
+    pub controller: ControllerId,
+    pub values: [f32; GAIN_SLOTS],
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Payload {
+    Telemetry(Telemetry),
+    SetPoint(SetPoint),
+    Gains(Gains),
+    /// Either way; the reason code is informative (0 operator, 1 watchdog, 2 limit, 3 fault).
+    EmergencyStop {
+        reason: u8,
+    },
+    Heartbeat,
+}
+
+impl Payload {
+    pub fn kind(&self) -> Kind {
+        match self {
+            Self::Telemetry(_) => Kind::Telemetry,
+            Self::SetPoint(_) => Kind::SetPoint,
+            Self::Gains(_) => Kind::Gains,
+            Self::EmergencyStop { .. } => Kind::EmergencyStop,
+            Self::Heartbeat => Kind::Heartbeat,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Message {
+    pub sequence: u32,
+    pub timestamp_us: u64,
+    pub payload: Payload,
+}
+
+/// Why a datagram was refused. Every variant is counted by the link; none is ever applied.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DecodeError {
+    /// Shorter than a header and a CRC.
+    Short {
+        len: usize,
+    },
+    BadMagic,
+    /// A version this build does not speak (a future or an old one).
+    Version {
+        got: u8,
+    },
+    Kind {
+        got: u8,
+    },
+    /// The datagram's length is not the kind's.
+    Length {
+        kind: Kind,
+        expected: usize,
+        got: usize,
+    },
+    /// The header's payload length disagrees with the kind's.
+    PayloadLength {
+        kind: Kind,
+        expected: usize,
+        got: usize,
+    },
+    Crc {
+        computed: u32,
+        received: u32,
+    },
+    /// A field out of its domain (a non-finite number, an unknown controller, an SGP index).
+    Field {
+        name: &'static str,
+    },
+}
+
+impl fmt::Display for DecodeError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Short { len } => write!(
+                f,
+                "datagram of {len} bytes is shorter than a header and a CRC ({} bytes)",
+                HEADER_LEN + CRC_LEN
+            ),
+            Self::BadMagic => write!(f, "not a scolio rig datagram (magic is not \"SCOL\")"),
+            Self::Version { got } => write!(
+                f,
+                "protocol version {got} is not supported (this build speaks version {VERSION})"
+            ),
+            Self::Kind { got } => write!(f, "unknown message kind {got}"),
+            Self::Length {
+                kind,
+                expected,
+                got,
+            } => write!(f, "{kind:?} datagram of {got} bytes (expected {expected})"),
+            Self::PayloadLength {
+                kind,
+                expected,
+                got,
+            } => write!(
+                f,
+                "{kind:?} header says a payload of {got} bytes (expected {expected})"
+            ),
+            Self::Crc { computed, received } => write!(
+                f,
+                "CRC mismatch: computed {computed:#010x}, received {received:#010x}"
+            ),
+            Self::Field { name } => write!(f, "field {name} is out of its domain"),
+        }
+    }
+}
+
+impl std::error::Error for DecodeError {}
+
+pub fn crc32(bytes: &[u8]) -> u32 {
+    crc32fast::hash(bytes)
+}
+
+/// Little-endian writer over a fixed buffer.
+struct W<'a> {
+    buf: &'a mut [u8],
+    at: usize,
+}
+
+impl W<'_> {
+    fn bytes(&mut self, b: &[u8]) {
+        self.buf[self.at..self.at + b.len()].copy_from_slice(b);
+        self.at += b.len();
+    }
+    fn u8(&mut self, v: u8) {
+        self.bytes(&[v]);
+    }
+    fn u16(&mut self, v: u16) {
+        self.bytes(&v.to_le_bytes());
+    }
+    fn i16(&mut self, v: i16) {
+        self.bytes(&v.to_le_bytes());
+    }
+    fn u32(&mut self, v: u32) {
+        self.bytes(&v.to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.bytes(&v.to_le_bytes());
+    }
+    fn f32(&mut self, v: f32) {
+        self.bytes(&v.to_le_bytes());
+    }
+}
+
+/// Little-endian reader over a slice whose length was checked.
+struct R<'a> {
+    buf: &'a [u8],
+    at: usize,
+}
+
+impl R<'_> {
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        let mut out = [0; N];
+        out.copy_from_slice(&self.buf[self.at..self.at + N]);
+        self.at += N;
+        out
+    }
+    fn u8(&mut self) -> u8 {
+        self.take::<1>()[0]
+    }
+    fn u16(&mut self) -> u16 {
+        u16::from_le_bytes(self.take())
+    }
+    fn i16(&mut self) -> i16 {
+        i16::from_le_bytes(self.take())
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+    fn f32(&mut self, name: &'static str) -> Result<f32, DecodeError> {
+        let v = f32::from_le_bytes(self.take());
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(DecodeError::Field { name })
+        }
+    }
+}
+
+/// Encode `msg` into `out` (at least [`MAX_DATAGRAM`] bytes); returns the datagram's length.
+pub fn encode(msg: &Message, out: &mut [u8; MAX_DATAGRAM]) -> usize {
+    let kind = msg.payload.kind();
+    let len = HEADER_LEN + kind.payload_len() + CRC_LEN;
+    let mut w = W { buf: out, at: 0 };
+    w.bytes(&MAGIC);
+    w.u8(VERSION);
+    w.u8(kind as u8);
+    w.u16(kind.payload_len() as u16);
+    w.u32(msg.sequence);
+    w.u64(msg.timestamp_us);
+    w.u32(0); // reserved
+    match &msg.payload {
+        Payload::Telemetry(t) => {
+            t.stroke_mm.iter().for_each(|v| w.f32(*v));
+            t.adc_counts.iter().for_each(|v| w.u16(*v));
+            t.contact_n.iter().for_each(|v| w.f32(*v));
+            t.duty_permille.iter().for_each(|v| w.i16(*v));
+            w.u8(t.controller as u8);
+            w.u8(t.status);
+            w.u16(0);
+        }
+        Payload::SetPoint(s) => {
+            w.u8(s.enable as u8);
+            w.u8(s.controller as u8);
+            w.u16(0);
+            for t in &s.targets {
+                t.pose.iter().for_each(|v| w.f32(*v));
+                w.f32(t.duration_s);
+            }
+        }
+        Payload::Gains(g) => {
+            w.u8(g.sgp);
+            w.u8(g.controller as u8);
+            w.u16(0);
+            g.values.iter().for_each(|v| w.f32(*v));
+        }
+        Payload::EmergencyStop { reason } => {
+            w.u8(*reason);
+            w.bytes(&[0; 3]);
+        }
+        Payload::Heartbeat => w.u32(0),
+    }
+    let crc = crc32(&w.buf[..w.at]);
+    w.u32(crc);
+    debug_assert_eq!(w.at, len);
+    len
+}
+
+/// Decode one datagram.
+pub fn decode(d: &[u8]) -> Result<Message, DecodeError> {
+    if d.len() < HEADER_LEN + CRC_LEN {
+        return Err(DecodeError::Short { len: d.len() });
+    }
+    if d[0..4] != MAGIC {
+        return Err(DecodeError::BadMagic);
+    }
+    if d[4] != VERSION {
+        return Err(DecodeError::Version { got: d[4] });
+    }
+    let kind = Kind::from_byte(d[5]).ok_or(DecodeError::Kind { got: d[5] })?;
+    let expected = HEADER_LEN + kind.payload_len() + CRC_LEN;
+    if d.len() != expected {
+        return Err(DecodeError::Length {
+            kind,
+            expected,
+            got: d.len(),
+        });
+    }
+    let body = &d[..d.len() - CRC_LEN];
+    let received = u32::from_le_bytes([
+        d[expected - 4],
+        d[expected - 3],
+        d[expected - 2],
+        d[expected - 1],
+    ]);
+    let computed = crc32(body);
+    if computed != received {
+        return Err(DecodeError::Crc { computed, received });
+    }
+    let mut r = R { buf: body, at: 6 };
+    let payload_len = r.u16() as usize;
+    if payload_len != kind.payload_len() {
+        return Err(DecodeError::PayloadLength {
+            kind,
+            expected: kind.payload_len(),
+            got: payload_len,
+        });
+    }
+    let sequence = r.u32();
+    let timestamp_us = r.u64();
+    let _reserved = r.u32();
+    let controller =
+        |b: u8| ControllerId::from_byte(b).ok_or(DecodeError::Field { name: "controller" });
+    let payload = match kind {
+        Kind::Telemetry => {
+            let mut t = Telemetry {
+                stroke_mm: [0.0; CHANNELS],
+                adc_counts: [0; CHANNELS],
+                contact_n: [0.0; CHANNELS],
+                duty_permille: [0; CHANNELS],
+                controller: ControllerId::None,
+                status: 0,
+            };
+            for v in &mut t.stroke_mm {
+                *v = r.f32("stroke_mm")?;
+            }
+            for v in &mut t.adc_counts {
+                *v = r.u16();
+            }
+            for v in &mut t.contact_n {
+                *v = r.f32("contact_n")?;
+            }
+            for v in &mut t.duty_permille {
+                *v = r.i16();
+                if !(-1000..=1000).contains(v) {
+                    return Err(DecodeError::Field {
+                        name: "duty_permille",
+                    });
+                }
+            }
+            t.controller = controller(r.u8())?;
+            t.status = r.u8();
+            Payload::Telemetry(t)
+        }
+        Kind::SetPoint => {
+            let enable = match r.u8() {
+                0 => false,
+                1 => true,
+                _ => return Err(DecodeError::Field { name: "enable" }),
+            };
+            let c = controller(r.u8())?;
+            let _ = r.u16();
+            let mut targets = [Target {
+                pose: [0.0; 6],
+                duration_s: 0.0,
+            }; 3];
+            for t in &mut targets {
+                for v in &mut t.pose {
+                    *v = r.f32("target pose")?;
+                }
+                t.duration_s = r.f32("duration_s")?;
+                if t.duration_s < 0.0 {
+                    return Err(DecodeError::Field { name: "duration_s" });
+                }
+            }
+            Payload::SetPoint(SetPoint {
+                enable,
+                controller: c,
+                targets,
+            })
+        }
+        Kind::Gains => {
+            let sgp = r.u8();
+            if !(1..=3).contains(&sgp) {
+                return Err(DecodeError::Field { name: "sgp" });
+            }
+            let c = controller(r.u8())?;
+            let _ = r.u16();
+            let mut values = [0.0; GAIN_SLOTS];
+            for v in &mut values {
+                *v = r.f32("gains")?;
+            }
+            Payload::Gains(Gains {
+                sgp,
+                controller: c,
+                values,
+            })
+        }
+        Kind::EmergencyStop => Payload::EmergencyStop { reason: r.u8() },
+        Kind::Heartbeat => Payload::Heartbeat,
+    };
+    Ok(Message {
+        sequence,
+        timestamp_us,
+        payload,
+    })
+}
+
+/// Lower-case hex with a space every byte, 16 bytes a line (the form of docs/protocol.md).
+pub fn hex_dump(bytes: &[u8]) -> String {
+    bytes
+        .chunks(16)
+        .map(|line| {
+            line.iter()
+                .map(|b| format!("{b:02x}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}

@@ -1,0 +1,314 @@
+//! The rig protocol (docs/protocol.md): the document's hex examples against the encoder and the
+//! decoder, every refusal, the link's bookkeeping under injected loss, reordering and
+//! duplicates, and a replay of mutated datagrams (no panic, every one counted).
+
+use scolio_studio::rig::link::{Dropped, LinkStats};
+use scolio_studio::rig::protocol::{
+    CHANNELS, ControllerId, DecodeError, GAIN_SLOTS, Gains, HEADER_LEN, MAX_DATAGRAM, Message,
+    Payload, SetPoint, Target, Telemetry, crc32, decode, encode, hex_dump, status,
+};
+use scolio_studio::sim::noise::SplitMix64;
+
+fn telemetry_example() -> Message {
+    let stroke: [f32; CHANNELS] = std::array::from_fn(|i| 25.0 + 0.5 * i as f32);
+    Message {
+        sequence: 1000,
+        timestamp_us: 1_000_000,
+        payload: Payload::Telemetry(Telemetry {
+            stroke_mm: stroke,
+            adc_counts: stroke.map(|s| (s / 50.0 * 4095.0).round() as u16),
+            contact_n: std::array::from_fn(|i| 1.5 * i as f32),
+            duty_permille: std::array::from_fn(|i| 100 * i as i16 - 900),
+            controller: ControllerId::Mraic,
+            status: status::ENABLED,
+        }),
+    }
+}
+
+fn setpoint_example() -> Message {
+    let rest = Target {
+        pose: [0.0; 6],
+        duration_s: 1.0,
+    };
+    Message {
+        sequence: 7,
+        timestamp_us: 2_000_000,
+        payload: Payload::SetPoint(SetPoint {
+            enable: true,
+            controller: ControllerId::Mraic,
+            targets: [
+                rest,
+                Target {
+                    pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
+                    duration_s: 1.0,
+                },
+                rest,
+            ],
+        }),
+    }
+}
+
+fn gains_example() -> Message {
+    let mut values = [0.0; GAIN_SLOTS];
+    values[0..6].fill(2.0);
+    values[6..12].fill(400.0);
+    values[12..18].fill(40000.0);
+    Message {
+        sequence: 8,
+        timestamp_us: 2_000_500,
+        payload: Payload::Gains(Gains {
+            sgp: 2,
+            controller: ControllerId::Ic,
+            values,
+        }),
+    }
+}
+
+fn examples() -> Vec<(&'static str, Message)> {
+    vec![
+        ("telemetry", telemetry_example()),
+        ("set-point", setpoint_example()),
+        ("gains", gains_example()),
+        (
+            "emergency-stop",
+            Message {
+                sequence: 9,
+                timestamp_us: 2_500_000,
+                payload: Payload::EmergencyStop { reason: 0 },
+            },
+        ),
+        (
+            "heartbeat",
+            Message {
+                sequence: 10,
+                timestamp_us: 2_600_000,
+                payload: Payload::Heartbeat,
+            },
+        ),
+    ]
+}
+
+fn bytes_of(m: &Message) -> Vec<u8> {
+    let mut buf = [0u8; MAX_DATAGRAM];
+    let n = encode(m, &mut buf);
+    buf[..n].to_vec()
+}
+
+/// The hex blocks of docs/protocol.md, each after a `<!-- example NAME -->` line.
+fn doc_examples() -> Vec<(String, Vec<u8>)> {
+    let doc =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/protocol.md")).unwrap();
+    let mut out = Vec::new();
+    let mut lines = doc.lines();
+    while let Some(line) = lines.next() {
+        let Some(name) = line
+            .strip_prefix("<!-- example ")
+            .and_then(|l| l.strip_suffix(" -->"))
+        else {
+            continue;
+        };
+        assert_eq!(lines.next(), Some("```text"), "example {name}");
+        let mut bytes = Vec::new();
+        for l in lines.by_ref() {
+            if l == "```" {
+                break;
+            }
+            bytes.extend(
+                l.split_whitespace()
+                    .map(|h| u8::from_str_radix(h, 16).unwrap()),
+            );
+        }
+        out.push((name.to_string(), bytes));
+    }
+    out
+}
+
+#[test]
+fn the_documents_hex_examples_are_what_the_encoder_writes_and_decode_back() {
+    let doc = doc_examples();
+    for (name, msg) in examples() {
+        let bytes = bytes_of(&msg);
+        let Some((_, documented)) = doc.iter().find(|(n, _)| n == name) else {
+            panic!(
+                "docs/protocol.md has no example {name}; it is:\n{}",
+                hex_dump(&bytes)
+            );
+        };
+        assert_eq!(
+            documented,
+            &bytes,
+            "example {name} differs from the encoder's:\n{}",
+            hex_dump(&bytes)
+        );
+        assert_eq!(decode(documented).unwrap(), msg, "{name}");
+    }
+    assert_eq!(doc.len(), examples().len());
+}
+
+#[test]
+fn the_crc_is_the_ieee_crc32_and_covers_every_byte_before_it() {
+    // The check value of CRC-32/ISO-HDLC (zlib, Ethernet).
+    assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+    let good = bytes_of(&telemetry_example());
+    for i in 0..good.len() {
+        let mut bad = good.clone();
+        bad[i] ^= 0x10;
+        assert!(decode(&bad).is_err(), "flipping byte {i} went unnoticed");
+    }
+}
+
+#[test]
+fn every_malformed_datagram_is_refused_with_its_reason() {
+    let good = bytes_of(&telemetry_example());
+    assert!(matches!(
+        decode(&good[..10]),
+        Err(DecodeError::Short { len: 10 })
+    ));
+    let mut b = good.clone();
+    b[0] = b'X';
+    assert_eq!(decode(&b), Err(DecodeError::BadMagic));
+    // A future version is detected before anything else of the datagram is read.
+    let mut b = good.clone();
+    b[4] = 2;
+    assert_eq!(decode(&b), Err(DecodeError::Version { got: 2 }));
+    let msg = DecodeError::Version { got: 2 }.to_string();
+    assert!(
+        msg.contains("version 2") && msg.contains("version 1"),
+        "{msg}"
+    );
+    let mut b = good.clone();
+    b[5] = 77;
+    assert_eq!(decode(&b), Err(DecodeError::Kind { got: 77 }));
+    assert!(matches!(
+        decode(&good[..good.len() - 1]),
+        Err(DecodeError::Length { .. })
+    ));
+    // Well-formed frame, CRC recomputed, but a field out of its domain.
+    let reseal = |mut b: Vec<u8>| {
+        let n = b.len();
+        let crc = crc32(&b[..n - 4]);
+        b[n - 4..].copy_from_slice(&crc.to_le_bytes());
+        b
+    };
+    let mut b = good.clone();
+    b[HEADER_LEN..HEADER_LEN + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    assert_eq!(
+        decode(&reseal(b)),
+        Err(DecodeError::Field { name: "stroke_mm" })
+    );
+    let mut b = bytes_of(&gains_example());
+    b[HEADER_LEN] = 4;
+    assert_eq!(decode(&reseal(b)), Err(DecodeError::Field { name: "sgp" }));
+    let mut b = bytes_of(&setpoint_example());
+    b[HEADER_LEN + 1] = 9;
+    assert_eq!(
+        decode(&reseal(b)),
+        Err(DecodeError::Field { name: "controller" })
+    );
+    let mut b = good.clone();
+    b[6] = 0;
+    assert!(matches!(
+        decode(&reseal(b)),
+        Err(DecodeError::PayloadLength { .. })
+    ));
+}
+
+#[test]
+fn the_link_counts_loss_reordering_duplicates_and_bad_datagrams_as_injected() {
+    let mut rng = SplitMix64::new(5);
+    let mut link = LinkStats::default();
+    let n = 5000u32;
+    let (mut lost, mut dup, mut late, mut corrupt) = (0u64, 0u64, 0u64, 0u64);
+    let mut held: Option<Vec<u8>> = None;
+    for seq in 1..=n {
+        let mut m = telemetry_example();
+        m.sequence = seq;
+        let bytes = bytes_of(&m);
+        let u = rng.unit();
+        if u < 0.05 {
+            lost += 1;
+            continue;
+        }
+        if u < 0.08 && held.is_none() && seq < n {
+            // Held back and sent after the next one: reordered.
+            held = Some(bytes);
+            late += 1;
+            continue;
+        }
+        if u < 0.10 {
+            let mut b = bytes.clone();
+            b[40] ^= 0xff;
+            corrupt += 1;
+            assert!(matches!(
+                link.receive(&b, true),
+                Err(Dropped::Malformed(DecodeError::Crc { .. }))
+            ));
+            // The good copy follows, so the corruption is not a loss.
+        }
+        assert!(link.receive(&bytes, true).is_ok(), "seq {seq}");
+        if u > 0.97 {
+            dup += 1;
+            assert_eq!(link.receive(&bytes, true), Err(Dropped::Duplicate));
+        }
+        if let Some(h) = held.take() {
+            assert_eq!(link.receive(&h, true), Err(Dropped::Stale));
+        }
+    }
+    assert_eq!(link.lost, lost);
+    assert_eq!(link.reordered, late);
+    assert_eq!(link.duplicates, dup);
+    assert_eq!(link.bad_crc, corrupt);
+    assert_eq!(link.accepted, u64::from(n) - lost - late);
+    assert_eq!(link.last_status, Some(status::ENABLED));
+    // A datagram from another address is never applied.
+    let mut m = telemetry_example();
+    m.sequence = n + 1;
+    assert_eq!(link.receive(&bytes_of(&m), false), Err(Dropped::OtherPeer));
+    assert_eq!(link.from_other_peer, 1);
+    eprintln!("{link:?}");
+}
+
+#[test]
+fn sequence_numbers_wrap_without_loss() {
+    let mut link = LinkStats::default();
+    for seq in [u32::MAX - 1, u32::MAX, 0, 1] {
+        let mut m = setpoint_example();
+        m.sequence = seq;
+        assert!(link.receive(&bytes_of(&m), true).is_ok(), "{seq}");
+    }
+    assert_eq!((link.lost, link.reordered), (0, 0));
+}
+
+#[test]
+fn mutated_and_random_datagrams_never_panic_and_are_all_counted() {
+    let mut rng = SplitMix64::new(11);
+    let mut link = LinkStats::default();
+    let seeds: Vec<Vec<u8>> = examples().iter().map(|(_, m)| bytes_of(m)).collect();
+    let mut refused = 0u64;
+    let trials = 20_000;
+    for k in 0..trials {
+        let mut b = seeds[k % seeds.len()].clone();
+        match k % 4 {
+            0 => {
+                let i = (rng.unit() * b.len() as f64) as usize % b.len();
+                b[i] = (rng.unit() * 256.0) as u8;
+            }
+            1 => b.truncate((rng.unit() * b.len() as f64) as usize),
+            2 => b.extend((0..(rng.unit() * 8.0) as usize).map(|_| (rng.unit() * 256.0) as u8)),
+            _ => {
+                let len = (rng.unit() * 300.0) as usize;
+                b = (0..len).map(|_| (rng.unit() * 256.0) as u8).collect();
+            }
+        }
+        if link.receive(&b, true).is_err() {
+            refused += 1;
+        }
+    }
+    assert_eq!(link.datagrams, trials as u64);
+    assert_eq!(
+        link.accepted + link.malformed() + link.duplicates + link.reordered,
+        trials as u64
+    );
+    assert!(link.malformed() > trials as u64 / 2, "{link:?}");
+    assert_eq!(refused, link.malformed() + link.duplicates + link.reordered);
+}
