@@ -39,6 +39,44 @@ pub enum Command {
     Record(RecordArgs),
     /// The interactive studio: the patient, the correction, the gains (feature `studio`).
     Studio(StudioArgs),
+    /// The software rig: three SGPs at 1 kHz in real time over UDP (docs/protocol.md).
+    RigEmulator(RigEmulatorArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct RigEmulatorArgs {
+    /// Address to receive commands on (loopback by default).
+    #[arg(long, default_value = "127.0.0.1:9870")]
+    pub bind: std::net::SocketAddr,
+    /// The host: telemetry goes there, and commands are taken only from there.
+    #[arg(long, default_value = "127.0.0.1:9871")]
+    pub peer: std::net::SocketAddr,
+    /// Seconds to run (real time).
+    #[arg(long, default_value_t = 60.0)]
+    pub duration: f64,
+    /// Probability of dropping a telemetry datagram.
+    #[arg(long, default_value_t = 0.0)]
+    pub loss: f64,
+    /// Probability of sending one after the next (reordering).
+    #[arg(long, default_value_t = 0.0)]
+    pub reorder: f64,
+    /// Probability of sending one twice.
+    #[arg(long, default_value_t = 0.0)]
+    pub duplicate: f64,
+    /// Extra delay of every datagram (microseconds).
+    #[arg(long, default_value_t = 0)]
+    pub delay_us: u64,
+    /// A potentiometer channel (0-17) that keeps its first reading.
+    #[arg(long)]
+    pub frozen_stroke: Option<usize>,
+    /// A potentiometer channel with uniform noise, as CHANNEL:MM.
+    #[arg(long)]
+    pub noisy_stroke: Option<String>,
+    /// A calibration file instead of assets/rig/calibration.toml.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 #[derive(clap::Args, Debug)]
@@ -346,6 +384,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Rings(args) => rings_command(&args),
         Command::Record(args) => record_command(&args),
         Command::Studio(args) => studio_command(&args),
+        Command::RigEmulator(args) => rig_emulator_command(&args),
     }
 }
 
@@ -824,4 +863,77 @@ fn studio_command(args: &StudioArgs) -> Result<(), String> {
 #[cfg(not(feature = "studio"))]
 fn studio_command(_: &StudioArgs) -> Result<(), String> {
     Err("this build has no studio: build with the `studio` feature (on by default)".into())
+}
+
+fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String> {
+    use crate::rig::emulator::{LinkFaults, RigSim, SensorFaults, run};
+    let p = |name: &str, v: f64| {
+        if (0.0..=1.0).contains(&v) {
+            Ok(v)
+        } else {
+            Err(format!("--{name} {v} is not a probability in [0, 1]"))
+        }
+    };
+    let faults = LinkFaults {
+        loss: p("loss", args.loss)?,
+        reorder: p("reorder", args.reorder)?,
+        duplicate: p("duplicate", args.duplicate)?,
+        delay_us: args.delay_us,
+    };
+    if !(args.duration.is_finite() && args.duration > 0.0) {
+        return Err(format!("--duration {} must be positive", args.duration));
+    }
+    let channel = |c: usize| {
+        if c < crate::rig::protocol::CHANNELS {
+            Ok(c)
+        } else {
+            Err(format!("channel {c} is not 0..17"))
+        }
+    };
+    let noisy = match &args.noisy_stroke {
+        None => None,
+        Some(s) => {
+            let (c, a) = s
+                .split_once(':')
+                .ok_or(format!("--noisy-stroke {s}: expected CHANNEL:MM"))?;
+            let c = c
+                .parse()
+                .map_err(|_| format!("--noisy-stroke {s}: bad channel"))?;
+            let a: f64 = a
+                .parse()
+                .map_err(|_| format!("--noisy-stroke {s}: bad amplitude"))?;
+            Some((channel(c)?, a))
+        }
+    };
+    let mut rig = RigSim::new(args.seed);
+    if let Some(path) = &args.calibration {
+        rig.calibration = crate::rig::calibration::Calibration::load(path)?;
+    }
+    rig.faults = SensorFaults {
+        frozen_stroke: args.frozen_stroke.map(channel).transpose()?,
+        noisy_stroke: noisy,
+    };
+    let socket = std::net::UdpSocket::bind(args.bind)
+        .map_err(|e| format!("cannot bind {}: {e}", args.bind))?;
+    eprintln!(
+        "rig emulator on {} for {} s, telemetry to {} at 1 kHz",
+        args.bind, args.duration, args.peer
+    );
+    let report = run(&socket, args.peer, &mut rig, faults, args.duration)
+        .map_err(|e| format!("rig emulator: {e}"))?;
+    eprintln!(
+        "{} ticks; {} datagrams sent, {} dropped, {} reordered, {} duplicated; {} commands applied, {} refused{}",
+        report.ticks,
+        report.sent,
+        report.dropped,
+        report.reordered,
+        report.duplicated,
+        report.commands,
+        report.refused,
+        report
+            .watchdog_at_us
+            .map(|t| format!("; watchdog tripped at {:.3} s", t as f64 * 1e-6))
+            .unwrap_or_default()
+    );
+    Ok(())
 }
