@@ -5,4 +5,5 @@
 pub mod calibration;
 pub mod emulator;
 pub mod link;
+pub mod pads;
 pub mod protocol;
