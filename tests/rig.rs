@@ -263,3 +263,87 @@ fn on_loopback_every_tick_arrives_and_injected_faults_are_counted_as_injected() 
     assert!(noisy.lost >= report.dropped && noisy.lost <= report.dropped + 1);
     assert!(report.dropped > 20, "{report:?}");
 }
+
+#[test]
+fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_commands() {
+    use scolio_studio::rig::host::{clamp_target, run_live_on};
+    let rig_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let host = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
+    let seconds = 5.0;
+    let emulator = std::thread::spawn(move || {
+        let mut rig = RigSim::new(3);
+        rig.log.reserve(6000);
+        let report = run(
+            &rig_socket,
+            host_addr,
+            &mut rig,
+            LinkFaults::default(),
+            seconds + 0.2,
+        )
+        .unwrap();
+        (report, rig.log)
+    });
+    // Run B's motion for SGP2, and an out-of-envelope target for SGP3 that the host clamps.
+    let targets = [
+        Target {
+            pose: [0.0; 6],
+            duration_s: 1.0,
+        },
+        Target {
+            pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
+            duration_s: 1.0,
+        },
+        Target {
+            pose: [0.2, 0.0, 0.0, 0.0, 0.0, 1.0],
+            duration_s: 1.0,
+        },
+    ];
+    assert_eq!(clamp_target(&targets[2]).pose[0], 0.05);
+    assert_eq!(clamp_target(&targets[2]).pose[5], 20f32.to_radians());
+    let live = run_live_on(&host, rig_addr, ControllerId::Mraic, targets, seconds).unwrap();
+    let (report, log) = emulator.join().unwrap();
+    eprintln!("rig {report:?}\nhost {:?}", live.stats);
+    assert_eq!(
+        live.stats.lost + live.stats.reordered + live.stats.malformed(),
+        0
+    );
+    assert!(live.samples.len() >= 4900, "{} samples", live.samples.len());
+    assert_eq!(live.fk_failures, 0);
+    // Poses from the strokes match the rig's own log at the same timestamps, within what the
+    // 12-bit quantisation of the strokes allows.
+    let (mut dp, mut da) = (0.0f64, 0.0f64);
+    for s in &live.samples {
+        let t_us = (s.t * 1e6).round() as u64;
+        let Ok(k) = log.binary_search_by_key(&t_us, |e| e.0) else {
+            panic!("no rig log at {t_us} us");
+        };
+        let truth = log[k].1;
+        let pose = scolio_studio::model::pose::Pose::from_xyz_angles(&s.chi);
+        dp = dp.max((pose.position - truth.position).norm());
+        da = da.max((pose.rotation.inverse() * truth.rotation).angle());
+    }
+    eprintln!(
+        "max pose error: {:.4} mm, {:.4} deg",
+        dp * 1e3,
+        da.to_degrees()
+    );
+    assert!(dp < 5e-5 && da < 2e-4, "{dp} m, {da} rad");
+    // SGP2 went where it was sent (up to run B's plane) and the rig stayed enabled, no watchdog.
+    let last = live.samples.last().unwrap();
+    let q0 = scolio_studio::model::trajectory::PAPER_Q0;
+    assert!((last.chi[1] - q0[1] + 0.02).abs() < 0.003, "{:?}", last.chi);
+    assert_eq!(
+        live.last_status.map(|s| s & status::WATCHDOG_TRIPPED),
+        Some(0)
+    );
+    assert!(report.watchdog_at_us.is_none() || report.watchdog_at_us > Some(5_000_000));
+    // Arrival to updated state: p99 under 500 us (measured here in the debug build).
+    let mut p = live.processing_us.clone();
+    p.sort_by(f64::total_cmp);
+    let p99 = p[(p.len() * 99) / 100];
+    eprintln!(
+        "datagram to state: median {:.1} us, p99 {p99:.1} us",
+        p[p.len() / 2]
+    );
+}

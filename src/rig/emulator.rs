@@ -75,6 +75,9 @@ pub struct RigSim {
     pub truth: [Pose; 3],
     /// True actuator strokes (mm) of the last tick.
     pub true_stroke_mm: [f64; CHANNELS],
+    /// The rig's own log of SGP2's true pose at each telemetry timestamp (us), kept while it
+    /// has room: reserve capacity to use it (the tick never grows it).
+    pub log: Vec<(u64, Pose)>,
 }
 
 impl RigSim {
@@ -118,6 +121,7 @@ impl RigSim {
             rng: SplitMix64::new(seed),
             truth: [rest; 3],
             true_stroke_mm: [0.0; CHANNELS],
+            log: Vec::new(),
         }
     }
 
@@ -302,6 +306,9 @@ impl RigSim {
             | (self.watchdog_tripped as u8 * status::WATCHDOG_TRIPPED)
             | (self.estop as u8 * status::EMERGENCY_STOP);
         self.now_us += TICK_US;
+        if self.log.len() < self.log.capacity() {
+            self.log.push((self.now_us, self.truth[1]));
+        }
         telemetry
     }
 
@@ -362,6 +369,7 @@ pub fn run(
     faults: LinkFaults,
     duration_s: f64,
 ) -> std::io::Result<EmulatorReport> {
+    // The timestamps are the rig's clock: telemetry of tick k carries (k + 1) ms.
     use super::link::LinkStats;
     socket.set_nonblocking(true)?;
     let mut report = EmulatorReport::default();

@@ -4,6 +4,7 @@
 
 pub mod calibration;
 pub mod emulator;
+pub mod host;
 pub mod link;
 pub mod pads;
 pub mod protocol;
