@@ -119,6 +119,16 @@ pub struct RecordArgs {
     /// Also write the rendered frames as PNG files into this folder.
     #[arg(long)]
     pub png_dir: Option<PathBuf>,
+    /// Record the live rig instead of a simulation: `udp://ADDR` is the host's address
+    /// (loopback by default, e.g. udp://127.0.0.1:9871).
+    #[arg(long)]
+    pub source: Option<String>,
+    /// The rig's address: commands go there and telemetry is taken only from there.
+    #[arg(long, default_value = "127.0.0.1:9870")]
+    pub rig: std::net::SocketAddr,
+    /// Seconds of live data to record.
+    #[arg(long, default_value_t = 5.0)]
+    pub duration: f64,
 }
 
 #[derive(clap::Args, Debug)]
@@ -236,7 +246,7 @@ pub enum ContactLimitChoice {
 #[derive(clap::Args, Debug, Clone)]
 pub struct RunArgs {
     /// The paper's run: environment, gains, noise and (unless --trajectory) the motion.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, default_value = "B")]
     pub run: ClosedLoopRun,
     /// Replace the run's motion by a trajectory file.
     #[arg(long)]
@@ -810,7 +820,10 @@ fn record_command(args: &RecordArgs) -> Result<(), String> {
         _ => (shipped(DEFAULT_SCAN), shipped(DEFAULT_LANDMARKS)),
     };
     let patient = load_patient(&scan, &landmarks)?;
-    let outcome = crate::sim::request::run_request(&args.spec.request()?)?;
+    let outcome = match &args.source {
+        None => crate::sim::request::run_request(&args.spec.request()?)?,
+        Some(source) => live_outcome(source, args)?,
+    };
     let scene = scene_of_run(&patient, &outcome);
     let options = RecordOptions {
         frames: args.frames,
@@ -936,4 +949,97 @@ fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String> {
             .unwrap_or_default()
     );
     Ok(())
+}
+
+/// A live session with the rig, as the outcome of a run (so the scene and the recorder take it).
+#[cfg(feature = "record")]
+fn live_outcome(
+    source: &str,
+    args: &RecordArgs,
+) -> Result<crate::sim::request::RunOutcome, String> {
+    use crate::rig::protocol::{ControllerId, Target};
+    let bind: std::net::SocketAddr = source
+        .strip_prefix("udp://")
+        .ok_or(format!("--source {source}: expected udp://ADDRESS:PORT"))?
+        .parse()
+        .map_err(|e| format!("--source {source}: {e}"))?;
+    if !(args.duration.is_finite() && args.duration > 0.0) {
+        return Err(format!("--duration {} must be positive", args.duration));
+    }
+    let controller = match args.spec.controller {
+        ControllerChoice::Ic => ControllerId::Ic,
+        ControllerChoice::Mraic => ControllerId::Mraic,
+    };
+    // The run's motion for SGP2 (its end point relative to rest), SGP1 and SGP3 held at rest.
+    let req = args.spec.request()?;
+    let run = crate::sim::runs::trajectory(req.run);
+    let end = run.sample(run.duration()).chi;
+    let q0 = crate::model::trajectory::PAPER_Q0;
+    let rest = Target {
+        pose: [0.0; 6],
+        duration_s: 1.0,
+    };
+    let sgp2 = Target {
+        pose: std::array::from_fn(|i| (end[i] - q0[i]) as f32),
+        duration_s: 1.0,
+    };
+    eprintln!(
+        "live: {} s from the rig at {} (host {bind})",
+        args.duration, args.rig
+    );
+    let live = crate::rig::host::run_live(
+        bind,
+        args.rig,
+        controller,
+        [rest, sgp2, rest],
+        args.duration,
+    )?;
+    let s = &live.stats;
+    eprintln!(
+        "live: {} telemetry messages, {} lost, {} reordered, {} duplicates, {} malformed, {} from other addresses; {} poses not solved",
+        s.accepted,
+        s.lost,
+        s.reordered,
+        s.duplicates,
+        s.malformed(),
+        s.from_other_peer,
+        live.fk_failures
+    );
+    if live.samples.is_empty() {
+        return Err(format!(
+            "no telemetry from the rig at {} in {} s",
+            args.rig, args.duration
+        ));
+    }
+    let mut scenario = crate::sim::runs::scenario(req.run, req.seed);
+    scenario.name = format!("live rig at {}", args.rig);
+    scenario.trajectory = crate::model::trajectory::Trajectory::new(
+        q0,
+        vec![crate::model::trajectory::Segment {
+            kind: crate::model::trajectory::SegmentKind::Hold,
+            duration: args.duration,
+        }],
+    )
+    .map_err(|e| e.to_string())?;
+    scenario.duration = args.duration;
+    let contact_first = live
+        .samples
+        .iter()
+        .find(|x| x.fe.fixed_rows::<3>(0).norm() > scenario.contact_limit.max_force)
+        .map(|x| x.t);
+    Ok(crate::sim::request::RunOutcome {
+        controller: format!("{controller:?} on the rig"),
+        result: crate::sim::closed_loop::RunResult {
+            samples: live.samples,
+            saturations: [0; 6],
+            error: None,
+            wall_time_s: args.duration,
+            contact_limit_ticks: 0,
+            contact_limit_first_s: contact_first,
+            contact_force_limit: scenario.contact_limit.max_force,
+        },
+        scenario,
+        reference: None,
+        desired: crate::sim::runs::ic_gains(req.run),
+    })
 }

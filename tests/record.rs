@@ -378,3 +378,38 @@ fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
     }
     out
 }
+
+#[test]
+fn a_live_session_with_the_software_rig_is_recorded_like_a_simulation() {
+    let port = || {
+        std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    };
+    let (rig, host) = (port(), port());
+    let emulator = Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(["rig-emulator", "--duration", "3"])
+        .args(["--bind", &format!("127.0.0.1:{rig}")])
+        .args(["--peer", &format!("127.0.0.1:{host}")])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let dir = tmp("live");
+    let path = dir.join("live.rrd");
+    let args = format!(
+        "--source udp://127.0.0.1:{host} --rig 127.0.0.1:{rig} --duration 2 --controller mraic --frames 2 --width 160 --height 120"
+    );
+    let (ok, err) = record_cli(&args, &path, &[]);
+    let out = emulator.wait_with_output().unwrap();
+    eprintln!("{err}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(ok, "{err}");
+    assert!(err.contains("0 lost"), "{err}");
+    let d = decode(&path);
+    let rows = d.rows("/exo/sgp2/limb/1");
+    assert!(rows > 1800, "{rows} ticks recorded in 2 s at 1 kHz");
+    assert_eq!(d.rows("/plots/sgp2/kalman/kd/x"), rows);
+    assert_eq!(d.images("/render/camera").len(), 2);
+    std::fs::remove_dir_all(&dir).ok();
+}

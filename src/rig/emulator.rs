@@ -278,7 +278,7 @@ impl RigSim {
                 .unwrap_or_else(|_| Vec6::zeros());
             // The ring's contact force as its six pads feel it, read through the FSR curve.
             let pads = super::pads::distribute(&crate::model::pose::Vec3::new(fe[0], fe[1], fe[2]));
-            for i in 0..6 {
+            for (i, &per_pad) in pads.iter().enumerate() {
                 let ch = 6 * k + i;
                 let mut mm = (limbs.length[i] - u.plant.sgp.actuator.retracted_length[i]) * 1e3;
                 self.true_stroke_mm[ch] = mm;
@@ -293,7 +293,6 @@ impl RigSim {
                 }
                 telemetry.adc_counts[ch] = counts;
                 telemetry.stroke_mm[ch] = self.calibration.stroke_mm(ch, counts) as f32;
-                let per_pad = pads[i];
                 let fsr = self.calibration.fsr_counts_of(per_pad);
                 telemetry.contact_n[ch] = self.calibration.fsr_n(fsr).unwrap_or(f64::MAX) as f32;
                 if per_pad > 70.0 {
