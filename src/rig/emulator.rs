@@ -246,12 +246,21 @@ impl RigSim {
             let command = command.map(|f| f * self.ramp);
             let (applied, saturated) = u.plant.limit(&command);
             limit |= saturated.iter().any(|s| *s);
-            match u.plant.step(&applied, dt) {
-                Ok(s) => u.last_tau = s.tau,
-                Err(_) => {
-                    // A stroke end: the rig's limit switch; hold with zero force.
-                    limit = true;
-                    u.last_tau = [0.0; 6];
+            if self.ramp == 0.0 {
+                // Unpowered, the lead-screw actuators do not back-drive: the platform holds
+                // where it is (disabled, stopped, or at the end of the watchdog's ramp).
+                u.plant.state.twist = Default::default();
+                u.last_tau = [0.0; 6];
+            } else {
+                match u.plant.step(&applied, dt) {
+                    Ok(s) => u.last_tau = s.tau,
+                    Err(_) => {
+                        // A stroke end: the rig's limit switch stops the limb; the platform
+                        // holds there with no force.
+                        limit = true;
+                        u.plant.state.twist = Default::default();
+                        u.last_tau = [0.0; 6];
+                    }
                 }
             }
             let max = u.plant.sgp.actuator.max_force;
