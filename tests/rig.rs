@@ -68,9 +68,18 @@ fn the_watchdog_ramps_the_actuators_to_zero_within_60_ms_of_the_last_command() {
         "{tripped}"
     );
     assert!(zero <= tripped + RAMP_US && zero <= 60_000, "{zero}");
-    // A heartbeat or set-point re-arms it.
-    rig.apply(&setpoint(2, ControllerId::Ic, [0.0; 6])).unwrap();
+    // A heartbeat alone does not re-arm it (the trip latches); a set-point does.
+    rig.apply(&Message {
+        sequence: 2,
+        timestamp_us: 0,
+        payload: Payload::Heartbeat,
+    })
+    .unwrap();
+    assert_ne!(rig.tick().status & status::WATCHDOG_TRIPPED, 0);
+    assert_eq!(max_force(&rig), 0.0);
+    rig.apply(&setpoint(3, ControllerId::Ic, [0.0; 6])).unwrap();
     assert_eq!(rig.tick().status & status::WATCHDOG_TRIPPED, 0);
+    assert!(max_force(&rig) > 0.1);
 }
 
 #[test]
@@ -303,7 +312,10 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
     assert_eq!(clamp_target(&targets[2]).pose[5], 20f32.to_radians());
     let live = run_live_on(&host, rig_addr, ControllerId::Mraic, targets, seconds).unwrap();
     let (report, log) = emulator.join().unwrap();
-    eprintln!("rig {report:?}\nhost {:?}", live.stats);
+    eprintln!(
+        "rig {report:?}\nhost {:?}, set-points sent again after a watchdog trip: {}",
+        live.stats, live.rearms
+    );
     assert_eq!(
         live.stats.lost + live.stats.reordered + live.stats.malformed(),
         0

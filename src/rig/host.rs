@@ -139,6 +139,8 @@ pub struct LiveRun {
     /// Datagram arrival to updated state, per accepted telemetry (us).
     pub processing_us: Vec<f64>,
     pub last_status: Option<u8>,
+    /// Set-points sent again because the rig reported its watchdog tripped (the host was late).
+    pub rearms: u64,
 }
 
 /// Talk to a rig for `duration_s`: enable `controller` with `targets` (clamped), keep it alive
@@ -194,7 +196,9 @@ pub fn run_live_on(
         fk_failures: 0,
         processing_us: Vec::with_capacity((duration_s * 1000.0) as usize + 100),
         last_status: None,
+        rearms: 0,
     };
+    let mut last_rearm: Option<Instant> = None;
     let mut buf = [0u8; 2048];
     let start = Instant::now();
     let mut next_beat = start + Duration::from_millis(10);
@@ -218,6 +222,16 @@ pub fn run_live_on(
             run.processing_us
                 .push(arrived.elapsed().as_secs_f64() * 1e6);
             run.last_status = Some(t.status);
+            // A tripped watchdog latches on the rig until a set-point: the host that is alive
+            // again says once more what it wants (at most every 20 ms), and counts it.
+            if t.status & super::protocol::status::WATCHDOG_TRIPPED != 0
+                && t.status & super::protocol::status::EMERGENCY_STOP == 0
+                && last_rearm.is_none_or(|at| at.elapsed() > Duration::from_millis(20))
+            {
+                let _ = send(setpoint(true), socket);
+                run.rearms += 1;
+                last_rearm = Some(Instant::now());
+            }
         }
     }
     let _ = send(setpoint(false), socket);
