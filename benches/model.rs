@@ -6,8 +6,9 @@
 //! - load the shipped 200k-triangle scan (binary PLY, checks and hole report): < 300 ms
 //! - the four rings from the scan (cuts, contours, solids, mass properties):   < 2 s
 //! - inverse_kinematics, dynamics_terms, rk4_step: reported.
-//! - rig link: decode and account one telemetry datagram (issue 7's budget for decode, FK and
-//!   the estimate together is < 10 us): reported.
+//! - rig link: decode and account one telemetry datagram: reported.
+//! - rig host: decode + forward kinematics (warm) + pad force + Kalman estimate per telemetry
+//!   message: < 10 us (issue "The live rig").
 //!
 //! Run: `cargo bench --no-default-features --bench model`.
 
@@ -201,5 +202,43 @@ fn rig(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench, closed_loop, patient, rig);
+fn rig_host(c: &mut Criterion) {
+    use scolio_studio::rig::emulator::RigSim;
+    use scolio_studio::rig::host::LiveState;
+    use scolio_studio::rig::protocol::{MAX_DATAGRAM, Message, Payload, decode, encode};
+    // Telemetry of the software rig moving SGP2, encoded as datagrams.
+    let mut rig = RigSim::new(1);
+    let mut out = [0u8; MAX_DATAGRAM];
+    let datagrams: Vec<Vec<u8>> = (0..2000u32)
+        .map(|k| {
+            let t = rig.tick();
+            let n = encode(
+                &Message {
+                    sequence: k + 1,
+                    timestamp_us: rig.now_us,
+                    payload: Payload::Telemetry(t),
+                },
+                &mut out,
+            );
+            out[..n].to_vec()
+        })
+        .collect();
+    let mut state = LiveState::default();
+    let mut k = 0;
+    c.bench_function(
+        "rig host: decode, FK, pad force and Kalman per telemetry",
+        |b| {
+            b.iter(|| {
+                let msg = decode(black_box(&datagrams[k % datagrams.len()])).unwrap();
+                k += 1;
+                match msg.payload {
+                    Payload::Telemetry(t) => state.update(msg.timestamp_us, &t),
+                    _ => None,
+                }
+            })
+        },
+    );
+}
+
+criterion_group!(benches, bench, closed_loop, patient, rig, rig_host);
 criterion_main!(benches);
