@@ -141,12 +141,10 @@ impl RigSim {
                 for (k, target) in s.targets.iter().enumerate() {
                     let u = &mut self.units[k];
                     let from = u.plant.state.pose.to_xyz_angles();
-                    // The rig's envelope: +-50 mm and +-20 deg about rest, whatever was sent.
-                    let to: [f64; 6] = std::array::from_fn(|i| {
-                        let lim = if i < 3 { 0.05 } else { 20f64.to_radians() };
-                        PAPER_Q0[i] + (target.pose[i] as f64).clamp(-lim, lim)
-                    });
-                    let duration = (target.duration_s as f64).max(0.05);
+                    // The envelope again, on the rig's side, whatever was sent.
+                    let target = super::host::clamp_target(target);
+                    let to: [f64; 6] = std::array::from_fn(|i| PAPER_Q0[i] + target.pose[i] as f64);
+                    let duration = target.duration_s as f64;
                     u.trajectory = Trajectory::new(
                         from,
                         vec![
@@ -181,22 +179,19 @@ impl RigSim {
                     ControllerId::Mraic => &mut u.mraic,
                     ControllerId::None => return Err("gains for no controller".into()),
                 };
-                let names = gain_names(g.controller);
-                // All or nothing: check on a copy of the parameter list first.
-                let specs = c.parameters();
-                for (name, v) in names.iter().zip(g.values.iter()) {
-                    let Some(s) = specs.iter().find(|s| &s.name == name) else {
+                // All or nothing: the controller checks each value; on the first refusal the
+                // values set before it are put back.
+                let before = c.parameters();
+                for (name, v) in gain_names(g.controller).iter().zip(g.values.iter()) {
+                    if !before.iter().any(|s| &s.name == name) {
                         continue;
-                    };
-                    let v = *v as f64;
-                    if !(v >= s.min && v <= s.max) {
-                        return Err(format!("{name} = {v} outside [{}, {}]", s.min, s.max));
                     }
-                }
-                for (name, v) in names.iter().zip(g.values.iter()) {
-                    if specs.iter().any(|s| &s.name == name) {
-                        c.set_parameter(name, *v as f64)
-                            .map_err(|e| e.to_string())?;
+                    if let Err(e) = c.set_parameter(name, *v as f64) {
+                        for s in &before {
+                            c.set_parameter(&s.name, s.value)
+                                .expect("a value the controller held is valid");
+                        }
+                        return Err(e.to_string());
                     }
                 }
                 Ok(())

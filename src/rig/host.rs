@@ -78,19 +78,15 @@ impl LiveState {
         };
         self.guess = pose;
         let chi = pose.to_xyz_angles();
-        let rates = match self.prev {
+        // Rates by the difference to the previous message (none for the first, or a clock that
+        // did not advance).
+        let (dt, rates) = match self.prev {
             Some((t0, c0)) if timestamp_us > t0 => {
                 let dt = (timestamp_us - t0) as f64 * 1e-6;
-                std::array::from_fn(|i| (chi[i] - c0[i]) / dt)
+                (dt, std::array::from_fn(|i| (chi[i] - c0[i]) / dt))
             }
-            _ => [0.0; 6],
+            _ => (1e-3, [0.0; 6]),
         };
-        let dt = self
-            .prev
-            .map_or(1e-3, |(t0, _)| {
-                (timestamp_us.saturating_sub(t0)) as f64 * 1e-6
-            })
-            .max(1e-6);
         self.prev = Some((timestamp_us, chi));
         let (twist, _) = twist_from_chi_rates(&chi, &rates, &[0.0; 6]);
         let pads: [f64; 6] = std::array::from_fn(|i| t.contact_n[6 + i] as f64);
