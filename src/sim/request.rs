@@ -165,17 +165,14 @@ pub fn prepare(req: &RunRequest) -> Result<Prepared, String> {
     if req.controller == ControllerKind::Ic {
         // The desired impedance is IC's own gains, as set.
         for spec in controller.parameters() {
-            let slot = match spec.name.split_once('_') {
-                Some(("md", _)) => &mut desired.md,
-                Some(("cd", _)) => &mut desired.cd,
-                Some(("kd", _)) => &mut desired.kd,
-                _ => continue,
-            };
-            if let Some(k) = crate::control::AXES
-                .iter()
-                .position(|a| spec.name.ends_with(&format!("_{a}")))
-            {
-                slot[k] = spec.value;
+            for (prefix, slot) in [
+                ("md", &mut desired.md),
+                ("cd", &mut desired.cd),
+                ("kd", &mut desired.kd),
+            ] {
+                if let Some(k) = crate::control::axis_of(&spec.name, prefix) {
+                    slot[k] = spec.value;
+                }
             }
         }
     }
