@@ -182,6 +182,9 @@ pub struct StudioApp {
     pub patient_error: Option<String>,
     pub worker: Worker,
     pub outcome: Option<RunOutcome>,
+    /// The safety limits of the run shown, computed once when it arrives (stroke needs inverse
+    /// kinematics at every tick, too much for every drawn frame).
+    pub limits: Option<[state::Limit; 3]>,
     pub scene: Option<Scene>,
     pub run_error: Option<String>,
     /// Request-to-result time of the run shown (ms).
@@ -223,6 +226,7 @@ impl StudioApp {
             patient_error: None,
             worker,
             outcome: None,
+            limits: None,
             scene: None,
             run_error: None,
             last_latency_ms: None,
@@ -339,6 +343,7 @@ impl StudioApp {
                     .as_ref()
                     .map(|e| format!("run stopped: {e}"));
                 self.transport.t = self.transport.t.min(scene.duration());
+                self.limits = Some(safety(&outcome));
                 self.outcome = Some(outcome);
                 self.scene = Some(scene);
             }
@@ -737,8 +742,8 @@ impl StudioApp {
         }
         ui.separator();
         ui.heading("Safety");
-        if let Some(o) = &self.outcome {
-            for l in safety(o) {
+        if let Some(limits) = &self.limits {
+            for l in limits {
                 let reached = l.reached_at.is_some();
                 let color = if reached {
                     egui::Color32::from_rgb(230, 60, 50)
