@@ -7,8 +7,12 @@
 //! - the four rings from the scan (cuts, contours, solids, mass properties):   < 2 s
 //! - inverse_kinematics, dynamics_terms, rk4_step: reported.
 //! - rig link: decode and account one telemetry datagram: reported.
-//! - rig host: decode + forward kinematics (warm) + pad force + Kalman estimate per telemetry
-//!   message: < 10 us (issue "The live rig").
+//! - rig host: decode + forward kinematics (warm, all three SGPs) + pad forces + Kalman estimate
+//!   per telemetry message: < 10 us (issue "The live rig").
+//! - rig loopback at 1 kHz (the software rig on its real-time loop, the host's LiveSession on
+//!   UDP loopback): the p99 of datagram arrival to updated frame over each sample's messages,
+//!   reported as the time per message: < 500 us (issue "The live rig"). Flat sampling, 10
+//!   samples of 2000 messages (2 s of stream each).
 //!
 //! Run: `cargo bench --no-default-features --bench model`.
 
@@ -226,7 +230,7 @@ fn rig_host(c: &mut Criterion) {
     let mut state = LiveState::default();
     let mut k = 0;
     c.bench_function(
-        "rig host: decode, FK, pad force and Kalman per telemetry",
+        "rig host: decode, FK of the three SGPs, pads and Kalman per telemetry",
         |b| {
             b.iter(|| {
                 let msg = decode(black_box(&datagrams[k % datagrams.len()])).unwrap();
@@ -240,5 +244,71 @@ fn rig_host(c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, bench, closed_loop, patient, rig, rig_host);
+/// The p99 of arrival-to-frame latency over `messages` telemetry messages of the software rig
+/// streaming at 1 kHz on loopback to a LiveSession.
+fn loopback_p99(messages: u64) -> std::time::Duration {
+    use scolio_studio::rig::emulator::{LinkFaults, RigSim, spawn};
+    use scolio_studio::rig::host::LiveSession;
+    use scolio_studio::rig::protocol::{ControllerId, Target};
+    let rig_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let host = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
+    let seconds = messages as f64 * 1e-3 + 0.3;
+    let emulator = spawn(
+        rig_socket,
+        host_addr,
+        RigSim::new(1),
+        LinkFaults::default(),
+        seconds,
+    );
+    let session = LiveSession::start(host, rig_addr, || {}).unwrap();
+    let sgp2 = Target {
+        pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
+        duration_s: 1.0,
+    };
+    let targets = [Target::rest(1.0), sgp2, Target::rest(1.0)];
+    session.set_point(true, ControllerId::Ic, &targets).unwrap();
+    let mut seen = 0u64;
+    while seen < messages {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        seen += session.drain_frames().len() as u64;
+        if session.with(|s| s.stream_stopped() && s.last_arrival.is_some()) {
+            break;
+        }
+    }
+    let run = session.finish();
+    emulator.join().unwrap().unwrap();
+    let mut p = run.processing_us;
+    let n = p.len().min(messages as usize);
+    let p = &mut p[..n];
+    p.sort_by(f64::total_cmp);
+    std::time::Duration::from_secs_f64(p[(n * 99) / 100] * 1e-6)
+}
+
+fn rig_loopback(c: &mut Criterion) {
+    let mut group = c.benchmark_group("rig loopback at 1 kHz");
+    group
+        .sampling_mode(criterion::SamplingMode::Flat)
+        .sample_size(10)
+        .warm_up_time(std::time::Duration::from_millis(1))
+        .measurement_time(std::time::Duration::from_millis(1));
+    group.bench_function("p99 datagram arrival to updated frame", |b| {
+        b.iter_custom(|iters| {
+            // Each sample: 2000 messages (criterion's iteration count only scales the figure).
+            let p99 = loopback_p99(2000);
+            p99 * iters as u32
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    bench,
+    closed_loop,
+    patient,
+    rig,
+    rig_host,
+    rig_loopback
+);
 criterion_main!(benches);

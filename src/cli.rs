@@ -94,6 +94,15 @@ pub struct StudioArgs {
     pub width: f32,
     #[arg(long, default_value_t = 1000.0)]
     pub height: f32,
+    /// Start on the live rig: connect at once (the study's addresses, or --bind / --rig).
+    #[arg(long)]
+    pub live: bool,
+    /// With --live: the host's address [default: the study's, 127.0.0.1:9871].
+    #[arg(long)]
+    pub bind: Option<std::net::SocketAddr>,
+    /// With --live: the rig's address [default: the study's, 127.0.0.1:9870].
+    #[arg(long)]
+    pub rig: Option<std::net::SocketAddr>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -383,6 +392,9 @@ pub fn run(cli: Cli) -> Result<(), String> {
             exit_after_frames: 3,
             width: 1600.0,
             height: 1000.0,
+            live: false,
+            bind: None,
+            rig: None,
         });
     };
     match command {
@@ -820,11 +832,18 @@ fn record_command(args: &RecordArgs) -> Result<(), String> {
         _ => (shipped(DEFAULT_SCAN), shipped(DEFAULT_LANDMARKS)),
     };
     let patient = load_patient(&scan, &landmarks)?;
-    let outcome = match &args.source {
-        None => crate::sim::request::run_request(&args.spec.request()?)?,
-        Some(source) => live_outcome(source, args)?,
+    let (outcome, scene) = match &args.source {
+        None => {
+            let outcome = crate::sim::request::run_request(&args.spec.request()?)?;
+            let scene = scene_of_run(&patient, &outcome);
+            (outcome, scene)
+        }
+        Some(source) => {
+            let (outcome, frames) = live_outcome(source, args)?;
+            let scene = crate::scene::scene_of_live(&patient, &frames, &args.rig.to_string());
+            (outcome, scene)
+        }
     };
-    let scene = scene_of_run(&patient, &outcome);
     let options = RecordOptions {
         frames: args.frames,
         width: args.width,
@@ -870,6 +889,7 @@ fn studio_command(args: &StudioArgs) -> Result<(), String> {
         exit_after_frames: args.exit_after_frames,
         width: args.width,
         height: args.height,
+        live: args.live.then_some((args.bind, args.rig)),
     })
 }
 
@@ -951,12 +971,19 @@ fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// A live session with the rig, as the outcome of a run (so the scene and the recorder take it).
+/// A live session with the rig, as the outcome of a run (so the plots and the recorder take it)
+/// and its frames (the scene of all three SGPs).
 #[cfg(feature = "record")]
 fn live_outcome(
     source: &str,
     args: &RecordArgs,
-) -> Result<crate::sim::request::RunOutcome, String> {
+) -> Result<
+    (
+        crate::sim::request::RunOutcome,
+        Vec<crate::rig::host::LiveFrame>,
+    ),
+    String,
+> {
     use crate::rig::protocol::{ControllerId, Target};
     let bind: std::net::SocketAddr = source
         .strip_prefix("udp://")
@@ -1011,35 +1038,7 @@ fn live_outcome(
             args.rig, args.duration
         ));
     }
-    let mut scenario = crate::sim::runs::scenario(req.run, req.seed);
-    scenario.name = format!("live rig at {}", args.rig);
-    scenario.trajectory = crate::model::trajectory::Trajectory::new(
-        q0,
-        vec![crate::model::trajectory::Segment {
-            kind: crate::model::trajectory::SegmentKind::Hold,
-            duration: args.duration,
-        }],
-    )
-    .map_err(|e| e.to_string())?;
-    scenario.duration = args.duration;
-    let contact_first = live
-        .samples
-        .iter()
-        .find(|x| x.fe.fixed_rows::<3>(0).norm() > scenario.contact_limit.max_force)
-        .map(|x| x.t);
-    Ok(crate::sim::request::RunOutcome {
-        controller: format!("{controller:?} on the rig"),
-        result: crate::sim::closed_loop::RunResult {
-            samples: live.samples,
-            saturations: [0; 6],
-            error: None,
-            wall_time_s: args.duration,
-            contact_limit_ticks: 0,
-            contact_limit_first_s: contact_first,
-            contact_force_limit: scenario.contact_limit.max_force,
-        },
-        scenario,
-        reference: None,
-        desired: crate::sim::runs::ic_gains(req.run),
-    })
+    let outcome =
+        crate::rig::host::outcome_of_live(live.samples, &args.rig.to_string(), controller);
+    Ok((outcome, live.frames))
 }

@@ -132,3 +132,22 @@ fn a_step_allocates_nothing() {
     assert_eq!(allocations() - after, 1);
     drop(boxed);
 }
+
+#[test]
+fn decoding_and_accounting_the_fuzz_corpus_allocates_nothing() {
+    use scolio_studio::rig::link::check_datagram;
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/fuzz/corpus/decode");
+    let corpus: Vec<Vec<u8>> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| std::fs::read(e.unwrap().path()).unwrap())
+        .collect();
+    assert!(corpus.len() > 50);
+    let before = allocations();
+    let mut ok = 0usize;
+    for bytes in &corpus {
+        ok += check_datagram(bytes).is_ok() as usize;
+    }
+    let after = allocations();
+    assert_eq!(ok, corpus.len());
+    assert_eq!(after - before, 0, "allocations while decoding the corpus");
+}

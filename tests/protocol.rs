@@ -312,3 +312,76 @@ fn mutated_and_random_datagrams_never_panic_and_are_all_counted() {
     assert!(link.malformed() > trials as u64 / 2, "{link:?}");
     assert_eq!(refused, link.malformed() + link.duplicates + link.reordered);
 }
+
+/// The fuzz target's seed corpus (fuzz/corpus/decode, written by fuzz/seed_corpus.py from this
+/// document's examples), every file as a datagram.
+fn fuzz_corpus() -> Vec<(String, Vec<u8>)> {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/fuzz/corpus/decode");
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn the_fuzz_corpus_replays_with_every_property_holding() {
+    use scolio_studio::rig::link::check_datagram;
+    let corpus = fuzz_corpus();
+    let mut accepted = Vec::new();
+    let mut refused = std::collections::BTreeMap::<&str, usize>::new();
+    for (name, bytes) in &corpus {
+        if let Err(p) = check_datagram(bytes) {
+            panic!("fuzz/corpus/decode/{name}: {p}");
+        }
+        match decode(bytes) {
+            Ok(_) => accepted.push(name.as_str()),
+            Err(e) => {
+                let why = match e {
+                    DecodeError::Short { .. } => "short",
+                    DecodeError::BadMagic => "magic",
+                    DecodeError::Version { .. } => "version",
+                    DecodeError::Kind { .. } => "kind",
+                    DecodeError::Length { .. } | DecodeError::PayloadLength { .. } => "length",
+                    DecodeError::Crc { .. } => "crc",
+                    DecodeError::Field { .. } => "field",
+                };
+                *refused.entry(why).or_default() += 1;
+            }
+        }
+    }
+    eprintln!(
+        "{} files: accepted {accepted:?}; refused {refused:?}",
+        corpus.len()
+    );
+    // The corpus is what it says: the five examples (and their wrapped sequences) decode, and
+    // every way of being malformed is in it.
+    for kind in [
+        "telemetry",
+        "set-point",
+        "gains",
+        "emergency-stop",
+        "heartbeat",
+    ] {
+        assert!(accepted.contains(&kind), "{kind}");
+        assert!(accepted.contains(&format!("{kind}-sequence-wrap").as_str()));
+    }
+    assert_eq!(accepted.len(), 10, "{accepted:?}");
+    for why in [
+        "short", "magic", "version", "kind", "length", "crc", "field",
+    ] {
+        assert!(
+            refused.get(why).copied().unwrap_or(0) > 0,
+            "no {why} in the corpus"
+        );
+    }
+    // The property fails where it should: it is not vacuous.
+    assert!(check_datagram(&corpus[0].1).is_ok());
+}

@@ -3,7 +3,7 @@
 
 use scolio_studio::rig::calibration::Calibration;
 use scolio_studio::rig::emulator::{
-    LinkFaults, RAMP_US, RigSim, TICK_US, WATCHDOG_US, gain_names, run,
+    LinkFaults, RAMP_US, RigSim, TICK_US, WATCHDOG_US, gain_names, run, spawn,
 };
 use scolio_studio::rig::link::LinkStats;
 use scolio_studio::rig::protocol::{
@@ -280,25 +280,18 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
     let host = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
     let seconds = 5.0;
-    let emulator = std::thread::spawn(move || {
-        let mut rig = RigSim::new(3);
-        rig.log.reserve(6000);
-        let report = run(
-            &rig_socket,
-            host_addr,
-            &mut rig,
-            LinkFaults::default(),
-            seconds + 0.2,
-        )
-        .unwrap();
-        (report, rig.log)
-    });
+    let mut rig = RigSim::new(3);
+    rig.log.reserve(6000);
+    let emulator = spawn(
+        rig_socket,
+        host_addr,
+        rig,
+        LinkFaults::default(),
+        seconds + 0.2,
+    );
     // Run B's motion for SGP2, and an out-of-envelope target for SGP3 that the host clamps.
     let targets = [
-        Target {
-            pose: [0.0; 6],
-            duration_s: 1.0,
-        },
+        Target::rest(1.0),
         Target {
             pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
             duration_s: 1.0,
@@ -310,8 +303,9 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
     ];
     assert_eq!(clamp_target(&targets[2]).pose[0], 0.05);
     assert_eq!(clamp_target(&targets[2]).pose[5], 20f32.to_radians());
-    let live = run_live_on(&host, rig_addr, ControllerId::Mraic, targets, seconds).unwrap();
-    let (report, log) = emulator.join().unwrap();
+    let live = run_live_on(host, rig_addr, ControllerId::Mraic, targets, seconds).unwrap();
+    let (report, rig) = emulator.join().unwrap().unwrap();
+    let log = rig.log;
     eprintln!(
         "rig {report:?}\nhost {:?}, set-points sent again after a watchdog trip: {}",
         live.stats, live.rearms
@@ -329,15 +323,18 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
     // Poses from the strokes match the rig's own log at the same timestamps, within what the
     // 12-bit quantisation of the strokes allows.
     let (mut dp, mut da) = (0.0f64, 0.0f64);
-    for s in &live.samples {
-        let t_us = (s.t * 1e6).round() as u64;
+    for f in &live.frames {
+        let t_us = f.rig_time_us;
         let Ok(k) = log.binary_search_by_key(&t_us, |e| e.0) else {
             panic!("no rig log at {t_us} us");
         };
-        let truth = log[k].1;
-        let pose = scolio_studio::model::pose::Pose::from_xyz_angles(&s.chi);
-        dp = dp.max((pose.position - truth.position).norm());
-        da = da.max((pose.rotation.inverse() * truth.rotation).angle());
+        // All three SGPs, and SGP2's sample agrees with its frame.
+        for (pose, truth) in f.poses.iter().zip(log[k].1.iter()) {
+            dp = dp.max((pose.position - truth.position).norm());
+            da = da.max((pose.rotation.inverse() * truth.rotation).angle());
+        }
+        let chi = f.poses[1].to_xyz_angles();
+        assert!((0..6).all(|i| (chi[i] - f.sample.chi[i]).abs() < 1e-12));
     }
     eprintln!(
         "max pose error: {:.4} mm, {:.4} deg",
@@ -358,6 +355,25 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
         reached < -0.017 && reached > -0.023,
         "y reached {reached} m"
     );
+    // Every limb stayed inside its stroke, and SGP3 went towards its target as the host clamped
+    // it (to the box, then back inside the stroke).
+    let sent = scolio_studio::rig::host::clamp_target_to_stroke(
+        &scolio_studio::rig::host::rig_geometry(),
+        &targets[2],
+    );
+    let stroke_ok = live
+        .frames
+        .iter()
+        .all(|f| f.stroke_mm.iter().all(|mm| (-0.01..=50.01).contains(mm)));
+    assert!(stroke_ok);
+    let last = live.frames.last().unwrap().poses[2].to_xyz_angles();
+    eprintln!(
+        "SGP3 sent {:?}, reached x {:.2} mm, gamma {:.2} deg",
+        sent.pose,
+        (last[0] - q0[0]) * 1e3,
+        (last[5] - q0[5]).to_degrees()
+    );
+    assert!(sent.pose[0] > 0.0 && (last[0] - q0[0]) > 0.5 * sent.pose[0] as f64);
     // Arrival to updated state: p99 under 500 us (measured here in the debug build).
     let mut p = live.processing_us.clone();
     p.sort_by(f64::total_cmp);
@@ -366,4 +382,176 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
         "datagram to state: median {:.1} us, p99 {p99:.1} us",
         p[p.len() / 2]
     );
+}
+
+#[test]
+fn targets_are_scaled_back_until_every_limb_is_inside_its_stroke() {
+    use scolio_studio::model::kinematics::inverse_kinematics;
+    use scolio_studio::model::pose::Pose;
+    use scolio_studio::model::trajectory::PAPER_Q0;
+    use scolio_studio::rig::host::{clamp_target, clamp_target_to_stroke, rig_geometry};
+    let sgp = rig_geometry();
+    let a = &sgp.actuator;
+    // Inside the stroke, by inverse kinematics directly, with a margin in mm.
+    let margin = |pose: &[f32; 6], scale: f32| -> f64 {
+        let chi: [f64; 6] = std::array::from_fn(|i| PAPER_Q0[i] + (scale * pose[i]) as f64);
+        let l = inverse_kinematics(&sgp, &Pose::from_xyz_angles(&chi)).length;
+        (0..6)
+            .map(|i| {
+                let ext = l[i] - a.retracted_length[i];
+                ext.min(a.stroke - ext) * 1e3
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut rng = scolio_studio::sim::noise::SplitMix64::new(11);
+    let (mut scaled, mut kept) = (0, 0);
+    for _ in 0..300 {
+        let t = Target {
+            pose: std::array::from_fn(|i| {
+                let r = (2.0 * rng.unit() - 1.0) as f32;
+                if i < 3 { 0.03 * r } else { 0.15 * r }
+            }),
+            duration_s: 1.0,
+        };
+        let boxed = clamp_target(&t);
+        let c = clamp_target_to_stroke(&sgp, &t);
+        assert!(margin(&c.pose, 1.0) >= -1e-6, "{c:?} leaves the stroke");
+        if c.pose == boxed.pose {
+            kept += 1;
+            assert!(margin(&boxed.pose, 1.0) >= 0.0);
+        } else {
+            scaled += 1;
+            // Scaled along the boxed target, and no further back than needed: a little more
+            // of it leaves the stroke.
+            let j = (0..6)
+                .max_by(|&x, &y| boxed.pose[x].abs().total_cmp(&boxed.pose[y].abs()))
+                .unwrap();
+            let s = c.pose[j] / boxed.pose[j];
+            for i in 0..6 {
+                assert!((c.pose[i] - s * boxed.pose[i]).abs() < 1e-6);
+            }
+            assert!(
+                margin(&boxed.pose, s + 1e-3) < 0.0,
+                "scaled to {s}, more fits"
+            );
+        }
+    }
+    eprintln!("{kept} targets inside the stroke, {scaled} scaled back");
+    assert!(kept > 10 && scaled > 10);
+}
+
+/// A live session of `seconds` against the software rig with `faults` on its telemetry, SGP2
+/// sent along run B's motion with IC: what the host saw, what the rig sent, the rig's log.
+fn live_session(
+    faults: LinkFaults,
+    seconds: f64,
+) -> (
+    scolio_studio::rig::host::LiveRun,
+    scolio_studio::rig::emulator::EmulatorReport,
+    Vec<(u64, [scolio_studio::model::pose::Pose; 3])>,
+) {
+    use scolio_studio::rig::host::run_live_on;
+    let rig_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let host = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
+    let mut rig = RigSim::new(3);
+    rig.log.reserve(((seconds + 0.5) * 1000.0) as usize);
+    let emulator = spawn(rig_socket, host_addr, rig, faults, seconds + 0.3);
+    let rest = Target::rest(1.0);
+    let sgp2 = Target {
+        pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
+        duration_s: 1.0,
+    };
+    let live = run_live_on(
+        host,
+        rig_addr,
+        ControllerId::Ic,
+        [rest, sgp2, rest],
+        seconds,
+    )
+    .unwrap();
+    let (report, rig) = emulator.join().unwrap().unwrap();
+    (live, report, rig.log)
+}
+
+#[test]
+fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_estimate_stays_sane()
+{
+    let seconds = 3.0;
+    let (clean, _, _) = live_session(LinkFaults::default(), seconds);
+    let faults = LinkFaults {
+        loss: 0.1,
+        reorder: 0.03,
+        duplicate: 0.03,
+        delay_us: 0,
+    };
+    let (lossy, report, log) = live_session(faults, seconds);
+    let s = &lossy.stats;
+    eprintln!("rig {report:?}\nhost {s:?}");
+    // What the link panel shows is what was injected. The host stops listening before the rig
+    // stops sending, so it saw a prefix of the stream: count the injection over that prefix by
+    // the rig's own numbering (loss + reorder + duplicate of the datagrams up to the last one
+    // the host accepted). Loopback itself loses nothing unless the machine starves the host.
+    assert!(report.dropped > 100, "{report:?}");
+    let expected_lost =
+        (report.dropped as f64) * (s.accepted + s.lost) as f64 / report.ticks as f64;
+    let lost_err = (s.lost as f64 - expected_lost).abs() / expected_lost;
+    assert!(
+        lost_err < 0.25,
+        "lost {} vs about {expected_lost:.0}",
+        s.lost
+    );
+    assert!(s.reordered > 0 && s.reordered <= report.reordered, "{s:?}");
+    assert!(
+        s.duplicates > 0 && s.duplicates <= report.duplicated,
+        "{s:?}"
+    );
+    assert_eq!(s.malformed() + s.from_other_peer, 0);
+    // Every datagram the host received is accounted for.
+    assert_eq!(s.datagrams, s.accepted + s.reordered + s.duplicates);
+    // The frames that arrived are right (same check as without loss).
+    let mut worst = 0.0f64;
+    for f in &lossy.frames {
+        let k = log.binary_search_by_key(&f.rig_time_us, |e| e.0).unwrap();
+        for (pose, truth) in f.poses.iter().zip(log[k].1.iter()) {
+            worst = worst.max((pose.position - truth.position).norm());
+        }
+    }
+    assert!(worst < 5e-5, "{worst} m");
+    // The Kalman estimate on the lossy stream (rates over the gaps) stays finite, positive and
+    // near the clean stream's.
+    let last = |r: &scolio_studio::rig::host::LiveRun| *r.samples.last().unwrap();
+    let (a, b) = (last(&clean), last(&lossy));
+    eprintln!(
+        "Kalman at the end, clean vs 10 % loss: Md {:.3?} vs {:.3?}\nCd {:.1?} vs {:.1?}\nKd {:.0?} vs {:.0?}",
+        a.kal_md.as_slice(),
+        b.kal_md.as_slice(),
+        a.kal_cd.as_slice(),
+        b.kal_cd.as_slice(),
+        a.kal_kd.as_slice(),
+        b.kal_kd.as_slice()
+    );
+    for axis in 0..6 {
+        for (x, y) in [
+            (a.kal_md[axis], b.kal_md[axis]),
+            (a.kal_cd[axis], b.kal_cd[axis]),
+            (a.kal_kd[axis], b.kal_kd[axis]),
+        ] {
+            assert!(x.is_finite() && y.is_finite());
+        }
+    }
+    // The independent check: on the two transverse axes the pads observe, the host's estimate
+    // recovers the stiffness the rig's impedance controller imposes (its preset Kd = 40000 N/m),
+    // with and without the faults. (Cd and Md are weakly excited by this motion; they are only
+    // required to be finite.)
+    let kd = scolio_studio::sim::runs::ic_gains(scolio_studio::sim::runs::PaperRun::B).kd;
+    for axis in 0..2 {
+        for (run, x) in [("clean", a.kal_kd[axis]), ("lossy", b.kal_kd[axis])] {
+            assert!(
+                (x - kd[axis]).abs() < 0.05 * kd[axis],
+                "{run}: Kd axis {axis} estimated {x}, the rig's controller has {}",
+                kd[axis]
+            );
+        }
+    }
 }

@@ -254,3 +254,159 @@ fn clicking_where_a_limb_is_drawn_picks_that_limb_and_empty_space_picks_nothing(
         None
     );
 }
+
+/// Step the harness (drawing the real UI) until `done` or `timeout`.
+fn step_until(
+    h: &mut Harness<'static, StudioApp>,
+    timeout: Duration,
+    done: impl Fn(&StudioApp) -> bool,
+) -> bool {
+    let start = std::time::Instant::now();
+    while start.elapsed() < timeout {
+        h.step();
+        if done(h.state()) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    false
+}
+
+fn live_status(app: &StudioApp) -> u8 {
+    app.live
+        .as_ref()
+        .and_then(|l| l.snapshot.as_ref())
+        .and_then(|s| s.stats.last_status)
+        .unwrap_or(0)
+}
+
+#[test]
+fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
+    use scolio_studio::rig::emulator::{LinkFaults, RigSim, spawn};
+    use scolio_studio::rig::protocol::status;
+    // The rig emulator on loopback; the studio binds the port the rig sends to.
+    let host_addr = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let rig_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let rig_addr = rig_socket.local_addr().unwrap();
+    let seconds = 5.0;
+    let emulator = spawn(
+        rig_socket,
+        host_addr,
+        RigSim::new(5),
+        LinkFaults::default(),
+        seconds,
+    );
+    let mut study = Study::default();
+    study.run.controller = "ic".into();
+    study.live.bind = host_addr.to_string();
+    study.live.rig = rig_addr.to_string();
+    let mut app = StudioApp::new(study, egui::Context::default());
+    assert!(app.wait_for_run(Duration::from_secs(60)));
+    let mut h = harness(app);
+    h.run();
+    h.get_by_label("live rig").click();
+    h.run();
+    h.get_by_label("Connect").click();
+    assert!(
+        step_until(&mut h, Duration::from_secs(3), |a| a.scene.is_some()),
+        "telemetry arrives: {}",
+        h.state().message
+    );
+    // The link panel streams at the rig's rate, all three SGPs and the pads are in the scene.
+    assert!(step_until(&mut h, Duration::from_secs(3), |a| {
+        a.live
+            .as_ref()
+            .and_then(|l| l.snapshot.as_ref())
+            .is_some_and(|s| s.rate_hz() > 500.0)
+    }));
+    h.get_by_label("streaming");
+    h.get_by_label("message rate");
+    let frame = h.state().scene.as_ref().unwrap().frames()[0].clone();
+    assert!(frame.pads.iter().flatten().all(|p| p.force.is_some()));
+    assert!(frame.limbs.iter().flatten().all(|l| l.force.is_some()));
+    // Targets from the plan (run B's motion for SGP2), an out-of-envelope one typed for SGP3,
+    // then enable: the rig moves the T7 ring, and the SGP3 target is sent clamped.
+    h.get_by_label("targets from the plan").click();
+    h.step();
+    h.state_mut().live.as_mut().unwrap().control.targets[2] = [0.0, 0.0, 0.0, 0.0, 0.0, 35.0];
+    h.get_by_label("Enable and send").click();
+    h.step();
+    let sent = h.state().live.as_ref().unwrap().control.sent.unwrap();
+    assert!(sent.enable);
+    assert!(sent.targets[2].pose[5] <= 20f32.to_radians() + 1e-6);
+    assert!(
+        h.state()
+            .live
+            .as_ref()
+            .unwrap()
+            .control
+            .message
+            .contains("SGP3 clamped"),
+        "{}",
+        h.state().live.as_ref().unwrap().control.message
+    );
+    let t7_start = frame.rings[2].position;
+    assert!(step_until(&mut h, Duration::from_secs(3), |a| {
+        let s = a.scene.as_ref().unwrap();
+        (s.at(s.duration()).rings[2].position - t7_start).norm() > 0.012
+    }));
+    assert!(live_status(h.state()) & status::ENABLED != 0);
+    // A gain through the same widgets as a simulation's: sent to the rig's SGP2; a value the
+    // controller refuses is not sent and says why.
+    h.get_by_role_and_label(Role::Slider, "kd_x")
+        .set_value_accesskit(30_000.0);
+    h.step();
+    h.step();
+    let c = &h.state().live.as_ref().unwrap().control;
+    assert_eq!(c.gains[1][0].get("kd_x"), Some(&30_000.0), "{}", c.message);
+    assert!(c.message.contains("gains of SGP2 sent"));
+    assert!(h.state_mut().live_gain("kd_x", -5.0).is_err());
+    assert_eq!(
+        h.state().live.as_ref().unwrap().control.gains[1][0].get("kd_x"),
+        Some(&30_000.0)
+    );
+    // The emergency-stop key: the rig reports it and every actuator is at zero force.
+    h.key_press(egui::Key::Escape);
+    assert!(step_until(&mut h, Duration::from_secs(1), |a| {
+        live_status(a) & status::EMERGENCY_STOP != 0
+    }));
+    assert!(step_until(&mut h, Duration::from_secs(1), |a| {
+        let o = a.outcome.as_ref().unwrap();
+        o.result
+            .samples
+            .last()
+            .unwrap()
+            .tau
+            .iter()
+            .all(|f| *f == 0.0)
+    }));
+    // The rig stops sending: the 3D view greys out and says so; the recording stays.
+    let (report, _) = emulator.join().unwrap().unwrap();
+    assert_eq!(report.refused, 0, "{report:?}");
+    assert!(step_until(&mut h, Duration::from_secs(2), |a| {
+        a.live.as_ref().unwrap().stopped()
+    }));
+    h.step();
+    // Said twice: over the 3D view and in the link panel.
+    assert_eq!(
+        h.query_all_by_label_contains("the stream stopped").count(),
+        2
+    );
+    let n = h.state().outcome.as_ref().unwrap().result.samples.len();
+    assert!(n > 2000, "{n} samples recorded");
+    h.get_by_label("Disconnect").click();
+    h.step();
+    assert_eq!(
+        h.query_all_by_label_contains("replaying its recording")
+            .count(),
+        2
+    );
+    // The recording scrubs like a simulation.
+    h.get_by_role_and_label(Role::Slider, "time (s)")
+        .set_value_accesskit(0.5);
+    h.step();
+    assert!((h.state().transport.t - 0.5).abs() < 1e-9);
+}

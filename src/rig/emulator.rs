@@ -75,14 +75,14 @@ pub struct RigSim {
     pub truth: [Pose; 3],
     /// True actuator strokes (mm) of the last tick.
     pub true_stroke_mm: [f64; CHANNELS],
-    /// The rig's own log of SGP2's true pose at each telemetry timestamp (us), kept while it
-    /// has room: reserve capacity to use it (the tick never grows it).
-    pub log: Vec<(u64, Pose)>,
+    /// The rig's own log of the three true platform poses at each telemetry timestamp (us), kept
+    /// while it has room: reserve capacity to use it (the tick never grows it).
+    pub log: Vec<(u64, [Pose; 3])>,
 }
 
 impl RigSim {
     pub fn new(seed: u64) -> Self {
-        let sgp = crate::io::sgp_toml::paper_sgp2();
+        let sgp = super::host::rig_geometry();
         let rest = Pose::from_xyz_angles(&PAPER_Q0);
         let unit = |k: usize| {
             let environment = if k == 1 {
@@ -92,15 +92,11 @@ impl RigSim {
                     crate::io::torso_toml::shipped_torso("none", rest).expect("shipped torso"),
                 )
             };
+            let (ic, mraic) = preset_controllers(&sgp);
             Unit {
                 plant: Plant::new(sgp.clone(), environment, rest, 1),
-                ic: ImpedanceController::new(sgp.clone(), ic_gains(PaperRun::B))
-                    .expect("the paper's IC gains are valid"),
-                mraic: MraicController::new(
-                    sgp.clone(),
-                    mraic_gains(PaperRun::B, RunDReference::Paper),
-                )
-                .expect("the paper's MRAIC gains are valid"),
+                ic,
+                mraic,
                 trajectory: hold(PAPER_Q0),
                 since: 0.0,
                 last_tau: [0.0; 6],
@@ -142,7 +138,7 @@ impl RigSim {
                     let u = &mut self.units[k];
                     let from = u.plant.state.pose.to_xyz_angles();
                     // The envelope again, on the rig's side, whatever was sent.
-                    let target = super::host::clamp_target(target);
+                    let target = super::host::clamp_target_to_stroke(&u.plant.sgp, target);
                     let to: [f64; 6] = std::array::from_fn(|i| PAPER_Q0[i] + target.pose[i] as f64);
                     let duration = target.duration_s as f64;
                     u.trajectory = Trajectory::new(
@@ -310,7 +306,7 @@ impl RigSim {
             | (self.estop as u8 * status::EMERGENCY_STOP);
         self.now_us += TICK_US;
         if self.log.len() < self.log.capacity() {
-            self.log.push((self.now_us, self.truth[1]));
+            self.log.push((self.now_us, self.truth));
         }
         telemetry
     }
@@ -319,6 +315,17 @@ impl RigSim {
     pub fn actuator_forces(&self) -> [f64; CHANNELS] {
         std::array::from_fn(|ch| self.units[ch / 6].last_tau[ch % 6])
     }
+}
+
+/// The controllers the rig starts with on each SGP: the presets of the paper's run B
+/// ([`ic_gains`], [`mraic_gains`]).
+pub fn preset_controllers(sgp: &crate::model::sgp::Sgp) -> (ImpedanceController, MraicController) {
+    (
+        ImpedanceController::new(sgp.clone(), ic_gains(PaperRun::B))
+            .expect("the paper's IC gains are valid"),
+        MraicController::new(sgp.clone(), mraic_gains(PaperRun::B, RunDReference::Paper))
+            .expect("the paper's MRAIC gains are valid"),
+    )
 }
 
 /// The parameter names of a gains message's slots, in the documented order.
@@ -451,4 +458,19 @@ pub fn run(
         }
     }
     Ok(report)
+}
+
+/// [`run`] on its own thread (a software rig beside a host in the same process: the tests, the
+/// benches); the thread hands back the report and the rig (with its log).
+pub fn spawn(
+    socket: std::net::UdpSocket,
+    peer: std::net::SocketAddr,
+    mut rig: RigSim,
+    faults: LinkFaults,
+    duration_s: f64,
+) -> std::thread::JoinHandle<std::io::Result<(EmulatorReport, RigSim)>> {
+    std::thread::spawn(move || {
+        let report = run(&socket, peer, &mut rig, faults, duration_s)?;
+        Ok((report, rig))
+    })
 }

@@ -1,23 +1,45 @@
 //! The host's side of the live rig: commands clamped to the safety envelope before they are
-//! sent, and telemetry turned into the same samples a simulation gives (forward kinematics from
-//! the strokes, warm started; the transverse contact force from the pads; the Kalman impedance
-//! estimate online), so the scene, the plots and the recorder work on live data unchanged.
+//! sent, and telemetry turned into live frames (forward kinematics of all three SGPs from the
+//! strokes, warm started; actuator forces from the duty cycles; the pads' contact force; SGP2 as
+//! the same sample a simulation gives, with the Kalman impedance estimate online), so the scene,
+//! the plots and the recorder work on live data unchanged.
+//!
+//! A [`LiveSession`] runs the link on its own thread: it receives and accounts every datagram,
+//! keeps the rig alive with heartbeats, re-arms a tripped watchdog, retreats to rest when a pad
+//! reaches the contact limit, and repeats an emergency stop until the rig reports it.
 
+use super::emulator::{gain_names, preset_controllers};
 use super::link::LinkStats;
 use super::protocol::{
-    ControllerId, MAX_DATAGRAM, Message, Payload, SetPoint, Target, Telemetry, encode,
+    CHANNELS, ControllerId, GAIN_SLOTS, Gains, MAX_DATAGRAM, Message, Payload, SetPoint, Target,
+    Telemetry, encode, status,
 };
 use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
-use crate::control::tracking_error;
-use crate::model::kinematics::{FkOptions, forward_kinematics};
-use crate::model::pose::{Pose, Vec6, twist_from_chi_rates};
+use crate::control::{Controller, ParamSpec, tracking_error};
+use crate::model::kinematics::{FkOptions, forward_kinematics, inverse_kinematics};
+use crate::model::pose::{Pose, Vec3, Vec6, twist_from_chi_rates};
 use crate::model::sgp::Sgp;
-use crate::model::trajectory::{PAPER_Q0, TrajectoryPoint};
+use crate::model::trajectory::{PAPER_Q0, Segment, SegmentKind, Trajectory, TrajectoryPoint};
 use crate::sim::closed_loop::Sample;
 use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-/// The host's envelope for targets: +-50 mm and +-20 deg about rest, a duration of at least 50 ms.
+/// Contact force of one pad the host never asks for (N): above it the host retreats to rest.
+pub const CONTACT_LIMIT_N: f64 = 70.0;
+/// The host's heartbeat period; the rig's watchdog trips after 50 ms without one.
+pub const HEARTBEAT: Duration = Duration::from_millis(10);
+/// With no telemetry for this long the stream counts as stopped.
+pub const STREAM_TIMEOUT: Duration = Duration::from_millis(250);
+
+/// The geometry of each of the rig's three SGPs (the paper's SGP2, Table 1).
+pub fn rig_geometry() -> Sgp {
+    crate::io::sgp_toml::paper_sgp2()
+}
+
+/// The host's envelope for targets: +-50 mm and +-20 deg about rest, a duration of at least 50 ms;
+/// a value that is not a number becomes rest (0) and a duration that is not one, 1 s.
 pub fn clamp_target(t: &Target) -> Target {
     let lim = |i: usize| if i < 3 { 0.05 } else { 20f32.to_radians() };
     Target {
@@ -37,46 +59,220 @@ pub fn clamp_target(t: &Target) -> Target {
     }
 }
 
-/// Telemetry to SGP2's state, tick by tick.
+/// Whether every limb of `sgp` is inside its stroke with the platform at rest + `offset`.
+fn within_stroke(sgp: &Sgp, offset: &[f32; 6], scale: f32) -> bool {
+    let chi: [f64; 6] = std::array::from_fn(|i| PAPER_Q0[i] + (scale * offset[i]) as f64);
+    let l = inverse_kinematics(sgp, &Pose::from_xyz_angles(&chi)).length;
+    let a = &sgp.actuator;
+    (0..6).all(|i| l[i] >= a.retracted_length[i] && l[i] <= a.retracted_length[i] + a.stroke)
+}
+
+/// The whole envelope: [`clamp_target`], then the offset from rest scaled back (bisection, to
+/// 1e-6 of it) until every limb of `sgp` is inside its 50 mm stroke at the target.
+pub fn clamp_target_to_stroke(sgp: &Sgp, t: &Target) -> Target {
+    let t = clamp_target(t);
+    if within_stroke(sgp, &t.pose, 1.0) {
+        return t;
+    }
+    if !within_stroke(sgp, &t.pose, 0.0) {
+        return Target {
+            pose: [0.0; 6],
+            duration_s: t.duration_s,
+        };
+    }
+    let (mut lo, mut hi) = (0.0f32, 1.0f32);
+    for _ in 0..20 {
+        let mid = 0.5 * (lo + hi);
+        if within_stroke(sgp, &t.pose, mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Target {
+        pose: t.pose.map(|v| v * lo),
+        duration_s: t.duration_s,
+    }
+}
+
+/// The rig's preset parameters of one controller, with `values` set on them; each value is
+/// checked by the controller itself (the error names it and the SGP). The message carries every
+/// parameter in the documented order (docs/protocol.md), so the rig gets a complete set.
+pub fn gains_message(
+    sgp: u8,
+    controller: ControllerId,
+    values: &[(String, f64)],
+) -> Result<Gains, String> {
+    if !(1..=3).contains(&sgp) {
+        return Err(format!("SGP{sgp}: the rig has SGP1, SGP2 and SGP3"));
+    }
+    let (mut ic, mut mraic) = preset_controllers(&rig_geometry());
+    let c: &mut dyn Controller = match controller {
+        ControllerId::Ic => &mut ic,
+        ControllerId::Mraic => &mut mraic,
+        ControllerId::None => return Err("gains need a controller (IC or MRAIC)".into()),
+    };
+    for (name, v) in values {
+        c.set_parameter(name, *v)
+            .map_err(|e| format!("SGP{sgp} {controller:?}: {e}"))?;
+    }
+    let params = c.parameters();
+    let mut out = [0f32; GAIN_SLOTS];
+    for (slot, name) in out.iter_mut().zip(gain_names(controller)) {
+        if let Some(p) = params.iter().find(|p| p.name == name) {
+            *slot = p.value as f32;
+        }
+    }
+    Ok(Gains {
+        sgp,
+        controller,
+        values: out,
+    })
+}
+
+/// The parameters the rig's controller declares, at its presets with `values` set (what the
+/// studio's gains widgets show for the rig).
+pub fn rig_parameter_specs(
+    controller: ControllerId,
+    values: &[(String, f64)],
+) -> Result<Vec<ParamSpec>, String> {
+    let (mut ic, mut mraic) = preset_controllers(&rig_geometry());
+    let c: &mut dyn Controller = match controller {
+        ControllerId::Ic => &mut ic,
+        ControllerId::Mraic => &mut mraic,
+        ControllerId::None => return Ok(Vec::new()),
+    };
+    for (name, v) in values {
+        c.set_parameter(name, *v).map_err(|e| e.to_string())?;
+    }
+    Ok(c.parameters())
+}
+
+/// One telemetry message as the host sees it: the three SGPs, and SGP2 as a simulation sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LiveFrame {
+    /// Seconds since the session's first telemetry (the rig's clock).
+    pub t: f64,
+    /// The rig's timestamp of the message (us).
+    pub rig_time_us: u64,
+    /// Platform pose of each SGP in its base, by forward kinematics from the strokes.
+    pub poses: [Pose; 3],
+    /// Where each SGP is to be now: the rig's plan towards the last set-point's target (the
+    /// ghost).
+    pub desired: [Pose; 3],
+    pub stroke_mm: [f64; CHANNELS],
+    /// Actuator force from the duty cycle (N), + extending.
+    pub actuator_n: [f64; CHANNELS],
+    /// Each pad's contact force (N).
+    pub pad_n: [f64; CHANNELS],
+    /// The transverse contact force on each moving ring, from its pads, in its SGP's base.
+    pub contact: [Vec3; 3],
+    pub status: u8,
+    pub controller: ControllerId,
+    /// SGP2 as a simulation's sample (plots, the Kalman estimate).
+    pub sample: Sample,
+}
+
+/// Telemetry to live frames, message by message.
 pub struct LiveState {
     sgp: Sgp,
-    guess: Pose,
+    guess: [Pose; 3],
     kalman: ImpedanceEstimator,
     prev: Option<(u64, [f64; 6])>,
-    /// The pose the rig holds SGP2 at when it has no other target (the samples' chi_d).
-    pub target: Pose,
+    /// The rig's timestamp of the first message (time zero of the frames).
+    t0_us: Option<u64>,
+    /// What each SGP is to follow, as the rig plans it: a quintic from the pose it has when a
+    /// set-point arrives to the set-point's target in its time, then a hold (the software rig's
+    /// plan, `RigSim::apply`); before any set-point, a hold at rest.
+    plans: [Trajectory; 3],
+    /// When (s, frame time) the plans started.
+    since: f64,
+    /// Targets of a set-point sent but not yet planned (planned at the next message, from the
+    /// poses it reports).
+    pending: Option<[Target; 3]>,
     pub fk_failures: u64,
+}
+
+fn hold_at(chi: [f64; 6]) -> Trajectory {
+    Trajectory::new(
+        chi,
+        vec![Segment {
+            kind: SegmentKind::Hold,
+            duration: 1e9,
+        }],
+    )
+    .expect("a hold at a finite pose is a valid trajectory")
 }
 
 impl Default for LiveState {
     fn default() -> Self {
         let rest = Pose::from_xyz_angles(&PAPER_Q0);
         Self {
-            sgp: crate::io::sgp_toml::paper_sgp2(),
-            guess: rest,
+            sgp: rig_geometry(),
+            guess: [rest; 3],
             kalman: ImpedanceEstimator::new(KalmanSettings::default()),
             prev: None,
-            target: rest,
+            t0_us: None,
+            plans: std::array::from_fn(|_| hold_at(PAPER_Q0)),
+            since: 0.0,
+            pending: None,
             fk_failures: 0,
         }
     }
 }
 
 impl LiveState {
-    /// One telemetry message of the rig to one sample of SGP2 (the second six channels).
-    pub fn update(&mut self, timestamp_us: u64, t: &Telemetry) -> Option<Sample> {
-        let a = &self.sgp.actuator;
-        let lengths: [f64; 6] =
-            std::array::from_fn(|i| a.retracted_length[i] + t.stroke_mm[6 + i] as f64 * 1e-3);
-        let pose = match forward_kinematics(&self.sgp, &lengths, &self.guess, &FkOptions::default())
-        {
-            Ok(s) => s.pose,
-            Err(_) => {
-                self.fk_failures += 1;
-                return None;
-            }
+    /// A set-point was sent with these (clamped) targets: from the next message on, the desired
+    /// poses follow the rig's plan towards them (the ghost, and SGP2's tracking error for the
+    /// impedance estimate).
+    pub fn set_targets(&mut self, targets: &[Target; 3]) {
+        self.pending = Some(*targets);
+    }
+
+    fn plan(&mut self, poses: &[Pose; 3], t: f64) {
+        let Some(targets) = self.pending.take() else {
+            return;
         };
-        self.guess = pose;
+        for (k, target) in targets.iter().enumerate() {
+            let from = poses[k].to_xyz_angles();
+            let to: [f64; 6] = std::array::from_fn(|i| PAPER_Q0[i] + target.pose[i] as f64);
+            self.plans[k] = Trajectory::new(
+                from,
+                vec![
+                    Segment {
+                        kind: SegmentKind::Quintic { to },
+                        duration: target.duration_s as f64,
+                    },
+                    Segment {
+                        kind: SegmentKind::Hold,
+                        duration: 1e9,
+                    },
+                ],
+            )
+            .unwrap_or_else(|_| hold_at(from));
+        }
+        self.since = t;
+    }
+
+    /// One telemetry message to one live frame; `None` (and counted) when a pose cannot be
+    /// solved from the strokes.
+    pub fn update(&mut self, timestamp_us: u64, t: &Telemetry) -> Option<LiveFrame> {
+        let a = self.sgp.actuator;
+        let mut poses = self.guess;
+        for (k, pose) in poses.iter_mut().enumerate() {
+            let lengths: [f64; 6] = std::array::from_fn(|i| {
+                a.retracted_length[i] + t.stroke_mm[6 * k + i] as f64 * 1e-3
+            });
+            match forward_kinematics(&self.sgp, &lengths, &self.guess[k], &FkOptions::default()) {
+                Ok(s) => *pose = s.pose,
+                Err(_) => {
+                    self.fk_failures += 1;
+                    return None;
+                }
+            }
+        }
+        self.guess = poses;
+        let pose = poses[1];
         let chi = pose.to_xyz_angles();
         // Rates by the difference to the previous message (none for the first, or a clock that
         // did not advance).
@@ -89,31 +285,31 @@ impl LiveState {
         };
         self.prev = Some((timestamp_us, chi));
         let (twist, _) = twist_from_chi_rates(&chi, &rates, &[0.0; 6]);
-        let pads: [f64; 6] = std::array::from_fn(|i| t.contact_n[6 + i] as f64);
-        let f = super::pads::reconstruct(&pads);
+        let t0 = *self.t0_us.get_or_insert(timestamp_us);
+        let t_s = timestamp_us.saturating_sub(t0) as f64 * 1e-6;
+        self.plan(&poses, t_s);
+        let desired: [TrajectoryPoint; 3] =
+            std::array::from_fn(|k| self.plans[k].sample(t_s - self.since));
+        let pad_n: [f64; CHANNELS] = std::array::from_fn(|i| t.contact_n[i] as f64);
+        let contact: [Vec3; 3] =
+            std::array::from_fn(|k| super::pads::reconstruct(&pad_n[6 * k..6 * k + 6]));
+        let f = contact[1];
         let fm = Vec6::new(f.x, f.y, f.z, 0.0, 0.0, 0.0);
-        let desired = TrajectoryPoint {
-            t: timestamp_us as f64 * 1e-6,
-            pose: self.target,
-            twist: Default::default(),
-            accel: Default::default(),
-            chi: self.target.to_xyz_angles(),
-            chi_d: [0.0; 6],
-            chi_dd: [0.0; 6],
-        };
-        let (e, e_d) = tracking_error(&desired, &pose, &twist);
+        let (e, e_d) = tracking_error(&desired[1], &pose, &twist);
         self.kalman.update(&e, &e_d, &fm, dt);
         let (kal_md, kal_cd, kal_kd) = self.kalman.estimate();
         let max = a.max_force;
-        Some(Sample {
-            t: timestamp_us as f64 * 1e-6,
-            chi_d: desired.chi,
+        let actuator_n: [f64; CHANNELS] =
+            std::array::from_fn(|i| t.duty_permille[i] as f64 * 1e-3 * max);
+        let sample = Sample {
+            t: t_s,
+            chi_d: desired[1].chi,
             chi,
             twist,
             e,
             em: Vec6::zeros(),
             fe: fm,
-            tau: std::array::from_fn(|i| t.duty_permille[6 + i] as f64 * 1e-3 * max),
+            tau: std::array::from_fn(|i| actuator_n[6 + i]),
             a_hat: Vec6::zeros(),
             b_hat: Vec6::zeros(),
             c_hat: Vec6::zeros(),
@@ -122,25 +318,560 @@ impl LiveState {
             kal_kd,
             contact: f.norm() > 0.5,
             fm,
+        };
+        Some(LiveFrame {
+            t: t_s,
+            rig_time_us: timestamp_us,
+            poses,
+            desired: desired.map(|d| d.pose),
+            stroke_mm: std::array::from_fn(|i| t.stroke_mm[i] as f64),
+            actuator_n,
+            pad_n,
+            contact,
+            status: t.status,
+            controller: t.controller,
+            sample,
         })
     }
+}
+
+/// What the session knows, shared between its thread and whoever shows it.
+#[derive(Clone, Debug)]
+pub struct LiveShared {
+    /// Every live frame so far (the session's recording).
+    pub frames: Vec<LiveFrame>,
+    pub stats: LinkStats,
+    /// Datagram arrival to updated frame (us), per accepted telemetry.
+    pub processing_us: Vec<f64>,
+    /// Arrival of the last accepted telemetry.
+    pub last_arrival: Option<Instant>,
+    /// Arrivals of the latest accepted telemetry (at most 2000), for the message rate.
+    pub recent_arrivals: std::collections::VecDeque<Instant>,
+    pub started: Instant,
+    /// The last set-point sent, as sent (clamped).
+    pub wanted: SetPoint,
+    /// Set-points sent (each one restarts the rig's plan, so the host's too).
+    pub setpoints: u64,
+    /// Set-points sent again because the rig reported its watchdog tripped (the host was late).
+    pub rearms: u64,
+    pub fk_failures: u64,
+    /// Datagrams sent, and sends that failed.
+    pub sent: u64,
+    pub send_errors: u64,
+    /// An emergency stop the host asked for and repeats until the rig reports it.
+    pub estop_requested: bool,
+    /// Emergency stops that came from the rig, and the reason byte of the last one.
+    pub rig_estops: u64,
+    pub rig_estop_reason: Option<u8>,
+    /// Rig time (s) the host last retreated to rest because a pad reached the contact limit.
+    pub contact_retreat_at: Option<f64>,
+    /// A socket error that ended the session.
+    pub error: Option<String>,
+}
+
+impl LiveShared {
+    /// Seconds since the last telemetry, or since the session started when none came yet.
+    pub fn silence(&self) -> Duration {
+        self.last_arrival.unwrap_or(self.started).elapsed()
+    }
+
+    /// Whether telemetry stopped coming ([`STREAM_TIMEOUT`]).
+    pub fn stream_stopped(&self) -> bool {
+        self.silence() > STREAM_TIMEOUT
+    }
+
+    /// Accepted telemetry per second over the last second (wall clock: it falls to zero when
+    /// the stream stops).
+    pub fn rate_hz(&self) -> f64 {
+        let now = Instant::now();
+        let window = Duration::from_secs(1);
+        let n = self
+            .recent_arrivals
+            .iter()
+            .rev()
+            .take_while(|&&a| now.duration_since(a) <= window)
+            .count();
+        // Young sessions: over the time they have had.
+        let span = now.duration_since(self.started).min(window).as_secs_f64();
+        if span <= 0.0 { 0.0 } else { n as f64 / span }
+    }
+
+    /// Everything but the history (frames, all but the last 1000 latencies): what a display
+    /// copies at each drawn frame.
+    pub fn summary(&self) -> LiveShared {
+        LiveShared {
+            frames: Vec::new(),
+            stats: self.stats,
+            processing_us: self.processing_us[self.processing_us.len().saturating_sub(1000)..]
+                .to_vec(),
+            last_arrival: self.last_arrival,
+            recent_arrivals: self.recent_arrivals.clone(),
+            started: self.started,
+            wanted: self.wanted,
+            setpoints: self.setpoints,
+            rearms: self.rearms,
+            fk_failures: self.fk_failures,
+            sent: self.sent,
+            send_errors: self.send_errors,
+            estop_requested: self.estop_requested,
+            rig_estops: self.rig_estops,
+            rig_estop_reason: self.rig_estop_reason,
+            contact_retreat_at: self.contact_retreat_at,
+            error: self.error.clone(),
+        }
+    }
+
+    /// Percentiles of arrival-to-frame latency over the last 1000 messages (us).
+    pub fn latency_us(&self, q: f64) -> Option<f64> {
+        let from = self.processing_us.len().saturating_sub(1000);
+        let mut v = self.processing_us[from..].to_vec();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        Some(v[((v.len() - 1) as f64 * q).round() as usize])
+    }
+}
+
+/// The sending half: one sequence for every message, sent in the order numbered (an emergency
+/// stop from one thread can never be numbered before a heartbeat sent after it by another).
+struct Outbox {
+    socket: UdpSocket,
+    rig: SocketAddr,
+    sequence: u32,
+    buf: [u8; MAX_DATAGRAM],
+}
+
+impl Outbox {
+    fn send(&mut self, payload: Payload, started: Instant) -> std::io::Result<()> {
+        self.sequence = self.sequence.wrapping_add(1);
+        let n = encode(
+            &Message {
+                sequence: self.sequence,
+                timestamp_us: started.elapsed().as_micros() as u64,
+                payload,
+            },
+            &mut self.buf,
+        );
+        self.socket.send_to(&self.buf[..n], self.rig).map(|_| ())
+    }
+}
+
+/// A live link to a rig, run on its own thread until [`LiveSession::finish`] (or drop, which
+/// disables the rig first).
+pub struct LiveSession {
+    shared: Arc<Mutex<LiveShared>>,
+    outbox: Arc<Mutex<Outbox>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    sgp: Sgp,
+    pub rig: SocketAddr,
+    pub local: SocketAddr,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    // A panic elsewhere while holding the lock leaves the data as it was; keep using it.
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl LiveSession {
+    /// Bind `bind` (loopback by default in the front ends) and talk to the rig at `rig`.
+    pub fn connect(
+        bind: SocketAddr,
+        rig: SocketAddr,
+        wake: impl Fn() + Send + 'static,
+    ) -> Result<Self, String> {
+        let socket = UdpSocket::bind(bind).map_err(|e| format!("cannot bind {bind}: {e}"))?;
+        Self::start(socket, rig, wake)
+    }
+
+    /// Start on a bound socket. Telemetry is accepted from `rig` only. `wake` is called when
+    /// new frames arrived (at most every 15 ms), e.g. to repaint a window.
+    pub fn start(
+        socket: UdpSocket,
+        rig: SocketAddr,
+        wake: impl Fn() + Send + 'static,
+    ) -> Result<Self, String> {
+        let local = socket.local_addr().map_err(|e| e.to_string())?;
+        socket
+            .set_read_timeout(Some(Duration::from_millis(1)))
+            .map_err(|e| e.to_string())?;
+        let sender = socket.try_clone().map_err(|e| e.to_string())?;
+        let started = Instant::now();
+        let rest = Target {
+            pose: [0.0; 6],
+            duration_s: 1.0,
+        };
+        let shared = Arc::new(Mutex::new(LiveShared {
+            frames: Vec::with_capacity(60_000),
+            stats: LinkStats::default(),
+            processing_us: Vec::with_capacity(60_000),
+            last_arrival: None,
+            recent_arrivals: std::collections::VecDeque::with_capacity(2000),
+            started,
+            wanted: SetPoint {
+                enable: false,
+                controller: ControllerId::None,
+                targets: [rest; 3],
+            },
+            setpoints: 0,
+            rearms: 0,
+            fk_failures: 0,
+            sent: 0,
+            send_errors: 0,
+            estop_requested: false,
+            rig_estops: 0,
+            rig_estop_reason: None,
+            contact_retreat_at: None,
+            error: None,
+        }));
+        let outbox = Arc::new(Mutex::new(Outbox {
+            socket: sender,
+            rig,
+            sequence: 0,
+            buf: [0; MAX_DATAGRAM],
+        }));
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let (shared, outbox, stop) = (shared.clone(), outbox.clone(), stop.clone());
+            std::thread::Builder::new()
+                .name("scolio-live".into())
+                .spawn(move || link_loop(&socket, rig, &shared, &outbox, &stop, &wake))
+                .map_err(|e| e.to_string())?
+        };
+        Ok(Self {
+            shared,
+            outbox,
+            stop,
+            thread: Some(thread),
+            sgp: rig_geometry(),
+            rig,
+            local,
+        })
+    }
+
+    fn send(&self, payload: Payload) -> Result<(), String> {
+        let started = lock(&self.shared).started;
+        let r = lock(&self.outbox).send(payload, started);
+        let mut s = lock(&self.shared);
+        match r {
+            Ok(()) => {
+                s.sent += 1;
+                Ok(())
+            }
+            Err(e) => {
+                s.send_errors += 1;
+                Err(format!("cannot send to the rig at {}: {e}", self.rig))
+            }
+        }
+    }
+
+    /// Enable or disable the rig with `controller` and `targets`, each clamped to the envelope
+    /// (+-50 mm, +-20 deg, every limb inside its stroke) before it is sent. Returns what was sent.
+    /// Enabling clears an emergency stop (on the rig as well).
+    pub fn set_point(
+        &self,
+        enable: bool,
+        controller: ControllerId,
+        targets: &[Target; 3],
+    ) -> Result<SetPoint, String> {
+        let sp = SetPoint {
+            enable,
+            controller,
+            targets: targets.map(|t| clamp_target_to_stroke(&self.sgp, &t)),
+        };
+        {
+            let mut s = lock(&self.shared);
+            s.wanted = sp;
+            s.setpoints += 1;
+            if enable {
+                s.estop_requested = false;
+            }
+        }
+        self.send(Payload::SetPoint(sp))?;
+        Ok(sp)
+    }
+
+    /// Send one SGP's controller parameters (the presets with `values` set), each checked by the
+    /// controller before anything is sent: a refused value sends nothing.
+    pub fn gains(
+        &self,
+        sgp: u8,
+        controller: ControllerId,
+        values: &[(String, f64)],
+    ) -> Result<(), String> {
+        let g = gains_message(sgp, controller, values)?;
+        self.send(Payload::Gains(g))
+    }
+
+    /// Stop the rig now: sent at once, and repeated by the session's thread every 5 ms until the
+    /// rig's telemetry reports it (a datagram may be lost). Only an enabling set-point clears it.
+    pub fn emergency_stop(&self) -> Result<(), String> {
+        lock(&self.shared).estop_requested = true;
+        self.send(Payload::EmergencyStop { reason: 1 })
+    }
+
+    /// Look at the session's state.
+    pub fn with<R>(&self, f: impl FnOnce(&LiveShared) -> R) -> R {
+        f(&lock(&self.shared))
+    }
+
+    /// Take the frames that arrived since the last call (a display that keeps its own copy);
+    /// [`LiveSession::finish`] then hands over only the frames not taken.
+    pub fn drain_frames(&self) -> Vec<LiveFrame> {
+        std::mem::take(&mut lock(&self.shared).frames)
+    }
+
+    /// Disable the rig, stop the thread and hand over what the session recorded.
+    pub fn finish(mut self) -> LiveRun {
+        self.shutdown();
+        let s = lock(&self.shared).clone();
+        LiveRun {
+            samples: s.frames.iter().map(|f| f.sample).collect(),
+            frames: s.frames,
+            stats: s.stats,
+            fk_failures: s.fk_failures,
+            processing_us: s.processing_us,
+            last_status: s.stats.last_status,
+            rearms: s.rearms,
+            error: s.error,
+        }
+    }
+
+    fn shutdown(&mut self) {
+        let Some(thread) = self.thread.take() else {
+            return;
+        };
+        let sp = SetPoint {
+            enable: false,
+            ..lock(&self.shared).wanted
+        };
+        let _ = self.send(Payload::SetPoint(sp));
+        self.stop.store(true, Ordering::Relaxed);
+        let _ = thread.join();
+    }
+}
+
+impl Drop for LiveSession {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+/// The session's thread: receive and account, heartbeats, re-arm, contact guard, e-stop repeat.
+fn link_loop(
+    socket: &UdpSocket,
+    rig: SocketAddr,
+    shared: &Mutex<LiveShared>,
+    outbox: &Mutex<Outbox>,
+    stop: &AtomicBool,
+    wake: &dyn Fn(),
+) {
+    let started = lock(shared).started;
+    let mut stats = LinkStats::default();
+    let mut state = LiveState::default();
+    let mut planned = 0u64;
+    let mut buf = [0u8; 2048];
+    let mut next_beat = Instant::now();
+    let mut last_rearm: Option<Instant> = None;
+    let mut last_estop: Option<Instant> = None;
+    let mut last_wake = Instant::now();
+    let send = |payload: Payload| {
+        let r = lock(outbox).send(payload, started);
+        let mut s = lock(shared);
+        match r {
+            Ok(()) => s.sent += 1,
+            Err(_) => s.send_errors += 1,
+        }
+    };
+    while !stop.load(Ordering::Relaxed) {
+        let now = Instant::now();
+        if now >= next_beat {
+            // A lost heartbeat is what the rig's watchdog is for.
+            send(Payload::Heartbeat);
+            next_beat = now + HEARTBEAT;
+        }
+        let (n, from) = match socket.recv_from(&mut buf) {
+            Ok(r) => r,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::ConnectionRefused
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                continue;
+            }
+            Err(e) => {
+                lock(shared).error = Some(format!("the link to the rig at {rig} failed: {e}"));
+                break;
+            }
+        };
+        let arrived = Instant::now();
+        let Ok(msg) = stats.receive(&buf[..n], from == rig) else {
+            lock(shared).stats = stats;
+            continue;
+        };
+        let telemetry = match &msg.payload {
+            Payload::Telemetry(t) => *t,
+            Payload::EmergencyStop { reason } => {
+                let mut s = lock(shared);
+                s.rig_estops += 1;
+                s.rig_estop_reason = Some(*reason);
+                s.stats = stats;
+                continue;
+            }
+            _ => {
+                lock(shared).stats = stats;
+                continue;
+            }
+        };
+        let (wanted, estop_requested, setpoints) = {
+            let s = lock(shared);
+            (s.wanted, s.estop_requested, s.setpoints)
+        };
+        if setpoints != planned {
+            planned = setpoints;
+            state.set_targets(&wanted.targets);
+        }
+        let frame = state.update(msg.timestamp_us, &telemetry);
+        let mut retreat = false;
+        {
+            let mut s = lock(shared);
+            s.stats = stats;
+            s.fk_failures = state.fk_failures;
+            if let Some(f) = frame {
+                s.frames.push(f);
+                s.last_arrival = Some(arrived);
+                if s.recent_arrivals.len() == 2000 {
+                    s.recent_arrivals.pop_front();
+                }
+                s.recent_arrivals.push_back(arrived);
+                s.processing_us.push(arrived.elapsed().as_secs_f64() * 1e6);
+                // The contact guard: a pad at the limit while the host has the rig pushing
+                // somewhere other than rest: go back to rest.
+                let peak = f.pad_n.iter().fold(0.0f64, |m, x| m.max(*x));
+                if peak >= CONTACT_LIMIT_N
+                    && wanted.enable
+                    && wanted.targets.iter().any(|t| t.pose != [0.0; 6])
+                {
+                    s.contact_retreat_at = Some(f.t);
+                    retreat = true;
+                }
+            }
+        }
+        if retreat {
+            let sp = SetPoint {
+                targets: [Target {
+                    pose: [0.0; 6],
+                    duration_s: 1.0,
+                }; 3],
+                ..wanted
+            };
+            {
+                let mut s = lock(shared);
+                s.wanted = sp;
+                s.setpoints += 1;
+            }
+            send(Payload::SetPoint(sp));
+        }
+        let st = telemetry.status;
+        if estop_requested
+            && st & status::EMERGENCY_STOP == 0
+            && last_estop.is_none_or(|at| at.elapsed() > Duration::from_millis(5))
+        {
+            send(Payload::EmergencyStop { reason: 1 });
+            last_estop = Some(Instant::now());
+        }
+        // A tripped watchdog latches on the rig until a set-point: the host that is alive again
+        // says once more what it wants (at most every 20 ms), and counts it.
+        if wanted.enable
+            && !estop_requested
+            && st & status::WATCHDOG_TRIPPED != 0
+            && st & status::EMERGENCY_STOP == 0
+            && last_rearm.is_none_or(|at| at.elapsed() > Duration::from_millis(20))
+        {
+            send(Payload::SetPoint(wanted));
+            {
+                let mut s = lock(shared);
+                s.rearms += 1;
+                s.setpoints += 1;
+            }
+            last_rearm = Some(Instant::now());
+        }
+        if last_wake.elapsed() > Duration::from_millis(15) {
+            wake();
+            last_wake = Instant::now();
+        }
+    }
+    wake();
 }
 
 /// What a live session gave.
 #[derive(Clone, Debug)]
 pub struct LiveRun {
+    pub frames: Vec<LiveFrame>,
+    /// SGP2's samples (the frames' `sample`).
     pub samples: Vec<Sample>,
     pub stats: LinkStats,
     pub fk_failures: u64,
-    /// Datagram arrival to updated state, per accepted telemetry (us).
+    /// Datagram arrival to updated frame, per accepted telemetry (us).
     pub processing_us: Vec<f64>,
     pub last_status: Option<u8>,
     /// Set-points sent again because the rig reported its watchdog tripped (the host was late).
     pub rearms: u64,
+    pub error: Option<String>,
+}
+
+/// A live session's SGP2 samples as the outcome of a run, so the plots, the safety panel and
+/// the recorder take it like a simulation's: the scenario is the rig's (run B's SGP2 and contact
+/// limit, a hold for the session's length), the desired impedance the rig's IC presets.
+pub fn outcome_of_live(
+    samples: Vec<Sample>,
+    rig: &str,
+    controller: ControllerId,
+) -> crate::sim::request::RunOutcome {
+    use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
+    use crate::sim::runs::PaperRun;
+    let duration = samples.last().map_or(0.0, |s| s.t).max(1e-3);
+    let mut scenario = crate::sim::runs::scenario(PaperRun::B, 1);
+    scenario.name = format!("live rig at {rig}");
+    scenario.sgp = rig_geometry();
+    scenario.trajectory = Trajectory::new(
+        PAPER_Q0,
+        vec![Segment {
+            kind: SegmentKind::Hold,
+            duration,
+        }],
+    )
+    .expect("a hold is a valid trajectory");
+    scenario.duration = duration;
+    let limit = scenario.contact_limit.max_force;
+    let contact_first = samples
+        .iter()
+        .find(|x| x.fe.fixed_rows::<3>(0).norm() > limit)
+        .map(|x| x.t);
+    crate::sim::request::RunOutcome {
+        controller: format!("{controller:?} on the rig"),
+        result: crate::sim::closed_loop::RunResult {
+            samples,
+            saturations: [0; 6],
+            error: None,
+            wall_time_s: duration,
+            contact_limit_ticks: 0,
+            contact_limit_first_s: contact_first,
+            contact_force_limit: limit,
+        },
+        scenario,
+        reference: None,
+        desired: crate::sim::runs::ic_gains(PaperRun::B),
+    }
 }
 
 /// Talk to a rig for `duration_s`: enable `controller` with `targets` (clamped), keep it alive
-/// with heartbeats every 10 ms, turn its telemetry into samples, and disable it at the end.
+/// with heartbeats every 10 ms, turn its telemetry into frames, and disable it at the end.
 pub fn run_live(
     bind: SocketAddr,
     rig: SocketAddr,
@@ -149,88 +880,23 @@ pub fn run_live(
     duration_s: f64,
 ) -> Result<LiveRun, String> {
     let socket = UdpSocket::bind(bind).map_err(|e| format!("cannot bind {bind}: {e}"))?;
-    run_live_on(&socket, rig, controller, targets, duration_s)
+    run_live_on(socket, rig, controller, targets, duration_s)
 }
 
 /// [`run_live`] on a bound socket.
 pub fn run_live_on(
-    socket: &UdpSocket,
+    socket: UdpSocket,
     rig: SocketAddr,
     controller: ControllerId,
     targets: [Target; 3],
     duration_s: f64,
 ) -> Result<LiveRun, String> {
-    socket
-        .set_read_timeout(Some(Duration::from_millis(1)))
-        .map_err(|e| e.to_string())?;
-    let mut out = [0u8; MAX_DATAGRAM];
-    let mut seq = 0u32;
-    let mut send = |payload: Payload, socket: &UdpSocket| {
-        seq = seq.wrapping_add(1);
-        let n = encode(
-            &Message {
-                sequence: seq,
-                timestamp_us: 0,
-                payload,
-            },
-            &mut out,
-        );
-        socket.send_to(&out[..n], rig).map(|_| ())
-    };
-    let setpoint = |enable| {
-        Payload::SetPoint(SetPoint {
-            enable,
-            controller,
-            targets: targets.map(|t| clamp_target(&t)),
-        })
-    };
-    send(setpoint(true), socket).map_err(|e| format!("cannot send to the rig at {rig}: {e}"))?;
-    let mut state = LiveState::default();
-    let mut run = LiveRun {
-        samples: Vec::with_capacity((duration_s * 1000.0) as usize + 100),
-        stats: LinkStats::default(),
-        fk_failures: 0,
-        processing_us: Vec::with_capacity((duration_s * 1000.0) as usize + 100),
-        last_status: None,
-        rearms: 0,
-    };
-    let mut last_rearm: Option<Instant> = None;
-    let mut buf = [0u8; 2048];
-    let start = Instant::now();
-    let mut next_beat = start + Duration::from_millis(10);
-    while start.elapsed().as_secs_f64() < duration_s {
-        if Instant::now() >= next_beat {
-            // A lost heartbeat is what the rig's watchdog is for.
-            let _ = send(Payload::Heartbeat, socket);
-            next_beat += Duration::from_millis(10);
-        }
-        let Ok((n, from)) = socket.recv_from(&mut buf) else {
-            continue;
-        };
-        let arrived = Instant::now();
-        let Ok(msg) = run.stats.receive(&buf[..n], from == rig) else {
-            continue;
-        };
-        if let Payload::Telemetry(t) = &msg.payload
-            && let Some(s) = state.update(msg.timestamp_us, t)
-        {
-            run.samples.push(s);
-            run.processing_us
-                .push(arrived.elapsed().as_secs_f64() * 1e6);
-            run.last_status = Some(t.status);
-            // A tripped watchdog latches on the rig until a set-point: the host that is alive
-            // again says once more what it wants (at most every 20 ms), and counts it.
-            if t.status & super::protocol::status::WATCHDOG_TRIPPED != 0
-                && t.status & super::protocol::status::EMERGENCY_STOP == 0
-                && last_rearm.is_none_or(|at| at.elapsed() > Duration::from_millis(20))
-            {
-                let _ = send(setpoint(true), socket);
-                run.rearms += 1;
-                last_rearm = Some(Instant::now());
-            }
-        }
+    let session = LiveSession::start(socket, rig, || {})?;
+    session.set_point(true, controller, &targets)?;
+    std::thread::sleep(Duration::from_secs_f64(duration_s.max(0.0)));
+    let run = session.finish();
+    match &run.error {
+        Some(e) => Err(e.clone()),
+        None => Ok(run),
     }
-    let _ = send(setpoint(false), socket);
-    run.fk_failures = state.fk_failures;
-    Ok(run)
 }

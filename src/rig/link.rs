@@ -93,3 +93,41 @@ pub enum Dropped {
     Duplicate,
     Stale,
 }
+
+/// What must hold for any datagram whatever its bytes (the fuzz target's property, replayed on
+/// its corpus in the tests): decoding returns rather than panics; the datagram is counted exactly
+/// once, and as malformed exactly when decoding refuses it; a second copy of an accepted message
+/// counts as a duplicate; an accepted message encodes back to a datagram that decodes to the
+/// same bytes again. Allocates nothing. Returns which property failed.
+pub fn check_datagram(bytes: &[u8]) -> Result<(), &'static str> {
+    use super::protocol::{MAX_DATAGRAM, encode};
+    let mut link = LinkStats::default();
+    let decoded = decode(bytes);
+    let got = link.receive(bytes, true);
+    let counted = link.accepted + link.malformed() + link.duplicates + link.reordered;
+    if link.datagrams != 1 || counted != 1 {
+        return Err("a datagram is counted exactly once");
+    }
+    match (&decoded, &got) {
+        (Err(_), Err(Dropped::Malformed(_))) if link.malformed() == 1 => {}
+        (Ok(a), Ok(b)) if a == b && link.accepted == 1 => {}
+        _ => return Err("the link refuses exactly what decoding refuses and applies what decodes"),
+    }
+    let Ok(msg) = decoded else {
+        return Ok(());
+    };
+    if link.receive(bytes, true) != Err(Dropped::Duplicate) || link.duplicates != 1 {
+        return Err("the same message again is a duplicate");
+    }
+    let mut once = [0u8; MAX_DATAGRAM];
+    let n = encode(&msg, &mut once);
+    let Ok(again) = decode(&once[..n]) else {
+        return Err("an accepted message re-encodes to a valid datagram");
+    };
+    let mut twice = [0u8; MAX_DATAGRAM];
+    let m = encode(&again, &mut twice);
+    if once[..n] != twice[..m] {
+        return Err("encoding is stable over a decode");
+    }
+    Ok(())
+}

@@ -118,6 +118,16 @@ pub struct Target {
     pub duration_s: f32,
 }
 
+impl Target {
+    /// Rest (no offset), reached in `duration_s`.
+    pub fn rest(duration_s: f32) -> Self {
+        Self {
+            pose: [0.0; 6],
+            duration_s,
+        }
+    }
+}
+
 /// Host to rig.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SetPoint {
@@ -473,7 +483,13 @@ pub fn decode(d: &[u8]) -> Result<Message, DecodeError> {
             if !(1..=3).contains(&sgp) {
                 return Err(DecodeError::Field { name: "sgp" });
             }
+            // Gains are for a controller: 1 IC or 2 MRAIC (0, none, has no parameters).
             let c = controller(r.u8())?;
+            if c == ControllerId::None {
+                return Err(DecodeError::Field {
+                    name: "gains controller",
+                });
+            }
             let _ = r.u16();
             let mut values = [0.0; GAIN_SLOTS];
             for v in &mut values {

@@ -90,6 +90,23 @@ impl Scene {
         self.frames.last().map_or(0.0, |f| f.t)
     }
 
+    /// A scene of `frames` in time order; `None` when there are none (a scene has a frame at
+    /// every time) or they go back in time.
+    pub fn new(statics: SceneStatic, frames: Vec<SceneFrame>) -> Option<Self> {
+        let ordered = frames.windows(2).all(|w| w[0].t <= w[1].t);
+        (!frames.is_empty() && ordered).then_some(Self { statics, frames })
+    }
+
+    /// Append a frame of a source that is still running (live); one older than the last is
+    /// refused (returns false).
+    pub fn push(&mut self, frame: SceneFrame) -> bool {
+        if self.frames.last().is_some_and(|l| frame.t < l.t) {
+            return false;
+        }
+        self.frames.push(frame);
+        true
+    }
+
     /// The frame at time `t`: the last one at or before it (clamped to the run).
     pub fn at(&self, t: f64) -> &SceneFrame {
         let k = self.frames.partition_point(|f| f.t <= t).max(1) - 1;
@@ -186,6 +203,111 @@ fn wrench_in(f: &Pose, w: &Vec6) -> WrenchView {
     }
 }
 
+/// One frame's ingredients, whatever the source.
+struct FrameInput {
+    t: f64,
+    /// Each SGP's motion from its rest pose, in its base: rest^-1 * pose.
+    motion: [Pose; 3],
+    ghost: [Pose; 3],
+    /// Actuator forces of each SGP (N), where the source has them.
+    limb_force: [Option<[f64; 6]>; 3],
+    /// Each moving ring's pad forces (N), where the source measures them.
+    pad_force: Option<[[f64; 6]; 3]>,
+    /// Contact wrench of each moving ring in its SGP's base.
+    wrench: [Option<Vec6>; 3],
+}
+
+/// The motion `pose` makes from `rest` (both in the same base): rest^-1 * pose.
+fn motion_from(rest: &Pose, pose: &Pose) -> Pose {
+    let inv = rest.rotation.inverse();
+    Pose {
+        position: inv * (pose.position - rest.position),
+        rotation: inv * pose.rotation,
+    }
+}
+
+/// The rings in series: the hip fixed, ring k+1 = ring k * rest_k * motion_k.
+fn place(patient: &PatientModel, motion: &[Pose; 3]) -> [Pose; 4] {
+    let hip = Pose {
+        position: patient.rings[0].origin,
+        rotation: Default::default(),
+    };
+    let t11 = hip.compose(&patient.rest[0].compose(&motion[0]));
+    let t7 = t11.compose(&patient.rest[1].compose(&motion[1]));
+    let t4 = t7.compose(&patient.rest[2].compose(&motion[2]));
+    [hip, t11, t7, t4]
+}
+
+fn build_frame(patient: &PatientModel, input: &FrameInput) -> SceneFrame {
+    let rings = &patient.rings;
+    let ring_poses = place(patient, &input.motion);
+    let ghost = place(patient, &input.ghost);
+    let limbs: [[LimbView; 6]; 3] = std::array::from_fn(|k| {
+        let (lower, upper) = (&ring_poses[k], &ring_poses[k + 1]);
+        let sgp = &patient.sgps[k];
+        let max_force = sgp.actuator.max_force;
+        std::array::from_fn(|i| {
+            let force = input.limb_force[k].map(|f| f[i]);
+            LimbView {
+                base: lower.transform_point(&sgp.base_joints[i]),
+                platform: upper.transform_point(&sgp.platform_joints[i]),
+                force,
+                utilisation: force.map(|f| f.abs() / max_force),
+            }
+        })
+    });
+    let pads: [[PadView; 6]; 3] = std::array::from_fn(|k| {
+        let ring = &rings[k + 1];
+        let frame = &ring_poses[k + 1];
+        std::array::from_fn(|i| {
+            let p = &ring.pads[i];
+            let force = input.pad_force.map(|f| f[k][i]);
+            PadView {
+                position: frame.transform_point(&(p.position - ring.origin)),
+                normal: frame.rotation * p.normal,
+                force,
+                utilisation: force.map(|f| f / CONTACT_FORCE_LIMIT_N),
+            }
+        })
+    });
+    // SGP k's wrench is expressed in its base: the lower ring's frame; drawn at the upper ring.
+    let wrenches: [Option<WrenchView>; 3] = std::array::from_fn(|k| {
+        input.wrench[k].map(|w| WrenchView {
+            origin: ring_poses[k + 1].position,
+            ..wrench_in(&ring_poses[k], &w)
+        })
+    });
+    let spine = follow(&patient.spine, rings, &ring_poses);
+    SceneFrame {
+        t: input.t,
+        rings: ring_poses,
+        ghost,
+        limbs,
+        pads,
+        wrenches,
+        spine,
+    }
+}
+
+/// The contact force a pad is never to exceed (N), for its utilisation.
+pub const CONTACT_FORCE_LIMIT_N: f64 = 70.0;
+
+fn statics(patient: &PatientModel, labels: Vec<String>) -> SceneStatic {
+    let rings = &patient.rings;
+    SceneStatic {
+        scan: Arc::new(patient.scan.clone()),
+        rings: std::array::from_fn(|k| {
+            let mut m = rings[k].mesh.clone();
+            for p in &mut m.positions {
+                *p -= rings[k].origin;
+            }
+            Arc::new(m)
+        }),
+        sgps: patient.sgps.clone(),
+        labels,
+    }
+}
+
 /// Build the scene of a closed-loop run of SGP2 on the patient: the run's motion of the T7 ring
 /// relative to the T11 ring, taken from its rest pose `run_rest` (the run's start), is applied to
 /// the patient's SGP2 at its own rest pose; SGP1 and SGP3 stay at rest (T4 is carried by T7).
@@ -197,92 +319,88 @@ pub fn from_sgp2_run(
     run_rest: &Pose,
     geometry_note: &str,
 ) -> Scene {
-    let rings = &patient.rings;
-    let hip = Pose {
-        position: rings[0].origin,
-        rotation: Default::default(),
-    };
-    let max_force = patient.sgps[1].actuator.max_force;
-    let place = |relative_t7: &Pose| -> [Pose; 4] {
-        let t11 = hip.compose(&patient.rest[0]);
-        let t7 = t11.compose(&patient.rest[1].compose(relative_t7));
-        let t4 = t7.compose(&patient.rest[2]);
-        [hip, t11, t7, t4]
-    };
-    // Motion relative to the run's rest pose: delta = rest^-1 * pose.
-    let delta = |chi: &[f64; 6]| {
-        let p = Pose::from_xyz_angles(chi);
-        let inv = run_rest.rotation.inverse();
-        Pose {
-            position: inv * (p.position - run_rest.position),
-            rotation: inv * p.rotation,
-        }
-    };
-    let mut frames = Vec::with_capacity(run.samples.len());
-    for s in &run.samples {
-        let ring_poses = place(&delta(&s.chi));
-        let ghost = place(&delta(&s.chi_d));
-        let limbs: [[LimbView; 6]; 3] = std::array::from_fn(|k| {
-            let (lower, upper) = (&ring_poses[k], &ring_poses[k + 1]);
-            let sgp = &patient.sgps[k];
-            std::array::from_fn(|i| {
-                let force = (k == 1).then_some(s.tau[i]);
-                LimbView {
-                    base: lower.transform_point(&sgp.base_joints[i]),
-                    platform: upper.transform_point(&sgp.platform_joints[i]),
-                    force,
-                    utilisation: force.map(|f| f.abs() / max_force),
-                }
-            })
-        });
-        let pads: [[PadView; 6]; 3] = std::array::from_fn(|k| {
-            let ring = &rings[k + 1];
-            let frame = &ring_poses[k + 1];
-            ring.pads.map(|p| PadView {
-                position: frame.transform_point(&(p.position - ring.origin)),
-                normal: frame.rotation * p.normal,
-                force: None,
-                utilisation: None,
-            })
-        });
-        // SGP2's wrench is expressed in its base {A}: the T11 ring's frame.
-        let w = wrench_in(&ring_poses[1], &s.fe);
-        let wrenches = [
-            None,
-            Some(WrenchView {
-                origin: ring_poses[2].position,
-                ..w
-            }),
-            None,
-        ];
-        let spine = follow(&patient.spine, rings, &ring_poses);
-        frames.push(SceneFrame {
-            t: s.t,
-            rings: ring_poses,
-            ghost,
-            limbs,
-            pads,
-            wrenches,
-            spine,
-        });
-    }
-    let statics = SceneStatic {
-        scan: Arc::new(patient.scan.clone()),
-        rings: std::array::from_fn(|k| {
-            let mut m = rings[k].mesh.clone();
-            for p in &mut m.positions {
-                *p -= rings[k].origin;
-            }
-            Arc::new(m)
-        }),
-        sgps: patient.sgps.clone(),
-        labels: vec![
+    let still = Pose::identity();
+    let frames = run
+        .samples
+        .iter()
+        .map(|s| {
+            build_frame(
+                patient,
+                &FrameInput {
+                    t: s.t,
+                    motion: [
+                        still,
+                        motion_from(run_rest, &Pose::from_xyz_angles(&s.chi)),
+                        still,
+                    ],
+                    ghost: [
+                        still,
+                        motion_from(run_rest, &Pose::from_xyz_angles(&s.chi_d)),
+                        still,
+                    ],
+                    limb_force: [None, Some(s.tau), None],
+                    pad_force: None,
+                    wrench: [None, Some(s.fe), None],
+                },
+            )
+        })
+        .collect();
+    let statics = statics(
+        patient,
+        vec![
             geometry_note.to_string(),
             "SGP2's motion, forces and contact wrench come from the run; SGP1 and SGP3 stay at rest and carry no force in this source".into(),
             "no per-pad forces in this source: the run's environment is not made of the pads".into(),
         ],
-    };
+    );
     Scene { statics, frames }
+}
+
+/// What a live scene tells the viewer about its source.
+pub fn live_statics(patient: &PatientModel, rig: &str) -> SceneStatic {
+    statics(
+        patient,
+        vec![
+            format!("live telemetry from the rig at {rig}: all three SGPs move by forward kinematics of their measured strokes"),
+            "each SGP's motion from its rest pose on the rig is applied to the patient's SGP at its rest (the rig's SGPs have the paper's Table 1 geometry)".into(),
+            "actuator forces from the duty cycles; pad forces from the FSRs (pad i of a ring is the rig's channel i of that ring); the wrench is the transverse force the pads see".into(),
+        ],
+    )
+}
+
+/// One live frame of the rig on `patient`: every SGP's motion from the rig's rest, every limb's
+/// force and every pad's force as measured.
+pub fn live_frame(patient: &PatientModel, f: &crate::rig::host::LiveFrame) -> SceneFrame {
+    let rest = Pose::from_xyz_angles(&crate::model::trajectory::PAPER_Q0);
+    build_frame(
+        patient,
+        &FrameInput {
+            t: f.t,
+            motion: f.poses.map(|p| motion_from(&rest, &p)),
+            ghost: f.desired.map(|p| motion_from(&rest, &p)),
+            limb_force: std::array::from_fn(|k| {
+                Some(std::array::from_fn(|i| f.actuator_n[6 * k + i]))
+            }),
+            pad_force: Some(std::array::from_fn(|k| {
+                std::array::from_fn(|i| f.pad_n[6 * k + i])
+            })),
+            wrench: f
+                .contact
+                .map(|c| Some(Vec6::new(c.x, c.y, c.z, 0.0, 0.0, 0.0))),
+        },
+    )
+}
+
+/// The scene of a live session (recorded frames) on `patient`.
+pub fn scene_of_live(
+    patient: &PatientModel,
+    frames: &[crate::rig::host::LiveFrame],
+    rig: &str,
+) -> Scene {
+    Scene {
+        statics: live_statics(patient, rig),
+        frames: frames.iter().map(|f| live_frame(patient, f)).collect(),
+    }
 }
 
 /// The spine with T11, T7 and T4 carried by their rings (rigidly about each ring's origin).

@@ -3,6 +3,7 @@
 //! transport and the plots at the bottom. Every gain change re-runs the simulation on a worker
 //! thread; the window keeps drawing the last good run until the new one arrives.
 
+pub mod live;
 pub mod state;
 pub mod viewport;
 pub mod worker;
@@ -30,14 +31,25 @@ pub struct StudioOptions {
     pub exit_after_frames: u64,
     pub width: f32,
     pub height: f32,
+    /// Start on the live rig, connected at once; the addresses override the study's.
+    pub live: Option<(Option<std::net::SocketAddr>, Option<std::net::SocketAddr>)>,
 }
 
 /// Open the window; returns when it closes.
 pub fn run(options: StudioOptions) -> Result<(), String> {
-    let study = match &options.study {
+    let mut study = match &options.study {
         Some(p) => Study::load(p)?,
         None => Study::default(),
     };
+    if let Some((bind, rig)) = options.live {
+        if let Some(b) = bind {
+            study.live.bind = b.to_string();
+        }
+        if let Some(r) = rig {
+            study.live.rig = r.to_string();
+        }
+        study.live.addresses()?;
+    }
     let native = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("scolio-studio")
@@ -53,6 +65,10 @@ pub fn run(options: StudioOptions) -> Result<(), String> {
             app.wgpu = cc.wgpu_render_state.clone();
             app.screenshot = options.screenshot.clone();
             app.exit_after_frames = options.exit_after_frames;
+            if options.live.is_some() {
+                app.source = SourceKind::Live;
+                app.connect_live()?;
+            }
             Ok(Box::new(app))
         }),
     )
@@ -101,10 +117,31 @@ const AXES: [&str; 6] = crate::control::AXES;
 
 /// The series of a plot over a run (positions in mm, angles in deg, forces in N).
 pub fn plot_series(outcome: &RunOutcome, kind: PlotKind, axis: usize) -> Vec<Series> {
+    plot_series_in(outcome, kind, axis, None)
+}
+
+/// At most this many points per plotted series (every k-th sample beyond it).
+pub const MAX_PLOT_POINTS: usize = 8000;
+
+/// [`plot_series`] over the samples in `window` (t from, t to), thinned to [`MAX_PLOT_POINTS`].
+pub fn plot_series_in(
+    outcome: &RunOutcome,
+    kind: PlotKind,
+    axis: usize,
+    window: Option<(f64, f64)>,
+) -> Vec<Series> {
     use crate::record::pose_plot_value as pv;
-    let s = &outcome.result.samples;
+    let all = &outcome.result.samples;
+    let s = match window {
+        Some((a, b)) => &all[all.partition_point(|x| x.t < a)..all.partition_point(|x| x.t <= b)],
+        None => &all[..],
+    };
+    let stride = s.len().div_ceil(MAX_PLOT_POINTS).max(1);
     let line = |name: String, f: &dyn Fn(&crate::sim::closed_loop::Sample) -> f64| -> Series {
-        (name, s.iter().map(|x| [x.t, f(x)]).collect())
+        (
+            name,
+            s.iter().step_by(stride).map(|x| [x.t, f(x)]).collect(),
+        )
     };
     match kind {
         PlotKind::ErrorAndReference => (0..3)
@@ -214,12 +251,28 @@ pub struct StudioApp {
     shot: Arc<Mutex<Option<Result<PathBuf, String>>>>,
     shot_requested: bool,
     last_frame: Option<std::time::Instant>,
+    ctx: egui::Context,
+    /// Which source the source panel shows.
+    pub source: SourceKind,
+    /// The live source, while connected and after (its recording stays shown).
+    pub live: Option<live::LiveView>,
+    live_generation: u64,
+    /// The rig's controller parameters for the control panel's SGP.
+    pub live_specs: Vec<ParamSpec>,
+}
+
+/// The two sources of a studio: a simulation or the live rig.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SourceKind {
+    Simulation,
+    Live,
 }
 
 impl StudioApp {
     /// A studio on `study`; the first run is queued at once. `ctx` is woken when a run finishes.
     pub fn new(study: Study, ctx: egui::Context) -> Self {
-        let worker = Worker::spawn(move || ctx.request_repaint());
+        let wake = ctx.clone();
+        let worker = Worker::spawn(move || wake.request_repaint());
         let mut app = Self {
             study,
             patient: None,
@@ -260,6 +313,11 @@ impl StudioApp {
             shot: Arc::new(Mutex::new(None)),
             shot_requested: false,
             last_frame: None,
+            ctx,
+            source: SourceKind::Simulation,
+            live: None,
+            live_generation: 0,
+            live_specs: Vec::new(),
         };
         app.load_patient();
         app.rerun();
@@ -322,6 +380,10 @@ impl StudioApp {
     }
 
     fn accept(&mut self, done: worker::Done) {
+        if self.live.is_some() {
+            // The live source is shown; a simulation that finishes meanwhile is not.
+            return;
+        }
         self.last_latency_ms = Some(done.latency.as_secs_f64() * 1e3);
         self.frames_since_run = 0;
         match done.result {
@@ -381,14 +443,34 @@ impl StudioApp {
     /// The whole window's contents.
     pub fn show(&mut self, ui: &mut egui::Ui) {
         self.poll();
+        self.pump_live();
+        let connected = self.live.as_ref().is_some_and(live::LiveView::connected);
+        // The emergency-stop key works wherever the focus is.
+        if connected
+            && ui.input(|i| i.key_pressed(egui::Key::Escape))
+            && let Err(e) = self.live_emergency_stop()
+        {
+            self.message = e;
+        }
+        let following = self
+            .live
+            .as_ref()
+            .is_some_and(|l| l.connected() && l.follow);
         let now = std::time::Instant::now();
-        if let (Some(last), Some(scene)) = (self.last_frame, &self.scene) {
+        if let (Some(last), Some(scene)) = (self.last_frame, &self.scene)
+            && !following
+        {
             self.transport
                 .advance((now - last).as_secs_f64(), scene.duration());
         }
         self.last_frame = Some(now);
         if self.transport.playing || self.worker.busy() {
             ui.ctx().request_repaint();
+        }
+        if connected {
+            // The link panel's clocks (silence, rate) move even when no telemetry comes.
+            ui.ctx()
+                .request_repaint_after(std::time::Duration::from_millis(100));
         }
         egui::Panel::top("menu").show(ui, |ui| self.top_bar(ui));
         egui::Panel::left("source")
@@ -535,7 +617,18 @@ impl StudioApp {
 
     fn source_panel(&mut self, ui: &mut egui::Ui) {
         ui.heading("Source");
-        ui.label("simulation (the live rig will be a second source here)");
+        let before = self.source;
+        ui.horizontal(|ui| {
+            ui.selectable_value(&mut self.source, SourceKind::Simulation, "simulation");
+            ui.selectable_value(&mut self.source, SourceKind::Live, "live rig");
+        });
+        if before != self.source && self.source == SourceKind::Simulation && self.live.is_some() {
+            self.use_simulation();
+        }
+        if self.source == SourceKind::Live {
+            self.live_source_panel(ui);
+            return;
+        }
         let mut changed = false;
         ui.horizontal(|ui| {
             ui.label("run");
@@ -634,65 +727,13 @@ impl StudioApp {
             self.rerun();
         }
         let specs = self.specs.clone();
-        let mut set: Option<(String, f64)> = None;
-        let mut group = "";
-        for spec in &specs {
-            let prefix = spec.name.split('_').next().unwrap_or("");
-            if self.shared_axes && !spec.name.ends_with("_x") {
-                continue;
-            }
-            if prefix != group {
-                group = prefix;
-                ui.add_space(4.0);
-                let unit = if spec.unit.is_empty() {
-                    String::new()
-                } else {
-                    format!(", {}", spec.unit)
-                };
-                ui.label(
-                    egui::RichText::new(format!("{prefix} [{} .. {}{unit}]", spec.min, spec.max))
-                        .strong(),
-                );
-            }
-            let label = if self.shared_axes {
-                prefix.to_string()
-            } else {
-                spec.name.clone()
-            };
-            let mut v = spec.value;
-            let log = spec.min > 0.0 && spec.max / spec.min > 100.0;
-            let slider = egui::Slider::new(&mut v, spec.min..=spec.max)
-                .logarithmic(log)
-                .text(label.clone());
-            if ui.add(slider).changed() {
-                set = Some((spec.name.clone(), v));
-            }
-            ui.horizontal(|ui| {
-                let l = ui.label(format!("{label} value"));
-                let text = self
-                    .typed
-                    .entry(spec.name.clone())
-                    .or_insert_with(|| format!("{}", spec.value));
-                let r = ui
-                    .add(egui::TextEdit::singleline(text).desired_width(90.0))
-                    .labelled_by(l.id);
-                if r.lost_focus() || (r.changed() && ui.input(|i| i.key_pressed(egui::Key::Enter)))
-                {
-                    match text.trim().parse::<f64>() {
-                        Ok(x) => set = Some((spec.name.clone(), x)),
-                        Err(_) => {
-                            self.refused.insert(
-                                spec.name.clone(),
-                                format!("\"{}\" is not a number", text.trim()),
-                            );
-                        }
-                    }
-                }
-            });
-            if let Some(why) = self.refused.get(&spec.name) {
-                ui.colored_label(egui::Color32::LIGHT_RED, why);
-            }
-        }
+        let set = gain_widgets(
+            ui,
+            &specs,
+            self.shared_axes,
+            &mut self.typed,
+            &mut self.refused,
+        );
         if let Some((name, value)) = set {
             match self.set_gain(&name, value) {
                 Ok(()) => {
@@ -902,7 +943,12 @@ impl StudioApp {
         let Some(outcome) = &self.outcome else {
             return;
         };
-        let series = plot_series(outcome, self.plot, self.plot_axis);
+        let window = self
+            .live
+            .as_ref()
+            .filter(|l| l.connected() && l.follow)
+            .map(|_| (self.transport.t - live::PLOT_WINDOW_S, self.transport.t));
+        let series = plot_series_in(outcome, self.plot, self.plot_axis, window);
         let t = self.transport.t;
         let response = egui_plot::Plot::new("plot")
             .height(ui.available_height().max(140.0))
@@ -944,13 +990,19 @@ impl StudioApp {
                 ui.small(g.describe());
             }
         });
+        let live_note = self.live.as_ref().and_then(live::stream_note);
         let Some(scene) = &self.scene else {
+            let waiting = match &self.live {
+                Some(_) => live_note
+                    .clone()
+                    .unwrap_or_else(|| "waiting for telemetry".into()),
+                None => self
+                    .run_error
+                    .clone()
+                    .unwrap_or_else(|| "running the simulation ...".into()),
+            };
             ui.centered_and_justified(|ui| {
-                ui.label(
-                    self.run_error
-                        .as_deref()
-                        .unwrap_or("running the simulation ..."),
-                );
+                ui.label(waiting);
             });
             return;
         };
@@ -974,14 +1026,11 @@ impl StudioApp {
         let frame = scene.at(self.transport.t);
         match &mut self.gpu {
             Some(g) => {
-                if let Some(id) = g.draw(
-                    self.worker.shown,
-                    scene,
-                    frame,
-                    &self.layers,
-                    &self.camera,
-                    px,
-                ) {
+                let generation = self
+                    .live
+                    .as_ref()
+                    .map_or(self.worker.shown, |l| l.generation);
+                if let Some(id) = g.draw(generation, scene, frame, &self.layers, &self.camera, px) {
                     egui::Image::new(egui::load::SizedTexture::new(id, rect.size()))
                         .paint_at(ui, rect);
                 }
@@ -996,7 +1045,102 @@ impl StudioApp {
                 );
             }
         }
+        // A live stream that stopped: the view greys out and says so.
+        if let Some(note) = live_note {
+            let stale = self.live.as_ref().is_some_and(|l| l.connected());
+            if stale {
+                ui.painter().rect_filled(
+                    rect,
+                    0.0,
+                    egui::Color32::from_rgba_unmultiplied(90, 90, 90, 170),
+                );
+            }
+            let r = egui::Rect::from_center_size(
+                egui::pos2(rect.center().x, rect.top() + 40.0),
+                egui::vec2(rect.width().min(720.0), 44.0),
+            );
+            ui.put(
+                r,
+                egui::Label::new(
+                    egui::RichText::new(note)
+                        .size(16.0)
+                        .strong()
+                        .color(egui::Color32::WHITE)
+                        .background_color(egui::Color32::from_rgba_unmultiplied(40, 40, 40, 200)),
+                ),
+            );
+        }
     }
+}
+
+/// The widgets of a controller's parameters (slider + typed field per parameter, unit and range
+/// shown, the reason beside a refused value), for a simulation and for the rig alike. Returns
+/// the parameter set and its value; the caller applies it and records a refusal in `refused`.
+pub(crate) fn gain_widgets(
+    ui: &mut egui::Ui,
+    specs: &[ParamSpec],
+    shared_axes: bool,
+    typed: &mut BTreeMap<String, String>,
+    refused: &mut BTreeMap<String, String>,
+) -> Option<(String, f64)> {
+    let mut set: Option<(String, f64)> = None;
+    let mut group = "";
+    for spec in specs {
+        let prefix = spec.name.split('_').next().unwrap_or("");
+        if shared_axes && !spec.name.ends_with("_x") {
+            continue;
+        }
+        if prefix != group {
+            group = prefix;
+            ui.add_space(4.0);
+            let unit = if spec.unit.is_empty() {
+                String::new()
+            } else {
+                format!(", {}", spec.unit)
+            };
+            ui.label(
+                egui::RichText::new(format!("{prefix} [{} .. {}{unit}]", spec.min, spec.max))
+                    .strong(),
+            );
+        }
+        let label = if shared_axes {
+            prefix.to_string()
+        } else {
+            spec.name.clone()
+        };
+        let mut v = spec.value;
+        let log = spec.min > 0.0 && spec.max / spec.min > 100.0;
+        let slider = egui::Slider::new(&mut v, spec.min..=spec.max)
+            .logarithmic(log)
+            .text(label.clone());
+        if ui.add(slider).changed() {
+            set = Some((spec.name.clone(), v));
+        }
+        ui.horizontal(|ui| {
+            let l = ui.label(format!("{label} value"));
+            let text = typed
+                .entry(spec.name.clone())
+                .or_insert_with(|| format!("{}", spec.value));
+            let r = ui
+                .add(egui::TextEdit::singleline(text).desired_width(90.0))
+                .labelled_by(l.id);
+            if r.lost_focus() || (r.changed() && ui.input(|i| i.key_pressed(egui::Key::Enter))) {
+                match text.trim().parse::<f64>() {
+                    Ok(x) => set = Some((spec.name.clone(), x)),
+                    Err(_) => {
+                        refused.insert(
+                            spec.name.clone(),
+                            format!("\"{}\" is not a number", text.trim()),
+                        );
+                    }
+                }
+            }
+        });
+        if let Some(why) = refused.get(&spec.name) {
+            ui.colored_label(egui::Color32::LIGHT_RED, why);
+        }
+    }
+    set
 }
 
 impl eframe::App for StudioApp {

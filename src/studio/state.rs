@@ -22,6 +22,39 @@ pub struct Study {
     /// Controller parameters by name (e.g. `kd_x`, `am_z`); absent ones keep the run's preset.
     #[serde(default)]
     pub gains: BTreeMap<String, f64>,
+    /// Where the live rig is.
+    #[serde(default)]
+    pub live: LiveSettings,
+}
+
+/// The live source's addresses (docs/protocol.md): the host binds `bind` and accepts telemetry
+/// from `rig` only. Loopback by default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LiveSettings {
+    pub bind: String,
+    pub rig: String,
+}
+
+impl Default for LiveSettings {
+    fn default() -> Self {
+        Self {
+            bind: "127.0.0.1:9871".into(),
+            rig: "127.0.0.1:9870".into(),
+        }
+    }
+}
+
+impl LiveSettings {
+    /// Both addresses, or which one does not parse and why.
+    pub fn addresses(&self) -> Result<(std::net::SocketAddr, std::net::SocketAddr), String> {
+        let parse = |what: &str, v: &str| {
+            v.trim()
+                .parse::<std::net::SocketAddr>()
+                .map_err(|e| format!("{what} \"{v}\" is not an address:port ({e})"))
+        };
+        Ok((parse("bind", &self.bind)?, parse("rig", &self.rig)?))
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -74,6 +107,7 @@ impl Default for Study {
                 noise_scale: 1.0,
             },
             gains: BTreeMap::new(),
+            live: LiveSettings::default(),
         }
     }
 }
@@ -126,6 +160,10 @@ impl Study {
         paper_run(&study.run.run).map_err(|e| format!("{}: [run] {e}", source.display()))?;
         controller_kind(&study.run.controller)
             .map_err(|e| format!("{}: [run] {e}", source.display()))?;
+        study
+            .live
+            .addresses()
+            .map_err(|e| format!("{}: [live] {e}", source.display()))?;
         for (k, v) in &study.gains {
             if !v.is_finite() {
                 return Err(format!(
@@ -323,4 +361,54 @@ pub fn safety(outcome: &RunOutcome) -> [Limit; 3] {
         reached_at: r.contact_limit_first_s,
     };
     [stroke, force, contact]
+}
+
+/// The safety limits of a live session, kept up to date frame by frame from what the rig
+/// measures: stroke of all 18 limbs (potentiometers), actuator force of all 18 (duty cycles)
+/// against 90 N, and each pad's contact force against 70 N.
+pub fn live_limits_start() -> [Limit; 3] {
+    let a = crate::rig::host::rig_geometry().actuator;
+    [
+        Limit {
+            name: "stroke (18 limbs)",
+            limit: a.stroke * 1e3,
+            unit: "mm",
+            peak: 0.0,
+            reached_at: None,
+        },
+        Limit {
+            name: "actuator force (18)",
+            limit: a.max_force,
+            unit: "N",
+            peak: 0.0,
+            reached_at: None,
+        },
+        Limit {
+            name: "contact force (per pad)",
+            limit: crate::rig::host::CONTACT_LIMIT_N,
+            unit: "N",
+            peak: 0.0,
+            reached_at: None,
+        },
+    ]
+}
+
+pub fn live_limits_update(limits: &mut [Limit; 3], f: &crate::rig::host::LiveFrame) {
+    let take = |l: &mut Limit, v: f64| {
+        l.peak = l.peak.max(v);
+        if v >= l.limit - 1e-9 && l.reached_at.is_none() {
+            l.reached_at = Some(f.t);
+        }
+    };
+    let half = 0.5 * limits[0].limit;
+    for mm in f.stroke_mm {
+        // Travel from mid-stroke, doubled: reaches the stroke at either end.
+        take(&mut limits[0], (2.0 * (mm - half)).abs());
+    }
+    for n in f.actuator_n {
+        take(&mut limits[1], n.abs());
+    }
+    for n in f.pad_n {
+        take(&mut limits[2], n);
+    }
 }

@@ -1,0 +1,632 @@
+//! The studio's live source: a session with the rig (rig::host::LiveSession), its frames
+//! appended to the shown run and scene as they arrive, so the 3D view, the plots, the plan and
+//! the safety panel work as for a simulation; the link panel (rate, loss, reordering, latency,
+//! CRC failures, status bits) and the control panel (enable, controller, targets, gains, the
+//! emergency stop). Every command goes through the session, which clamps it to the envelope.
+
+use super::StudioApp;
+use super::state::{live_limits_start, live_limits_update};
+use crate::control::ParamSpec;
+use crate::rig::host::{LiveSession, LiveShared, outcome_of_live};
+use crate::rig::protocol::{ControllerId, SetPoint, Target, status};
+use crate::scene::{Scene, live_frame, live_statics};
+use std::collections::BTreeMap;
+
+/// The live scene keeps one frame per this much rig time (the plots keep every message).
+pub const SCENE_FRAME_S: f64 = 0.01;
+/// The plots follow the live stream over this window (s).
+pub const PLOT_WINDOW_S: f64 = 10.0;
+
+/// What the control panel holds: the commands as the engineer sets them.
+#[derive(Clone, Debug)]
+pub struct ControlState {
+    pub controller: ControllerId,
+    /// Target of each SGP as an offset from rest: x, y, z (mm), alpha, beta, gamma (deg).
+    pub targets: [[f64; 6]; 3],
+    /// Time to reach the targets (s).
+    pub duration_s: f64,
+    /// The SGP (1..3) whose gains the gains panel shows.
+    pub gains_sgp: u8,
+    /// Values set on the rig's presets, per SGP and controller (0: IC, 1: MRAIC).
+    pub gains: [[BTreeMap<String, f64>; 2]; 3],
+    pub typed: BTreeMap<String, String>,
+    pub refused: BTreeMap<String, String>,
+    /// The last set-point as sent (after the envelope).
+    pub sent: Option<SetPoint>,
+    pub message: String,
+}
+
+impl Default for ControlState {
+    fn default() -> Self {
+        Self {
+            controller: ControllerId::Ic,
+            targets: [[0.0; 6]; 3],
+            duration_s: 1.0,
+            gains_sgp: 2,
+            gains: Default::default(),
+            typed: BTreeMap::new(),
+            refused: BTreeMap::new(),
+            sent: None,
+            message: String::new(),
+        }
+    }
+}
+
+impl ControlState {
+    fn slot(&self) -> Option<usize> {
+        match self.controller {
+            ControllerId::Ic => Some(0),
+            ControllerId::Mraic => Some(1),
+            ControllerId::None => None,
+        }
+    }
+
+    /// The gains set for the shown SGP and controller, as (name, value).
+    pub fn gain_values(&self) -> Vec<(String, f64)> {
+        self.slot().map_or(Vec::new(), |c| {
+            self.gains[(self.gains_sgp - 1) as usize][c]
+                .iter()
+                .map(|(k, v)| (k.clone(), *v))
+                .collect()
+        })
+    }
+
+    /// The targets as the protocol carries them (m, rad).
+    pub fn protocol_targets(&self) -> [Target; 3] {
+        self.targets.map(|t| Target {
+            pose: std::array::from_fn(|i| {
+                if i < 3 {
+                    (t[i] * 1e-3) as f32
+                } else {
+                    t[i].to_radians() as f32
+                }
+            }),
+            duration_s: self.duration_s as f32,
+        })
+    }
+}
+
+/// A live source in the studio: the session while connected, and what it recorded.
+pub struct LiveView {
+    pub session: Option<LiveSession>,
+    pub rig: String,
+    /// A copy of the session's state taken at each drawn frame (and kept after it ended).
+    pub snapshot: Option<LiveShared>,
+    pub generation: u64,
+    /// Keep the time cursor at the newest frame.
+    pub follow: bool,
+    pub control: ControlState,
+    pub frames: u64,
+    pub error: Option<String>,
+}
+
+impl LiveView {
+    pub fn connected(&self) -> bool {
+        self.session.is_some()
+    }
+
+    /// The stream stopped (or the session ended).
+    pub fn stopped(&self) -> bool {
+        self.session.is_none() || self.snapshot.as_ref().is_none_or(|s| s.stream_stopped())
+    }
+}
+
+fn status_text(bits: u8) -> [(&'static str, bool); 4] {
+    [
+        ("enabled", bits & status::ENABLED != 0),
+        ("limit reached", bits & status::LIMIT_REACHED != 0),
+        ("watchdog tripped", bits & status::WATCHDOG_TRIPPED != 0),
+        ("emergency stop", bits & status::EMERGENCY_STOP != 0),
+    ]
+}
+
+/// How the stream is, in words, for the 3D view and the link panel.
+pub fn stream_note(live: &LiveView) -> Option<String> {
+    if !live.connected() {
+        return Some(format!(
+            "live session with {} ended: replaying its recording",
+            live.rig
+        ));
+    }
+    let s = live.snapshot.as_ref()?;
+    if s.stream_stopped() {
+        Some(match s.last_arrival {
+            Some(_) => format!(
+                "no telemetry from {} for {:.1} s: the stream stopped (showing the last state)",
+                live.rig,
+                s.silence().as_secs_f64()
+            ),
+            None => format!("waiting for telemetry from {}", live.rig),
+        })
+    } else {
+        None
+    }
+}
+
+impl StudioApp {
+    /// Connect to the rig at the study's addresses: the shown run becomes the live session.
+    pub fn connect_live(&mut self) -> Result<(), String> {
+        let (bind, rig) = self.study.live.addresses()?;
+        if self.patient.is_none() {
+            return Err("no patient loaded".into());
+        }
+        let ctx = self.ctx.clone();
+        let session = LiveSession::connect(bind, rig, move || ctx.request_repaint())?;
+        self.disconnect_live();
+        self.live_generation += 1;
+        self.live = Some(LiveView {
+            session: Some(session),
+            rig: rig.to_string(),
+            snapshot: None,
+            generation: (1 << 63) + self.live_generation,
+            follow: true,
+            control: ControlState::default(),
+            frames: 0,
+            error: None,
+        });
+        self.outcome = None;
+        self.scene = None;
+        self.limits = Some(live_limits_start());
+        self.transport.playing = false;
+        self.transport.t = 0.0;
+        self.picked = None;
+        self.run_error = None;
+        self.refresh_live_specs();
+        Ok(())
+    }
+
+    /// End the session (the rig is disabled first); its recording stays shown, to scrub and
+    /// export like a simulation.
+    pub fn disconnect_live(&mut self) {
+        let Some(live) = &mut self.live else {
+            return;
+        };
+        if let Some(session) = live.session.take() {
+            let run = session.finish();
+            live.error = run.error;
+        }
+        self.pump_live();
+    }
+
+    /// Back to the simulation.
+    pub fn use_simulation(&mut self) {
+        self.disconnect_live();
+        self.live = None;
+        self.outcome = None;
+        self.scene = None;
+        self.limits = None;
+        self.rerun();
+    }
+
+    /// Append what arrived since the last drawn frame to the shown run and scene.
+    pub fn pump_live(&mut self) {
+        let Some(patient) = self.patient.clone() else {
+            return;
+        };
+        let Some(live) = &mut self.live else {
+            return;
+        };
+        let Some(session) = &live.session else {
+            return;
+        };
+        let frames = session.drain_frames();
+        live.snapshot = Some(session.with(LiveShared::summary));
+        if frames.is_empty() {
+            return;
+        }
+        let outcome = self
+            .outcome
+            .get_or_insert_with(|| outcome_of_live(Vec::new(), &live.rig, frames[0].controller));
+        let limits = self.limits.get_or_insert_with(live_limits_start);
+        let mut new_scene = false;
+        for f in &frames {
+            outcome.result.samples.push(f.sample);
+            live_limits_update(limits, f);
+            live.frames += 1;
+            match &mut self.scene {
+                Some(scene) => {
+                    if f.t >= scene.duration() + SCENE_FRAME_S {
+                        scene.push(live_frame(&patient, f));
+                    }
+                }
+                None => {
+                    self.scene = Scene::new(
+                        live_statics(&patient, &live.rig),
+                        vec![live_frame(&patient, f)],
+                    );
+                    new_scene = true;
+                }
+            }
+        }
+        let last_t = frames.last().map_or(0.0, |f| f.t);
+        outcome.scenario.duration = last_t;
+        outcome.result.wall_time_s = last_t;
+        let first_over = outcome.result.contact_limit_first_s;
+        if first_over.is_none() {
+            outcome.result.contact_limit_first_s = limits[2].reached_at;
+        }
+        if let Some(scene) = &self.scene {
+            if new_scene {
+                self.home =
+                    super::viewport::home(scene, crate::render::camera::ViewPreset::Oblique);
+                self.camera = self.home;
+                self.pick_meshes = super::viewport::pick_meshes(scene);
+                if let Some(g) = &mut self.gpu {
+                    g.set_scene(scene);
+                }
+            }
+            if live.follow {
+                self.transport.t = scene.duration();
+            }
+        }
+    }
+
+    /// The rig's parameters for the control panel's SGP and controller.
+    pub fn refresh_live_specs(&mut self) {
+        let Some(live) = &mut self.live else {
+            return;
+        };
+        let c = &live.control;
+        match crate::rig::host::rig_parameter_specs(c.controller, &c.gain_values()) {
+            Ok(specs) => self.live_specs = specs,
+            Err(e) => live.control.message = e,
+        }
+    }
+
+    /// Send the control panel's set-point: `enable` with its controller and targets (clamped
+    /// to the envelope by the session; the panel says when a target was changed by it).
+    pub fn live_set_point(&mut self, enable: bool) -> Result<SetPoint, String> {
+        let live = self.live.as_mut().ok_or("no live session")?;
+        let session = live.session.as_ref().ok_or("the live session ended")?;
+        let c = &mut live.control;
+        let asked = c.protocol_targets();
+        let sent = session.set_point(enable, c.controller, &asked)?;
+        let changed: Vec<String> = (0..3)
+            .filter(|&k| (0..6).any(|i| (sent.targets[k].pose[i] - asked[k].pose[i]).abs() > 1e-7))
+            .map(|k| format!("SGP{}", k + 1))
+            .collect();
+        c.message = if changed.is_empty() {
+            format!("sent: {}", if enable { "enabled" } else { "disabled" })
+        } else {
+            format!(
+                "sent; {} clamped to the envelope (+-50 mm, +-20 deg, inside the stroke)",
+                changed.join(", ")
+            )
+        };
+        // Show what was sent.
+        for (k, t) in sent.targets.iter().enumerate() {
+            c.targets[k] = std::array::from_fn(|i| {
+                if i < 3 {
+                    t.pose[i] as f64 * 1e3
+                } else {
+                    (t.pose[i] as f64).to_degrees()
+                }
+            });
+        }
+        c.sent = Some(sent);
+        Ok(sent)
+    }
+
+    /// The emergency stop (button and key).
+    pub fn live_emergency_stop(&mut self) -> Result<(), String> {
+        let live = self.live.as_mut().ok_or("no live session")?;
+        let session = live.session.as_ref().ok_or("the live session ended")?;
+        session.emergency_stop()?;
+        live.control.message = "EMERGENCY STOP sent".into();
+        Ok(())
+    }
+
+    /// Set one rig gain (or its six axes when shared) on the control panel's SGP and send the
+    /// SGP's whole parameter set; a value the controller refuses sends nothing.
+    pub fn live_gain(&mut self, name: &str, value: f64) -> Result<(), String> {
+        let shared = self.shared_axes;
+        let live = self.live.as_mut().ok_or("no live session")?;
+        let session = live.session.as_ref().ok_or("the live session ended")?;
+        let c = &mut live.control;
+        let slot = c.slot().ok_or("choose IC or MRAIC to set its gains")?;
+        let names: Vec<String> = if shared {
+            let prefix = name.split('_').next().unwrap_or(name);
+            crate::control::AXES
+                .iter()
+                .map(|a| format!("{prefix}_{a}"))
+                .collect()
+        } else {
+            vec![name.to_string()]
+        };
+        let mut values = c.gain_values();
+        values.retain(|(k, _)| !names.contains(k));
+        values.extend(names.iter().map(|n| (n.clone(), value)));
+        session.gains(c.gains_sgp, c.controller, &values)?;
+        let map = &mut c.gains[(c.gains_sgp - 1) as usize][slot];
+        for n in names {
+            map.insert(n, value);
+        }
+        c.message = format!("gains of SGP{} sent", c.gains_sgp);
+        self.refresh_live_specs();
+        Ok(())
+    }
+
+    /// The plan's targets: SGP2 to the end of the study's trajectory (from its start), SGP1 and
+    /// SGP3 at rest.
+    pub fn live_targets_from_plan(&mut self) -> Result<(), String> {
+        let req = self.study.request()?;
+        let traj = req
+            .trajectory
+            .unwrap_or_else(|| crate::sim::runs::trajectory(req.run));
+        let start = traj.sample(0.0).chi;
+        let end = traj.sample(traj.duration()).chi;
+        let live = self.live.as_mut().ok_or("no live session")?;
+        let c = &mut live.control;
+        c.targets = [[0.0; 6]; 3];
+        c.targets[1] = std::array::from_fn(|i| {
+            let d = end[i] - start[i];
+            if i < 3 { d * 1e3 } else { d.to_degrees() }
+        });
+        c.duration_s = traj.duration().clamp(0.05, 30.0);
+        c.message = "targets from the plan (not sent yet)".into();
+        Ok(())
+    }
+
+    pub(super) fn live_source_panel(&mut self, ui: &mut egui::Ui) {
+        let connected = self.live.as_ref().is_some_and(LiveView::connected);
+        ui.add_enabled_ui(!connected, |ui| {
+            ui.horizontal(|ui| {
+                let l = ui.label("host (bind)");
+                ui.add(egui::TextEdit::singleline(&mut self.study.live.bind).desired_width(150.0))
+                    .labelled_by(l.id);
+            });
+            ui.horizontal(|ui| {
+                let l = ui.label("rig");
+                ui.add(egui::TextEdit::singleline(&mut self.study.live.rig).desired_width(150.0))
+                    .labelled_by(l.id);
+            });
+        });
+        ui.horizontal(|ui| {
+            if connected {
+                if ui.button("Disconnect").clicked() {
+                    self.disconnect_live();
+                }
+            } else if ui.button("Connect").clicked()
+                && let Err(e) = self.connect_live()
+            {
+                self.message = e;
+            }
+        });
+        let Some(live) = &self.live else {
+            ui.small(
+                "udp://, protocol v1 (docs/protocol.md); telemetry only from the rig's address",
+            );
+            return;
+        };
+        ui.separator();
+        self.link_panel(ui);
+        if connected {
+            ui.separator();
+            self.control_panel(ui);
+        } else if let Some(e) = &live.error {
+            ui.colored_label(egui::Color32::LIGHT_RED, e);
+        }
+    }
+
+    fn link_panel(&self, ui: &mut egui::Ui) {
+        let Some(live) = &self.live else {
+            return;
+        };
+        ui.heading("Link");
+        if let Some(note) = stream_note(live) {
+            ui.colored_label(egui::Color32::from_rgb(230, 120, 60), note);
+        } else {
+            ui.colored_label(egui::Color32::from_rgb(80, 190, 90), "streaming");
+        }
+        let Some(s) = &live.snapshot else {
+            return;
+        };
+        let st = &s.stats;
+        let expected = st.accepted + st.lost;
+        let pct = |n: u64| {
+            if expected == 0 {
+                0.0
+            } else {
+                100.0 * n as f64 / expected as f64
+            }
+        };
+        egui::Grid::new("link").striped(true).show(ui, |ui| {
+            let mut row = |k: &str, v: String| {
+                ui.label(k);
+                ui.label(v);
+                ui.end_row();
+            };
+            row("message rate", format!("{:.0} Hz", s.rate_hz()));
+            row("telemetry", format!("{} accepted", st.accepted));
+            row("lost", format!("{} ({:.2} %)", st.lost, pct(st.lost)));
+            row(
+                "reordered",
+                format!("{} ({:.2} %)", st.reordered, pct(st.reordered)),
+            );
+            row("duplicates", format!("{}", st.duplicates));
+            row("CRC failures", format!("{}", st.bad_crc));
+            row(
+                "other malformed",
+                format!("{}", st.malformed() - st.bad_crc),
+            );
+            row("from other addresses", format!("{}", st.from_other_peer));
+            row(
+                "latency p50 / p99",
+                match (s.latency_us(0.5), s.latency_us(0.99)) {
+                    (Some(a), Some(b)) => format!("{a:.0} / {b:.0} us"),
+                    _ => "n/a".into(),
+                },
+            );
+            row("poses not solved", format!("{}", s.fk_failures));
+            row("watchdog re-arms", format!("{}", s.rearms));
+            row("sent", format!("{} ({} failed)", s.sent, s.send_errors));
+        });
+        ui.horizontal_wrapped(|ui| {
+            ui.label("status:");
+            match st.last_status {
+                Some(bits) => {
+                    for (name, on) in status_text(bits) {
+                        let color = match (name, on) {
+                            (_, false) => egui::Color32::GRAY,
+                            ("enabled", true) => egui::Color32::from_rgb(80, 190, 90),
+                            _ => egui::Color32::from_rgb(230, 60, 50),
+                        };
+                        ui.colored_label(
+                            color,
+                            if on {
+                                name.to_string()
+                            } else {
+                                format!("not {name}")
+                            },
+                        );
+                    }
+                }
+                None => {
+                    ui.label("none yet");
+                }
+            }
+        });
+        if let Some(t) = s.contact_retreat_at {
+            ui.colored_label(
+                egui::Color32::from_rgb(230, 60, 50),
+                format!("a pad reached 70 N at t = {t:.3} s: the host sent every SGP back to rest"),
+            );
+        }
+        if s.rig_estops > 0 {
+            ui.colored_label(
+                egui::Color32::from_rgb(230, 60, 50),
+                format!("the rig sent {} emergency stop(s)", s.rig_estops),
+            );
+        }
+    }
+
+    fn control_panel(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Control");
+        let estop = egui::Button::new(
+            egui::RichText::new("EMERGENCY STOP (Esc)")
+                .size(20.0)
+                .strong()
+                .color(egui::Color32::WHITE),
+        )
+        .fill(egui::Color32::from_rgb(200, 30, 30))
+        .min_size(egui::vec2(ui.available_width(), 52.0));
+        if ui.add(estop).clicked()
+            && let Err(e) = self.live_emergency_stop()
+        {
+            self.message = e;
+        }
+        let Some(live) = &mut self.live else {
+            return;
+        };
+        ui.checkbox(&mut live.follow, "follow the live stream");
+        let c = &mut live.control;
+        let mut controller_changed = false;
+        ui.horizontal(|ui| {
+            ui.label("controller");
+            for (id, label) in [
+                (ControllerId::None, "none"),
+                (ControllerId::Ic, "IC"),
+                (ControllerId::Mraic, "MRAIC"),
+            ] {
+                controller_changed |= ui.selectable_value(&mut c.controller, id, label).changed();
+            }
+        });
+        ui.label("targets from rest (mm, deg)");
+        egui::Grid::new("targets").show(ui, |ui| {
+            ui.label("");
+            for a in ["x", "y", "z", "alpha", "beta", "gamma"] {
+                ui.label(a);
+            }
+            ui.end_row();
+            for (k, t) in c.targets.iter_mut().enumerate() {
+                ui.label(format!("SGP{}", k + 1));
+                for (i, v) in t.iter_mut().enumerate() {
+                    let lim = if i < 3 { 50.0 } else { 20.0 };
+                    ui.add(
+                        egui::DragValue::new(v)
+                            .range(-lim..=lim)
+                            .speed(0.1)
+                            .max_decimals(2),
+                    );
+                }
+                ui.end_row();
+            }
+        });
+        ui.add(
+            egui::Slider::new(&mut c.duration_s, 0.05..=30.0)
+                .logarithmic(true)
+                .text("time to reach (s)"),
+        );
+        let mut action: Option<&str> = None;
+        ui.horizontal(|ui| {
+            if ui.button("targets from the plan").clicked() {
+                action = Some("plan");
+            }
+            if ui.button("Enable and send").clicked() {
+                action = Some("enable");
+            }
+            if ui.button("Disable").clicked() {
+                action = Some("disable");
+            }
+        });
+        ui.label(&c.message);
+        let result = match action {
+            Some("plan") => self.live_targets_from_plan(),
+            Some("enable") => self.live_set_point(true).map(|_| ()),
+            Some("disable") => self.live_set_point(false).map(|_| ()),
+            _ => Ok(()),
+        };
+        if let Err(e) = result {
+            self.message = e;
+        }
+        if controller_changed {
+            self.refresh_live_specs();
+        }
+        ui.separator();
+        ui.heading("Rig gains");
+        let Some(live) = &mut self.live else {
+            return;
+        };
+        let mut sgp_changed = false;
+        ui.horizontal(|ui| {
+            ui.label("SGP");
+            for k in 1..=3u8 {
+                sgp_changed |= ui
+                    .selectable_value(&mut live.control.gains_sgp, k, format!("SGP{k}"))
+                    .changed();
+            }
+        });
+        if sgp_changed {
+            live.control.typed.clear();
+            live.control.refused.clear();
+            self.refresh_live_specs();
+        }
+        if self.live_specs.is_empty() {
+            ui.label("no controller: nothing to tune");
+            return;
+        }
+        ui.checkbox(&mut self.shared_axes, "one value for all six axes");
+        let specs: Vec<ParamSpec> = self.live_specs.clone();
+        let Some(live) = &mut self.live else {
+            return;
+        };
+        let c = &mut live.control;
+        if let Some((name, value)) =
+            super::gain_widgets(ui, &specs, self.shared_axes, &mut c.typed, &mut c.refused)
+        {
+            match self.live_gain(&name, value) {
+                Ok(()) => {
+                    if let Some(live) = &mut self.live {
+                        live.control.refused.remove(&name);
+                        live.control.typed.insert(name, format!("{value}"));
+                    }
+                }
+                Err(why) => {
+                    if let Some(live) = &mut self.live {
+                        live.control.refused.insert(name, why);
+                    }
+                }
+            }
+        }
+    }
+}
