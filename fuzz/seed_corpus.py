@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes the decoder's seed corpus (fuzz/corpus/decode) from the hex examples of
-docs/protocol.md: each valid message, and for each a set of malformed variants (truncated, bad
+docs/protocol.md (files named seed-*): each valid message, and for each a set of malformed variants (truncated, bad
 magic, other versions, unknown kind, wrong payload length, bad CRC, fields out of their domain,
 a non-finite float, trailing bytes). CRC-32/ISO-HDLC is zlib's crc32. Re-run after the protocol
 changes; tests/protocol.rs replays every file."""
@@ -13,7 +13,9 @@ root = pathlib.Path(__file__).resolve().parent.parent
 doc = (root / "docs" / "protocol.md").read_text()
 out = root / "fuzz" / "corpus" / "decode"
 out.mkdir(parents=True, exist_ok=True)
-for old in out.iterdir():
+# Only the seeds are rewritten; inputs the fuzzer found and that were kept (named by their hash)
+# stay.
+for old in out.glob("seed-*"):
     old.unlink()
 
 examples = {}
@@ -60,5 +62,5 @@ files["gains-controller-0"] = put(examples["gains"], 25, "<B", 0)
 files["gains-value-inf"] = put(examples["gains"], 28, "<f", float("inf"))
 files["random-256"] = bytes((i * 73 + 11) % 256 for i in range(256))
 for name, b in files.items():
-    (out / name).write_bytes(b)
+    (out / f"seed-{name}").write_bytes(b)
 print(f"{len(files)} files in {out.relative_to(root)}")

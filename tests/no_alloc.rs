@@ -135,7 +135,7 @@ fn a_step_allocates_nothing() {
 
 #[test]
 fn decoding_and_accounting_the_fuzz_corpus_allocates_nothing() {
-    use scolio_studio::rig::link::check_datagram;
+    use scolio_studio::rig::link::check_datagram_and_sealed;
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/fuzz/corpus/decode");
     let corpus: Vec<Vec<u8>> = std::fs::read_dir(dir)
         .unwrap()
@@ -145,7 +145,7 @@ fn decoding_and_accounting_the_fuzz_corpus_allocates_nothing() {
     let before = allocations();
     let mut ok = 0usize;
     for bytes in &corpus {
-        ok += check_datagram(bytes).is_ok() as usize;
+        ok += check_datagram_and_sealed(bytes).is_ok() as usize;
     }
     let after = allocations();
     assert_eq!(ok, corpus.len());

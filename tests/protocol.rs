@@ -313,8 +313,9 @@ fn mutated_and_random_datagrams_never_panic_and_are_all_counted() {
     assert_eq!(refused, link.malformed() + link.duplicates + link.reordered);
 }
 
-/// The fuzz target's seed corpus (fuzz/corpus/decode, written by fuzz/seed_corpus.py from this
-/// document's examples), every file as a datagram.
+/// The fuzz target's corpus (fuzz/corpus/decode): the seeds (seed-*, written by
+/// fuzz/seed_corpus.py from the document's examples) and the inputs `cargo fuzz run decode` found
+/// and that were kept (named by their hash); every file as a datagram.
 fn fuzz_corpus() -> Vec<(String, Vec<u8>)> {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/fuzz/corpus/decode");
     let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
@@ -333,16 +334,20 @@ fn fuzz_corpus() -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn the_fuzz_corpus_replays_with_every_property_holding() {
-    use scolio_studio::rig::link::check_datagram;
+    use scolio_studio::rig::link::check_datagram_and_sealed;
     let corpus = fuzz_corpus();
     let mut accepted = Vec::new();
     let mut refused = std::collections::BTreeMap::<&str, usize>::new();
     for (name, bytes) in &corpus {
-        if let Err(p) = check_datagram(bytes) {
+        if let Err(p) = check_datagram_and_sealed(bytes) {
             panic!("fuzz/corpus/decode/{name}: {p}");
         }
+        // The seeds say what they are by name; the inputs the fuzzer found are only replayed.
+        let Some(seed) = name.strip_prefix("seed-") else {
+            continue;
+        };
         match decode(bytes) {
-            Ok(_) => accepted.push(name.as_str()),
+            Ok(_) => accepted.push(seed),
             Err(e) => {
                 let why = match e {
                     DecodeError::Short { .. } => "short",
@@ -382,6 +387,4 @@ fn the_fuzz_corpus_replays_with_every_property_holding() {
             "no {why} in the corpus"
         );
     }
-    // The property fails where it should: it is not vacuous.
-    assert!(check_datagram(&corpus[0].1).is_ok());
 }

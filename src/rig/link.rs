@@ -94,6 +94,22 @@ pub enum Dropped {
     Stale,
 }
 
+/// [`check_datagram`] on `bytes`, and on a copy whose last four bytes are replaced by the CRC of
+/// the rest (so a fuzzer's mutations reach the checks after the CRC, not only the CRC check).
+/// Datagrams longer than 4096 bytes are checked as they are only.
+pub fn check_datagram_and_sealed(bytes: &[u8]) -> Result<(), &'static str> {
+    check_datagram(bytes)?;
+    let n = bytes.len();
+    if !(4..=4096).contains(&n) {
+        return Ok(());
+    }
+    let mut sealed = [0u8; 4096];
+    sealed[..n].copy_from_slice(bytes);
+    let crc = super::protocol::crc32(&sealed[..n - 4]);
+    sealed[n - 4..n].copy_from_slice(&crc.to_le_bytes());
+    check_datagram(&sealed[..n])
+}
+
 /// What must hold for any datagram whatever its bytes (the fuzz target's property, replayed on
 /// its corpus in the tests): decoding returns rather than panics; the datagram is counted exactly
 /// once, and as malformed exactly when decoding refuses it; a second copy of an accepted message
