@@ -555,3 +555,141 @@ fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_es
         }
     }
 }
+
+/// A hand-driven rig: a socket the test reads the host's messages from and sends telemetry with.
+struct FakeRig {
+    socket: std::net::UdpSocket,
+    host: std::net::SocketAddr,
+    sequence: u32,
+    last_host_sequence: Option<u32>,
+}
+
+impl FakeRig {
+    /// The host's messages that arrive within `wait`, checked to come in sequence order.
+    fn receive(&mut self, wait: std::time::Duration) -> Vec<Payload> {
+        let mut out = Vec::new();
+        let end = std::time::Instant::now() + wait;
+        let mut buf = [0u8; 2048];
+        while std::time::Instant::now() < end {
+            let Ok((n, _)) = self.socket.recv_from(&mut buf) else {
+                continue;
+            };
+            let m = scolio_studio::rig::protocol::decode(&buf[..n]).unwrap();
+            if let Some(last) = self.last_host_sequence {
+                assert!(m.sequence.wrapping_sub(last) as i32 > 0, "out of order");
+            }
+            self.last_host_sequence = Some(m.sequence);
+            out.push(m.payload);
+        }
+        out
+    }
+
+    fn telemetry(&mut self, pad_n: f32, status_bits: u8) {
+        let mut t = RigSim::new(1).tick();
+        t.contact_n[7] = pad_n;
+        t.status = status_bits;
+        self.sequence += 1;
+        let mut out = [0u8; MAX_DATAGRAM];
+        let n = encode(
+            &Message {
+                sequence: self.sequence,
+                timestamp_us: u64::from(self.sequence) * 1000,
+                payload: Payload::Telemetry(t),
+            },
+            &mut out,
+        );
+        self.socket.send_to(&out[..n], self.host).unwrap();
+    }
+}
+
+fn set_points(p: &[Payload]) -> Vec<SetPoint> {
+    p.iter()
+        .filter_map(|m| match m {
+            Payload::SetPoint(s) => Some(*s),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn the_host_retreats_from_the_contact_limit_and_repeats_an_emergency_stop_until_the_rig_reports_it()
+{
+    use scolio_studio::rig::host::LiveSession;
+    use std::time::Duration;
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    socket
+        .set_read_timeout(Some(Duration::from_millis(5)))
+        .unwrap();
+    let host = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut rig = FakeRig {
+        host: host.local_addr().unwrap(),
+        sequence: 0,
+        last_host_sequence: None,
+        socket,
+    };
+    let session = LiveSession::start(host, rig.socket.local_addr().unwrap(), || {}).unwrap();
+    let sgp2 = Target {
+        pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
+        duration_s: 1.0,
+    };
+    session
+        .set_point(
+            true,
+            ControllerId::Ic,
+            &[Target::rest(1.0), sgp2, Target::rest(1.0)],
+        )
+        .unwrap();
+    let first = rig.receive(Duration::from_millis(50));
+    let sent = set_points(&first);
+    assert_eq!(sent.len(), 1);
+    assert!(sent[0].enable && sent[0].targets[1] == sgp2);
+    // Heartbeats every 10 ms while nothing else is sent (fewer if this machine starves the
+    // host's thread, never more).
+    let beats = first
+        .iter()
+        .filter(|m| matches!(m, Payload::Heartbeat))
+        .count();
+    assert!((1..=6).contains(&beats), "{beats} heartbeats in 50 ms");
+    // Under the limit: nothing changes. At 75 N on one pad of T7: every SGP back to rest, still
+    // enabled with the same controller, once.
+    rig.telemetry(60.0, status::ENABLED);
+    assert!(set_points(&rig.receive(Duration::from_millis(100))).is_empty());
+    rig.telemetry(75.0, status::ENABLED);
+    let back = set_points(&rig.receive(Duration::from_millis(100)));
+    assert_eq!(back.len(), 1, "{back:?}");
+    assert!(back[0].enable && back[0].controller == ControllerId::Ic);
+    assert!(back[0].targets.iter().all(|t| t.pose == [0.0; 6]));
+    assert!(session.with(|s| s.contact_retreat_at).is_some());
+    rig.telemetry(75.0, status::ENABLED);
+    assert!(set_points(&rig.receive(Duration::from_millis(100))).is_empty());
+    // The emergency stop: sent at once; repeated while telemetry does not report it; no more
+    // once it does.
+    session.emergency_stop().unwrap();
+    let stops = |p: &[Payload]| {
+        p.iter()
+            .filter(|m| matches!(m, Payload::EmergencyStop { .. }))
+            .count()
+    };
+    assert_eq!(stops(&rig.receive(Duration::from_millis(20))), 1);
+    let mut repeated = 0;
+    for _ in 0..5 {
+        rig.telemetry(0.0, status::ENABLED);
+        repeated += stops(&rig.receive(Duration::from_millis(20)));
+    }
+    assert!(
+        repeated >= 2,
+        "{repeated} repeats in 100 ms of telemetry without the stop"
+    );
+    rig.telemetry(0.0, status::EMERGENCY_STOP);
+    rig.receive(Duration::from_millis(100));
+    let mut after = 0;
+    for _ in 0..5 {
+        rig.telemetry(0.0, status::EMERGENCY_STOP);
+        after += stops(&rig.receive(Duration::from_millis(10)));
+    }
+    assert_eq!(after, 0);
+    // Leaving disables the rig.
+    drop(session);
+    let last = set_points(&rig.receive(Duration::from_millis(30)));
+    assert!(last.last().is_some_and(|s| !s.enable), "{last:?}");
+}
