@@ -565,6 +565,22 @@ struct FakeRig {
 }
 
 impl FakeRig {
+    /// The rig's socket, and the host's to start a session on.
+    fn new() -> (Self, std::net::UdpSocket) {
+        let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        socket
+            .set_read_timeout(Some(std::time::Duration::from_millis(5)))
+            .unwrap();
+        let host = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let rig = Self {
+            host: host.local_addr().unwrap(),
+            sequence: 0,
+            last_host_sequence: None,
+            socket,
+        };
+        (rig, host)
+    }
+
     /// The host's messages that arrive within `wait`, checked to come in sequence order.
     fn receive(&mut self, wait: std::time::Duration) -> Vec<Payload> {
         let mut out = Vec::new();
@@ -616,17 +632,7 @@ fn the_host_retreats_from_the_contact_limit_and_repeats_an_emergency_stop_until_
 {
     use scolio_studio::rig::host::LiveSession;
     use std::time::Duration;
-    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    socket
-        .set_read_timeout(Some(Duration::from_millis(5)))
-        .unwrap();
-    let host = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let mut rig = FakeRig {
-        host: host.local_addr().unwrap(),
-        sequence: 0,
-        last_host_sequence: None,
-        socket,
-    };
+    let (mut rig, host) = FakeRig::new();
     let session = LiveSession::start(host, rig.socket.local_addr().unwrap(), || {}).unwrap();
     let sgp2 = Target {
         pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
@@ -659,15 +665,16 @@ fn the_host_retreats_from_the_contact_limit_and_repeats_an_emergency_stop_until_
     assert_eq!(back.len(), 1, "{back:?}");
     assert!(back[0].enable && back[0].controller == ControllerId::Ic);
     assert!(back[0].targets.iter().all(|t| t.pose == [0.0; 6]));
-    assert!(session.with(|s| s.contact_retreat_at).is_some());
+    assert!(session.with(|s| s.contact_limit_at).is_some());
     rig.telemetry(75.0, status::ENABLED);
     assert!(set_points(&rig.receive(Duration::from_millis(100))).is_empty());
     // The emergency stop: sent at once; repeated while telemetry does not report it; no more
     // once it does.
     session.emergency_stop().unwrap();
+    // Sent as the operator's (reason 0).
     let stops = |p: &[Payload]| {
         p.iter()
-            .filter(|m| matches!(m, Payload::EmergencyStop { .. }))
+            .filter(|m| matches!(m, Payload::EmergencyStop { reason: 0 }))
             .count()
     };
     assert_eq!(stops(&rig.receive(Duration::from_millis(20))), 1);
@@ -692,4 +699,46 @@ fn the_host_retreats_from_the_contact_limit_and_repeats_an_emergency_stop_until_
     drop(session);
     let last = set_points(&rig.receive(Duration::from_millis(30)));
     assert!(last.last().is_some_and(|s| !s.enable), "{last:?}");
+}
+
+#[test]
+fn the_contact_guard_can_stop_the_rig_instead_and_its_limit_never_exceeds_70_n() {
+    use scolio_studio::rig::host::{ContactAction, LiveOptions, LiveSession};
+    use std::time::Duration;
+    let (mut rig, host) = FakeRig::new();
+    let session = LiveSession::start(host, rig.socket.local_addr().unwrap(), || {}).unwrap();
+    for bad in [70.5, 0.0, -1.0, f64::NAN] {
+        let e = session
+            .set_options(LiveOptions {
+                contact_limit_n: bad,
+                on_contact_limit: ContactAction::EmergencyStop,
+            })
+            .unwrap_err();
+        assert!(e.contains("outside (0, 70]"), "{e}");
+    }
+    session
+        .set_options(LiveOptions {
+            contact_limit_n: 50.0,
+            on_contact_limit: ContactAction::EmergencyStop,
+        })
+        .unwrap();
+    session
+        .set_point(true, ControllerId::Ic, &[Target::rest(1.0); 3])
+        .unwrap();
+    rig.receive(Duration::from_millis(30));
+    rig.telemetry(45.0, status::ENABLED);
+    let under = rig.receive(Duration::from_millis(100));
+    assert!(
+        !under
+            .iter()
+            .any(|m| matches!(m, Payload::EmergencyStop { .. }))
+    );
+    rig.telemetry(55.0, status::ENABLED);
+    let over = rig.receive(Duration::from_millis(100));
+    assert!(
+        over.iter()
+            .any(|m| matches!(m, Payload::EmergencyStop { reason: 2 })),
+        "{over:?}"
+    );
+    assert!(session.with(|s| s.estop_requested && s.contact_limit_at.is_some()));
 }

@@ -26,8 +26,40 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-/// Contact force of one pad the host never asks for (N): above it the host retreats to rest.
+/// Contact force of one pad the host never asks for (N): at it the host acts ([`ContactAction`]).
 pub const CONTACT_LIMIT_N: f64 = 70.0;
+
+/// What the host does when a pad reaches the contact limit. The paper gives the limit, not the
+/// response (docs/model.md, "The live rig's contact guard"): a choice, shown in the studio.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ContactAction {
+    /// Send every SGP back to rest in 1 s, still enabled (the default: the force falls as the
+    /// ring leaves the torso, and the session goes on).
+    Retreat,
+    /// An emergency stop: zero force at once; the actuators hold where they are.
+    EmergencyStop,
+}
+
+/// The host's safety settings for a session.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LiveOptions {
+    /// Pad force that triggers the guard (N); never above [`CONTACT_LIMIT_N`].
+    pub contact_limit_n: f64,
+    pub on_contact_limit: ContactAction,
+}
+
+impl Default for LiveOptions {
+    fn default() -> Self {
+        Self {
+            contact_limit_n: CONTACT_LIMIT_N,
+            on_contact_limit: ContactAction::Retreat,
+        }
+    }
+}
+/// Emergency-stop reasons (docs/protocol.md): the operator, the contact limit.
+pub const STOP_OPERATOR: u8 = 0;
+pub const STOP_LIMIT: u8 = 2;
+
 /// The host's heartbeat period; the rig's watchdog trips after 50 ms without one.
 pub const HEARTBEAT: Duration = Duration::from_millis(10);
 /// With no telemetry for this long the stream counts as stopped.
@@ -358,13 +390,17 @@ pub struct LiveShared {
     /// Datagrams sent, and sends that failed.
     pub sent: u64,
     pub send_errors: u64,
-    /// An emergency stop the host asked for and repeats until the rig reports it.
+    /// An emergency stop the host asked for and repeats until the rig reports it, and why
+    /// ([`STOP_OPERATOR`], [`STOP_LIMIT`]).
     pub estop_requested: bool,
+    pub estop_reason: u8,
     /// Emergency stops that came from the rig, and the reason byte of the last one.
     pub rig_estops: u64,
     pub rig_estop_reason: Option<u8>,
-    /// Rig time (s) the host last retreated to rest because a pad reached the contact limit.
-    pub contact_retreat_at: Option<f64>,
+    /// Rig time (s) the host last acted because a pad reached the contact limit.
+    pub contact_limit_at: Option<f64>,
+    /// The guard's settings (see [`LiveSession::set_options`]).
+    pub options: LiveOptions,
     /// A socket error that ended the session.
     pub error: Option<String>,
 }
@@ -414,9 +450,11 @@ impl LiveShared {
             sent: self.sent,
             send_errors: self.send_errors,
             estop_requested: self.estop_requested,
+            estop_reason: self.estop_reason,
             rig_estops: self.rig_estops,
             rig_estop_reason: self.rig_estop_reason,
-            contact_retreat_at: self.contact_retreat_at,
+            contact_limit_at: self.contact_limit_at,
+            options: self.options,
             error: self.error.clone(),
         }
     }
@@ -520,9 +558,11 @@ impl LiveSession {
             sent: 0,
             send_errors: 0,
             estop_requested: false,
+            estop_reason: STOP_OPERATOR,
             rig_estops: 0,
             rig_estop_reason: None,
-            contact_retreat_at: None,
+            contact_limit_at: None,
+            options: LiveOptions::default(),
             error: None,
         }));
         let outbox = Arc::new(Mutex::new(Outbox {
@@ -607,8 +647,27 @@ impl LiveSession {
     /// Stop the rig now: sent at once, and repeated by the session's thread every 5 ms until the
     /// rig's telemetry reports it (a datagram may be lost). Only an enabling set-point clears it.
     pub fn emergency_stop(&self) -> Result<(), String> {
-        lock(&self.shared).estop_requested = true;
-        self.send(Payload::EmergencyStop { reason: 1 })
+        {
+            let mut s = lock(&self.shared);
+            s.estop_requested = true;
+            s.estop_reason = STOP_OPERATOR;
+        }
+        self.send(Payload::EmergencyStop {
+            reason: STOP_OPERATOR,
+        })
+    }
+
+    /// Change the contact guard: the limit is kept within (0, 70] N (a value outside, or not a
+    /// number, is refused with the reason).
+    pub fn set_options(&self, options: LiveOptions) -> Result<(), String> {
+        let l = options.contact_limit_n;
+        if !(l.is_finite() && l > 0.0 && l <= CONTACT_LIMIT_N) {
+            return Err(format!(
+                "contact limit {l} N is outside (0, {CONTACT_LIMIT_N}] N"
+            ));
+        }
+        lock(&self.shared).options = options;
+        Ok(())
     }
 
     /// Look at the session's state.
@@ -728,16 +787,16 @@ fn link_loop(
                 continue;
             }
         };
-        let (wanted, estop_requested, setpoints) = {
+        let (wanted, estop_requested, setpoints, options) = {
             let s = lock(shared);
-            (s.wanted, s.estop_requested, s.setpoints)
+            (s.wanted, s.estop_requested, s.setpoints, s.options)
         };
         if setpoints != planned {
             planned = setpoints;
             state.set_targets(&wanted.targets);
         }
         let frame = state.update(msg.timestamp_us, &telemetry);
-        let mut retreat = false;
+        let mut guard: Option<ContactAction> = None;
         {
             let mut s = lock(shared);
             s.stats = stats;
@@ -750,19 +809,31 @@ fn link_loop(
                 }
                 s.recent_arrivals.push_back(arrived);
                 s.processing_us.push(arrived.elapsed().as_secs_f64() * 1e6);
-                // The contact guard: a pad at the limit while the host has the rig pushing
-                // somewhere other than rest: go back to rest.
+                // The contact guard: a pad at the limit while the rig is enabled towards
+                // somewhere other than rest (retreat), or at all (stop, once).
                 let peak = f.pad_n.iter().fold(0.0f64, |m, x| m.max(*x));
-                if peak >= CONTACT_LIMIT_N
-                    && wanted.enable
-                    && wanted.targets.iter().any(|t| t.pose != [0.0; 6])
-                {
-                    s.contact_retreat_at = Some(f.t);
-                    retreat = true;
+                let act = match options.on_contact_limit {
+                    ContactAction::Retreat => {
+                        wanted.enable && wanted.targets.iter().any(|t| t.pose != [0.0; 6])
+                    }
+                    ContactAction::EmergencyStop => !estop_requested,
+                };
+                if peak >= options.contact_limit_n && act {
+                    s.contact_limit_at = Some(f.t);
+                    guard = Some(options.on_contact_limit);
                 }
             }
         }
-        if retreat {
+        if guard == Some(ContactAction::EmergencyStop) {
+            {
+                let mut s = lock(shared);
+                s.estop_requested = true;
+                s.estop_reason = STOP_LIMIT;
+            }
+            send(Payload::EmergencyStop { reason: STOP_LIMIT });
+            last_estop = Some(Instant::now());
+        }
+        if guard == Some(ContactAction::Retreat) {
             let sp = SetPoint {
                 targets: [Target {
                     pose: [0.0; 6],
@@ -782,7 +853,8 @@ fn link_loop(
             && st & status::EMERGENCY_STOP == 0
             && last_estop.is_none_or(|at| at.elapsed() > Duration::from_millis(5))
         {
-            send(Payload::EmergencyStop { reason: 1 });
+            let reason = lock(shared).estop_reason;
+            send(Payload::EmergencyStop { reason });
             last_estop = Some(Instant::now());
         }
         // A tripped watchdog latches on the rig until a set-point: the host that is alive again

@@ -7,7 +7,7 @@
 use super::StudioApp;
 use super::state::{live_limits_start, live_limits_update};
 use crate::control::ParamSpec;
-use crate::rig::host::{LiveSession, LiveShared, outcome_of_live};
+use crate::rig::host::{ContactAction, LiveOptions, LiveSession, LiveShared, outcome_of_live};
 use crate::rig::protocol::{ControllerId, SetPoint, Target, status};
 use crate::scene::{Scene, live_frame, live_statics};
 use std::collections::BTreeMap;
@@ -486,10 +486,17 @@ impl StudioApp {
                 }
             }
         });
-        if let Some(t) = s.contact_retreat_at {
+        if let Some(t) = s.contact_limit_at {
+            let what = match s.options.on_contact_limit {
+                ContactAction::Retreat => "the host sent every SGP back to rest",
+                ContactAction::EmergencyStop => "the host stopped the rig",
+            };
             ui.colored_label(
                 egui::Color32::from_rgb(230, 60, 50),
-                format!("a pad reached 70 N at t = {t:.3} s: the host sent every SGP back to rest"),
+                format!(
+                    "a pad reached {:.0} N at t = {t:.3} s: {what}",
+                    s.options.contact_limit_n
+                ),
             );
         }
         if s.rig_estops > 0 {
@@ -519,6 +526,28 @@ impl StudioApp {
             return;
         };
         ui.checkbox(&mut live.follow, "follow the live stream");
+        if let Some(session) = &live.session {
+            let mut o = session.with(|s| s.options);
+            let before = o;
+            ui.horizontal(|ui| {
+                ui.label(format!("a pad at {:.0} N:", o.contact_limit_n));
+                ui.selectable_value(
+                    &mut o.on_contact_limit,
+                    ContactAction::Retreat,
+                    "back to rest",
+                );
+                ui.selectable_value(
+                    &mut o.on_contact_limit,
+                    ContactAction::EmergencyStop,
+                    "emergency stop",
+                );
+            });
+            if o != before
+                && let Err(e) = session.set_options(LiveOptions { ..o })
+            {
+                live.control.message = e;
+            }
+        }
         let c = &mut live.control;
         let mut controller_changed = false;
         ui.horizontal(|ui| {
