@@ -305,6 +305,8 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     study.live.rig = rig_addr.to_string();
     let mut app = StudioApp::new(study, egui::Context::default());
     assert!(app.wait_for_run(Duration::from_secs(60)));
+    let save_dir = std::env::temp_dir().join(format!("scolio-live-{}", std::process::id()));
+    app.live_save_dir = Some(save_dir.clone());
     let mut h = harness(app);
     h.run();
     h.get_by_label("live rig").click();
@@ -363,6 +365,8 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     let c = &h.state().live.as_ref().unwrap().control;
     assert_eq!(c.gains[1][0].get("kd_x"), Some(&30_000.0), "{}", c.message);
     assert!(c.message.contains("gains of SGP2 sent"));
+    // The Kalman plot's desired impedance follows the rig's SGP2 IC.
+    assert_eq!(h.state().outcome.as_ref().unwrap().desired.kd[0], 30_000.0);
     assert!(h.state_mut().live_gain("kd_x", -5.0).is_err());
     assert_eq!(
         h.state().live.as_ref().unwrap().control.gains[1][0].get("kd_x"),
@@ -399,6 +403,13 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     assert!(n > 2000, "{n} samples recorded");
     h.get_by_label("Disconnect").click();
     h.step();
+    // The session is saved when it ends (nothing is lost by going back to the simulation).
+    let saved: Vec<_> = std::fs::read_dir(&save_dir).unwrap().collect();
+    assert_eq!(saved.len(), 1);
+    let csv = std::fs::read_to_string(saved[0].as_ref().unwrap().path()).unwrap();
+    assert_eq!(csv.lines().count(), n + 1, "a header and every sample");
+    assert!(h.state().message.contains("live session saved to"));
+    std::fs::remove_dir_all(&save_dir).unwrap();
     assert_eq!(
         h.query_all_by_label_contains("replaying its recording")
             .count(),

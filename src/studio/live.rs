@@ -181,11 +181,41 @@ impl StudioApp {
         let Some(live) = &mut self.live else {
             return;
         };
-        if let Some(session) = live.session.take() {
-            let run = session.finish();
-            live.error = run.error;
+        let Some(session) = live.session.take() else {
+            return;
+        };
+        // The frames not yet taken and the link's figures at the end, then the session's end.
+        let rest = session.drain_frames();
+        live.snapshot = Some(session.with(LiveShared::summary));
+        let run = session.finish();
+        live.error = run.error;
+        live.session = None;
+        self.append_live(rest);
+        self.save_live_session();
+    }
+
+    /// Write the shown live session's samples (CSV, as `scolio simulate` writes a run) into
+    /// `live_save_dir`, named by the time it ended; says where in the message line.
+    fn save_live_session(&mut self) {
+        let (Some(dir), Some(o)) = (&self.live_save_dir, &self.outcome) else {
+            return;
+        };
+        if o.result.samples.is_empty() {
+            return;
         }
-        self.pump_live();
+        let stamp = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        let path = dir.join(format!("live-{stamp}.csv"));
+        self.message = match std::fs::create_dir_all(dir)
+            .map_err(|e| format!("{}: {e}", dir.display()))
+            .and_then(|()| {
+                crate::io::csv_table::write_closed_loop(&path, &o.result.samples)
+                    .map_err(|e| e.to_string())
+            }) {
+            Ok(()) => format!("live session saved to {}", path.display()),
+            Err(e) => format!("the live session could not be saved: {e}"),
+        };
     }
 
     /// Back to the simulation.
@@ -200,9 +230,6 @@ impl StudioApp {
 
     /// Append what arrived since the last drawn frame to the shown run and scene.
     pub fn pump_live(&mut self) {
-        let Some(patient) = self.patient.clone() else {
-            return;
-        };
         let Some(live) = &mut self.live else {
             return;
         };
@@ -211,6 +238,17 @@ impl StudioApp {
         };
         let frames = session.drain_frames();
         live.snapshot = Some(session.with(LiveShared::summary));
+        self.append_live(frames);
+    }
+
+    /// Append live frames to the shown run (every sample) and scene (a frame per 10 ms).
+    fn append_live(&mut self, frames: Vec<crate::rig::host::LiveFrame>) {
+        let Some(patient) = self.patient.clone() else {
+            return;
+        };
+        let Some(live) = &mut self.live else {
+            return;
+        };
         if frames.is_empty() {
             return;
         }
@@ -342,7 +380,20 @@ impl StudioApp {
             map.insert(n, value);
         }
         c.message = format!("gains of SGP{} sent", c.gains_sgp);
+        let sgp2_ic = c.gains_sgp == 2 && c.controller == ControllerId::Ic;
         self.refresh_live_specs();
+        // The plots' desired impedance is SGP2's IC (what the Kalman estimate is held against).
+        if sgp2_ic && let Some(o) = &mut self.outcome {
+            use crate::control::axis_of;
+            for p in &self.live_specs {
+                let d = &mut o.desired;
+                for (prefix, v) in [("md", &mut d.md), ("cd", &mut d.cd), ("kd", &mut d.kd)] {
+                    if let Some(axis) = axis_of(&p.name, prefix) {
+                        v[axis] = p.value;
+                    }
+                }
+            }
+        }
         Ok(())
     }
 

@@ -65,6 +65,7 @@ pub fn run(options: StudioOptions) -> Result<(), String> {
             app.wgpu = cc.wgpu_render_state.clone();
             app.screenshot = options.screenshot.clone();
             app.exit_after_frames = options.exit_after_frames;
+            app.live_save_dir = Some(PathBuf::from("live-sessions"));
             if options.live.is_some() {
                 app.source = SourceKind::Live;
                 app.connect_live()?;
@@ -259,6 +260,10 @@ pub struct StudioApp {
     live_generation: u64,
     /// The rig's controller parameters for the control panel's SGP.
     pub live_specs: Vec<ParamSpec>,
+    /// Where a live session's samples are saved (CSV) when it ends, so a session is never lost
+    /// by switching back to the simulation; `None` saves nothing (the window sets
+    /// `live-sessions/`).
+    pub live_save_dir: Option<PathBuf>,
 }
 
 /// The two sources of a studio: a simulation or the live rig.
@@ -318,6 +323,7 @@ impl StudioApp {
             live: None,
             live_generation: 0,
             live_specs: Vec::new(),
+            live_save_dir: None,
         };
         app.load_patient();
         app.rerun();
