@@ -133,6 +133,20 @@ fn a_study_saves_and_opens_to_the_same_run_and_bad_files_name_the_problem() {
     let text = study.to_toml().replace("noise_scale", "noise_scael");
     let err = Study::parse(&text, &path).unwrap_err();
     assert!(err.contains("noise_scael"), "{err}");
+    // The live rig's addresses: udp://HOST:PORT or HOST:PORT; anything else is refused naming
+    // the table, the key and the value.
+    assert!(study.to_toml().contains("udp://127.0.0.1:9870"));
+    let mut live = study.live.clone();
+    live.rig = "127.0.0.1:9000".into();
+    assert_eq!(live.addresses().unwrap().1.port(), 9000);
+    let text = study
+        .to_toml()
+        .replace("udp://127.0.0.1:9870", "udp://rig.local");
+    let err = Study::parse(&text, &path).unwrap_err();
+    assert!(
+        err.contains("[live]") && err.contains("rig \"udp://rig.local\""),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

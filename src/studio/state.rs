@@ -39,8 +39,8 @@ pub struct LiveSettings {
 impl Default for LiveSettings {
     fn default() -> Self {
         Self {
-            bind: "127.0.0.1:9871".into(),
-            rig: "127.0.0.1:9870".into(),
+            bind: "udp://127.0.0.1:9871".into(),
+            rig: "udp://127.0.0.1:9870".into(),
         }
     }
 }
@@ -48,8 +48,11 @@ impl Default for LiveSettings {
 impl LiveSettings {
     /// Both addresses, or which one does not parse and why.
     pub fn addresses(&self) -> Result<(std::net::SocketAddr, std::net::SocketAddr), String> {
+        // `udp://HOST:PORT`, as `scolio record --source` takes it, or `HOST:PORT`.
         let parse = |what: &str, v: &str| {
-            v.trim()
+            let t = v.trim();
+            t.strip_prefix("udp://")
+                .unwrap_or(t)
                 .parse::<std::net::SocketAddr>()
                 .map_err(|e| format!("{what} \"{v}\" is not an address:port ({e})"))
         };
