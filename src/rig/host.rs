@@ -541,9 +541,9 @@ impl LiveSession {
             duration_s: 1.0,
         };
         let shared = Arc::new(Mutex::new(LiveShared {
-            frames: Vec::with_capacity(60_000),
+            frames: Vec::with_capacity(4096),
             stats: LinkStats::default(),
-            processing_us: Vec::with_capacity(60_000),
+            processing_us: Vec::with_capacity(4096),
             last_arrival: None,
             recent_arrivals: std::collections::VecDeque::with_capacity(2000),
             started,

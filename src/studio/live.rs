@@ -96,7 +96,6 @@ pub struct LiveView {
     /// Keep the time cursor at the newest frame.
     pub follow: bool,
     pub control: ControlState,
-    pub frames: u64,
     pub error: Option<String>,
 }
 
@@ -161,7 +160,6 @@ impl StudioApp {
             generation: (1 << 63) + self.live_generation,
             follow: true,
             control: ControlState::default(),
-            frames: 0,
             error: None,
         });
         self.outcome = None;
@@ -260,7 +258,6 @@ impl StudioApp {
         for f in &frames {
             outcome.result.samples.push(f.sample);
             live_limits_update(limits, f);
-            live.frames += 1;
             match &mut self.scene {
                 Some(scene) => {
                     if f.t >= scene.duration() + SCENE_FRAME_S {
