@@ -7,7 +7,7 @@
 use super::StudioApp;
 use super::state::{live_limits_start, live_limits_update};
 use crate::control::ParamSpec;
-use crate::rig::host::{ContactAction, LiveOptions, LiveSession, LiveShared, outcome_of_live};
+use crate::rig::host::{ContactAction, LiveSession, LiveShared, outcome_of_live};
 use crate::rig::protocol::{ControllerId, SetPoint, Target, status};
 use crate::scene::{Scene, live_frame, live_statics};
 use std::collections::BTreeMap;
@@ -591,7 +591,7 @@ impl StudioApp {
                 );
             });
             if o != before
-                && let Err(e) = session.set_options(LiveOptions { ..o })
+                && let Err(e) = session.set_options(o)
             {
                 live.control.message = e;
             }
