@@ -97,12 +97,13 @@ pub struct StudioArgs {
     /// Start on the live rig: connect at once (the study's addresses, or --bind / --rig).
     #[arg(long)]
     pub live: bool,
-    /// With --live: the host's address [default: the study's, 127.0.0.1:9871].
+    /// With --live: the host's address, udp://HOST:PORT or HOST:PORT [default: the study's,
+    /// udp://127.0.0.1:9871].
     #[arg(long)]
-    pub bind: Option<std::net::SocketAddr>,
-    /// With --live: the rig's address [default: the study's, 127.0.0.1:9870].
+    pub bind: Option<String>,
+    /// With --live: the rig's address [default: the study's, udp://127.0.0.1:9870].
     #[arg(long)]
-    pub rig: Option<std::net::SocketAddr>,
+    pub rig: Option<String>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -889,7 +890,7 @@ fn studio_command(args: &StudioArgs) -> Result<(), String> {
         exit_after_frames: args.exit_after_frames,
         width: args.width,
         height: args.height,
-        live: args.live.then_some((args.bind, args.rig)),
+        live: args.live.then(|| (args.bind.clone(), args.rig.clone())),
     })
 }
 

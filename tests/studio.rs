@@ -195,7 +195,64 @@ fn the_transport_plays_loops_and_steps() {
 
 #[test]
 fn the_studio_window_renders_real_frames_under_xvfb() {
-    let dir = std::env::temp_dir().join(format!("scolio-shot-{}", std::process::id()));
+    let (skin, ring, saved) = window_screenshot("studio", &[]);
+    assert!(saved.is_empty(), "no live session, nothing saved");
+    assert!(skin > 0.3, "the torso is in view: {skin}");
+    assert!(ring > 0.02, "the rings are in view: {ring}");
+}
+
+/// The software rig on loopback for `seconds`, sending to a free port the studio binds: (that
+/// port's address, the rig's, the rig's thread).
+fn software_rig(
+    seed: u64,
+    seconds: f64,
+) -> (
+    std::net::SocketAddr,
+    std::net::SocketAddr,
+    std::thread::JoinHandle<
+        std::io::Result<(
+            scolio_studio::rig::emulator::EmulatorReport,
+            scolio_studio::rig::emulator::RigSim,
+        )>,
+    >,
+) {
+    use scolio_studio::rig::emulator::{LinkFaults, RigSim, spawn};
+    let host_addr = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let rig_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let rig_addr = rig_socket.local_addr().unwrap();
+    let rig = spawn(
+        rig_socket,
+        host_addr,
+        RigSim::new(seed),
+        LinkFaults::default(),
+        seconds,
+    );
+    (host_addr, rig_addr, rig)
+}
+
+#[test]
+fn the_studio_window_renders_the_live_rig_under_xvfb() {
+    // Long enough for the window to start and draw (it is not waited for).
+    let (host_addr, rig_addr, _rig) = software_rig(2, 60.0);
+    let bind = format!("udp://{host_addr}");
+    let rig = format!("udp://{rig_addr}");
+    let (skin, ring, saved) =
+        window_screenshot("live", &["--live", "--bind", &bind, "--rig", &rig]);
+    assert!(skin > 0.3, "the torso is in view: {skin}");
+    assert!(ring > 0.02, "the rings are in view: {ring}");
+    // Closing the window ended the session and saved it.
+    assert_eq!(saved.len(), 1, "{saved:?}");
+    assert!(saved[0].lines().count() > 2, "a header and samples");
+}
+
+/// The real window under Xvfb with these arguments, its screenshot taken 3 frames after the
+/// first scene: the fractions of skin and ring pixels in the middle of the window, and the live
+/// sessions it saved (the files' contents).
+fn window_screenshot(name: &str, args: &[&str]) -> (f64, f64, Vec<String>) {
+    let dir = std::env::temp_dir().join(format!("scolio-shot-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let shot = dir.join("studio.png");
     let out = std::process::Command::new("xvfb-run")
@@ -203,6 +260,8 @@ fn the_studio_window_renders_real_frames_under_xvfb() {
         .arg(env!("CARGO_BIN_EXE_scolio"))
         .args(["studio", "--exit-after-frames", "3", "--screenshot"])
         .arg(&shot)
+        .args(args)
+        .current_dir(&dir)
         .output()
         .expect("xvfb-run (Debian package xvfb) runs the studio without a display");
     let err = String::from_utf8_lossy(&out.stderr);
@@ -226,10 +285,15 @@ fn the_studio_window_renders_real_frames_under_xvfb() {
         }
     }
     let (skin, ring) = (skin as f64 / n as f64, ring as f64 / n as f64);
-    eprintln!("centre of the window: skin {skin:.3}, ring {ring:.3}");
-    assert!(skin > 0.3, "the torso is in view: {skin}");
-    assert!(ring > 0.02, "the rings are in view: {ring}");
+    eprintln!("{name}: centre of the window: skin {skin:.3}, ring {ring:.3}");
+    let saved = std::fs::read_dir(dir.join("live-sessions"))
+        .map(|d| {
+            d.map(|e| std::fs::read_to_string(e.unwrap().path()).unwrap())
+                .collect()
+        })
+        .unwrap_or_default();
     std::fs::remove_dir_all(&dir).ok();
+    (skin, ring, saved)
 }
 
 #[test]
@@ -296,23 +360,9 @@ fn live_status(app: &StudioApp) -> u8 {
 
 #[test]
 fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
-    use scolio_studio::rig::emulator::{LinkFaults, RigSim, spawn};
     use scolio_studio::rig::protocol::status;
     // The rig emulator on loopback; the studio binds the port the rig sends to.
-    let host_addr = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
-    let rig_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let rig_addr = rig_socket.local_addr().unwrap();
-    let seconds = 5.0;
-    let emulator = spawn(
-        rig_socket,
-        host_addr,
-        RigSim::new(5),
-        LinkFaults::default(),
-        seconds,
-    );
+    let (host_addr, rig_addr, emulator) = software_rig(5, 5.0);
     let mut study = Study::default();
     study.run.controller = "ic".into();
     study.live.bind = host_addr.to_string();

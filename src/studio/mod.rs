@@ -32,7 +32,7 @@ pub struct StudioOptions {
     pub width: f32,
     pub height: f32,
     /// Start on the live rig, connected at once; the addresses override the study's.
-    pub live: Option<(Option<std::net::SocketAddr>, Option<std::net::SocketAddr>)>,
+    pub live: Option<(Option<String>, Option<String>)>,
 }
 
 /// Open the window; returns when it closes.
@@ -41,14 +41,14 @@ pub fn run(options: StudioOptions) -> Result<(), String> {
         Some(p) => Study::load(p)?,
         None => Study::default(),
     };
-    if let Some((bind, rig)) = options.live {
+    if let Some((bind, rig)) = &options.live {
         if let Some(b) = bind {
-            study.live.bind = b.to_string();
+            study.live.bind = b.clone();
         }
         if let Some(r) = rig {
-            study.live.rig = r.to_string();
+            study.live.rig = r.clone();
         }
-        study.live.addresses()?;
+        study.live.addresses().map_err(|e| format!("--live: {e}"))?;
     }
     let native = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
@@ -1152,6 +1152,15 @@ pub(crate) fn gain_widgets(
 impl eframe::App for StudioApp {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         self.show(ui);
+    }
+
+    /// Closing the window with a live session connected ends it as *Disconnect* does: the rig
+    /// is disabled and the session's samples are saved.
+    fn on_exit(&mut self) {
+        if self.live.as_ref().is_some_and(live::LiveView::connected) {
+            self.disconnect_live();
+            eprintln!("{}", self.message);
+        }
     }
 }
 
