@@ -1033,13 +1033,13 @@ fn live_outcome(
         s.from_other_peer,
         live.fk_failures
     );
-    if live.samples.is_empty() {
+    if live.frames.is_empty() {
         return Err(format!(
             "no telemetry from the rig at {} in {} s",
             args.rig, args.duration
         ));
     }
     let outcome =
-        crate::rig::host::outcome_of_live(live.samples, &args.rig.to_string(), controller);
+        crate::rig::host::outcome_of_live(live.samples(), &args.rig.to_string(), controller);
     Ok((outcome, live.frames))
 }

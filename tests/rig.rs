@@ -318,7 +318,7 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
     let span = u64::from(s.last_sequence.unwrap());
     assert!(span - (s.accepted + s.lost) <= 50, "{s:?}");
     assert!(s.lost * 50 < s.accepted, "{s:?}");
-    assert!(live.samples.len() >= 4900, "{} samples", live.samples.len());
+    assert!(live.frames.len() >= 4900, "{} samples", live.frames.len());
     assert_eq!(live.fk_failures, 0);
     // Poses from the strokes match the rig's own log at the same timestamps, within what the
     // 12-bit quantisation of the strokes allows.
@@ -347,9 +347,9 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
     // command, and then holds (lead screws do not back-drive), so only the motion is checked.
     let q0 = scolio_studio::model::trajectory::PAPER_Q0;
     let reached = live
-        .samples
+        .frames
         .iter()
-        .map(|s| s.chi[1] - q0[1])
+        .map(|f| f.sample.chi[1] - q0[1])
         .fold(0.0f64, f64::min);
     assert!(
         reached < -0.017 && reached > -0.023,
@@ -520,7 +520,7 @@ fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_es
     assert!(worst < 5e-5, "{worst} m");
     // The Kalman estimate on the lossy stream (rates over the gaps) stays finite, positive and
     // near the clean stream's.
-    let last = |r: &scolio_studio::rig::host::LiveRun| *r.samples.last().unwrap();
+    let last = |r: &scolio_studio::rig::host::LiveRun| r.frames.last().unwrap().sample;
     let (a, b) = (last(&clean), last(&lossy));
     eprintln!(
         "Kalman at the end, clean vs 10 % loss: Md {:.3?} vs {:.3?}\nCd {:.1?} vs {:.1?}\nKd {:.0?} vs {:.0?}",

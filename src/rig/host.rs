@@ -27,7 +27,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 /// Contact force of one pad the host never asks for (N): at it the host acts ([`ContactAction`]).
-pub const CONTACT_LIMIT_N: f64 = 70.0;
+pub const CONTACT_LIMIT_N: f64 = crate::sim::closed_loop::CONTACT_FORCE_LIMIT_N;
 
 /// What the host does when a pad reaches the contact limit. The paper gives the limit, not the
 /// response (docs/model.md, "The live rig's contact guard"): a choice, shown in the studio.
@@ -138,17 +138,11 @@ pub fn gains_message(
     if !(1..=3).contains(&sgp) {
         return Err(format!("SGP{sgp}: the rig has SGP1, SGP2 and SGP3"));
     }
-    let (mut ic, mut mraic) = preset_controllers(&rig_geometry());
-    let c: &mut dyn Controller = match controller {
-        ControllerId::Ic => &mut ic,
-        ControllerId::Mraic => &mut mraic,
-        ControllerId::None => return Err("gains need a controller (IC or MRAIC)".into()),
-    };
-    for (name, v) in values {
-        c.set_parameter(name, *v)
-            .map_err(|e| format!("SGP{sgp} {controller:?}: {e}"))?;
+    if controller == ControllerId::None {
+        return Err("gains need a controller (IC or MRAIC)".into());
     }
-    let params = c.parameters();
+    let params = rig_parameter_specs(controller, values)
+        .map_err(|e| format!("SGP{sgp} {controller:?}: {e}"))?;
     let mut out = [0f32; GAIN_SLOTS];
     for (slot, name) in out.iter_mut().zip(gain_names(controller)) {
         if let Some(p) = params.iter().find(|p| p.name == name) {
@@ -437,25 +431,12 @@ impl LiveShared {
     pub fn summary(&self) -> LiveShared {
         LiveShared {
             frames: Vec::new(),
-            stats: self.stats,
             processing_us: self.processing_us[self.processing_us.len().saturating_sub(1000)..]
                 .to_vec(),
-            last_arrival: self.last_arrival,
             recent_arrivals: self.recent_arrivals.clone(),
-            started: self.started,
-            wanted: self.wanted,
-            setpoints: self.setpoints,
-            rearms: self.rearms,
-            fk_failures: self.fk_failures,
-            sent: self.sent,
-            send_errors: self.send_errors,
-            estop_requested: self.estop_requested,
-            estop_reason: self.estop_reason,
-            rig_estops: self.rig_estops,
-            rig_estop_reason: self.rig_estop_reason,
-            contact_limit_at: self.contact_limit_at,
-            options: self.options,
             error: self.error.clone(),
+            // Everything else is plain values.
+            ..*self
         }
     }
 
@@ -478,21 +459,38 @@ struct Outbox {
     rig: SocketAddr,
     sequence: u32,
     buf: [u8; MAX_DATAGRAM],
+    /// The session's start: time zero of the host's timestamps.
+    started: Instant,
 }
 
 impl Outbox {
-    fn send(&mut self, payload: Payload, started: Instant) -> std::io::Result<()> {
+    fn send(&mut self, payload: Payload) -> std::io::Result<()> {
         self.sequence = self.sequence.wrapping_add(1);
         let n = encode(
             &Message {
                 sequence: self.sequence,
-                timestamp_us: started.elapsed().as_micros() as u64,
+                timestamp_us: self.started.elapsed().as_micros() as u64,
                 payload,
             },
             &mut self.buf,
         );
         self.socket.send_to(&self.buf[..n], self.rig).map(|_| ())
     }
+}
+
+/// Send through the outbox and count it (sent, or a failed send) in the session's state.
+fn send_counted(
+    outbox: &Mutex<Outbox>,
+    shared: &Mutex<LiveShared>,
+    payload: Payload,
+) -> std::io::Result<()> {
+    let r = lock(outbox).send(payload);
+    let mut s = lock(shared);
+    match &r {
+        Ok(()) => s.sent += 1,
+        Err(_) => s.send_errors += 1,
+    }
+    r
 }
 
 /// A live link to a rig, run on its own thread until [`LiveSession::finish`] (or drop, which
@@ -570,6 +568,7 @@ impl LiveSession {
             rig,
             sequence: 0,
             buf: [0; MAX_DATAGRAM],
+            started,
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
@@ -591,19 +590,8 @@ impl LiveSession {
     }
 
     fn send(&self, payload: Payload) -> Result<(), String> {
-        let started = lock(&self.shared).started;
-        let r = lock(&self.outbox).send(payload, started);
-        let mut s = lock(&self.shared);
-        match r {
-            Ok(()) => {
-                s.sent += 1;
-                Ok(())
-            }
-            Err(e) => {
-                s.send_errors += 1;
-                Err(format!("cannot send to the rig at {}: {e}", self.rig))
-            }
-        }
+        send_counted(&self.outbox, &self.shared, payload)
+            .map_err(|e| format!("cannot send to the rig at {}: {e}", self.rig))
     }
 
     /// Enable or disable the rig with `controller` and `targets`, each clamped to the envelope
@@ -684,16 +672,15 @@ impl LiveSession {
     /// Disable the rig, stop the thread and hand over what the session recorded.
     pub fn finish(mut self) -> LiveRun {
         self.shutdown();
-        let s = lock(&self.shared).clone();
+        // The thread has ended: the recording is moved out, not copied.
+        let mut s = lock(&self.shared);
         LiveRun {
-            samples: s.frames.iter().map(|f| f.sample).collect(),
-            frames: s.frames,
+            frames: std::mem::take(&mut s.frames),
             stats: s.stats,
             fk_failures: s.fk_failures,
-            processing_us: s.processing_us,
-            last_status: s.stats.last_status,
+            processing_us: std::mem::take(&mut s.processing_us),
             rearms: s.rearms,
-            error: s.error,
+            error: s.error.take(),
         }
     }
 
@@ -726,7 +713,6 @@ fn link_loop(
     stop: &AtomicBool,
     wake: &dyn Fn(),
 ) {
-    let started = lock(shared).started;
     let mut stats = LinkStats::default();
     let mut state = LiveState::default();
     let mut planned = 0u64;
@@ -735,13 +721,9 @@ fn link_loop(
     let mut last_rearm: Option<Instant> = None;
     let mut last_estop: Option<Instant> = None;
     let mut last_wake = Instant::now();
+    // A failed send is counted; the watchdog and the repeats are what cover it.
     let send = |payload: Payload| {
-        let r = lock(outbox).send(payload, started);
-        let mut s = lock(shared);
-        match r {
-            Ok(()) => s.sent += 1,
-            Err(_) => s.send_errors += 1,
-        }
+        let _ = send_counted(outbox, shared, payload);
     };
     while !stop.load(Ordering::Relaxed) {
         let now = Instant::now();
@@ -885,16 +867,20 @@ fn link_loop(
 #[derive(Clone, Debug)]
 pub struct LiveRun {
     pub frames: Vec<LiveFrame>,
-    /// SGP2's samples (the frames' `sample`).
-    pub samples: Vec<Sample>,
     pub stats: LinkStats,
     pub fk_failures: u64,
     /// Datagram arrival to updated frame, per accepted telemetry (us).
     pub processing_us: Vec<f64>,
-    pub last_status: Option<u8>,
     /// Set-points sent again because the rig reported its watchdog tripped (the host was late).
     pub rearms: u64,
     pub error: Option<String>,
+}
+
+impl LiveRun {
+    /// SGP2's samples (the frames' `sample`).
+    pub fn samples(&self) -> Vec<Sample> {
+        self.frames.iter().map(|f| f.sample).collect()
+    }
 }
 
 /// A live session's SGP2 samples as the outcome of a run, so the plots, the safety panel and

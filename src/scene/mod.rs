@@ -10,7 +10,7 @@ use crate::model::sgp::Sgp;
 use crate::patient::mesh::TriMesh;
 use crate::patient::rings::{LEVELS, Ring};
 use crate::patient::spine::Spine;
-use crate::sim::closed_loop::RunResult;
+use crate::sim::closed_loop::{CONTACT_FORCE_LIMIT_N, RunResult};
 use std::sync::Arc;
 
 /// What does not change over a run.
@@ -288,9 +288,6 @@ fn build_frame(patient: &PatientModel, input: &FrameInput) -> SceneFrame {
         spine,
     }
 }
-
-/// The contact force a pad is never to exceed (N), for its utilisation.
-pub const CONTACT_FORCE_LIMIT_N: f64 = 70.0;
 
 fn statics(patient: &PatientModel, labels: Vec<String>) -> SceneStatic {
     let rings = &patient.rings;

@@ -67,10 +67,13 @@ pub struct ContactLimit {
     pub stop: bool,
 }
 
+/// The contact force the exoskeleton must never exceed on the torso (N).
+pub const CONTACT_FORCE_LIMIT_N: f64 = 70.0;
+
 impl Default for ContactLimit {
     fn default() -> Self {
         Self {
-            max_force: 70.0,
+            max_force: CONTACT_FORCE_LIMIT_N,
             stop: true,
         }
     }

@@ -187,7 +187,6 @@ impl StudioApp {
         live.snapshot = Some(session.with(LiveShared::summary));
         let run = session.finish();
         live.error = run.error;
-        live.session = None;
         self.append_live(rest);
         self.save_live_session();
     }
@@ -359,15 +358,7 @@ impl StudioApp {
         let session = live.session.as_ref().ok_or("the live session ended")?;
         let c = &mut live.control;
         let slot = c.slot().ok_or("choose IC or MRAIC to set its gains")?;
-        let names: Vec<String> = if shared {
-            let prefix = name.split('_').next().unwrap_or(name);
-            crate::control::AXES
-                .iter()
-                .map(|a| format!("{prefix}_{a}"))
-                .collect()
-        } else {
-            vec![name.to_string()]
-        };
+        let names = super::gain_targets(name, shared);
         let mut values = c.gain_values();
         values.retain(|(k, _)| !names.contains(k));
         values.extend(names.iter().map(|n| (n.clone(), value)));

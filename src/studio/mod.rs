@@ -422,12 +422,7 @@ impl StudioApp {
     /// Set one gain (or the six axes of it when shared) and re-run; a value outside the
     /// controller's range is refused here, with the reason, and nothing runs.
     pub fn set_gain(&mut self, name: &str, value: f64) -> Result<(), String> {
-        let names: Vec<String> = if self.shared_axes {
-            let prefix = name.split('_').next().unwrap_or(name);
-            AXES.iter().map(|a| format!("{prefix}_{a}")).collect()
-        } else {
-            vec![name.to_string()]
-        };
+        let names = gain_targets(name, self.shared_axes);
         for n in &names {
             let Some(spec) = self.specs.iter().find(|s| &s.name == n) else {
                 return Err(format!("{n} is not a parameter of this controller"));
@@ -1076,6 +1071,17 @@ impl StudioApp {
                 ),
             );
         }
+    }
+}
+
+/// The parameters a gain widget sets: `name`, or with `shared_axes` the six axes of its group
+/// (`kd_x` -> `kd_x` .. `kd_gamma`).
+pub(crate) fn gain_targets(name: &str, shared_axes: bool) -> Vec<String> {
+    if shared_axes {
+        let prefix = name.split('_').next().unwrap_or(name);
+        AXES.iter().map(|a| format!("{prefix}_{a}")).collect()
+    } else {
+        vec![name.to_string()]
     }
 }
 

@@ -310,6 +310,20 @@ impl Limit {
     pub fn utilisation(&self) -> f64 {
         self.peak / self.limit
     }
+
+    /// One value at time `t`: the peak, and the first time the limit was reached.
+    pub fn observe(&mut self, v: f64, t: f64) {
+        self.peak = self.peak.max(v);
+        if v >= self.limit - 1e-9 && self.reached_at.is_none() {
+            self.reached_at = Some(t);
+        }
+    }
+
+    /// A stroke limit's use of a limb `extension_mm` from full retraction: the distance from
+    /// mid-stroke, doubled, so that it reaches the stroke at either end.
+    pub fn stroke_used(&self, extension_mm: f64) -> f64 {
+        (2.0 * (extension_mm - 0.5 * self.limit)).abs()
+    }
 }
 
 /// Stroke, actuator force and contact force of a run against their limits.
@@ -329,12 +343,7 @@ pub fn safety(outcome: &RunOutcome) -> [Limit; 3] {
         let limbs = inverse_kinematics(sgp, &Pose::from_xyz_angles(&s.chi));
         for i in 0..6 {
             let ext = (limbs.length[i] - a.retracted_length[i]) * 1e3;
-            // Distance travelled from mid-stroke, doubled: reaches the stroke at either end.
-            let used = (2.0 * (ext - 0.5 * stroke.limit)).abs();
-            stroke.peak = stroke.peak.max(used);
-            if used >= stroke.limit - 1e-9 && stroke.reached_at.is_none() {
-                stroke.reached_at = Some(s.t);
-            }
+            stroke.observe(stroke.stroke_used(ext), s.t);
         }
     }
     let mut force = Limit {
@@ -346,10 +355,7 @@ pub fn safety(outcome: &RunOutcome) -> [Limit; 3] {
     };
     for s in samples {
         for f in s.tau {
-            force.peak = force.peak.max(f.abs());
-            if f.abs() >= a.max_force - 1e-9 && force.reached_at.is_none() {
-                force.reached_at = Some(s.t);
-            }
+            force.observe(f.abs(), s.t);
         }
     }
     let r = &outcome.result;
@@ -397,21 +403,14 @@ pub fn live_limits_start() -> [Limit; 3] {
 }
 
 pub fn live_limits_update(limits: &mut [Limit; 3], f: &crate::rig::host::LiveFrame) {
-    let take = |l: &mut Limit, v: f64| {
-        l.peak = l.peak.max(v);
-        if v >= l.limit - 1e-9 && l.reached_at.is_none() {
-            l.reached_at = Some(f.t);
-        }
-    };
-    let half = 0.5 * limits[0].limit;
+    let [stroke, force, contact] = limits;
     for mm in f.stroke_mm {
-        // Travel from mid-stroke, doubled: reaches the stroke at either end.
-        take(&mut limits[0], (2.0 * (mm - half)).abs());
+        stroke.observe(stroke.stroke_used(mm), f.t);
     }
     for n in f.actuator_n {
-        take(&mut limits[1], n.abs());
+        force.observe(n.abs(), f.t);
     }
     for n in f.pad_n {
-        take(&mut limits[2], n);
+        contact.observe(n, f.t);
     }
 }
