@@ -261,7 +261,13 @@ fn loopback_p99(messages: u64) -> std::time::Duration {
         LinkFaults::default(),
         seconds,
     );
-    let session = LiveSession::start(host, rig_addr, || {}).unwrap();
+    let session = LiveSession::start(
+        host,
+        rig_addr,
+        scolio_studio::rig::envelope::RigMachine::shipped(),
+        || {},
+    )
+    .unwrap();
     let sgp2 = Target {
         pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
         duration_s: 1.0,

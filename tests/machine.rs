@@ -652,3 +652,51 @@ fn a_torso_level_without_six_pads_is_refused() {
     );
     assert!(e.to_string().contains("patient_torso.toml"), "{e}");
 }
+
+#[test]
+fn the_built_in_shipped_machine_is_the_shipped_files() {
+    // What the software rig and the host take by default is the machine file on disk.
+    let (ex, torso) = shipped();
+    let (built_in, built_in_torso) = scolio_studio::io::machine_toml::shipped_machine();
+    assert_eq!(built_in.rest, ex.rest);
+    assert_eq!(built_in.mounts, ex.mounts);
+    for k in 0..3 {
+        assert_eq!(built_in.sgps[k].base_joints, ex.sgps[k].base_joints);
+        assert_eq!(built_in.sgps[k].platform_joints, ex.sgps[k].platform_joints);
+        assert_eq!(built_in.sgps[k].platform_mass, ex.sgps[k].platform_mass);
+        assert_eq!(built_in.sgps[k].actuator, ex.sgps[k].actuator);
+    }
+    assert_eq!(built_in_torso, torso);
+}
+
+#[test]
+fn a_rings_wrench_from_its_pads_readings_is_the_torsos_wrench() {
+    // The host's and the rig's contact measurement (six pad forces to a wrench) against the
+    // coupled torso's own sum, at a moved, rotated, moving state with the levels displaced.
+    let (ex, torso) = shipped();
+    let path = Path18::new(&ex);
+    let mut state = ex.rest_state();
+    for k in 0..3 {
+        let (c, cd, _) = path.chi(k, 0.13);
+        state.pose[k] = Pose::from_xyz_angles(&c);
+        state.twist[k] = twist_from_chi_rates(&c, &cd, &[0.0; 6]).0;
+    }
+    let mut levels = TorsoState::default();
+    for k in 0..3 {
+        levels.u[k] = Vec6::new(0.001, -0.002, 0.0005, 0.01, -0.02, 0.005) * (k as f64 + 1.0);
+        levels.u_dot[k] = Vec6::new(0.01, 0.0, -0.01, 0.1, 0.0, 0.0);
+    }
+    let chain = chain_motion(&ex, &state, &[Accel::default(); 3]);
+    let rings = [chain.rings[1], chain.rings[2], chain.rings[3]];
+    let f = torso.forces(&rings, &levels);
+    for k in 0..3 {
+        let w = torso.wrench_of_pads(k, &rings[k].pose, &f.pads[k]);
+        let scale = f.on_torso[k].norm();
+        assert!(scale > 1.0, "the pads must be loaded: {scale}");
+        assert!(
+            (w - f.on_torso[k]).norm() < 1e-12 * scale.max(1.0),
+            "ring {k}: {w} vs {}",
+            f.on_torso[k]
+        );
+    }
+}

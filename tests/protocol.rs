@@ -388,3 +388,77 @@ fn the_fuzz_corpus_replays_with_every_property_holding() {
         );
     }
 }
+
+/// The shipped machine's rest poses, rest strokes and pads as docs/protocol.md gives them (what
+/// a host needs to read strokes and pads and to send set-points), written from the model.
+fn machine_table() -> String {
+    use scolio_studio::model::kinematics::inverse_kinematics;
+    // Fixed decimals, and no "-0.00" for a value that rounds to zero.
+    let n = |x: f64, d: usize| {
+        let s = format!("{x:.d$}");
+        match s.strip_prefix('-') {
+            Some(r) if r.chars().all(|c| c == '0' || c == '.') => r.to_string(),
+            _ => s,
+        }
+    };
+    let m = scolio_studio::rig::envelope::RigMachine::shipped();
+    let ex = &m.exoskeleton;
+    let mut out = String::from(
+        "| SGP | ring | rest x, y, z (mm) | rest alpha, beta, gamma (deg) | rest strokes 1-6 (mm) |\n|---|---|---|---|---|\n",
+    );
+    for k in 0..3 {
+        let c = m.rest_chi(k);
+        let sgp = &ex.sgps[k];
+        let l = inverse_kinematics(sgp, &ex.rest[k]).length;
+        let strokes: Vec<String> = (0..6)
+            .map(|i| n((l[i] - sgp.actuator.retracted_length[i]) * 1e3, 2))
+            .collect();
+        out += &format!(
+            "| {} | {} | {}, {}, {} | {}, {}, {} | {} |\n",
+            k + 1,
+            scolio_studio::model::machine::RING_NAMES[k + 1],
+            n(c[0] * 1e3, 2),
+            n(c[1] * 1e3, 2),
+            n(c[2] * 1e3, 2),
+            n(c[3].to_degrees(), 2),
+            n(c[4].to_degrees(), 2),
+            n(c[5].to_degrees(), 2),
+            strokes.join(", ")
+        );
+    }
+    out += "\n| ring | pad | point in {B_k} (mm) | push direction in {B_k} |\n|---|---|---|---|\n";
+    for (k, level) in m.torso.levels.iter().enumerate() {
+        for (i, p) in level.pads.iter().enumerate() {
+            out += &format!(
+                "| {} | {} | {}, {}, {} | {}, {}, {} |\n",
+                scolio_studio::model::machine::RING_NAMES[k + 1],
+                i + 1,
+                n(p.point.x * 1e3, 1),
+                n(p.point.y * 1e3, 1),
+                n(p.point.z * 1e3, 1),
+                n(p.direction.x, 3),
+                n(p.direction.y, 3),
+                n(p.direction.z, 3)
+            );
+        }
+    }
+    out
+}
+
+#[test]
+fn the_documented_rest_poses_strokes_and_pads_are_the_shipped_machines() {
+    let doc =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/protocol.md")).unwrap();
+    let table = machine_table();
+    let open = "<!-- machine table -->\n";
+    let start = doc.find(open).map(|i| i + open.len());
+    let end = doc.find("<!-- /machine table -->");
+    let (Some(start), Some(end)) = (start, end) else {
+        panic!("docs/protocol.md has no <!-- machine table --> block; it is:\n{table}");
+    };
+    assert_eq!(
+        &doc[start..end],
+        table,
+        "docs/protocol.md's machine table is not the shipped machine's; it is:\n{table}"
+    );
+}

@@ -5,6 +5,7 @@ use scolio_studio::rig::calibration::Calibration;
 use scolio_studio::rig::emulator::{
     LinkFaults, RAMP_US, RigSim, TICK_US, WATCHDOG_US, gain_names, run, spawn,
 };
+use scolio_studio::rig::envelope::RigMachine;
 use scolio_studio::rig::link::LinkStats;
 use scolio_studio::rig::protocol::{
     ControllerId, GAIN_SLOTS, Gains, MAX_DATAGRAM, Message, Payload, SetPoint, Target, encode,
@@ -33,6 +34,35 @@ fn setpoint(seq: u32, controller: ControllerId, sgp2: [f32; 6]) -> Message {
             ],
         }),
     }
+}
+
+/// Tick the rig `ticks` times with a heartbeat every 20 ms (the watchdog stays quiet), calling
+/// `each` with the tick, its telemetry and the rig.
+fn with_heartbeats(
+    rig: &mut RigSim,
+    ticks: u32,
+    mut each: impl FnMut(u32, &scolio_studio::rig::protocol::Telemetry, &RigSim),
+) {
+    for k in 0..ticks {
+        if k % 20 == 0 {
+            rig.apply(&Message {
+                sequence: 100 + k,
+                timestamp_us: 0,
+                payload: Payload::Heartbeat,
+            })
+            .unwrap();
+        }
+        let t = rig.tick();
+        each(k, &t, rig);
+    }
+}
+
+/// A software rig enabled with `controller`, SGP2 sent along run B's motion ([`sgp2_target`]).
+fn sgp2_sent(controller: ControllerId) -> RigSim {
+    let mut rig = RigSim::new(1);
+    rig.apply(&setpoint(1, controller, sgp2_target().pose))
+        .unwrap();
+    rig
 }
 
 fn max_force(rig: &RigSim) -> f64 {
@@ -113,25 +143,10 @@ fn an_emergency_stop_takes_effect_at_the_next_tick() {
 
 #[test]
 fn strokes_are_quantised_as_a_12_bit_adc_and_forces_through_the_fsr_curve() {
-    let mut rig = RigSim::new(1);
-    rig.apply(&setpoint(
-        1,
-        ControllerId::Mraic,
-        [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
-    ))
-    .unwrap();
+    let mut rig = sgp2_sent(ControllerId::Mraic);
     let lsb = 50.0 / 4095.0;
     let mut contact_seen = false;
-    for k in 0..1500 {
-        if k % 20 == 0 {
-            rig.apply(&Message {
-                sequence: 2 + k,
-                timestamp_us: 0,
-                payload: Payload::Heartbeat,
-            })
-            .unwrap();
-        }
-        let t = rig.tick();
+    with_heartbeats(&mut rig, 1500, |_, t, rig| {
         for ch in 0..18 {
             let err = (t.stroke_mm[ch] as f64 - rig.true_stroke_mm[ch]).abs();
             assert!(err <= 0.5 * lsb + 1e-4, "channel {ch}: {err} mm");
@@ -140,15 +155,15 @@ fn strokes_are_quantised_as_a_12_bit_adc_and_forces_through_the_fsr_curve() {
                 rig.calibration.stroke_mm(ch, t.adc_counts[ch]) as f32 as f64
             );
         }
-        contact_seen |= t.contact_n[6..12].iter().any(|f| *f > 0.5);
-    }
+        contact_seen |= t.contact_n[6..12].iter().any(|f| f.abs() > 0.5);
+    });
     assert!(
         contact_seen,
-        "SGP2 reaches run B's plane on the way to its target"
+        "the T7 ring presses on the torso on the way to its target"
     );
     // The platform moved towards the target: the rig's own record of SGP2's pose.
     let q = rig.truth[1].position;
-    let q0 = scolio_studio::model::trajectory::PAPER_Q0;
+    let q0 = rig.machine().rest_chi(1);
     assert!((q.y - q0[1] + 0.02).abs() < 0.003, "y {}", q.y - q0[1]);
 }
 
@@ -303,7 +318,16 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
     ];
     assert_eq!(clamp_target(&targets[2]).pose[0], 0.05);
     assert_eq!(clamp_target(&targets[2]).pose[5], 20f32.to_radians());
-    let live = run_live_on(host, rig_addr, ControllerId::Mraic, targets, seconds).unwrap();
+    let machine = RigMachine::shipped();
+    let live = run_live_on(
+        host,
+        rig_addr,
+        machine.clone(),
+        ControllerId::Mraic,
+        targets,
+        seconds,
+    )
+    .unwrap();
     let (report, rig) = emulator.join().unwrap().unwrap();
     let log = rig.log;
     eprintln!(
@@ -349,7 +373,7 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
     // SGP2 went where it was sent (up to run B's plane). The rig's clock and the host's are not
     // the same: the rig may trip its watchdog once the host has stopped, or before its first
     // command, and then holds (lead screws do not back-drive), so only the motion is checked.
-    let q0 = scolio_studio::model::trajectory::PAPER_Q0;
+    let q0 = machine.rest_chi(1);
     let reached = live
         .frames
         .iter()
@@ -362,9 +386,11 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
     // Every limb stayed inside its stroke, and SGP3 went towards its target as the host clamped
     // it (to the box, then back inside the stroke).
     let sent = scolio_studio::rig::host::clamp_target_to_stroke(
-        &scolio_studio::rig::host::rig_geometry(),
+        &machine.exoskeleton.sgps[2],
+        &machine.rest_chi(2),
         &targets[2],
     );
+    let q0 = machine.rest_chi(2);
     let stroke_ok = live
         .frames
         .iter()
@@ -389,59 +415,79 @@ fn a_live_session_on_loopback_sees_what_the_rig_did_and_the_host_clamps_its_comm
 }
 
 #[test]
-fn targets_are_scaled_back_until_every_limb_is_inside_its_stroke() {
+fn targets_are_scaled_back_until_every_limb_of_each_sgp_is_inside_its_stroke() {
     use scolio_studio::model::kinematics::inverse_kinematics;
     use scolio_studio::model::pose::Pose;
-    use scolio_studio::model::trajectory::PAPER_Q0;
-    use scolio_studio::rig::host::{clamp_target, clamp_target_to_stroke, rig_geometry};
-    let sgp = rig_geometry();
-    let a = &sgp.actuator;
-    // Inside the stroke, by inverse kinematics directly, with a margin in mm.
-    let margin = |pose: &[f32; 6], scale: f32| -> f64 {
-        let chi: [f64; 6] = std::array::from_fn(|i| PAPER_Q0[i] + (scale * pose[i]) as f64);
-        let l = inverse_kinematics(&sgp, &Pose::from_xyz_angles(&chi)).length;
-        (0..6)
-            .map(|i| {
-                let ext = l[i] - a.retracted_length[i];
-                ext.min(a.stroke - ext) * 1e3
-            })
-            .fold(f64::INFINITY, f64::min)
-    };
-    let mut rng = scolio_studio::sim::noise::SplitMix64::new(11);
-    let (mut scaled, mut kept) = (0, 0);
-    for _ in 0..300 {
-        let t = Target {
-            pose: std::array::from_fn(|i| {
-                let r = (2.0 * rng.unit() - 1.0) as f32;
-                if i < 3 { 0.03 * r } else { 0.15 * r }
-            }),
-            duration_s: 1.0,
+    use scolio_studio::rig::host::{clamp_target, clamp_target_to_stroke};
+    // Each SGP of the shipped machine has its own geometry and rest pose.
+    let machine = RigMachine::shipped();
+    for k in 0..3 {
+        let sgp = &machine.exoskeleton.sgps[k];
+        let rest = machine.rest_chi(k);
+        let a = &sgp.actuator;
+        // Inside the stroke, by inverse kinematics directly, with a margin in mm.
+        let margin = |pose: &[f32; 6], scale: f32| -> f64 {
+            let chi: [f64; 6] = std::array::from_fn(|i| rest[i] + (scale * pose[i]) as f64);
+            let l = inverse_kinematics(sgp, &Pose::from_xyz_angles(&chi)).length;
+            (0..6)
+                .map(|i| {
+                    let ext = l[i] - a.retracted_length[i];
+                    ext.min(a.stroke - ext) * 1e3
+                })
+                .fold(f64::INFINITY, f64::min)
         };
-        let boxed = clamp_target(&t);
-        let c = clamp_target_to_stroke(&sgp, &t);
-        assert!(margin(&c.pose, 1.0) >= -1e-6, "{c:?} leaves the stroke");
-        if c.pose == boxed.pose {
-            kept += 1;
-            assert!(margin(&boxed.pose, 1.0) >= 0.0);
-        } else {
-            scaled += 1;
-            // Scaled along the boxed target, and no further back than needed: a little more
-            // of it leaves the stroke.
-            let j = (0..6)
-                .max_by(|&x, &y| boxed.pose[x].abs().total_cmp(&boxed.pose[y].abs()))
-                .unwrap();
-            let s = c.pose[j] / boxed.pose[j];
-            for i in 0..6 {
-                assert!((c.pose[i] - s * boxed.pose[i]).abs() < 1e-6);
-            }
+        let mut rng = scolio_studio::sim::noise::SplitMix64::new(11 + k as u64);
+        let (mut scaled, mut kept) = (0, 0);
+        for _ in 0..300 {
+            let t = Target {
+                pose: std::array::from_fn(|i| {
+                    let r = (2.0 * rng.unit() - 1.0) as f32;
+                    if i < 3 { 0.03 * r } else { 0.15 * r }
+                }),
+                duration_s: 1.0,
+            };
+            let boxed = clamp_target(&t);
+            let c = clamp_target_to_stroke(sgp, &rest, &t);
             assert!(
-                margin(&boxed.pose, s + 1e-3) < 0.0,
-                "scaled to {s}, more fits"
+                margin(&c.pose, 1.0) >= -1e-6,
+                "SGP{}: {c:?} leaves the stroke",
+                k + 1
             );
+            if c.pose == boxed.pose {
+                kept += 1;
+                assert!(margin(&boxed.pose, 1.0) >= 0.0);
+            } else {
+                scaled += 1;
+                // Scaled along the boxed target, and no further back than needed: a little
+                // more of it leaves the stroke.
+                let j = (0..6)
+                    .max_by(|&x, &y| boxed.pose[x].abs().total_cmp(&boxed.pose[y].abs()))
+                    .unwrap();
+                let s = c.pose[j] / boxed.pose[j];
+                for i in 0..6 {
+                    assert!((c.pose[i] - s * boxed.pose[i]).abs() < 1e-6);
+                }
+                assert!(
+                    margin(&boxed.pose, s + 1e-3) < 0.0,
+                    "SGP{}: scaled to {s}, more fits",
+                    k + 1
+                );
+            }
         }
+        eprintln!(
+            "SGP{}: {kept} targets inside the stroke, {scaled} scaled back",
+            k + 1
+        );
+        assert!(kept > 10 && scaled > 10, "SGP{}", k + 1);
     }
-    eprintln!("{kept} targets inside the stroke, {scaled} scaled back");
-    assert!(kept > 10 && scaled > 10);
+}
+
+/// SGP2's target of the live sessions: run B's motion.
+fn sgp2_target() -> Target {
+    Target {
+        pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
+        duration_s: 1.0,
+    }
 }
 
 /// A live session of `seconds` against the software rig with `faults` on its telemetry, SGP2
@@ -452,7 +498,7 @@ fn live_session(
 ) -> (
     scolio_studio::rig::host::LiveRun,
     scolio_studio::rig::emulator::EmulatorReport,
-    Vec<(u64, [scolio_studio::model::pose::Pose; 3])>,
+    RigSim,
 ) {
     use scolio_studio::rig::host::run_live_on;
     let rig_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -462,20 +508,18 @@ fn live_session(
     rig.log.reserve(((seconds + 0.5) * 1000.0) as usize);
     let emulator = spawn(rig_socket, host_addr, rig, faults, seconds + 0.3);
     let rest = Target::rest(1.0);
-    let sgp2 = Target {
-        pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
-        duration_s: 1.0,
-    };
+    let sgp2 = sgp2_target();
     let live = run_live_on(
         host,
         rig_addr,
+        RigMachine::shipped(),
         ControllerId::Ic,
         [rest, sgp2, rest],
         seconds,
     )
     .unwrap();
     let (report, rig) = emulator.join().unwrap().unwrap();
-    (live, report, rig.log)
+    (live, report, rig)
 }
 
 #[test]
@@ -489,7 +533,8 @@ fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_es
         duplicate: 0.03,
         delay_us: 0,
     };
-    let (lossy, report, log) = live_session(faults, seconds);
+    let (lossy, report, rig) = live_session(faults, seconds);
+    let log = &rig.log;
     let s = &lossy.stats;
     eprintln!("rig {report:?}\nhost {s:?}");
     // What the link panel shows is what was injected. The host stops listening before the rig
@@ -544,17 +589,39 @@ fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_es
             assert!(x.is_finite() && y.is_finite());
         }
     }
-    // The independent check: on the two transverse axes the pads observe, the host's estimate
-    // recovers the stiffness the rig's impedance controller imposes (its preset Kd = 40000 N/m),
-    // with and without the faults. (Cd and Md are weakly excited by this motion; they are only
-    // required to be finite.)
+    // The independent check, from the rig's side: the stiffness SGP2 realises against what
+    // its own pads measure is the rig's true T7 pad force over SGP2's true error at the hold
+    // (the rig's state, not the telemetry: no quantisation, no forward kinematics, no link).
+    // It is well below the controller's Kd (40000 N/m): an impedance controller imposes Kd
+    // only against the forces it measures, and the coupling passes unmeasured loads to SGP2
+    // (SGP3 holding T4 to T7 passes down T4's pad force and the weight above) that meet only
+    // the platform's own stiffness M Md^-1 Kd. With SGP2 alone on a fixed base, against run B's
+    // plane, the same estimate gave Kd itself within 5 %. (Cd and Md are weakly excited by this
+    // motion; they are only required to be finite.)
     let kd = scolio_studio::sim::runs::ic_gains(scolio_studio::sim::runs::PaperRun::B).kd;
+    let machine = rig.machine();
+    let w = machine.pads_wrench(&rig.truth, &rig.true_pad_n);
+    let rest = machine.rest_chi(1);
+    let sent = scolio_studio::rig::host::clamp_target_to_stroke(
+        &machine.exoskeleton.sgps[1],
+        &rest,
+        &sgp2_target(),
+    );
+    let chi = rig.truth[1].to_xyz_angles();
     for axis in 0..2 {
+        let e = rest[axis] + sent.pose[axis] as f64 - chi[axis];
+        let realised = w[1][axis] / e;
+        eprintln!(
+            "axis {axis}: T7 pads {:.1} N, T4 pads {:.1} N, SGP2 error {:.3} mm: realised stiffness {realised:.0} N/m",
+            w[1][axis],
+            w[2][axis],
+            e * 1e3
+        );
+        assert!(realised > 0.2 * kd[axis] && realised < 0.9 * kd[axis]);
         for (run, x) in [("clean", a.kal_kd[axis]), ("lossy", b.kal_kd[axis])] {
             assert!(
-                (x - kd[axis]).abs() < 0.05 * kd[axis],
-                "{run}: Kd axis {axis} estimated {x}, the rig's controller has {}",
-                kd[axis]
+                (x - realised).abs() < 0.05 * realised,
+                "{run}: Kd axis {axis} estimated {x}, the rig realises {realised}",
             );
         }
     }
@@ -569,6 +636,16 @@ struct FakeRig {
 }
 
 impl FakeRig {
+    /// The rig, and a host's session talking to it (the shipped machine).
+    fn with_session() -> (Self, scolio_studio::rig::host::LiveSession) {
+        let (rig, host) = Self::new();
+        let at = rig.socket.local_addr().unwrap();
+        let session =
+            scolio_studio::rig::host::LiveSession::start(host, at, RigMachine::shipped(), || {})
+                .unwrap();
+        (rig, session)
+    }
+
     /// The rig's socket, and the host's to start a session on.
     fn new() -> (Self, std::net::UdpSocket) {
         let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -634,10 +711,8 @@ fn set_points(p: &[Payload]) -> Vec<SetPoint> {
 #[test]
 fn the_host_retreats_from_the_contact_limit_and_repeats_an_emergency_stop_until_the_rig_reports_it()
 {
-    use scolio_studio::rig::host::LiveSession;
     use std::time::Duration;
-    let (mut rig, host) = FakeRig::new();
-    let session = LiveSession::start(host, rig.socket.local_addr().unwrap(), || {}).unwrap();
+    let (mut rig, session) = FakeRig::with_session();
     let sgp2 = Target {
         pose: [-0.01, -0.02, 0.01, 0.0, 0.0, 0.0],
         duration_s: 1.0,
@@ -707,10 +782,9 @@ fn the_host_retreats_from_the_contact_limit_and_repeats_an_emergency_stop_until_
 
 #[test]
 fn the_contact_guard_can_stop_the_rig_instead_and_its_limit_never_exceeds_70_n() {
-    use scolio_studio::rig::host::{ContactAction, LiveOptions, LiveSession};
+    use scolio_studio::rig::host::{ContactAction, LiveOptions};
     use std::time::Duration;
-    let (mut rig, host) = FakeRig::new();
-    let session = LiveSession::start(host, rig.socket.local_addr().unwrap(), || {}).unwrap();
+    let (mut rig, session) = FakeRig::with_session();
     for bad in [70.5, 0.0, -1.0, f64::NAN] {
         let e = session
             .set_options(LiveOptions {
@@ -745,4 +819,32 @@ fn the_contact_guard_can_stop_the_rig_instead_and_its_limit_never_exceeds_70_n()
         "{over:?}"
     );
     assert!(session.with(|s| s.estop_requested && s.contact_limit_at.is_some()));
+}
+
+#[test]
+fn the_software_rig_is_the_coupled_machine_moving_one_sgp_loads_its_neighbours() {
+    // Only SGP2 is sent anywhere; SGP1 and SGP3 hold rest with their impedance controllers. On
+    // the coupled machine SGP2's reaction moves the T11 ring (SGP1 yields) and SGP3 carries T4
+    // with T7, so T11's and T4's pads are loaded. On three fixed-base SGPs (the rig before the
+    // machine) both stayed exactly at zero: this is the coupling's signature.
+    let mut rig = sgp2_sent(ControllerId::Ic);
+    with_heartbeats(&mut rig, 2000, |k, t, _| {
+        assert_eq!(t.status & status::LIMIT_REACHED, 0, "at tick {k}");
+    });
+    let m = rig.machine();
+    let w = m.pads_wrench(&rig.truth, &rig.true_pad_n);
+    let lateral = |k: usize| (w[k][0].powi(2) + w[k][1].powi(2)).sqrt();
+    let moved = |k: usize| (rig.truth[k].position - m.exoskeleton.rest[k].position).norm();
+    eprintln!(
+        "lateral pad force T11 {:.1} N, T7 {:.1} N, T4 {:.1} N; SGP1 moved {:.2} mm, SGP3 {:.2} mm",
+        lateral(0),
+        lateral(1),
+        lateral(2),
+        moved(0) * 1e3,
+        moved(2) * 1e3
+    );
+    // T7's ring pushes the torso by about 25 N; its neighbours carry a real share of it.
+    assert!(lateral(1) > 15.0);
+    assert!(lateral(0) > 0.2 * lateral(1) && lateral(2) > 0.1 * lateral(1));
+    assert!(moved(0) > 1e-3, "SGP1 yields under SGP2's reaction");
 }

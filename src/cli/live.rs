@@ -37,8 +37,23 @@ pub struct RigEmulatorArgs {
     /// A calibration file instead of assets/rig/calibration.toml.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
+    /// The machine the rig is (a machine file naming its coupled torso, as `scolio rings`
+    /// writes) [default: the shipped patient's, assets/exoskeleton/machine.toml]. The host must
+    /// be given the same one.
+    #[arg(long)]
+    pub machine: Option<PathBuf>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+}
+
+/// The rig's machine: `path`, or the shipped patient's.
+pub(super) fn rig_machine(
+    path: Option<&std::path::Path>,
+) -> Result<crate::rig::envelope::RigMachine, String> {
+    match path {
+        Some(p) => crate::rig::envelope::RigMachine::load(p),
+        None => Ok(crate::rig::envelope::RigMachine::shipped()),
+    }
 }
 
 #[derive(clap::Args, Debug)]
@@ -101,6 +116,9 @@ pub struct RecordArgs {
     /// Seconds of live data to record.
     #[arg(long, default_value_t = 5.0)]
     pub duration: f64,
+    /// With --source: the machine the rig is [default: the shipped patient's].
+    #[arg(long, requires = "source")]
+    pub rig_machine: Option<PathBuf>,
     /// Record a run of the whole machine (as `scolio simulate --machine`): all three SGPs move,
     /// plots under /plots/sgp1, /plots/sgp2, /plots/sgp3.
     #[arg(long, conflicts_with = "source")]
@@ -148,8 +166,14 @@ pub(super) fn record_command(args: &RecordArgs) -> Result<(), String> {
         Some(source) => {
             // All three SGPs live: each with its own samples and impedance estimate, its ring's
             // six pads.
-            let (outcome, frames) = live_outcome(source, args)?;
-            let scene = crate::scene::scene_of_live(&patient, &frames, &args.rig.to_string());
+            let machine = rig_machine(args.rig_machine.as_deref())?;
+            let (outcome, frames) = live_outcome(source, args, &machine)?;
+            let scene = crate::scene::scene_of_live(
+                &patient,
+                &machine.exoskeleton,
+                &frames,
+                &args.rig.to_string(),
+            );
             let per: [Vec<crate::sim::closed_loop::Sample>; 3] =
                 std::array::from_fn(|k| frames.iter().map(|f| f.samples[k]).collect());
             let pads = std::array::from_fn(|k| {
@@ -290,7 +314,7 @@ pub(super) fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String>
             Some((channel(c)?, a))
         }
     };
-    let mut rig = RigSim::new(args.seed);
+    let mut rig = RigSim::with_machine(args.seed, rig_machine(args.machine.as_deref())?);
     if let Some(path) = &args.calibration {
         rig.calibration = crate::rig::calibration::Calibration::load(path)?;
     }
@@ -329,6 +353,7 @@ pub(super) fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String>
 fn live_outcome(
     source: &str,
     args: &RecordArgs,
+    machine: &crate::rig::envelope::RigMachine,
 ) -> Result<
     (
         crate::sim::request::RunOutcome,
@@ -349,7 +374,8 @@ fn live_outcome(
         crate::sim::request::ControllerKind::Ic => ControllerId::Ic,
         crate::sim::request::ControllerKind::Mraic => ControllerId::Mraic,
     };
-    // The run's motion for SGP2 (its end point relative to rest), SGP1 and SGP3 held at rest.
+    // The run's motion for SGP2 (its end point relative to the paper's rest, as an offset from
+    // the rig's SGP2 rest), SGP1 and SGP3 held at rest.
     let req = args.spec.request()?;
     let run = crate::sim::runs::trajectory(req.run);
     let end = run.sample(run.duration()).chi;
@@ -369,6 +395,7 @@ fn live_outcome(
     let live = crate::rig::host::run_live(
         bind,
         args.rig,
+        machine.clone(),
         controller,
         [rest, sgp2, rest],
         args.duration,
@@ -390,7 +417,12 @@ fn live_outcome(
             args.rig, args.duration
         ));
     }
-    let outcome =
-        crate::rig::host::outcome_of_live(live.samples(), &args.rig.to_string(), controller);
+    let outcome = crate::rig::host::outcome_of_live(
+        live.sgp_samples(1),
+        &args.rig.to_string(),
+        machine,
+        1,
+        controller,
+    );
     Ok((outcome, live.frames))
 }

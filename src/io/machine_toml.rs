@@ -63,6 +63,16 @@ fn pose_of(src: &Source, p: &PoseToml, key: &str) -> Result<Pose, FileError> {
 
 /// Parse a machine file; the SGP files it names are read relative to `path`'s folder.
 pub fn parse_machine(text: &str, path: &Path) -> Result<MachineFile, FileError> {
+    parse_machine_with(text, path, &|file| super::sgp_toml::load_sgp(file))
+}
+
+/// [`parse_machine`] with the SGP files read by `sgp_file` (the path a file names, relative to
+/// `path`'s folder): the embedded shipped machine reads them from the binary.
+fn parse_machine_with(
+    text: &str,
+    path: &Path,
+    sgp_file: &dyn Fn(&Path) -> Result<crate::model::sgp::Sgp, FileError>,
+) -> Result<MachineFile, FileError> {
     let src = Source { path, text };
     let f: MachineFileToml = src.parse()?;
     if f.sgp.len() != 3 {
@@ -81,7 +91,7 @@ pub fn parse_machine(text: &str, path: &Path) -> Result<MachineFile, FileError> 
     for (k, e) in f.sgp.iter().enumerate() {
         let key = format!("sgp[{k}]");
         let file = dir.join(e.file.get_ref());
-        let sgp = super::sgp_toml::load_sgp(&file).map_err(|err| {
+        let sgp = sgp_file(&file).map_err(|err| {
             if err.line.is_none() && err.key.is_none() {
                 src.error(Some(e.file.span()), &format!("{key}.file"), err.to_string())
             } else {
@@ -106,6 +116,54 @@ pub fn parse_machine(text: &str, path: &Path) -> Result<MachineFile, FileError> 
         exoskeleton,
         torso_file: f.torso.as_ref().map(|t| dir.join(t.get_ref())),
     })
+}
+
+/// The shipped patient's machine and coupled torso ([`SHIPPED_MACHINE`] and the files it names),
+/// as built into the program: what the software rig emulates and the host expects of it when
+/// no machine file is given.
+pub fn shipped_machine() -> (Exoskeleton, CoupledTorso) {
+    const FILES: [(&str, &str); 3] = [
+        (
+            "assets/exoskeleton/patient_sgp1.toml",
+            include_str!("../../assets/exoskeleton/patient_sgp1.toml"),
+        ),
+        (
+            "assets/exoskeleton/patient_sgp2.toml",
+            include_str!("../../assets/exoskeleton/patient_sgp2.toml"),
+        ),
+        (
+            "assets/exoskeleton/patient_sgp3.toml",
+            include_str!("../../assets/exoskeleton/patient_sgp3.toml"),
+        ),
+    ];
+    let embedded = |file: &Path| {
+        let (name, text) = FILES
+            .iter()
+            .find(|(name, _)| Path::new(name) == file)
+            .expect("the shipped machine names its three shipped SGP files");
+        super::sgp_toml::parse_sgp(text, Path::new(name))
+    };
+    let file = parse_machine_with(
+        include_str!("../../assets/exoskeleton/machine.toml"),
+        Path::new(SHIPPED_MACHINE),
+        &embedded,
+    )
+    .expect("the shipped machine is valid (tested)");
+    let torso_path = file
+        .torso_file
+        .expect("the shipped machine names its torso");
+    assert_eq!(
+        torso_path,
+        Path::new("assets/exoskeleton/patient_torso.toml")
+    );
+    let ex = file.exoskeleton;
+    let torso = parse_coupled_torso(
+        include_str!("../../assets/exoskeleton/patient_torso.toml"),
+        &torso_path,
+        ex.moving_ring_rest(),
+    )
+    .expect("the shipped torso is valid (tested)");
+    (ex, torso)
 }
 
 pub fn load_machine(path: &Path) -> Result<MachineFile, FileError> {

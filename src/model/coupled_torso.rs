@@ -202,6 +202,19 @@ impl CoupledTorso {
         }
     }
 
+    /// The wrench ring k exerts on the torso (at O_Bk, in {H}, as [`TorsoForces::on_torso`]) from
+    /// its six pads' forces along their push directions (what its force sensors read) with the
+    /// ring at `ring` in {H}: the pads' forces are the whole of the contact.
+    pub fn wrench_of_pads(&self, k: usize, ring: &Pose, pads: &[f64]) -> Vec6 {
+        let mut w = Vec6::zeros();
+        for (j, (pad, f)) in self.levels[k].pads.iter().zip(pads).take(6).enumerate() {
+            let f = self.at_rest[k][j].0 * *f;
+            let m = (ring.rotation * pad.point).cross(&f);
+            w += Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z);
+        }
+        w
+    }
+
     /// Each pad's force along its push direction (N, positive pushing into the torso), six per
     /// ring (T11, T7, T4): what the 18 force sensors read ([`TorsoForces::pads`]).
     pub fn pad_forces(&self, rings: &[RingMotion; 3], s: &TorsoState) -> [[f64; 6]; 3] {

@@ -1,12 +1,13 @@
-//! The software rig: what the real rig's real-time controller does, tick by tick. Three SGPs
-//! in series, each the plant of the control issue with its own controller (IC or MRAIC, as
-//! commanded), SGP2 against the paper's contact plane of run B; sensors quantised as the rig's
-//! (12-bit potentiometer strokes, the FSR 402 curve); actuator limits; the watchdog and the
-//! emergency stop. `RigSim::tick` is pure (no sockets, no clock); `run` drives it at 1 kHz over
-//! UDP.
+//! The software rig: what the real rig's real-time controller does, tick by tick. The plant is
+//! the whole machine (`RigMachine`: three SGPs in series, each with its own geometry, RK4 of the
+//! coupled machine and the coupled torso its 18 pads press on), one controller per SGP (IC or
+//! MRAIC, as commanded) seeing its SGP's pose and the wrench its pads measure; sensors quantised
+//! as the rig's (12-bit potentiometer strokes, pad forces through the FSR curve); actuator
+//! limits and strokes; the watchdog and the emergency stop. `RigSim::tick` is pure (no sockets,
+//! no clock); `run` drives it at 1 kHz over UDP.
 
 use super::calibration::Calibration;
-pub use super::envelope::{gain_names, preset_controllers};
+pub use super::envelope::{RigMachine, gain_names, preset_controllers};
 use super::protocol::{
     CHANNELS, ControllerId, MAX_DATAGRAM, Message, Payload, Telemetry, encode, status,
 };
@@ -14,17 +15,19 @@ use crate::control::impedance::ImpedanceController;
 use crate::control::mraic::MraicController;
 use crate::control::{ControlInput, Controller};
 use crate::model::kinematics::inverse_kinematics;
-use crate::model::pose::{Pose, Vec6};
-use crate::model::trajectory::{PAPER_Q0, Segment, SegmentKind, Trajectory};
+use crate::model::machine::chain_motion;
+use crate::model::machine_integrator::{MachineSimState, rk4_step, torso_step};
+use crate::model::pose::{Accel, Pose, Twist};
+use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
 use crate::sim::noise::SplitMix64;
-use crate::sim::plant::{EnvironmentModel, Plant};
-use crate::sim::runs::run_b_plane;
 
 /// The watchdog: with no valid set-point or heartbeat for this long, the actuators ramp to zero.
 pub const WATCHDOG_US: u64 = 50_000;
 /// How long the ramp to zero force takes.
 pub const RAMP_US: u64 = 8_000;
 pub const TICK_US: u64 = 1_000;
+/// A pad force the rig reports as over the contact limit (N): the status bit LIMIT_REACHED.
+const PAD_LIMIT_N: f64 = crate::sim::closed_loop::CONTACT_FORCE_LIMIT_N;
 
 /// Sensor faults on demand.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -35,14 +38,13 @@ pub struct SensorFaults {
     pub noisy_stroke: Option<(usize, f64)>,
 }
 
+/// One SGP's controllers and what it follows.
 struct Unit {
-    plant: Plant,
     ic: ImpedanceController,
     mraic: MraicController,
     trajectory: Trajectory,
     /// When (rig time, s) the trajectory started.
     since: f64,
-    last_tau: [f64; 6],
 }
 
 fn hold(pose: [f64; 6]) -> Trajectory {
@@ -58,7 +60,14 @@ fn hold(pose: [f64; 6]) -> Trajectory {
 
 /// The rig's state and its real-time loop body.
 pub struct RigSim {
+    machine: RigMachine,
+    /// The true state of the machine and the torso.
+    state: MachineSimState,
     units: [Unit; 3],
+    /// The forces the actuators apply (N), per SGP.
+    tau: [[f64; 6]; 3],
+    /// The pads' readings (N) the controllers take at the next tick (the last telemetry's).
+    pad_reading: [f64; CHANNELS],
     pub calibration: Calibration,
     pub faults: SensorFaults,
     pub enabled: bool,
@@ -72,39 +81,46 @@ pub struct RigSim {
     ramp: f64,
     frozen: [Option<u16>; CHANNELS],
     rng: SplitMix64,
-    /// The rig's own record of the true platform poses, for comparison with what a host sees.
+    /// The rig's own record of the true platform poses (each {B_k} in {A_k}), for comparison
+    /// with what a host sees.
     pub truth: [Pose; 3],
     /// True actuator strokes (mm) of the last tick.
     pub true_stroke_mm: [f64; CHANNELS],
+    /// True pad forces (N, + pushing into the torso) of the last tick.
+    pub true_pad_n: [f64; CHANNELS],
     /// The rig's own log of the three true platform poses at each telemetry timestamp (us), kept
     /// while it has room: reserve capacity to use it (the tick never grows it).
     pub log: Vec<(u64, [Pose; 3])>,
 }
 
 impl RigSim {
+    /// The software rig of the shipped patient's machine.
     pub fn new(seed: u64) -> Self {
-        let sgp = super::host::rig_geometry();
-        let rest = Pose::from_xyz_angles(&PAPER_Q0);
-        let unit = |k: usize| {
-            let environment = if k == 1 {
-                EnvironmentModel::Plane(run_b_plane())
-            } else {
-                EnvironmentModel::Torso(
-                    crate::io::torso_toml::shipped_torso("none", rest).expect("shipped torso"),
-                )
-            };
-            let (ic, mraic) = preset_controllers(&sgp);
+        Self::with_machine(seed, RigMachine::shipped())
+    }
+
+    /// The software rig of `machine`, at rest, disabled.
+    pub fn with_machine(seed: u64, machine: RigMachine) -> Self {
+        let ex = &machine.exoskeleton;
+        let units = std::array::from_fn(|k| {
+            let (ic, mraic) = preset_controllers(&ex.sgps[k]);
             Unit {
-                plant: Plant::new(sgp.clone(), environment, rest, 1),
                 ic,
                 mraic,
-                trajectory: hold(PAPER_Q0),
+                trajectory: hold(machine.rest_chi(k)),
                 since: 0.0,
-                last_tau: [0.0; 6],
             }
-        };
+        });
         Self {
-            units: [unit(0), unit(1), unit(2)],
+            state: MachineSimState {
+                machine: ex.rest_state(),
+                torso: Default::default(),
+            },
+            truth: ex.rest,
+            units,
+            machine,
+            tau: [[0.0; 6]; 3],
+            pad_reading: [0.0; CHANNELS],
             calibration: Calibration::shipped(),
             faults: SensorFaults::default(),
             enabled: false,
@@ -116,10 +132,15 @@ impl RigSim {
             ramp: 0.0,
             frozen: [None; CHANNELS],
             rng: SplitMix64::new(seed),
-            truth: [rest; 3],
             true_stroke_mm: [0.0; CHANNELS],
+            true_pad_n: [0.0; CHANNELS],
             log: Vec::new(),
         }
+    }
+
+    /// The machine this rig is.
+    pub fn machine(&self) -> &RigMachine {
+        &self.machine
     }
 
     /// Apply a command from the host (already validated by the link). Returns an error message
@@ -136,18 +157,19 @@ impl RigSim {
                 self.controller = s.controller;
                 let t = self.now_us as f64 * 1e-6;
                 for (k, target) in s.targets.iter().enumerate() {
-                    let u = &mut self.units[k];
-                    let from = u.plant.state.pose.to_xyz_angles();
+                    let rest = self.machine.rest_chi(k);
+                    let from = self.state.machine.pose[k].to_xyz_angles();
                     // The envelope again, on the rig's side, whatever was sent.
-                    let target = super::host::clamp_target_to_stroke(&u.plant.sgp, target);
-                    let to: [f64; 6] = std::array::from_fn(|i| PAPER_Q0[i] + target.pose[i] as f64);
-                    let duration = target.duration_s as f64;
+                    let sgp = &self.machine.exoskeleton.sgps[k];
+                    let target = super::envelope::clamp_target_to_stroke(sgp, &rest, target);
+                    let to: [f64; 6] = std::array::from_fn(|i| rest[i] + target.pose[i] as f64);
+                    let u = &mut self.units[k];
                     u.trajectory = Trajectory::new(
                         from,
                         vec![
                             Segment {
                                 kind: SegmentKind::Quintic { to },
-                                duration,
+                                duration: target.duration_s as f64,
                             },
                             Segment {
                                 kind: SegmentKind::Hold,
@@ -197,7 +219,23 @@ impl RigSim {
         }
     }
 
-    /// One control tick: sense, control, act, step the plants; returns the telemetry.
+    /// Unpowered, the lead-screw actuators do not back-drive: every SGP holds where it is
+    /// (disabled, stopped, at the end of the watchdog's ramp, or at a stroke end), while the
+    /// torso's levels settle against the held rings.
+    fn hold_machine(&mut self, dt: f64) {
+        self.state.machine.twist = [Twist::default(); 3];
+        self.tau = [[0.0; 6]; 3];
+        let held = self.state.machine;
+        self.state.torso = torso_step(
+            &self.machine.exoskeleton,
+            &self.machine.torso,
+            &self.state.torso,
+            |_| held,
+            dt,
+        );
+    }
+
+    /// One control tick: sense, control, act, step the machine; returns the telemetry.
     pub fn tick(&mut self) -> Telemetry {
         let dt = TICK_US as f64 * 1e-6;
         let t = self.now_us as f64 * 1e-6;
@@ -214,74 +252,94 @@ impl RigSim {
         } else {
             1.0
         };
-        let mut duty = [0i16; CHANNELS];
         let mut limit = false;
+        // Each controller sees its SGP's pose and the wrench its ring's pads read.
+        let sensed = self
+            .machine
+            .pads_wrench(&self.state.machine.pose, &self.pad_reading);
+        let mut tau = [[0.0; 6]; 3];
         for (k, u) in self.units.iter_mut().enumerate() {
             let desired = u.trajectory.sample(t - u.since);
-            let fm = u
-                .plant
-                .wrench(&u.last_tau)
-                .unwrap_or_else(|_| Vec6::zeros());
             let input = ControlInput {
                 t,
                 dt,
                 desired: &desired,
-                pose: &u.plant.state.pose,
-                twist: &u.plant.state.twist,
-                wrench: &fm,
+                pose: &self.state.machine.pose[k],
+                twist: &self.state.machine.twist[k],
+                wrench: &sensed[k],
             };
             let command = match self.controller {
                 ControllerId::Ic if active => u.ic.step(&input).unwrap_or([0.0; 6]),
                 ControllerId::Mraic if active => u.mraic.step(&input).unwrap_or([0.0; 6]),
                 _ => [0.0; 6],
             };
-            let command = command.map(|f| f * self.ramp);
-            let (applied, saturated) = u.plant.limit(&command);
-            limit |= saturated.iter().any(|s| *s);
-            if self.ramp == 0.0 {
-                // Unpowered, the lead-screw actuators do not back-drive: the platform holds
-                // where it is (disabled, stopped, or at the end of the watchdog's ramp).
-                u.plant.state.twist = Default::default();
-                u.last_tau = [0.0; 6];
-            } else {
-                match u.plant.step(&applied, dt) {
-                    Ok(s) => u.last_tau = s.tau,
-                    Err(_) => {
-                        // A stroke end: the rig's limit switch stops the limb; the platform
-                        // holds there with no force.
-                        limit = true;
-                        u.plant.state.twist = Default::default();
-                        u.last_tau = [0.0; 6];
+            let max = self.machine.exoskeleton.sgps[k].actuator.max_force;
+            for i in 0..6 {
+                let c = command[i] * self.ramp;
+                let applied = if c.is_finite() {
+                    c.clamp(-max, max)
+                } else {
+                    0.0
+                };
+                limit |= applied != c;
+                tau[k][i] = applied;
+            }
+        }
+        if self.ramp == 0.0 {
+            self.hold_machine(dt);
+        } else {
+            let ex = &self.machine.exoskeleton;
+            let before = self.state;
+            match rk4_step(ex, Some(&self.machine.torso), &self.state, &tau, dt) {
+                Ok(next) => {
+                    self.state = next;
+                    self.tau = tau;
+                    // A stroke end: the rig's limit switch stops that SGP's limbs; it holds
+                    // where it was, with no force.
+                    for (k, sgp) in ex.sgps.iter().enumerate() {
+                        let l = inverse_kinematics(sgp, &self.state.machine.pose[k]).length;
+                        if (0..6).any(|i| {
+                            let (min, max) = sgp.length_range(i);
+                            !(min..=max).contains(&l[i])
+                        }) {
+                            limit = true;
+                            self.state.machine.pose[k] = before.machine.pose[k];
+                            self.state.machine.twist[k] = Twist::default();
+                            self.tau[k] = [0.0; 6];
+                        }
                     }
                 }
+                Err(_) => {
+                    limit = true;
+                    self.state = before;
+                    self.hold_machine(dt);
+                }
             }
-            let max = u.plant.sgp.actuator.max_force;
-            for i in 0..6 {
-                duty[6 * k + i] = (1000.0 * u.last_tau[i] / max)
-                    .round()
-                    .clamp(-1000.0, 1000.0) as i16;
-            }
-            self.truth[k] = u.plant.state.pose;
         }
+        self.truth = self.state.machine.pose;
+        let ex = &self.machine.exoskeleton;
+        let chain = chain_motion(ex, &self.state.machine, &[Accel::default(); 3]);
+        let pads = self.machine.torso.forces(
+            &[chain.rings[1], chain.rings[2], chain.rings[3]],
+            &self.state.torso,
+        );
         let mut telemetry = Telemetry {
             stroke_mm: [0.0; CHANNELS],
             adc_counts: [0; CHANNELS],
             contact_n: [0.0; CHANNELS],
-            duty_permille: duty,
+            duty_permille: [0; CHANNELS],
             controller: self.controller,
             status: 0,
         };
-        for (k, u) in self.units.iter().enumerate() {
-            let limbs = inverse_kinematics(&u.plant.sgp, &u.plant.state.pose);
-            let fe = u
-                .plant
-                .wrench(&u.last_tau)
-                .unwrap_or_else(|_| Vec6::zeros());
-            // The ring's contact force as its six pads feel it, read through the FSR curve.
-            let pads = super::pads::distribute(&crate::model::pose::Vec3::new(fe[0], fe[1], fe[2]));
-            for (i, &per_pad) in pads.iter().enumerate() {
+        for (k, sgp) in ex.sgps.iter().enumerate() {
+            let limbs = inverse_kinematics(sgp, &self.state.machine.pose[k]);
+            let max = sgp.actuator.max_force;
+            for i in 0..6 {
                 let ch = 6 * k + i;
-                let mut mm = (limbs.length[i] - u.plant.sgp.actuator.retracted_length[i]) * 1e3;
+                telemetry.duty_permille[ch] = (1000.0 * self.tau[k][i] / max)
+                    .round()
+                    .clamp(-1000.0, 1000.0) as i16;
+                let mut mm = (limbs.length[i] - sgp.actuator.retracted_length[i]) * 1e3;
                 self.true_stroke_mm[ch] = mm;
                 if let Some((c, a)) = self.faults.noisy_stroke
                     && c == ch
@@ -294,9 +352,16 @@ impl RigSim {
                 }
                 telemetry.adc_counts[ch] = counts;
                 telemetry.stroke_mm[ch] = self.calibration.stroke_mm(ch, counts) as f32;
-                let fsr = self.calibration.fsr_counts_of(per_pad);
-                telemetry.contact_n[ch] = self.calibration.fsr_n(fsr).unwrap_or(f64::MAX) as f32;
-                if per_pad > 70.0 {
+                // Each pad's force along its push direction, signed (the pads are strapped to
+                // the torso: they pull as well as push), its magnitude read through the FSR
+                // curve.
+                let f = pads.pads[k][i];
+                self.true_pad_n[ch] = f;
+                let fsr = self.calibration.fsr_counts_of(f.abs());
+                let read = self.calibration.fsr_n(fsr).unwrap_or(f64::MAX).copysign(f);
+                telemetry.contact_n[ch] = read as f32;
+                self.pad_reading[ch] = read;
+                if f.abs() > PAD_LIMIT_N {
                     limit = true;
                 }
             }
@@ -314,7 +379,7 @@ impl RigSim {
 
     /// The forces the actuators apply now (N), SGP1..SGP3.
     pub fn actuator_forces(&self) -> [f64; CHANNELS] {
-        std::array::from_fn(|ch| self.units[ch / 6].last_tau[ch % 6])
+        std::array::from_fn(|ch| self.tau[ch / 6][ch % 6])
     }
 }
 

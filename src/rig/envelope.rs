@@ -1,19 +1,77 @@
-//! What the rig's two sides share: the rig's geometry, the safety envelope every target is
-//! clamped to (the host before sending, the software rig again on receipt), and the controller
-//! presets and gain names of a complete gains message. Both `host` and `emulator` stand on it;
-//! neither depends on the other.
+//! What the rig's two sides share: the rig's machine (its three SGPs, their rest poses and the
+//! torso its pads press on), the safety envelope every target is clamped to (the host before
+//! sending, the software rig again on receipt), the pads' wrench, and the controller presets and
+//! gain names of a complete gains message. Both `host` and `emulator` stand on it; neither
+//! depends on the other.
 
 use super::protocol::{ControllerId, GAIN_SLOTS, Target};
 use crate::control::impedance::ImpedanceController;
 use crate::control::mraic::MraicController;
+use crate::model::coupled_torso::CoupledTorso;
 use crate::model::kinematics::inverse_kinematics;
+use crate::model::machine::Exoskeleton;
 use crate::model::pose::Pose;
+use crate::model::pose::Vec6;
 use crate::model::sgp::Sgp;
-use crate::model::trajectory::PAPER_Q0;
 use crate::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains};
 
-/// The geometry of each of the rig's three SGPs (the paper's SGP2, Table 1).
-pub fn rig_geometry() -> Sgp {
+/// The machine a rig is: the exoskeleton (each SGP's own geometry, mount and rest pose) and the
+/// coupled torso its 18 pads press on (their points and push directions; the software rig also
+/// simulates the torso's tissue and spine). Rig and host must be given the same one: set-points
+/// are offsets from each SGP's rest pose, strokes are lengths less each SGP's retracted lengths.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigMachine {
+    pub exoskeleton: Exoskeleton,
+    pub torso: CoupledTorso,
+}
+
+impl RigMachine {
+    /// The shipped patient's machine (`assets/exoskeleton/machine.toml`, built in).
+    pub fn shipped() -> Self {
+        let (exoskeleton, torso) = crate::io::machine_toml::shipped_machine();
+        Self { exoskeleton, torso }
+    }
+
+    /// A machine file with its coupled torso (a rig presses on a torso: a machine file without
+    /// one is refused).
+    pub fn load(path: &std::path::Path) -> Result<Self, String> {
+        let (exoskeleton, torso) =
+            crate::io::machine_toml::load_machine_and_torso(path).map_err(|e| e.to_string())?;
+        let torso = torso.ok_or_else(|| {
+            format!(
+                "{}: a rig's machine names its coupled torso (key `torso`): its pads' layout",
+                path.display()
+            )
+        })?;
+        Ok(Self { exoskeleton, torso })
+    }
+
+    /// Rest pose of SGP k (0-based) as the six coordinates of its set-points' zero.
+    pub fn rest_chi(&self, k: usize) -> [f64; 6] {
+        self.exoskeleton.rest[k].to_xyz_angles()
+    }
+
+    /// The wrench ring k+1 exerts on the torso, at O_Bk in SGP k's base frame {A_k} (the F_e its
+    /// controller and its impedance estimate take), from its six pads' readings (N, signed, +
+    /// pushing) and the three SGPs' poses: the force sensors are the only contact measurement.
+    pub fn pads_wrench(&self, poses: &[Pose; 3], pad_n: &[f64; 18]) -> [Vec6; 3] {
+        let ex = &self.exoskeleton;
+        let rings = ex.ring_poses(poses);
+        std::array::from_fn(|k| {
+            let w = self
+                .torso
+                .wrench_of_pads(k, &rings[k + 1], &pad_n[6 * k..6 * k + 6]);
+            let to_a = rings[k].compose(&ex.mounts[k]).rotation.inverse();
+            let f = to_a * crate::model::pose::Vec3::new(w[0], w[1], w[2]);
+            let m = to_a * crate::model::pose::Vec3::new(w[3], w[4], w[5]);
+            Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z)
+        })
+    }
+}
+
+/// The geometry the controllers' parameter lists are read from (their names and ranges do not
+/// depend on it): the paper's SGP2.
+pub fn parameter_geometry() -> Sgp {
     crate::io::sgp_toml::paper_sgp2()
 }
 
@@ -38,22 +96,23 @@ pub fn clamp_target(t: &Target) -> Target {
     }
 }
 
-/// Whether every limb of `sgp` is inside its stroke with the platform at rest + `offset`.
-fn within_stroke(sgp: &Sgp, offset: &[f32; 6], scale: f32) -> bool {
-    let chi: [f64; 6] = std::array::from_fn(|i| PAPER_Q0[i] + (scale * offset[i]) as f64);
+/// Whether every limb of `sgp` is inside its stroke with the platform at `rest` + `offset`.
+fn within_stroke(sgp: &Sgp, rest: &[f64; 6], offset: &[f32; 6], scale: f32) -> bool {
+    let chi: [f64; 6] = std::array::from_fn(|i| rest[i] + (scale * offset[i]) as f64);
     let l = inverse_kinematics(sgp, &Pose::from_xyz_angles(&chi)).length;
     let a = &sgp.actuator;
     (0..6).all(|i| l[i] >= a.retracted_length[i] && l[i] <= a.retracted_length[i] + a.stroke)
 }
 
-/// The whole envelope: [`clamp_target`], then the offset from rest scaled back (bisection, to
-/// 1e-6 of it) until every limb of `sgp` is inside its 50 mm stroke at the target.
-pub fn clamp_target_to_stroke(sgp: &Sgp, t: &Target) -> Target {
+/// The whole envelope: [`clamp_target`], then the offset from `rest` (the SGP's rest pose as
+/// six coordinates) scaled back (bisection, to 1e-6 of it) until every limb of `sgp` is inside
+/// its 50 mm stroke at the target.
+pub fn clamp_target_to_stroke(sgp: &Sgp, rest: &[f64; 6], t: &Target) -> Target {
     let t = clamp_target(t);
-    if within_stroke(sgp, &t.pose, 1.0) {
+    if within_stroke(sgp, rest, &t.pose, 1.0) {
         return t;
     }
-    if !within_stroke(sgp, &t.pose, 0.0) {
+    if !within_stroke(sgp, rest, &t.pose, 0.0) {
         return Target {
             pose: [0.0; 6],
             duration_s: t.duration_s,
@@ -62,7 +121,7 @@ pub fn clamp_target_to_stroke(sgp: &Sgp, t: &Target) -> Target {
     let (mut lo, mut hi) = (0.0f32, 1.0f32);
     for _ in 0..20 {
         let mid = 0.5 * (lo + hi);
-        if within_stroke(sgp, &t.pose, mid) {
+        if within_stroke(sgp, rest, &t.pose, mid) {
             lo = mid;
         } else {
             hi = mid;

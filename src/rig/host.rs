@@ -7,7 +7,7 @@
 //! keeps the rig alive with heartbeats, re-arms a tripped watchdog, retreats to rest when a pad
 //! reaches the contact limit, and repeats an emergency stop until the rig reports it.
 
-use super::envelope::{gain_names, preset_controllers};
+use super::envelope::{RigMachine, gain_names, parameter_geometry, preset_controllers};
 use super::link::LinkStats;
 pub use super::live_state::{LiveFrame, LiveState};
 use super::protocol::{
@@ -15,8 +15,6 @@ use super::protocol::{
     status,
 };
 use crate::control::{Controller, ParamSpec};
-use crate::model::sgp::Sgp;
-use crate::model::trajectory::PAPER_Q0;
 use crate::sim::closed_loop::Sample;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -62,7 +60,7 @@ pub const HEARTBEAT: Duration = Duration::from_millis(10);
 /// With no telemetry for this long the stream counts as stopped.
 pub const STREAM_TIMEOUT: Duration = Duration::from_millis(250);
 
-pub use super::envelope::{clamp_target, clamp_target_to_stroke, rig_geometry};
+pub use super::envelope::{clamp_target, clamp_target_to_stroke};
 
 /// The rig's preset parameters of one controller, with `values` set on them; each value is
 /// checked by the controller itself (the error names it and the SGP). The message carries every
@@ -99,7 +97,7 @@ pub fn rig_parameter_specs(
     controller: ControllerId,
     values: &[(String, f64)],
 ) -> Result<Vec<ParamSpec>, String> {
-    let (mut ic, mut mraic) = preset_controllers(&rig_geometry());
+    let (mut ic, mut mraic) = preset_controllers(&parameter_geometry());
     let c: &mut dyn Controller = match controller {
         ControllerId::Ic => &mut ic,
         ControllerId::Mraic => &mut mraic,
@@ -250,7 +248,7 @@ pub struct LiveSession {
     outbox: Arc<Mutex<Outbox>>,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
-    sgp: Sgp,
+    machine: RigMachine,
     pub rig: SocketAddr,
     pub local: SocketAddr,
 }
@@ -265,17 +263,20 @@ impl LiveSession {
     pub fn connect(
         bind: SocketAddr,
         rig: SocketAddr,
+        machine: RigMachine,
         wake: impl Fn() + Send + 'static,
     ) -> Result<Self, String> {
         let socket = UdpSocket::bind(bind).map_err(|e| format!("cannot bind {bind}: {e}"))?;
-        Self::start(socket, rig, wake)
+        Self::start(socket, rig, machine, wake)
     }
 
-    /// Start on a bound socket. Telemetry is accepted from `rig` only. `wake` is called when
+    /// Start on a bound socket, talking to a rig that is `machine` (its SGPs' geometry and rest
+    /// poses, its pads' layout). Telemetry is accepted from `rig` only. `wake` is called when
     /// new frames arrived (at most every 15 ms), e.g. to repaint a window.
     pub fn start(
         socket: UdpSocket,
         rig: SocketAddr,
+        machine: RigMachine,
         wake: impl Fn() + Send + 'static,
     ) -> Result<Self, String> {
         let local = socket.local_addr().map_err(|e| e.to_string())?;
@@ -323,9 +324,10 @@ impl LiveSession {
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
             let (shared, outbox, stop) = (shared.clone(), outbox.clone(), stop.clone());
+            let state = LiveState::new(machine.clone());
             std::thread::Builder::new()
                 .name("scolio-live".into())
-                .spawn(move || link_loop(&socket, rig, &shared, &outbox, &stop, &wake))
+                .spawn(move || link_loop(&socket, rig, state, &shared, &outbox, &stop, &wake))
                 .map_err(|e| e.to_string())?
         };
         Ok(Self {
@@ -333,10 +335,15 @@ impl LiveSession {
             outbox,
             stop,
             thread: Some(thread),
-            sgp: rig_geometry(),
+            machine,
             rig,
             local,
         })
+    }
+
+    /// The machine the rig is.
+    pub fn machine(&self) -> &RigMachine {
+        &self.machine
     }
 
     fn send(&self, payload: Payload) -> Result<(), String> {
@@ -356,7 +363,10 @@ impl LiveSession {
         let sp = SetPoint {
             enable,
             controller,
-            targets: targets.map(|t| clamp_target_to_stroke(&self.sgp, &t)),
+            targets: std::array::from_fn(|k| {
+                let sgp = &self.machine.exoskeleton.sgps[k];
+                clamp_target_to_stroke(sgp, &self.machine.rest_chi(k), &targets[k])
+            }),
         };
         {
             let mut s = lock(&self.shared);
@@ -458,13 +468,13 @@ impl Drop for LiveSession {
 fn link_loop(
     socket: &UdpSocket,
     rig: SocketAddr,
+    mut state: LiveState,
     shared: &Mutex<LiveShared>,
     outbox: &Mutex<Outbox>,
     stop: &AtomicBool,
     wake: &dyn Fn(),
 ) {
     let mut stats = LinkStats::default();
-    let mut state = LiveState::default();
     let mut planned = 0u64;
     let mut buf = [0u8; 2048];
     let mut next_beat = Instant::now();
@@ -543,7 +553,7 @@ fn link_loop(
                 s.processing_us.push(arrived.elapsed().as_secs_f64() * 1e6);
                 // The contact guard: a pad at the limit while the rig is enabled towards
                 // somewhere other than rest (retreat), or at all (stop, once).
-                let peak = f.pad_n.iter().fold(0.0f64, |m, x| m.max(*x));
+                let peak = f.pad_n.iter().fold(0.0f64, |m, x| m.max(x.abs()));
                 let act = match options.on_contact_limit {
                     ContactAction::Retreat => {
                         wanted.enable && wanted.targets.iter().any(|t| t.pose != [0.0; 6])
@@ -638,22 +648,28 @@ impl LiveRun {
     }
 }
 
-/// A live session's SGP2 samples as the outcome of a run, so the plots, the safety panel and
-/// the recorder take it like a simulation's: the scenario is the rig's (run B's SGP2 and contact
-/// limit, a hold for the session's length), the desired impedance the rig's IC presets.
+/// SGP k's (0-based) live samples as the outcome of a run, so the plots, the safety panel and
+/// the recorder take it like a simulation's: the scenario is the rig's SGP k (its geometry, a
+/// hold at its rest for the session's length, the contact limit), the desired impedance the
+/// rig's IC presets.
 pub fn outcome_of_live(
     samples: Vec<Sample>,
     rig: &str,
+    machine: &RigMachine,
+    k: usize,
     controller: ControllerId,
 ) -> crate::sim::request::RunOutcome {
     use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
     use crate::sim::runs::PaperRun;
     let duration = samples.last().map_or(0.0, |s| s.t).max(1e-3);
     let mut scenario = crate::sim::runs::scenario(PaperRun::B, 1);
-    scenario.name = format!("live rig at {rig}");
-    scenario.sgp = rig_geometry();
+    scenario.name = format!("live rig at {rig}: SGP{}", k + 1);
+    scenario.sgp = machine.exoskeleton.sgps[k].clone();
+    scenario.environment = crate::sim::plant::EnvironmentModel::Torso(
+        crate::model::torso::Torso::none(machine.exoskeleton.rest[k]),
+    );
     scenario.trajectory = Trajectory::new(
-        PAPER_Q0,
+        machine.rest_chi(k),
         vec![Segment {
             kind: SegmentKind::Hold,
             duration,
@@ -662,19 +678,15 @@ pub fn outcome_of_live(
     .expect("a hold is a valid trajectory");
     scenario.duration = duration;
     let limit = scenario.contact_limit.max_force;
-    let contact_first = samples
-        .iter()
-        .find(|x| x.fe.fixed_rows::<3>(0).norm() > limit)
-        .map(|x| x.t);
     crate::sim::request::RunOutcome {
-        controller: format!("{controller:?} on the rig"),
+        controller: format!("{controller:?} on the rig (SGP{})", k + 1),
         result: crate::sim::closed_loop::RunResult {
             samples,
             saturations: [0; 6],
             error: None,
             wall_time_s: duration,
             contact_limit_ticks: 0,
-            contact_limit_first_s: contact_first,
+            contact_limit_first_s: None,
             contact_force_limit: limit,
         },
         scenario,
@@ -683,28 +695,31 @@ pub fn outcome_of_live(
     }
 }
 
-/// Talk to a rig for `duration_s`: enable `controller` with `targets` (clamped), keep it alive
-/// with heartbeats every 10 ms, turn its telemetry into frames, and disable it at the end.
+/// Talk to a rig that is `machine` for `duration_s`: enable `controller` with `targets`
+/// (clamped), keep it alive with heartbeats every 10 ms, turn its telemetry into frames, and
+/// disable it at the end.
 pub fn run_live(
     bind: SocketAddr,
     rig: SocketAddr,
+    machine: RigMachine,
     controller: ControllerId,
     targets: [Target; 3],
     duration_s: f64,
 ) -> Result<LiveRun, String> {
     let socket = UdpSocket::bind(bind).map_err(|e| format!("cannot bind {bind}: {e}"))?;
-    run_live_on(socket, rig, controller, targets, duration_s)
+    run_live_on(socket, rig, machine, controller, targets, duration_s)
 }
 
 /// [`run_live`] on a bound socket.
 pub fn run_live_on(
     socket: UdpSocket,
     rig: SocketAddr,
+    machine: RigMachine,
     controller: ControllerId,
     targets: [Target; 3],
     duration_s: f64,
 ) -> Result<LiveRun, String> {
-    let session = LiveSession::start(socket, rig, || {})?;
+    let session = LiveSession::start(socket, rig, machine, || {})?;
     session.set_point(true, controller, &targets)?;
     std::thread::sleep(Duration::from_secs_f64(duration_s.max(0.0)));
     let run = session.finish();

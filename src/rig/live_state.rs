@@ -1,16 +1,16 @@
 //! Telemetry to live frames, message by message: forward kinematics of all three SGPs from the
-//! strokes (warm started), actuator forces from the duty cycles, the pads' contact forces, and
-//! each SGP as the same sample a simulation gives, with its own Kalman estimate of the
-//! impedance it realises (eqs 25-30) updated online. No sockets.
+//! strokes (each SGP's own geometry, warm started), actuator forces from the duty cycles, each
+//! ring's wrench from its six pads (their layout in the rig's machine), and each SGP as the same
+//! sample a simulation gives, with its own Kalman estimate of the impedance it realises
+//! (eqs 25-30) updated online. No sockets.
 
-use super::envelope::rig_geometry;
+use super::envelope::RigMachine;
 use super::protocol::{CHANNELS, ControllerId, Target, Telemetry};
 use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
 use crate::control::tracking_error;
 use crate::model::kinematics::{FkOptions, forward_kinematics};
-use crate::model::pose::{Pose, Vec3, Vec6, twist_from_chi_rates};
-use crate::model::sgp::Sgp;
-use crate::model::trajectory::{PAPER_Q0, Segment, SegmentKind, Trajectory, TrajectoryPoint};
+use crate::model::pose::{Pose, Vec6, twist_from_chi_rates};
+use crate::model::trajectory::{Segment, SegmentKind, Trajectory, TrajectoryPoint};
 use crate::sim::closed_loop::Sample;
 
 /// One telemetry message as the host sees it: the three SGPs, each also as a simulation sample.
@@ -28,10 +28,10 @@ pub struct LiveFrame {
     pub stroke_mm: [f64; CHANNELS],
     /// Actuator force from the duty cycle (N), + extending.
     pub actuator_n: [f64; CHANNELS],
-    /// Each pad's contact force (N).
+    /// Each pad's force along its push direction (N, + pushing into the torso).
     pub pad_n: [f64; CHANNELS],
-    /// The transverse contact force on each moving ring, from its pads, in its SGP's base.
-    pub contact: [Vec3; 3],
+    /// The wrench each moving ring exerts on the torso, from its six pads, at O_Bk in {A_k}.
+    pub wrench: [Vec6; 3],
     pub status: u8,
     pub controller: ControllerId,
     /// Each SGP as a simulation's sample (plots), with its own Kalman estimate.
@@ -40,7 +40,7 @@ pub struct LiveFrame {
 
 /// Telemetry to live frames, message by message.
 pub struct LiveState {
-    sgp: Sgp,
+    machine: RigMachine,
     guess: [Pose; 3],
     kalman: [ImpedanceEstimator; 3],
     prev: Option<(u64, [[f64; 6]; 3])>,
@@ -70,23 +70,32 @@ fn hold_at(chi: [f64; 6]) -> Trajectory {
 }
 
 impl Default for LiveState {
+    /// The shipped patient's machine (what the software rig emulates by default).
     fn default() -> Self {
-        let rest = Pose::from_xyz_angles(&PAPER_Q0);
+        Self::new(RigMachine::shipped())
+    }
+}
+
+impl LiveState {
+    /// Telemetry of a rig that is `machine`.
+    pub fn new(machine: RigMachine) -> Self {
         Self {
-            sgp: rig_geometry(),
-            guess: [rest; 3],
+            guess: machine.exoskeleton.rest,
             kalman: std::array::from_fn(|_| ImpedanceEstimator::new(KalmanSettings::default())),
             prev: None,
             t0_us: None,
-            plans: std::array::from_fn(|_| hold_at(PAPER_Q0)),
+            plans: std::array::from_fn(|k| hold_at(machine.rest_chi(k))),
+            machine,
             since: 0.0,
             pending: None,
             fk_failures: 0,
         }
     }
-}
 
-impl LiveState {
+    pub fn machine(&self) -> &RigMachine {
+        &self.machine
+    }
+
     /// A set-point was sent with these (clamped) targets: from the next message on, the desired
     /// poses follow the rig's plan towards them (the ghost, and SGP2's tracking error for the
     /// impedance estimate).
@@ -100,7 +109,8 @@ impl LiveState {
         };
         for (k, target) in targets.iter().enumerate() {
             let from = poses[k].to_xyz_angles();
-            let to: [f64; 6] = std::array::from_fn(|i| PAPER_Q0[i] + target.pose[i] as f64);
+            let rest = self.machine.rest_chi(k);
+            let to: [f64; 6] = std::array::from_fn(|i| rest[i] + target.pose[i] as f64);
             self.plans[k] = Trajectory::new(
                 from,
                 vec![
@@ -122,13 +132,13 @@ impl LiveState {
     /// One telemetry message to one live frame; `None` (and counted) when a pose cannot be
     /// solved from the strokes.
     pub fn update(&mut self, timestamp_us: u64, t: &Telemetry) -> Option<LiveFrame> {
-        let a = self.sgp.actuator;
         let mut poses = self.guess;
         for (k, pose) in poses.iter_mut().enumerate() {
+            let sgp = &self.machine.exoskeleton.sgps[k];
             let lengths: [f64; 6] = std::array::from_fn(|i| {
-                a.retracted_length[i] + t.stroke_mm[6 * k + i] as f64 * 1e-3
+                sgp.actuator.retracted_length[i] + t.stroke_mm[6 * k + i] as f64 * 1e-3
             });
-            match forward_kinematics(&self.sgp, &lengths, &self.guess[k], &FkOptions::default()) {
+            match forward_kinematics(sgp, &lengths, &self.guess[k], &FkOptions::default()) {
                 Ok(s) => *pose = s.pose,
                 Err(_) => {
                     self.fk_failures += 1;
@@ -156,16 +166,15 @@ impl LiveState {
         let desired: [TrajectoryPoint; 3] =
             std::array::from_fn(|k| self.plans[k].sample(t_s - self.since));
         let pad_n: [f64; CHANNELS] = std::array::from_fn(|i| t.contact_n[i] as f64);
-        let contact: [Vec3; 3] =
-            std::array::from_fn(|k| super::pads::reconstruct(&pad_n[6 * k..6 * k + 6]));
-        let max = a.max_force;
-        let actuator_n: [f64; CHANNELS] =
-            std::array::from_fn(|i| t.duty_permille[i] as f64 * 1e-3 * max);
+        let wrench = self.machine.pads_wrench(&poses, &pad_n);
+        let sgps = &self.machine.exoskeleton.sgps;
+        let actuator_n: [f64; CHANNELS] = std::array::from_fn(|i| {
+            t.duty_permille[i] as f64 * 1e-3 * sgps[i / 6].actuator.max_force
+        });
         let mut samples = [None; 3];
         for k in 0..3 {
             let (twist, _) = twist_from_chi_rates(&chi[k], &rates[k], &[0.0; 6]);
-            let f = contact[k];
-            let fm = Vec6::new(f.x, f.y, f.z, 0.0, 0.0, 0.0);
+            let fm = wrench[k];
             let (e, e_d) = tracking_error(&desired[k], &poses[k], &twist);
             self.kalman[k].update(&e, &e_d, &fm, dt);
             let (kal_md, kal_cd, kal_kd) = self.kalman[k].estimate();
@@ -184,7 +193,7 @@ impl LiveState {
                 kal_md,
                 kal_cd,
                 kal_kd,
-                contact: f.norm() > 0.5,
+                contact: pad_n[6 * k..6 * k + 6].iter().any(|f| f.abs() > 0.5),
                 fm,
             });
         }
@@ -197,7 +206,7 @@ impl LiveState {
             stroke_mm: std::array::from_fn(|i| t.stroke_mm[i] as f64),
             actuator_n,
             pad_n,
-            contact,
+            wrench,
             status: t.status,
             controller: t.controller,
             samples,

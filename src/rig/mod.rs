@@ -8,5 +8,4 @@ pub mod envelope;
 pub mod host;
 pub mod link;
 pub mod live_state;
-pub mod pads;
 pub mod protocol;

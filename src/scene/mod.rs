@@ -383,11 +383,7 @@ pub fn scene_of_machine_run(
             )
         })
         .collect();
-    let same = patient
-        .rest
-        .iter()
-        .zip(&machine.rest)
-        .all(|(a, b)| (a.position - b.position).norm() < 1e-6);
+    let same = same_rest(patient, machine);
     let mut labels = vec![format!(
         "the machine {}: all three SGPs simulated together on the coupled plant and torso, each with its own controller",
         machine.name
@@ -405,37 +401,52 @@ pub fn scene_of_machine_run(
     }
 }
 
-/// What a live scene tells the viewer about its source.
-pub fn live_statics(patient: &PatientModel, rig: &str) -> SceneStatic {
-    statics(
-        patient,
-        vec![
-            format!("live telemetry from the rig at {rig}: all three SGPs move by forward kinematics of their measured strokes"),
-            "each SGP's motion from its rest pose on the rig is applied to the patient's SGP at its rest (the rig's SGPs have the paper's Table 1 geometry)".into(),
-            "actuator forces from the duty cycles; pad forces from the FSRs (pad i of a ring is the rig's channel i of that ring); the wrench is the transverse force the pads see".into(),
-        ],
-    )
+/// Whether `machine`'s SGPs rest where `patient`'s do (the same patient's machine).
+fn same_rest(patient: &PatientModel, machine: &crate::model::machine::Exoskeleton) -> bool {
+    patient
+        .rest
+        .iter()
+        .zip(&machine.rest)
+        .all(|(a, b)| (a.position - b.position).norm() < 1e-6)
 }
 
-/// One live frame of the rig on `patient`: every SGP's motion from the rig's rest, every limb's
-/// force and every pad's force as measured.
-pub fn live_frame(patient: &PatientModel, f: &crate::rig::host::LiveFrame) -> SceneFrame {
-    let rest = Pose::from_xyz_angles(&crate::model::trajectory::PAPER_Q0);
+/// What a live scene tells the viewer about its source: the rig at `rig`, which is `machine`.
+pub fn live_statics(
+    patient: &PatientModel,
+    machine: &crate::model::machine::Exoskeleton,
+    rig: &str,
+) -> SceneStatic {
+    let mut labels = vec![
+        format!("live telemetry from the rig at {rig} ({}): all three SGPs move by forward kinematics of their measured strokes", machine.name),
+        "actuator forces from the duty cycles; pad forces from the force sensors (pad i of a ring is the rig's channel i of that ring); each ring's wrench from its six pads".into(),
+    ];
+    if !same_rest(patient, machine) {
+        labels.push("the rig's SGPs are not this patient's: each SGP's motion from its rest on the rig is drawn on the patient's SGP at its rest".into());
+    }
+    statics(patient, labels)
+}
+
+/// One live frame of the rig (which is `machine`) on `patient`: every SGP's motion from its rest
+/// on the rig, every limb's force and every pad's force as measured.
+pub fn live_frame(
+    patient: &PatientModel,
+    machine: &crate::model::machine::Exoskeleton,
+    f: &crate::rig::host::LiveFrame,
+) -> SceneFrame {
+    let rest = &machine.rest;
     build_frame(
         patient,
         &FrameInput {
             t: f.t,
-            motion: f.poses.map(|p| motion_from(&rest, &p)),
-            ghost: f.desired.map(|p| motion_from(&rest, &p)),
+            motion: std::array::from_fn(|k| motion_from(&rest[k], &f.poses[k])),
+            ghost: std::array::from_fn(|k| motion_from(&rest[k], &f.desired[k])),
             limb_force: std::array::from_fn(|k| {
                 Some(std::array::from_fn(|i| f.actuator_n[6 * k + i]))
             }),
             pad_force: Some(std::array::from_fn(|k| {
                 std::array::from_fn(|i| f.pad_n[6 * k + i])
             })),
-            wrench: f
-                .contact
-                .map(|c| Some(Vec6::new(c.x, c.y, c.z, 0.0, 0.0, 0.0))),
+            wrench: f.wrench.map(Some),
         },
     )
 }
@@ -443,12 +454,16 @@ pub fn live_frame(patient: &PatientModel, f: &crate::rig::host::LiveFrame) -> Sc
 /// The scene of a live session (recorded frames) on `patient`.
 pub fn scene_of_live(
     patient: &PatientModel,
+    machine: &crate::model::machine::Exoskeleton,
     frames: &[crate::rig::host::LiveFrame],
     rig: &str,
 ) -> Scene {
     Scene {
-        statics: live_statics(patient, rig),
-        frames: frames.iter().map(|f| live_frame(patient, f)).collect(),
+        statics: live_statics(patient, machine, rig),
+        frames: frames
+            .iter()
+            .map(|f| live_frame(patient, machine, f))
+            .collect(),
     }
 }
 

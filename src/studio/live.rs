@@ -90,6 +90,8 @@ impl ControlState {
 pub struct LiveView {
     pub session: Option<LiveSession>,
     pub rig: String,
+    /// The machine the rig is: the study's machine file, or the shipped patient's.
+    pub machine: crate::rig::envelope::RigMachine,
     /// A copy of the session's state taken at each drawn frame (and kept after it ended).
     pub snapshot: Option<LiveShared>,
     pub generation: u64,
@@ -149,13 +151,19 @@ impl StudioApp {
         if self.patient.is_none() {
             return Err("no patient loaded".into());
         }
+        let machine = match &self.study.run.machine {
+            Some(path) => crate::rig::envelope::RigMachine::load(path)?,
+            None => crate::rig::envelope::RigMachine::shipped(),
+        };
         let ctx = self.ctx.clone();
-        let session = LiveSession::connect(bind, rig, move || ctx.request_repaint())?;
+        let session =
+            LiveSession::connect(bind, rig, machine.clone(), move || ctx.request_repaint())?;
         self.disconnect_live();
         self.live_generation += 1;
         self.live = Some(LiveView {
             session: Some(session),
             rig: rig.to_string(),
+            machine,
             snapshot: None,
             generation: (1 << 63) + self.live_generation,
             follow: true,
@@ -164,7 +172,10 @@ impl StudioApp {
         });
         self.outcome = None;
         self.scene = None;
-        self.limits = Some(live_limits_start());
+        self.limits = self
+            .live
+            .as_ref()
+            .map(|l| live_limits_start(&l.machine.exoskeleton));
         self.transport.playing = false;
         self.transport.t = 0.0;
         self.picked = None;
@@ -249,10 +260,17 @@ impl StudioApp {
         if frames.is_empty() {
             return;
         }
-        let outcome = self
-            .outcome
-            .get_or_insert_with(|| outcome_of_live(Vec::new(), &live.rig, frames[0].controller));
-        let limits = self.limits.get_or_insert_with(live_limits_start);
+        let outcome = self.outcome.get_or_insert_with(|| {
+            outcome_of_live(
+                Vec::new(),
+                &live.rig,
+                &live.machine,
+                1,
+                frames[0].controller,
+            )
+        });
+        let ex = &live.machine.exoskeleton;
+        let limits = self.limits.get_or_insert_with(|| live_limits_start(ex));
         let mut new_scene = false;
         for f in &frames {
             outcome.result.samples.push(f.samples[1]);
@@ -260,13 +278,13 @@ impl StudioApp {
             match &mut self.scene {
                 Some(scene) => {
                     if f.t >= scene.duration() + SCENE_FRAME_S {
-                        scene.push(live_frame(&patient, f));
+                        scene.push(live_frame(&patient, ex, f));
                     }
                 }
                 None => {
                     self.scene = Scene::new(
-                        live_statics(&patient, &live.rig),
-                        vec![live_frame(&patient, f)],
+                        live_statics(&patient, ex, &live.rig),
+                        vec![live_frame(&patient, ex, f)],
                     );
                     new_scene = true;
                 }

@@ -433,9 +433,8 @@ pub fn safety(outcome: &RunOutcome) -> [Limit; 3] {
 /// The safety limits of a live session, kept up to date frame by frame from what the rig
 /// measures: stroke of all 18 limbs (potentiometers), actuator force of all 18 (duty cycles)
 /// against 90 N, and each pad's contact force against 70 N.
-pub fn live_limits_start() -> [Limit; 3] {
-    let a = crate::rig::host::rig_geometry().actuator;
-    machine_limits(&a, crate::rig::host::CONTACT_LIMIT_N)
+pub fn live_limits_start(machine: &crate::model::machine::Exoskeleton) -> [Limit; 3] {
+    machine_limits(&machine.sgps[0].actuator, crate::rig::host::CONTACT_LIMIT_N)
 }
 
 /// The three limits of the whole machine, none reached yet: the 18 strokes, the 18 actuator
@@ -475,7 +474,7 @@ pub fn live_limits_update(limits: &mut [Limit; 3], f: &crate::rig::host::LiveFra
         force.observe(n.abs(), f.t);
     }
     for n in f.pad_n {
-        contact.observe(n, f.t);
+        contact.observe(n.abs(), f.t);
     }
 }
 
