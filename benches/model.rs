@@ -7,6 +7,8 @@
 //! - the four rings from the scan (cuts, contours, solids, mass properties):   < 2 s
 //! - inverse_kinematics, dynamics_terms, rk4_step: reported.
 //! - rig link: decode and account one telemetry datagram: reported.
+//! - software rig tick (three MRAIC controllers on the coupled machine and torso, RK4, sensors,
+//!   telemetry), enabled and moving: < 100 us (a tenth of its 1 ms real-time period).
 //! - rig host: decode + forward kinematics (warm, all three SGPs) + pad forces + Kalman estimate
 //!   per telemetry message: < 10 us (issue "The live rig").
 //! - rig loopback at 1 kHz (the software rig on its real-time loop, the host's LiveSession on
@@ -244,6 +246,43 @@ fn rig_host(c: &mut Criterion) {
     );
 }
 
+fn rig_tick(c: &mut Criterion) {
+    use scolio_studio::rig::emulator::RigSim;
+    use scolio_studio::rig::protocol::{ControllerId, Message, Payload, SetPoint, Target};
+    let mut rig = RigSim::new(1);
+    let target = |p: [f32; 6]| Target {
+        pose: p,
+        duration_s: 1.0,
+    };
+    let command = |sequence: u32| Message {
+        sequence,
+        timestamp_us: 0,
+        payload: Payload::SetPoint(SetPoint {
+            enable: true,
+            controller: ControllerId::Mraic,
+            targets: [
+                target([0.0; 6]),
+                target([-0.01, -0.02, 0.01, 0.0, 0.0, 0.0]),
+                target([0.0, 0.0, 0.0, 0.0, 0.0, 0.05]),
+            ],
+        }),
+    };
+    let mut k = 0u32;
+    c.bench_function(
+        "software rig tick: three controllers on the coupled machine and torso",
+        |b| {
+            b.iter(|| {
+                // A new set-point every 500 ticks keeps it moving and its watchdog quiet.
+                if k % 500 == 0 {
+                    rig.apply(&command(k + 1)).unwrap();
+                }
+                k += 1;
+                black_box(rig.tick())
+            })
+        },
+    );
+}
+
 /// The p99 of arrival-to-frame latency over `messages` telemetry messages of the software rig
 /// streaming at 1 kHz on loopback to a LiveSession.
 fn loopback_p99(messages: u64) -> std::time::Duration {
@@ -315,6 +354,7 @@ criterion_group!(
     patient,
     rig,
     rig_host,
+    rig_tick,
     rig_loopback
 );
 criterion_main!(benches);
