@@ -273,7 +273,7 @@ fn rig_tick(c: &mut Criterion) {
         |b| {
             b.iter(|| {
                 // A new set-point every 500 ticks keeps it moving and its watchdog quiet.
-                if k % 500 == 0 {
+                if k.is_multiple_of(500) {
                     rig.apply(&command(k + 1)).unwrap();
                 }
                 k += 1;

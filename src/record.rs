@@ -22,8 +22,6 @@ pub const TIMELINE: &str = "sim_time";
 pub const APP_ID: &str = "scolio-studio";
 /// Names of the six pose axes in plots (positions in mm, angles in deg).
 pub const POSE_AXES: [&str; 6] = ["x", "y", "z", "alpha", "beta", "gamma"];
-/// Names of the six wrench axes in plots (N, N m).
-pub const WRENCH_AXES: [&str; 6] = ["fx", "fy", "fz", "mx", "my", "mz"];
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct RecordOptions {
@@ -114,15 +112,6 @@ fn transform_columns(
         }))
         .columns_of_unit_batches()
         .map_err(ser("ring transforms"))
-}
-
-/// Plot units: positions in mm, angles in deg.
-pub fn pose_plot_value(v: &Vec6, axis: usize) -> f64 {
-    if axis < 3 {
-        v[axis] * 1e3
-    } else {
-        v[axis].to_degrees()
-    }
 }
 
 struct Series<'a> {
@@ -278,40 +267,33 @@ pub fn record_sets(
     Ok(report)
 }
 
-/// The plots of SGP k (1-3): errors, contact wrench, and tabs of forces, A^, B^, Kalman.
+/// The plots of SGP k (1-3): errors, contact wrench, and tabs of every other channel group.
 fn plot_column(k: usize) -> Vertical {
     let o = format!("/plots/sgp{k}");
     let under = |g: &str| format!("{o}/{g}/**");
-    Vertical::new([
-        TimeSeriesView::new("e and em (mm, deg)")
+    let view = |title: &str, groups: &[&str]| -> rerun::blueprint::ContainerLike {
+        TimeSeriesView::new(title)
             .with_origin(o.as_str())
-            .with_contents([under("e"), under("em")])
-            .into(),
-        TimeSeriesView::new("e - em")
-            .with_origin(format!("{o}/e_minus_em"))
-            .into(),
-        TimeSeriesView::new("contact wrench fe (N, N m)")
-            .with_origin(format!("{o}/fe"))
-            .into(),
+            .with_contents(groups.iter().map(|g| under(g)).collect::<Vec<_>>())
+            .into()
+    };
+    Vertical::new([
+        view("e and em (mm, deg)", &["e", "em"]),
+        view("e - em (mm, deg)", &["e_minus_em"]),
+        view("contact wrench fe (N, N m)", &["fe"]),
         Tabs::new([
-            TimeSeriesView::new("actuator forces (N)")
-                .with_origin(format!("{o}/tau"))
-                .into(),
-            TimeSeriesView::new("pad forces (N)")
-                .with_origin(format!("{o}/pads"))
-                .into(),
-            TimeSeriesView::new("A^ and Am")
-                .with_origin(o.as_str())
-                .with_contents([under("a_hat"), under("am")])
-                .into(),
-            TimeSeriesView::new("B^ and Bm")
-                .with_origin(o.as_str())
-                .with_contents([under("b_hat"), under("bm")])
-                .into(),
-            TimeSeriesView::new("Kalman Md, Cd, Kd and desired")
-                .with_origin(o.as_str())
-                .with_contents([under("kalman"), under("desired")])
-                .into(),
+            view("actuator forces (N)", &["tau"]),
+            view("pad forces (N)", &["pads"]),
+            view("pose chi_d and chi (mm, deg)", &["chi_d", "chi"]),
+            view("twist (mm/s, deg/s)", &["twist"]),
+            view("A^ and Am", &["ahat", "am"]),
+            view("B^ and Bm", &["bhat", "bm"]),
+            view("c^", &["chat"]),
+            view(
+                "Kalman Md, Cd, Kd and desired",
+                &["kal_md", "kal_cd", "kal_kd", "desired"],
+            ),
+            view("measured wrench fm (N, N m)", &["fm"]),
         ])
         .into(),
     ])
@@ -521,100 +503,45 @@ fn log_wrench(
 }
 
 fn log_plots(rec: &RecordingStream, set: &PlotSet) -> Result<(), String> {
+    use crate::sim::channels::{PAD_CHANNELS, channels, derived};
     let samples = set.samples;
     let o = format!("/plots/sgp{}", set.sgp);
     let times: Vec<f64> = samples.iter().map(|s| s.t).collect();
     let series = Series { rec, times: &times };
+    // Every channel of the run's table (sim::channels, the CSV's columns) in plot units, and
+    // what the plots derive from them.
+    for c in channels().iter().chain(derived()) {
+        series.send(
+            &format!("{o}/{}", c.path),
+            &c.label(),
+            samples.iter().map(|s| c.plot_value(s)),
+        )?;
+    }
+    // The references the adapted and estimated values are read against (constants of the run).
     for (axis, name) in POSE_AXES.iter().enumerate() {
-        for (group, get) in [
-            (
-                "e",
-                (|s: &crate::sim::closed_loop::Sample| s.e) as fn(&_) -> Vec6,
-            ),
-            ("em", |s| s.em),
-            ("e_minus_em", |s| s.e - s.em),
-        ] {
-            let path = format!("{o}/{group}/{name}");
-            series.send(
-                &path,
-                &format!("{group} {name}"),
-                samples.iter().map(|s| pose_plot_value(&get(s), axis)),
-            )?;
-        }
-        for (group, get) in [
-            (
-                "a_hat",
-                (|s: &crate::sim::closed_loop::Sample| s.a_hat) as fn(&_) -> Vec6,
-            ),
-            ("b_hat", |s| s.b_hat),
-        ] {
-            let path = format!("{o}/{group}/{name}");
-            series.send(
-                &path,
-                &format!("{group} {name}"),
-                samples.iter().map(|s| get(s)[axis]),
-            )?;
-        }
         if let Some((am, bm)) = &set.reference {
             for (group, v) in [("am", am), ("bm", bm)] {
-                let path = format!("{o}/{group}/{name}");
                 series.send(
-                    &path,
+                    &format!("{o}/{group}/{name}"),
                     &format!("{group} {name}"),
                     samples.iter().map(|_| v[axis]),
                 )?;
             }
         }
         let d = &set.desired;
-        for (group, get, desired) in [
-            (
-                "md",
-                (|s: &crate::sim::closed_loop::Sample| s.kal_md) as fn(&_) -> Vec6,
-                d.md[axis],
-            ),
-            ("cd", |s| s.kal_cd, d.cd[axis]),
-            ("kd", |s| s.kal_kd, d.kd[axis]),
-        ] {
-            let path = format!("{o}/kalman/{group}/{name}");
+        for (group, desired) in [("md", d.md[axis]), ("cd", d.cd[axis]), ("kd", d.kd[axis])] {
             series.send(
-                &path,
-                &format!("Kalman {group} {name}"),
-                samples.iter().map(|s| get(s)[axis]),
-            )?;
-            let path = format!("{o}/desired/{group}/{name}");
-            series.send(
-                &path,
+                &format!("{o}/desired/{group}/{name}"),
                 &format!("desired {group} {name}"),
                 samples.iter().map(|_| desired),
             )?;
         }
     }
-    for (axis, name) in WRENCH_AXES.iter().enumerate() {
-        let path = format!("{o}/fe/{name}");
-        series.send(
-            &path,
-            &format!("fe {name}"),
-            samples.iter().map(|s| s.fe[axis]),
-        )?;
-    }
-    for i in 0..6 {
-        let path = format!("{o}/tau/{}", i + 1);
-        series.send(
-            &path,
-            &format!("tau {}", i + 1),
-            samples.iter().map(|s| s.tau[i]),
-        )?;
-    }
-    series.send(
-        &format!("{o}/contact"),
-        "in contact",
-        samples.iter().map(|s| if s.contact { 1.0 } else { 0.0 }),
-    )?;
     if let Some(pads) = &set.pads {
-        for j in 0..6 {
+        for (j, (_, path)) in PAD_CHANNELS.iter().enumerate() {
             series.send(
-                &format!("{o}/pads/{}", j + 1),
-                &format!("pad {}", j + 1),
+                &format!("{o}/{path}"),
+                &format!("pad {} (N)", j + 1),
                 pads.iter().map(|p| p[j]),
             )?;
         }

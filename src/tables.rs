@@ -3,6 +3,7 @@
 //! (the model's input formats) stays below `sim`.
 
 use crate::io::{FileError, write_error};
+use crate::sim::channels::{PAD_CHANNELS, channels};
 use crate::sim::inverse_dynamics_run::InverseDynamicsSample;
 use std::path::Path;
 
@@ -95,25 +96,12 @@ pub fn write_machine_inverse_dynamics(
     )
 }
 
-/// Column names of the closed-loop table, in order (docs/cli.md).
+/// Column names of the closed-loop table, in order (docs/cli.md): `t`, then the run's channels
+/// (`sim::channels`).
 pub fn closed_loop_columns() -> Vec<String> {
-    const AX: [&str; 6] = ["x", "y", "z", "alpha", "beta", "gamma"];
-    let mut c = vec!["t".to_string()];
-    for a in AX {
-        c.push(format!("chi_d_{a}"));
-        c.push(format!("chi_{a}"));
-    }
-    c.extend(["vx", "vy", "vz", "wx", "wy", "wz"].map(String::from));
-    for group in ["e", "em", "fe"] {
-        c.extend(AX.map(|a| format!("{group}_{a}")));
-    }
-    c.extend((1..=6).map(|i| format!("tau{i}")));
-    for group in ["ahat", "bhat", "chat", "kal_md", "kal_cd", "kal_kd"] {
-        c.extend(AX.map(|a| format!("{group}_{a}")));
-    }
-    c.push("contact".into());
-    c.extend(AX.map(|a| format!("fm_{a}")));
-    c
+    std::iter::once("t".to_string())
+        .chain(channels().iter().map(|c| c.column.clone()))
+        .collect()
 }
 
 /// Write the samples of a closed-loop run (partial runs included) to `path`.
@@ -132,22 +120,7 @@ pub fn write_closed_loop(
 
 /// One sample's columns after `t` (the order of [`closed_loop_columns`]).
 fn push_closed_loop(row: &mut Vec<String>, s: &crate::sim::closed_loop::Sample) {
-    for k in 0..6 {
-        row.push(number(s.chi_d[k]));
-        row.push(number(s.chi[k]));
-    }
-    row.extend(s.twist.to_vector().iter().map(|&x| number(x)));
-    for v in [&s.e, &s.em, &s.fe] {
-        row.extend(v.iter().map(|&x| number(x)));
-    }
-    row.extend(s.tau.iter().map(|&x| number(x)));
-    for v in [
-        &s.a_hat, &s.b_hat, &s.c_hat, &s.kal_md, &s.kal_cd, &s.kal_kd,
-    ] {
-        row.extend(v.iter().map(|&x| number(x)));
-    }
-    row.push(if s.contact { "1" } else { "0" }.into());
-    row.extend(s.fm.iter().map(|&x| number(x)));
+    row.extend(channels().iter().map(|c| number(c.value(s))));
 }
 
 /// Columns of a machine's closed-loop table: `t`, then for k = 1, 2, 3 the closed-loop columns
@@ -158,7 +131,11 @@ pub fn machine_closed_loop_columns() -> Vec<String> {
     let mut c = vec!["t".to_string()];
     for k in 1..=3 {
         c.extend(single[1..].iter().map(|n| format!("sgp{k}_{n}")));
-        c.extend((1..=6).map(|j| format!("sgp{k}_pad{j}")));
+        c.extend(
+            PAD_CHANNELS
+                .iter()
+                .map(|(column, _)| format!("sgp{k}_{column}")),
+        );
     }
     c
 }

@@ -4,7 +4,7 @@
 
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
-use scolio_studio::record::{RecordOptions, TIMELINE, pose_plot_value, record};
+use scolio_studio::record::{RecordOptions, TIMELINE, record};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
@@ -196,15 +196,20 @@ fn a_recording_holds_the_scene_plots_events_blueprint_and_frames_of_the_run() {
         "/plots/sgp2/e/x",
         "/plots/sgp2/em/gamma",
         "/plots/sgp2/e_minus_em/y",
-        "/plots/sgp2/fe/fz",
+        "/plots/sgp2/fe/z",
         "/plots/sgp2/tau/6",
-        "/plots/sgp2/a_hat/x",
-        "/plots/sgp2/b_hat/z",
+        "/plots/sgp2/ahat/x",
+        "/plots/sgp2/bhat/z",
         "/plots/sgp2/am/x",
-        "/plots/sgp2/kalman/kd/x",
+        "/plots/sgp2/kal_kd/x",
         "/plots/sgp2/desired/kd/x",
     ] {
         assert_eq!(d.rows(p), n, "{p}: one row per control tick");
+    }
+    // Every CSV column is a plot: the channel table is the recording's as well as the CSV's.
+    for c in scolio_studio::sim::channels::channels() {
+        let p = format!("/plots/sgp2/{}", c.path);
+        assert_eq!(d.rows(&p), n, "{} (CSV {}) is not recorded", p, c.column);
     }
     // The time range is the run's.
     let t = d.times("/exo/sgp2/limb/3");
@@ -213,12 +218,12 @@ fn a_recording_holds_the_scene_plots_events_blueprint_and_frames_of_the_run() {
     // Values: the plots are the simulation's (mm and deg for poses, N for forces).
     let ex = d.scalars("/plots/sgp2/e/x");
     let beta = d.scalars("/plots/sgp2/e_minus_em/beta");
-    let fz = d.scalars("/plots/sgp2/fe/fz");
+    let fz = d.scalars("/plots/sgp2/fe/z");
     let tau3 = d.scalars("/plots/sgp2/tau/3");
     for (k, s) in samples.iter().enumerate() {
         assert!((ex[k].0 - s.t).abs() < 1e-9);
         assert!((ex[k].1 - s.e[0] * 1e3).abs() < 1e-9, "e x at {}", s.t);
-        assert!((beta[k].1 - pose_plot_value(&(s.e - s.em), 4)).abs() < 1e-9);
+        assert!((beta[k].1 - (s.e[4] - s.em[4]).to_degrees()).abs() < 1e-9);
         assert!((fz[k].1 - s.fe[2]).abs() < 1e-9);
         assert!((tau3[k].1 - s.tau[2]).abs() < 1e-9);
     }
@@ -409,14 +414,10 @@ fn a_live_session_with_the_software_rig_is_recorded_like_a_simulation() {
     let d = decode(&path);
     let rows = d.rows("/exo/sgp2/limb/1");
     assert!(rows > 1800, "{rows} ticks recorded in 2 s at 1 kHz");
-    assert_eq!(d.rows("/plots/sgp2/kalman/kd/x"), rows);
+    assert_eq!(d.rows("/plots/sgp2/kal_kd/x"), rows);
     // Every SGP is plotted, each with its own impedance estimate and its ring's pads.
     for k in [1, 3] {
-        assert_eq!(
-            d.rows(&format!("/plots/sgp{k}/kalman/kd/x")),
-            rows,
-            "SGP{k}"
-        );
+        assert_eq!(d.rows(&format!("/plots/sgp{k}/kal_kd/x")), rows, "SGP{k}");
         assert_eq!(d.rows(&format!("/plots/sgp{k}/pads/6")), rows, "SGP{k}");
     }
     assert_eq!(d.images("/render/camera").len(), 2);
@@ -439,7 +440,7 @@ fn a_machine_run_records_every_sgp_and_all_three_rings_move() {
     assert!(ok, "{err}");
     let d = decode(&path);
     for k in 1..=3 {
-        for entity in ["e/x", "tau/6", "fe/fy", "pads/1", "pads/6", "kalman/kd/y"] {
+        for entity in ["e/x", "tau/6", "fe/y", "pads/1", "pads/6", "kal_kd/y"] {
             let p = format!("/plots/sgp{k}/{entity}");
             assert_eq!(d.rows(&p), 3001, "{p}");
         }

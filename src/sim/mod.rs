@@ -2,6 +2,7 @@
 //! the closed loop (plant, environment, noise, the controller's perturbed model, the paper's
 //! runs B-D).
 
+pub mod channels;
 pub mod closed_loop;
 pub mod contact;
 pub mod inverse_dynamics_run;

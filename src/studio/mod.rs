@@ -3,11 +3,13 @@
 //! transport and the plots at the bottom. Every gain change re-runs the simulation on a worker
 //! thread; the window keeps drawing the last good run until the new one arrives.
 
+mod central;
 mod gains;
 pub mod live;
 mod panels;
 pub mod plots;
 pub mod state;
+mod timeline;
 pub mod viewport;
 pub mod worker;
 
@@ -728,194 +730,6 @@ impl StudioApp {
         });
         if k != self.sgp {
             self.show_sgp(k);
-        }
-    }
-
-    fn bottom_panel(&mut self, ui: &mut egui::Ui) {
-        let duration = self.scene.as_ref().map_or(0.0, |s| s.duration());
-        let dt = self.outcome.as_ref().map_or(1e-3, |o| o.scenario.dt);
-        ui.horizontal(|ui| {
-            let play = if self.transport.playing {
-                "pause"
-            } else {
-                "play"
-            };
-            if ui.button(play).clicked() {
-                self.transport.playing = !self.transport.playing;
-                if self.transport.playing && self.transport.t >= duration {
-                    self.transport.t = 0.0;
-                }
-            }
-            if ui.button("step back").clicked() {
-                self.transport.step(-1.0, dt, duration);
-            }
-            if ui.button("step").clicked() {
-                self.transport.step(1.0, dt, duration);
-            }
-            ui.checkbox(&mut self.transport.looping, "loop");
-            ui.add(
-                egui::Slider::new(&mut self.transport.speed, 0.1..=10.0)
-                    .logarithmic(true)
-                    .text("speed x"),
-            );
-            ui.add(
-                egui::Slider::new(&mut self.transport.t, 0.0..=duration.max(1e-6))
-                    .text("time (s)")
-                    .min_decimals(3),
-            );
-            if self.worker.busy() {
-                ui.spinner();
-                ui.label("re-running");
-            } else if let Some(ms) = self.last_latency_ms {
-                ui.label(format!("last run {ms:.0} ms"));
-            }
-        });
-        if self.machine.is_some() {
-            self.sgp_selector(ui, "plots of");
-        }
-        ui.horizontal(|ui| {
-            for k in PlotKind::ALL {
-                ui.selectable_value(&mut self.plot, k, k.label());
-            }
-            if matches!(
-                self.plot,
-                PlotKind::AHat | PlotKind::BHat | PlotKind::Kalman
-            ) {
-                ui.separator();
-                for (i, a) in AXES.iter().enumerate() {
-                    ui.selectable_value(&mut self.plot_axis, i, *a);
-                }
-            }
-        });
-        let Some(outcome) = &self.outcome else {
-            return;
-        };
-        let window = self
-            .live
-            .as_ref()
-            .filter(|l| l.connected() && l.follow)
-            .map(|_| (self.transport.t - live::PLOT_WINDOW_S, self.transport.t));
-        let series = plot_series_in(outcome, self.plot, self.plot_axis, window);
-        let t = self.transport.t;
-        let response = egui_plot::Plot::new("plot")
-            .height(ui.available_height().max(140.0))
-            .legend(egui_plot::Legend::default())
-            .x_axis_label("t (s)")
-            .show(ui, |p| {
-                for (name, points) in series {
-                    p.line(egui_plot::Line::new(name, points));
-                }
-                p.vline(egui_plot::VLine::new("now", t));
-                p.pointer_coordinate()
-            });
-        // Clicking in the plot moves the time cursor there.
-        if response.response.clicked()
-            && let Some(c) = response.inner
-        {
-            self.transport.t = c.x.clamp(0.0, duration);
-        }
-    }
-
-    fn view_3d(&mut self, ui: &mut egui::Ui) {
-        ui.horizontal(|ui| {
-            for (p, label) in [
-                (ViewPreset::Anterior, "anterior"),
-                (ViewPreset::Posterior, "posterior"),
-                (ViewPreset::LateralLeft, "left"),
-                (ViewPreset::LateralRight, "right"),
-                (ViewPreset::Top, "top"),
-                (ViewPreset::Oblique, "oblique"),
-            ] {
-                if ui.button(label).clicked() {
-                    self.camera.set_preset(p);
-                }
-            }
-            if ui.button("reset").clicked() {
-                self.camera = self.home;
-            }
-            if let Some(g) = &self.gpu {
-                ui.small(g.describe());
-            }
-        });
-        let live_note = self.live.as_ref().and_then(live::stream_note);
-        let Some(scene) = &self.scene else {
-            let waiting = match &self.live {
-                Some(_) => live_note
-                    .clone()
-                    .unwrap_or_else(|| "waiting for telemetry".into()),
-                None => self
-                    .run_error
-                    .clone()
-                    .unwrap_or_else(|| "running the simulation ...".into()),
-            };
-            ui.centered_and_justified(|ui| {
-                ui.label(waiting);
-            });
-            return;
-        };
-        let size = ui.available_size();
-        let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
-        if let Some(click) = viewport::handle_input(ui, &response, &mut self.camera, &self.home) {
-            let frame = scene.at(self.transport.t);
-            self.picked =
-                viewport::pick(&self.pick_meshes, frame, &self.camera, click, rect.size());
-        }
-        if self.gpu.is_none()
-            && let Some(rs) = &self.wgpu
-        {
-            self.gpu = Some(GpuView::new(rs, scene));
-        }
-        let ppp = ui.ctx().pixels_per_point();
-        let px = [
-            (rect.width() * ppp).round() as u32,
-            (rect.height() * ppp).round() as u32,
-        ];
-        let frame = scene.at(self.transport.t);
-        match &mut self.gpu {
-            Some(g) => {
-                let generation = self
-                    .live
-                    .as_ref()
-                    .map_or(self.worker.shown, |l| l.generation);
-                if let Some(id) = g.draw(generation, scene, frame, &self.layers, &self.camera, px) {
-                    egui::Image::new(egui::load::SizedTexture::new(id, rect.size()))
-                        .paint_at(ui, rect);
-                }
-            }
-            None => {
-                ui.painter().text(
-                    rect.center(),
-                    egui::Align2::CENTER_CENTER,
-                    "no GPU renderer in this context",
-                    egui::FontId::proportional(16.0),
-                    egui::Color32::GRAY,
-                );
-            }
-        }
-        // A live stream that stopped: the view greys out and says so.
-        if let Some(note) = live_note {
-            let stale = self.live.as_ref().is_some_and(|l| l.connected());
-            if stale {
-                ui.painter().rect_filled(
-                    rect,
-                    0.0,
-                    egui::Color32::from_rgba_unmultiplied(90, 90, 90, 170),
-                );
-            }
-            let r = egui::Rect::from_center_size(
-                egui::pos2(rect.center().x, rect.top() + 40.0),
-                egui::vec2(rect.width().min(720.0), 44.0),
-            );
-            ui.put(
-                r,
-                egui::Label::new(
-                    egui::RichText::new(note)
-                        .size(16.0)
-                        .strong()
-                        .color(egui::Color32::WHITE)
-                        .background_color(egui::Color32::from_rgba_unmultiplied(40, 40, 40, 200)),
-                ),
-            );
         }
     }
 }

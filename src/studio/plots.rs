@@ -1,9 +1,12 @@
 //! The studio's plots: which signals each plot shows, read from a run's samples (positions in
 //! mm, angles in deg, forces in N), thinned for drawing. No egui here.
 
+use crate::sim::channels::{self, Channel};
+use crate::sim::closed_loop::Sample;
 use crate::sim::request::RunOutcome;
 
-/// Which plot the bottom panel shows.
+/// Which plot the bottom panel shows: the paper's plots, then every other group of the run's
+/// channel table (`sim::channels`), so that every CSV column can be plotted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PlotKind {
     ErrorAndReference,
@@ -13,28 +16,67 @@ pub enum PlotKind {
     AHat,
     BHat,
     Kalman,
+    /// Desired and actual pose, one axis.
+    Pose,
+    /// All values of one channel group (`twist`, `chat`, `fm`, `contact`).
+    Channels(&'static str),
 }
 
+/// The groups the paper's plots (and [`PlotKind::Pose`]) show.
+const SHOWN: [&str; 12] = [
+    "e",
+    "em",
+    "e_minus_em",
+    "fe",
+    "tau",
+    "ahat",
+    "bhat",
+    "kal_md",
+    "kal_cd",
+    "kal_kd",
+    "chi_d",
+    "chi",
+];
+
 impl PlotKind {
-    pub const ALL: [PlotKind; 7] = [
-        Self::ErrorAndReference,
-        Self::ErrorMinusReference,
-        Self::Wrench,
-        Self::ActuatorForces,
-        Self::AHat,
-        Self::BHat,
-        Self::Kalman,
-    ];
-    pub fn label(self) -> &'static str {
+    /// Every plot, in the order the panel lists them.
+    pub fn all() -> Vec<PlotKind> {
+        let mut out = vec![
+            Self::ErrorAndReference,
+            Self::ErrorMinusReference,
+            Self::Wrench,
+            Self::ActuatorForces,
+            Self::AHat,
+            Self::BHat,
+            Self::Kalman,
+            Self::Pose,
+        ];
+        out.extend(
+            channels::group_names()
+                .into_iter()
+                .filter(|g| !SHOWN.contains(g))
+                .map(Self::Channels),
+        );
+        out
+    }
+
+    pub fn label(self) -> String {
         match self {
-            Self::ErrorAndReference => "e and em",
-            Self::ErrorMinusReference => "e - em",
-            Self::Wrench => "contact wrench",
-            Self::ActuatorForces => "actuator forces",
-            Self::AHat => "A^ and Am",
-            Self::BHat => "B^ and Bm",
-            Self::Kalman => "Kalman vs desired",
+            Self::ErrorAndReference => "e and em".into(),
+            Self::ErrorMinusReference => "e - em".into(),
+            Self::Wrench => "contact wrench".into(),
+            Self::ActuatorForces => "actuator forces".into(),
+            Self::AHat => "A^ and Am".into(),
+            Self::BHat => "B^ and Bm".into(),
+            Self::Kalman => "Kalman vs desired".into(),
+            Self::Pose => "pose".into(),
+            Self::Channels(g) => g.into(),
         }
+    }
+
+    /// Whether the plot shows one axis at a time (chosen beside it).
+    pub fn per_axis(self) -> bool {
+        matches!(self, Self::AHat | Self::BHat | Self::Kalman | Self::Pose)
     }
 }
 
@@ -52,89 +94,90 @@ pub fn plot_series(outcome: &RunOutcome, kind: PlotKind, axis: usize) -> Vec<Ser
 pub const MAX_PLOT_POINTS: usize = 8000;
 
 /// [`plot_series`] over the samples in `window` (t from, t to), thinned to [`MAX_PLOT_POINTS`].
+/// Every value plotted is a channel of the table (or one derived from them) in its plot unit.
 pub fn plot_series_in(
     outcome: &RunOutcome,
     kind: PlotKind,
     axis: usize,
     window: Option<(f64, f64)>,
 ) -> Vec<Series> {
-    use crate::record::pose_plot_value as pv;
     let all = &outcome.result.samples;
     let s = match window {
         Some((a, b)) => &all[all.partition_point(|x| x.t < a)..all.partition_point(|x| x.t <= b)],
         None => &all[..],
     };
     let stride = s.len().div_ceil(MAX_PLOT_POINTS).max(1);
-    let line = |name: String, f: &dyn Fn(&crate::sim::closed_loop::Sample) -> f64| -> Series {
-        (
-            name,
-            s.iter().step_by(stride).map(|x| [x.t, f(x)]).collect(),
-        )
+    let points = |f: &dyn Fn(&Sample) -> f64| -> Vec<[f64; 2]> {
+        s.iter().step_by(stride).map(|x| [x.t, f(x)]).collect()
     };
+    // A channel's series, its values divided by `per` (the Kalman plot's scaling).
+    let line = |c: &Channel, per: f64| -> Series {
+        let name = if per == 1.0 {
+            c.label()
+        } else {
+            format!("{} / {per:e}", c.label())
+        };
+        (name, points(&|x| c.plot_value(x) / per))
+    };
+    let constant = |name: String, v: f64| -> Series { (name, points(&|_| v)) };
+    let groups = |names: &[&str], take: usize| -> Vec<Series> {
+        (0..take)
+            .flat_map(|i| {
+                names
+                    .iter()
+                    .filter_map(move |g| channels::group(g).nth(i))
+                    .map(|c| line(c, 1.0))
+            })
+            .collect()
+    };
+    let at_axis = |g: &str| channels::group(g).nth(axis);
     match kind {
-        PlotKind::ErrorAndReference => (0..3)
-            .flat_map(|k| {
-                [
-                    line(format!("e {} (mm)", AXES[k]), &move |x| pv(&x.e, k)),
-                    line(format!("em {} (mm)", AXES[k]), &move |x| pv(&x.em, k)),
-                ]
-            })
-            .collect(),
-        PlotKind::ErrorMinusReference => (0..6)
-            .map(|k| {
-                let unit = if k < 3 { "mm" } else { "deg" };
-                line(format!("e - em {} ({unit})", AXES[k]), &move |x| {
-                    pv(&(x.e - x.em), k)
-                })
-            })
-            .collect(),
-        PlotKind::Wrench => (0..3)
-            .map(|k| line(format!("fe {} (N)", AXES[k]), &move |x| x.fe[k]))
-            .collect(),
+        PlotKind::ErrorAndReference => groups(&["e", "em"], 3),
+        PlotKind::ErrorMinusReference => groups(&["e_minus_em"], 6),
+        PlotKind::Wrench => groups(&["fe"], 3),
         PlotKind::ActuatorForces => {
             let limit = outcome.scenario.sgp.actuator.max_force;
-            let mut v: Vec<Series> = (0..6)
-                .map(|i| line(format!("tau {} (N)", i + 1), &move |x| x.tau[i]))
-                .collect();
-            v.push(line(format!("+{limit:.0} N limit"), &move |_| limit));
-            v.push(line(format!("-{limit:.0} N limit"), &move |_| -limit));
+            let mut v = groups(&["tau"], 6);
+            v.push(constant(format!("+{limit:.0} N limit"), limit));
+            v.push(constant(format!("-{limit:.0} N limit"), -limit));
             v
         }
         PlotKind::AHat | PlotKind::BHat => {
             let a = kind == PlotKind::AHat;
-            let mut v = vec![line(
-                format!("{} {}", if a { "A^" } else { "B^" }, AXES[axis]),
-                &move |x| if a { x.a_hat[axis] } else { x.b_hat[axis] },
-            )];
+            let mut v: Vec<Series> = at_axis(if a { "ahat" } else { "bhat" })
+                .map(|c| line(c, 1.0))
+                .into_iter()
+                .collect();
             if let Some((am, bm)) = outcome.reference {
                 let r = if a { am[axis] } else { bm[axis] };
-                v.push(line(
+                v.push(constant(
                     format!("{} {}", if a { "Am" } else { "Bm" }, AXES[axis]),
-                    &move |_| r,
+                    r,
                 ));
             }
             v
         }
         PlotKind::Kalman => {
             let d = outcome.desired;
-            vec![
-                line(format!("Kalman Md {}", AXES[axis]), &move |x| {
-                    x.kal_md[axis]
-                }),
-                line(format!("desired Md {}", AXES[axis]), &move |_| d.md[axis]),
-                line(format!("Kalman Cd/100 {}", AXES[axis]), &move |x| {
-                    x.kal_cd[axis] / 100.0
-                }),
-                line(format!("desired Cd/100 {}", AXES[axis]), &move |_| {
-                    d.cd[axis] / 100.0
-                }),
-                line(format!("Kalman Kd/10^4 {}", AXES[axis]), &move |x| {
-                    x.kal_kd[axis] / 1e4
-                }),
-                line(format!("desired Kd/10^4 {}", AXES[axis]), &move |_| {
-                    d.kd[axis] / 1e4
-                }),
-            ]
+            let mut v = Vec::new();
+            for (g, desired, per) in [
+                ("kal_md", d.md[axis], 1.0),
+                ("kal_cd", d.cd[axis], 100.0),
+                ("kal_kd", d.kd[axis], 1e4),
+            ] {
+                if let Some(c) = at_axis(g) {
+                    v.push(line(c, per));
+                    let name = format!("desired {} {} / {per:e}", &g[4..], AXES[axis]);
+                    v.push(constant(name, desired / per));
+                }
+            }
+            v
         }
+        PlotKind::Pose => ["chi_d", "chi"]
+            .iter()
+            .filter_map(|g| at_axis(g))
+            .map(|c| line(c, 1.0))
+            .collect(),
+        PlotKind::Channels(g) => channels::group(g).map(|c| line(c, 1.0)).collect(),
     }
 }
