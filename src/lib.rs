@@ -12,6 +12,7 @@ pub mod figures;
 pub mod io;
 pub mod model;
 pub mod patient;
+pub mod plan;
 #[cfg(feature = "record")]
 pub mod record;
 #[cfg(feature = "render")]

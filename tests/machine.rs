@@ -700,3 +700,39 @@ fn a_rings_wrench_from_its_pads_readings_is_the_torsos_wrench() {
         );
     }
 }
+
+#[test]
+fn the_torsos_static_equilibrium_is_where_a_damped_run_settles() {
+    // The levels' equilibrium under held rings (one linear solve) against the independent way
+    // there: integrate the torso (its dampers dissipate) with the rings held until it stops.
+    let (ex, torso) = shipped();
+    let mut moved = ex.rest;
+    moved[1].position += Vec3::new(0.0, -0.012, 0.002);
+    moved[2].position += Vec3::new(0.003, 0.006, 0.0);
+    let state = MachineState {
+        pose: moved,
+        twist: [Twist::default(); 3],
+    };
+    let rings = ex.ring_poses(&moved);
+    let eq = torso.equilibrium(&[rings[1], rings[2], rings[3]]).unwrap();
+    let still = |s: &TorsoState| {
+        let chain = chain_motion(&ex, &state, &[Accel::default(); 3]);
+        torso
+            .forces(&[chain.rings[1], chain.rings[2], chain.rings[3]], s)
+            .u_dd
+    };
+    // At the equilibrium nothing accelerates.
+    for a in still(&eq) {
+        assert!(a.norm() < 1e-6, "{a}");
+    }
+    let mut s = TorsoState::default();
+    for _ in 0..40 {
+        s = scolio_studio::model::machine_integrator::torso_step(&ex, &torso, &s, |_| state, 0.1);
+    }
+    for k in 0..3 {
+        let d = (s.u[k] - eq.u[k]).norm();
+        assert!(d < 1e-6 * eq.u[k].norm().max(1e-3), "level {k}: {d}");
+        // The spine moved: the pads do not take the whole ring displacement.
+        assert!(eq.u[k].norm() > 1e-4, "level {k} moved {}", eq.u[k].norm());
+    }
+}

@@ -6,10 +6,12 @@
 mod engine;
 mod live;
 mod patient;
+mod plan;
 
 pub use engine::*;
 pub use live::*;
 pub use patient::*;
+pub use plan::*;
 
 use engine::{figures_command, inverse_dynamics_command, simulate_command};
 use live::{record_command, rig_emulator_command, studio_command};
@@ -49,12 +51,24 @@ pub enum Command {
     Record(RecordArgs),
     /// The interactive studio: the patient, the correction, the gains (feature `studio`).
     Studio(StudioArgs),
-    /// The software rig: three SGPs at 1 kHz in real time over UDP (docs/protocol.md).
+    /// The software rig: the whole machine at 1 kHz in real time over UDP (docs/protocol.md).
     RigEmulator(RigEmulatorArgs),
+    /// Correction plans: from a target Cobb angle (or vertebra moves) to checked sessions
+    /// (docs/plans.md).
+    Plan(PlanArgs),
 }
 
-/// Run the parsed command; the error is the message printed before a non-zero exit.
-pub fn run(cli: Cli) -> Result<(), String> {
+/// Run the parsed command: the exit code (0, or 3 for a plan that is not feasible), or the
+/// message printed before exit code 1.
+pub fn run(cli: Cli) -> Result<u8, String> {
+    match cli.command {
+        Some(Command::Plan(args)) => plan::plan_command(&args),
+        command => run_command(command).map(|()| 0),
+    }
+}
+
+fn run_command(command: Option<Command>) -> Result<(), String> {
+    let cli = Cli { command };
     let Some(command) = cli.command else {
         if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
             return Err(
@@ -83,6 +97,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Record(args) => record_command(&args),
         Command::Studio(args) => studio_command(&args),
         Command::RigEmulator(args) => rig_emulator_command(&args),
+        Command::Plan(args) => plan::plan_command(&args).map(|_| ()),
     }
 }
 

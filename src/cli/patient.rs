@@ -233,14 +233,51 @@ pub(super) fn cobb_command(args: &CobbArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// The machine of a patient's rings (SGPs derived from Table 1's, the coupled torso on its
+/// spine), written as `machine.toml` with its files into `out_dir`.
+fn write_patient_machine(
+    scan: &std::path::Path,
+    rings: &[crate::patient::rings::Ring],
+    spine: &crate::patient::spine::Spine,
+    out_dir: &std::path::Path,
+) -> Result<(crate::model::machine::Exoskeleton, std::path::PathBuf), String> {
+    use crate::patient::rings::{coupled_torso_of_rings, machine_of_rings};
+    let source = format!("rings fitted to {} by scolio rings", scan.display());
+    let table1 = crate::io::sgp_toml::paper_sgp2();
+    let name = scan
+        .file_stem()
+        .map_or("patient".to_string(), |s| s.to_string_lossy().into_owned());
+    let machine = machine_of_rings(&name, rings, &table1, &source);
+    machine.validate().map_err(|e| e.to_string())?;
+    let torso = coupled_torso_of_rings(rings, spine, &machine);
+    torso.validate()?;
+    std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    let file = crate::io::machine_toml::write_machine(out_dir, &machine, Some(&torso))
+        .map_err(|e| e.to_string())?;
+    Ok((machine, file))
+}
+
+/// `scolio rings`' machine of a scan (in the patient frame) and its landmarks, written into
+/// `out_dir`; the machine file's path.
+pub(super) fn derive_machine(
+    scan: &std::path::Path,
+    landmarks: &std::path::Path,
+    out_dir: &std::path::Path,
+) -> Result<std::path::PathBuf, String> {
+    use crate::patient::rings::{RingSettings, build_rings};
+    let mesh = crate::io::mesh_io::load_mesh(scan, None).map_err(|e| e.to_string())?;
+    let lm = crate::io::landmarks::load_landmarks(landmarks).map_err(|e| e.to_string())?;
+    let rings =
+        build_rings(&mesh.mesh, &lm.spine, &RingSettings::default()).map_err(|e| e.to_string())?;
+    write_patient_machine(scan, &rings, &lm.spine, out_dir).map(|(_, f)| f)
+}
+
 pub(super) fn rings_command(args: &RingsArgs) -> Result<(), String> {
     use crate::io::landmarks::load_landmarks;
-    use crate::io::machine_toml::write_machine;
     use crate::io::mesh_io::{load_mesh, write_stl};
     use crate::patient::rings::{
-        PAD_DAMPING, PAD_MASS, PAD_STIFFNESS, RingSettings, build_rings, coupled_torso_of_rings,
-        machine_of_rings, pad_gaps, pads_torso_toml, parry_mesh, patient_frame,
-        place_in_patient_frame,
+        PAD_DAMPING, PAD_MASS, PAD_STIFFNESS, RingSettings, build_rings, pad_gaps, pads_torso_toml,
+        parry_mesh, patient_frame, place_in_patient_frame,
     };
 
     use crate::io::mesh_io::Units;
@@ -299,18 +336,9 @@ pub(super) fn rings_command(args: &RingsArgs) -> Result<(), String> {
             file.display()
         );
     }
-    let source = format!("rings fitted to {} by scolio rings", args.scan.display());
     let table1 = crate::io::sgp_toml::paper_sgp2();
-    let name = args
-        .scan
-        .file_stem()
-        .map_or("patient".to_string(), |s| s.to_string_lossy().into_owned());
-    let machine = machine_of_rings(&name, &rings, &table1, &source);
-    machine.validate().map_err(|e| e.to_string())?;
-    let torso = coupled_torso_of_rings(&rings, &lm.spine, &machine);
-    torso.validate()?;
-    let machine_file =
-        write_machine(&args.out_dir, &machine, Some(&torso)).map_err(|e| e.to_string())?;
+    let (machine, machine_file) =
+        write_patient_machine(&args.scan, &rings, &lm.spine, &args.out_dir)?;
     println!("\nSGP     rest limb lengths (mm)                    stroke window each (mm)   file");
     for (k, sgp) in machine.sgps.iter().enumerate() {
         let rest = machine.rest[k].position;

@@ -438,3 +438,35 @@ pub fn parse_machine_trajectory(text: &str, path: &Path) -> Result<MachineTrajec
 pub fn load_machine_trajectory(path: &Path) -> Result<MachineTrajectory, FileError> {
     parse_machine_trajectory(&read_text(path)?, path)
 }
+
+/// A machine trajectory in the format [`parse_machine_trajectory`] reads (metres and radians):
+/// `comment` lines first, then `[sgpk]` for every SGP that has a trajectory.
+pub fn machine_trajectory_toml(t: &MachineTrajectory, comment: &str) -> String {
+    use crate::model::trajectory::SegmentKind;
+    let v6 = |v: &[f64; 6]| {
+        let s: Vec<String> = v.iter().map(|x| format!("{x:.9}")).collect();
+        format!("[{}]", s.join(", "))
+    };
+    let mut s: String = comment.lines().map(|l| format!("# {l}\n")).collect();
+    for (k, traj) in t.sgp.iter().enumerate() {
+        let Some(traj) = traj else { continue };
+        s += &format!("\n[sgp{}]\nstart = {}\n", k + 1, v6(&traj.start()));
+        for seg in traj.segments() {
+            s += &format!("[[sgp{}.segment]]\n", k + 1);
+            s += &match seg.kind {
+                SegmentKind::Cubic { to } => format!("kind = \"cubic\"\nto = {}\n", v6(&to)),
+                SegmentKind::Quintic { to } => format!("kind = \"quintic\"\nto = {}\n", v6(&to)),
+                SegmentKind::Hold => "kind = \"hold\"\n".to_string(),
+                SegmentKind::Sine {
+                    amplitude,
+                    frequency,
+                } => format!(
+                    "kind = \"sine\"\namplitude = {}\nfrequency = {frequency}\n",
+                    v6(&amplitude)
+                ),
+            };
+            s += &format!("duration = {}\n", seg.duration);
+        }
+    }
+    s
+}

@@ -32,6 +32,14 @@ pub struct TorsoLevel {
     pub pads: Vec<Pad>,
 }
 
+impl TorsoLevel {
+    /// The level's inertia on [translation; rotation]: mass x3, then the inertia about x, y, z.
+    pub fn inertia6(&self) -> Vec6 {
+        let (m, i) = (self.mass, self.inertia);
+        Vec6::new(m, m, m, i.x, i.y, i.z)
+    }
+}
+
 /// One spine segment between two levels (the lower may be the pelvis): diagonal stiffness and
 /// damping on [translation; rotation] of the upper level relative to the lower, in {H}.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -182,18 +190,7 @@ impl CoupledTorso {
                 on_level[j - 1] += w;
             }
         }
-        let u_dd = std::array::from_fn(|k| {
-            let l = &self.levels[k];
-            let inv = Vec6::new(
-                l.mass,
-                l.mass,
-                l.mass,
-                l.inertia.x,
-                l.inertia.y,
-                l.inertia.z,
-            );
-            on_level[k].component_div(&inv)
-        });
+        let u_dd = std::array::from_fn(|k| on_level[k].component_div(&self.levels[k].inertia6()));
         TorsoForces {
             on_torso,
             u_dd,
@@ -219,6 +216,42 @@ impl CoupledTorso {
     /// ring (T11, T7, T4): what the 18 force sensors read ([`TorsoForces::pads`]).
     pub fn pad_forces(&self, rings: &[RingMotion; 3], s: &TorsoState) -> [[f64; 6]; 3] {
         self.forces(rings, s).pads
+    }
+
+    /// The levels' static equilibrium with the rings held still at `rings` (poses in {H}): the
+    /// state where the pads' and the spine's springs balance on every level (u_dd = 0, at rest).
+    /// The forces on the levels are affine in u (small displacements, see the module), so the
+    /// 18 columns of their Jacobian are exact differences and one 18 x 18 solve gives u.
+    /// `None` when the levels are not held (a level with no stiffness on some axis).
+    pub fn equilibrium(&self, rings: &[Pose; 3]) -> Option<TorsoState> {
+        use nalgebra::{SMatrix, SVector};
+        let motion = |p: &Pose| RingMotion {
+            pose: *p,
+            twist: Default::default(),
+            accel: Default::default(),
+        };
+        let rings = [motion(&rings[0]), motion(&rings[1]), motion(&rings[2])];
+        // The net force on each level, M u_dd, as one vector of 18.
+        let net = |s: &TorsoState| -> SVector<f64, 18> {
+            let a = self.forces(&rings, s).u_dd;
+            SVector::from_fn(|i, _| a[i / 6][i % 6] * self.levels[i / 6].inertia6()[i % 6])
+        };
+        let zero = TorsoState::default();
+        let b = net(&zero);
+        let mut a = SMatrix::<f64, 18, 18>::zeros();
+        for j in 0..18 {
+            let mut s = zero;
+            s.u[j / 6][j % 6] = 1.0;
+            a.set_column(j, &(net(&s) - b));
+        }
+        let u = a.lu().solve(&(-b))?;
+        if !u.iter().all(|x| x.is_finite()) {
+            return None;
+        }
+        Some(TorsoState {
+            u: std::array::from_fn(|k| Vec6::from_fn(|i, _| u[6 * k + i])),
+            u_dot: [Vec6::zeros(); 3],
+        })
     }
 
     /// Energy stored in the torso: the pads' and the spine's springs and the levels' motion (J).

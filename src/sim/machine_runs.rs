@@ -27,12 +27,49 @@ pub enum MachineRun {
     Paper(PaperRun),
 }
 
+/// A driven vertebra's move (T11, T7 or T4, the moving rings' levels) in the hip frame {H} (the
+/// patient frame): a translation of its centre and a turn about {H}'s z axis through it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LevelMove {
+    pub shift: crate::model::pose::Vec3,
+    pub turn_rad: f64,
+}
+
+/// The three SGPs' relative poses ({B_k} in {A_k}) that carry each ring with its vertebra: ring
+/// k (T11, T7, T4) shifts with its level's centre and turns about it, and each SGP's pose
+/// follows from the rings': pose_k = (ring_(k-1) mount_k)^-1 ring_k.
+pub fn targets_of_level_moves(
+    ex: &Exoskeleton,
+    torso: &CoupledTorso,
+    moves: &[LevelMove; 3],
+) -> [crate::model::pose::Pose; 3] {
+    use crate::model::pose::{Pose, Vec3};
+    let rest = ex.ring_poses(&ex.rest);
+    let mut target = rest;
+    for k in 0..3 {
+        let c = torso.levels[k].centre;
+        let turn = nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), moves[k].turn_rad);
+        // The ring turns about its vertebra and shifts with it.
+        let r = &rest[k + 1];
+        target[k + 1] = Pose {
+            position: c + moves[k].shift + turn * (r.position - c),
+            rotation: turn * r.rotation,
+        };
+    }
+    std::array::from_fn(|k| {
+        let base = target[k].compose(&ex.mounts[k]);
+        Pose {
+            position: base.rotation.inverse() * (target[k + 1].position - base.position),
+            rotation: base.rotation.inverse() * target[k + 1].rotation,
+        }
+    })
+}
+
 /// Run M's motion: ring k (T11, T7, T4) moves in {H} by `fraction` of the way from its
 /// vertebra's coronal offset to the body axis. {H} is the patient frame {P} (origin S1, z
 /// towards C7), so the coronal offset of a vertebra is its y, and the straight spine is the
 /// z axis. The landmarks carry no vertebral rotation, so the axial derotation is a parameter
-/// (`derotation_rad` per ring, about {H}'s z; 0 by default). Each SGP's relative target follows
-/// from the rings' targets: pose_k = (ring_(k-1) mount_k)^-1 ring_k.
+/// (`derotation_rad` per ring, about {H}'s z; 0 by default). Quintic over 2 s, hold 1 s.
 pub fn run_m_trajectory(
     ex: &Exoskeleton,
     torso: &CoupledTorso,
@@ -44,33 +81,19 @@ pub fn run_m_trajectory(
             "run M's correction fraction must be within [0, 1.5], got {fraction}"
         ));
     }
-    use crate::model::pose::{Pose, Vec3};
-    let rest = ex.ring_poses(&ex.rest);
-    let mut target = rest;
-    for k in 0..3 {
-        let c = torso.levels[k].centre;
-        let shift = Vec3::new(0.0, -fraction * c.y, 0.0);
-        let turn = nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), derotation_rad[k]);
-        // The ring turns about its vertebra and shifts with it.
-        let r = &rest[k + 1];
-        target[k + 1] = Pose {
-            position: c + shift + turn * (r.position - c),
-            rotation: turn * r.rotation,
-        };
-    }
+    let moves = std::array::from_fn(|k| LevelMove {
+        shift: crate::model::pose::Vec3::new(0.0, -fraction * torso.levels[k].centre.y, 0.0),
+        turn_rad: derotation_rad[k],
+    });
+    let targets = targets_of_level_moves(ex, torso, &moves);
     let sgp = std::array::from_fn(|k| {
-        let base = target[k].compose(&ex.mounts[k]);
-        let rel = Pose {
-            position: base.rotation.inverse() * (target[k + 1].position - base.position),
-            rotation: base.rotation.inverse() * target[k + 1].rotation,
-        };
         let seg = |kind, duration| Segment { kind, duration };
         Trajectory::new(
             ex.rest[k].to_xyz_angles(),
             vec![
                 seg(
                     SegmentKind::Quintic {
-                        to: rel.to_xyz_angles(),
+                        to: targets[k].to_xyz_angles(),
                     },
                     2.0,
                 ),
@@ -142,15 +165,6 @@ pub fn prepare_machine(
     torso: Option<&CoupledTorso>,
     req: &MachineRunRequest,
 ) -> Result<(MachineScenario, [Box<dyn Controller>; 3]), String> {
-    if !(req.dt.is_finite() && req.dt > 0.0) {
-        return Err(format!("control period dt = {} s must be positive", req.dt));
-    }
-    if !(req.noise_scale.is_finite() && req.noise_scale >= 0.0) {
-        return Err(format!(
-            "noise scale {} must be finite and >= 0",
-            req.noise_scale
-        ));
-    }
     let (name, trajectory) = match req.run {
         MachineRun::M => {
             let t = torso.ok_or("run M presses on the coupled torso: the machine needs one")?;
@@ -164,6 +178,27 @@ pub fn prepare_machine(
             MachineTrajectory::sgp2_displaced(ex, &trajectory(run)),
         ),
     };
+    prepare_machine_on(ex, torso, req, name, trajectory)
+}
+
+/// The scenario and the three controllers of `req` (everything but its run) on `trajectory`:
+/// a correction plan's session, or any machine trajectory.
+pub fn prepare_machine_on(
+    ex: &Exoskeleton,
+    torso: Option<&CoupledTorso>,
+    req: &MachineRunRequest,
+    name: String,
+    trajectory: MachineTrajectory,
+) -> Result<(MachineScenario, [Box<dyn Controller>; 3]), String> {
+    if !(req.dt.is_finite() && req.dt > 0.0) {
+        return Err(format!("control period dt = {} s must be positive", req.dt));
+    }
+    if !(req.noise_scale.is_finite() && req.noise_scale >= 0.0) {
+        return Err(format!(
+            "noise scale {} must be finite and >= 0",
+            req.noise_scale
+        ));
+    }
     let mut noise = paper_noise(req.seed);
     noise.pose *= req.noise_scale;
     noise.twist *= req.noise_scale;

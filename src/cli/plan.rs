@@ -1,0 +1,260 @@
+//! `scolio plan new` and `scolio plan check` (docs/plans.md).
+
+use crate::plan::file::{PlanFile, load_plan, open_plan, plan_toml};
+use crate::plan::{DRIVEN, Limits, PlanControl, Target, VertebraMove, rising_sessions};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug)]
+pub struct PlanArgs {
+    #[command(subcommand)]
+    pub command: PlanCommand,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum PlanCommand {
+    /// Write a plan: the patient, the target (a Cobb angle, or moves of T11, T7, T4), the sessions.
+    New(PlanNewArgs),
+    /// Check a plan: every session through the machine against every limit; report.json,
+    /// report.html, each session's machine trajectory. Exit 0 feasible, 3 not, 1 bad input.
+    Check(PlanCheckArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct PlanNewArgs {
+    /// The torso scan, in the patient frame (for `scolio rings`, when no --machine is given).
+    #[arg(long)]
+    pub scan: PathBuf,
+    /// Its `*.landmarks.json` (the spine the Cobb angle is measured on).
+    #[arg(long)]
+    pub landmarks: PathBuf,
+    /// The patient's machine (from `scolio rings`) [default: derived from the scan now, written
+    /// beside the plan in PLAN_STEM.machine/].
+    #[arg(long)]
+    pub machine: Option<PathBuf>,
+    /// The major curve's Cobb angle to reach (deg): the planner finds the moves.
+    #[arg(long, conflicts_with = "moves")]
+    pub target_cobb: Option<f64>,
+    /// A move of a driven vertebra, VERTEBRA:CORONAL_MM,SAGITTAL_MM,AXIAL_MM,DEROTATION_DEG in
+    /// the patient frame (coronal + to the left, sagittal + anterior, axial + cranial), e.g.
+    /// T7:-12,0,0,5. Repeat for T11 and T4.
+    #[arg(long = "move", value_name = "VERTEBRA:C,S,A,D")]
+    pub moves: Vec<String>,
+    /// Number of sessions.
+    #[arg(long, default_value_t = 12)]
+    pub sessions: usize,
+    /// The first session's fraction of the correction.
+    #[arg(long, default_value_t = 0.3)]
+    pub from: f64,
+    /// The last session's fraction.
+    #[arg(long, default_value_t = 1.0)]
+    pub to: f64,
+    /// Each session's ramp, hold and release times (s).
+    #[arg(long, default_value_t = 2.0)]
+    pub ramp: f64,
+    #[arg(long, default_value_t = 5.0)]
+    pub hold: f64,
+    #[arg(long, default_value_t = 2.0)]
+    pub release: f64,
+    /// The closed loop's controllers: ic, mraic, ic-coupled, mraic-coupled.
+    #[arg(long, default_value = "mraic")]
+    pub controller: String,
+    /// The plan's name [default: the scan's name].
+    #[arg(long)]
+    pub name: Option<String>,
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct PlanCheckArgs {
+    pub plan: PathBuf,
+    /// Where the report and the sessions' trajectories go.
+    #[arg(long)]
+    pub out_dir: PathBuf,
+}
+
+/// The exit code of a check that ran but found the plan not feasible.
+pub const NOT_FEASIBLE: u8 = 3;
+
+pub(super) fn plan_command(args: &PlanArgs) -> Result<u8, String> {
+    match &args.command {
+        PlanCommand::New(a) => plan_new(a).map(|()| 0),
+        PlanCommand::Check(a) => plan_check(a),
+    }
+}
+
+/// A `--move` value.
+fn parse_move(s: &str) -> Result<(usize, VertebraMove), String> {
+    let bad = |why: &str| {
+        format!(
+            "--move {s}: {why} (expected VERTEBRA:CORONAL_MM,SAGITTAL_MM,AXIAL_MM,DEROTATION_DEG, e.g. T7:-12,0,0,5)"
+        )
+    };
+    let (v, rest) = s.split_once(':').ok_or_else(|| bad("no ':'"))?;
+    let k = DRIVEN
+        .iter()
+        .position(|d| d.eq_ignore_ascii_case(v.trim()))
+        .ok_or_else(|| bad(&format!("{v} is not a driven vertebra (T11, T7, T4)")))?;
+    let x: Vec<f64> = rest
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| bad("a number is not one"))?;
+    if x.len() != 4 || !x.iter().all(|v| v.is_finite()) {
+        return Err(bad("four finite numbers"));
+    }
+    Ok((
+        k,
+        VertebraMove {
+            coronal_mm: x[0],
+            sagittal_mm: x[1],
+            axial_mm: x[2],
+            derotation_deg: x[3],
+        },
+    ))
+}
+
+fn plan_new(a: &PlanNewArgs) -> Result<(), String> {
+    let target = match (a.target_cobb, a.moves.is_empty()) {
+        (Some(c), _) => Target::Cobb(c),
+        (None, false) => {
+            let mut moves = [VertebraMove::default(); 3];
+            let mut seen = [false; 3];
+            for m in &a.moves {
+                let (k, mv) = parse_move(m)?;
+                if std::mem::replace(&mut seen[k], true) {
+                    return Err(format!("--move {m}: {} is moved twice", DRIVEN[k]));
+                }
+                moves[k] = mv;
+            }
+            Target::Moves(moves)
+        }
+        (None, true) => return Err("a plan needs --target-cobb DEG or --move ...".into()),
+    };
+    if !(1..=200).contains(&a.sessions) {
+        return Err(format!("--sessions {} is not within 1..=200", a.sessions));
+    }
+    for (name, v) in [("from", a.from), ("to", a.to)] {
+        if !(0.0..=1.0).contains(&v) {
+            return Err(format!("--{name} {v} is not a fraction in [0, 1]"));
+        }
+    }
+    let (kind, coupled) = crate::plan::file::CONTROLLERS
+        .iter()
+        .find(|(n, _)| *n == a.controller)
+        .map(|(_, c)| *c)
+        .ok_or(format!(
+            "--controller {}: expected ic, mraic, ic-coupled or mraic-coupled",
+            a.controller
+        ))?;
+    let dir = a.out.parent().unwrap_or(Path::new("")).to_path_buf();
+    std::fs::create_dir_all(if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        &dir
+    })
+    .map_err(|e| format!("{}: {e}", dir.display()))?;
+    let machine = match &a.machine {
+        Some(m) => m.clone(),
+        None => {
+            let stem = a
+                .out
+                .file_stem()
+                .map_or("plan".into(), |s| s.to_string_lossy().into_owned());
+            let out_dir = dir.join(format!("{stem}.machine"));
+            let m = super::patient::derive_machine(&a.scan, &a.landmarks, &out_dir)?;
+            eprintln!("the patient's machine (scolio rings): {}", m.display());
+            m
+        }
+    };
+    let name = a.name.clone().unwrap_or_else(|| {
+        a.scan
+            .file_stem()
+            .map_or("patient".into(), |s| s.to_string_lossy().into_owned())
+    });
+    let file = PlanFile {
+        name,
+        landmarks: a.landmarks.clone(),
+        machine,
+        scan: Some(a.scan.clone()),
+        target,
+        sessions: rising_sessions(a.sessions, a.from, a.to, a.ramp, a.hold, a.release),
+        limits: Limits::default(),
+        control: PlanControl {
+            controller: kind,
+            coupled,
+            seed: 1,
+        },
+    };
+    // Refuse now what the check would: a sessions' time out of range, a patient that cannot be
+    // opened.
+    for s in &file.sessions {
+        if !(s.ramp_s >= 0.1 && s.release_s >= 0.1 && s.hold_s >= 0.0) {
+            return Err("--ramp and --release must be >= 0.1 s, --hold >= 0 s".into());
+        }
+    }
+    let plan = open_plan(&file).map_err(|e| e.to_string())?;
+    let text = plan_toml(&file, &dir);
+    std::fs::write(&a.out, &text).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let before = crate::plan::major_cobb(&plan.spine);
+    eprintln!(
+        "plan {} written: major curve {before:.1} deg, {} sessions; check it with scolio plan check {} --out-dir DIR",
+        a.out.display(),
+        file.sessions.len(),
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn plan_check(a: &PlanCheckArgs) -> Result<u8, String> {
+    let t0 = std::time::Instant::now();
+    let (_, plan) = load_plan(&a.plan).map_err(|e| e.to_string())?;
+    let check = crate::plan::check::check(&plan)?;
+    let files = crate::plan::report::write_report(&a.out_dir, &plan, &check)?;
+    println!(
+        "{}: major curve {:.1} -> {:.1} deg{}; {} sessions, controllers {}",
+        check.name,
+        check.cobb_before_deg,
+        check.cobb_after_deg,
+        check
+            .target_cobb_deg
+            .map_or(String::new(), |t| format!(" (target {t:.1})")),
+        check.sessions.len(),
+        check.controller
+    );
+    println!("moves (mm, deg: coronal, sagittal, axial, derotation):");
+    for (v, m) in DRIVEN.iter().zip(&check.moves) {
+        println!(
+            "  {v:<4} {:>7.2} {:>7.2} {:>7.2} {:>6.2}",
+            m.coronal_mm, m.sagittal_mm, m.axial_mm, m.derotation_deg
+        );
+    }
+    println!(
+        "largest fraction within every limit: {:.1} % (Cobb {:.1} deg); report in {} ({} files, {:.2} s)",
+        check.feasible_fraction * 100.0,
+        check.cobb_at_feasible_fraction_deg,
+        a.out_dir.display(),
+        files.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    match &check.first_violation {
+        None => {
+            println!("feasible");
+            Ok(0)
+        }
+        Some(v) if v.by == "planner" => {
+            println!(
+                "not feasible: the target of {:.1} deg is out of reach ({}): the moves reach {:.1} deg",
+                v.allowed, v.at, v.value
+            );
+            Ok(NOT_FEASIBLE)
+        }
+        Some(v) => {
+            println!(
+                "not feasible: {} passed at {} in session {} at t = {:.2} s ({}: {:.1} against {:.1})",
+                v.limit, v.at, v.session, v.t_s, v.by, v.value, v.allowed
+            );
+            Ok(NOT_FEASIBLE)
+        }
+    }
+}

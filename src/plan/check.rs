@@ -1,0 +1,469 @@
+//! The check of a plan: every session through the machine, against every limit.
+//!
+//! For each session: the machine's inverse dynamics with the coupled torso along the session's
+//! trajectory (the forces the plan needs: 18 strokes, 18 actuator forces, 18 pad forces, each
+//! SGP's Jacobian condition), and the closed loop with the plan's controllers on the coupled
+//! plant (what the exoskeleton would do: the applied forces after the 90 N clamp, the pads, the
+//! strokes, the tracking). The verdict is feasible when no limit is passed in any session; else
+//! the first limit passed, where and when. The largest fraction of the requested correction
+//! within all limits is found by bisection on the inverse dynamics of a session with the last
+//! session's times.
+
+use super::{Limits, Plan, Session, VertebraMove, corrected_spine, major_cobb, session_trajectory};
+use crate::model::kinematics::{condition_number, jacobian};
+use crate::model::machine::{MachineTrajectory, chain_motion};
+use crate::model::machine_integrator::{MachineSimState, inverse_dynamics_with_torso, torso_step};
+use crate::model::pose::{Accel, Pose};
+use crate::sim::machine_runs::{MachineRun, MachineRunRequest, prepare_machine_on};
+
+/// The sample period of the check's inverse dynamics (s): the session's quintics are smooth.
+pub const ANALYSIS_DT: f64 = 2e-3;
+
+/// The names of the limits, in the order of [`LimitPeak`] lists.
+pub const LIMIT_NAMES: [&str; 4] = ["stroke", "actuator force", "pad force", "condition"];
+
+/// One limit over one session: the largest value, where and when, and the margin left.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct LimitPeak {
+    pub limit: &'static str,
+    pub unit: &'static str,
+    pub allowed: f64,
+    pub peak: f64,
+    /// allowed - peak (negative: passed).
+    pub margin: f64,
+    /// Which limb, actuator, pad or SGP, e.g. "SGP2 limb 3", "T7 pad 4".
+    pub at: String,
+    pub t_s: f64,
+}
+
+impl LimitPeak {
+    fn new(limit: &'static str, unit: &'static str, allowed: f64) -> Self {
+        Self {
+            limit,
+            unit,
+            allowed,
+            peak: 0.0,
+            margin: allowed,
+            at: String::new(),
+            t_s: 0.0,
+        }
+    }
+
+    fn observe(&mut self, value: f64, at: impl FnOnce() -> String, t: f64) {
+        if value > self.peak || !value.is_finite() {
+            self.peak = value;
+            self.margin = self.allowed - value;
+            self.at = at();
+            self.t_s = t;
+        }
+    }
+
+    pub fn passed(&self) -> bool {
+        // A margin that is not a number (a non-finite peak) counts as passed.
+        self.margin.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) && self.margin != 0.0
+    }
+}
+
+fn limit_peaks(limits: &Limits) -> [LimitPeak; 4] {
+    [
+        LimitPeak::new(LIMIT_NAMES[0], "mm", limits.stroke_mm),
+        LimitPeak::new(LIMIT_NAMES[1], "N", limits.actuator_n),
+        LimitPeak::new(LIMIT_NAMES[2], "N", limits.contact_n),
+        LimitPeak::new(LIMIT_NAMES[3], "", limits.condition),
+    ]
+}
+
+const RINGS: [&str; 3] = ["T11", "T7", "T4"];
+
+/// Observe the strokes (twice the travel from mid-stroke, mm) of the three SGPs at `pose`.
+fn observe_strokes(plan: &Plan, peak: &mut LimitPeak, pose: &[Pose; 3], t: f64) {
+    for (k, sgp) in plan.machine.sgps.iter().enumerate() {
+        let l = crate::model::kinematics::inverse_kinematics(sgp, &pose[k]).length;
+        let a = &sgp.actuator;
+        for (i, (l, r)) in l.iter().zip(&a.retracted_length).enumerate() {
+            let used = 2.0 * (l - r - 0.5 * a.stroke).abs() * 1e3;
+            peak.observe(used, || format!("SGP{} limb {}", k + 1, i + 1), t);
+        }
+    }
+}
+
+fn observe_pads(peak: &mut LimitPeak, pads: &[[f64; 6]; 3], t: f64) {
+    for (k, ring) in pads.iter().enumerate() {
+        for (j, f) in ring.iter().enumerate() {
+            peak.observe(f.abs(), || format!("{} pad {}", RINGS[k], j + 1), t);
+        }
+    }
+}
+
+fn observe_forces(peak: &mut LimitPeak, tau: &[[f64; 6]; 3], t: f64) {
+    for (k, sgp) in tau.iter().enumerate() {
+        for (i, f) in sgp.iter().enumerate() {
+            peak.observe(f.abs(), || format!("SGP{} actuator {}", k + 1, i + 1), t);
+        }
+    }
+}
+
+/// The forces a session's motion needs, by the machine's inverse dynamics with the coupled
+/// torso: the four limits' peaks. An analysis that cannot go on (a singular pose) is an error.
+pub fn inverse_dynamics_peaks(
+    plan: &Plan,
+    trajectory: &MachineTrajectory,
+) -> Result<[LimitPeak; 4], String> {
+    let ex = &plan.machine;
+    let torso = &plan.torso;
+    let mut peaks = limit_peaks(&plan.limits);
+    let n = (trajectory.duration() / ANALYSIS_DT).round() as usize + 1;
+    let mut levels = Default::default();
+    for k in 0..n {
+        let t = k as f64 * ANALYSIS_DT;
+        let p = trajectory.sample(ex, t);
+        let s = MachineSimState {
+            machine: p.state,
+            torso: levels,
+        };
+        let (id, _) = inverse_dynamics_with_torso(ex, Some(torso), &s, &p.accel)
+            .map_err(|e| format!("inverse dynamics at t = {t:.3} s: {e}"))?;
+        let [stroke, force, pad, condition] = &mut peaks;
+        observe_strokes(plan, stroke, &p.state.pose, t);
+        observe_forces(force, &id.tau, t);
+        let chain = chain_motion(ex, &p.state, &[Accel::default(); 3]);
+        let pads = torso
+            .forces(&[chain.rings[1], chain.rings[2], chain.rings[3]], &levels)
+            .pads;
+        observe_pads(pad, &pads, t);
+        for (j, limbs) in id.limbs.iter().enumerate() {
+            condition.observe(
+                condition_number(&jacobian(limbs)),
+                || format!("SGP{}", j + 1),
+                t,
+            );
+        }
+        levels = torso_step(
+            ex,
+            torso,
+            &levels,
+            |h| trajectory.sample(ex, t + h).state,
+            ANALYSIS_DT,
+        );
+    }
+    Ok(peaks)
+}
+
+/// What the closed loop of one session did.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ClosedLoopCheck {
+    /// Stroke, applied actuator force (after the clamp), pad force.
+    pub limits: [LimitPeak; 3],
+    /// Ticks any actuator's command was clamped to its limit.
+    pub saturated_ticks: u64,
+    /// RMS tracking error over the session, per SGP (mm, position).
+    pub rms_error_mm: [f64; 3],
+    /// Why the run stopped early, if it did.
+    pub stopped: Option<String>,
+}
+
+/// The session's closed loop with the plan's controllers on the coupled plant and torso.
+pub fn closed_loop(plan: &Plan, trajectory: &MachineTrajectory, index: usize) -> ClosedLoopCheck {
+    let mut req = MachineRunRequest::new(MachineRun::M, plan.control.controller);
+    req.seed = plan.control.seed;
+    req.coupled = plan.control.coupled;
+    req.stop_at_contact_limit = false;
+    let [stroke, force, pad, _] = limit_peaks(&plan.limits);
+    let mut out = ClosedLoopCheck {
+        limits: [stroke, force, pad],
+        saturated_ticks: 0,
+        rms_error_mm: [0.0; 3],
+        stopped: None,
+    };
+    let name = format!("{}: session {}", plan.name, index + 1);
+    let (scenario, mut controllers) = match prepare_machine_on(
+        &plan.machine,
+        Some(&plan.torso),
+        &req,
+        name,
+        trajectory.clone(),
+    ) {
+        Ok(x) => x,
+        Err(e) => {
+            out.stopped = Some(e);
+            return out;
+        }
+    };
+    let r = crate::sim::machine_loop::simulate_machine(&scenario, &mut controllers);
+    let mut sq = [0.0; 3];
+    for s in &r.samples {
+        let pose: [Pose; 3] = std::array::from_fn(|k| Pose::from_xyz_angles(&s.sgp[k].chi));
+        let [stroke, force, pad] = &mut out.limits;
+        observe_strokes(plan, stroke, &pose, s.t);
+        observe_forces(force, &s.sgp.map(|x| x.tau), s.t);
+        observe_pads(pad, &s.pads, s.t);
+        for (q, x) in sq.iter_mut().zip(&s.sgp) {
+            *q += x.e.fixed_rows::<3>(0).norm_squared();
+        }
+    }
+    let n = r.samples.len().max(1) as f64;
+    out.rms_error_mm = sq.map(|x| (x / n).sqrt() * 1e3);
+    out.saturated_ticks = r.saturations.iter().flatten().sum();
+    out.stopped = r.error.map(|(k, e)| match k {
+        Some(k) => format!("SGP{}: {e}", k + 1),
+        None => e.to_string(),
+    });
+    out
+}
+
+/// One session's check.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SessionCheck {
+    /// 1-based.
+    pub session: usize,
+    #[serde(flatten)]
+    pub times: Session,
+    /// The major curve's Cobb angle at the session's hold (deg).
+    pub cobb_deg: f64,
+    /// Stroke, actuator force, pad force, condition: what the motion needs.
+    pub inverse_dynamics: Vec<LimitPeak>,
+    /// An inverse dynamics that could not be completed, and why.
+    pub inverse_dynamics_error: Option<String>,
+    pub closed_loop: ClosedLoopCheck,
+}
+
+/// The first limit a plan passes.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Violation {
+    pub session: usize,
+    /// "inverse dynamics" (the forces the plan needs) or "closed loop" (what the exoskeleton
+    /// would do).
+    pub by: &'static str,
+    pub limit: String,
+    pub at: String,
+    pub t_s: f64,
+    pub value: f64,
+    pub allowed: f64,
+}
+
+/// The check of a whole plan.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PlanCheck {
+    pub name: String,
+    pub controller: String,
+    pub cobb_before_deg: f64,
+    /// The target as asked: a Cobb angle, or none for explicit moves.
+    pub target_cobb_deg: Option<f64>,
+    /// The moves of T11, T7 and T4 checked (the planner's for a Cobb target).
+    pub moves: [VertebraMove; 3],
+    /// The major curve's Cobb angle with all of the moves (deg).
+    pub cobb_after_deg: f64,
+    pub limits: Limits,
+    pub feasible: bool,
+    pub first_violation: Option<Violation>,
+    pub sessions: Vec<SessionCheck>,
+    /// The largest fraction of the moves within every limit (inverse dynamics, the last
+    /// session's times; 1 when all of it), and the Cobb angle there.
+    pub feasible_fraction: f64,
+    pub cobb_at_feasible_fraction_deg: f64,
+    /// Torso load at the full moves, the torso at equilibrium: the sum of the pads' squared
+    /// forces (N^2) and the largest (N).
+    pub torso_load_n2: f64,
+    pub peak_static_pad_n: f64,
+}
+
+/// The moves a plan checks (its own, or the planner's for its target Cobb angle) and whether
+/// they reach the target.
+pub fn resolve(plan: &Plan) -> Result<([VertebraMove; 3], bool), String> {
+    match &plan.target {
+        super::Target::Moves(m) => Ok((*m, true)),
+        super::Target::Cobb(c) => {
+            super::planner::plan_for_cobb(&plan.spine, &plan.machine, &plan.torso, *c)
+                .map(|p| (p.moves, p.meets_target))
+        }
+    }
+}
+
+/// The moves a plan checks.
+pub fn resolve_moves(plan: &Plan) -> Result<[VertebraMove; 3], String> {
+    resolve(plan).map(|(m, _)| m)
+}
+
+/// A session at `fraction` of `moves`: its trajectory.
+pub fn trajectory_of(
+    plan: &Plan,
+    moves: &[VertebraMove; 3],
+    session: &Session,
+) -> Result<MachineTrajectory, String> {
+    let targets = super::sgp_targets(&plan.machine, &plan.torso, moves, session.fraction);
+    session_trajectory(&plan.machine, &targets, session)
+}
+
+fn within(peaks: &[LimitPeak]) -> bool {
+    peaks.iter().all(|p| !p.passed())
+}
+
+/// The largest fraction of `moves` whose session (with `times`' ramp, hold and release) stays
+/// within every limit by inverse dynamics, to 1e-3 by bisection.
+pub fn feasible_fraction(plan: &Plan, moves: &[VertebraMove; 3], times: &Session) -> f64 {
+    let ok = |f: f64| {
+        let s = Session {
+            fraction: f,
+            ..*times
+        };
+        trajectory_of(plan, moves, &s)
+            .and_then(|t| inverse_dynamics_peaks(plan, &t))
+            .is_ok_and(|p| within(&p))
+    };
+    if ok(1.0) {
+        return 1.0;
+    }
+    let (mut lo, mut hi) = (0.0, 1.0);
+    if !ok(lo) {
+        return 0.0;
+    }
+    while hi - lo > 1e-3 {
+        let mid = 0.5 * (lo + hi);
+        if ok(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
+/// Check every session of `plan` (the sessions on the machine's cores, two at a time on two).
+pub fn check(plan: &Plan) -> Result<PlanCheck, String> {
+    if plan.sessions.is_empty() {
+        return Err("a plan needs at least one session".into());
+    }
+    let (moves, meets_target) = resolve(plan)?;
+    let cobb_before = major_cobb(&plan.spine);
+    let cobb_at = |f: f64| corrected_spine(&plan.spine, &moves, f).map(|s| major_cobb(&s));
+    let one = |i: usize| -> Result<SessionCheck, String> {
+        let session = plan.sessions[i];
+        let trajectory = trajectory_of(plan, &moves, &session)?;
+        let (inverse_dynamics, inverse_dynamics_error) =
+            match inverse_dynamics_peaks(plan, &trajectory) {
+                Ok(p) => (p.to_vec(), None),
+                Err(e) => (Vec::new(), Some(e)),
+            };
+        Ok(SessionCheck {
+            session: i + 1,
+            times: session,
+            cobb_deg: cobb_at(session.fraction)?,
+            inverse_dynamics,
+            inverse_dynamics_error,
+            closed_loop: closed_loop(plan, &trajectory, i),
+        })
+    };
+    let n = plan.sessions.len();
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |p| p.get())
+        .clamp(1, n);
+    let mut results: Vec<Option<Result<SessionCheck, String>>> = (0..n).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let chunks: Vec<_> = (0..threads)
+            .map(|w| {
+                let one = &one;
+                scope.spawn(move || {
+                    (w..n)
+                        .step_by(threads)
+                        .map(|i| (i, one(i)))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for c in chunks {
+            for (i, r) in c.join().expect("a session's check does not panic") {
+                results[i] = Some(r);
+            }
+        }
+    });
+    let sessions: Vec<SessionCheck> = results
+        .into_iter()
+        .map(|r| r.expect("every session checked"))
+        .collect::<Result<_, _>>()?;
+    // A target no moves toward the body axis reach is the first thing the plan fails.
+    let unreachable = match plan.target {
+        super::Target::Cobb(target) if !meets_target => Some(Violation {
+            session: 0,
+            by: "planner",
+            limit: "target Cobb angle".into(),
+            at: "no moves of T11, T7 and T4 toward the body axis reach it; the whole straightening is checked".into(),
+            t_s: 0.0,
+            value: cobb_at(1.0)?,
+            allowed: target,
+        }),
+        _ => None,
+    };
+    let first_violation = unreachable.or_else(|| sessions.iter().find_map(first_in));
+    let last = *plan.sessions.last().expect("at least one session");
+    let fraction = feasible_fraction(plan, &moves, &last);
+    let (load, peak_pad) = super::planner::torso_load(&plan.machine, &plan.torso, &moves, 1.0)
+        .unwrap_or((f64::NAN, f64::NAN));
+    Ok(PlanCheck {
+        name: plan.name.clone(),
+        controller: plan.control.name(),
+        cobb_before_deg: cobb_before,
+        target_cobb_deg: match plan.target {
+            super::Target::Cobb(c) => Some(c),
+            super::Target::Moves(_) => None,
+        },
+        moves,
+        cobb_after_deg: cobb_at(1.0)?,
+        limits: plan.limits,
+        feasible: first_violation.is_none(),
+        first_violation,
+        sessions,
+        feasible_fraction: fraction,
+        cobb_at_feasible_fraction_deg: cobb_at(fraction)?,
+        torso_load_n2: load,
+        peak_static_pad_n: peak_pad,
+    })
+}
+
+/// The earliest limit passed in a session: the inverse dynamics' or the closed loop's, or the
+/// closed loop's stop.
+fn first_in(s: &SessionCheck) -> Option<Violation> {
+    let mut found: Option<Violation> = None;
+    let mut consider = |by: &'static str, p: &LimitPeak| {
+        if p.passed() && found.as_ref().is_none_or(|f| p.t_s < f.t_s) {
+            found = Some(Violation {
+                session: s.session,
+                by,
+                limit: p.limit.to_string(),
+                at: p.at.clone(),
+                t_s: p.t_s,
+                value: p.peak,
+                allowed: p.allowed,
+            });
+        }
+    };
+    for p in &s.inverse_dynamics {
+        consider("inverse dynamics", p);
+    }
+    for p in &s.closed_loop.limits {
+        consider("closed loop", p);
+    }
+    if found.is_none() {
+        if let Some(e) = &s.inverse_dynamics_error {
+            found = Some(Violation {
+                session: s.session,
+                by: "inverse dynamics",
+                limit: "analysis".into(),
+                at: e.clone(),
+                t_s: 0.0,
+                value: f64::NAN,
+                allowed: f64::NAN,
+            });
+        } else if let Some(e) = &s.closed_loop.stopped {
+            found = Some(Violation {
+                session: s.session,
+                by: "closed loop",
+                limit: "run stopped".into(),
+                at: e.clone(),
+                t_s: s.closed_loop.limits[0].t_s,
+                value: f64::NAN,
+                allowed: f64::NAN,
+            });
+        }
+    }
+    found
+}

@@ -1,0 +1,383 @@
+//! The plan file (TOML, docs/plans.md): format version, the patient's files, the target, the
+//! sessions, the limits (only stricter than the exoskeleton's) and the controllers. A bad file
+//! is refused with its file, line and key.
+
+use super::{DRIVEN, Limits, Plan, PlanControl, Session, Target, VertebraMove};
+use crate::io::{FileError, Source, read_text};
+use crate::sim::request::ControllerKind;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+/// The plan format this build reads and writes.
+pub const FORMAT: u32 = 1;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlanToml {
+    #[allow(dead_code)] // read first, by VersionToml
+    format: u32,
+    name: String,
+    patient: PatientToml,
+    target: TargetToml,
+    session: Vec<SessionToml>,
+    #[serde(default)]
+    limits: Option<LimitsToml>,
+    #[serde(default)]
+    control: Option<ControlToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PatientToml {
+    landmarks: Spanned<String>,
+    machine: Spanned<String>,
+    #[serde(default)]
+    scan: Option<Spanned<String>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TargetToml {
+    #[serde(default)]
+    cobb_deg: Option<Spanned<f64>>,
+    #[serde(default, rename = "move")]
+    moves: Vec<MoveToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MoveToml {
+    vertebra: Spanned<String>,
+    #[serde(default)]
+    coronal_mm: Option<Spanned<f64>>,
+    #[serde(default)]
+    sagittal_mm: Option<Spanned<f64>>,
+    #[serde(default)]
+    axial_mm: Option<Spanned<f64>>,
+    #[serde(default)]
+    derotation_deg: Option<Spanned<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SessionToml {
+    fraction: Spanned<f64>,
+    ramp_s: Spanned<f64>,
+    hold_s: Spanned<f64>,
+    release_s: Spanned<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LimitsToml {
+    contact_n: Option<Spanned<f64>>,
+    actuator_n: Option<Spanned<f64>>,
+    stroke_mm: Option<Spanned<f64>>,
+    condition: Option<Spanned<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ControlToml {
+    controller: Option<Spanned<String>>,
+    seed: Option<u64>,
+}
+
+/// The format version alone, read before anything else of the file.
+#[derive(Deserialize)]
+struct VersionToml {
+    format: Option<Spanned<i64>>,
+}
+
+/// A plan file as read: the patient's files (resolved against the plan's folder) and the rest.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanFile {
+    pub name: String,
+    pub landmarks: PathBuf,
+    pub machine: PathBuf,
+    pub scan: Option<PathBuf>,
+    pub target: Target,
+    pub sessions: Vec<Session>,
+    pub limits: Limits,
+    pub control: PlanControl,
+}
+
+/// The controllers a plan may name.
+pub const CONTROLLERS: [(&str, (ControllerKind, bool)); 4] = [
+    ("ic", (ControllerKind::Ic, false)),
+    ("mraic", (ControllerKind::Mraic, false)),
+    ("ic-coupled", (ControllerKind::Ic, true)),
+    ("mraic-coupled", (ControllerKind::Mraic, true)),
+];
+
+/// Parse a plan; its paths are relative to `path`'s folder.
+pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
+    let src = Source { path, text };
+    // The version first: a later format may change everything else.
+    let v: VersionToml = src.parse()?;
+    match &v.format {
+        None => {
+            return Err(src.error(
+                None,
+                "format",
+                format!("a plan file starts with its format version (format = {FORMAT})"),
+            ));
+        }
+        Some(f) if *f.get_ref() != FORMAT as i64 => {
+            return Err(src.error(
+                Some(f.span()),
+                "format",
+                format!(
+                    "plan format {} is not one this build reads (format {FORMAT})",
+                    f.get_ref()
+                ),
+            ));
+        }
+        Some(_) => {}
+    }
+    let f: PlanToml = src.parse()?;
+    let dir = path.parent().unwrap_or(Path::new(""));
+    let resolve = |p: &Spanned<String>| dir.join(p.get_ref());
+    let target = match (&f.target.cobb_deg, f.target.moves.is_empty()) {
+        (Some(_), false) => {
+            return Err(src.error(
+                None,
+                "target",
+                "a target is a Cobb angle (cobb_deg) or moves ([[target.move]]), not both",
+            ));
+        }
+        (None, true) => {
+            return Err(src.error(
+                None,
+                "target",
+                "a target needs cobb_deg or at least one [[target.move]]",
+            ));
+        }
+        (Some(c), true) => {
+            let v = src.finite(c, "target.cobb_deg")?;
+            if v < 0.0 {
+                return Err(src.error(Some(c.span()), "target.cobb_deg", "must be >= 0"));
+            }
+            Target::Cobb(v)
+        }
+        (None, false) => {
+            let mut moves = [VertebraMove::default(); 3];
+            let mut seen = [false; 3];
+            for (j, m) in f.target.moves.iter().enumerate() {
+                let key = |n: &str| format!("target.move[{j}].{n}");
+                let name = m.vertebra.get_ref().as_str();
+                let Some(k) = DRIVEN.iter().position(|v| *v == name) else {
+                    return Err(src.error(
+                        Some(m.vertebra.span()),
+                        &key("vertebra"),
+                        format!(
+                            "\"{name}\" is not a driven vertebra: the rings move T11, T7 and T4"
+                        ),
+                    ));
+                };
+                if seen[k] {
+                    return Err(src.error(
+                        Some(m.vertebra.span()),
+                        &key("vertebra"),
+                        format!("{name} is moved twice"),
+                    ));
+                }
+                seen[k] = true;
+                let value = |v: &Option<Spanned<f64>>, n: &str| -> Result<f64, FileError> {
+                    v.as_ref().map_or(Ok(0.0), |v| src.finite(v, &key(n)))
+                };
+                moves[k] = VertebraMove {
+                    coronal_mm: value(&m.coronal_mm, "coronal_mm")?,
+                    sagittal_mm: value(&m.sagittal_mm, "sagittal_mm")?,
+                    axial_mm: value(&m.axial_mm, "axial_mm")?,
+                    derotation_deg: value(&m.derotation_deg, "derotation_deg")?,
+                };
+            }
+            Target::Moves(moves)
+        }
+    };
+    if f.session.is_empty() {
+        return Err(src.error(None, "session", "a plan needs at least one [[session]]"));
+    }
+    let mut sessions = Vec::with_capacity(f.session.len());
+    for (i, s) in f.session.iter().enumerate() {
+        let key = |n: &str| format!("session[{i}].{n}");
+        let fraction = src.finite(&s.fraction, &key("fraction"))?;
+        if !(0.0..=1.0).contains(&fraction) {
+            return Err(src.error(
+                Some(s.fraction.span()),
+                &key("fraction"),
+                format!("{fraction} is not a fraction of the correction in [0, 1]"),
+            ));
+        }
+        let time = |v: &Spanned<f64>, n: &str, min: f64| -> Result<f64, FileError> {
+            let x = src.finite(v, &key(n))?;
+            if x < min {
+                return Err(src.error(Some(v.span()), &key(n), format!("must be >= {min} s")));
+            }
+            Ok(x)
+        };
+        sessions.push(Session {
+            fraction,
+            ramp_s: time(&s.ramp_s, "ramp_s", 0.1)?,
+            hold_s: time(&s.hold_s, "hold_s", 0.0)?,
+            release_s: time(&s.release_s, "release_s", 0.1)?,
+        });
+    }
+    let default = Limits::default();
+    let mut limits = default;
+    if let Some(l) = &f.limits {
+        let stricter = |v: &Option<Spanned<f64>>, n: &str, max: f64| -> Result<f64, FileError> {
+            let Some(v) = v else { return Ok(max) };
+            let key = format!("limits.{n}");
+            let x = src.finite(v, &key)?;
+            if !(x > 0.0 && x <= max) {
+                return Err(src.error(
+                    Some(v.span()),
+                    &key,
+                    format!("{x} is not within (0, {max}]: a plan may only make the exoskeleton's limits stricter"),
+                ));
+            }
+            Ok(x)
+        };
+        limits = Limits {
+            contact_n: stricter(&l.contact_n, "contact_n", default.contact_n)?,
+            actuator_n: stricter(&l.actuator_n, "actuator_n", default.actuator_n)?,
+            stroke_mm: stricter(&l.stroke_mm, "stroke_mm", default.stroke_mm)?,
+            condition: stricter(&l.condition, "condition", default.condition)?,
+        };
+    }
+    let mut control = PlanControl::default();
+    if let Some(c) = &f.control {
+        if let Some(name) = &c.controller {
+            let (kind, coupled) =
+                src.choice(name, "control.controller", "controller", &CONTROLLERS)?;
+            control.controller = kind;
+            control.coupled = coupled;
+        }
+        if let Some(seed) = c.seed {
+            control.seed = seed;
+        }
+    }
+    Ok(PlanFile {
+        name: f.name,
+        landmarks: resolve(&f.patient.landmarks),
+        machine: resolve(&f.patient.machine),
+        scan: f.patient.scan.as_ref().map(resolve),
+        target,
+        sessions,
+        limits,
+        control,
+    })
+}
+
+/// Read a plan and load its patient: the landmarks' spine and the machine with its coupled torso
+/// (which a plan needs: its pads are what the torso load and the contact limit are about).
+pub fn load_plan(path: &Path) -> Result<(PlanFile, Plan), FileError> {
+    let file = parse_plan(&read_text(path)?, path)?;
+    let plan = open_plan(&file)?;
+    Ok((file, plan))
+}
+
+/// The plan of a plan file: its patient's files loaded.
+pub fn open_plan(file: &PlanFile) -> Result<Plan, FileError> {
+    let landmarks = crate::io::landmarks::load_landmarks(&file.landmarks)?;
+    let (machine, torso) = crate::io::machine_toml::load_machine_and_torso(&file.machine)?;
+    let torso = torso.ok_or_else(|| FileError {
+        file: file.machine.clone(),
+        line: None,
+        key: Some("torso".into()),
+        message: "a plan's machine names its coupled torso (scolio rings writes it)".into(),
+    })?;
+    Ok(Plan {
+        name: file.name.clone(),
+        spine: landmarks.spine,
+        machine,
+        torso,
+        target: file.target.clone(),
+        sessions: file.sessions.clone(),
+        limits: file.limits,
+        control: file.control,
+    })
+}
+
+/// `to` relative to `dir` where it lies under it, else as given (absolute or as typed).
+fn relative(to: &Path, dir: &Path) -> String {
+    let shown = match (std::path::absolute(to), std::path::absolute(dir)) {
+        (Ok(t), Ok(d)) => pathdiff(&t, &d).unwrap_or(t),
+        _ => to.to_path_buf(),
+    };
+    shown.to_string_lossy().replace('\\', "/")
+}
+
+/// `path` relative to `base` (both absolute), with `..` where it must climb.
+fn pathdiff(path: &Path, base: &Path) -> Option<PathBuf> {
+    use std::path::Component;
+    let (p, b): (Vec<Component>, Vec<Component>) =
+        (path.components().collect(), base.components().collect());
+    let common = p.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    // Sharing only the root (or a drive): the absolute path says more than a climb to it.
+    if common <= 1 {
+        return None;
+    }
+    let mut out = PathBuf::new();
+    for _ in common..b.len() {
+        out.push("..");
+    }
+    for c in &p[common..] {
+        out.push(c.as_os_str());
+    }
+    Some(out)
+}
+
+/// The plan file's text, its paths written relative to `dir` (the folder it is written to).
+pub fn plan_toml(f: &PlanFile, dir: &Path) -> String {
+    let mut t = format!(
+        "# A correction plan for scolio-studio (docs/plans.md). Check it with\n#   scolio plan check THIS_FILE --out-dir DIR\nformat = {FORMAT}\nname = {}\n\n[patient]\nlandmarks = {}\nmachine = {}\n",
+        toml_string(&f.name),
+        toml_string(&relative(&f.landmarks, dir)),
+        toml_string(&relative(&f.machine, dir)),
+    );
+    if let Some(scan) = &f.scan {
+        t += &format!("scan = {}\n", toml_string(&relative(scan, dir)));
+    }
+    t += "\n[target]\n";
+    match &f.target {
+        Target::Cobb(c) => {
+            t += &format!("cobb_deg = {c}   # the major curve's Cobb angle to reach\n")
+        }
+        Target::Moves(moves) => {
+            for (v, m) in DRIVEN.iter().zip(moves) {
+                if *m == VertebraMove::default() {
+                    continue;
+                }
+                t += &format!(
+                    "[[target.move]]   # patient frame: coronal + to the left, sagittal + anterior, axial + cranial\nvertebra = \"{v}\"\ncoronal_mm = {}\nsagittal_mm = {}\naxial_mm = {}\nderotation_deg = {}\n",
+                    m.coronal_mm, m.sagittal_mm, m.axial_mm, m.derotation_deg
+                );
+            }
+        }
+    }
+    let l = &f.limits;
+    t += &format!(
+        "\n[limits]   # at most the exoskeleton's: 70 N per pad, 90 N per actuator, 50 mm stroke\ncontact_n = {}\nactuator_n = {}\nstroke_mm = {}\ncondition = {}\n",
+        l.contact_n, l.actuator_n, l.stroke_mm, l.condition
+    );
+    t += &format!(
+        "\n[control]   # the closed loop of the check: ic, mraic, ic-coupled, mraic-coupled\ncontroller = \"{}\"\nseed = {}\n",
+        f.control.name(),
+        f.control.seed
+    );
+    for s in &f.sessions {
+        t += &format!(
+            "\n[[session]]\nfraction = {}\nramp_s = {}\nhold_s = {}\nrelease_s = {}\n",
+            s.fraction, s.ramp_s, s.hold_s, s.release_s
+        );
+    }
+    t
+}
+
+fn toml_string(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
+}

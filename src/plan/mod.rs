@@ -1,0 +1,245 @@
+//! Correction plans (docs/plans.md): from the patient's curve to a checked treatment. A plan is
+//! the patient (landmarks and the machine `scolio rings` made for them), the target (a Cobb
+//! angle of the major curve, or explicit moves of T11, T7 and T4 in anatomical terms), the
+//! sessions (each a fraction of the correction, ramped in, held and released) and the limits.
+//! The planner (`planner`) finds the moves that reach a target Cobb angle with the least torso
+//! load; the check (`check`) runs every session through the machine, its inverse dynamics and its
+//! closed loop, against every limit. No I/O here but in `file` (the plan file) and `report`.
+
+pub mod check;
+pub mod file;
+pub mod planner;
+pub mod report;
+
+use crate::model::coupled_torso::CoupledTorso;
+use crate::model::machine::{Exoskeleton, MachineTrajectory};
+use crate::model::pose::{Pose, Vec3};
+use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
+use crate::patient::spine::Spine;
+use crate::sim::machine_runs::{LevelMove, targets_of_level_moves};
+use crate::sim::request::ControllerKind;
+
+/// The vertebrae the rings drive, in the order of the moving rings and of a plan's moves.
+pub const DRIVEN: [&str; 3] = ["T11", "T7", "T4"];
+
+/// A driven vertebra's move in anatomical terms, in the patient frame {P} (x anterior, y to the
+/// patient's left, z cranial): coronal = lateral translation (+ to the left), sagittal =
+/// antero-posterior (+ anterior), axial (+ cranial), all mm; derotation about the vertical axis
+/// through the vertebra's centre (deg, + counter-clockwise seen from above).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct VertebraMove {
+    pub coronal_mm: f64,
+    pub sagittal_mm: f64,
+    pub axial_mm: f64,
+    pub derotation_deg: f64,
+}
+
+impl VertebraMove {
+    /// `fraction` of this move as the machine's level move (m, rad).
+    pub fn level_move(&self, fraction: f64) -> LevelMove {
+        LevelMove {
+            shift: Vec3::new(self.sagittal_mm, self.coronal_mm, self.axial_mm) * (1e-3 * fraction),
+            turn_rad: (self.derotation_deg * fraction).to_radians(),
+        }
+    }
+
+    pub fn is_finite(&self) -> bool {
+        [
+            self.coronal_mm,
+            self.sagittal_mm,
+            self.axial_mm,
+            self.derotation_deg,
+        ]
+        .iter()
+        .all(|x| x.is_finite())
+    }
+}
+
+/// What the plan is to reach.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Target {
+    /// The Cobb angle of the major curve (deg): the planner finds the moves.
+    Cobb(f64),
+    /// The moves of T11, T7 and T4 (in [`DRIVEN`]'s order; a vertebra not named stays).
+    Moves([VertebraMove; 3]),
+}
+
+/// One treatment session: `fraction` of the correction, reached by a quintic in `ramp_s`, held
+/// for `hold_s`, and released back to rest by a quintic in `release_s`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Session {
+    pub fraction: f64,
+    pub ramp_s: f64,
+    pub hold_s: f64,
+    pub release_s: f64,
+}
+
+impl Session {
+    pub fn duration(&self) -> f64 {
+        self.ramp_s + self.hold_s + self.release_s
+    }
+}
+
+/// `n` sessions, the correction rising linearly from `from` to `to`, each with these times.
+pub fn rising_sessions(
+    n: usize,
+    from: f64,
+    to: f64,
+    ramp_s: f64,
+    hold_s: f64,
+    release_s: f64,
+) -> Vec<Session> {
+    (0..n)
+        .map(|i| Session {
+            fraction: if n > 1 {
+                from + (to - from) * i as f64 / (n - 1) as f64
+            } else {
+                to
+            },
+            ramp_s,
+            hold_s,
+            release_s,
+        })
+        .collect()
+}
+
+/// The limits a plan is checked against. The exoskeleton's are the defaults; a plan may only
+/// make them stricter (`file` refuses a looser one).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Limits {
+    /// Each pad's force, |f| (N).
+    pub contact_n: f64,
+    /// Each actuator's force, |tau| (N).
+    pub actuator_n: f64,
+    /// Each limb's stroke used: twice its travel from mid-stroke (mm; 50 reaches either end).
+    pub stroke_mm: f64,
+    /// Each SGP's Jacobian 1-norm condition number.
+    pub condition: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            contact_n: crate::sim::closed_loop::CONTACT_FORCE_LIMIT_N,
+            actuator_n: 90.0,
+            stroke_mm: 50.0,
+            condition: crate::model::kinematics::DEFAULT_MAX_CONDITION,
+        }
+    }
+}
+
+/// How the closed loop of the check is run: the controllers (the decentralised design, or the
+/// coupled computed torque) and the seed of their perturbed models and the noise.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanControl {
+    pub controller: ControllerKind,
+    pub coupled: bool,
+    pub seed: u64,
+}
+
+impl Default for PlanControl {
+    fn default() -> Self {
+        Self {
+            controller: ControllerKind::Mraic,
+            coupled: false,
+            seed: 1,
+        }
+    }
+}
+
+impl PlanControl {
+    /// The controller's name as the CLI spells it.
+    pub fn name(&self) -> String {
+        let base = match self.controller {
+            ControllerKind::Ic => "ic",
+            ControllerKind::Mraic => "mraic",
+        };
+        if self.coupled {
+            format!("{base}-coupled")
+        } else {
+            base.to_string()
+        }
+    }
+}
+
+/// A plan with its patient loaded: what the planner and the check work on.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub name: String,
+    pub spine: Spine,
+    pub machine: Exoskeleton,
+    pub torso: CoupledTorso,
+    pub target: Target,
+    pub sessions: Vec<Session>,
+    pub limits: Limits,
+    pub control: PlanControl,
+}
+
+/// The Cobb angle of the major curve (deg; 0 for a straight spine).
+pub fn major_cobb(spine: &Spine) -> f64 {
+    spine
+        .curves(0.0)
+        .iter()
+        .map(|c| c.cobb_deg)
+        .fold(0.0, f64::max)
+}
+
+/// The spine with `fraction` of `moves` applied to T11, T7 and T4 (the other vertebrae follow as
+/// `Spine::corrected` interpolates them).
+pub fn corrected_spine(
+    spine: &Spine,
+    moves: &[VertebraMove; 3],
+    fraction: f64,
+) -> Result<Spine, String> {
+    let moved: Vec<(&str, Vec3)> = DRIVEN
+        .iter()
+        .zip(moves)
+        .map(|(v, m)| {
+            let i = crate::patient::spine::vertebra_index(v).expect("driven vertebrae exist");
+            (*v, spine.centres[i] + m.level_move(fraction).shift)
+        })
+        .collect();
+    spine.corrected(&moved).map_err(|e| e.to_string())
+}
+
+/// The three SGPs' target poses ({B_k} in {A_k}) for `fraction` of `moves`.
+pub fn sgp_targets(
+    ex: &Exoskeleton,
+    torso: &CoupledTorso,
+    moves: &[VertebraMove; 3],
+    fraction: f64,
+) -> [Pose; 3] {
+    let level = std::array::from_fn(|k| moves[k].level_move(fraction));
+    targets_of_level_moves(ex, torso, &level)
+}
+
+/// A session's machine trajectory: every SGP from rest to its target by a quintic in the ramp,
+/// held, and back to rest by a quintic in the release.
+pub fn session_trajectory(
+    ex: &Exoskeleton,
+    targets: &[Pose; 3],
+    session: &Session,
+) -> Result<MachineTrajectory, String> {
+    let mut sgp: [Option<Trajectory>; 3] = Default::default();
+    for k in 0..3 {
+        let rest = ex.rest[k].to_xyz_angles();
+        let seg = |kind, duration| Segment { kind, duration };
+        sgp[k] = Some(
+            Trajectory::new(
+                rest,
+                vec![
+                    seg(
+                        SegmentKind::Quintic {
+                            to: targets[k].to_xyz_angles(),
+                        },
+                        session.ramp_s,
+                    ),
+                    seg(SegmentKind::Hold, session.hold_s),
+                    seg(SegmentKind::Quintic { to: rest }, session.release_s),
+                ],
+            )
+            .map_err(|e| format!("SGP{}: {e}", k + 1))?,
+        );
+    }
+    Ok(MachineTrajectory { sgp })
+}

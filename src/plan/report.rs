@@ -1,0 +1,360 @@
+//! What `scolio plan check` writes (docs/plans.md): `report.json` (the whole check), `report.html`
+//! (the verdict, the moves, each session's margins, and the figures a clinician reads: the spine
+//! before and after in coronal and sagittal view, the Cobb angle per session, each limit's margin
+//! per session), each session's machine trajectory (`session_NN.toml`, the machine trajectory
+//! format, ready for the rig) and the corrected landmarks (`corrected.landmarks.json`).
+
+use super::check::{LIMIT_NAMES, PlanCheck};
+use super::{DRIVEN, Plan, corrected_spine};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Write the check's files into `dir`; returns their paths.
+pub fn write_report(dir: &Path, plan: &Plan, check: &PlanCheck) -> Result<Vec<PathBuf>, String> {
+    let at = |p: &Path, e: &dyn std::fmt::Display| format!("{}: {e}", p.display());
+    std::fs::create_dir_all(dir).map_err(|e| at(dir, &e))?;
+    let mut out = Vec::new();
+    let json = dir.join("report.json");
+    let text = serde_json::to_string_pretty(check).map_err(|e| at(&json, &e))?;
+    std::fs::write(&json, text + "\n").map_err(|e| at(&json, &e))?;
+    out.push(json);
+    for (i, s) in plan.sessions.iter().enumerate() {
+        let path = dir.join(format!("session_{:02}.toml", i + 1));
+        let t = super::check::trajectory_of(plan, &check.moves, s)?;
+        let comment = format!(
+            "{}: session {} of {}, {:.0} % of the correction (ramp {} s, hold {} s, release {} s).\nA machine trajectory of {{B_k}} in {{A_k}} for each SGP (docs/cli.md, \"Machine files\"), written by scolio plan check.",
+            plan.name,
+            i + 1,
+            plan.sessions.len(),
+            s.fraction * 100.0,
+            s.ramp_s,
+            s.hold_s,
+            s.release_s
+        );
+        std::fs::write(
+            &path,
+            crate::io::machine_toml::machine_trajectory_toml(&t, &comment),
+        )
+        .map_err(|e| at(&path, &e))?;
+        out.push(path);
+    }
+    let corrected = corrected_spine(&plan.spine, &check.moves, 1.0)?;
+    let landmarks = dir.join("corrected.landmarks.json");
+    let named: Vec<(&str, crate::model::pose::Vec3)> = crate::patient::spine::VERTEBRAE
+        .iter()
+        .zip(&corrected.centres)
+        .map(|(n, c)| (*n, *c))
+        .collect();
+    crate::io::landmarks::write_landmarks(
+        &landmarks,
+        &format!("{}: all of the correction", plan.name),
+        false,
+        &named,
+        Some(check.cobb_after_deg),
+        Some(serde_json::json!({ "by": "scolio plan check", "moves": check.moves })),
+    )
+    .map_err(|e| e.to_string())?;
+    out.push(landmarks);
+    let html = dir.join("report.html");
+    std::fs::write(&html, report_html(plan, check)?).map_err(|e| at(&html, &e))?;
+    out.push(html);
+    Ok(out)
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// The HTML report, figures inline as SVG.
+pub fn report_html(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
+    let mut h = String::new();
+    let verdict = if c.feasible {
+        "<p class=ok>Feasible: every session stays within every limit.</p>".to_string()
+    } else {
+        let v = c.first_violation.as_ref();
+        format!(
+            "<p class=bad>Not feasible. {}</p>",
+            v.map_or(String::new(), |v| esc(&if v.by == "planner" {
+                format!(
+                    "The target of {:.1} deg is out of reach ({}): the moves reach {:.1} deg.",
+                    v.allowed, v.at, v.value
+                )
+            } else {
+                format!(
+                    "First limit passed: {} at {} in session {} at t = {:.2} s ({}: {:.1} against {:.1}).",
+                    v.limit, v.at, v.session, v.t_s, v.by, v.value, v.allowed
+                )
+            }))
+        )
+    };
+    let _ = write!(
+        h,
+        "<!doctype html><html><head><meta charset=utf-8><title>{name}</title><style>
+body{{font-family:sans-serif;margin:2em;max-width:70em}} table{{border-collapse:collapse}}
+td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right}} .ok{{color:#186a1e;font-weight:bold}}
+.bad{{color:#a11;font-weight:bold}} .neg{{background:#f6d0d0}} figure{{display:inline-block;margin:0 1em 1em 0}}
+</style></head><body><h1>{name}</h1>{verdict}
+<p>Major curve: {before:.1} deg before; {after:.1} deg with all of the correction{target}. Largest
+fraction of the correction within every limit: {frac:.1} % (Cobb angle {cobb_f:.1} deg). Controllers
+of the closed loop: {ctrl}. Static torso load at the full correction: peak pad {pad:.1} N.</p>",
+        name = esc(&c.name),
+        before = c.cobb_before_deg,
+        after = c.cobb_after_deg,
+        target = c
+            .target_cobb_deg
+            .map_or(String::new(), |t| format!(" (target {t:.1} deg)")),
+        frac = c.feasible_fraction * 100.0,
+        cobb_f = c.cobb_at_feasible_fraction_deg,
+        ctrl = esc(&c.controller),
+        pad = c.peak_static_pad_n,
+    );
+    h += "<h2>Moves (patient frame)</h2><table><tr><th>vertebra</th><th>coronal (mm, + left)</th><th>sagittal (mm, + anterior)</th><th>axial (mm, + cranial)</th><th>derotation (deg)</th></tr>";
+    for (v, m) in DRIVEN.iter().zip(&c.moves) {
+        let _ = write!(
+            h,
+            "<tr><td>{v}</td><td>{:.2}</td><td>{:.2}</td><td>{:.2}</td><td>{:.2}</td></tr>",
+            m.coronal_mm, m.sagittal_mm, m.axial_mm, m.derotation_deg
+        );
+    }
+    h += "</table><h2>Sessions</h2><p>Margin = limit less peak; the inverse dynamics (ID) is what the motion needs, the closed loop (CL) what the exoskeleton with its controllers does. Red: passed.</p><table><tr><th>session</th><th>fraction</th><th>Cobb (deg)</th>";
+    for name in LIMIT_NAMES {
+        let _ = write!(h, "<th>{name} ID</th>");
+    }
+    for name in &LIMIT_NAMES[..3] {
+        let _ = write!(h, "<th>{name} CL</th>");
+    }
+    h += "<th>CL rms error (mm)</th><th>stopped</th></tr>";
+    for s in &c.sessions {
+        let _ = write!(
+            h,
+            "<tr><td>{}</td><td>{:.0} %</td><td>{:.1}</td>",
+            s.session,
+            s.times.fraction * 100.0,
+            s.cobb_deg
+        );
+        let cell = |p: &super::check::LimitPeak| {
+            format!(
+                "<td{} title=\"{} at t = {:.2} s\">{:.1} of {:.0} {}</td>",
+                if p.passed() { " class=neg" } else { "" },
+                esc(&p.at),
+                p.t_s,
+                p.peak,
+                p.allowed,
+                p.unit
+            )
+        };
+        if s.inverse_dynamics.is_empty() {
+            let _ = write!(
+                h,
+                "<td colspan=4 class=neg>{}</td>",
+                esc(s.inverse_dynamics_error.as_deref().unwrap_or(""))
+            );
+        }
+        for p in &s.inverse_dynamics {
+            h += &cell(p);
+        }
+        for p in &s.closed_loop.limits {
+            h += &cell(p);
+        }
+        let e = s.closed_loop.rms_error_mm;
+        let _ = write!(
+            h,
+            "<td>{:.2} / {:.2} / {:.2}</td><td>{}</td></tr>",
+            e[0],
+            e[1],
+            e[2],
+            esc(s.closed_loop.stopped.as_deref().unwrap_or(""))
+        );
+    }
+    h += "</table><h2>Figures</h2>";
+    h += &figures(plan, c)?;
+    h += "<h2>Files</h2><p><code>report.json</code> (all of the above), <code>session_NN.toml</code> (each session's machine trajectory, ready for the rig), <code>corrected.landmarks.json</code> (the spine with all of the correction).</p></body></html>\n";
+    Ok(h)
+}
+
+#[cfg(feature = "figures")]
+fn figures(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
+    use plotters::prelude::*;
+    plotters::style::register_font(
+        "sans-serif",
+        FontStyle::Normal,
+        epaint_default_fonts::UBUNTU_LIGHT,
+    )
+    .map_err(|_| "the bundled font cannot be read".to_string())?;
+    type Line = (String, RGBColor, Vec<(f64, f64)>);
+    let chart =
+        |title: &str, x: &str, y: &str, lines: &[Line], equal: bool| -> Result<String, String> {
+            let mut svg = String::new();
+            {
+                let root = SVGBackend::with_string(&mut svg, (420, 420)).into_drawing_area();
+                root.fill(&WHITE).map_err(|e| e.to_string())?;
+                let pts = lines.iter().flat_map(|l| l.2.iter());
+                let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+                for (a, b) in pts {
+                    x0 = x0.min(*a);
+                    x1 = x1.max(*a);
+                    y0 = y0.min(*b);
+                    y1 = y1.max(*b);
+                }
+                if x0 > x1 {
+                    (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+                }
+                let pad = |lo: f64, hi: f64| {
+                    let d = (hi - lo).max(1e-6) * 0.08;
+                    (lo - d, hi + d)
+                };
+                let (mut xr, yr) = (pad(x0, x1), pad(y0, y1));
+                if equal {
+                    // The spine's views keep millimetres square.
+                    let half = 0.5 * (yr.1 - yr.0);
+                    let mid = 0.5 * (xr.0 + xr.1);
+                    xr = (mid - half, mid + half);
+                }
+                let mut ch = ChartBuilder::on(&root)
+                    .caption(title, ("sans-serif", 16))
+                    .margin(8)
+                    .x_label_area_size(34)
+                    .y_label_area_size(46)
+                    .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
+                    .map_err(|e| e.to_string())?;
+                ch.configure_mesh()
+                    .x_desc(x)
+                    .y_desc(y)
+                    .draw()
+                    .map_err(|e| e.to_string())?;
+                for (name, color, points) in lines {
+                    let color = *color;
+                    ch.draw_series(LineSeries::new(
+                        points.iter().copied(),
+                        color.stroke_width(2),
+                    ))
+                    .map_err(|e| e.to_string())?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+                }
+                ch.configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(|e| e.to_string())?;
+                root.present().map_err(|e| e.to_string())?;
+            }
+            Ok(format!("<figure>{svg}</figure>"))
+        };
+    let before = &plan.spine;
+    let after = corrected_spine(&plan.spine, &c.moves, 1.0)?;
+    let reach = corrected_spine(&plan.spine, &c.moves, c.feasible_fraction)?;
+    let view = |s: &crate::patient::spine::Spine, axis: usize| -> Vec<(f64, f64)> {
+        s.centres
+            .iter()
+            .map(|p| (p[axis] * 1e3, p.z * 1e3))
+            .collect()
+    };
+    let spines = |axis: usize| -> Vec<Line> {
+        let mut v = vec![
+            (
+                format!("before ({:.1} deg)", c.cobb_before_deg),
+                RGBColor(90, 90, 90),
+                view(before, axis),
+            ),
+            (
+                format!("all of the correction ({:.1} deg)", c.cobb_after_deg),
+                RGBColor(31, 119, 180),
+                view(&after, axis),
+            ),
+        ];
+        if c.feasible_fraction < 1.0 {
+            v.push((
+                format!(
+                    "within the limits, {:.0} % ({:.1} deg)",
+                    c.feasible_fraction * 100.0,
+                    c.cobb_at_feasible_fraction_deg
+                ),
+                RGBColor(214, 39, 40),
+                view(&reach, axis),
+            ));
+        }
+        v
+    };
+    let mut h = chart(
+        "Coronal plane",
+        "y (mm, + to the patient's left)",
+        "z (mm)",
+        &spines(1),
+        true,
+    )?;
+    h += &chart(
+        "Sagittal plane",
+        "x (mm, + anterior)",
+        "z (mm)",
+        &spines(0),
+        true,
+    )?;
+    let per_session = |f: &dyn Fn(&super::check::SessionCheck) -> f64| -> Vec<(f64, f64)> {
+        c.sessions
+            .iter()
+            .map(|s| (s.session as f64, f(s)))
+            .collect()
+    };
+    h += &chart(
+        "Cobb angle per session",
+        "session",
+        "Cobb angle (deg)",
+        &[(
+            "major curve at the hold".into(),
+            RGBColor(31, 119, 180),
+            per_session(&|s| s.cobb_deg),
+        )],
+        false,
+    )?;
+    let colours = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(148, 103, 189),
+    ];
+    let light = [
+        RGBColor(158, 198, 228),
+        RGBColor(255, 190, 134),
+        RGBColor(152, 214, 152),
+    ];
+    let mut margins: Vec<Line> = Vec::new();
+    for (j, name) in LIMIT_NAMES.iter().enumerate() {
+        margins.push((
+            format!("{name} (ID)"),
+            colours[j],
+            per_session(&|s| {
+                s.inverse_dynamics
+                    .get(j)
+                    .map_or(f64::NAN, |p| 100.0 * p.margin / p.allowed)
+            }),
+        ));
+    }
+    for (j, name) in LIMIT_NAMES[..3].iter().enumerate() {
+        margins.push((
+            format!("{name} (CL)"),
+            light[j],
+            per_session(&|s| {
+                100.0 * s.closed_loop.limits[j].margin / s.closed_loop.limits[j].allowed
+            }),
+        ));
+    }
+    for m in &mut margins {
+        m.2.retain(|p| p.1.is_finite());
+    }
+    h += &chart(
+        "Margin of each limit per session",
+        "session",
+        "margin (% of the limit)",
+        &margins,
+        false,
+    )?;
+    Ok(h)
+}
+
+#[cfg(not(feature = "figures"))]
+fn figures(_: &Plan, _: &PlanCheck) -> Result<String, String> {
+    Ok("<p>This build has no figures (feature <code>figures</code>).</p>".into())
+}

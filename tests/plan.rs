@@ -1,0 +1,390 @@
+//! Correction plans (docs/plans.md): the planner meets its target (the Cobb angle of the
+//! landmarks it writes, recomputed here by an independent method), with less torso load than
+//! the plain straightening; the check finds the limit an impossible plan passes; bad plan files
+//! are refused with file, line and key; `scolio plan check` on the shipped patients and on a
+//! synthesized one, with its exit codes.
+
+use scolio_studio::plan::file::{load_plan, parse_plan};
+use scolio_studio::plan::planner::{plan_for_cobb, torso_load};
+use scolio_studio::plan::{VertebraMove, major_cobb};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("scolio-plan-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn scolio(args: &[&str], dir: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
+/// The coronal Cobb angle by a second formulation of its definition: a natural cubic spline of
+/// y and z over the chord length, built here by a dense solve of its moment equations (not the
+/// library's spline), each vertebra's tilt its tangent's angle going up, the curves between
+/// consecutive extrema of the tilt, the largest difference between their ends.
+fn cobb_by_second_spline(centres: &[[f64; 3]]) -> f64 {
+    let n = centres.len();
+    let mut s = vec![0.0];
+    for i in 1..n {
+        let d: f64 = (0..3)
+            .map(|k| (centres[i][k] - centres[i - 1][k]).powi(2))
+            .sum();
+        s.push(s[i - 1] + d.sqrt());
+    }
+    let h: Vec<f64> = (0..n - 1).map(|i| s[i + 1] - s[i]).collect();
+    let slopes = |y: &[f64]| -> Vec<f64> {
+        let mut a = nalgebra::DMatrix::<f64>::zeros(n, n);
+        let mut b = nalgebra::DVector::<f64>::zeros(n);
+        a[(0, 0)] = 1.0;
+        a[(n - 1, n - 1)] = 1.0;
+        for i in 1..n - 1 {
+            a[(i, i - 1)] = h[i - 1];
+            a[(i, i)] = 2.0 * (h[i - 1] + h[i]);
+            a[(i, i + 1)] = h[i];
+            b[i] = 6.0 * ((y[i + 1] - y[i]) / h[i] - (y[i] - y[i - 1]) / h[i - 1]);
+        }
+        let m = a.lu().solve(&b).unwrap();
+        (0..n)
+            .map(|i| {
+                if i < n - 1 {
+                    (y[i + 1] - y[i]) / h[i] - h[i] * (2.0 * m[i] + m[i + 1]) / 6.0
+                } else {
+                    let j = n - 2;
+                    (y[j + 1] - y[j]) / h[j] + h[j] * (m[j] + 2.0 * m[j + 1]) / 6.0
+                }
+            })
+            .collect()
+    };
+    let y: Vec<f64> = centres.iter().map(|c| c[1]).collect();
+    let z: Vec<f64> = centres.iter().map(|c| c[2]).collect();
+    let (dy, dz) = (slopes(&y), slopes(&z));
+    // s runs down the spine (C7 first): going up is the negative tangent.
+    let tilt: Vec<f64> = (0..n).map(|i| (-dy[i]).atan2(-dz[i])).collect();
+    let mut ext = vec![0];
+    for i in 1..n - 1 {
+        let (a, b, c) = (tilt[i - 1], tilt[i], tilt[i + 1]);
+        if (b > a && b >= c) || (b < a && b <= c) {
+            ext.push(i);
+        }
+    }
+    ext.push(n - 1);
+    ext.windows(2)
+        .map(|w| (tilt[w[0]] - tilt[w[1]]).abs().to_degrees())
+        .fold(0.0, f64::max)
+}
+
+fn centres_of(landmarks: &Path) -> Vec<[f64; 3]> {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(landmarks).unwrap()).unwrap();
+    scolio_studio::patient::spine::VERTEBRAE
+        .iter()
+        .map(|name| {
+            let c = &v["vertebrae"][*name];
+            [0, 1, 2].map(|i| c[i].as_f64().unwrap())
+        })
+        .collect()
+}
+
+/// `scolio plan check PLAN --out-dir out` in `dir`, asserting its exit code; its output.
+fn check_exits(plan: &Path, dir: &Path, code: i32) -> String {
+    let out = scolio(
+        &["plan", "check", plan.to_str().unwrap(), "--out-dir", "out"],
+        dir,
+    );
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert_eq!(
+        out.status.code(),
+        Some(code),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
+
+/// A plan file for the shipped patient with its shipped machine; `target` and `extra` are TOML.
+fn shipped_plan(dir: &Path, target: &str, extra: &str) -> PathBuf {
+    let r = root();
+    let text = format!(
+        "format = 1\nname = \"test\"\n[patient]\nlandmarks = \"{}\"\nmachine = \"{}\"\n{target}\n{extra}\n[[session]]\nfraction = 0.5\nramp_s = 1.0\nhold_s = 1.0\nrelease_s = 1.0\n[[session]]\nfraction = 1.0\nramp_s = 1.0\nhold_s = 1.0\nrelease_s = 1.0\n",
+        r.join("scans/synthetic_right_thoracic_35deg.landmarks.json")
+            .display(),
+        r.join("assets/exoskeleton/machine.toml").display()
+    );
+    let p = dir.join("plan.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn the_planner_meets_its_target_cobb_angle_by_an_independent_measure() {
+    let dir = scratch("target");
+    let plan = shipped_plan(&dir, "[target]\ncobb_deg = 20.0", "");
+    check_exits(&plan, &dir, 0);
+    // The independent measure agrees with the spline's on the patient as it is (35 deg)...
+    let before = centres_of(&root().join("scans/synthetic_right_thoracic_35deg.landmarks.json"));
+    let b = cobb_by_second_spline(&before);
+    assert!(
+        (b - 35.0).abs() < 0.1,
+        "the second spline gives {b} deg before, the generator made 35"
+    );
+    // ...and on the corrected landmarks the check wrote, it finds the target.
+    let after = cobb_by_second_spline(&centres_of(&dir.join("out/corrected.landmarks.json")));
+    eprintln!("Cobb by the second spline: {b:.2} deg before, {after:.2} deg after (target 20)");
+    assert!((after - 20.0).abs() < 0.5, "{after} deg");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/report.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["feasible"], true);
+    assert_eq!(report["feasible_fraction"], 1.0);
+    assert!((report["cobb_after_deg"].as_f64().unwrap() - 20.0).abs() < 0.05);
+    // Every session's trajectory is a machine trajectory the project reads back.
+    for i in 1..=2 {
+        let t = scolio_studio::io::machine_toml::load_machine_trajectory(
+            &dir.join(format!("out/session_{i:02}.toml")),
+        )
+        .unwrap();
+        assert!((t.duration() - 3.0).abs() < 1e-9);
+    }
+    let html = std::fs::read_to_string(dir.join("out/report.html")).unwrap();
+    assert!(html.contains("Feasible") && html.matches("<svg").count() == 4);
+}
+
+#[test]
+fn the_planner_loads_the_torso_less_than_plain_straightening() {
+    // The least-load search is the mechanism: the straightening direction (where the search
+    // starts), scaled to the same Cobb angle, loads the torso more. Without the search the two
+    // would be the same moves.
+    let dir = scratch("load");
+    let (_, plan) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 20.0", "")).unwrap();
+    let planned = plan_for_cobb(&plan.spine, &plan.machine, &plan.torso, 20.0).unwrap();
+    let y =
+        |v: &str| plan.spine.centres[scolio_studio::patient::spine::vertebra_index(v).unwrap()].y;
+    let straight = |s: f64| -> [VertebraMove; 3] {
+        ["T11", "T7", "T4"].map(|v| VertebraMove {
+            coronal_mm: -y(v) * s * 1e3,
+            ..Default::default()
+        })
+    };
+    // The scale of the straightening that reaches 20 deg, by bisection here.
+    let cobb = |s: f64| {
+        major_cobb(&scolio_studio::plan::corrected_spine(&plan.spine, &straight(s), 1.0).unwrap())
+    };
+    let (mut lo, mut hi) = (0.0, 1.5);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if cobb(mid) > 20.0 { lo = mid } else { hi = mid }
+    }
+    let (plain, _) = torso_load(&plan.machine, &plan.torso, &straight(lo), 1.0).unwrap();
+    eprintln!(
+        "torso load at 20 deg: planner {:.1} N^2 (moves {:.1?} mm), straightening {plain:.1} N^2",
+        planned.load_n2,
+        planned.moves.map(|m| m.coronal_mm)
+    );
+    assert!((planned.cobb_deg - 20.0).abs() < 0.01);
+    assert!(
+        planned.load_n2 < 0.9 * plain,
+        "{} vs {plain}",
+        planned.load_n2
+    );
+}
+
+#[test]
+fn an_impossible_move_exits_3_naming_the_limit_and_a_fraction_below_one() {
+    let dir = scratch("impossible");
+    let plan = shipped_plan(
+        &dir,
+        "[target]\n[[target.move]]\nvertebra = \"T7\"\ncoronal_mm = 80.0",
+        "",
+    );
+    let text = check_exits(&plan, &dir, 3);
+    assert!(text.contains("not feasible"), "{text}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/report.json")).unwrap())
+            .unwrap();
+    let v = &report["first_violation"];
+    eprintln!("{v}");
+    // 80 mm is beyond every stroke: the strokes go first, in the first session.
+    assert_eq!(v["limit"], "stroke");
+    assert_eq!(v["session"], 1);
+    let f = report["feasible_fraction"].as_f64().unwrap();
+    assert!(f > 0.0 && f < 0.5, "{f}");
+    // The fraction found is within the limits, and a little more is not (the bisection's
+    // claim), by the check's own inverse dynamics on the last session's times.
+    let (_, p) = load_plan(&plan).unwrap();
+    let m = scolio_studio::plan::check::resolve_moves(&p).unwrap();
+    let times = *p.sessions.last().unwrap();
+    let peaks = |fr: f64| {
+        let s = scolio_studio::plan::Session {
+            fraction: fr,
+            ..times
+        };
+        let t = scolio_studio::plan::check::trajectory_of(&p, &m, &s).unwrap();
+        scolio_studio::plan::check::inverse_dynamics_peaks(&p, &t).unwrap()
+    };
+    assert!(peaks(f).iter().all(|l| !l.passed()));
+    assert!(peaks(f + 0.01).iter().any(|l| l.passed()));
+}
+
+#[test]
+fn bad_plan_files_are_refused_with_the_line_and_key() {
+    let dir = scratch("bad");
+    let cases = [
+        (
+            "[target]\ncobb_deg = 20.0",
+            "[limits]\ncontact_n = 80.0",
+            "limits.contact_n",
+            "stricter",
+        ),
+        (
+            "[target]\n[[target.move]]\nvertebra = \"T9\"\ncoronal_mm = 5.0",
+            "",
+            "target.move[0].vertebra",
+            "driven",
+        ),
+        ("[target]\ncobb_deg = -3.0", "", "target.cobb_deg", ">= 0"),
+        (
+            "[target]\ncobb_deg = 20.0",
+            "[control]\ncontroller = \"pid\"",
+            "control.controller",
+            "pid",
+        ),
+    ];
+    for (target, extra, key, words) in cases {
+        let p = shipped_plan(&dir, target, extra);
+        let text = std::fs::read_to_string(&p).unwrap();
+        let e = parse_plan(&text, &p).unwrap_err();
+        let shown = e.to_string();
+        assert_eq!(e.key.as_deref(), Some(key), "{shown}");
+        assert!(e.line.is_some(), "{shown}");
+        assert!(shown.contains(words), "{shown}");
+        // The CLI says the same and exits 1.
+        let out = scolio(
+            &["plan", "check", p.to_str().unwrap(), "--out-dir", "o"],
+            &dir,
+        );
+        assert_eq!(out.status.code(), Some(1));
+        assert!(String::from_utf8_lossy(&out.stderr).contains(key));
+    }
+    let text = "format = 2\nname = \"x\"\n";
+    let e = parse_plan(text, Path::new("p.toml")).unwrap_err();
+    assert!(e.to_string().contains("format"), "{e}");
+    let both = shipped_plan(
+        &dir,
+        "[target]\ncobb_deg = 20.0\n[[target.move]]\nvertebra = \"T7\"",
+        "",
+    );
+    let e = parse_plan(&std::fs::read_to_string(&both).unwrap(), &both).unwrap_err();
+    assert_eq!(e.key.as_deref(), Some("target"));
+}
+
+/// `scolio plan new` then `scolio plan check` for a patient (its machine derived from the scan
+/// by `scolio rings`): the plan's target is met or the report says what it can reach.
+fn plan_patient(name: &str, scan: &Path, landmarks: &Path, target: f64) -> serde_json::Value {
+    let dir = scratch(name);
+    let out = scolio(
+        &[
+            "plan",
+            "new",
+            "--scan",
+            scan.to_str().unwrap(),
+            "--landmarks",
+            landmarks.to_str().unwrap(),
+            "--target-cobb",
+            &target.to_string(),
+            "--sessions",
+            "4",
+            "--hold",
+            "1",
+            "--out",
+            "plan.toml",
+        ],
+        &dir,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(dir.join("plan.machine/machine.toml").exists());
+    let out = scolio(&["plan", "check", "plan.toml", "--out-dir", "out"], &dir);
+    let code = out.status.code();
+    eprintln!("{name}: {}", String::from_utf8_lossy(&out.stdout));
+    assert!(
+        code == Some(0) || code == Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/report.json")).unwrap())
+            .unwrap();
+    assert_eq!(r["feasible"], code == Some(0));
+    if code == Some(0) {
+        assert!((r["cobb_after_deg"].as_f64().unwrap() - target).abs() < 0.05);
+    } else if r["first_violation"]["limit"] == "target Cobb angle" {
+        // No moves toward the body axis reach the target: the Cobb angle they can reach.
+        let reached = r["first_violation"]["value"].as_f64().unwrap();
+        assert!(reached > target && reached < r["cobb_before_deg"].as_f64().unwrap());
+    } else {
+        // Not all of it within the limits: what the limits allow, above the target.
+        assert!(r["feasible_fraction"].as_f64().unwrap() < 1.0);
+        assert!(r["cobb_at_feasible_fraction_deg"].as_f64().unwrap() > target);
+    }
+    r
+}
+
+#[test]
+fn the_shipped_patients_and_a_synthesized_one_are_planned_and_checked() {
+    let scans = root().join("scans");
+    for stem in ["synthetic_right_thoracic_35deg", "synthetic_double_curve"] {
+        plan_patient(
+            stem,
+            &scans.join(format!("{stem}.ply")),
+            &scans.join(format!("{stem}.landmarks.json")),
+            20.0,
+        );
+    }
+    let dir = scratch("synth");
+    let synthesize = |cobb: u32| {
+        let out = scolio(
+            &["synthesize", "--cobb", &cobb.to_string(), "--out-dir", "."],
+            &dir,
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let stem = format!("synthetic_right_thoracic_{cobb}deg");
+        (
+            dir.join(format!("{stem}.ply")),
+            dir.join(format!("{stem}.landmarks.json")),
+        )
+    };
+    let (scan, landmarks) = synthesize(45);
+    let r = plan_patient("synth45", &scan, &landmarks, 25.0);
+    assert!((r["cobb_before_deg"].as_f64().unwrap() - 45.0).abs() < 1.0);
+    assert!(matches!(
+        r["target_cobb_deg"].as_f64(),
+        Some(t) if (t - 25.0).abs() < 1e-12
+    ));
+    // 0 deg on a 50 deg curve: met, or reported with the Cobb angle the limits allow.
+    let (scan, landmarks) = synthesize(50);
+    let r = plan_patient("synth50", &scan, &landmarks, 0.0);
+    eprintln!(
+        "0 deg on 50 deg: feasible {}, {:.0} % within the limits, {:.1} deg there",
+        r["feasible"],
+        r["feasible_fraction"].as_f64().unwrap() * 100.0,
+        r["cobb_at_feasible_fraction_deg"].as_f64().unwrap()
+    );
+}
