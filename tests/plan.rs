@@ -157,7 +157,10 @@ fn the_planner_meets_its_target_cobb_angle_by_an_independent_measure() {
         assert!((t.duration() - 3.0).abs() < 1e-9);
     }
     let html = std::fs::read_to_string(dir.join("out/report.html")).unwrap();
-    assert!(html.contains("Feasible") && html.matches("<svg").count() == 4);
+    assert!(html.contains("Feasible"));
+    // Four figures where the build draws them (feature `figures`, plotters' SVG).
+    let figures = if cfg!(feature = "figures") { 4 } else { 0 };
+    assert_eq!(html.matches("<svg").count(), figures);
 }
 
 #[test]
@@ -234,6 +237,23 @@ fn an_impossible_move_exits_3_naming_the_limit_and_a_fraction_below_one() {
     };
     assert!(peaks(f).iter().all(|l| !l.passed()));
     assert!(peaks(f + 0.01).iter().any(|l| l.passed()));
+}
+
+#[test]
+fn the_checks_coarser_torso_steps_give_the_simulations_peaks() {
+    // The check advances the torso in 1 ms RK4 steps; the simulations in 0.25 ms. On a session
+    // of the shipped plan the peaks agree to 1 %.
+    let dir = scratch("substep");
+    let (_, p) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 20.0", "")).unwrap();
+    let m = scolio_studio::plan::check::resolve_moves(&p).unwrap();
+    let s = *p.sessions.last().unwrap();
+    let t = scolio_studio::plan::check::trajectory_of(&p, &m, &s).unwrap();
+    let fine = scolio_studio::plan::check::inverse_dynamics_peaks_within(&p, &t, 2.5e-4).unwrap();
+    let coarse = scolio_studio::plan::check::inverse_dynamics_peaks(&p, &t).unwrap();
+    for (a, b) in fine.iter().zip(&coarse) {
+        eprintln!("{}: {:.4} vs {:.4} {}", a.limit, a.peak, b.peak, a.unit);
+        assert!((a.peak - b.peak).abs() <= 0.01 * a.peak, "{}", a.limit);
+    }
 }
 
 #[test]

@@ -177,7 +177,20 @@ pub fn torso_step(
     machine_at: impl Fn(f64) -> MachineState,
     dt: f64,
 ) -> TorsoState {
-    let n = (dt / TORSO_SUBSTEP).ceil().max(1.0) as usize;
+    torso_step_within(ex, torso, state, machine_at, dt, TORSO_SUBSTEP)
+}
+
+/// [`torso_step`] in sub-steps of at most `substep` (s): RK4 is stable on the levels' stiffest
+/// mode (near 140 Hz for the shipped torso) up to about 3 ms.
+pub fn torso_step_within(
+    ex: &Exoskeleton,
+    torso: &CoupledTorso,
+    state: &TorsoState,
+    machine_at: impl Fn(f64) -> MachineState,
+    dt: f64,
+    substep: f64,
+) -> TorsoState {
+    let n = (dt / substep).ceil().max(1.0) as usize;
     let h = dt / n as f64;
     let mut s = *state;
     for j in 0..n {

@@ -12,12 +12,18 @@
 use super::{Limits, Plan, Session, VertebraMove, corrected_spine, major_cobb, session_trajectory};
 use crate::model::kinematics::{condition_number, jacobian};
 use crate::model::machine::{MachineTrajectory, chain_motion};
-use crate::model::machine_integrator::{MachineSimState, inverse_dynamics_with_torso, torso_step};
+use crate::model::machine_integrator::{
+    MachineSimState, inverse_dynamics_with_torso, torso_step_within,
+};
 use crate::model::pose::{Accel, Pose};
 use crate::sim::machine_runs::{MachineRun, MachineRunRequest, prepare_machine_on};
 
 /// The sample period of the check's inverse dynamics (s): the session's quintics are smooth.
 pub const ANALYSIS_DT: f64 = 2e-3;
+/// The RK4 sub-step of the torso's levels in the check's inverse dynamics (s): their stiffest
+/// mode (near 140 Hz) at omega h = 0.9, well inside RK4's stability; the peaks agree with the
+/// simulations' 0.25 ms sub-steps to 1 % (`tests/plan.rs`), at a quarter of the cost.
+pub const TORSO_SUBSTEP: f64 = 1e-3;
 
 /// The names of the limits, in the order of [`LimitPeak`] lists.
 pub const LIMIT_NAMES: [&str; 4] = ["stroke", "actuator force", "pad force", "condition"];
@@ -109,6 +115,16 @@ pub fn inverse_dynamics_peaks(
     plan: &Plan,
     trajectory: &MachineTrajectory,
 ) -> Result<[LimitPeak; 4], String> {
+    inverse_dynamics_peaks_within(plan, trajectory, TORSO_SUBSTEP)
+}
+
+/// [`inverse_dynamics_peaks`] with the torso's levels advanced in RK4 sub-steps of at most
+/// `torso_substep` (s).
+pub fn inverse_dynamics_peaks_within(
+    plan: &Plan,
+    trajectory: &MachineTrajectory,
+    torso_substep: f64,
+) -> Result<[LimitPeak; 4], String> {
     let ex = &plan.machine;
     let torso = &plan.torso;
     let mut peaks = limit_peaks(&plan.limits);
@@ -138,12 +154,13 @@ pub fn inverse_dynamics_peaks(
                 t,
             );
         }
-        levels = torso_step(
+        levels = torso_step_within(
             ex,
             torso,
             &levels,
             |h| trajectory.sample(ex, t + h).state,
             ANALYSIS_DT,
+            torso_substep,
         );
     }
     Ok(peaks)
