@@ -149,9 +149,13 @@ fn from_points<'a>(
         .filter(|v| !found.contains_key(v))
         .collect();
     if !missing.is_empty() {
+        let key = match missing.as_slice() {
+            [one] => format!("vertebrae.{one}"),
+            _ => "vertebrae".to_string(),
+        };
         return Err(error(
             path,
-            Some("vertebrae"),
+            Some(&key),
             format!(
                 "missing {} (the spine needs every vertebra from C7 to S1, labelled by name)",
                 missing.join(", ")
