@@ -554,3 +554,73 @@ fn the_studio_opens_on_run_m_and_tunes_each_sgp_of_the_machine() {
     h.run();
     assert_eq!(h.state().sgp, 0);
 }
+
+#[test]
+fn the_treatment_plan_is_edited_checked_in_the_background_and_a_session_played() {
+    let mut a = StudioApp::new(Study::default(), egui::Context::default());
+    assert!(a.wait_for_run(Duration::from_secs(120)), "run M arrives");
+    let mut h = harness(a);
+    h.run();
+    // The target as a Cobb angle, set on its slider: the plan is re-checked off the UI thread.
+    h.get_by_role_and_label(Role::Slider, "target Cobb (deg)")
+        .set_value_accesskit(20.0);
+    h.step();
+    assert!(h.state().plan_editor.checking, "the edit starts a check");
+    assert!(h.state_mut().plan_editor.wait(Duration::from_secs(120)));
+    h.run();
+    let c = h
+        .state()
+        .plan_editor
+        .check
+        .clone()
+        .expect("the check arrived");
+    assert!(c.feasible, "{:?}", c.first_violation);
+    assert!(
+        (c.cobb_after_deg - 20.0).abs() < 0.05,
+        "{}",
+        c.cobb_after_deg
+    );
+    assert_eq!(c.sessions.len(), 12);
+    h.get_by_label("feasible");
+    // Play the last session: the machine's closed loop on its trajectory is shown, and the part
+    // with the least margin is picked in the 3D view.
+    h.get_by_label("play 12").click();
+    h.step();
+    assert!(h.state().transport.playing, "the session plays");
+    assert!(h.state_mut().wait_for_run(Duration::from_secs(120)));
+    // Paused, so that the harness settles.
+    h.state_mut().transport.playing = false;
+    h.run();
+    let m = h.state().machine.as_ref().expect("a machine run is shown");
+    assert!(
+        m.scenario.name.contains("session 12"),
+        "{}",
+        m.scenario.name
+    );
+    assert!((m.scenario.duration - 9.0).abs() < 1e-9);
+    assert!(h.state().picked.is_some());
+    // The plan saves and opens again as the same plan.
+    let dir = std::env::temp_dir().join(format!("scolio-studio-plan-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("plan.toml");
+    h.state_mut().plan_editor.path = path.display().to_string();
+    h.get_by_label("Save plan").click();
+    h.run();
+    let saved = h.state().plan_editor.file.clone();
+    let text = std::fs::read_to_string(&path).unwrap();
+    let back = scolio_studio::plan::file::parse_plan(&text, &path).unwrap();
+    assert_eq!(back.target, saved.target);
+    assert_eq!(back.sessions, saved.sessions);
+}
+
+#[test]
+fn a_violation_names_the_part_the_studio_picks() {
+    use scolio_studio::studio::plan_editor::limiting_part;
+    use scolio_studio::studio::viewport::Picked;
+    assert_eq!(limiting_part("SGP2 limb 3"), Some(Picked::Limb(1, 2)));
+    assert_eq!(limiting_part("SGP1 actuator 6"), Some(Picked::Limb(0, 5)));
+    assert_eq!(limiting_part("T4 pad 1"), Some(Picked::Pad(2, 0)));
+    assert_eq!(limiting_part("SGP3"), Some(Picked::Ring(3)));
+    assert_eq!(limiting_part("T9 pad 1"), None);
+    assert_eq!(limiting_part("SGP0 limb 1"), None);
+}

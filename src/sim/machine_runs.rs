@@ -278,15 +278,34 @@ pub fn run_machine(
     torso: Option<&CoupledTorso>,
     req: &MachineRunRequest,
 ) -> Result<MachineRunOutcome, String> {
-    let (scenario, mut controllers) = prepare_machine(ex, torso, req)?;
+    let prepared = prepare_machine(ex, torso, req)?;
+    Ok(finish_machine(req, prepared))
+}
+
+/// Run `req`'s controllers on `trajectory` (a plan's session), named `name`.
+pub fn run_machine_on(
+    ex: &Exoskeleton,
+    torso: Option<&CoupledTorso>,
+    req: &MachineRunRequest,
+    name: String,
+    trajectory: MachineTrajectory,
+) -> Result<MachineRunOutcome, String> {
+    let prepared = prepare_machine_on(ex, torso, req, name, trajectory)?;
+    Ok(finish_machine(req, prepared))
+}
+
+fn finish_machine(
+    req: &MachineRunRequest,
+    (scenario, mut controllers): (MachineScenario, [Box<dyn Controller>; 3]),
+) -> MachineRunOutcome {
     let result = simulate_machine(&scenario, &mut controllers);
     let suffix = if req.coupled { "-coupled" } else { "" };
-    Ok(MachineRunOutcome {
+    MachineRunOutcome {
         kind: req.controller,
         controller: format!("{}{suffix}", controllers[0].name()),
         scenario,
         result,
-    })
+    }
 }
 
 impl MachineRunOutcome {

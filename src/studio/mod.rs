@@ -7,6 +7,7 @@ mod central;
 mod gains;
 pub mod live;
 mod panels;
+pub mod plan_editor;
 pub mod plots;
 pub mod state;
 mod timeline;
@@ -145,6 +146,8 @@ pub struct StudioApp {
     /// by switching back to the simulation; `None` saves nothing (the window sets
     /// `live-sessions/`).
     pub live_save_dir: Option<PathBuf>,
+    /// The treatment plan for the study's patient, and its background check.
+    pub plan_editor: plan_editor::PlanEditor,
 }
 
 /// The two sources of a studio: a simulation or the live rig.
@@ -159,7 +162,17 @@ impl StudioApp {
     pub fn new(study: Study, ctx: egui::Context) -> Self {
         let wake = ctx.clone();
         let worker = Worker::spawn(move || wake.request_repaint());
+        let wake = ctx.clone();
+        let plan_editor =
+            plan_editor::PlanEditor::new(
+                study.patient.landmarks.clone(),
+                study.run.machine.clone().unwrap_or_else(|| {
+                    crate::io::shipped(crate::io::machine_toml::SHIPPED_MACHINE)
+                }),
+                move || wake.request_repaint(),
+            );
         let mut app = Self {
+            plan_editor,
             study,
             patient: None,
             patient_error: None,
@@ -390,6 +403,7 @@ impl StudioApp {
     /// The whole window's contents.
     pub fn show(&mut self, ui: &mut egui::Ui) {
         self.poll();
+        self.plan_editor.poll();
         self.pump_live();
         let connected = self.live.as_ref().is_some_and(live::LiveView::connected);
         // The emergency-stop key works wherever the focus is.
@@ -411,7 +425,7 @@ impl StudioApp {
                 .advance((now - last).as_secs_f64(), scene.duration());
         }
         self.last_frame = Some(now);
-        if self.transport.playing || self.worker.busy() {
+        if self.transport.playing || self.worker.busy() || self.plan_editor.checking {
             ui.ctx().request_repaint();
         }
         if connected {

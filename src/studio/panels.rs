@@ -7,7 +7,9 @@ use super::viewport::Picked;
 
 impl StudioApp {
     pub(super) fn plan_panel(&mut self, ui: &mut egui::Ui) {
-        ui.heading("Plan");
+        self.treatment_panel(ui);
+        ui.separator();
+        ui.heading("At the time shown");
         match (&self.patient, &self.scene) {
             (Some(p), Some(scene)) => {
                 let plan = plan_at(p, scene.at(0.0), scene.at(self.transport.t));

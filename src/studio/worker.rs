@@ -18,6 +18,13 @@ pub enum Request {
         request: MachineRunRequest,
         machine: Arc<(Exoskeleton, Option<CoupledTorso>)>,
     },
+    /// The machine on a given trajectory (a plan's session), with the request's controllers.
+    MachineOn {
+        request: MachineRunRequest,
+        machine: Arc<(Exoskeleton, Option<CoupledTorso>)>,
+        name: String,
+        trajectory: Box<crate::model::machine::MachineTrajectory>,
+    },
 }
 
 pub struct Job {
@@ -76,6 +83,22 @@ impl Worker {
                                 (Outcome::Machine(Box::new(m)), scene)
                             })
                         }
+                        Request::MachineOn {
+                            request,
+                            machine,
+                            name,
+                            trajectory,
+                        } => crate::sim::machine_runs::run_machine_on(
+                            &machine.0,
+                            machine.1.as_ref(),
+                            request,
+                            name.clone(),
+                            (**trajectory).clone(),
+                        )
+                        .map(|m| {
+                            let scene = scene_of_machine_run(&job.patient, &machine.0, &m.result);
+                            (Outcome::Machine(Box::new(m)), scene)
+                        }),
                     };
                     let sent = done_tx.send(Done {
                         generation: job.generation,
