@@ -408,3 +408,68 @@ fn the_shipped_patients_and_a_synthesized_one_are_planned_and_checked() {
         r["cobb_at_feasible_fraction_deg"].as_f64().unwrap()
     );
 }
+
+#[cfg(feature = "record")]
+#[test]
+fn plan_check_rrd_writes_each_session_as_a_recording_of_the_checked_run() {
+    use rerun::external::re_log_encoding::DecoderApp;
+    use rerun::log::{Chunk, LogMsg};
+    let dir = scratch("rrd");
+    let scan = root().join("scans/synthetic_right_thoracic_35deg.ply");
+    let plan = shipped_plan(
+        &dir,
+        "[target]\ncobb_deg = 25.0",
+        "[control]\ncontroller = \"ic\"",
+    );
+    // The plan names its scan (the recordings are drawn on it).
+    let text = std::fs::read_to_string(&plan).unwrap().replace(
+        "[patient]\n",
+        &format!("[patient]\nscan = \"{}\"\n", scan.display()),
+    );
+    std::fs::write(&plan, text).unwrap();
+    let out = scolio(
+        &[
+            "plan",
+            "check",
+            plan.to_str().unwrap(),
+            "--out-dir",
+            "out",
+            "--rrd",
+        ],
+        &dir,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/report.json")).unwrap())
+            .unwrap();
+    for i in 1..=2 {
+        let path = dir.join(format!("out/session_{i:02}.rrd"));
+        let mut rows = 0;
+        let mut peak_tau = 0.0f64;
+        let file = std::fs::File::open(&path).unwrap();
+        for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
+            if let LogMsg::ArrowMsg(_, arrow) = msg.unwrap() {
+                let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+                let p = chunk.entity_path().to_string();
+                if p.starts_with("/plots/sgp") && p.contains("/tau/") && !chunk.is_static() {
+                    rows += chunk.num_rows();
+                    let id = rerun::Scalars::descriptor_scalars().component;
+                    for row in chunk.iter_component::<rerun::components::Scalar>(id) {
+                        peak_tau = peak_tau.max(row[0].0.0.abs());
+                    }
+                }
+            }
+        }
+        // 18 actuators over the session's 3 s at 1 kHz.
+        assert_eq!(rows, 18 * 3001, "session {i}");
+        // The recording is the run the check judged: the same peak applied force.
+        let checked = report["sessions"][i - 1]["closed_loop"]["limits"][1]["peak"]
+            .as_f64()
+            .unwrap();
+        assert!((peak_tau - checked).abs() < 1e-9, "{peak_tau} vs {checked}");
+    }
+}

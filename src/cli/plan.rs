@@ -71,6 +71,10 @@ pub struct PlanCheckArgs {
     /// Where the report and the sessions' trajectories go.
     #[arg(long)]
     pub out_dir: PathBuf,
+    /// Also write each session's closed loop as a Rerun recording, session_NN.rrd, on the
+    /// plan's scan (the plan must name one; feature `record`).
+    #[arg(long)]
+    pub rrd: bool,
 }
 
 /// The exit code of a check that ran but found the plan not feasible.
@@ -208,9 +212,12 @@ fn plan_new(a: &PlanNewArgs) -> Result<(), String> {
 
 fn plan_check(a: &PlanCheckArgs) -> Result<u8, String> {
     let t0 = std::time::Instant::now();
-    let (_, plan) = load_plan(&a.plan).map_err(|e| e.to_string())?;
+    let (file, plan) = load_plan(&a.plan).map_err(|e| e.to_string())?;
     let check = crate::plan::check::check(&plan)?;
-    let files = crate::plan::report::write_report(&a.out_dir, &plan, &check)?;
+    let mut files = crate::plan::report::write_report(&a.out_dir, &plan, &check)?;
+    if a.rrd {
+        files.extend(record_sessions(&file, &plan, &check, &a.out_dir)?);
+    }
     println!(
         "{}: major curve {:.1} -> {:.1} deg{}; {} sessions, controllers {}",
         check.name,
@@ -257,4 +264,51 @@ fn plan_check(a: &PlanCheckArgs) -> Result<u8, String> {
             Ok(NOT_FEASIBLE)
         }
     }
+}
+
+/// Each session's closed loop (the check's controllers on the session's trajectory) as a Rerun
+/// recording on the plan's scan: `session_NN.rrd` in `dir`.
+#[cfg(feature = "record")]
+fn record_sessions(
+    file: &PlanFile,
+    plan: &crate::plan::Plan,
+    check: &crate::plan::check::PlanCheck,
+    dir: &Path,
+) -> Result<Vec<PathBuf>, String> {
+    let scan = file.scan.as_ref().ok_or(
+        "--rrd records each session on the patient's scan: the plan names none ([patient] scan)",
+    )?;
+    let patient = crate::scene::load_patient(scan, &file.landmarks)?;
+    let req = crate::plan::check::session_request(plan);
+    let options = crate::record::RecordOptions {
+        frames: 0,
+        ..crate::record::RecordOptions::default()
+    };
+    let mut out = Vec::new();
+    for (i, s) in plan.sessions.iter().enumerate() {
+        let t = crate::plan::check::trajectory_of(plan, &check.moves, s)?;
+        let name = format!("{}: session {}", plan.name, i + 1);
+        let m = crate::sim::machine_runs::run_machine_on(
+            &plan.machine,
+            Some(&plan.torso),
+            &req,
+            name,
+            t,
+        )?;
+        let scene = crate::scene::scene_of_machine_run(&patient, &plan.machine, &m.result);
+        let path = dir.join(format!("session_{:02}.rrd", i + 1));
+        crate::record::record_machine_run(&path, &scene, &m, &options)?;
+        out.push(path);
+    }
+    Ok(out)
+}
+
+#[cfg(not(feature = "record"))]
+fn record_sessions(
+    _: &PlanFile,
+    _: &crate::plan::Plan,
+    _: &crate::plan::check::PlanCheck,
+    _: &Path,
+) -> Result<Vec<PathBuf>, String> {
+    Err("this build has no recorder: build with the `record` feature (on by default)".into())
 }

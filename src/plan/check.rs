@@ -179,12 +179,19 @@ pub struct ClosedLoopCheck {
     pub stopped: Option<String>,
 }
 
-/// The session's closed loop with the plan's controllers on the coupled plant and torso.
-pub fn closed_loop(plan: &Plan, trajectory: &MachineTrajectory, index: usize) -> ClosedLoopCheck {
+/// The machine run request of a plan's closed loop: its controllers and seed; a pad over the
+/// contact limit is reported, not a stop (the check wants every peak).
+pub fn session_request(plan: &Plan) -> MachineRunRequest {
     let mut req = MachineRunRequest::new(MachineRun::M, plan.control.controller);
     req.seed = plan.control.seed;
     req.coupled = plan.control.coupled;
     req.stop_at_contact_limit = false;
+    req
+}
+
+/// The session's closed loop with the plan's controllers on the coupled plant and torso.
+pub fn closed_loop(plan: &Plan, trajectory: &MachineTrajectory, index: usize) -> ClosedLoopCheck {
+    let req = session_request(plan);
     let [stroke, force, pad, _] = limit_peaks(&plan.limits);
     let mut out = ClosedLoopCheck {
         limits: [stroke, force, pad],
