@@ -624,3 +624,51 @@ fn a_violation_names_the_part_the_studio_picks() {
     assert_eq!(limiting_part("T9 pad 1"), None);
     assert_eq!(limiting_part("SGP0 limb 1"), None);
 }
+
+#[test]
+fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
+    // The plan is checked first (off the rig's clock), then the rig is started: the session's
+    // targets (each SGP's offset from its rest on the rig's machine) are sent, and the T7 ring
+    // moves as the plan moves T7.
+    let mut study = Study::default();
+    let mut app = StudioApp::new(study.clone(), egui::Context::default());
+    assert!(app.wait_for_run(Duration::from_secs(120)));
+    app.plan_editor.file.target = scolio_studio::plan::Target::Cobb(25.0);
+    app.plan_editor.recheck();
+    assert!(app.plan_editor.wait(Duration::from_secs(120)));
+    let c = app.plan_editor.check.clone().expect("checked");
+    assert!(c.feasible, "{:?}", c.first_violation);
+    let (host_addr, rig_addr, emulator) = software_rig(7, 6.0);
+    study.live.bind = host_addr.to_string();
+    study.live.rig = rig_addr.to_string();
+    app.study.live = study.live.clone();
+    let mut h = harness(app);
+    h.run();
+    h.get_by_label("live rig").click();
+    h.run();
+    h.get_by_label("Connect").click();
+    assert!(step_until(&mut h, Duration::from_secs(3), |a| a
+        .scene
+        .is_some()));
+    let t7_start = h.state().scene.as_ref().unwrap().frames()[0].rings[2].position;
+    // "to rig 12": the last session, all of the correction, in its 2 s ramp.
+    h.get_by_label("to rig 12").click();
+    h.step();
+    let sent = h.state().live.as_ref().unwrap().control.sent.unwrap();
+    assert!(sent.enable);
+    assert!((sent.targets[1].duration_s - 2.0).abs() < 1e-6);
+    let planned = c.moves[1].coronal_mm * 1e-3;
+    assert!(planned.abs() > 2e-3, "{planned}");
+    assert!(
+        step_until(&mut h, Duration::from_secs(4), |a| {
+            let s = a.scene.as_ref().unwrap();
+            let dy = s.at(s.duration()).rings[2].position.y - t7_start.y;
+            (dy - planned).abs() < 0.3 * planned.abs()
+        }),
+        "T7 moves by the plan's {planned} m"
+    );
+    // Planned beside measured in the plan panel.
+    h.get_by_label("planned (last session, inverse dynamics) | measured (live)");
+    h.state_mut().disconnect_live();
+    let _ = emulator.join();
+}

@@ -282,9 +282,61 @@ impl StudioApp {
         );
     }
 
+    /// Send session `k` (0-based) of the plan checked to the live rig: each SGP's target as its
+    /// offset from rest on the rig, reached in the session's ramp time, enabled with the control
+    /// panel's controller (clamped to the envelope as every set-point is). The release is the
+    /// operator's (the control panel's targets back to rest).
+    pub fn send_session_to_rig(&mut self, k: usize) -> Result<(), String> {
+        let check = self
+            .plan_editor
+            .check
+            .as_ref()
+            .ok_or("check the plan first")?;
+        let session = *self
+            .plan_editor
+            .file
+            .sessions
+            .get(k)
+            .ok_or(format!("the plan has no session {}", k + 1))?;
+        let live = self.live.as_mut().ok_or("connect to the rig first")?;
+        let m = &live.machine;
+        let targets =
+            crate::plan::sgp_targets(&m.exoskeleton, &m.torso, &check.moves, session.fraction);
+        let c = &mut live.control;
+        for (j, t) in targets.iter().enumerate() {
+            let (to, rest) = (t.to_xyz_angles(), m.rest_chi(j));
+            c.targets[j] = std::array::from_fn(|i| {
+                let d = to[i] - rest[i];
+                if i < 3 { d * 1e3 } else { d.to_degrees() }
+            });
+        }
+        c.duration_s = session.ramp_s;
+        if c.controller == crate::rig::protocol::ControllerId::None {
+            c.controller = crate::rig::protocol::ControllerId::Ic;
+        }
+        self.live_set_point(true)?;
+        if let Some(l) = &mut self.live {
+            l.control.message = format!(
+                "session {} sent to the rig ({:.0} %, {} s ramp); {}",
+                k + 1,
+                session.fraction * 100.0,
+                session.ramp_s,
+                l.control.message
+            );
+        }
+        Ok(())
+    }
+
     /// The treatment plan's panel.
     pub(super) fn treatment_panel(&mut self, ui: &mut egui::Ui) {
         ui.heading("Treatment plan");
+        let live = self
+            .live
+            .as_ref()
+            .is_some_and(super::live::LiveView::connected);
+        // Planned against measured: the last session's inverse-dynamics peaks beside the live
+        // session's measured peaks.
+        let measured = if live { self.limits.clone() } else { None };
         let mut edited = false;
         let e = &mut self.plan_editor;
         ui.horizontal(|ui| {
@@ -403,6 +455,7 @@ impl StudioApp {
             ui.small(&e.message);
         }
         let mut play = None;
+        let mut to_rig = None;
         if let Some(c) = &e.check {
             let verdict = match &c.first_violation {
                 None => (egui::Color32::LIGHT_GREEN, "feasible".to_string()),
@@ -461,12 +514,35 @@ impl StudioApp {
                         if ui.button(format!("play {}", i + 1)).clicked() {
                             play = Some(i);
                         }
+                        if live && ui.button(format!("to rig {}", i + 1)).clicked() {
+                            to_rig = Some(i);
+                        }
+                        ui.end_row();
+                    }
+                });
+        }
+        if let (Some(c), Some(m)) = (&e.check, &measured) {
+            let planned = c.sessions.last().map(|s| s.inverse_dynamics.clone());
+            ui.label("planned (last session, inverse dynamics) | measured (live)");
+            egui::Grid::new("planned measured")
+                .striped(true)
+                .show(ui, |ui| {
+                    for (j, lim) in m.iter().enumerate() {
+                        let p = planned.as_ref().and_then(|p| p.get(j));
+                        ui.label(lim.name);
+                        ui.label(p.map_or("n/a".into(), |p| format!("{:.1} {}", p.peak, p.unit)));
+                        ui.label(format!("{:.1} {}", lim.peak, lim.unit));
                         ui.end_row();
                     }
                 });
         }
         if let Some(k) = play {
             self.play_session(k);
+        }
+        if let Some(k) = to_rig
+            && let Err(err) = self.send_session_to_rig(k)
+        {
+            self.message = err;
         }
     }
 }
