@@ -140,21 +140,62 @@ pub fn machine_closed_loop_columns() -> Vec<String> {
     c
 }
 
+/// A machine closed-loop table written row by row as the samples come (a live session): the
+/// header at once, each row as it is pushed, flushed on demand, so that what was flushed is a
+/// readable table whatever happens to the writer after.
+pub struct MachineTableWriter {
+    w: csv::Writer<std::fs::File>,
+    path: std::path::PathBuf,
+    row: Vec<String>,
+    pub rows: u64,
+}
+
+impl MachineTableWriter {
+    pub fn create(path: &Path) -> Result<Self, FileError> {
+        let mut w = csv::Writer::from_path(path).map_err(|e| write_error(path, e))?;
+        let columns = machine_closed_loop_columns();
+        w.write_record(&columns).map_err(|e| write_error(path, e))?;
+        Ok(Self {
+            w,
+            path: path.to_path_buf(),
+            row: Vec::with_capacity(columns.len()),
+            rows: 0,
+        })
+    }
+
+    pub fn push(
+        &mut self,
+        s: &crate::sim::machine_loop::MachineRunSample,
+    ) -> Result<(), FileError> {
+        self.row.clear();
+        self.row.push(number(s.t));
+        for k in 0..3 {
+            push_closed_loop(&mut self.row, &s.sgp[k]);
+            self.row.extend(s.pads[k].iter().map(|&x| number(x)));
+        }
+        self.rows += 1;
+        self.w
+            .write_record(&self.row)
+            .map_err(|e| write_error(&self.path, e))
+    }
+
+    pub fn flush(&mut self) -> Result<(), FileError> {
+        self.w.flush().map_err(|e| write_error(&self.path, e))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
 /// Write the samples of a machine run (partial runs included) to `path`.
 pub fn write_machine_closed_loop(
     path: &Path,
     samples: &[crate::sim::machine_loop::MachineRunSample],
 ) -> Result<(), FileError> {
-    write_table(
-        path,
-        &machine_closed_loop_columns(),
-        samples,
-        |s| s.t,
-        |row, s| {
-            for k in 0..3 {
-                push_closed_loop(row, &s.sgp[k]);
-                row.extend(s.pads[k].iter().map(|&x| number(x)));
-            }
-        },
-    )
+    let mut w = MachineTableWriter::create(path)?;
+    for s in samples {
+        w.push(s)?;
+    }
+    w.flush()
 }

@@ -672,3 +672,35 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
     h.state_mut().disconnect_live();
     let _ = emulator.join();
 }
+
+#[test]
+fn a_live_history_stays_bounded_however_long_the_session() {
+    // An hour of 1 kHz samples pushed as the studio pushes them: the shown history stays within
+    // the full-rate window and the thinned older part, and the newest window is whole.
+    use scolio_studio::studio::live::{FULL_RATE_S, OLDER_SAMPLES, bound_history};
+    let a = app("ic");
+    let proto = a.outcome.as_ref().unwrap().result.samples[0];
+    let mut samples = Vec::new();
+    let mut peak = 0;
+    for k in 0..3_600_000u64 {
+        let mut s = proto;
+        s.t = k as f64 * 1e-3;
+        samples.push(s);
+        if k % 16 == 0 {
+            // A drawn frame every 16 ms appends what arrived.
+            bound_history(&mut samples);
+            peak = peak.max(samples.len());
+        }
+    }
+    let bound = (FULL_RATE_S * 1000.0) as usize + OLDER_SAMPLES + 20;
+    assert!(peak <= bound, "{peak} samples held, bound {bound}");
+    let t_end = samples.last().unwrap().t;
+    let recent = samples
+        .iter()
+        .filter(|s| s.t >= t_end - FULL_RATE_S)
+        .count();
+    assert!(recent >= (FULL_RATE_S * 1000.0) as usize);
+    // The older part still spans the session from its start.
+    assert_eq!(samples[0].t, 0.0);
+    assert!(samples.windows(2).all(|w| w[1].t > w[0].t));
+}

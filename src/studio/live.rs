@@ -99,6 +99,35 @@ pub struct LiveView {
     pub follow: bool,
     pub control: ControlState,
     pub error: Option<String>,
+    /// The session on disk as it arrives (all three SGPs and the pads, the machine CSV's
+    /// columns), flushed at least every [`FLUSH_S`]: a crash loses at most that.
+    pub file: Option<crate::tables::MachineTableWriter>,
+    last_flush: std::time::Instant,
+}
+
+/// The longest the session file goes unflushed (s).
+pub const FLUSH_S: f64 = 0.5;
+/// The shown run keeps the last this many seconds of samples at full rate...
+pub const FULL_RATE_S: f64 = 30.0;
+/// ...and at most this many older samples, thinned evenly (the whole session is on disk).
+pub const OLDER_SAMPLES: usize = 30_000;
+
+/// Keep `samples` bounded: the last [`FULL_RATE_S`] at full rate, the older ones thinned to at
+/// most [`OLDER_SAMPLES`] (every other one dropped, as often as needed).
+pub fn bound_history(samples: &mut Vec<crate::sim::closed_loop::Sample>) {
+    let Some(last) = samples.last().map(|s| s.t) else {
+        return;
+    };
+    let split = samples.partition_point(|s| s.t < last - FULL_RATE_S);
+    if split <= OLDER_SAMPLES {
+        return;
+    }
+    let mut i = 0;
+    samples.retain(|_| {
+        let keep = i >= split || i % 2 == 0;
+        i += 1;
+        keep
+    });
 }
 
 impl LiveView {
@@ -160,7 +189,29 @@ impl StudioApp {
             LiveSession::connect(bind, rig, machine.clone(), move || ctx.request_repaint())?;
         self.disconnect_live();
         self.live_generation += 1;
+        let (file, file_error) = match &self.live_save_dir {
+            None => (None, None),
+            Some(dir) => {
+                let stamp = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_millis());
+                let path = dir.join(format!("live-{stamp}.csv"));
+                match std::fs::create_dir_all(dir)
+                    .map_err(|e| format!("{}: {e}", dir.display()))
+                    .and_then(|()| {
+                        crate::tables::MachineTableWriter::create(&path).map_err(|e| e.to_string())
+                    }) {
+                    Ok(w) => (Some(w), None),
+                    Err(e) => (None, Some(format!("the live session is not saved: {e}"))),
+                }
+            }
+        };
+        if let Some(e) = file_error {
+            self.message = e;
+        }
         self.live = Some(LiveView {
+            file,
+            last_flush: std::time::Instant::now(),
             session: Some(session),
             rig: rig.to_string(),
             machine,
@@ -202,26 +253,21 @@ impl StudioApp {
         self.save_live_session();
     }
 
-    /// Write the shown live session's samples (CSV, as `scolio simulate` writes a run) into
-    /// `live_save_dir`, named by the time it ended; says where in the message line.
+    /// The session's file, written as the telemetry came: flushed and closed, and where it is
+    /// said in the message line.
     fn save_live_session(&mut self) {
-        let (Some(dir), Some(o)) = (&self.live_save_dir, &self.outcome) else {
+        let Some(live) = &mut self.live else {
             return;
         };
-        if o.result.samples.is_empty() {
+        let Some(mut file) = live.file.take() else {
             return;
-        }
-        let stamp = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_secs());
-        let path = dir.join(format!("live-{stamp}.csv"));
-        self.message = match std::fs::create_dir_all(dir)
-            .map_err(|e| format!("{}: {e}", dir.display()))
-            .and_then(|()| {
-                crate::tables::write_closed_loop(&path, &o.result.samples)
-                    .map_err(|e| e.to_string())
-            }) {
-            Ok(()) => format!("live session saved to {}", path.display()),
+        };
+        self.message = match file.flush() {
+            Ok(()) => format!(
+                "live session saved to {} ({} samples of all three SGPs)",
+                file.path().display(),
+                file.rows
+            ),
             Err(e) => format!("the live session could not be saved: {e}"),
         };
     }
@@ -273,6 +319,17 @@ impl StudioApp {
         let limits = self.limits.get_or_insert_with(|| live_limits_start(ex));
         let mut new_scene = false;
         for f in &frames {
+            if let Some(file) = &mut live.file {
+                let row = crate::sim::machine_loop::MachineRunSample {
+                    t: f.t,
+                    sgp: f.samples,
+                    pads: std::array::from_fn(|k| std::array::from_fn(|j| f.pad_n[6 * k + j])),
+                };
+                if let Err(e) = file.push(&row) {
+                    live.error = Some(format!("the live session's file failed: {e}"));
+                    live.file = None;
+                }
+            }
             outcome.result.samples.push(f.samples[1]);
             live_limits_update(limits, f);
             match &mut self.scene {
@@ -290,6 +347,16 @@ impl StudioApp {
                 }
             }
         }
+        if let Some(file) = &mut live.file
+            && live.last_flush.elapsed().as_secs_f64() >= FLUSH_S
+        {
+            if let Err(e) = file.flush() {
+                live.error = Some(format!("the live session's file failed: {e}"));
+                live.file = None;
+            }
+            live.last_flush = std::time::Instant::now();
+        }
+        bound_history(&mut outcome.result.samples);
         let last_t = frames.last().map_or(0.0, |f| f.t);
         outcome.scenario.duration = last_t;
         outcome.result.wall_time_s = last_t;
