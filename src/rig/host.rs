@@ -109,13 +109,26 @@ pub fn rig_parameter_specs(
     Ok(c.parameters())
 }
 
+/// The latencies a session keeps (a minute of telemetry at 1 kHz; at most twice as many).
+pub const LATENCY_HISTORY: usize = 60_000;
+
+/// Append one latency, dropping the oldest down to [`LATENCY_HISTORY`] when twice as many are
+/// held (amortised: one move of the kept ones per [`LATENCY_HISTORY`] messages).
+fn push_latency(v: &mut Vec<f64>, x: f64) {
+    if v.len() >= 2 * LATENCY_HISTORY {
+        v.drain(..v.len() - LATENCY_HISTORY);
+    }
+    v.push(x);
+}
+
 /// What the session knows, shared between its thread and whoever shows it.
 #[derive(Clone, Debug)]
 pub struct LiveShared {
     /// Every live frame so far (the session's recording).
     pub frames: Vec<LiveFrame>,
     pub stats: LinkStats,
-    /// Datagram arrival to updated frame (us), per accepted telemetry.
+    /// Datagram arrival to updated frame (us), per accepted telemetry: the latest
+    /// [`LATENCY_HISTORY`] to 2 x [`LATENCY_HISTORY`] of them (bounded however long the session).
     pub processing_us: Vec<f64>,
     /// Arrival of the last accepted telemetry.
     pub last_arrival: Option<Instant>,
@@ -550,7 +563,7 @@ fn link_loop(
                     s.recent_arrivals.pop_front();
                 }
                 s.recent_arrivals.push_back(arrived);
-                s.processing_us.push(arrived.elapsed().as_secs_f64() * 1e6);
+                push_latency(&mut s.processing_us, arrived.elapsed().as_secs_f64() * 1e6);
                 // The contact guard: a pad at the limit while the rig is enabled towards
                 // somewhere other than rest (retreat), or at all (stop, once).
                 let peak = f.pad_n.iter().fold(0.0f64, |m, x| m.max(x.abs()));
@@ -629,7 +642,8 @@ pub struct LiveRun {
     pub frames: Vec<LiveFrame>,
     pub stats: LinkStats,
     pub fk_failures: u64,
-    /// Datagram arrival to updated frame, per accepted telemetry (us).
+    /// Datagram arrival to updated frame, per accepted telemetry (us): the latest ones, as
+    /// [`LiveShared::processing_us`] keeps them.
     pub processing_us: Vec<f64>,
     /// Set-points sent again because the rig reported its watchdog tripped (the host was late).
     pub rearms: u64,
@@ -726,5 +740,20 @@ pub fn run_live_on(
     match &run.error {
         Some(e) => Err(e.clone()),
         None => Ok(run),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_latency_history_stays_bounded_and_keeps_the_newest() {
+        let mut v = Vec::new();
+        for k in 0..(7 * super::LATENCY_HISTORY) {
+            super::push_latency(&mut v, k as f64);
+            assert!(v.len() <= 2 * super::LATENCY_HISTORY);
+        }
+        assert_eq!(*v.last().unwrap(), (7 * super::LATENCY_HISTORY - 1) as f64);
+        assert!(v.len() >= super::LATENCY_HISTORY);
+        assert!(v.windows(2).all(|w| w[1] == w[0] + 1.0));
     }
 }
