@@ -18,7 +18,7 @@ use crate::model::kinematics::inverse_kinematics;
 use crate::model::machine::chain_motion;
 use crate::model::machine_integrator::{MachineSimState, rk4_step, torso_step};
 use crate::model::pose::{Accel, Pose, Twist};
-use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
+use crate::model::trajectory::Trajectory;
 use crate::sim::noise::SplitMix64;
 
 /// The watchdog: with no valid set-point or heartbeat for this long, the actuators ramp to zero.
@@ -45,17 +45,6 @@ struct Unit {
     trajectory: Trajectory,
     /// When (rig time, s) the trajectory started.
     since: f64,
-}
-
-fn hold(pose: [f64; 6]) -> Trajectory {
-    Trajectory::new(
-        pose,
-        vec![Segment {
-            kind: SegmentKind::Hold,
-            duration: 1e9,
-        }],
-    )
-    .expect("a hold is a valid trajectory")
 }
 
 /// The rig's state and its real-time loop body.
@@ -107,7 +96,7 @@ impl RigSim {
             Unit {
                 ic,
                 mraic,
-                trajectory: hold(machine.rest_chi(k)),
+                trajectory: super::envelope::hold_at(machine.rest_chi(k)),
                 since: 0.0,
             }
         });
@@ -162,22 +151,8 @@ impl RigSim {
                     // The envelope again, on the rig's side, whatever was sent.
                     let sgp = &self.machine.exoskeleton.sgps[k];
                     let target = super::envelope::clamp_target_to_stroke(sgp, &rest, target);
-                    let to: [f64; 6] = std::array::from_fn(|i| rest[i] + target.pose[i] as f64);
                     let u = &mut self.units[k];
-                    u.trajectory = Trajectory::new(
-                        from,
-                        vec![
-                            Segment {
-                                kind: SegmentKind::Quintic { to },
-                                duration: target.duration_s as f64,
-                            },
-                            Segment {
-                                kind: SegmentKind::Hold,
-                                duration: 1e9,
-                            },
-                        ],
-                    )
-                    .map_err(|e| e.to_string())?;
+                    u.trajectory = super::envelope::setpoint_plan(&rest, from, &target)?;
                     u.since = t;
                 }
                 Ok(())

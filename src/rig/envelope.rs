@@ -13,6 +13,7 @@ use crate::model::machine::Exoskeleton;
 use crate::model::pose::Pose;
 use crate::model::pose::Vec6;
 use crate::model::sgp::Sgp;
+use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
 use crate::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains};
 
 /// The machine a rig is: the exoskeleton (each SGP's own geometry, mount and rest pose) and the
@@ -67,6 +68,44 @@ impl RigMachine {
             Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z)
         })
     }
+}
+
+/// A trajectory that holds `chi` (longer than any session).
+pub fn hold_at(chi: [f64; 6]) -> Trajectory {
+    Trajectory::new(
+        chi,
+        vec![Segment {
+            kind: SegmentKind::Hold,
+            duration: 1e9,
+        }],
+    )
+    .expect("a hold at a finite pose is a valid trajectory")
+}
+
+/// What a set-point's target makes an SGP follow on the rig (docs/protocol.md, "Set-point"): a
+/// quintic from the pose it has (`from`) to its rest (`rest`) plus the target's offset in the
+/// target's duration, then a hold. The rig follows it; the host reproduces it for the ghost and
+/// the tracking error.
+pub fn setpoint_plan(
+    rest: &[f64; 6],
+    from: [f64; 6],
+    target: &Target,
+) -> Result<Trajectory, String> {
+    let to: [f64; 6] = std::array::from_fn(|i| rest[i] + target.pose[i] as f64);
+    Trajectory::new(
+        from,
+        vec![
+            Segment {
+                kind: SegmentKind::Quintic { to },
+                duration: target.duration_s as f64,
+            },
+            Segment {
+                kind: SegmentKind::Hold,
+                duration: 1e9,
+            },
+        ],
+    )
+    .map_err(|e| e.to_string())
 }
 
 /// The geometry the controllers' parameter lists are read from (their names and ranges do not

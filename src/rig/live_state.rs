@@ -4,13 +4,13 @@
 //! sample a simulation gives, with its own Kalman estimate of the impedance it realises
 //! (eqs 25-30) updated online. No sockets.
 
-use super::envelope::RigMachine;
+use super::envelope::{RigMachine, hold_at, setpoint_plan};
 use super::protocol::{CHANNELS, ControllerId, Target, Telemetry};
 use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
 use crate::control::tracking_error;
 use crate::model::kinematics::{FkOptions, forward_kinematics};
 use crate::model::pose::{Pose, Vec6, twist_from_chi_rates};
-use crate::model::trajectory::{Segment, SegmentKind, Trajectory, TrajectoryPoint};
+use crate::model::trajectory::{Trajectory, TrajectoryPoint};
 use crate::sim::closed_loop::Sample;
 
 /// One telemetry message as the host sees it: the three SGPs, each also as a simulation sample.
@@ -58,17 +58,6 @@ pub struct LiveState {
     pub fk_failures: u64,
 }
 
-fn hold_at(chi: [f64; 6]) -> Trajectory {
-    Trajectory::new(
-        chi,
-        vec![Segment {
-            kind: SegmentKind::Hold,
-            duration: 1e9,
-        }],
-    )
-    .expect("a hold at a finite pose is a valid trajectory")
-}
-
 impl Default for LiveState {
     /// The shipped patient's machine (what the software rig emulates by default).
     fn default() -> Self {
@@ -109,22 +98,8 @@ impl LiveState {
         };
         for (k, target) in targets.iter().enumerate() {
             let from = poses[k].to_xyz_angles();
-            let rest = self.machine.rest_chi(k);
-            let to: [f64; 6] = std::array::from_fn(|i| rest[i] + target.pose[i] as f64);
-            self.plans[k] = Trajectory::new(
-                from,
-                vec![
-                    Segment {
-                        kind: SegmentKind::Quintic { to },
-                        duration: target.duration_s as f64,
-                    },
-                    Segment {
-                        kind: SegmentKind::Hold,
-                        duration: 1e9,
-                    },
-                ],
-            )
-            .unwrap_or_else(|_| hold_at(from));
+            self.plans[k] = setpoint_plan(&self.machine.rest_chi(k), from, target)
+                .unwrap_or_else(|_| hold_at(from));
         }
         self.since = t;
     }

@@ -234,31 +234,15 @@ impl StudioApp {
         let Some(session) = self.plan_editor.file.sessions.get(k).copied() else {
             return;
         };
-        let moves = check.moves;
-        let plan = Plan {
-            name: self.plan_editor.file.name.clone(),
-            spine: match crate::io::landmarks::load_landmarks(&self.plan_editor.file.landmarks) {
-                Ok(l) => l.spine,
-                Err(e) => {
-                    self.run_error = Some(e.to_string());
-                    return;
-                }
-            },
-            machine: ex.clone(),
-            torso: torso_model,
-            target: Target::Moves(moves),
-            sessions: vec![session],
-            limits: self.plan_editor.file.limits,
-            control: self.plan_editor.file.control,
-        };
-        let trajectory = match crate::plan::check::trajectory_of(&plan, &moves, &session) {
+        let targets = crate::plan::sgp_targets(&ex, &torso_model, &check.moves, session.fraction);
+        let trajectory = match crate::plan::session_trajectory(&ex, &targets, &session) {
             Ok(t) => t,
             Err(e) => {
                 self.run_error = Some(e);
                 return;
             }
         };
-        let name = format!("{}: session {}", plan.name, k + 1);
+        let name = format!("{}: session {}", self.plan_editor.file.name, k + 1);
         self.picked = check
             .sessions
             .get(k)
