@@ -190,6 +190,8 @@ fn rig(c: &mut Criterion) {
             duty_permille: [100; CHANNELS],
             controller: ControllerId::Mraic,
             status: 1,
+            gains_applied: 0,
+            gains_refused: 0,
         }),
     };
     let mut buf = [0u8; MAX_DATAGRAM];

@@ -406,3 +406,75 @@ fn synthesize_and_cobb() {
     ]);
     assert!(!o.status.success());
 }
+
+/// `--gain NAME=VALUE` reaches the controller: the run with kd_x changed differs from the
+/// preset one where the gain acts (x after contact) and equals the same run described by a
+/// study file (the studio's format) with that gain; a refused value is named with the
+/// controller's own message and writes nothing.
+#[test]
+fn simulate_takes_the_studios_gains_and_study_files() {
+    let run = |extra: &[&str], name: &str| {
+        let out = tmp(&format!("{name}.csv"));
+        let summary = tmp(&format!("{name}.json"));
+        let mut args = vec!["simulate"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&[
+            "--out",
+            out.to_str().unwrap(),
+            "--summary",
+            summary.to_str().unwrap(),
+        ]);
+        let o = scolio(&args);
+        (o, out)
+    };
+    let (o, preset) = run(&["--run", "B", "--controller", "ic"], "gain_preset");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (o, soft) = run(
+        &["--run", "B", "--controller", "ic", "--gain", "kd_x=10000"],
+        "gain_soft",
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let study = tmp("soft.study.toml");
+    let mut s = scolio_studio::scene::study::Study::default();
+    s.run.run = "B".into();
+    s.run.controller = "ic".into();
+    s.gains.insert("kd_x".into(), 10000.0);
+    s.save(&study).unwrap();
+    let (o, from_study) = run(&["--study", study.to_str().unwrap()], "gain_study");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (h, a) = read_csv(&preset);
+    let (_, b) = read_csv(&soft);
+    let (_, c) = read_csv(&from_study);
+    let x = h.iter().position(|n| n == "chi_x").unwrap();
+    let gap = a
+        .iter()
+        .zip(&b)
+        .map(|(p, q)| (p[x] - q[x]).abs())
+        .fold(0.0, f64::max);
+    assert!(gap > 1e-4, "kd_x changed x by only {gap} m");
+    assert_eq!(b, c, "--gain and the study's [gains] give the same run");
+
+    let (o, out) = run(
+        &["--run", "B", "--controller", "ic", "--gain", "kd_x=-5"],
+        "gain_bad",
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("kd_x"), "{err}");
+    assert!(!out.exists());
+    for bad in ["kd_x", "kd_x=abc", "nonsense=1"] {
+        let (o, _) = run(
+            &["--run", "B", "--controller", "ic", "--gain", bad],
+            "gain_bad2",
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{bad}: {err}");
+        assert!(err.contains(bad.split('=').next().unwrap()), "{bad}: {err}");
+    }
+    // A study and --controller together: clap refuses.
+    let (o, _) = run(
+        &["--study", study.to_str().unwrap(), "--controller", "mraic"],
+        "gain_conflict",
+    );
+    assert_eq!(o.status.code(), Some(2));
+}

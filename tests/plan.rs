@@ -455,11 +455,14 @@ fn plan_check_rrd_writes_each_session_as_a_recording_of_the_checked_run() {
             if let LogMsg::ArrowMsg(_, arrow) = msg.unwrap() {
                 let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
                 let p = chunk.entity_path().to_string();
-                if p.starts_with("/plots/sgp") && p.contains("/tau/") && !chunk.is_static() {
-                    rows += chunk.num_rows();
+                if p.starts_with("/plots/sgp") && p.ends_with("/tau") && !chunk.is_static() {
+                    // One entity per SGP, a row of its six actuator forces per tick.
                     let id = rerun::Scalars::descriptor_scalars().component;
                     for row in chunk.iter_component::<rerun::components::Scalar>(id) {
-                        peak_tau = peak_tau.max(row[0].0.0.abs());
+                        rows += row.len();
+                        for f in row.iter() {
+                            peak_tau = peak_tau.max(f.0.0.abs());
+                        }
                     }
                 }
             }

@@ -10,17 +10,22 @@ use scolio_studio::rig::protocol::{
 use scolio_studio::sim::noise::SplitMix64;
 
 fn telemetry_example() -> Message {
-    let stroke: [f32; CHANNELS] = std::array::from_fn(|i| 25.0 + 0.5 * i as f32);
+    // Counts 2048 + 41 i, the strokes the shipped calibration reads from them (2048 counts is
+    // 25.006 mm): what a rig sends is the stroke of the counts it read.
+    let cal = scolio_studio::rig::calibration::Calibration::shipped();
+    let counts: [u16; CHANNELS] = std::array::from_fn(|i| 2048 + 41 * i as u16);
     Message {
         sequence: 1000,
         timestamp_us: 1_000_000,
         payload: Payload::Telemetry(Telemetry {
-            stroke_mm: stroke,
-            adc_counts: stroke.map(|s| (s / 50.0 * 4095.0).round() as u16),
+            stroke_mm: std::array::from_fn(|i| cal.stroke_mm(i, counts[i]) as f32),
+            adc_counts: counts,
             contact_n: std::array::from_fn(|i| 1.5 * i as f32),
             duty_permille: std::array::from_fn(|i| 100 * i as i16 - 900),
             controller: ControllerId::Mraic,
             status: status::ENABLED,
+            gains_applied: 3,
+            gains_refused: 1,
         }),
     }
 }
@@ -461,4 +466,133 @@ fn the_documented_rest_poses_strokes_and_pads_are_the_shipped_machines() {
         table,
         "docs/protocol.md's machine table is not the shipped machine's; it is:\n{table}"
     );
+}
+
+/// Fixed decimals, and no "-0.0" for a value that rounds to zero.
+fn fixed(x: f64, d: usize) -> String {
+    let s = format!("{x:.d$}");
+    match s.strip_prefix('-') {
+        Some(r) if r.chars().all(|c| c == '0' || c == '.') => r.to_string(),
+        _ => s,
+    }
+}
+
+/// How far each SGP of the shipped machine reaches along each coordinate alone from rest, inside
+/// the strokes: the rig's envelope (`clamp_target_to_stroke`) applied to a target at the
+/// +-50 mm / +-20 deg box along that coordinate.
+fn reach_table() -> String {
+    use scolio_studio::rig::envelope::clamp_target_to_stroke;
+    let m = scolio_studio::rig::envelope::RigMachine::shipped();
+    let mut out = String::from(
+        "| SGP | x (mm) | y (mm) | z (mm) | alpha (deg) | beta (deg) | gamma (deg) |\n|---|---|---|---|---|---|---|\n",
+    );
+    for k in 0..3 {
+        let sgp = &m.exoskeleton.sgps[k];
+        let rest = m.rest_chi(k);
+        let cells: Vec<String> = (0..6)
+            .map(|i| {
+                let box_edge = if i < 3 { 0.05 } else { 20f32.to_radians() };
+                let reach = |sign: f32| {
+                    let mut pose = [0.0f32; 6];
+                    pose[i] = sign * box_edge;
+                    let t = clamp_target_to_stroke(
+                        sgp,
+                        &rest,
+                        &Target {
+                            pose,
+                            duration_s: 1.0,
+                        },
+                    );
+                    let v = t.pose[i] as f64;
+                    if i < 3 { v * 1e3 } else { v.to_degrees() }
+                };
+                format!("{} / +{}", fixed(reach(-1.0), 1), fixed(reach(1.0), 1))
+            })
+            .collect();
+        out += &format!("| {} | {} |\n", k + 1, cells.join(" | "));
+    }
+    out
+}
+
+/// The rig's gains: each parameter's unit, valid range and the preset every SGP starts with
+/// (the paper's run B), from the controllers themselves.
+fn gains_table() -> String {
+    use scolio_studio::control::Controller;
+    let m = scolio_studio::rig::envelope::RigMachine::shipped();
+    let (ic, mraic) = scolio_studio::rig::envelope::preset_controllers(&m.exoskeleton.sgps[1]);
+    let mut out = String::from(
+        "| controller | slots | parameter | unit | valid range | preset x, y, z, alpha, beta, gamma |\n|---|---|---|---|---|---|\n",
+    );
+    let g = |x: f64| {
+        if x == 0.0 {
+            "0".to_string()
+        } else if x.abs() >= 1e5 || x.abs() < 1e-2 {
+            format!("{x:e}")
+        } else {
+            format!("{}", (x * 1e4).round() / 1e4)
+        }
+    };
+    for (name, c, id) in [
+        ("IC", &ic as &dyn Controller, ControllerId::Ic),
+        ("MRAIC", &mraic as &dyn Controller, ControllerId::Mraic),
+    ] {
+        let specs = c.parameters();
+        let names = scolio_studio::rig::envelope::gain_names(id);
+        for (j, group) in names.chunks(6).enumerate() {
+            let s: Vec<&scolio_studio::control::ParamSpec> = group
+                .iter()
+                .map(|n| specs.iter().find(|p| &p.name == n).unwrap())
+                .collect();
+            let stem = group[0].trim_end_matches("_x");
+            let ranges: Vec<String> = s
+                .iter()
+                .map(|p| format!("{} to {}", g(p.min), g(p.max)))
+                .collect();
+            let range = if ranges.iter().all(|r| r == &ranges[0]) {
+                ranges[0].clone()
+            } else {
+                format!(
+                    "{} (x, y, z); {} (alpha, beta, gamma)",
+                    ranges[0], ranges[3]
+                )
+            };
+            out += &format!(
+                "| {name} | {}-{} | {stem} | {} | {range} | {} |\n",
+                6 * j + 1,
+                6 * j + 6,
+                // "translation | rotation" where the two differ.
+                s[0].unit.replace(" | ", " (x, y, z), ").to_string()
+                    + if s[0].unit.contains(" | ") {
+                        " (alpha, beta, gamma)"
+                    } else {
+                        ""
+                    },
+                s.iter().map(|p| g(p.value)).collect::<Vec<_>>().join(", ")
+            );
+        }
+    }
+    out
+}
+
+fn doc_block(name: &str) -> Option<String> {
+    let doc =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/protocol.md")).unwrap();
+    let open = format!("<!-- {name} -->\n");
+    let start = doc.find(&open)? + open.len();
+    let end = doc.find(&format!("<!-- /{name} -->"))?;
+    Some(doc[start..end].to_string())
+}
+
+#[test]
+fn the_documented_reach_and_gains_are_the_rigs() {
+    for (name, table) in [
+        ("reach table", reach_table()),
+        ("gains table", gains_table()),
+    ] {
+        assert_eq!(
+            doc_block(name).as_deref(),
+            Some(table.as_str()),
+            "docs/protocol.md's <!-- {name} --> block is not the rig's; it is:\n{table}"
+        );
+    }
 }

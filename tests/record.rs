@@ -48,9 +48,31 @@ fn decode(path: &Path) -> Decoded {
     d
 }
 
+/// A plot series `GROUP/SERIES` (`/plots/sgp2/e/x`, `.../tau/3`, `.../pads/6`) is instance
+/// SERIES of entity GROUP (docs/recording.md); any other path is its own entity, instance 0.
+fn series_of<'a>(chunks: &BTreeMap<String, Vec<Chunk>>, path: &'a str) -> (&'a str, usize) {
+    if chunks.contains_key(path) {
+        return (path, 0);
+    }
+    let Some((entity, leaf)) = path.rsplit_once('/') else {
+        return (path, 0);
+    };
+    let names = [
+        ["x", "y", "z", "alpha", "beta", "gamma"],
+        ["vx", "vy", "vz", "wx", "wy", "wz"],
+        ["1", "2", "3", "4", "5", "6"],
+    ];
+    let i = names
+        .iter()
+        .find_map(|n| n.iter().position(|a| *a == leaf))
+        .unwrap_or_else(|| panic!("{path}: no such entity or series"));
+    (entity, i)
+}
+
 impl Decoded {
     /// Rows on the timeline (static rows apart).
     fn rows(&self, path: &str) -> usize {
+        let (path, _) = series_of(&self.chunks, path);
         self.chunks.get(path).map_or(0, |c| {
             c.iter()
                 .filter(|c| !c.is_static())
@@ -70,6 +92,7 @@ impl Decoded {
 
     /// (time in s, value) of a scalar series.
     fn scalars(&self, path: &str) -> Vec<(f64, f64)> {
+        let (path, i) = series_of(&self.chunks, path);
         let id = rerun::Scalars::descriptor_scalars().component;
         let mut out = Vec::new();
         for chunk in self
@@ -82,7 +105,7 @@ impl Decoded {
             let times = chunk.timelines()[&TIMELINE.into()].times_raw().to_vec();
             let values: Vec<f64> = chunk
                 .iter_component::<rerun::components::Scalar>(id)
-                .map(|row| row[0].0.0)
+                .map(|row| row[i].0.0)
                 .collect();
             assert_eq!(times.len(), values.len(), "{path}");
             out.extend(times.iter().map(|t| *t as f64 * 1e-9).zip(values));
@@ -138,6 +161,15 @@ impl Decoded {
             })
             .collect()
     }
+}
+
+/// A UDP port free on loopback now.
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 fn tmp(name: &str) -> std::path::PathBuf {
@@ -386,14 +418,7 @@ fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
 
 #[test]
 fn a_live_session_with_the_software_rig_is_recorded_like_a_simulation() {
-    let port = || {
-        std::net::UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    };
-    let (rig, host) = (port(), port());
+    let (rig, host) = (free_port(), free_port());
     let emulator = Command::new(env!("CARGO_BIN_EXE_scolio"))
         .args(["rig-emulator", "--duration", "3"])
         .args(["--bind", &format!("127.0.0.1:{rig}")])
@@ -412,8 +437,25 @@ fn a_live_session_with_the_software_rig_is_recorded_like_a_simulation() {
     assert!(ok, "{err}");
     assert!(err.contains("telemetry messages"), "{err}");
     let d = decode(&path);
-    let rows = d.rows("/exo/sgp2/limb/1");
-    assert!(rows > 1800, "{rows} ticks recorded in 2 s at 1 kHz");
+    // The recording's plots at the default 100 samples per second of rig time, its 3D frames
+    // at 25; the session log beside it has every message at 1 kHz. (2 s of wall time, and the
+    // frames still on their way when it ends.)
+    let rows = d.rows("/plots/sgp2/e/x");
+    assert!(
+        (180..=230).contains(&rows),
+        "{rows} samples in 2 s at 100 Hz"
+    );
+    let frames = d.rows("/exo/sgp2/limb/1");
+    assert!(
+        (45..=58).contains(&frames),
+        "{frames} 3D frames in 2 s at 25 Hz"
+    );
+    let (_, csv_rows) = read_partial_csv(&path.with_extension("session").join("telemetry.csv"));
+    assert!(
+        csv_rows.len() > 1800,
+        "{} messages in 2 s at 1 kHz",
+        csv_rows.len()
+    );
     assert_eq!(d.rows("/plots/sgp2/kal_kd/x"), rows);
     // Every SGP is plotted, each with its own impedance estimate and its ring's pads.
     for k in [1, 3] {
@@ -453,5 +495,115 @@ fn a_machine_run_records_every_sgp_and_all_three_rings_move() {
     }
     let pads = d.scalars("/plots/sgp2/pads/1");
     assert!(pads.iter().any(|(_, v)| v.abs() > 0.1), "T7's pads press");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The rows of a CSV table up to the first incomplete or unreadable one (a file whose writer was
+/// killed may end mid-row): the header and every complete row.
+fn read_partial_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let mut r = csv::Reader::from_path(path).unwrap();
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    let mut rows = Vec::new();
+    for rec in r.records() {
+        let Ok(rec) = rec else { break };
+        let Ok(row) = rec
+            .iter()
+            .map(|x| x.parse::<f64>())
+            .collect::<Result<Vec<_>, _>>()
+        else {
+            break;
+        };
+        if row.len() != header.len() {
+            break;
+        }
+        rows.push(row);
+    }
+    (header, rows)
+}
+
+/// The latest time of a series in a recording read up to its first undecodable message (a
+/// recorder killed mid-write leaves a partial last message).
+fn latest_time_readable(path: &Path, entity: &str) -> (f64, usize) {
+    let file = std::fs::File::open(path).unwrap();
+    let (mut latest, mut messages) = (f64::NEG_INFINITY, 0);
+    for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
+        let Ok(msg) = msg else { break };
+        messages += 1;
+        if let LogMsg::ArrowMsg(store, arrow) = msg {
+            let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+            let times = chunk.timelines().get(&TIMELINE.into());
+            if store.kind() == rerun::StoreKind::Recording
+                && chunk.entity_path().to_string() == entity
+                && let Some(tc) = times
+            {
+                for t in tc.times_raw() {
+                    latest = latest.max(*t as f64 * 1e-9);
+                }
+            }
+        }
+    }
+    (latest, messages)
+}
+
+/// `kill -9` of the recorder in the middle of a live session: both files it leaves read up to
+/// within a second of the kill (the session log row by row, the recording message by message).
+/// The mechanism is the incremental writing (the session log by the session's thread, the
+/// recording by `record::LiveRecorder` in 0.5 s batches, each flushed); a recorder that keeps the
+/// session in memory and writes it at the end (as `record --source` did before) leaves nothing,
+/// and this test fails (checked once). It also runs
+/// without --controller: the rig's own is kept (the software rig starts with none).
+#[test]
+fn a_recorder_killed_mid_session_leaves_both_files_readable_to_the_last_second() {
+    let (rig, host) = (free_port(), free_port());
+    let mut emulator = Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(["rig-emulator", "--duration", "30"])
+        .args(["--bind", &format!("127.0.0.1:{rig}")])
+        .args(["--peer", &format!("127.0.0.1:{host}")])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let dir = tmp("killed");
+    let rrd = dir.join("killed.rrd");
+    let csv = dir.join("killed.session").join("telemetry.csv");
+    let mut recorder = Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(["record", "--source", &format!("udp://127.0.0.1:{host}")])
+        .args(["--rig", &format!("127.0.0.1:{rig}"), "--duration", "30"])
+        .args(["--frames", "0", "--rrd"])
+        .arg(&rrd)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // The first flushed message: the session's data starts no later than this.
+    let t0 = std::time::Instant::now();
+    let seen = loop {
+        let rows = std::fs::read_to_string(&csv).map_or(0, |s| s.lines().count());
+        if rows > 1 {
+            break std::time::Instant::now();
+        }
+        assert!(t0.elapsed().as_secs() < 20, "no telemetry written in 20 s");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    recorder.kill().unwrap(); // SIGKILL
+    let killed = std::time::Instant::now();
+    recorder.wait().unwrap();
+    emulator.kill().ok();
+    emulator.wait().ok();
+    let span = killed.duration_since(seen).as_secs_f64();
+    let (header, rows) = read_partial_csv(&csv);
+    assert_eq!(header.len(), 77, "the session log's columns");
+    // host_time_us: the host's clock since the session started (the rig's clock goes on from
+    // before the recorder listened).
+    let last_t = rows.last().unwrap()[0] * 1e-6;
+    assert!(
+        last_t >= span - 1.0,
+        "the CSV ends at {last_t:.3} s of a session of at least {span:.3} s"
+    );
+    let (latest, messages) = latest_time_readable(&rrd, "/plots/sgp2/kal_kd");
+    assert!(messages > 10, "{messages} messages readable");
+    assert!(
+        latest >= span - 1.0,
+        "the recording ends at {latest:.3} s of a session of at least {span:.3} s"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

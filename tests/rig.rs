@@ -218,8 +218,39 @@ fn gains_out_of_range_are_refused_whole() {
     };
     let err = rig.apply(&msg(values)).unwrap_err();
     assert!(err.contains("kd_x"), "{err}");
+    // The telemetry acknowledges it: one refused, none applied (docs/protocol.md "Gains").
+    let t = rig.tick();
+    assert_eq!((t.gains_applied, t.gains_refused), (0, 1));
     values[12] = 30000.0;
     rig.apply(&msg(values)).unwrap();
+    let t = rig.tick();
+    assert_eq!((t.gains_applied, t.gains_refused), (1, 1));
+}
+
+/// Status bit 0x10 says the rig's envelope changed the last set-point's targets: set by a target
+/// past the strokes (17 deg of yaw on SGP2, which reaches 13.6 alone: docs/protocol.md's reach
+/// table), clear after one inside them,
+/// and not the same as 0x02 (a limit reached: no limb is at its end yet).
+#[test]
+fn a_clamped_target_is_reported_until_the_next_set_point() {
+    let mut rig = RigSim::new(1);
+    rig.apply(&setpoint(
+        1,
+        ControllerId::Ic,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.3],
+    ))
+    .unwrap();
+    let t = rig.tick();
+    assert_ne!(t.status & status::TARGET_CLAMPED, 0, "{:#04x}", t.status);
+    assert_eq!(t.status & status::LIMIT_REACHED, 0, "{:#04x}", t.status);
+    rig.apply(&setpoint(
+        2,
+        ControllerId::Ic,
+        [0.0, 0.0, 0.001, 0.0, 0.0, 0.0],
+    ))
+    .unwrap();
+    let t = rig.tick();
+    assert_eq!(t.status & status::TARGET_CLAMPED, 0, "{:#04x}", t.status);
 }
 
 /// Host side of a loopback run: send set-points every 10 ms, count telemetry.
@@ -847,4 +878,61 @@ fn the_software_rig_is_the_coupled_machine_moving_one_sgp_loads_its_neighbours()
     assert!(lateral(1) > 15.0);
     assert!(lateral(0) > 0.2 * lateral(1) && lateral(2) > 0.1 * lateral(1));
     assert!(moved(0) > 1e-3, "SGP1 yields under SGP2's reaction");
+}
+
+/// The accelerated rig (`rig-emulator --speed`, for soak tests): ten times real time, every
+/// tick sent with its rig-time stamp, the host's wall-clock heartbeats keep it alive (the
+/// watchdog scaled to 50 ms of wall time: unscaled, 10 ms heartbeats are 100 ms of rig time and
+/// it trips, which this test would catch), and the host's frames follow the rig's clock.
+#[test]
+fn an_accelerated_rig_sends_every_tick_in_a_tenth_of_the_time_without_tripping_the_watchdog() {
+    use scolio_studio::rig::emulator::run_at;
+    use scolio_studio::rig::host::run_live_on;
+    let rig_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let host = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
+    let emulator = std::thread::spawn(move || {
+        let mut rig = RigSim::new(3);
+        let t0 = std::time::Instant::now();
+        let report = run_at(
+            &rig_socket,
+            host_addr,
+            &mut rig,
+            LinkFaults::default(),
+            4.0,
+            10.0,
+        )
+        .unwrap();
+        (report, t0.elapsed().as_secs_f64())
+    });
+    let rest = Target::rest(1.0);
+    let live = run_live_on(
+        host,
+        rig_addr,
+        RigMachine::shipped(),
+        ControllerId::Ic,
+        [rest, sgp2_target(), rest],
+        0.45,
+    )
+    .unwrap();
+    let (report, wall) = emulator.join().unwrap();
+    assert_eq!(report.ticks, 4000);
+    assert!(
+        wall < 1.0,
+        "4 s of rig time took {wall:.2} s of wall time at 10x"
+    );
+    assert_eq!(
+        report.watchdog_at_us, None,
+        "the host's heartbeats kept it alive"
+    );
+    // Frames carry rig time: 0.45 s of wall time is about 4.5 s of the rig's clock (all of its
+    // 4 s once the host is listening).
+    let last = live.frames.last().unwrap().t;
+    assert!(
+        last > 3.0,
+        "the host's frames reach {last:.2} s of rig time"
+    );
+    // SGP2 moved to its target (rig time: the 1 s plan is 0.1 s of wall time).
+    let moved = live.frames.last().unwrap().poses[1].position - live.frames[0].poses[1].position;
+    assert!(moved.norm() > 0.01, "SGP2 moved {:.4} m", moved.norm());
 }

@@ -291,9 +291,10 @@ fn window_screenshot(name: &str, args: &[&str]) -> (f64, f64, Vec<String>) {
     }
     let (skin, ring) = (skin as f64 / n as f64, ring as f64 / n as f64);
     eprintln!("{name}: centre of the window: skin {skin:.3}, ring {ring:.3}");
+    // Each session's log folder: its telemetry.
     let saved = std::fs::read_dir(dir.join("live-sessions"))
         .map(|d| {
-            d.map(|e| std::fs::read_to_string(e.unwrap().path()).unwrap())
+            d.map(|e| std::fs::read_to_string(e.unwrap().path().join("telemetry.csv")).unwrap())
                 .collect()
         })
         .unwrap_or_default();
@@ -477,8 +478,15 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     // The session is saved when it ends (nothing is lost by going back to the simulation).
     let saved: Vec<_> = std::fs::read_dir(&save_dir).unwrap().collect();
     assert_eq!(saved.len(), 1);
-    let csv = std::fs::read_to_string(saved[0].as_ref().unwrap().path()).unwrap();
-    assert_eq!(csv.lines().count(), n + 1, "a header and every sample");
+    let log = saved[0].as_ref().unwrap().path();
+    let csv = std::fs::read_to_string(log.join("telemetry.csv")).unwrap();
+    assert_eq!(csv.lines().count(), n + 1, "a header and every message");
+    // The commands sent are logged too: the set-point of "Enable and send", clamped as sent.
+    let commands = std::fs::read_to_string(log.join("commands.csv")).unwrap();
+    assert!(
+        commands.lines().any(|l| l.contains(",setpoint,1,")),
+        "{commands}"
+    );
     assert!(h.state().message.contains("live session saved to"));
     std::fs::remove_dir_all(&save_dir).unwrap();
     assert_eq!(

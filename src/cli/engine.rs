@@ -103,8 +103,20 @@ pub struct RunArgs {
     /// Replace the run's motion by a trajectory file.
     #[arg(long)]
     pub trajectory: Option<PathBuf>,
+    /// The controller [required unless --study names one; with `record --source`, the rig's
+    /// own unless given].
     #[arg(long, value_enum)]
-    pub controller: ControllerChoice,
+    pub controller: Option<ControllerChoice>,
+    /// A controller parameter set after the run's presets, NAME=VALUE (repeatable), by the
+    /// names of the studio's gains panel (e.g. kd_x, am_z, p1_alpha); each is checked by the
+    /// controller. On a machine run, sgpK/NAME sets it on SGP K only, NAME on all three.
+    #[arg(long = "gain", value_name = "NAME=VALUE")]
+    pub gains: Vec<String>,
+    /// A study file as the studio saves it: its run, controller, trajectory, seed, perturbation,
+    /// noise and gains (a run-M study runs the whole machine, its own machine file or the
+    /// shipped one); --gain values go on top of its gains.
+    #[arg(long, conflicts_with_all = ["run", "controller", "trajectory", "seed", "perturbation"])]
+    pub study: Option<PathBuf>,
     /// Seed of the measurement noise and of the controller's model perturbation.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -128,10 +140,89 @@ pub struct RunArgs {
 }
 
 impl RunArgs {
+    /// The controller asked for: `--controller`, else the study's.
+    pub fn controller_choice(&self) -> Result<Option<ControllerChoice>, String> {
+        if self.controller.is_some() {
+            return Ok(self.controller);
+        }
+        Ok(match self.study()? {
+            Some(study) => Some(
+                match crate::scene::study::controller_kind(&study.run.controller)? {
+                    crate::sim::request::ControllerKind::Ic => ControllerChoice::Ic,
+                    crate::sim::request::ControllerKind::Mraic => ControllerChoice::Mraic,
+                },
+            ),
+            None => None,
+        })
+    }
+
+    fn required_controller(&self) -> Result<ControllerChoice, String> {
+        self.controller_choice()?
+            .ok_or_else(|| "give --controller ic|mraic (or --study FILE that names one)".into())
+    }
+
+    /// The study file, read and checked, when --study is given.
+    pub fn study(&self) -> Result<Option<crate::scene::study::Study>, String> {
+        self.study
+            .as_deref()
+            .map(crate::scene::study::Study::load)
+            .transpose()
+    }
+
+    /// The `--gain` values, in order.
+    pub fn gain_values(&self) -> Result<Vec<(String, f64)>, String> {
+        parse_gains(&self.gains)
+    }
+
     pub fn request(&self) -> Result<crate::sim::request::RunRequest, String> {
         use crate::control::kalman::KalmanForm;
+        use crate::sim::runs::RunDReference;
+        let mut req = match self.study()? {
+            Some(study) if study.is_machine() => {
+                return Err(format!(
+                    "{}: a run-M study moves the whole machine (`scolio simulate --study` and `scolio record --study` run it so)",
+                    self.study.as_ref().expect("a study").display()
+                ));
+            }
+            Some(study) => study.request()?,
+            None => self.paper_request()?,
+        };
+        req.dt = self.dt;
+        req.substeps = self.substeps;
+        req.kalman = match self.kalman {
+            KalmanChoice::Shared => KalmanForm::Shared,
+            KalmanChoice::PerAxis => KalmanForm::PerAxis,
+        };
+        req.reference = match self.reference {
+            ReferenceChoice::Paper => RunDReference::Paper,
+            ReferenceChoice::Eq34 => RunDReference::Eq34,
+        };
+        req.stop_at_contact_limit = self.contact_limit == ContactLimitChoice::Stop;
+        // Checked by the controller, with its own message, when the run is prepared.
+        req.parameters.extend(self.gain_values()?);
+        Ok(req)
+    }
+
+    /// The paper's run asked for (the study's, or --run), for its motion.
+    pub fn paper_run(&self) -> Result<crate::sim::runs::PaperRun, String> {
+        use crate::sim::runs::PaperRun;
+        if let Some(study) = self.study()? {
+            return crate::scene::study::paper_run(&study.run.run);
+        }
+        Ok(match self.run {
+            ClosedLoopRun::B => PaperRun::B,
+            ClosedLoopRun::C => PaperRun::C,
+            ClosedLoopRun::D => PaperRun::D,
+            ClosedLoopRun::M => {
+                return Err("run M moves the whole machine: give --machine FILE".into());
+            }
+        })
+    }
+
+    /// The run, controller, trajectory, seed and perturbation of the command line.
+    fn paper_request(&self) -> Result<crate::sim::request::RunRequest, String> {
         use crate::sim::request::RunRequest;
-        use crate::sim::runs::{PaperRun, RunDReference};
+        use crate::sim::runs::PaperRun;
         let run = match self.run {
             ClosedLoopRun::B => PaperRun::B,
             ClosedLoopRun::C => PaperRun::C,
@@ -143,26 +234,57 @@ impl RunArgs {
                 );
             }
         };
-        let controller = self.controller.single()?;
+        let controller = self.required_controller()?.single()?;
         let mut req = RunRequest::new(run, controller);
         if let Some(path) = &self.trajectory {
             req.trajectory = Some(load_trajectory(path).map_err(|e| e.to_string())?);
         }
         req.seed = self.seed;
-        req.dt = self.dt;
-        req.substeps = self.substeps;
         req.perturbation = self.perturbation;
-        req.kalman = match self.kalman {
-            KalmanChoice::Shared => KalmanForm::Shared,
-            KalmanChoice::PerAxis => KalmanForm::PerAxis,
-        };
-        req.reference = match self.reference {
-            ReferenceChoice::Paper => RunDReference::Paper,
-            ReferenceChoice::Eq34 => RunDReference::Eq34,
-        };
-        req.stop_at_contact_limit = self.contact_limit == ContactLimitChoice::Stop;
         Ok(req)
     }
+}
+
+/// `--gain NAME=VALUE` values: each a name and a finite number.
+pub fn parse_gains(given: &[String]) -> Result<Vec<(String, f64)>, String> {
+    given
+        .iter()
+        .map(|g| {
+            let (name, value) = g
+                .split_once('=')
+                .ok_or_else(|| format!("--gain {g}: expected NAME=VALUE (e.g. kd_x=40000)"))?;
+            let v: f64 = value
+                .trim()
+                .parse()
+                .map_err(|_| format!("--gain {g}: \"{value}\" is not a number"))?;
+            if !v.is_finite() {
+                return Err(format!("--gain {g}: the value is not finite"));
+            }
+            Ok((name.trim().to_string(), v))
+        })
+        .collect()
+}
+
+/// Machine parameters from `NAME=VALUE` pairs: `sgpK/NAME` for SGP K, `NAME` for all three.
+pub(super) fn machine_parameters(
+    values: &[(String, f64)],
+    into: &mut [Vec<(String, f64)>; 3],
+) -> Result<(), String> {
+    for (key, v) in values {
+        match key.split_once('/') {
+            None => into.iter_mut().for_each(|p| p.push((key.clone(), *v))),
+            Some((sgp, name)) => {
+                let k = match sgp {
+                    "sgp1" => 0,
+                    "sgp2" => 1,
+                    "sgp3" => 2,
+                    _ => return Err(format!("gain {key}: {sgp} is not sgp1, sgp2 or sgp3")),
+                };
+                into[k].push((name.to_string(), *v));
+            }
+        }
+    }
+    Ok(())
 }
 
 #[derive(clap::Args, Debug)]
@@ -310,9 +432,25 @@ pub(super) fn inverse_dynamics_command(args: &InverseDynamicsArgs) -> Result<(),
     Ok(())
 }
 
+/// The machine a run is on: --machine, or a run-M study's (its own machine file or the
+/// shipped one); `None` for a single-SGP run.
+pub(super) fn machine_of(
+    spec: &RunArgs,
+    machine: Option<&PathBuf>,
+) -> Result<Option<PathBuf>, String> {
+    if let Some(m) = machine {
+        return Ok(Some(m.clone()));
+    }
+    Ok(spec.study()?.filter(|s| s.is_machine()).map(|s| {
+        s.run
+            .machine
+            .unwrap_or_else(|| crate::io::shipped(crate::io::machine_toml::SHIPPED_MACHINE))
+    }))
+}
+
 pub(super) fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
-    if let Some(machine) = &args.machine {
-        return machine_simulate_command(args, machine);
+    if let Some(machine) = machine_of(&args.spec, args.machine.as_ref())? {
+        return machine_simulate_command(args, &machine);
     }
     use crate::sim::request::run_request;
     use crate::sim::summary::Summary;
@@ -472,21 +610,39 @@ pub(super) fn machine_outcome(
         return Err("--trajectory with --machine: give a machine run (--run M|B|C|D); machine trajectories go to `scolio inverse-dynamics --machine`".into());
     }
     let (ex, torso) = load_machine_and_torso(machine).map_err(|e| e.to_string())?;
-    let run = match spec.run {
-        ClosedLoopRun::M => MachineRun::M,
-        ClosedLoopRun::B => MachineRun::Paper(PaperRun::B),
-        ClosedLoopRun::C => MachineRun::Paper(PaperRun::C),
-        ClosedLoopRun::D => MachineRun::Paper(PaperRun::D),
+    let mut req = match spec.study()? {
+        Some(study) if study.is_machine() => study.machine_request()?.0,
+        Some(study) => {
+            // A single-SGP study on the machine: its run as SGP2's motion, its gains on all
+            // three SGPs.
+            let single = study.request()?;
+            let mut req = MachineRunRequest::new(MachineRun::Paper(single.run), single.controller);
+            req.seed = single.seed;
+            req.perturbation = single.perturbation;
+            req.noise_scale = single.noise_scale;
+            machine_parameters(&single.parameters, &mut req.parameters)?;
+            req
+        }
+        None => {
+            let run = match spec.run {
+                ClosedLoopRun::M => MachineRun::M,
+                ClosedLoopRun::B => MachineRun::Paper(PaperRun::B),
+                ClosedLoopRun::C => MachineRun::Paper(PaperRun::C),
+                ClosedLoopRun::D => MachineRun::Paper(PaperRun::D),
+            };
+            let (controller, coupled) = spec.required_controller()?.kind();
+            let mut req = MachineRunRequest::new(run, controller);
+            req.coupled = coupled;
+            req.seed = spec.seed;
+            req.perturbation = spec.perturbation;
+            req
+        }
     };
-    let (controller, coupled) = spec.controller.kind();
-    let mut req = MachineRunRequest::new(run, controller);
-    req.coupled = coupled;
-    req.seed = spec.seed;
+    machine_parameters(&spec.gain_values()?, &mut req.parameters)?;
     if let Some(dt) = spec.dt {
         req.dt = dt;
     }
     req.substeps = spec.substeps;
-    req.perturbation = spec.perturbation;
     req.correction = correction;
     req.kalman = match spec.kalman {
         KalmanChoice::Shared => crate::control::kalman::KalmanForm::Shared,

@@ -13,9 +13,14 @@ pub struct RigEmulatorArgs {
     /// The host: telemetry goes there, and commands are taken only from there.
     #[arg(long, default_value = "127.0.0.1:9871")]
     pub peer: std::net::SocketAddr,
-    /// Seconds to run (real time).
+    /// Seconds to run (of the rig's time: wall time unless --speed).
     #[arg(long, default_value_t = 60.0)]
     pub duration: f64,
+    /// Run this many times faster than real time (a soak test: --speed 10 --duration 1800 sends
+    /// 30 minutes of telemetry in 3): ticks and timestamps in rig time, the watchdog kept at
+    /// 50 ms of wall time.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
     /// Probability of dropping a telemetry datagram.
     #[arg(long, default_value_t = 0.0)]
     pub loss: f64,
@@ -113,9 +118,21 @@ pub struct RecordArgs {
     /// The rig's address: commands go there and telemetry is taken only from there.
     #[arg(long, default_value = "127.0.0.1:9870")]
     pub rig: std::net::SocketAddr,
-    /// Seconds of live data to record.
+    /// Seconds of live data to record (wall clock).
     #[arg(long, default_value_t = 5.0)]
     pub duration: f64,
+    /// With --source: the session log's folder, telemetry.csv (every message as it arrived)
+    /// and commands.csv (every command sent), written as the session goes (docs/protocol.md
+    /// "Session logs") [default: the .rrd's path with .session].
+    #[arg(long, requires = "source")]
+    pub log_dir: Option<PathBuf>,
+    /// With --source: plot samples per second of rig time in the recording (the session log
+    /// has every message).
+    #[arg(long, default_value_t = 100.0, requires = "source")]
+    pub rrd_rate: f64,
+    /// With --source: 3D frames per second of rig time in the recording (at most --rrd-rate).
+    #[arg(long, default_value_t = 25.0, requires = "source")]
+    pub scene_rate: f64,
     /// With --source: the machine the rig is [default: the shipped patient's].
     #[arg(long, requires = "source")]
     pub rig_machine: Option<PathBuf>,
@@ -152,43 +169,16 @@ pub(super) fn record_command(args: &RecordArgs) -> Result<(), String> {
         _ => (shipped(DEFAULT_SCAN), shipped(DEFAULT_LANDMARKS)),
     };
     let patient = load_patient(&scan, &landmarks)?;
-    if let Some(machine) = &args.machine {
-        return record_machine(args, &patient, machine, t0);
+    if let Some(source) = &args.source {
+        return record_live(args, &patient, source, t0);
+    }
+    if let Some(machine) = super::engine::machine_of(&args.spec, args.machine.as_ref())? {
+        return record_machine(args, &patient, &machine, t0);
     }
     let options = args.options();
-    let (outcome, report) = match &args.source {
-        None => {
-            let outcome = crate::sim::request::run_request(&args.spec.request()?)?;
-            let scene = scene_of_run(&patient, &outcome);
-            let report = record(&args.rrd, &scene, &outcome, &options)?;
-            (outcome, report)
-        }
-        Some(source) => {
-            // All three SGPs live: each with its own samples and impedance estimate, its ring's
-            // six pads.
-            let machine = rig_machine(args.rig_machine.as_deref())?;
-            let (outcome, frames) = live_outcome(source, args, &machine)?;
-            let scene = crate::scene::scene_of_live(
-                &patient,
-                &machine.exoskeleton,
-                &frames,
-                &args.rig.to_string(),
-            );
-            let per: [Vec<crate::sim::closed_loop::Sample>; 3] =
-                std::array::from_fn(|k| frames.iter().map(|f| f.samples[k]).collect());
-            let pads = std::array::from_fn(|k| {
-                frames
-                    .iter()
-                    .map(|f| std::array::from_fn(|j| f.pad_n[6 * k + j]))
-                    .collect()
-            });
-            let samples = [&per[0][..], &per[1][..], &per[2][..]];
-            let sets = crate::record::three_sets(samples, pads, [None; 3], outcome.desired);
-            let events = crate::record::run_events(&outcome);
-            let report = crate::record::record_sets(&args.rrd, &scene, &sets, &events, &options)?;
-            (outcome, report)
-        }
-    };
+    let outcome = crate::sim::request::run_request(&args.spec.request()?)?;
+    let scene = scene_of_run(&patient, &outcome);
+    let report = record(&args.rrd, &scene, &outcome, &options)?;
     say_renderer(&report);
     eprintln!(
         "{} with {}: {} samples and {} frames ({}x{}) written to {} in {:.2} s (data {:.2} s, frames {:.2} s)",
@@ -275,7 +265,7 @@ pub(super) fn studio_command(_: &StudioArgs) -> Result<(), String> {
 }
 
 pub(super) fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String> {
-    use crate::rig::emulator::{LinkFaults, RigSim, SensorFaults, run};
+    use crate::rig::emulator::{LinkFaults, RigSim, SensorFaults, run_at};
     let p = |name: &str, v: f64| {
         if (0.0..=1.0).contains(&v) {
             Ok(v)
@@ -325,11 +315,24 @@ pub(super) fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String>
     let socket = std::net::UdpSocket::bind(args.bind)
         .map_err(|e| format!("cannot bind {}: {e}", args.bind))?;
     eprintln!(
-        "rig emulator on {} for {} s, telemetry to {} at 1 kHz",
-        args.bind, args.duration, args.peer
+        "rig emulator on {} for {} s of rig time, telemetry to {} at {} Hz",
+        args.bind,
+        args.duration,
+        args.peer,
+        1000.0 * args.speed
     );
-    let report = run(&socket, args.peer, &mut rig, faults, args.duration)
-        .map_err(|e| format!("rig emulator: {e}"))?;
+    if !(args.speed.is_finite() && (0.01..=100.0).contains(&args.speed)) {
+        return Err(format!("--speed {} must be in [0.01, 100]", args.speed));
+    }
+    let report = run_at(
+        &socket,
+        args.peer,
+        &mut rig,
+        faults,
+        args.duration,
+        args.speed,
+    )
+    .map_err(|e| format!("rig emulator: {e}"))?;
     eprintln!(
         "{} ticks; {} datagrams sent, {} dropped, {} reordered, {} duplicated; {} commands applied, {} refused{}",
         report.ticks,
@@ -347,21 +350,20 @@ pub(super) fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String>
     Ok(())
 }
 
-/// A live session with the rig, as the outcome of a run (so the plots and the recorder take it)
-/// and its frames (the scene of all three SGPs).
+/// `scolio record --source udp://ADDR`: a live session with the rig, written as it arrives
+/// (record::LiveRecorder: every message to the CSV, the recording at --rrd-rate), so that
+/// memory stays flat and a crash loses at most the last half second.
 #[cfg(feature = "record")]
-fn live_outcome(
-    source: &str,
+fn record_live(
     args: &RecordArgs,
-    machine: &crate::rig::envelope::RigMachine,
-) -> Result<
-    (
-        crate::sim::request::RunOutcome,
-        Vec<crate::rig::host::LiveFrame>,
-    ),
-    String,
-> {
+    patient: &crate::scene::PatientModel,
+    source: &str,
+    t0: std::time::Instant,
+) -> Result<(), String> {
+    use crate::record::{LiveRecorder, LiveRecording};
+    use crate::rig::host::LiveSession;
     use crate::rig::protocol::{ControllerId, Target};
+    use std::time::{Duration, Instant};
     let bind: std::net::SocketAddr = source
         .strip_prefix("udp://")
         .ok_or(format!("--source {source}: expected udp://ADDRESS:PORT"))?
@@ -370,14 +372,29 @@ fn live_outcome(
     if !(args.duration.is_finite() && args.duration > 0.0) {
         return Err(format!("--duration {} must be positive", args.duration));
     }
-    let controller = match args.spec.controller.single()? {
-        crate::sim::request::ControllerKind::Ic => ControllerId::Ic,
-        crate::sim::request::ControllerKind::Mraic => ControllerId::Mraic,
+    for (name, rate) in [("rrd-rate", args.rrd_rate), ("scene-rate", args.scene_rate)] {
+        if !(rate.is_finite() && rate > 0.0) {
+            return Err(format!("--{name} {rate} must be positive"));
+        }
+    }
+    let machine = rig_machine(args.rig_machine.as_deref())?;
+    // The controller given (or the study's); without one, the rig's own.
+    let chosen = match args.spec.controller_choice()? {
+        None => None,
+        Some(c) => Some(match c.single()? {
+            crate::sim::request::ControllerKind::Ic => ControllerId::Ic,
+            crate::sim::request::ControllerKind::Mraic => ControllerId::Mraic,
+        }),
     };
+    let mut gains: [Vec<(String, f64)>; 3] = Default::default();
+    if let Some(study) = args.spec.study()? {
+        let values: Vec<(String, f64)> = study.gains.into_iter().collect();
+        super::engine::machine_parameters(&values, &mut gains)?;
+    }
+    super::engine::machine_parameters(&args.spec.gain_values()?, &mut gains)?;
     // The run's motion for SGP2 (its end point relative to the paper's rest, as an offset from
     // the rig's SGP2 rest), SGP1 and SGP3 held at rest.
-    let req = args.spec.request()?;
-    let run = crate::sim::runs::trajectory(req.run);
+    let run = crate::sim::runs::trajectory(args.spec.paper_run()?);
     let end = run.sample(run.duration()).chi;
     let q0 = crate::model::trajectory::PAPER_Q0;
     let rest = Target {
@@ -388,18 +405,74 @@ fn live_outcome(
         pose: std::array::from_fn(|i| (end[i] - q0[i]) as f32),
         duration_s: 1.0,
     };
+    let log_dir = args
+        .log_dir
+        .clone()
+        .unwrap_or_else(|| args.rrd.with_extension("session"));
+    let what = LiveRecording {
+        rrd: args.rrd.clone(),
+        every_s: 1.0 / args.rrd_rate,
+        scene_every_s: 1.0 / args.scene_rate,
+        // As a simulation's: spread evenly over the session, the first at its start.
+        render: (args.frames > 0)
+            .then(|| (args.frames, args.duration / (args.frames.max(2) - 1) as f64)),
+        options: args.options(),
+    };
+    let rig = args.rig.to_string();
+    let mut recorder = LiveRecorder::create(&what, patient, &machine.exoskeleton, &rig)?;
     eprintln!(
-        "live: {} s from the rig at {} (host {bind})",
-        args.duration, args.rig
-    );
-    let live = crate::rig::host::run_live(
-        bind,
-        args.rig,
-        machine.clone(),
-        controller,
-        [rest, sgp2, rest],
+        "live: {} s from the rig at {rig} (host {bind}), to {} and {}",
         args.duration,
-    )?;
+        args.rrd.display(),
+        log_dir.display()
+    );
+    let session = LiveSession::connect_logged(bind, args.rig, machine.clone(), || {}, &log_dir)?;
+    let started = Instant::now();
+    let end_at = started + Duration::from_secs_f64(args.duration);
+    // Without a controller given, the one the rig reports running (its first telemetry).
+    let controller = match chosen {
+        Some(c) => c,
+        None => loop {
+            let frames = session.drain_frames();
+            recorder.append(&frames)?;
+            if let Some(f) = frames.first() {
+                break f.controller;
+            }
+            if Instant::now() >= end_at {
+                break ControllerId::None;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        },
+    };
+    if controller == ControllerId::None {
+        eprintln!(
+            "warning: the rig runs no controller and none was given (--controller ic|mraic): it stays where it is"
+        );
+    }
+    session.set_point(true, controller, &[rest, sgp2, rest])?;
+    for (k, values) in gains.iter().enumerate() {
+        if !values.is_empty() {
+            if controller == ControllerId::None {
+                return Err("--gain needs a controller: give --controller ic|mraic".into());
+            }
+            session.gains(k as u8 + 1, controller, values)?;
+        }
+    }
+    let mut failed = None;
+    while Instant::now() < end_at {
+        std::thread::sleep(Duration::from_millis(50).min(end_at - Instant::now().min(end_at)));
+        if let Err(e) = recorder.append(&session.drain_frames()) {
+            failed = Some(e);
+            break;
+        }
+    }
+    let log_error = session.log_error();
+    let live = session.finish();
+    if let Some(e) = failed {
+        return Err(format!("{e} (the files hold the session up to there)"));
+    }
+    recorder.append(&live.frames)?;
+    let report = recorder.finish()?;
     let s = &live.stats;
     eprintln!(
         "live: {} telemetry messages, {} lost, {} reordered, {} duplicates, {} malformed, {} from other addresses; {} poses not solved",
@@ -411,18 +484,32 @@ fn live_outcome(
         s.from_other_peer,
         live.fk_failures
     );
-    if live.frames.is_empty() {
+    match (&report.adapter, &report.no_images) {
+        (Some(a), _) => eprintln!("renderer: {a}"),
+        (None, Some(why)) => eprintln!("warning: no rendered frames in the recording: {why}"),
+        _ => {}
+    }
+    eprintln!(
+        "live rig at {rig} with {controller:?}: {} messages ({:.2} s of rig time) logged to {}, {} samples and {} frames to {} in {:.2} s",
+        report.messages,
+        report.last_t,
+        log_dir.display(),
+        report.samples,
+        report.frames_rendered,
+        args.rrd.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    if let Some(e) = log_error {
+        return Err(format!("{e} (the log holds the session up to there)"));
+    }
+    if let Some(e) = live.error {
+        return Err(format!("{e} (the files hold the session up to there)"));
+    }
+    if report.messages == 0 {
         return Err(format!(
-            "no telemetry from the rig at {} in {} s",
-            args.rig, args.duration
+            "no telemetry from the rig at {rig} in {} s",
+            args.duration
         ));
     }
-    let outcome = crate::rig::host::outcome_of_live(
-        live.sgp_samples(1),
-        &args.rig.to_string(),
-        machine,
-        1,
-        controller,
-    );
-    Ok((outcome, live.frames))
+    Ok(())
 }

@@ -62,7 +62,15 @@ pub struct RigSim {
     pub enabled: bool,
     pub controller: ControllerId,
     pub estop: bool,
+    /// The watchdog's period in rig time (us): [`WATCHDOG_US`], or that many wall
+    /// microseconds on an accelerated rig ([`run_at`]).
+    pub watchdog_us: u64,
     pub watchdog_tripped: bool,
+    /// The last set-point's targets were changed by the envelope (status TARGET_CLAMPED).
+    pub target_clamped: bool,
+    /// Gains messages applied and refused (the telemetry's acknowledgement, wrapping).
+    pub gains_applied: u8,
+    pub gains_refused: u8,
     /// Rig time (us).
     pub now_us: u64,
     last_command_us: u64,
@@ -116,6 +124,10 @@ impl RigSim {
             controller: ControllerId::None,
             estop: false,
             watchdog_tripped: false,
+            watchdog_us: WATCHDOG_US,
+            target_clamped: false,
+            gains_applied: 0,
+            gains_refused: 0,
             now_us: 0,
             last_command_us: 0,
             ramp: 0.0,
@@ -145,12 +157,14 @@ impl RigSim {
                 self.enabled = s.enable && !self.estop;
                 self.controller = s.controller;
                 let t = self.now_us as f64 * 1e-6;
-                for (k, target) in s.targets.iter().enumerate() {
+                self.target_clamped = false;
+                for (k, sent) in s.targets.iter().enumerate() {
                     let rest = self.machine.rest_chi(k);
                     let from = self.state.machine.pose[k].to_xyz_angles();
                     // The envelope again, on the rig's side, whatever was sent.
                     let sgp = &self.machine.exoskeleton.sgps[k];
-                    let target = super::envelope::clamp_target_to_stroke(sgp, &rest, target);
+                    let target = super::envelope::clamp_target_to_stroke(sgp, &rest, sent);
+                    self.target_clamped |= target.pose != sent.pose;
                     let u = &mut self.units[k];
                     u.trajectory = super::envelope::setpoint_plan(&rest, from, &target)?;
                     u.since = t;
@@ -167,31 +181,41 @@ impl RigSim {
                 Ok(())
             }
             Payload::Gains(g) => {
-                let u = &mut self.units[(g.sgp - 1) as usize];
-                let c: &mut dyn Controller = match g.controller {
-                    ControllerId::Ic => &mut u.ic,
-                    ControllerId::Mraic => &mut u.mraic,
-                    ControllerId::None => return Err("gains for no controller".into()),
-                };
-                // All or nothing: the controller checks each value; on the first refusal the
-                // values set before it are put back.
-                let before = c.parameters();
-                for (name, v) in gain_names(g.controller).iter().zip(g.values.iter()) {
-                    if !before.iter().any(|s| &s.name == name) {
-                        continue;
-                    }
-                    if let Err(e) = c.set_parameter(name, *v as f64) {
-                        for s in &before {
-                            c.set_parameter(&s.name, s.value)
-                                .expect("a value the controller held is valid");
-                        }
-                        return Err(e.to_string());
-                    }
+                let r = self.apply_gains(g);
+                match r {
+                    Ok(()) => self.gains_applied = self.gains_applied.wrapping_add(1),
+                    Err(_) => self.gains_refused = self.gains_refused.wrapping_add(1),
                 }
-                Ok(())
+                r
             }
             Payload::Telemetry(_) => Err("a rig does not take telemetry".into()),
         }
+    }
+
+    /// A gains message, all or nothing.
+    fn apply_gains(&mut self, g: &super::protocol::Gains) -> Result<(), String> {
+        let u = &mut self.units[(g.sgp - 1) as usize];
+        let c: &mut dyn Controller = match g.controller {
+            ControllerId::Ic => &mut u.ic,
+            ControllerId::Mraic => &mut u.mraic,
+            ControllerId::None => return Err("gains for no controller".into()),
+        };
+        // All or nothing: the controller checks each value; on the first refusal the values
+        // set before it are put back.
+        let before = c.parameters();
+        for (name, v) in gain_names(g.controller).iter().zip(g.values.iter()) {
+            if !before.iter().any(|s| &s.name == name) {
+                continue;
+            }
+            if let Err(e) = c.set_parameter(name, *v as f64) {
+                for s in &before {
+                    c.set_parameter(&s.name, s.value)
+                        .expect("a value the controller held is valid");
+                }
+                return Err(e.to_string());
+            }
+        }
+        Ok(())
     }
 
     /// Unpowered, the lead-screw actuators do not back-drive: every SGP holds where it is
@@ -214,7 +238,8 @@ impl RigSim {
     pub fn tick(&mut self) -> Telemetry {
         let dt = TICK_US as f64 * 1e-6;
         let t = self.now_us as f64 * 1e-6;
-        if self.now_us.saturating_sub(self.last_command_us) >= WATCHDOG_US && !self.watchdog_tripped
+        if self.now_us.saturating_sub(self.last_command_us) >= self.watchdog_us
+            && !self.watchdog_tripped
         {
             self.watchdog_tripped = true;
         }
@@ -305,6 +330,8 @@ impl RigSim {
             duty_permille: [0; CHANNELS],
             controller: self.controller,
             status: 0,
+            gains_applied: self.gains_applied,
+            gains_refused: self.gains_refused,
         };
         for (k, sgp) in ex.sgps.iter().enumerate() {
             let limbs = inverse_kinematics(sgp, &self.state.machine.pose[k]);
@@ -344,7 +371,8 @@ impl RigSim {
         telemetry.status = (self.enabled as u8 * status::ENABLED)
             | (limit as u8 * status::LIMIT_REACHED)
             | (self.watchdog_tripped as u8 * status::WATCHDOG_TRIPPED)
-            | (self.estop as u8 * status::EMERGENCY_STOP);
+            | (self.estop as u8 * status::EMERGENCY_STOP)
+            | (self.target_clamped as u8 * status::TARGET_CLAMPED);
         self.now_us += TICK_US;
         if self.log.len() < self.log.capacity() {
             self.log.push((self.now_us, self.truth));
@@ -394,6 +422,29 @@ pub fn run(
     faults: LinkFaults,
     duration_s: f64,
 ) -> std::io::Result<EmulatorReport> {
+    run_at(socket, peer, rig, faults, duration_s, 1.0)
+}
+
+/// [`run`] `speed` times faster than real time (a soak test: an hour's telemetry in minutes):
+/// `duration_s` of rig time, a tick every 1 ms / `speed` of wall time. The rig's clock (the
+/// timestamps, the plans' durations) is rig time; the watchdog is scaled to stay 50 ms of wall
+/// time, since the host's heartbeats come in wall time.
+pub fn run_at(
+    socket: &std::net::UdpSocket,
+    peer: std::net::SocketAddr,
+    rig: &mut RigSim,
+    faults: LinkFaults,
+    duration_s: f64,
+    speed: f64,
+) -> std::io::Result<EmulatorReport> {
+    if !(speed.is_finite() && speed > 0.0) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("speed {speed} must be positive"),
+        ));
+    }
+    rig.watchdog_us = (WATCHDOG_US as f64 * speed).round() as u64;
+    let period_ns = TICK_US as f64 * 1e3 / speed;
     // The timestamps are the rig's clock: telemetry of tick k carries (k + 1) ms.
     use super::link::LinkStats;
     socket.set_nonblocking(true)?;
@@ -465,8 +516,8 @@ pub fn run(
             delayed.pop_front();
         }
         report.ticks += 1;
-        // Real time: the next tick at start + (k + 1) ms.
-        let next = start + std::time::Duration::from_micros((k + 1) * TICK_US);
+        // Real time (or `speed` times it): the next tick at start + (k + 1) ms / speed.
+        let next = start + std::time::Duration::from_nanos(((k + 1) as f64 * period_ns) as u64);
         let now = std::time::Instant::now();
         if next > now {
             std::thread::sleep(next - now);

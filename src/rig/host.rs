@@ -14,6 +14,7 @@ use super::protocol::{
     ControllerId, GAIN_SLOTS, Gains, MAX_DATAGRAM, Message, Payload, SetPoint, Target, encode,
     status,
 };
+use super::session_log::SessionLog;
 use crate::control::{Controller, ParamSpec};
 use crate::sim::closed_loop::Sample;
 use std::net::{SocketAddr, UdpSocket};
@@ -109,6 +110,10 @@ pub fn rig_parameter_specs(
     Ok(c.parameters())
 }
 
+/// The most frames a session holds for whoever takes them ([`LiveSession::drain_frames`]):
+/// 100 s of telemetry.
+pub const FRAME_BACKLOG: usize = 100_000;
+
 /// The latencies a session keeps (a minute of telemetry at 1 kHz; at most twice as many).
 pub const LATENCY_HISTORY: usize = 60_000;
 
@@ -124,8 +129,13 @@ fn push_latency(v: &mut Vec<f64>, x: f64) {
 /// What the session knows, shared between its thread and whoever shows it.
 #[derive(Clone, Debug)]
 pub struct LiveShared {
-    /// Every live frame so far (the session's recording).
+    /// The live frames not yet taken (at most [`FRAME_BACKLOG`]).
     pub frames: Vec<LiveFrame>,
+    /// Frames dropped because nobody took them in time (the oldest first).
+    pub frames_dropped: u64,
+    /// The rig's gains acknowledgement in its last telemetry: gains messages applied and
+    /// refused (counters wrapping at 256; docs/protocol.md "Gains").
+    pub rig_gains: Option<(u8, u8)>,
     pub stats: LinkStats,
     /// Datagram arrival to updated frame (us), per accepted telemetry: the latest
     /// [`LATENCY_HISTORY`] to 2 x [`LATENCY_HISTORY`] of them (bounded however long the session).
@@ -222,6 +232,10 @@ struct Outbox {
     buf: [u8; MAX_DATAGRAM],
     /// The session's start: time zero of the host's timestamps.
     started: Instant,
+    /// The session log (what was received and sent), when asked for; a failed write ends the
+    /// log (not the session) and is kept in `log_error`.
+    log: Option<SessionLog>,
+    log_error: Option<String>,
 }
 
 impl Outbox {
@@ -235,7 +249,22 @@ impl Outbox {
             },
             &mut self.buf,
         );
-        self.socket.send_to(&self.buf[..n], self.rig).map(|_| ())
+        let r = self.socket.send_to(&self.buf[..n], self.rig).map(|_| ());
+        if r.is_ok() {
+            let seq = self.sequence;
+            self.logged(|log| log.command(Instant::now(), seq, &payload));
+        }
+        r
+    }
+
+    /// Write to the log, if there is one; on failure close it and keep why.
+    fn logged(&mut self, write: impl FnOnce(&mut SessionLog) -> Result<(), String>) {
+        if let Some(log) = &mut self.log
+            && let Err(e) = write(log)
+        {
+            self.log_error = Some(format!("the session log stopped: {e}"));
+            self.log = None;
+        }
     }
 }
 
@@ -292,18 +321,47 @@ impl LiveSession {
         machine: RigMachine,
         wake: impl Fn() + Send + 'static,
     ) -> Result<Self, String> {
+        Self::start_logged(socket, rig, machine, wake, None)
+    }
+
+    /// [`LiveSession::connect`], with the session logged into `log_dir` as it happens
+    /// ([`SessionLog`]: every telemetry message and every command, flushed every 0.5 s).
+    pub fn connect_logged(
+        bind: SocketAddr,
+        rig: SocketAddr,
+        machine: RigMachine,
+        wake: impl Fn() + Send + 'static,
+        log_dir: &std::path::Path,
+    ) -> Result<Self, String> {
+        let socket = UdpSocket::bind(bind).map_err(|e| format!("cannot bind {bind}: {e}"))?;
+        Self::start_logged(socket, rig, machine, wake, Some(log_dir))
+    }
+
+    /// [`LiveSession::start`], logged into `log_dir` when given.
+    pub fn start_logged(
+        socket: UdpSocket,
+        rig: SocketAddr,
+        machine: RigMachine,
+        wake: impl Fn() + Send + 'static,
+        log_dir: Option<&std::path::Path>,
+    ) -> Result<Self, String> {
         let local = socket.local_addr().map_err(|e| e.to_string())?;
         socket
             .set_read_timeout(Some(Duration::from_millis(1)))
             .map_err(|e| e.to_string())?;
         let sender = socket.try_clone().map_err(|e| e.to_string())?;
         let started = Instant::now();
+        let log = log_dir
+            .map(|dir| SessionLog::create(dir, started))
+            .transpose()?;
         let rest = Target {
             pose: [0.0; 6],
             duration_s: 1.0,
         };
         let shared = Arc::new(Mutex::new(LiveShared {
             frames: Vec::with_capacity(4096),
+            frames_dropped: 0,
+            rig_gains: None,
             stats: LinkStats::default(),
             processing_us: Vec::with_capacity(4096),
             last_arrival: None,
@@ -333,6 +391,8 @@ impl LiveSession {
             sequence: 0,
             buf: [0; MAX_DATAGRAM],
             started,
+            log,
+            log_error: None,
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
@@ -442,9 +502,18 @@ impl LiveSession {
         std::mem::take(&mut lock(&self.shared).frames)
     }
 
+    /// Why the session log stopped, if it did (the session goes on without it).
+    pub fn log_error(&self) -> Option<String> {
+        lock(&self.outbox).log_error.clone()
+    }
+
     /// Disable the rig, stop the thread and hand over what the session recorded.
     pub fn finish(mut self) -> LiveRun {
         self.shutdown();
+        {
+            let mut o = lock(&self.outbox);
+            o.logged(SessionLog::flush);
+        }
         // The thread has ended: the recording is moved out, not copied.
         let mut s = lock(&self.shared);
         LiveRun {
@@ -491,6 +560,7 @@ fn link_loop(
     let mut planned = 0u64;
     let mut buf = [0u8; 2048];
     let mut next_beat = Instant::now();
+    let mut next_log_flush = Instant::now();
     let mut last_rearm: Option<Instant> = None;
     let mut last_estop: Option<Instant> = None;
     let mut last_wake = Instant::now();
@@ -504,6 +574,11 @@ fn link_loop(
             // A lost heartbeat is what the rig's watchdog is for.
             send(Payload::Heartbeat);
             next_beat = now + HEARTBEAT;
+        }
+        if now >= next_log_flush {
+            // The log flushes itself as rows come; this covers a stream that stopped.
+            lock(outbox).logged(SessionLog::flush);
+            next_log_flush = now + Duration::from_secs_f64(super::session_log::FLUSH_S);
         }
         let (n, from) = match socket.recv_from(&mut buf) {
             Ok(r) => r,
@@ -529,7 +604,11 @@ fn link_loop(
             continue;
         };
         let telemetry = match &msg.payload {
-            Payload::Telemetry(t) => *t,
+            Payload::Telemetry(t) => {
+                lock(outbox)
+                    .logged(|log| log.telemetry(arrived, msg.sequence, msg.timestamp_us, t));
+                *t
+            }
             Payload::EmergencyStop { reason } => {
                 let mut s = lock(shared);
                 s.rig_estops += 1;
@@ -556,7 +635,14 @@ fn link_loop(
             let mut s = lock(shared);
             s.stats = stats;
             s.fk_failures = state.fk_failures;
+            s.rig_gains = Some((telemetry.gains_applied, telemetry.gains_refused));
             if let Some(f) = frame {
+                if s.frames.len() >= FRAME_BACKLOG {
+                    // Nobody took them (a display that fell behind): the oldest half goes (the
+                    // session log has every message).
+                    s.frames.drain(..FRAME_BACKLOG / 2);
+                    s.frames_dropped += (FRAME_BACKLOG / 2) as u64;
+                }
                 s.frames.push(f);
                 s.last_arrival = Some(arrived);
                 if s.recent_arrivals.len() == 2000 {

@@ -9,3 +9,4 @@ pub mod host;
 pub mod link;
 pub mod live_state;
 pub mod protocol;
+pub mod session_log;

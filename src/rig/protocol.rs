@@ -30,6 +30,9 @@ pub mod status {
     pub const LIMIT_REACHED: u8 = 1 << 1;
     pub const WATCHDOG_TRIPPED: u8 = 1 << 2;
     pub const EMERGENCY_STOP: u8 = 1 << 3;
+    /// The last set-point's targets were changed by the rig's envelope (from that set-point to
+    /// the next).
+    pub const TARGET_CLAMPED: u8 = 1 << 4;
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -107,6 +110,10 @@ pub struct Telemetry {
     pub controller: ControllerId,
     /// [`status`] bits.
     pub status: u8,
+    /// Gains messages the rig applied since it started, wrapping at 256 (the acknowledgement).
+    pub gains_applied: u8,
+    /// Gains messages it refused (a value outside the controller's range), wrapping at 256.
+    pub gains_refused: u8,
 }
 
 /// Target of one SGP: its platform pose in its base frame and the time to reach it.
@@ -346,7 +353,8 @@ pub fn encode(msg: &Message, out: &mut [u8; MAX_DATAGRAM]) -> usize {
             t.duty_permille.iter().for_each(|v| w.i16(*v));
             w.u8(t.controller as u8);
             w.u8(t.status);
-            w.u16(0);
+            w.u8(t.gains_applied);
+            w.u8(t.gains_refused);
         }
         Payload::SetPoint(s) => {
             w.u8(s.enable as u8);
@@ -429,6 +437,8 @@ pub fn decode(d: &[u8]) -> Result<Message, DecodeError> {
                 duty_permille: [0; CHANNELS],
                 controller: ControllerId::None,
                 status: 0,
+                gains_applied: 0,
+                gains_refused: 0,
             };
             for v in &mut t.stroke_mm {
                 *v = r.f32("stroke_mm")?;
@@ -449,6 +459,8 @@ pub fn decode(d: &[u8]) -> Result<Message, DecodeError> {
             }
             t.controller = controller(r.u8())?;
             t.status = r.u8();
+            t.gains_applied = r.u8();
+            t.gains_refused = r.u8();
             Payload::Telemetry(t)
         }
         Kind::SetPoint => {

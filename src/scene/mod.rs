@@ -2,7 +2,10 @@
 //! scan, the four rings placed in series (ring k+1 = ring k composed with SGP k+1's pose; the hip
 //! ring fixed), the 18 limbs with their forces against the 90 N limit, the pads, the contact
 //! wrench of each moving ring, the spine with its driven vertebrae, and a ghost of the desired
-//! ring poses. Built once from a source, then sampled at any time. Nothing here draws.
+//! ring poses. Built once from a source, then sampled at any time. Nothing here draws. `study`:
+//! the study file a scene is made from (patient, run, gains, live rig).
+
+pub mod study;
 
 use crate::model::kinematics::inverse_kinematics;
 use crate::model::pose::{Pose, Vec3, Vec6};
@@ -107,11 +110,37 @@ impl Scene {
         true
     }
 
+    /// Keep a live scene bounded: the frames of the last `recent_s` all, the older ones thinned
+    /// to at most `older` ([`bound_history`]).
+    pub fn bound_history(&mut self, recent_s: f64, older: usize) {
+        bound_history(&mut self.frames, |f| f.t, recent_s, older);
+    }
+
     /// The frame at time `t`: the last one at or before it (clamped to the run).
     pub fn at(&self, t: f64) -> &SceneFrame {
         let k = self.frames.partition_point(|f| f.t <= t).max(1) - 1;
         &self.frames[k]
     }
+}
+
+/// Keep a time-ordered history bounded, however long the source runs: every item of the last
+/// `recent_s` (by `time`) kept, the older ones thinned to at most `older` (every other older one
+/// dropped, as often as needed, so the oldest is always kept and the older part spans the whole
+/// history evenly). Amortised O(1) per item pushed when called after each batch.
+pub fn bound_history<T>(items: &mut Vec<T>, time: impl Fn(&T) -> f64, recent_s: f64, older: usize) {
+    let Some(last) = items.last().map(&time) else {
+        return;
+    };
+    let split = items.partition_point(|x| time(x) < last - recent_s);
+    if split <= older.max(1) {
+        return;
+    }
+    let mut i = 0;
+    items.retain(|_| {
+        let keep = i >= split || i % 2 == 0;
+        i += 1;
+        keep
+    });
 }
 
 /// The patient as the scene needs it: scan, rings, the derived SGPs and their rest poses.

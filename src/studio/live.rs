@@ -99,35 +99,20 @@ pub struct LiveView {
     pub follow: bool,
     pub control: ControlState,
     pub error: Option<String>,
-    /// The session on disk as it arrives (all three SGPs and the pads, the machine CSV's
-    /// columns), flushed at least every [`FLUSH_S`]: a crash loses at most that.
-    pub file: Option<crate::tables::MachineTableWriter>,
-    last_flush: std::time::Instant,
+    /// Where the session's log goes (rig::session_log: every telemetry message and command,
+    /// written by the session's thread and flushed every 0.5 s).
+    pub log_dir: Option<std::path::PathBuf>,
 }
 
-/// The longest the session file goes unflushed (s).
-pub const FLUSH_S: f64 = 0.5;
-/// The shown run keeps the last this many seconds of samples at full rate...
+/// The shown run keeps the last this many seconds of samples at full rate by default...
 pub const FULL_RATE_S: f64 = 30.0;
-/// ...and at most this many older samples, thinned evenly (the whole session is on disk).
+/// ...and at most this many older samples, thinned evenly (the whole session is on disk); the
+/// study's `[live] history_s` and `history_older` set both.
 pub const OLDER_SAMPLES: usize = 30_000;
 
-/// Keep `samples` bounded: the last [`FULL_RATE_S`] at full rate, the older ones thinned to at
-/// most [`OLDER_SAMPLES`] (every other one dropped, as often as needed).
+/// Keep `samples` bounded with the default sizes ([`crate::scene::bound_history`]).
 pub fn bound_history(samples: &mut Vec<crate::sim::closed_loop::Sample>) {
-    let Some(last) = samples.last().map(|s| s.t) else {
-        return;
-    };
-    let split = samples.partition_point(|s| s.t < last - FULL_RATE_S);
-    if split <= OLDER_SAMPLES {
-        return;
-    }
-    let mut i = 0;
-    samples.retain(|_| {
-        let keep = i >= split || i % 2 == 0;
-        i += 1;
-        keep
-    });
+    crate::scene::bound_history(samples, |s| s.t, FULL_RATE_S, OLDER_SAMPLES);
 }
 
 impl LiveView {
@@ -141,12 +126,13 @@ impl LiveView {
     }
 }
 
-fn status_text(bits: u8) -> [(&'static str, bool); 4] {
+fn status_text(bits: u8) -> [(&'static str, bool); 5] {
     [
         ("enabled", bits & status::ENABLED != 0),
         ("limit reached", bits & status::LIMIT_REACHED != 0),
         ("watchdog tripped", bits & status::WATCHDOG_TRIPPED != 0),
         ("emergency stop", bits & status::EMERGENCY_STOP != 0),
+        ("target clamped", bits & status::TARGET_CLAMPED != 0),
     ]
 }
 
@@ -185,33 +171,21 @@ impl StudioApp {
             None => crate::rig::envelope::RigMachine::shipped(),
         };
         let ctx = self.ctx.clone();
-        let session =
-            LiveSession::connect(bind, rig, machine.clone(), move || ctx.request_repaint())?;
+        let wake = move || ctx.request_repaint();
+        let log_dir = self.live_save_dir.as_ref().map(|dir| {
+            let stamp = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_millis());
+            dir.join(format!("live-{stamp}"))
+        });
+        let session = match &log_dir {
+            Some(dir) => LiveSession::connect_logged(bind, rig, machine.clone(), wake, dir),
+            None => LiveSession::connect(bind, rig, machine.clone(), wake),
+        }?;
         self.disconnect_live();
         self.live_generation += 1;
-        let (file, file_error) = match &self.live_save_dir {
-            None => (None, None),
-            Some(dir) => {
-                let stamp = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map_or(0, |d| d.as_millis());
-                let path = dir.join(format!("live-{stamp}.csv"));
-                match std::fs::create_dir_all(dir)
-                    .map_err(|e| format!("{}: {e}", dir.display()))
-                    .and_then(|()| {
-                        crate::tables::MachineTableWriter::create(&path).map_err(|e| e.to_string())
-                    }) {
-                    Ok(w) => (Some(w), None),
-                    Err(e) => (None, Some(format!("the live session is not saved: {e}"))),
-                }
-            }
-        };
-        if let Some(e) = file_error {
-            self.message = e;
-        }
         self.live = Some(LiveView {
-            file,
-            last_flush: std::time::Instant::now(),
+            log_dir,
             session: Some(session),
             rig: rig.to_string(),
             machine,
@@ -247,28 +221,28 @@ impl StudioApp {
         // The frames not yet taken and the link's figures at the end, then the session's end.
         let rest = session.drain_frames();
         live.snapshot = Some(session.with(LiveShared::summary));
+        let log_error = session.log_error();
         let run = session.finish();
         live.error = run.error;
         self.append_live(rest);
-        self.save_live_session();
+        self.save_live_session(log_error);
     }
 
-    /// The session's file, written as the telemetry came: flushed and closed, and where it is
-    /// said in the message line.
-    fn save_live_session(&mut self) {
+    /// The session's log, written as the session went (closed by its end): where it is, in
+    /// the message line.
+    fn save_live_session(&mut self, log_error: Option<String>) {
         let Some(live) = &mut self.live else {
             return;
         };
-        let Some(mut file) = live.file.take() else {
+        let Some(dir) = live.log_dir.take() else {
             return;
         };
-        self.message = match file.flush() {
-            Ok(()) => format!(
-                "live session saved to {} ({} samples of all three SGPs)",
-                file.path().display(),
-                file.rows
+        self.message = match log_error {
+            None => format!(
+                "live session saved to {} (telemetry.csv: every message; commands.csv)",
+                dir.display()
             ),
-            Err(e) => format!("the live session could not be saved: {e}"),
+            Some(e) => format!("the live session's log is incomplete: {e}"),
         };
     }
 
@@ -292,6 +266,9 @@ impl StudioApp {
         };
         let frames = session.drain_frames();
         live.snapshot = Some(session.with(LiveShared::summary));
+        if live.error.is_none() {
+            live.error = session.log_error();
+        }
         self.append_live(frames);
     }
 
@@ -306,9 +283,12 @@ impl StudioApp {
         if frames.is_empty() {
             return;
         }
+        let (recent_s, older) = (self.study.live.history_s, self.study.live.history_older);
         let outcome = self.outcome.get_or_insert_with(|| {
+            // The whole bounded history at once (1 kHz): no doubling of a large buffer later.
+            let bound = (recent_s * 1000.0 * 1.05) as usize + older + 4096;
             outcome_of_live(
-                Vec::new(),
+                Vec::with_capacity(bound),
                 &live.rig,
                 &live.machine,
                 1,
@@ -319,17 +299,6 @@ impl StudioApp {
         let limits = self.limits.get_or_insert_with(|| live_limits_start(ex));
         let mut new_scene = false;
         for f in &frames {
-            if let Some(file) = &mut live.file {
-                let row = crate::sim::machine_loop::MachineRunSample {
-                    t: f.t,
-                    sgp: f.samples,
-                    pads: std::array::from_fn(|k| std::array::from_fn(|j| f.pad_n[6 * k + j])),
-                };
-                if let Err(e) = file.push(&row) {
-                    live.error = Some(format!("the live session's file failed: {e}"));
-                    live.file = None;
-                }
-            }
             outcome.result.samples.push(f.samples[1]);
             live_limits_update(limits, f);
             match &mut self.scene {
@@ -347,16 +316,10 @@ impl StudioApp {
                 }
             }
         }
-        if let Some(file) = &mut live.file
-            && live.last_flush.elapsed().as_secs_f64() >= FLUSH_S
-        {
-            if let Err(e) = file.flush() {
-                live.error = Some(format!("the live session's file failed: {e}"));
-                live.file = None;
-            }
-            live.last_flush = std::time::Instant::now();
+        crate::scene::bound_history(&mut outcome.result.samples, |s| s.t, recent_s, older);
+        if let Some(scene) = &mut self.scene {
+            scene.bound_history(recent_s, older / 10);
         }
-        bound_history(&mut outcome.result.samples);
         let last_t = frames.last().map_or(0.0, |f| f.t);
         outcome.scenario.duration = last_t;
         outcome.result.wall_time_s = last_t;
@@ -584,6 +547,19 @@ impl StudioApp {
             row("poses not solved", format!("{}", s.fk_failures));
             row("watchdog re-arms", format!("{}", s.rearms));
             row("sent", format!("{} ({} failed)", s.sent, s.send_errors));
+            if let Some((applied, refused)) = s.rig_gains {
+                // The rig's acknowledgement (counters wrapping at 256).
+                row(
+                    "rig: gains taken / refused",
+                    format!("{applied} / {refused}"),
+                );
+            }
+            if s.frames_dropped > 0 {
+                row(
+                    "frames not shown (fell behind)",
+                    format!("{}", s.frames_dropped),
+                );
+            }
         });
         ui.horizontal_wrapped(|ui| {
             ui.label("status:");

@@ -16,6 +16,9 @@ use rerun::{RecordingStream, TimeColumn};
 use std::path::Path;
 use std::time::Instant;
 
+mod live;
+pub use live::{FLUSH_S, LiveRecordReport, LiveRecorder, LiveRecording};
+
 /// The timeline every time-varying entity is logged on (seconds of simulated time).
 pub const TIMELINE: &str = "sim_time";
 /// The application id the viewer groups recordings by.
@@ -117,20 +120,29 @@ fn transform_columns(
 struct Series<'a> {
     rec: &'a RecordingStream,
     times: &'a [f64],
+    /// Log each series' name (static) with its values: once per recording.
+    names: bool,
 }
 
 impl Series<'_> {
+    /// One entity of `names.len()` series (a group: one row per sample, one scalar per series),
+    /// `values` row by row.
     fn send(
         &self,
         path: &str,
-        name: &str,
+        names: &[String],
         values: impl Iterator<Item = f64>,
     ) -> Result<(), String> {
-        self.rec
-            .log_static(path, &rerun::SeriesLines::new().with_names([name]))
-            .map_err(err(path))?;
+        if self.names {
+            self.rec
+                .log_static(
+                    path,
+                    &rerun::SeriesLines::new().with_names(names.iter().cloned()),
+                )
+                .map_err(err(path))?;
+        }
         let cols = rerun::Scalars::new(values)
-            .columns_of_unit_batches()
+            .columns(std::iter::repeat_n(names.len(), self.times.len()))
             .map_err(ser(path))?;
         self.rec
             .send_columns(
@@ -155,6 +167,10 @@ pub struct PlotSet<'a> {
     pub reference: Option<(Vec6, Vec6)>,
     pub desired: crate::control::impedance::ImpedanceGains,
     pub pads: Option<Vec<[f64; 6]>>,
+    /// Channel groups left out (a live session's: what only the rig's controller knows).
+    pub skip_groups: &'a [&'a str],
+    /// Log the constant series (the desired impedance, the reference model) with this batch.
+    pub constants: bool,
 }
 
 /// A timeline event: time, level, text.
@@ -173,6 +189,8 @@ pub fn record(
         reference: outcome.reference,
         desired: outcome.desired,
         pads: None,
+        skip_groups: &[],
+        constants: true,
     };
     record_sets(path, scene, &[set], &run_events(outcome), options)
 }
@@ -212,6 +230,8 @@ pub fn three_sets<'a>(
             reference,
             desired,
             pads: Some(pads),
+            skip_groups: &[],
+            constants: true,
         })
         .collect()
 }
@@ -230,19 +250,11 @@ pub fn record_sets(
         .save(path)
         .map_err(|e| format!("{}: cannot write the recording: {e}", path.display()))?;
     let sgps: Vec<usize> = sets.iter().map(|s| s.sgp).collect();
-    blueprint_of(&sgps)
-        .send(
-            &rec,
-            BlueprintActivation {
-                make_active: true,
-                make_default: true,
-            },
-        )
-        .map_err(err("the blueprint"))?;
-    log_static(&rec, scene)?;
+    send_blueprint(&rec, &sgps)?;
+    log_static(&rec, &scene.statics)?;
     log_scene_frames(&rec, scene)?;
     for set in sets {
-        log_plots(&rec, set)?;
+        log_plots(&rec, set, true)?;
     }
     log_events(&rec, events)?;
     let data_s = started.elapsed().as_secs_f64();
@@ -265,6 +277,19 @@ pub fn record_sets(
     rec.flush_blocking()
         .map_err(|e| format!("{}: flushing the recording: {e}", path.display()))?;
     Ok(report)
+}
+
+/// The default blueprint over the plots of `sgps`, made active and default.
+fn send_blueprint(rec: &RecordingStream, sgps: &[usize]) -> Result<(), String> {
+    blueprint_of(sgps)
+        .send(
+            rec,
+            BlueprintActivation {
+                make_active: true,
+                make_default: true,
+            },
+        )
+        .map_err(err("the blueprint"))
 }
 
 /// The plots of SGP k (1-3): errors, contact wrench, and tabs of every other channel group.
@@ -322,8 +347,7 @@ pub fn blueprint_of(sgps: &[usize]) -> Blueprint {
     Blueprint::new(Horizontal::new([views.into(), plots]).with_column_shares([0.55, 0.45]))
 }
 
-fn log_static(rec: &RecordingStream, scene: &Scene) -> Result<(), String> {
-    let s = &scene.statics;
+fn log_static(rec: &RecordingStream, s: &crate::scene::SceneStatic) -> Result<(), String> {
     rec.log_static("/", &rerun::ViewCoordinates::FLU())
         .map_err(err("view coordinates"))?;
     rec.log_static("/patient/scan", &mesh3d(&s.scan, rgba(palette::SKIN, 0.45)))
@@ -502,49 +526,61 @@ fn log_wrench(
     Ok(())
 }
 
-fn log_plots(rec: &RecordingStream, set: &PlotSet) -> Result<(), String> {
-    use crate::sim::channels::{PAD_CHANNELS, channels, derived};
+fn log_plots(rec: &RecordingStream, set: &PlotSet, names: bool) -> Result<(), String> {
+    use crate::sim::channels::{Channel, PAD_CHANNELS, group_names};
     let samples = set.samples;
     let o = format!("/plots/sgp{}", set.sgp);
     let times: Vec<f64> = samples.iter().map(|s| s.t).collect();
-    let series = Series { rec, times: &times };
+    let series = Series {
+        rec,
+        times: &times,
+        names,
+    };
     // Every channel of the run's table (sim::channels, the CSV's columns) in plot units, and
-    // what the plots derive from them.
-    for c in channels().iter().chain(derived()) {
+    // what the plots derive from them: one entity per group, one series per channel (a row of
+    // six scalars costs one row id and one time, where six entities cost six of each).
+    for group in group_names()
+        .into_iter()
+        .filter(|g| !set.skip_groups.contains(g))
+    {
+        let cs: Vec<&Channel> = crate::sim::channels::group(group).collect();
+        let names: Vec<String> = cs.iter().map(|c| c.label()).collect();
         series.send(
-            &format!("{o}/{}", c.path),
-            &c.label(),
-            samples.iter().map(|s| c.plot_value(s)),
+            &format!("{o}/{group}"),
+            &names,
+            samples
+                .iter()
+                .flat_map(|s| cs.iter().map(move |c| c.plot_value(s))),
         )?;
     }
     // The references the adapted and estimated values are read against (constants of the run).
-    for (axis, name) in POSE_AXES.iter().enumerate() {
+    if set.constants {
+        let constant = |group: &str, v: &Vec6| -> Result<(), String> {
+            let names: Vec<String> = POSE_AXES.iter().map(|a| format!("{group} {a}")).collect();
+            series.send(
+                &format!("{o}/{group}"),
+                &names,
+                samples.iter().flat_map(|_| v.iter().copied()),
+            )
+        };
         if let Some((am, bm)) = &set.reference {
-            for (group, v) in [("am", am), ("bm", bm)] {
-                series.send(
-                    &format!("{o}/{group}/{name}"),
-                    &format!("{group} {name}"),
-                    samples.iter().map(|_| v[axis]),
-                )?;
-            }
+            constant("am", am)?;
+            constant("bm", bm)?;
         }
         let d = &set.desired;
-        for (group, desired) in [("md", d.md[axis]), ("cd", d.cd[axis]), ("kd", d.kd[axis])] {
-            series.send(
-                &format!("{o}/desired/{group}/{name}"),
-                &format!("desired {group} {name}"),
-                samples.iter().map(|_| desired),
-            )?;
+        for (group, v) in [("md", &d.md), ("cd", &d.cd), ("kd", &d.kd)] {
+            constant(&format!("desired/{group}"), v)?;
         }
     }
     if let Some(pads) = &set.pads {
-        for (j, (_, path)) in PAD_CHANNELS.iter().enumerate() {
-            series.send(
-                &format!("{o}/{path}"),
-                &format!("pad {} (N)", j + 1),
-                pads.iter().map(|p| p[j]),
-            )?;
-        }
+        let names: Vec<String> = (1..=PAD_CHANNELS.len())
+            .map(|j| format!("pad {j} (N)"))
+            .collect();
+        series.send(
+            &format!("{o}/pads"),
+            &names,
+            pads.iter().flat_map(|p| p.iter().copied()),
+        )?;
     }
     Ok(())
 }
