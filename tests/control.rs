@@ -70,7 +70,9 @@ fn run_b_contact_starts_at_0_46_s() {
 }
 
 /// Paper: "the same tracking before contact". The two do not share gains (A^(0) = 2 Am,
-/// B^(0) ~ 1.8 Bm), so ours is "alike": within a factor 4 per axis and under 0.3 mm.
+/// B^(0) ~ 1.8 Bm), so ours is "alike": within a factor 4 per axis and under 0.3 mm (the factor
+/// is a bound on the two laws' feedback being of one order, B^(0) = 2 Kd / Md; with IC 20 times
+/// stiffer it fails: `mraic_is_better_after_contact_because_it_is_stiffer_not_because_it_adapts`).
 #[test]
 fn run_b_ic_and_mraic_track_alike_before_contact() {
     for seed in SEEDS {
@@ -89,9 +91,43 @@ fn run_b_ic_and_mraic_track_alike_before_contact() {
     }
 }
 
+/// The check of "MRAIC tracks better than IC after contact" on one seed: on x and z, and on the
+/// position error as a whole by a factor of two; `Err` says where it fails.
+fn mraic_better_after_contact(ic: &Summary, mr: &Summary) -> Result<(), String> {
+    let (a, b) = (&ic.error_after_contact.rms, &mr.error_after_contact.rms);
+    for k in [0, 2] {
+        if b[k] >= a[k] {
+            return Err(format!("axis {k}: MRAIC {} IC {}", b[k], a[k]));
+        }
+    }
+    let norm = |v: &[f64; 6]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if norm(b) >= 0.5 * norm(a) {
+        return Err(format!("|e|: MRAIC {} IC {}", norm(b), norm(a)));
+    }
+    Ok(())
+}
+
+/// IC on `run` with its stiffness raised `factor` times (Kd x factor, Cd x sqrt(factor): the
+/// same damping ratio), the model and noise of `seed`.
+fn stiffened_ic(run: PaperRun, seed: u64, factor: f64) -> Summary {
+    let mut sc = scenario(run, seed);
+    sc.contact_limit.stop = false;
+    let mut g = ic_gains(run);
+    g.kd *= factor;
+    g.cd *= factor.sqrt();
+    let mut ic = ImpedanceController::new(perturbed(&sc, seed), g).unwrap();
+    let r = simulate(&sc, &mut ic);
+    assert!(r.error.is_none(), "stiffened IC seed {seed}: {:?}", r.error);
+    Summary::of(&r, "B", "ic", seed, None)
+}
+
 /// Paper: after contact MRAIC tracks better than IC. Ours: on x and z on every seed, on the
 /// position error as a whole on every seed, and on y on 9 of the 10 seeds (docs/results.md,
-/// "y on one seed").
+/// "y on one seed"; 9 and the median ratio 5 are the distribution over these 10 seeds).
+/// The mechanism is not adaptation (the printed gains leave A^, B^ at A^(0), B^(0): the same
+/// holds with Qa = Qb = Qc = 0, `..._because_it_is_stiffer_not_because_it_adapts`) but MRAIC's
+/// feedback, B^(0) = 40,000 1/s^2 on the platform's inertia, against which the contact force
+/// moves the platform far less than against IC's Kd = 40,000 N/m, which yields to it by design.
 #[test]
 fn run_b_mraic_tracks_better_than_ic_after_contact() {
     let mut y_better = 0;
@@ -99,21 +135,9 @@ fn run_b_mraic_tracks_better_than_ic_after_contact() {
     for seed in SEEDS {
         let (ic, mr, _, _) = both(PaperRun::B, seed);
         let (a, b) = (&ic.error_after_contact.rms, &mr.error_after_contact.rms);
-        for k in [0, 2] {
-            assert!(
-                b[k] < a[k],
-                "seed {seed} axis {k}: MRAIC {} IC {}",
-                b[k],
-                a[k]
-            );
+        if let Err(e) = mraic_better_after_contact(&ic, &mr) {
+            panic!("seed {seed}: {e}");
         }
-        let norm = |v: &[f64; 6]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        assert!(
-            norm(b) < 0.5 * norm(a),
-            "seed {seed}: {} vs {}",
-            norm(b),
-            norm(a)
-        );
         y_better += usize::from(b[1] < a[1]);
         ratio_x.push(a[0] / b[0]);
         eprintln!(
@@ -136,15 +160,75 @@ fn run_b_mraic_tracks_better_than_ic_after_contact() {
     );
 }
 
-/// Paper: max |e - em| 0.02 mm (x), 0.015 mm (y), 0.22 mm (z), < 0.001 deg in orientation; the
-/// issue asks 0.05 mm on x and y, 0.5 mm on z, 0.002 deg. Ours reproduces z; x and y stay under
-/// 0.5 mm, orientation under 0.5 deg: e - em starts at -em(0) = -0.05 mm, and the paper's moment
-/// noise, U[0,1) N m on a ring of ~1e-3 kg m^2, moves the orientation by ~0.1 deg
-/// (docs/results.md).
+/// What the run-B MRAIC claims rest on, by mutation. Adaptation off (Qa = Qb = Qc = 0): the
+/// runs are the same to 1e-6 of their errors, so no claim of this file tests adaptation (the
+/// issue's finding, kept as an assertion). The stiffness: IC made 20 times stiffer (Kd x 20,
+/// Cd x sqrt 20) tracks as well as MRAIC or better after contact, and the claim of
+/// `run_b_mraic_tracks_better_than_ic_after_contact` fails on every seed; so does "alike before
+/// contact" (the two laws' feedback no longer alike).
 #[test]
-fn run_b_mraic_follows_its_reference_model() {
+fn mraic_is_better_after_contact_because_it_is_stiffer_not_because_it_adapts() {
+    for seed in SEEDS {
+        let (ic, mr, _, _) = both(PaperRun::B, seed);
+        let mut sc = scenario(PaperRun::B, seed);
+        sc.contact_limit.stop = false;
+        let mut g = mraic_gains(PaperRun::B, RunDReference::Paper);
+        g.qa = Vec6::zeros();
+        g.qb = Vec6::zeros();
+        g.qc = Vec6::zeros();
+        let mut fixed = MraicController::new(perturbed(&sc, seed), g).unwrap();
+        let off = Summary::of(&simulate(&sc, &mut fixed), "B", "mraic", seed, None);
+        for k in 0..3 {
+            let (a, b) = (
+                mr.error_after_contact.rms[k],
+                off.error_after_contact.rms[k],
+            );
+            assert!(
+                (a - b).abs() <= 1e-6 * a,
+                "seed {seed} axis {k}: {a} vs {b}"
+            );
+        }
+        let stiff = stiffened_ic(PaperRun::B, seed, 20.0);
+        assert!(
+            mraic_better_after_contact(&stiff, &mr).is_err(),
+            "seed {seed}: MRAIC still better than a 20x stiffer IC"
+        );
+        let alike = (0..3).all(|k| {
+            let (a, b) = (
+                stiff.error_before_contact.rms[k],
+                mr.error_before_contact.rms[k],
+            );
+            a / b < 4.0 && b / a < 4.0
+        });
+        assert!(!alike, "seed {seed}: a 20x stiffer IC still tracks alike");
+        assert!(mraic_better_after_contact(&ic, &mr).is_ok());
+    }
+}
+
+/// Whether max |e - em| of `mr` is inside the bounds of `run_b_mraic_keeps_e_minus_em_small`.
+fn e_minus_em_small(mr: &Summary) -> bool {
+    let xi = mr.max_abs_e_minus_em;
+    xi[..3].iter().all(|x| *x < 0.5e-3) && xi[3..].iter().all(|a| a.to_degrees() < 0.5)
+}
+
+/// Paper: max |e - em| 0.02 mm (x), 0.015 mm (y), 0.22 mm (z), < 0.001 deg in orientation, which
+/// it reads as MRAIC following its reference model. Ours: under 0.5 mm and 0.5 deg on every seed
+/// (z as the paper; x and y: e - em starts at -em(0) = -0.05 mm, and the paper's moment noise,
+/// U[0,1) N m on a ring of ~1e-3 kg m^2, moves the orientation by ~0.1 deg; docs/results.md).
+/// What this tests is less than the paper's reading: with the printed gains the adaptation that
+/// would drive e towards em is inert (`run_b_printed_adaptation_gains_barely_move_a_hat_and_b_hat`),
+/// so e - em stays small because e and em each do. The mechanism is MRAIC's stiff feedback (as
+/// for tracking after contact): 30 times softer (B^(0) / 30, A^(0) / sqrt 30), the bound fails
+/// on most seeds (`..._fails_with_a_soft_feedback`).
+#[test]
+fn run_b_mraic_keeps_e_minus_em_small() {
     for seed in SEEDS {
         let (_, mr, _, _) = both(PaperRun::B, seed);
+        assert!(
+            e_minus_em_small(&mr),
+            "seed {seed}: {:?}",
+            mr.max_abs_e_minus_em
+        );
         let xi = mr.max_abs_e_minus_em;
         eprintln!(
             "seed {seed}: max |e - em| [{:.3} {:.3} {:.3}] mm, [{:.3} {:.3} {:.3}] deg",
@@ -169,9 +253,28 @@ fn run_b_mraic_follows_its_reference_model() {
     }
 }
 
+/// The mutation of `run_b_mraic_keeps_e_minus_em_small`: MRAIC's feedback 30 times softer.
+#[test]
+fn run_b_mraic_keeps_e_minus_em_small_fails_with_a_soft_feedback() {
+    let mut failed = 0;
+    for seed in SEEDS {
+        let mut sc = scenario(PaperRun::B, seed);
+        sc.contact_limit.stop = false;
+        let mut g = mraic_gains(PaperRun::B, RunDReference::Paper);
+        g.a0 /= 30f64.sqrt();
+        g.b0 /= 30.0;
+        let mut soft = MraicController::new(perturbed(&sc, seed), g).unwrap();
+        let s = Summary::of(&simulate(&sc, &mut soft), "B", "mraic", seed, None);
+        failed += usize::from(!e_minus_em_small(&s));
+    }
+    assert!(failed >= 8, "the bound fails on {failed} of 10 seeds only");
+}
+
 /// MODEL.md: with Qa = Qb = Qc = I and P1 = P2 = 0.001 I, omega is ~1e-8 and A^, B^ move by
 /// less than 1e-6 over 2 s, so they stay at A^(0) = 2 Am and B^(0) ~ 1.8 Bm; the paper's figs 13-14
-/// (A^ -> Am, B^ -> Bm within 5 %) cannot come from the printed gains. This is what we get.
+/// (A^ -> Am, B^ -> Bm within 5 %) cannot come from the printed gains. This is what we get,
+/// bounded by what an active adaptation breaks: Qa, Qb, Qc a million times the printed ones
+/// move A^ by more than 1e-3 (`..._but_stronger_ones_do`).
 #[test]
 fn run_b_printed_adaptation_gains_barely_move_a_hat_and_b_hat() {
     for seed in SEEDS {
@@ -193,6 +296,44 @@ fn run_b_printed_adaptation_gains_barely_move_a_hat_and_b_hat() {
     }
 }
 
+/// The mutation of `run_b_printed_adaptation_gains_barely_move_a_hat_and_b_hat`: a million times
+/// the printed Qa, Qb, Qc (seed 1, which stays stable with them) moves A^ past its 1e-3 bound.
+#[test]
+fn run_b_printed_adaptation_gains_barely_move_a_hat_but_stronger_ones_do() {
+    let mut sc = scenario(PaperRun::B, 1);
+    sc.contact_limit.stop = false;
+    let mut g = mraic_gains(PaperRun::B, RunDReference::Paper);
+    g.qa *= 1e6;
+    g.qb *= 1e6;
+    g.qc *= 1e6;
+    let mut mr = MraicController::new(perturbed(&sc, 1), g).unwrap();
+    let r = simulate(&sc, &mut mr);
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let s = Summary::of(&r, "B", "mraic", 1, None);
+    let moved = (0..3)
+        .map(|k| (s.final_a_hat[k] - 400.0).abs())
+        .fold(0.0, f64::max);
+    assert!(moved > 1e-3, "A^ moved only {moved}");
+}
+
+/// How well an impedance estimate explains the measured wrench on axis `j` over the last 0.3 s
+/// of a run: the relative rms of Md^ e_dd + Cd^ e_d + Kd^ e - F_m, with e_d and e_dd by central
+/// differences of the plant's true error (independent of the filter's own noisy inputs).
+fn force_residual(r: &RunResult, est: (f64, f64, f64), j: usize, dt: f64) -> f64 {
+    let s = &r.samples;
+    let n = s.len();
+    let (mut num, mut den) = (0.0, 0.0);
+    for k in n - 300..n - 1 {
+        let e = |i: usize| s[i].e[j];
+        let e_d = (e(k + 1) - e(k - 1)) / (2.0 * dt);
+        let e_dd = (e(k + 1) - 2.0 * e(k) + e(k - 1)) / (dt * dt);
+        let predicted = est.0 * e_dd + est.1 * e_d + est.2 * e(k);
+        num += (predicted - s[k].fm[j]).powi(2);
+        den += s[k].fm[j].powi(2);
+    }
+    (num / den).sqrt()
+}
+
 /// Paper: the Kalman estimate of IC's realised impedance does not reach Md, Cd, Kd.
 #[test]
 fn run_b_kalman_estimate_of_ic_is_off_the_desired_impedance() {
@@ -208,10 +349,36 @@ fn run_b_kalman_estimate_of_ic_is_off_the_desired_impedance() {
             let off_m = (last.kal_md[k] - g.md[k]).abs() / g.md[k];
             assert!(off_m > 0.2, "seed {seed} axis {k}: Md^ {}", last.kal_md[k]);
         }
+        // ...and it is an estimate: it explains the measured wrench on x and z (the axes the
+        // contact loads) to 10 % over the last 0.3 s (over the 10 seeds it does to 3 %). A
+        // filter that never updates fails here (`..._fails_when_the_filter_is_frozen`).
+        for j in [0, 2] {
+            let est = (last.kal_md[j], last.kal_cd[j], last.kal_kd[j]);
+            let res = force_residual(&r_ic, est, j, 1e-3);
+            assert!(res < 0.1, "seed {seed} axis {j}: residual {res}");
+        }
     }
 }
 
-/// Run C goes 20/30/15 mm and back: contact, release, and MRAIC again better after contact.
+/// The mutation of `run_b_kalman_estimate_of_ic_is_off_the_desired_impedance`: a filter that
+/// never updates (P(0) = 0: zero gain) stays at theta(0) and explains none of the wrench.
+#[test]
+fn run_b_kalman_estimate_of_ic_fails_when_the_filter_is_frozen() {
+    for seed in [1, 2, 3] {
+        let mut sc = scenario(PaperRun::B, seed);
+        sc.contact_limit.stop = false;
+        sc.kalman.p0 = [0.0; 3];
+        let mut ic = ImpedanceController::new(perturbed(&sc, seed), ic_gains(PaperRun::B)).unwrap();
+        let r = simulate(&sc, &mut ic);
+        let last = r.samples.last().unwrap();
+        let est = (last.kal_md[0], last.kal_cd[0], last.kal_kd[0]);
+        assert_eq!(est, (0.0, 0.0, 0.0), "frozen at theta(0)");
+        assert!(force_residual(&r, est, 0, 1e-3) >= 0.1);
+    }
+}
+
+/// Run C goes 20/30/15 mm and back: contact, release, and MRAIC again better after contact (by
+/// its stiffer feedback: a 20x stiffer IC is as good or better, checked on every seed).
 #[test]
 fn run_c_contact_and_release() {
     for seed in SEEDS {
@@ -226,12 +393,19 @@ fn run_c_contact_and_release() {
             n(&mr.error_after_contact.rms) < n(&ic.error_after_contact.rms),
             "seed {seed}"
         );
+        // The mechanism as in run B: against a 20x stiffer IC it no longer holds.
+        let stiff = stiffened_ic(PaperRun::C, seed, 20.0);
+        assert!(
+            n(&mr.error_after_contact.rms) >= n(&stiff.error_after_contact.rms),
+            "seed {seed}: MRAIC better than a 20x stiffer IC on run C"
+        );
     }
 }
 
 /// IC with an exact model and no noise realises Md e_dd + Cd e_d + Kd e = F_m (eq 22): the
 /// Kalman filter, from zero, recovers the desired impedance, and closer as the control period
-/// shrinks (the 1 kHz zero-order hold takes about Kd dt / 2 off the realised damping).
+/// shrinks (the 1 kHz zero-order hold takes about Kd dt / 2 off the realised damping). A filter
+/// that never updates stays at theta(0) = 0 and fails every bound here.
 #[test]
 fn exact_ic_realises_the_desired_impedance_and_the_kalman_filter_sees_it() {
     let g = ic_gains(PaperRun::B);

@@ -158,13 +158,22 @@ fn derived_sgps_round_trip_and_solve_their_kinematics() {
 
 #[test]
 fn the_rings_command_writes_stls_in_millimetres_and_sgp_files() {
-    let dir = std::env::temp_dir().join(format!("scolio-rings-{}", std::process::id()));
+    // A patient's folder: the scan and its landmarks, the rings written beside them.
+    let patient = std::env::temp_dir().join(format!("scolio-rings-{}", std::process::id()));
+    let dir = patient.join("rings");
+    std::fs::create_dir_all(&patient).unwrap();
     let scans = Path::new(env!("CARGO_MANIFEST_DIR")).join("scans");
+    for f in [
+        "synthetic_right_thoracic_35deg.ply",
+        "synthetic_right_thoracic_35deg.landmarks.json",
+    ] {
+        std::fs::copy(scans.join(f), patient.join(f)).unwrap();
+    }
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
         .args(["rings", "--scan"])
-        .arg(scans.join("synthetic_right_thoracic_35deg.ply"))
+        .arg(patient.join("synthetic_right_thoracic_35deg.ply"))
         .arg("--landmarks")
-        .arg(scans.join("synthetic_right_thoracic_35deg.landmarks.json"))
+        .arg(patient.join("synthetic_right_thoracic_35deg.landmarks.json"))
         .arg("--out-dir")
         .arg(&dir)
         .output()
@@ -186,6 +195,14 @@ fn the_rings_command_writes_stls_in_millimetres_and_sgp_files() {
     }
     for f in ["sgp1.toml", "sgp2.toml", "sgp3.toml"] {
         scolio_studio::io::sgp_toml::load_sgp(&dir.join(f)).unwrap();
+        // The scan is named from the files' folder, not by an absolute path: the same patient
+        // gives the same files on every machine.
+        let text = std::fs::read_to_string(dir.join(f)).unwrap();
+        assert!(
+            text.contains("source = \"rings fitted to ../synthetic_right_thoracic_35deg.ply"),
+            "{f}: {}",
+            text.lines().find(|l| l.starts_with("source")).unwrap_or("")
+        );
     }
     // The machine file names the three and the coupled torso; it loads as one machine whose
     // rings at rest sit where the rings were fitted.

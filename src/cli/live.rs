@@ -413,7 +413,8 @@ fn record_live(
         rrd: args.rrd.clone(),
         every_s: 1.0 / args.rrd_rate,
         scene_every_s: 1.0 / args.scene_rate,
-        // As a simulation's: spread evenly over the session, the first at its start.
+        // As a simulation's: spread evenly over the session, the first at its start, the last
+        // at its end.
         render: (args.frames > 0)
             .then(|| (args.frames, args.duration / (args.frames.max(2) - 1) as f64)),
         options: args.options(),

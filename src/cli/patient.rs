@@ -233,6 +233,27 @@ pub(super) fn cobb_command(args: &CobbArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// `path` relative to the folder `base` (both must exist): `../scan.ply` for a scan beside the
+/// output folder.
+fn relative_to(path: &std::path::Path, base: &std::path::Path) -> Option<std::path::PathBuf> {
+    use std::path::Component;
+    let (p, b) = (path.canonicalize().ok()?, base.canonicalize().ok()?);
+    let (pc, bc): (Vec<Component>, Vec<Component>) =
+        (p.components().collect(), b.components().collect());
+    let common = pc.iter().zip(&bc).take_while(|(a, b)| a == b).count();
+    if common == 0 {
+        return None; // another drive
+    }
+    let mut out = std::path::PathBuf::new();
+    for _ in common..bc.len() {
+        out.push("..");
+    }
+    for c in &pc[common..] {
+        out.push(c.as_os_str());
+    }
+    Some(out)
+}
+
 /// The machine of a patient's rings (SGPs derived from Table 1's, the coupled torso on its
 /// spine), written as `machine.toml` with its files into `out_dir`.
 fn write_patient_machine(
@@ -242,7 +263,14 @@ fn write_patient_machine(
     out_dir: &std::path::Path,
 ) -> Result<(crate::model::machine::Exoskeleton, std::path::PathBuf), String> {
     use crate::patient::rings::{coupled_torso_of_rings, machine_of_rings};
-    let source = format!("rings fitted to {} by scolio rings", scan.display());
+    std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    // The scan as seen from the files' folder, so that the same patient gives the same files
+    // wherever the folders are (as given when there is no relative way).
+    let seen = relative_to(scan, out_dir).unwrap_or_else(|| scan.to_path_buf());
+    let source = format!(
+        "rings fitted to {} by scolio rings",
+        seen.display().to_string().replace('\\', "/")
+    );
     let table1 = crate::io::sgp_toml::paper_sgp2();
     let name = scan
         .file_stem()

@@ -218,28 +218,39 @@ impl LiveRecorder {
         }
         self.names_logged = true;
         self.report.samples += kept.len() as u64;
-        if let (Some(r), Some(scene)) = (&mut self.render, &scene) {
+        if let Some(scene) = &scene {
             for f in scene.frames() {
-                if r.left == 0 || f.t + 1e-4 < r.next_t {
-                    continue;
+                let due = self
+                    .render
+                    .as_ref()
+                    .is_some_and(|r| r.left > 1 && f.t + 1e-4 >= r.next_t);
+                if due {
+                    self.render_frame(f)?;
                 }
-                r.next_t = f.t + r.every_s;
-                r.left -= 1;
-                let list =
-                    draw::build(&self.statics, f, &self.options.layers, &self.options.arrows);
-                let image = r.off.capture(&list, &r.camera).map_err(|e| e.to_string())?;
-                self.rec.set_duration_secs(TIMELINE, f.t);
-                self.rec
-                    .log(
-                        "/render/camera",
-                        &rerun::EncodedImage::from_file_contents(image.to_png()?)
-                            .with_media_type(rerun::MediaType::png()),
-                    )
-                    .map_err(err("/render/camera"))?;
-                self.rec.reset_time();
-                self.report.frames_rendered += 1;
             }
         }
+        Ok(())
+    }
+
+    /// Render `f` offscreen into the recording, one of the frames asked for.
+    fn render_frame(&mut self, f: &crate::scene::SceneFrame) -> Result<(), String> {
+        let Some(r) = &mut self.render else {
+            return Ok(());
+        };
+        r.next_t = f.t + r.every_s;
+        r.left -= 1;
+        let list = draw::build(&self.statics, f, &self.options.layers, &self.options.arrows);
+        let image = r.off.capture(&list, &r.camera).map_err(|e| e.to_string())?;
+        self.rec.set_duration_secs(TIMELINE, f.t);
+        self.rec
+            .log(
+                "/render/camera",
+                &rerun::EncodedImage::from_file_contents(image.to_png()?)
+                    .with_media_type(rerun::MediaType::png()),
+            )
+            .map_err(err("/render/camera"))?;
+        self.rec.reset_time();
+        self.report.frames_rendered += 1;
         Ok(())
     }
 
@@ -321,6 +332,13 @@ impl LiveRecorder {
         {
             // The constant lines' second point.
             self.pending.push(last);
+        }
+        // The last rendered frame is the session's end (the others were spread before it).
+        if let Some(last) = self.last_frame
+            && self.render.as_ref().is_some_and(|r| r.left > 0)
+        {
+            let frame = live_frame(&self.patient, &self.machine, &last);
+            self.render_frame(&frame)?;
         }
         self.flush()?;
         Ok(self.report.clone())
