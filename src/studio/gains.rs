@@ -54,20 +54,22 @@ pub(crate) fn gain_widgets(
         };
         let mut v = spec.value;
         let log = spec.min > 0.0 && spec.max / spec.min > 100.0;
-        let slider = egui::Slider::new(&mut v, spec.min..=spec.max)
-            .logarithmic(log)
-            .text(label.clone());
-        if ui.add(slider).changed() {
-            set = Some((spec.name.clone(), v));
-        }
+        // One row per gain: the slider (with its name) and the typed field beside it, which
+        // takes any value and says why the controller refuses one (the slider stays in range).
         ui.horizontal(|ui| {
-            let l = ui.label(format!("{label} value"));
+            let slider = egui::Slider::new(&mut v, spec.min..=spec.max)
+                .logarithmic(log)
+                .show_value(false)
+                .text(label.clone());
+            if ui.add(slider).changed() {
+                set = Some((spec.name.clone(), v));
+            }
             let text = typed
                 .entry(spec.name.clone())
                 .or_insert_with(|| format!("{}", spec.value));
             let r = ui
                 .add(egui::TextEdit::singleline(text).desired_width(90.0))
-                .labelled_by(l.id);
+                .accessible_name(format!("{label} value"));
             if r.lost_focus() || (r.changed() && ui.input(|i| i.key_pressed(egui::Key::Enter))) {
                 match text.trim().parse::<f64>() {
                     Ok(x) => set = Some((spec.name.clone(), x)),
