@@ -1,7 +1,7 @@
 //! Speed of a correction plan's check (issue "Correction plans"), on the 2-core CI machine:
-//! - the shipped patient, target 20 deg, 12 sessions (2 s ramp, 5 s hold, 2 s release): the
+//! - the shipped patient, target 25 deg, 12 sessions (2 s ramp, 5 s hold, 2 s release): the
 //!   planner, every session's inverse dynamics and closed loop, the feasible fraction:  < 2 s
-//! - the planner alone (least torso load for 20 deg): reported.
+//! - the planner alone (least torso load for 25 deg): reported.
 //!
 //! Run: `cargo bench --no-default-features --bench plan`.
 
@@ -21,7 +21,7 @@ fn shipped_plan() -> Plan {
         spine: lm.spine,
         machine,
         torso,
-        target: Target::Cobb(20.0),
+        target: Target::Cobb(25.0),
         sessions: rising_sessions(12, 0.3, 1.0, 2.0, 5.0, 2.0),
         limits: Limits::default(),
         control: PlanControl::default(),
@@ -32,17 +32,17 @@ fn bench(c: &mut Criterion) {
     let plan = shipped_plan();
     let mut group = c.benchmark_group("plan");
     group.sample_size(10);
-    group.bench_function("check a 12-session plan (target 20 deg)", |b| {
+    group.bench_function("check a 12-session plan (target 25 deg)", |b| {
         b.iter(|| black_box(scolio_studio::plan::check::check(&plan).unwrap()))
     });
-    group.bench_function("planner: least-load moves for 20 deg", |b| {
+    group.bench_function("planner: least-load moves for 25 deg", |b| {
         b.iter(|| {
             black_box(
                 scolio_studio::plan::planner::plan_for_cobb(
                     &plan.spine,
                     &plan.machine,
                     &plan.torso,
-                    20.0,
+                    25.0,
                 )
                 .unwrap(),
             )

@@ -35,8 +35,9 @@ need_packages() {
   $sudo apt-get install -y --no-install-recommends "${missing[@]}" >/dev/null \
     || { $sudo apt-get update >/dev/null && $sudo apt-get install -y --no-install-recommends "${missing[@]}" >/dev/null; }
 }
-# xvfb and xauth: the studio's window test runs under a virtual X display.
-RENDER_PACKAGES=(mesa-vulkan-drivers libvulkan1 xvfb xauth libxkbcommon-x11-0)
+# xvfb and xauth: the studio's window test runs under a virtual X display. chromium (and a
+# font): tests/serve.rs opens `scolio serve`'s page in a headless browser.
+RENDER_PACKAGES=(mesa-vulkan-drivers libvulkan1 xvfb xauth libxkbcommon-x11-0 chromium fonts-liberation)
 
 # Mesa's Vulkan loader asks libwayland for a session directory; on a machine without a login
 # session (CI) give it a private one, so it does not print an error for every adapter probe.

@@ -19,6 +19,8 @@ pub mod record;
 pub mod render;
 pub mod rig;
 pub mod scene;
+#[cfg(feature = "web")]
+pub mod serve;
 pub mod sim;
 #[cfg(feature = "studio")]
 pub mod studio;

@@ -31,8 +31,9 @@ fn scolio(args: &[&str], dir: &Path) -> std::process::Output {
 
 /// The coronal Cobb angle by a second formulation of its definition: a natural cubic spline of
 /// y and z over the chord length, built here by a dense solve of its moment equations (not the
-/// library's spline), each vertebra's tilt its tangent's angle going up, the curves between
-/// consecutive extrema of the tilt, the largest difference between their ends.
+/// library's spline), each vertebra's tilt its tangent's angle going up, and the largest change
+/// of the tilt along the spine that does not turn back by 5 deg (the library merges reversals
+/// under 5 deg into their curve; this walks with hysteresis).
 fn cobb_by_second_spline(centres: &[[f64; 3]]) -> f64 {
     let n = centres.len();
     let mut s = vec![0.0];
@@ -71,17 +72,25 @@ fn cobb_by_second_spline(centres: &[[f64; 3]]) -> f64 {
     let (dy, dz) = (slopes(&y), slopes(&z));
     // s runs down the spine (C7 first): going up is the negative tangent.
     let tilt: Vec<f64> = (0..n).map(|i| (-dy[i]).atan2(-dz[i])).collect();
-    let mut ext = vec![0];
-    for i in 1..n - 1 {
-        let (a, b, c) = (tilt[i - 1], tilt[i], tilt[i + 1]);
-        if (b > a && b >= c) || (b < a && b <= c) {
-            ext.push(i);
+    // The curves by a walk with hysteresis (not the library's merging of extrema): from each
+    // vertebra down, in either direction, as far as the tilt goes on without turning back by
+    // the 5 deg of MIN_REVERSAL_DEG from its furthest point; the largest change so reached.
+    let reversal = scolio_studio::patient::spine::MIN_REVERSAL_DEG.to_radians();
+    let mut best = 0.0f64;
+    for i in 0..n {
+        for sign in [1.0, -1.0] {
+            let mut far = 0.0f64;
+            for t in &tilt[i + 1..] {
+                let d = sign * (t - tilt[i]);
+                if d < far - reversal {
+                    break;
+                }
+                far = far.max(d);
+            }
+            best = best.max(far);
         }
     }
-    ext.push(n - 1);
-    ext.windows(2)
-        .map(|w| (tilt[w[0]] - tilt[w[1]]).abs().to_degrees())
-        .fold(0.0, f64::max)
+    best.to_degrees()
 }
 
 fn centres_of(landmarks: &Path) -> Vec<[f64; 3]> {
@@ -129,7 +138,7 @@ fn shipped_plan(dir: &Path, target: &str, extra: &str) -> PathBuf {
 #[test]
 fn the_planner_meets_its_target_cobb_angle_by_an_independent_measure() {
     let dir = scratch("target");
-    let plan = shipped_plan(&dir, "[target]\ncobb_deg = 20.0", "");
+    let plan = shipped_plan(&dir, "[target]\ncobb_deg = 25.0", "");
     check_exits(&plan, &dir, 0);
     // The independent measure agrees with the spline's on the patient as it is (35 deg)...
     let before = centres_of(&root().join("scans/synthetic_right_thoracic_35deg.landmarks.json"));
@@ -140,14 +149,14 @@ fn the_planner_meets_its_target_cobb_angle_by_an_independent_measure() {
     );
     // ...and on the corrected landmarks the check wrote, it finds the target.
     let after = cobb_by_second_spline(&centres_of(&dir.join("out/corrected.landmarks.json")));
-    eprintln!("Cobb by the second spline: {b:.2} deg before, {after:.2} deg after (target 20)");
-    assert!((after - 20.0).abs() < 0.5, "{after} deg");
+    eprintln!("Cobb by the second spline: {b:.2} deg before, {after:.2} deg after (target 25)");
+    assert!((after - 25.0).abs() < 0.5, "{after} deg");
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("out/report.json")).unwrap())
             .unwrap();
     assert_eq!(report["feasible"], true);
     assert_eq!(report["feasible_fraction"], 1.0);
-    assert!((report["cobb_after_deg"].as_f64().unwrap() - 20.0).abs() < 0.05);
+    assert!((report["cobb_after_deg"].as_f64().unwrap() - 25.0).abs() < 0.05);
     // Every session's trajectory is a machine trajectory the project reads back.
     for i in 1..=2 {
         let t = scolio_studio::io::machine_toml::load_machine_trajectory(
@@ -169,8 +178,8 @@ fn the_planner_loads_the_torso_less_than_plain_straightening() {
     // starts), scaled to the same Cobb angle, loads the torso more. Without the search the two
     // would be the same moves.
     let dir = scratch("load");
-    let (_, plan) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 20.0", "")).unwrap();
-    let planned = plan_for_cobb(&plan.spine, &plan.machine, &plan.torso, 20.0).unwrap();
+    let (_, plan) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 25.0", "")).unwrap();
+    let planned = plan_for_cobb(&plan.spine, &plan.machine, &plan.torso, 25.0).unwrap();
     let y =
         |v: &str| plan.spine.centres[scolio_studio::patient::spine::vertebra_index(v).unwrap()].y;
     let straight = |s: f64| -> [VertebraMove; 3] {
@@ -179,22 +188,22 @@ fn the_planner_loads_the_torso_less_than_plain_straightening() {
             ..Default::default()
         })
     };
-    // The scale of the straightening that reaches 20 deg, by bisection here.
+    // The scale of the straightening that reaches 25 deg, by bisection here.
     let cobb = |s: f64| {
         major_cobb(&scolio_studio::plan::corrected_spine(&plan.spine, &straight(s), 1.0).unwrap())
     };
     let (mut lo, mut hi) = (0.0, 1.5);
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
-        if cobb(mid) > 20.0 { lo = mid } else { hi = mid }
+        if cobb(mid) > 25.0 { lo = mid } else { hi = mid }
     }
     let (plain, _) = torso_load(&plan.machine, &plan.torso, &straight(lo), 1.0).unwrap();
     eprintln!(
-        "torso load at 20 deg: planner {:.1} N^2 (moves {:.1?} mm), straightening {plain:.1} N^2",
+        "torso load at 25 deg: planner {:.1} N^2 (moves {:.1?} mm), straightening {plain:.1} N^2",
         planned.load_n2,
         planned.moves.map(|m| m.coronal_mm)
     );
-    assert!((planned.cobb_deg - 20.0).abs() < 0.01);
+    assert!((planned.cobb_deg - 25.0).abs() < 0.01);
     assert!(
         planned.load_n2 < 0.9 * plain,
         "{} vs {plain}",
@@ -474,5 +483,43 @@ fn plan_check_rrd_writes_each_session_as_a_recording_of_the_checked_run() {
             .as_f64()
             .unwrap();
         assert!((peak_tau - checked).abs() < 1e-9, "{peak_tau} vs {checked}");
+    }
+}
+
+/// The planner meets every target it says it meets, by the corrected spine's own measure, to
+/// 0.05 deg, and refuses the others. The major Cobb angle jumps where the curve it measures
+/// changes (a reversal of the tilt grows past 5 deg and splits it: along the shipped patient's
+/// straightening, from 26 to 19 deg near the end); a root finder lands on such a jump, and the
+/// mechanism under test is the planner's check of what it found (without it, targets of 25 and
+/// 28 deg were "met" at 21.4 and 30.0 deg, checked once).
+#[test]
+fn the_planner_meets_the_targets_it_says_it_meets_and_refuses_the_others() {
+    let dir = scratch("met");
+    let (_, plan) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 25.0", "")).unwrap();
+    let y =
+        |v: &str| plan.spine.centres[scolio_studio::patient::spine::vertebra_index(v).unwrap()].y;
+    let cobb = |s: f64| {
+        let moves = ["T11", "T7", "T4"].map(|v| VertebraMove {
+            coronal_mm: -y(v) * s * 1e3,
+            ..Default::default()
+        });
+        major_cobb(&scolio_studio::plan::corrected_spine(&plan.spine, &moves, 1.0).unwrap())
+    };
+    let prev = cobb(1.0);
+    let whole = prev;
+    for target in [22.0, 24.0, 26.0, 28.0, 30.0, 32.0, 34.0] {
+        let p = plan_for_cobb(&plan.spine, &plan.machine, &plan.torso, target).unwrap();
+        let after =
+            major_cobb(&scolio_studio::plan::corrected_spine(&plan.spine, &p.moves, 1.0).unwrap());
+        // What the planner says it reaches is what the corrected spine measures.
+        assert!((p.cobb_deg - after).abs() < 1e-9, "{target}");
+        if p.meets_target {
+            assert!((after - target).abs() <= 0.05, "{target}: {after}");
+        } else {
+            // Refused: what it gives instead is the whole straightening, which misses it.
+            assert!((after - target).abs() > 0.05, "{target} refused at {after}");
+            assert!((after - whole).abs() < 1e-6, "{target}: {after} vs {whole}");
+        }
+        eprintln!("target {target}: {after:.2} deg, met {}", p.meets_target);
     }
 }

@@ -56,6 +56,9 @@ pub enum Command {
     /// Correction plans: from a target Cobb angle (or vertebra moves) to checked sessions
     /// (docs/plans.md).
     Plan(PlanArgs),
+    /// A checked plan's folder in a browser: the report beside Rerun's web viewer playing each
+    /// session (feature `web`; nothing to install, nothing downloaded).
+    Serve(ServeArgs),
 }
 
 /// Run the parsed command: the exit code (0, or 3 for a plan that is not feasible), or the
@@ -98,6 +101,7 @@ fn run_command(command: Option<Command>) -> Result<(), String> {
         Command::Studio(args) => studio_command(&args),
         Command::RigEmulator(args) => rig_emulator_command(&args),
         Command::Plan(args) => plan::plan_command(&args).map(|_| ()),
+        Command::Serve(args) => plan::serve_command(&args),
     }
 }
 

@@ -75,6 +75,40 @@ pub struct PlanCheckArgs {
     /// plan's scan (the plan must name one; feature `record`).
     #[arg(long)]
     pub rrd: bool,
+    /// Then serve the folder with Rerun's web viewer (as `scolio serve`; implies --rrd) on this
+    /// address, e.g. 127.0.0.1:9090, until interrupted.
+    #[arg(long, value_name = "ADDRESS", num_args = 0..=1, default_missing_value = "127.0.0.1:9090")]
+    pub web: Option<String>,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct ServeArgs {
+    /// A folder written by `scolio plan check --rrd` (report.html, session_NN.rrd).
+    pub dir: PathBuf,
+    /// The address to serve on (loopback by default; 0.0.0.0 to let colleagues on the network
+    /// in; port 0 for any free one).
+    #[arg(long, default_value = "127.0.0.1:9090")]
+    pub bind: String,
+}
+
+/// `scolio serve DIR`: the report and the recordings with Rerun's web viewer, until interrupted.
+#[cfg(feature = "web")]
+pub(super) fn serve_command(args: &ServeArgs) -> Result<(), String> {
+    let server = crate::serve::serve(&args.dir, &args.bind)?;
+    let sessions = crate::serve::recordings(&args.dir);
+    eprintln!(
+        "serving {} ({} recordings) at {} (Ctrl-C to stop)",
+        args.dir.display(),
+        sessions.len(),
+        server.url
+    );
+    server.block();
+    Ok(())
+}
+
+#[cfg(not(feature = "web"))]
+pub(super) fn serve_command(_: &ServeArgs) -> Result<(), String> {
+    Err("this build has no web viewer: build with the `web` feature (on by default)".into())
 }
 
 /// The exit code of a check that ran but found the plan not feasible.
@@ -215,7 +249,7 @@ fn plan_check(a: &PlanCheckArgs) -> Result<u8, String> {
     let (file, plan) = load_plan(&a.plan).map_err(|e| e.to_string())?;
     let check = crate::plan::check::check(&plan)?;
     let mut files = crate::plan::report::write_report(&a.out_dir, &plan, &check)?;
-    if a.rrd {
+    if a.rrd || a.web.is_some() {
         files.extend(record_sessions(&file, &plan, &check, &a.out_dir)?);
     }
     println!(
@@ -244,24 +278,36 @@ fn plan_check(a: &PlanCheckArgs) -> Result<u8, String> {
         files.len(),
         t0.elapsed().as_secs_f64()
     );
+    let code = verdict(&check);
+    if let Some(bind) = &a.web {
+        serve_command(&ServeArgs {
+            dir: a.out_dir.clone(),
+            bind: bind.clone(),
+        })?;
+    }
+    Ok(code)
+}
+
+/// Print the verdict; the exit code (0 feasible, 3 not).
+fn verdict(check: &crate::plan::check::PlanCheck) -> u8 {
     match &check.first_violation {
         None => {
             println!("feasible");
-            Ok(0)
+            0
         }
         Some(v) if v.by == "planner" => {
             println!(
                 "not feasible: the target of {:.1} deg is out of reach ({}): the moves reach {:.1} deg",
                 v.allowed, v.at, v.value
             );
-            Ok(NOT_FEASIBLE)
+            NOT_FEASIBLE
         }
         Some(v) => {
             println!(
                 "not feasible: {} passed at {} in session {} at t = {:.2} s ({}: {:.1} against {:.1})",
                 v.limit, v.at, v.session, v.t_s, v.by, v.value, v.allowed
             );
-            Ok(NOT_FEASIBLE)
+            NOT_FEASIBLE
         }
     }
 }

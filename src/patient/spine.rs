@@ -190,7 +190,8 @@ impl Spine {
             .collect()
     }
 
-    /// The coronal curves, from the top: consecutive extrema of the tilt are end vertebrae.
+    /// The coronal curves, from the top: consecutive extrema of the tilt are end vertebrae, once
+    /// reversals of the tilt under [`MIN_REVERSAL_DEG`] are merged into the curve around them.
     /// Curves under `min_deg` are left out.
     pub fn curves(&self, min_deg: f64) -> Vec<Curve> {
         let tilt = self.coronal_tilts();
@@ -204,6 +205,7 @@ impl Spine {
             }
         }
         ext.push(n - 1);
+        merge_small_reversals(&mut ext, &tilt, MIN_REVERSAL_DEG.to_radians());
         let mut out = Vec::new();
         for w in ext.windows(2) {
             let (hi, lo) = (w[0], w[1]);
@@ -283,6 +285,30 @@ impl Spine {
             })
             .collect();
         Spine::new(centres)
+    }
+}
+
+/// The smallest reversal of the coronal tilt that ends a curve (deg). A smaller wiggle of the
+/// tilt inside a curve (a partial correction's spline bends the spine a little the other way) is
+/// not a curve of its own: kept, it would split the curve around it and the Cobb angle would
+/// jump by far more than the wiggle (a 30 deg curve read as 18 deg for a 2 deg reversal).
+/// Clinically a curve under 10 deg is not scoliosis, and 5 deg is the Cobb method's own
+/// measurement error (docs/model.md "Cobb angle").
+pub const MIN_REVERSAL_DEG: f64 = 5.0;
+
+/// Remove from the tilt extrema `ext` (indices, both ends included) every reversal smaller than
+/// `min_rad` between two interior extrema, the smallest first, until none is left: the curves on
+/// either side of it become one. (The stretch from an end of the spine to its first extremum is
+/// not a reversal; a small one is left out later as a curve under `min_deg`.)
+fn merge_small_reversals(ext: &mut Vec<usize>, tilt: &[f64], min_rad: f64) {
+    loop {
+        let last = ext.len() - 1;
+        let smallest = (1..last.saturating_sub(1))
+            .map(|k| (k, (tilt[ext[k + 1]] - tilt[ext[k]]).abs()))
+            .filter(|(_, d)| *d < min_rad)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((k, _)) = smallest else { return };
+        ext.drain(k..k + 2);
     }
 }
 

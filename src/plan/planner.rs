@@ -134,8 +134,16 @@ fn scale_to_target(spine: &Spine, u: [f64; 3], target: f64) -> Option<f64> {
         .configure(|s| s.max_iters(100))
         .run()
         .ok()?;
-    res.state().get_best_param().copied()
+    let s = res.state().get_best_param().copied()?;
+    // The major Cobb angle jumps where the curve it measures changes (another pair of end
+    // vertebrae takes over): a root finder then lands on the jump, not on the target. Such a
+    // direction does not meet the target.
+    let f = AlongDirection { spine, u, target };
+    ((f.cobb(s) - target).abs() <= COBB_TOLERANCE_DEG).then_some(s)
 }
+
+/// How close to the target the planner's moves bring the Cobb angle (deg).
+pub const COBB_TOLERANCE_DEG: f64 = 0.05;
 
 /// Nelder-Mead's cost: the torso load of the direction's moves, or a penalty where the target
 /// cannot be met along it.
@@ -150,6 +158,10 @@ struct LoadOfDirection<'a> {
 }
 
 const UNREACHABLE: f64 = 1e12;
+
+/// The coarse grid of directions the planner starts from when the straightening direction does
+/// not meet the target: GRID + 1 angles of each of the two, over the octant.
+const GRID: usize = 12;
 
 impl LoadOfDirection<'_> {
     fn moves(&self, angles: &[f64]) -> Option<[VertebraMove; 3]> {
@@ -190,6 +202,8 @@ pub fn plan_for_cobb(
     let before = major_cobb(spine);
     let done = |moves: [VertebraMove; 3], meets_target: bool| -> Result<Planned, String> {
         let cobb_deg = major_cobb(&corrected_spine(spine, &moves, 1.0)?);
+        // Met is what the corrected spine measures, not what the search believed.
+        let meets_target = meets_target && (cobb_deg - target_deg).abs() <= COBB_TOLERANCE_DEG;
         let (load_n2, peak_pad_n) = torso_load(ex, torso, &moves, 1.0)
             .ok_or("the coupled torso has no static equilibrium (a level is not held)")?;
         Ok(Planned {
@@ -201,7 +215,16 @@ pub fn plan_for_cobb(
         })
     };
     if target_deg >= before {
-        return done([VertebraMove::default(); 3], true);
+        // Nothing to correct: met as it is.
+        let (load_n2, peak_pad_n) = torso_load(ex, torso, &[VertebraMove::default(); 3], 1.0)
+            .ok_or("the coupled torso has no static equilibrium (a level is not held)")?;
+        return Ok(Planned {
+            moves: [VertebraMove::default(); 3],
+            cobb_deg: before,
+            load_n2,
+            peak_pad_n,
+            meets_target: true,
+        });
     }
     // The straightening direction: each driven vertebra back to the body axis (y = 0).
     let offset: [f64; 3] = std::array::from_fn(|k| {
@@ -223,7 +246,29 @@ pub fn plan_for_cobb(
         target: target_deg,
         offset,
     };
-    let simplex = vec![vec![a0, b0], vec![a0 + 0.25, b0], vec![a0, b0 + 0.25]];
+    // The start: the straightening direction, or where it does not meet the target (the
+    // Cobb angle jumps across it along that direction) the least-load direction of a coarse
+    // grid over the octant that does.
+    let cost = |a: &[f64]| problem.cost(&a.to_vec()).unwrap_or(UNREACHABLE);
+    let mut best0 = (cost(&[a0, b0]), a0, b0);
+    if best0.0 >= UNREACHABLE {
+        let n = GRID;
+        for i in 0..=n {
+            for j in 0..=n {
+                let (a, b) = (
+                    std::f64::consts::FRAC_PI_2 * i as f64 / n as f64,
+                    std::f64::consts::FRAC_PI_2 * j as f64 / n as f64,
+                );
+                let c = cost(&[a, b]);
+                if c < best0.0 {
+                    best0 = (c, a, b);
+                }
+            }
+        }
+    }
+    let (_, a0, b0) = best0;
+    let step = if best0.0 < UNREACHABLE { 0.25 } else { 0.1 };
+    let simplex = vec![vec![a0, b0], vec![a0 + step, b0], vec![a0, b0 + step]];
     let start = problem.moves(&simplex[0]);
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(1e-6)
