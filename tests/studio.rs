@@ -684,6 +684,43 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
     );
     // Planned beside measured in the plan panel.
     h.get_by_label("planned (last session, inverse dynamics) | measured (live)");
+    // The release is timed: due at the end of the session's ramp and hold (2 + 5 s)...
+    let pending = h
+        .state()
+        .live
+        .as_ref()
+        .unwrap()
+        .release
+        .expect("a release is due");
+    assert_eq!(pending.session, 12);
+    assert!((pending.release_s - 2.0).abs() < 1e-9);
+    // ...and when its time comes (brought forward here, not waited for), every SGP is sent back
+    // to rest in the session's release time, by itself.
+    h.state_mut()
+        .live
+        .as_mut()
+        .unwrap()
+        .release
+        .as_mut()
+        .unwrap()
+        .at = std::time::Instant::now();
+    h.step();
+    let live = h.state().live.as_ref().unwrap();
+    assert!(live.release.is_none(), "released once");
+    let sent = live.control.sent.unwrap();
+    assert!(sent.enable && sent.targets.iter().all(|t| t.pose == [0.0; 6]));
+    assert!((sent.targets[1].duration_s - 2.0).abs() < 1e-6);
+    assert!(
+        live.control.message.contains("session 12 released"),
+        "{}",
+        live.control.message
+    );
+    // An emergency stop cancels a pending release: nothing scheduled re-enables a stopped rig.
+    h.get_by_label("to rig 12").click();
+    h.step();
+    assert!(h.state().live.as_ref().unwrap().release.is_some());
+    h.state_mut().live_emergency_stop().unwrap();
+    assert!(h.state().live.as_ref().unwrap().release.is_none());
     h.state_mut().disconnect_live();
     let _ = emulator.join();
 }

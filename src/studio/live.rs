@@ -102,6 +102,9 @@ pub struct LiveView {
     /// Where the session's log goes (rig::session_log: every telemetry message and command,
     /// written by the session's thread and flushed every 0.5 s).
     pub log_dir: Option<std::path::PathBuf>,
+    /// A plan session sent to the rig: when its hold ends, and its release (s) and number. Any
+    /// other command (a set-point, the emergency stop, disconnecting) cancels it.
+    pub release: Option<PendingRelease>,
 }
 
 /// The shown run keeps the last this many seconds of samples at full rate by default...
@@ -113,6 +116,14 @@ pub const OLDER_SAMPLES: usize = 30_000;
 /// Keep `samples` bounded with the default sizes ([`crate::scene::bound_history`]).
 pub fn bound_history(samples: &mut Vec<crate::sim::closed_loop::Sample>) {
     crate::scene::bound_history(samples, |s| s.t, FULL_RATE_S, OLDER_SAMPLES);
+}
+
+/// The release a plan session sent to the rig is waiting for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PendingRelease {
+    pub at: std::time::Instant,
+    pub release_s: f64,
+    pub session: usize,
 }
 
 impl LiveView {
@@ -186,6 +197,7 @@ impl StudioApp {
         self.live_generation += 1;
         self.live = Some(LiveView {
             log_dir,
+            release: None,
             session: Some(session),
             rig: rig.to_string(),
             machine,
@@ -266,10 +278,45 @@ impl StudioApp {
         };
         let frames = session.drain_frames();
         live.snapshot = Some(session.with(LiveShared::summary));
+        // A rig that stopped itself (or was stopped) is not re-enabled by a scheduled release:
+        // an enabling set-point would clear its emergency stop.
+        let stopped = live.snapshot.as_ref().is_some_and(|s| {
+            s.estop_requested
+                || s.stats
+                    .last_status
+                    .is_some_and(|b| b & status::EMERGENCY_STOP != 0)
+        });
+        if stopped && live.release.take().is_some() {
+            live.control.message = "the session's release was cancelled: the rig is stopped".into();
+        }
+        let due = live.release.filter(|r| std::time::Instant::now() >= r.at);
         if live.error.is_none() {
             live.error = session.log_error();
         }
         self.append_live(frames);
+        if let Some(r) = due {
+            self.release_plan_session(r);
+        }
+    }
+
+    /// The hold of a plan session sent to the rig is over: every SGP back to rest in the
+    /// session's release time (a set-point like any other, clamped and logged).
+    fn release_plan_session(&mut self, r: PendingRelease) {
+        let Some(live) = &mut self.live else {
+            return;
+        };
+        live.control.targets = [[0.0; 6]; 3];
+        live.control.duration_s = r.release_s;
+        let msg = match self.live_set_point(true) {
+            Ok(_) => format!(
+                "session {} released: back to rest in {} s",
+                r.session, r.release_s
+            ),
+            Err(e) => format!("session {}: the release could not be sent: {e}", r.session),
+        };
+        if let Some(l) = &mut self.live {
+            l.control.message = msg;
+        }
     }
 
     /// Append live frames to the shown run (every sample) and scene (a frame per 10 ms).
@@ -359,6 +406,7 @@ impl StudioApp {
     /// to the envelope by the session; the panel says when a target was changed by it).
     pub fn live_set_point(&mut self, enable: bool) -> Result<SetPoint, String> {
         let live = self.live.as_mut().ok_or("no live session")?;
+        live.release = None;
         let session = live.session.as_ref().ok_or("the live session ended")?;
         let c = &mut live.control;
         let asked = c.protocol_targets();
@@ -392,6 +440,8 @@ impl StudioApp {
     /// The emergency stop (button and key).
     pub fn live_emergency_stop(&mut self) -> Result<(), String> {
         let live = self.live.as_mut().ok_or("no live session")?;
+        // First of all, nothing scheduled may re-enable the rig after a stop.
+        live.release = None;
         let session = live.session.as_ref().ok_or("the live session ended")?;
         session.emergency_stop()?;
         live.control.message = "EMERGENCY STOP sent".into();

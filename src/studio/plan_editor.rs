@@ -300,11 +300,20 @@ impl StudioApp {
         }
         self.live_set_point(true)?;
         if let Some(l) = &mut self.live {
+            // Timed: the release follows the hold by itself (any other command cancels it).
+            l.release = Some(super::live::PendingRelease {
+                at: std::time::Instant::now()
+                    + std::time::Duration::from_secs_f64(session.ramp_s + session.hold_s),
+                release_s: session.release_s,
+                session: k + 1,
+            });
             l.control.message = format!(
-                "session {} sent to the rig ({:.0} %, {} s ramp); {}",
+                "session {} sent to the rig ({:.0} %, {} s ramp, {} s hold, then {} s release); {}",
                 k + 1,
                 session.fraction * 100.0,
                 session.ramp_s,
+                session.hold_s,
+                session.release_s,
                 l.control.message
             );
         }
