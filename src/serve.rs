@@ -126,22 +126,12 @@ fn file_of(dir: &Path, rest: &str) -> Option<PathBuf> {
     (path.starts_with(dir) && path.is_file()).then_some(path)
 }
 
-/// `%20` and the like in a URL path; `None` for a malformed escape or non-UTF-8 result.
+/// `%20` and the like in a URL path; `None` for a non-UTF-8 result.
 fn percent_decoded(s: &str) -> Option<String> {
-    let b = s.as_bytes();
-    let mut out = Vec::with_capacity(b.len());
-    let mut i = 0;
-    while i < b.len() {
-        if b[i] == b'%' {
-            let hex = s.get(i + 1..i + 3)?;
-            out.push(u8::from_str_radix(hex, 16).ok()?);
-            i += 3;
-        } else {
-            out.push(b[i]);
-            i += 1;
-        }
-    }
-    String::from_utf8(out).ok()
+    percent_encoding::percent_decode_str(s)
+        .decode_utf8()
+        .ok()
+        .map(|c| c.into_owned())
 }
 
 fn respond(

@@ -8,7 +8,6 @@ use scolio_studio::plan::file::{load_plan, parse_plan};
 use scolio_studio::plan::planner::{plan_for_cobb, torso_load};
 use scolio_studio::plan::{VertebraMove, major_cobb};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
@@ -21,13 +20,8 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-fn scolio(args: &[&str], dir: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_scolio"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
-}
+mod common;
+use common::scolio_in as scolio;
 
 /// The coronal Cobb angle by a second formulation of its definition: a natural cubic spline of
 /// y and z over the chord length, built here by a dense solve of its moment equations (not the

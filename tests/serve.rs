@@ -7,13 +7,8 @@ use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn scolio(args: &[&str], dir: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_scolio"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
-}
+mod common;
+use common::scolio_in as scolio;
 
 /// A two-session plan of the shipped patient, checked with its recordings.
 fn checked_plan(name: &str) -> PathBuf {

@@ -117,6 +117,9 @@ pub struct RunArgs {
     /// shipped one); --gain values go on top of its gains.
     #[arg(long, conflicts_with_all = ["run", "controller", "trajectory", "seed", "perturbation"])]
     pub study: Option<PathBuf>,
+    /// The study file as read, once per command (`RunArgs::study`).
+    #[arg(skip)]
+    loaded_study: std::sync::OnceLock<Result<Option<crate::scene::study::Study>, String>>,
     /// Seed of the measurement noise and of the controller's model perturbation.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -161,12 +164,16 @@ impl RunArgs {
             .ok_or_else(|| "give --controller ic|mraic (or --study FILE that names one)".into())
     }
 
-    /// The study file, read and checked, when --study is given.
+    /// The study file, read and checked (once), when --study is given.
     pub fn study(&self) -> Result<Option<crate::scene::study::Study>, String> {
-        self.study
-            .as_deref()
-            .map(crate::scene::study::Study::load)
-            .transpose()
+        self.loaded_study
+            .get_or_init(|| {
+                self.study
+                    .as_deref()
+                    .map(crate::scene::study::Study::load)
+                    .transpose()
+            })
+            .clone()
     }
 
     /// The `--gain` values, in order.
@@ -214,7 +221,10 @@ impl RunArgs {
             ClosedLoopRun::C => PaperRun::C,
             ClosedLoopRun::D => PaperRun::D,
             ClosedLoopRun::M => {
-                return Err("run M moves the whole machine: give --machine FILE".into());
+                return Err(
+                    "run M moves the whole machine: give --machine FILE (e.g. assets/exoskeleton/machine.toml)"
+                        .into(),
+                );
             }
         })
     }
@@ -222,18 +232,8 @@ impl RunArgs {
     /// The run, controller, trajectory, seed and perturbation of the command line.
     fn paper_request(&self) -> Result<crate::sim::request::RunRequest, String> {
         use crate::sim::request::RunRequest;
-        use crate::sim::runs::PaperRun;
-        let run = match self.run {
-            ClosedLoopRun::B => PaperRun::B,
-            ClosedLoopRun::C => PaperRun::C,
-            ClosedLoopRun::D => PaperRun::D,
-            ClosedLoopRun::M => {
-                return Err(
-                    "run M moves the whole machine: give --machine FILE (e.g. assets/exoskeleton/machine.toml)"
-                        .into(),
-                );
-            }
-        };
+        // Without a study: the command line's run.
+        let run = self.paper_run()?;
         let controller = self.required_controller()?.single()?;
         let mut req = RunRequest::new(run, controller);
         if let Some(path) = &self.trajectory {

@@ -202,8 +202,11 @@ pub fn plan_for_cobb(
     let before = major_cobb(spine);
     let done = |moves: [VertebraMove; 3], meets_target: bool| -> Result<Planned, String> {
         let cobb_deg = major_cobb(&corrected_spine(spine, &moves, 1.0)?);
-        // Met is what the corrected spine measures, not what the search believed.
-        let meets_target = meets_target && (cobb_deg - target_deg).abs() <= COBB_TOLERANCE_DEG;
+        // Met is what the corrected spine measures, not what the search believed: the target,
+        // or (nothing to correct) at most the target.
+        let meets_target = meets_target
+            && ((cobb_deg - target_deg).abs() <= COBB_TOLERANCE_DEG
+                || (target_deg >= before && cobb_deg <= target_deg));
         let (load_n2, peak_pad_n) = torso_load(ex, torso, &moves, 1.0)
             .ok_or("the coupled torso has no static equilibrium (a level is not held)")?;
         Ok(Planned {
@@ -215,16 +218,7 @@ pub fn plan_for_cobb(
         })
     };
     if target_deg >= before {
-        // Nothing to correct: met as it is.
-        let (load_n2, peak_pad_n) = torso_load(ex, torso, &[VertebraMove::default(); 3], 1.0)
-            .ok_or("the coupled torso has no static equilibrium (a level is not held)")?;
-        return Ok(Planned {
-            moves: [VertebraMove::default(); 3],
-            cobb_deg: before,
-            load_n2,
-            peak_pad_n,
-            meets_target: true,
-        });
+        return done([VertebraMove::default(); 3], true);
     }
     // The straightening direction: each driven vertebra back to the body axis (y = 0).
     let offset: [f64; 3] = std::array::from_fn(|k| {

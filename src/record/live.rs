@@ -125,12 +125,14 @@ impl LiveRecorder {
         let mut report = LiveRecordReport::default();
         let render = match what.render {
             Some((left, every_s)) if left > 0 => match start_render(&statics, &what.options) {
-                Ok((r, adapter)) => {
+                Ok((off, adapter)) => {
                     report.adapter = Some(adapter);
                     Some(LiveRender {
+                        off,
+                        camera: draw::default_camera(&statics),
                         every_s: every_s.max(0.0),
+                        next_t: 0.0,
                         left,
-                        ..r
                     })
                 }
                 Err(why) => {
@@ -264,13 +266,7 @@ impl LiveRecorder {
             let was = self.status.unwrap_or(0);
             self.status = Some(f.status);
             let set = f.status & !was;
-            let names = [
-                (status::ENABLED, "enabled"),
-                (status::LIMIT_REACHED, "limit reached"),
-                (status::WATCHDOG_TRIPPED, "watchdog tripped"),
-                (status::EMERGENCY_STOP, "emergency stop"),
-                (status::TARGET_CLAMPED, "target clamped"),
-            ];
+            let names = status::NAMES;
             let on: Vec<&str> = names
                 .iter()
                 .filter(|(b, _)| set & b != 0)
@@ -352,19 +348,10 @@ impl LiveRecorder {
 fn start_render(
     statics: &SceneStatic,
     options: &RecordOptions,
-) -> Result<(LiveRender, String), String> {
+) -> Result<(crate::render::Offscreen, String), String> {
     let gpu = crate::render::Gpu::headless().map_err(|e| e.to_string())?;
     let adapter = gpu.describe();
     let off = crate::render::Offscreen::new(gpu, statics, options.width, options.height)
         .map_err(|e| e.to_string())?;
-    Ok((
-        LiveRender {
-            off,
-            camera: draw::default_camera(statics),
-            every_s: 0.0,
-            next_t: 0.0,
-            left: 0,
-        },
-        adapter,
-    ))
+    Ok((off, adapter))
 }

@@ -33,6 +33,14 @@ pub mod status {
     /// The last set-point's targets were changed by the rig's envelope (from that set-point to
     /// the next).
     pub const TARGET_CLAMPED: u8 = 1 << 4;
+    /// Every bit with its name, as the studio and the recordings say it.
+    pub const NAMES: [(u8, &str); 5] = [
+        (ENABLED, "enabled"),
+        (LIMIT_REACHED, "limit reached"),
+        (WATCHDOG_TRIPPED, "watchdog tripped"),
+        (EMERGENCY_STOP, "emergency stop"),
+        (TARGET_CLAMPED, "target clamped"),
+    ];
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

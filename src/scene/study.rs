@@ -39,11 +39,15 @@ pub struct LiveSettings {
     pub history_older: usize,
 }
 
+/// The shown live history's defaults: seconds at full rate, older samples.
+pub const DEFAULT_HISTORY_S: f64 = 30.0;
+pub const DEFAULT_HISTORY_OLDER: usize = 30_000;
+
 fn default_history_s() -> f64 {
-    30.0
+    DEFAULT_HISTORY_S
 }
 fn default_history_older() -> usize {
-    30_000
+    DEFAULT_HISTORY_OLDER
 }
 
 impl Default for LiveSettings {

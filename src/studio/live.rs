@@ -108,10 +108,10 @@ pub struct LiveView {
 }
 
 /// The shown run keeps the last this many seconds of samples at full rate by default...
-pub const FULL_RATE_S: f64 = 30.0;
+pub const FULL_RATE_S: f64 = crate::scene::study::DEFAULT_HISTORY_S;
 /// ...and at most this many older samples, thinned evenly (the whole session is on disk); the
 /// study's `[live] history_s` and `history_older` set both.
-pub const OLDER_SAMPLES: usize = 30_000;
+pub const OLDER_SAMPLES: usize = crate::scene::study::DEFAULT_HISTORY_OLDER;
 
 /// Keep `samples` bounded with the default sizes ([`crate::scene::bound_history`]).
 pub fn bound_history(samples: &mut Vec<crate::sim::closed_loop::Sample>) {
@@ -138,13 +138,7 @@ impl LiveView {
 }
 
 fn status_text(bits: u8) -> [(&'static str, bool); 5] {
-    [
-        ("enabled", bits & status::ENABLED != 0),
-        ("limit reached", bits & status::LIMIT_REACHED != 0),
-        ("watchdog tripped", bits & status::WATCHDOG_TRIPPED != 0),
-        ("emergency stop", bits & status::EMERGENCY_STOP != 0),
-        ("target clamped", bits & status::TARGET_CLAMPED != 0),
-    ]
+    status::NAMES.map(|(bit, name)| (name, bits & bit != 0))
 }
 
 /// How the stream is, in words, for the 3D view and the link panel.

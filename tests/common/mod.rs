@@ -7,6 +7,15 @@ use scolio_studio::model::sgp::{CoriolisForm, Sgp, TransverseInertia};
 use scolio_studio::model::trajectory::{PAPER_Q0, Segment, SegmentKind, Trajectory};
 use scolio_studio::sim::noise::SplitMix64;
 
+/// The `scolio` binary run in `dir` with `args`, as a user runs it.
+pub fn scolio_in(args: &[&str], dir: &std::path::Path) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
 /// Deterministic pseudo-random numbers (the engine's seeded generator), so every run tests the
 /// same poses.
 pub struct Rng(SplitMix64);
