@@ -99,6 +99,7 @@ fn closed_loop(c: &mut Criterion) {
             kinematic: 0.3,
             inertial: 0.3,
             seed: 1,
+            form: Default::default(),
         },
     )
     .unwrap();

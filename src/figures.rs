@@ -130,6 +130,7 @@ fn runs(run: PaperRun, seed: u64) -> Result<(RunResult, RunResult), String> {
         kinematic: 0.3,
         inertial: 0.3,
         seed,
+        form: Default::default(),
     };
     let mut ic = ImpedanceController::new(perturb_model(&sc.sgp, &p)?, ic_gains(run))
         .map_err(|e| e.to_string())?;

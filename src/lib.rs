@@ -24,4 +24,5 @@ pub mod serve;
 pub mod sim;
 #[cfg(feature = "studio")]
 pub mod studio;
+pub mod sweep;
 pub mod tables;

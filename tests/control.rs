@@ -22,6 +22,7 @@ fn perturbed(sc: &Scenario, seed: u64) -> scolio_studio::model::sgp::Sgp {
             kinematic: 0.3,
             inertial: 0.3,
             seed,
+            form: Default::default(),
         },
     )
     .unwrap()

@@ -5,6 +5,7 @@ use crate::io::torso_toml::{load_torso, shipped_torso};
 use crate::io::trajectory_toml::load_trajectory;
 use crate::model::trajectory::run_a;
 use crate::sim::inverse_dynamics_run::{AnalysisOptions, run_inverse_dynamics};
+use crate::sim::machine_runs::split_machine_parameters;
 use crate::tables::write_inverse_dynamics;
 use clap::ValueEnum;
 use std::path::PathBuf;
@@ -263,28 +264,6 @@ pub fn parse_gains(given: &[String]) -> Result<Vec<(String, f64)>, String> {
             Ok((name.trim().to_string(), v))
         })
         .collect()
-}
-
-/// Machine parameters from `NAME=VALUE` pairs: `sgpK/NAME` for SGP K, `NAME` for all three.
-pub(super) fn machine_parameters(
-    values: &[(String, f64)],
-    into: &mut [Vec<(String, f64)>; 3],
-) -> Result<(), String> {
-    for (key, v) in values {
-        match key.split_once('/') {
-            None => into.iter_mut().for_each(|p| p.push((key.clone(), *v))),
-            Some((sgp, name)) => {
-                let k = match sgp {
-                    "sgp1" => 0,
-                    "sgp2" => 1,
-                    "sgp3" => 2,
-                    _ => return Err(format!("gain {key}: {sgp} is not sgp1, sgp2 or sgp3")),
-                };
-                into[k].push((name.to_string(), *v));
-            }
-        }
-    }
-    Ok(())
 }
 
 #[derive(clap::Args, Debug)]
@@ -620,7 +599,7 @@ pub(super) fn machine_outcome(
             req.seed = single.seed;
             req.perturbation = single.perturbation;
             req.noise_scale = single.noise_scale;
-            machine_parameters(&single.parameters, &mut req.parameters)?;
+            split_machine_parameters(&single.parameters, &mut req.parameters)?;
             req
         }
         None => {
@@ -638,7 +617,7 @@ pub(super) fn machine_outcome(
             req
         }
     };
-    machine_parameters(&spec.gain_values()?, &mut req.parameters)?;
+    split_machine_parameters(&spec.gain_values()?, &mut req.parameters)?;
     if let Some(dt) = spec.dt {
         req.dt = dt;
     }

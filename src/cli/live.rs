@@ -389,9 +389,9 @@ fn record_live(
     let mut gains: [Vec<(String, f64)>; 3] = Default::default();
     if let Some(study) = args.spec.study()? {
         let values: Vec<(String, f64)> = study.gains.into_iter().collect();
-        super::engine::machine_parameters(&values, &mut gains)?;
+        crate::sim::machine_runs::split_machine_parameters(&values, &mut gains)?;
     }
-    super::engine::machine_parameters(&args.spec.gain_values()?, &mut gains)?;
+    crate::sim::machine_runs::split_machine_parameters(&args.spec.gain_values()?, &mut gains)?;
     // The run's motion for SGP2 (its end point relative to the paper's rest, as an offset from
     // the rig's SGP2 rest), SGP1 and SGP3 held at rest.
     let run = crate::sim::runs::trajectory(args.spec.paper_run()?);

@@ -7,11 +7,13 @@ mod engine;
 mod live;
 mod patient;
 mod plan;
+mod sweep;
 
 pub use engine::*;
 pub use live::*;
 pub use patient::*;
 pub use plan::*;
+pub use sweep::*;
 
 use engine::{figures_command, inverse_dynamics_command, simulate_command};
 use live::{record_command, rig_emulator_command, studio_command};
@@ -59,6 +61,9 @@ pub enum Command {
     /// A checked plan's folder in a browser: the report beside Rerun's web viewer playing each
     /// session (feature `web`; nothing to install, nothing downloaded).
     Serve(ServeArgs),
+    /// Sweeps: thousands of runs across model error, noise, gains, torso and contact, one
+    /// Parquet row each, on every core or as shards of a cluster job (docs/sweeps.md).
+    Sweep(SweepArgs),
 }
 
 /// Run the parsed command: the exit code (0, or 3 for a plan that is not feasible), or the
@@ -102,6 +107,7 @@ fn run_command(command: Option<Command>) -> Result<(), String> {
         Command::RigEmulator(args) => rig_emulator_command(&args),
         Command::Plan(args) => plan::plan_command(&args).map(|_| ()),
         Command::Serve(args) => plan::serve_command(&args),
+        Command::Sweep(args) => sweep::sweep_command(&args),
     }
 }
 

@@ -72,6 +72,32 @@ impl Source<'_> {
         toml::from_str(self.text).map_err(|e| self.error(e.span(), "", e.message().to_string()))
     }
 
+    /// The document's `format` key, read before anything else (a later format may change
+    /// everything else): it must be present and equal `version`. `what` names the file kind.
+    pub fn check_format(&self, what: &str, version: u32) -> Result<(), FileError> {
+        #[derive(serde::Deserialize)]
+        struct VersionToml {
+            format: Option<toml::Spanned<i64>>,
+        }
+        let v: VersionToml = self.parse()?;
+        match &v.format {
+            None => Err(self.error(
+                None,
+                "format",
+                format!("a {what} file starts with its format version (format = {version})"),
+            )),
+            Some(f) if *f.get_ref() != version as i64 => Err(self.error(
+                Some(f.span()),
+                "format",
+                format!(
+                    "{what} format {} is not one this build reads (format {version})",
+                    f.get_ref()
+                ),
+            )),
+            Some(_) => Ok(()),
+        }
+    }
+
     /// The value a string names in `table`, or a located error listing the accepted names
     /// (`what` is "unit" or "value").
     pub fn choice<T: Copy>(
@@ -117,7 +143,7 @@ impl Source<'_> {
         self.finite_n(v, key)
     }
 
-    fn finite_n<const N: usize>(
+    pub fn finite_n<const N: usize>(
         &self,
         v: &toml::Spanned<[f64; N]>,
         key: &str,

@@ -15,7 +15,7 @@ pub const FORMAT: u32 = 1;
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct PlanToml {
-    #[allow(dead_code)] // read first, by VersionToml
+    #[allow(dead_code)] // checked first, by Source::check_format
     format: u32,
     name: String,
     patient: PatientToml,
@@ -84,12 +84,6 @@ struct ControlToml {
     seed: Option<u64>,
 }
 
-/// The format version alone, read before anything else of the file.
-#[derive(Deserialize)]
-struct VersionToml {
-    format: Option<Spanned<i64>>,
-}
-
 /// A plan file as read: the patient's files (resolved against the plan's folder) and the rest.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanFile {
@@ -115,27 +109,7 @@ pub const CONTROLLERS: [(&str, (ControllerKind, bool)); 4] = [
 pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
     let src = Source { path, text };
     // The version first: a later format may change everything else.
-    let v: VersionToml = src.parse()?;
-    match &v.format {
-        None => {
-            return Err(src.error(
-                None,
-                "format",
-                format!("a plan file starts with its format version (format = {FORMAT})"),
-            ));
-        }
-        Some(f) if *f.get_ref() != FORMAT as i64 => {
-            return Err(src.error(
-                Some(f.span()),
-                "format",
-                format!(
-                    "plan format {} is not one this build reads (format {FORMAT})",
-                    f.get_ref()
-                ),
-            ));
-        }
-        Some(_) => {}
-    }
+    src.check_format("plan", FORMAT)?;
     let f: PlanToml = src.parse()?;
     let dir = path.parent().unwrap_or(Path::new(""));
     let resolve = |p: &Spanned<String>| dir.join(p.get_ref());

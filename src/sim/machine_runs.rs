@@ -6,7 +6,8 @@
 
 use super::closed_loop::ContactLimit;
 use super::machine_loop::{MachineRunResult, MachineScenario, simulate_machine};
-use super::perturb::{Perturbation, perturb_model};
+use super::perturb::{Perturbation, PerturbationForm, perturb_model};
+use super::plant::EnvironmentChange;
 use super::request::ControllerKind;
 use super::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, paper_noise, trajectory};
 use crate::control::Controller;
@@ -108,6 +109,28 @@ pub fn run_m_trajectory(
     Ok(MachineTrajectory { sgp })
 }
 
+/// Machine parameters from `NAME=VALUE` pairs: `sgpK/NAME` for SGP K, `NAME` for all three.
+pub fn split_machine_parameters(
+    values: &[(String, f64)],
+    into: &mut [Vec<(String, f64)>; 3],
+) -> Result<(), String> {
+    for (key, v) in values {
+        match key.split_once('/') {
+            None => into.iter_mut().for_each(|p| p.push((key.clone(), *v))),
+            Some((sgp, name)) => {
+                let k = match sgp {
+                    "sgp1" => 0,
+                    "sgp2" => 1,
+                    "sgp3" => 2,
+                    _ => return Err(format!("gain {key}: {sgp} is not sgp1, sgp2 or sgp3")),
+                };
+                into[k].push((name.to_string(), *v));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// One machine run as the front ends ask for it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MachineRunRequest {
@@ -116,8 +139,13 @@ pub struct MachineRunRequest {
     pub seed: u64,
     pub dt: f64,
     pub substeps: usize,
-    /// Relative perturbation of each controller's model.
+    /// Relative perturbation of each controller's kinematic model, and of its inertial model
+    /// unless `inertial_perturbation` is set.
     pub perturbation: f64,
+    pub inertial_perturbation: Option<f64>,
+    pub perturbation_form: PerturbationForm,
+    /// The coupled torso's stiffness and damping scaled (pads and spine segments).
+    pub torso: EnvironmentChange,
     pub noise_scale: f64,
     pub kalman: KalmanForm,
     pub stop_at_contact_limit: bool,
@@ -139,6 +167,9 @@ impl MachineRunRequest {
             dt: 1e-3,
             substeps: 1,
             perturbation: 0.3,
+            inertial_perturbation: None,
+            perturbation_form: PerturbationForm::Symmetric,
+            torso: EnvironmentChange::NONE,
             noise_scale: 1.0,
             kalman: KalmanForm::PerAxis,
             stop_at_contact_limit: true,
@@ -206,7 +237,17 @@ pub fn prepare_machine_on(
     let scenario = MachineScenario {
         name,
         machine: ex.clone(),
-        torso: torso.cloned(),
+        torso: match torso {
+            Some(t) => {
+                let mut t = t.clone();
+                req.torso.apply_torso(&mut t)?;
+                Some(t)
+            }
+            None if req.torso != EnvironmentChange::NONE => {
+                return Err("a torso change needs a machine with its coupled torso".into());
+            }
+            None => None,
+        },
         duration: trajectory.duration(),
         trajectory,
         noise,
@@ -232,8 +273,9 @@ pub fn prepare_machine_on(
             sgp,
             &Perturbation {
                 kinematic: req.perturbation,
-                inertial: req.perturbation,
+                inertial: req.inertial_perturbation.unwrap_or(req.perturbation),
                 seed: req.seed.wrapping_add(k as u64 * 0x9E37),
+                form: req.perturbation_form,
             },
         )?;
         models.push(model.clone());

@@ -48,6 +48,95 @@ impl EnvironmentModel {
     }
 }
 
+/// A change of the environment a run presses on (a sweep's torso and contact parameters):
+/// stiffness and damping scaled, and the run-B plane moved along its normal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EnvironmentChange {
+    /// Factor on every stiffness (the plane's Ke, the torso's pads and spine segments).
+    pub stiffness_scale: f64,
+    /// Factor on every damping.
+    pub damping_scale: f64,
+    /// The plane moved along its normal (m; positive: the platform meets it later). Only a plane
+    /// has an offset: a torso's springs are attached at rest.
+    pub plane_offset_m: f64,
+}
+
+impl EnvironmentChange {
+    pub const NONE: Self = Self {
+        stiffness_scale: 1.0,
+        damping_scale: 1.0,
+        plane_offset_m: 0.0,
+    };
+
+    fn check_scales(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("stiffness scale", self.stiffness_scale),
+            ("damping scale", self.damping_scale),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!(
+                    "the environment's {name} {v} must be finite and >= 0"
+                ));
+            }
+        }
+        if !self.plane_offset_m.is_finite() {
+            return Err(format!(
+                "the contact plane's offset {} m is not finite",
+                self.plane_offset_m
+            ));
+        }
+        Ok(())
+    }
+
+    /// Apply to a single SGP's environment.
+    pub fn apply(&self, env: &mut EnvironmentModel) -> Result<(), String> {
+        self.check_scales()?;
+        match env {
+            EnvironmentModel::Plane(p) => {
+                p.stiffness *= self.stiffness_scale;
+                p.damping *= self.damping_scale;
+                p.point += p.normal * self.plane_offset_m;
+            }
+            EnvironmentModel::Torso(t) => {
+                if self.plane_offset_m != 0.0 {
+                    return Err(
+                        "a contact-plane offset needs a run with the plane (runs B and C); this run presses on a torso".into(),
+                    );
+                }
+                for e in &mut t.elements {
+                    e.stiffness *= self.stiffness_scale;
+                    e.damping *= self.damping_scale;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Apply to the machine's coupled torso: its pads and its spine segments.
+    pub fn apply_torso(
+        &self,
+        torso: &mut crate::model::coupled_torso::CoupledTorso,
+    ) -> Result<(), String> {
+        self.check_scales()?;
+        if self.plane_offset_m != 0.0 {
+            return Err(
+                "a contact-plane offset needs a run with the plane (runs B and C); the machine presses on its coupled torso".into(),
+            );
+        }
+        for level in &mut torso.levels {
+            for pad in &mut level.pads {
+                pad.stiffness *= self.stiffness_scale;
+                pad.damping *= self.damping_scale;
+            }
+        }
+        for seg in &mut torso.segments {
+            seg.stiffness *= self.stiffness_scale;
+            seg.damping *= self.damping_scale;
+        }
+        Ok(())
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub enum PlantError {
     Dynamics(DynamicsError),

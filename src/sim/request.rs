@@ -9,7 +9,8 @@ use crate::control::mraic::MraicController;
 use crate::model::pose::Vec6;
 use crate::model::trajectory::Trajectory;
 use crate::sim::closed_loop::{RunResult, Scenario, simulate};
-use crate::sim::perturb::{Perturbation, perturb_model};
+use crate::sim::perturb::{Perturbation, PerturbationForm, perturb_model};
+use crate::sim::plant::EnvironmentChange;
 use crate::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, scenario};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -30,8 +31,14 @@ pub struct RunRequest {
     /// Control period (s); `None` keeps the run's.
     pub dt: Option<f64>,
     pub substeps: usize,
-    /// Relative perturbation of the controller's kinematic and inertial model.
+    /// Relative perturbation of the controller's kinematic model, and of its inertial model
+    /// unless `inertial_perturbation` is set.
     pub perturbation: f64,
+    pub inertial_perturbation: Option<f64>,
+    pub perturbation_form: PerturbationForm,
+    /// The environment's stiffness and damping scaled (the plane's Ke, Ce, or the torso's
+    /// springs and dampers), and the plane moved along its normal (m, positive: met later).
+    pub environment: EnvironmentChange,
     pub kalman: KalmanForm,
     pub reference: RunDReference,
     /// Stop at the 70 N contact-force limit (else only count).
@@ -54,6 +61,9 @@ impl RunRequest {
             dt: None,
             substeps: 1,
             perturbation: 0.3,
+            inertial_perturbation: None,
+            perturbation_form: PerturbationForm::Symmetric,
+            environment: EnvironmentChange::NONE,
             kalman: KalmanForm::PerAxis,
             reference: RunDReference::Paper,
             stop_at_contact_limit: true,
@@ -133,13 +143,15 @@ pub fn prepare(req: &RunRequest) -> Result<Prepared, String> {
     sc.noise.twist *= req.noise_scale;
     sc.noise.wrench *= req.noise_scale;
     sc.kalman.form = req.kalman;
+    req.environment.apply(&mut sc.environment)?;
     sc.contact_limit.stop = req.stop_at_contact_limit;
     let model = perturb_model(
         &sc.sgp,
         &Perturbation {
             kinematic: req.perturbation,
-            inertial: req.perturbation,
+            inertial: req.inertial_perturbation.unwrap_or(req.perturbation),
             seed: req.seed,
+            form: req.perturbation_form,
         },
     )?;
     let mut desired = ic_gains(req.run);

@@ -1,0 +1,546 @@
+//! One run of a sweep: the point's values set on the base's request, the run, and the row of
+//! metrics it is judged by (docs/sweeps.md has every column). A run that cannot start (a gain
+//! the controller refuses at this point) or stops (a limit, a diverging loop) is a row with its
+//! reason, never an error of the sweep.
+
+use super::table::{Cell, Column, Kind};
+use super::{Base, Dimension, Parameter, Sweep, Value, Values};
+use crate::model::kinematics::inverse_kinematics;
+use crate::model::pose::Pose;
+use crate::model::sgp::Sgp;
+use crate::sim::closed_loop::{RunError, Sample, simulate};
+use crate::sim::machine_runs::{MachineRunRequest, prepare_machine, prepare_machine_on};
+use crate::sim::plant::{EnvironmentChange, PlantError};
+use crate::sim::request::{RunRequest, prepare};
+
+/// The axes' names in column names, x y z alpha beta gamma.
+pub const AXES: [&str; 6] = ["x", "y", "z", "alpha", "beta", "gamma"];
+
+/// A point's settings, whichever base it runs on.
+#[derive(Clone, Debug, PartialEq)]
+struct PointSettings {
+    seed: u64,
+    controller: (crate::sim::request::ControllerKind, bool),
+    controller_name: String,
+    kinematic: f64,
+    inertial: f64,
+    noise_scale: f64,
+    environment: EnvironmentChange,
+    gains: Vec<(String, f64)>,
+}
+
+fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
+    let s = &sweep.settings;
+    let name_of = |kind, coupled| {
+        super::file::CONTROLLERS
+            .iter()
+            .find(|(_, c)| *c == (kind, coupled))
+            .map(|(n, _)| n.to_string())
+            .unwrap_or_default()
+    };
+    let mut p = PointSettings {
+        seed: s.seed,
+        controller: (s.controller, s.coupled),
+        controller_name: name_of(s.controller, s.coupled),
+        kinematic: s.perturbation,
+        inertial: s.inertial_perturbation.unwrap_or(s.perturbation),
+        noise_scale: s.noise_scale,
+        environment: EnvironmentChange::NONE,
+        gains: Vec::new(),
+    };
+    let (mut both, mut kin, mut inert) = (None, None, None);
+    for &(j, v) in values {
+        let d = &sweep.dimensions[j];
+        let x = match v {
+            Value::Number(x) => x,
+            Value::Seed(s) => s as f64,
+            Value::Label(_) => 0.0,
+        };
+        match &d.parameter {
+            Parameter::Seed => {
+                p.seed = match v {
+                    Value::Seed(s) => s,
+                    _ => x as u64,
+                }
+            }
+            Parameter::Perturbation => both = Some(x),
+            Parameter::KinematicPerturbation => kin = Some(x),
+            Parameter::InertialPerturbation => inert = Some(x),
+            Parameter::NoiseScale => p.noise_scale = x,
+            Parameter::TorsoStiffnessScale => p.environment.stiffness_scale = x,
+            Parameter::TorsoDampingScale => p.environment.damping_scale = x,
+            Parameter::ContactOffsetMm => p.environment.plane_offset_m = x * 1e-3,
+            Parameter::Controller => {
+                if let (Value::Label(i), Values::Labels(names)) = (v, &d.values) {
+                    let name = &names[i];
+                    if let Some((_, c)) = super::file::CONTROLLERS.iter().find(|(n, _)| *n == name)
+                    {
+                        p.controller = *c;
+                        p.controller_name = name.clone();
+                    }
+                }
+            }
+            Parameter::Gain(name) => p.gains.push((name.clone(), x)),
+        }
+    }
+    p.kinematic = kin.or(both).unwrap_or(p.kinematic);
+    p.inertial = inert.or(both).unwrap_or(p.inertial);
+    p
+}
+
+fn single_request(sweep: &Sweep, p: &PointSettings) -> Result<RunRequest, String> {
+    let Base::Paper { run, trajectory } = &sweep.base else {
+        unreachable!("single-SGP request of a machine base")
+    };
+    if p.controller.1 {
+        return Err("a coupled controller needs the machine".into());
+    }
+    let mut req = RunRequest::new(*run, p.controller.0);
+    req.trajectory = trajectory.clone();
+    req.seed = p.seed;
+    req.dt = sweep.settings.dt;
+    req.perturbation = p.kinematic;
+    req.inertial_perturbation = Some(p.inertial);
+    req.perturbation_form = sweep.settings.perturbation_form;
+    req.environment = p.environment;
+    req.stop_at_contact_limit = sweep.settings.stop_at_contact_limit;
+    req.parameters = p.gains.clone();
+    req.noise_scale = p.noise_scale;
+    Ok(req)
+}
+
+fn machine_request(sweep: &Sweep, p: &PointSettings) -> Result<MachineRunRequest, String> {
+    let run = match &sweep.base {
+        Base::Machine { run, .. } => *run,
+        Base::Session { .. } => crate::sim::machine_runs::MachineRun::M,
+        Base::Paper { .. } => unreachable!("machine request of a single-SGP base"),
+    };
+    let mut req = MachineRunRequest::new(run, p.controller.0);
+    req.coupled = p.controller.1;
+    req.seed = p.seed;
+    if let Some(dt) = sweep.settings.dt {
+        req.dt = dt;
+    }
+    req.perturbation = p.kinematic;
+    req.inertial_perturbation = Some(p.inertial);
+    req.perturbation_form = sweep.settings.perturbation_form;
+    req.torso = p.environment;
+    req.noise_scale = p.noise_scale;
+    req.stop_at_contact_limit = sweep.settings.stop_at_contact_limit;
+    if let Base::Machine { correction, .. } = &sweep.base {
+        req.correction = *correction;
+    }
+    crate::sim::machine_runs::split_machine_parameters(&p.gains, &mut req.parameters)?;
+    Ok(req)
+}
+
+/// Prepare (and drop) the run of `p`: what a refused value says, without running.
+fn try_prepare(sweep: &Sweep, p: &PointSettings) -> Result<(), String> {
+    match &sweep.base {
+        Base::Paper { .. } => prepare(&single_request(sweep, p)?).map(|_| ()),
+        Base::Machine { machine, torso, .. } => {
+            prepare_machine(machine, torso.as_deref(), &machine_request(sweep, p)?).map(|_| ())
+        }
+        Base::Session {
+            machine,
+            torso,
+            trajectory,
+            ..
+        } => prepare_machine_on(
+            machine,
+            Some(torso),
+            &machine_request(sweep, p)?,
+            String::new(),
+            (**trajectory).clone(),
+        )
+        .map(|_| ()),
+    }
+}
+
+/// The base alone must prepare.
+pub fn check_base(sweep: &Sweep) -> Result<(), String> {
+    try_prepare(sweep, &settings_of(sweep, &[]))
+}
+
+/// Each of a dimension's values (a range's ends) set alone on the base must prepare: a gain
+/// name the controller does not have, a value out of its range, an offset without a plane.
+pub fn check_dimension(sweep: &Sweep, d: &Dimension) -> Result<(), String> {
+    let j = sweep
+        .dimensions
+        .iter()
+        .position(|x| x == d)
+        .expect("a dimension of the sweep");
+    let probes: Vec<Value> = match &d.values {
+        Values::List(v) => v.iter().map(|x| Value::Number(*x)).collect(),
+        Values::Labels(v) => (0..v.len()).map(Value::Label).collect(),
+        Values::Range { lo, hi, .. } => vec![Value::Number(*lo), Value::Number(*hi)],
+        Values::Seeds { from, .. } => vec![Value::Seed(*from)],
+    };
+    for v in probes {
+        let p = settings_of(sweep, &[(j, v)]);
+        try_prepare(sweep, &p).map_err(|e| {
+            let shown = match v {
+                Value::Number(x) => format!("{x}"),
+                Value::Seed(s) => format!("{s}"),
+                Value::Label(i) => match &d.values {
+                    Values::Labels(n) => n[i].clone(),
+                    _ => String::new(),
+                },
+            };
+            format!("{} = {shown}: {e}", d.name)
+        })?;
+    }
+    Ok(())
+}
+
+/// The parameter columns: the run's index, its seed and controller, then each varied number.
+pub fn parameter_columns(sweep: &Sweep) -> Vec<Column> {
+    let mut c = vec![
+        Column::new("run", Kind::U64, ""),
+        Column::new("seed", Kind::U64, ""),
+        Column::new("controller", Kind::Str, ""),
+    ];
+    for d in &sweep.dimensions {
+        if !matches!(d.parameter, Parameter::Seed | Parameter::Controller) {
+            let unit = match d.parameter {
+                Parameter::ContactOffsetMm => "mm",
+                _ => "",
+            };
+            c.push(Column::new(&d.name, Kind::F64, unit));
+        }
+    }
+    c
+}
+
+/// The metric columns of one SGP, each name prefixed (`""` alone, `sgp1_` on the machine).
+fn sgp_metric_columns(prefix: &str, out: &mut Vec<Column>) {
+    let mut add = |name: String, kind, unit| out.push(Column::new(&name, kind, unit));
+    add(format!("{prefix}contact_time_s"), Kind::F64, "s");
+    for (group, unit) in [
+        ("rms_before", "m|rad"),
+        ("rms_after", "m|rad"),
+        ("max_e_minus_em", "m|rad"),
+    ] {
+        for a in AXES {
+            add(format!("{prefix}{group}_{a}"), Kind::F64, unit);
+        }
+    }
+    add(format!("{prefix}peak_actuator_force_n"), Kind::F64, "N");
+    add(format!("{prefix}peak_contact_force_n"), Kind::F64, "N");
+    add(format!("{prefix}actuator_limit_ticks"), Kind::U64, "");
+    add(format!("{prefix}actuator_limit_first_s"), Kind::F64, "s");
+    add(format!("{prefix}stroke_travel_mm"), Kind::F64, "mm");
+    add(format!("{prefix}stroke_margin_mm"), Kind::F64, "mm");
+    for (group, unit) in [
+        ("final_a_hat", "1/s"),
+        ("final_b_hat", "1/s^2"),
+        ("final_kalman_md", "kg|kg m^2"),
+        ("final_kalman_cd", "N s/m|N m s/rad"),
+        ("final_kalman_kd", "N/m|N m/rad"),
+    ] {
+        for a in AXES {
+            add(format!("{prefix}{group}_{a}"), Kind::F64, unit);
+        }
+    }
+}
+
+fn run_columns(machine: bool, out: &mut Vec<Column>) {
+    let mut add = |name: &str, kind, unit| out.push(Column::new(name, kind, unit));
+    if machine {
+        add("peak_actuator_force_n", Kind::F64, "N");
+        add("stroke_margin_mm", Kind::F64, "mm");
+        add("peak_pad_force_n", Kind::F64, "N");
+        add("peak_pad", Kind::Str, "");
+        add("pad_limit_ticks", Kind::U64, "");
+        add("pad_limit_first_s", Kind::F64, "s");
+    } else {
+        add("contact_limit_ticks", Kind::U64, "");
+        add("contact_limit_first_s", Kind::F64, "s");
+    }
+    add("ticks", Kind::U64, "");
+    add("stopped", Kind::Bool, "");
+    add("stop_kind", Kind::Str, "");
+    add("stop_time_s", Kind::F64, "s");
+    add("stop_reason", Kind::Str, "");
+}
+
+/// Every column of the sweep's table, parameters first.
+pub fn columns(sweep: &Sweep) -> Vec<Column> {
+    let mut c = parameter_columns(sweep);
+    if sweep.base.is_machine() {
+        for k in 1..=3 {
+            sgp_metric_columns(&format!("sgp{k}_"), &mut c);
+        }
+        run_columns(true, &mut c);
+    } else {
+        sgp_metric_columns("", &mut c);
+        run_columns(false, &mut c);
+    }
+    c
+}
+
+/// The metrics of one SGP's loop, accumulated sample by sample.
+struct SgpMetrics {
+    contact_at: Option<f64>,
+    sq: [[f64; 6]; 2],
+    n: [usize; 2],
+    xi: [f64; 6],
+    peak_tau: f64,
+    peak_f: f64,
+    limit_ticks: u64,
+    limit_first: Option<f64>,
+    length: [(f64, f64); 6],
+    margin: f64,
+    last: Option<Sample>,
+}
+
+impl SgpMetrics {
+    fn new() -> Self {
+        Self {
+            contact_at: None,
+            sq: [[0.0; 6]; 2],
+            n: [0; 2],
+            xi: [0.0; 6],
+            peak_tau: 0.0,
+            peak_f: 0.0,
+            limit_ticks: 0,
+            limit_first: None,
+            length: [(f64::INFINITY, f64::NEG_INFINITY); 6],
+            margin: f64::INFINITY,
+            last: None,
+        }
+    }
+
+    fn add(&mut self, s: &Sample, sgp: &Sgp) {
+        if s.contact {
+            self.contact_at.get_or_insert(s.t);
+        }
+        let after = usize::from(self.contact_at.is_some());
+        self.n[after] += 1;
+        for k in 0..6 {
+            self.sq[after][k] += s.e[k] * s.e[k];
+            self.xi[k] = self.xi[k].max((s.e[k] - s.em[k]).abs());
+        }
+        let max = sgp.actuator.max_force;
+        let mut saturated = false;
+        for t in s.tau {
+            self.peak_tau = self.peak_tau.max(t.abs());
+            saturated |= t.abs() >= max * (1.0 - 1e-12);
+        }
+        if saturated {
+            self.limit_ticks += 1;
+            self.limit_first.get_or_insert(s.t);
+        }
+        self.peak_f = self.peak_f.max(s.fe.fixed_rows::<3>(0).norm());
+        let limbs = inverse_kinematics(sgp, &Pose::from_xyz_angles(&s.chi));
+        for (i, &l) in limbs.length.iter().enumerate() {
+            let (lo, hi) = sgp.length_range(i);
+            self.margin = self.margin.min(l - lo).min(hi - l);
+            let r = &mut self.length[i];
+            *r = (r.0.min(l), r.1.max(l));
+        }
+        self.last = Some(*s);
+    }
+
+    fn cells(&self, out: &mut Vec<Cell>) {
+        out.push(Cell::F64(self.contact_at));
+        for half in 0..2 {
+            for k in 0..6 {
+                let n = self.n[half];
+                out.push(Cell::F64(
+                    (n > 0).then(|| (self.sq[half][k] / n as f64).sqrt()),
+                ));
+            }
+        }
+        for k in 0..6 {
+            out.push(Cell::F64(Some(self.xi[k])));
+        }
+        out.push(Cell::F64(Some(self.peak_tau)));
+        out.push(Cell::F64(Some(self.peak_f)));
+        out.push(Cell::U64(self.limit_ticks));
+        out.push(Cell::F64(self.limit_first));
+        let travel = self
+            .length
+            .iter()
+            .filter(|r| r.1 >= r.0)
+            .map(|r| r.1 - r.0)
+            .fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))));
+        out.push(Cell::F64(travel.map(|x| x * 1e3)));
+        out.push(Cell::F64(
+            self.margin.is_finite().then_some(self.margin * 1e3),
+        ));
+        let last = self.last.as_ref();
+        for v in [
+            last.map(|s| s.a_hat),
+            last.map(|s| s.b_hat),
+            last.map(|s| s.kal_md),
+            last.map(|s| s.kal_cd),
+            last.map(|s| s.kal_kd),
+        ] {
+            for k in 0..6 {
+                out.push(Cell::F64(v.map(|v| v[k])));
+            }
+        }
+    }
+}
+
+/// Why a run stopped, as the `stop_kind` column names it.
+pub fn stop_kind(e: &RunError) -> &'static str {
+    match e {
+        RunError::Plant {
+            source: PlantError::StrokeEnd { .. },
+            ..
+        } => "stroke_end",
+        RunError::Plant { .. } => "dynamics",
+        RunError::Control { .. } => "control",
+        RunError::ContactLimit { .. } => "contact_limit",
+        RunError::BadSettings(_) => "settings",
+    }
+}
+
+fn stop_time(e: &RunError) -> Option<f64> {
+    match e {
+        RunError::Plant { t, .. }
+        | RunError::Control { t, .. }
+        | RunError::ContactLimit { t, .. } => Some(*t),
+        RunError::BadSettings(_) => None,
+    }
+}
+
+fn stop_cells(ticks: usize, error: Option<(&RunError, String)>, out: &mut Vec<Cell>) {
+    out.push(Cell::U64(ticks as u64));
+    out.push(Cell::Bool(error.is_some()));
+    match error {
+        Some((e, reason)) => {
+            out.push(Cell::Str(Some(stop_kind(e).into())));
+            out.push(Cell::F64(stop_time(e)));
+            out.push(Cell::Str(Some(reason)));
+        }
+        None => {
+            out.push(Cell::Str(None));
+            out.push(Cell::F64(None));
+            out.push(Cell::Str(None));
+        }
+    }
+}
+
+/// The row of run `i`: its parameters, then its metrics (in the order of [`columns`]).
+pub fn run_row(sweep: &Sweep, i: u64) -> Vec<Cell> {
+    let point = sweep.point(i);
+    let values: Vec<(usize, Value)> = point.iter().copied().enumerate().collect();
+    let p = settings_of(sweep, &values);
+    let mut row = Vec::with_capacity(160);
+    row.push(Cell::U64(i));
+    row.push(Cell::U64(p.seed));
+    row.push(Cell::Str(Some(p.controller_name.clone())));
+    for (d, v) in sweep.dimensions.iter().zip(&point) {
+        if !matches!(d.parameter, Parameter::Seed | Parameter::Controller) {
+            let x = match v {
+                Value::Number(x) => *x,
+                Value::Seed(s) => *s as f64,
+                Value::Label(l) => *l as f64,
+            };
+            row.push(Cell::F64(Some(x)));
+        }
+    }
+    let params = row.len();
+    let ok = match &sweep.base {
+        Base::Paper { .. } => single_row(sweep, &p, &mut row),
+        _ => machine_row(sweep, &p, &mut row),
+    };
+    if let Err(e) = ok {
+        // The run could not start: every metric empty, the reason kept.
+        row.truncate(params);
+        let all = columns(sweep);
+        for c in &all[params..] {
+            row.push(match c.name.as_str() {
+                "stopped" => Cell::Bool(true),
+                "stop_kind" => Cell::Str(Some("settings".into())),
+                "stop_reason" => Cell::Str(Some(e.clone())),
+                _ => Cell::empty(c.kind),
+            });
+        }
+    }
+    row
+}
+
+fn single_row(sweep: &Sweep, p: &PointSettings, row: &mut Vec<Cell>) -> Result<(), String> {
+    let prepared = prepare(&single_request(sweep, p)?)?;
+    let (scenario, mut controller) = (prepared.scenario, prepared.controller);
+    let r = simulate(&scenario, controller.as_mut());
+    let mut m = SgpMetrics::new();
+    for s in &r.samples {
+        m.add(s, &scenario.sgp);
+    }
+    m.cells(row);
+    row.push(Cell::U64(r.contact_limit_ticks));
+    row.push(Cell::F64(r.contact_limit_first_s));
+    stop_cells(
+        r.samples.len(),
+        r.error.as_ref().map(|e| (e, e.to_string())),
+        row,
+    );
+    Ok(())
+}
+
+fn machine_row(sweep: &Sweep, p: &PointSettings, row: &mut Vec<Cell>) -> Result<(), String> {
+    let req = machine_request(sweep, p)?;
+    let (scenario, mut controllers) = match &sweep.base {
+        Base::Machine { machine, torso, .. } => prepare_machine(machine, torso.as_deref(), &req)?,
+        Base::Session {
+            machine,
+            torso,
+            trajectory,
+            plan,
+            session,
+        } => prepare_machine_on(
+            machine,
+            Some(torso),
+            &req,
+            format!("{plan}: session {}", session + 1),
+            (**trajectory).clone(),
+        )?,
+        Base::Paper { .. } => unreachable!("a machine row of a single-SGP base"),
+    };
+    let r = crate::sim::machine_loop::simulate_machine(&scenario, &mut controllers);
+    let mut m = [SgpMetrics::new(), SgpMetrics::new(), SgpMetrics::new()];
+    let mut peak = (0.0f64, None);
+    for s in &r.samples {
+        for (k, mk) in m.iter_mut().enumerate() {
+            mk.add(&s.sgp[k], &scenario.machine.sgps[k]);
+        }
+        for (k, ring) in s.pads.iter().enumerate() {
+            for (j, f) in ring.iter().enumerate() {
+                if f.abs() > peak.0 {
+                    peak = (
+                        f.abs(),
+                        Some(format!("{} pad {}", ["T11", "T7", "T4"][k], j + 1)),
+                    );
+                }
+            }
+        }
+    }
+    for x in &m {
+        x.cells(row);
+    }
+    row.push(Cell::F64(Some(
+        m.iter().map(|x| x.peak_tau).fold(0.0, f64::max),
+    )));
+    let margin = m.iter().map(|x| x.margin).fold(f64::INFINITY, f64::min);
+    row.push(Cell::F64(margin.is_finite().then_some(margin * 1e3)));
+    row.push(Cell::F64(Some(peak.0)));
+    row.push(Cell::Str(peak.1));
+    row.push(Cell::U64(r.contact_limit_ticks));
+    row.push(Cell::F64(r.contact_limit_first_s));
+    let reason = r.error.as_ref().map(|(k, e)| {
+        (
+            e,
+            match k {
+                Some(k) => format!("SGP{}: {e}", k + 1),
+                None => e.to_string(),
+            },
+        )
+    });
+    stop_cells(r.samples.len(), reason, row);
+    Ok(())
+}
