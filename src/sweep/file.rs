@@ -46,6 +46,9 @@ struct BaseToml {
     inertial_perturbation: Option<Spanned<f64>>,
     perturbation_form: Option<Spanned<String>>,
     noise_scale: Option<Spanned<f64>>,
+    /// Gains every run starts from (a dimension of the same name overrides).
+    #[serde(default)]
+    gains: std::collections::BTreeMap<String, Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -241,6 +244,11 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
         },
         perturbation_form,
         noise_scale: not_negative(&b.noise_scale, "base.noise_scale", 1.0)?,
+        gains: b
+            .gains
+            .iter()
+            .map(|(k, v)| Ok((k.clone(), src.finite(v, &format!("base.gains.{k}"))?)))
+            .collect::<Result<_, FileError>>()?,
     };
     let sampling = match &f.sampling {
         None => Sampling {
@@ -320,7 +328,10 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
         super::run::check_dimension(&sweep, d)
             .map_err(|e| src.error(Some(span), &format!("vary[{j}].parameter"), e))?;
     }
-    super::run::check_base(&sweep).map_err(|e| src.error(None, "base", e))?;
+    super::run::check_base(&sweep).map_err(|e| {
+        let span = b.gains.values().next().map(|v| v.span());
+        src.error(span, "base", e)
+    })?;
     let total = sweep.total_runs();
     if total == 0 {
         return Err(src.error(None, "vary", "the sweep has no runs"));

@@ -98,6 +98,8 @@ pub struct Settings {
     pub inertial_perturbation: Option<f64>,
     pub perturbation_form: PerturbationForm,
     pub noise_scale: f64,
+    /// Gains set on every run before the varied ones (by the controller's names).
+    pub gains: Vec<(String, f64)>,
 }
 
 /// What a dimension varies.

@@ -46,7 +46,7 @@ fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
         inertial: s.inertial_perturbation.unwrap_or(s.perturbation),
         noise_scale: s.noise_scale,
         environment: EnvironmentChange::NONE,
-        gains: Vec::new(),
+        gains: s.gains.clone(),
     };
     let (mut both, mut kin, mut inert) = (None, None, None);
     for &(j, v) in values {
