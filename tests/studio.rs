@@ -756,3 +756,89 @@ fn a_live_history_stays_bounded_however_long_the_session() {
     assert_eq!(samples[0].t, 0.0);
     assert!(samples.windows(2).all(|w| w[1].t > w[0].t));
 }
+
+/// A sweep's table in the studio: opened from its path, plotted (scatter, then histogram), and
+/// a point clicked where the plot draws it opens that run as the study, with its exact
+/// parameters: the studio's re-run gives the row's own metric to the last bit.
+#[test]
+fn a_sweep_table_opens_and_a_clicked_point_opens_that_exact_run() {
+    use scolio_studio::sweep::{Shard, file::parse_sweep, table::read_table};
+    let dir = std::env::temp_dir().join(format!("scolio-studio-sweep-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let spec = "format = 1\nname = \"studio\"\n[base]\nrun = \"B\"\nstop_at_contact_limit = false\n\
+        [[vary]]\nparameter = \"seed\"\nfrom = 3\ncount = 2\n\
+        [[vary]]\nparameter = \"contact_offset_mm\"\nvalues = [0.0, 1.5]\n\
+        [[vary]]\nparameter = \"controller\"\nvalues = [\"ic\", \"mraic\"]\n";
+    let s = parse_sweep(spec, &dir.join("spec.toml")).unwrap();
+    let table = dir.join("runs.parquet");
+    scolio_studio::sweep::run(&s, &table, Shard::ALL, 2, &mut |_, _| {}).unwrap();
+    let t = read_table(&table).unwrap();
+    let mut a = app("ic");
+    a.sweeps.open = true;
+    a.sweeps.path = table.display().to_string();
+    let mut h = harness(a);
+    h.run();
+    h.get_by_label("Open table").click();
+    h.run();
+    assert!(
+        h.state().sweeps.table.is_some(),
+        "{}",
+        h.state().sweeps.message
+    );
+    // Scatter rms after contact on x against the offset; click run 6's point (seed 4, offset
+    // 1.5 mm, IC).
+    h.state_mut().sweeps.x = "contact_offset_mm".into();
+    h.state_mut().sweeps.y = "rms_after_x".into();
+    h.run();
+    let row = 6;
+    let (x, y) = (
+        t.column("contact_offset_mm").unwrap().number(row).unwrap(),
+        t.column("rms_after_x").unwrap().number(row).unwrap(),
+    );
+    // Runs 4 and 6 (seed 4, IC, offsets 0 and 1.5) and the MRAIC ones sit apart on screen.
+    let at = h
+        .state()
+        .sweeps
+        .transform
+        .unwrap()
+        .position_from_point(&egui_plot::PlotPoint::new(x, y));
+    h.hover_at(at);
+    h.event(egui::Event::PointerButton {
+        pos: at,
+        button: egui::PointerButton::Primary,
+        pressed: true,
+        modifiers: Default::default(),
+    });
+    h.event(egui::Event::PointerButton {
+        pos: at,
+        button: egui::PointerButton::Primary,
+        pressed: false,
+        modifiers: Default::default(),
+    });
+    // The click starts the run: the window keeps drawing while it runs.
+    h.run_steps(2);
+    assert_eq!(
+        h.state().sweeps.selected,
+        Some(row),
+        "{}",
+        h.state().message
+    );
+    let study = &h.state().study;
+    assert_eq!((study.run.seed, study.run.controller.as_str()), (4, "ic"));
+    assert_eq!(study.run.contact_offset_mm, 1.5);
+    assert!(h.state_mut().wait_for_run(Duration::from_secs(60)));
+    h.run();
+    let o = h.state().outcome.as_ref().unwrap();
+    let after: Vec<f64> = o
+        .result
+        .samples
+        .iter()
+        .skip_while(|s| !s.contact)
+        .map(|s| s.e[0])
+        .collect();
+    let rms = (after.iter().map(|e| e * e).sum::<f64>() / after.len() as f64).sqrt();
+    assert_eq!(rms, y, "the studio's run is the sweep's run {row}");
+    // The histogram of a metric draws too.
+    h.state_mut().sweeps.plot = scolio_studio::studio::sweeps::SweepPlot::Histogram;
+    h.run();
+}

@@ -4,6 +4,8 @@
 //! varied parameters reach the runs; and the paper's run-B claims on 64 seeds, judged against
 //! the shares the 1000-seed sweep gives (docs/results.md, "The claims over 1000 seeds").
 
+mod common;
+
 use scolio_studio::sweep::file::parse_sweep;
 use scolio_studio::sweep::report::report;
 use scolio_studio::sweep::table::{Table, merge, read_table};
@@ -354,4 +356,94 @@ fn run_b_claims_on_64_seeds_hold_as_often_as_the_1000_seed_sweep_says() {
         "MRAIC better on x than a 20x stiffer IC on {better}/64 seeds"
     );
     eprintln!("against a 20x stiffer IC, MRAIC better on x on {better}/64 seeds");
+}
+
+/// The command line as a cluster uses it: docs/slurm/sweep.sbatch run as Slurm runs an array
+/// task (its environment), three tasks, then `scolio sweep merge` and `scolio sweep report`;
+/// the merged table is the one-machine table.
+#[test]
+fn the_slurm_script_shards_and_the_command_line_merges_and_reports() {
+    let dir = tmp("cluster");
+    std::fs::create_dir_all(&dir).unwrap();
+    let spec = dir.join("spec.toml");
+    std::fs::write(&spec, LHS.replace("points = 10", "points = 4")).unwrap();
+    let root = std::env::current_dir().unwrap();
+    for k in 1..=3 {
+        let out = std::process::Command::new("bash")
+            .arg(root.join("docs/slurm/sweep.sbatch"))
+            .arg("spec.toml")
+            .current_dir(&dir)
+            .env("SCOLIO", env!("CARGO_BIN_EXE_scolio"))
+            .env("SLURM_ARRAY_TASK_ID", k.to_string())
+            .env("SLURM_ARRAY_TASK_COUNT", "3")
+            .env("SLURM_ARRAY_TASK_MIN", "1")
+            .env("SLURM_ARRAY_TASK_MAX", "3")
+            .env("SLURM_CPUS_PER_TASK", "1")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let mut parts: Vec<String> = std::fs::read_dir(dir.join("parts"))
+        .unwrap()
+        .map(|e| e.unwrap().path().to_string_lossy().into_owned())
+        .filter(|p| p.ends_with(".parquet"))
+        .collect();
+    parts.sort();
+    assert_eq!(parts.len(), 3);
+    let mut args = vec!["sweep", "merge"];
+    args.extend(parts.iter().map(String::as_str));
+    args.extend(["--out", "all.parquet"]);
+    let out = common::scolio_in(&args, &dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let whole = common::scolio_in(
+        &["sweep", "spec.toml", "--out", "one.parquet", "--quiet"],
+        &dir,
+    );
+    assert!(
+        whole.status.success(),
+        "{}",
+        String::from_utf8_lossy(&whole.stderr)
+    );
+    same_rows(
+        &read_table(&dir.join("all.parquet")).unwrap(),
+        &read_table(&dir.join("one.parquet")).unwrap(),
+    );
+    let rep = common::scolio_in(
+        &["sweep", "report", "all.parquet", "--out-dir", "rep"],
+        &dir,
+    );
+    assert!(
+        rep.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rep.stderr)
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("rep/report.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["runs"], 8);
+    assert_eq!(json["complete"], true);
+    // b0_x and noise_scale vary: each metric ranks them.
+    assert!(json["importance"].as_array().unwrap().len() > 10);
+    // A bad spec through the command line: exit 1, the file and line named, no table.
+    std::fs::write(
+        dir.join("bad.toml"),
+        LHS.replace("points = 10", "points = -3"),
+    )
+    .unwrap();
+    let bad = common::scolio_in(&["sweep", "bad.toml", "--out", "bad.parquet"], &dir);
+    assert_eq!(bad.status.code(), Some(1));
+    let msg = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        msg.contains("bad.toml:") && msg.contains("sampling.points"),
+        "{msg}"
+    );
+    assert!(!dir.join("bad.parquet").exists());
 }

@@ -195,7 +195,7 @@ impl RunArgs {
             Some(study) => study.request()?,
             None => self.paper_request()?,
         };
-        req.dt = self.dt;
+        req.dt = self.dt.or(req.dt);
         req.substeps = self.substeps;
         req.kalman = match self.kalman {
             KalmanChoice::Shared => KalmanForm::Shared,

@@ -86,6 +86,9 @@ pub struct StudioArgs {
     /// With --live: the rig's address [default: the study's, udp://127.0.0.1:9870].
     #[arg(long)]
     pub rig: Option<String>,
+    /// Open a sweep's table (`scolio sweep ... --out FILE.parquet`) in the sweep window.
+    #[arg(long)]
+    pub sweep: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -256,6 +259,7 @@ pub(super) fn studio_command(args: &StudioArgs) -> Result<(), String> {
         width: args.width,
         height: args.height,
         live: args.live.then(|| (args.bind.clone(), args.rig.clone())),
+        sweep: args.sweep.clone(),
     })
 }
 

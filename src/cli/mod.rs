@@ -93,6 +93,7 @@ fn run_command(command: Option<Command>) -> Result<(), String> {
             live: false,
             bind: None,
             rig: None,
+            sweep: None,
         });
     };
     match command {

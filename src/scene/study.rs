@@ -101,6 +101,67 @@ pub struct RunSettings {
     pub perturbation: f64,
     #[serde(default = "one_f")]
     pub noise_scale: f64,
+    /// The model error's inertial fraction when it differs from `perturbation` (kinematic).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inertial_perturbation: Option<f64>,
+    /// "symmetric" (the paper's) or "systematic" (docs/sweeps.md).
+    #[serde(default = "symmetric", skip_serializing_if = "is_symmetric")]
+    pub perturbation_form: String,
+    /// The environment's stiffness and damping scaled, the run-B plane moved (mm).
+    #[serde(default = "one_f", skip_serializing_if = "is_one")]
+    pub torso_stiffness_scale: f64,
+    #[serde(default = "one_f", skip_serializing_if = "is_one")]
+    pub torso_damping_scale: f64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub contact_offset_mm: f64,
+    /// The control period (s) [default: the run's].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dt: Option<f64>,
+    /// Stop at the 70 N contact limit (else only count).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub stop_at_contact_limit: bool,
+}
+
+fn symmetric() -> String {
+    "symmetric".into()
+}
+fn is_symmetric(s: &str) -> bool {
+    s == "symmetric"
+}
+fn is_one(x: &f64) -> bool {
+    *x == 1.0
+}
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+fn yes() -> bool {
+    true
+}
+fn is_true(b: &bool) -> bool {
+    *b
+}
+
+impl RunSettings {
+    fn perturbation_form(&self) -> Result<crate::sim::perturb::PerturbationForm, String> {
+        crate::sim::perturb::PERTURBATION_FORMS
+            .iter()
+            .find(|(n, _)| *n == self.perturbation_form)
+            .map(|(_, f)| *f)
+            .ok_or_else(|| {
+                format!(
+                    "perturbation_form \"{}\" is not symmetric or systematic",
+                    self.perturbation_form
+                )
+            })
+    }
+
+    fn environment(&self) -> crate::sim::plant::EnvironmentChange {
+        crate::sim::plant::EnvironmentChange {
+            stiffness_scale: self.torso_stiffness_scale,
+            damping_scale: self.torso_damping_scale,
+            plane_offset_m: self.contact_offset_mm * 1e-3,
+        }
+    }
 }
 
 fn one() -> u64 {
@@ -128,6 +189,13 @@ impl Default for Study {
                 seed: 1,
                 perturbation: 0.3,
                 noise_scale: 1.0,
+                inertial_perturbation: None,
+                perturbation_form: symmetric(),
+                torso_stiffness_scale: 1.0,
+                torso_damping_scale: 1.0,
+                contact_offset_mm: 0.0,
+                dt: None,
+                stop_at_contact_limit: true,
             },
             gains: BTreeMap::new(),
             live: LiveSettings::default(),
@@ -159,6 +227,84 @@ pub fn controller_kind(name: &str) -> Result<ControllerKind, String> {
 }
 
 impl Study {
+    /// Run `i` of `sweep` as a study on `patient`, with its exact parameters: the run, the
+    /// controller, the seed, the model error, the noise, the environment and the gains. The
+    /// studio plays single-SGP runs and the machine's run M; a machine run of B-D, a plan's
+    /// session or a coupled controller is refused with what runs it instead.
+    pub fn of_sweep_run(
+        sweep: &crate::sweep::Sweep,
+        i: u64,
+        patient: PatientFiles,
+    ) -> Result<Self, String> {
+        use crate::sim::machine_runs::MachineRun;
+        use crate::sweep::Base;
+        if i >= sweep.total_runs() {
+            return Err(format!(
+                "run {i} is not in the sweep ({} runs)",
+                sweep.total_runs()
+            ));
+        }
+        let p = crate::sweep::run::point_settings(sweep, i);
+        let elsewhere = |what: &str| {
+            format!(
+                "run {i} ({what}) does not open in the studio: `scolio simulate` runs it (its parameters are in the table's row)"
+            )
+        };
+        if p.controller.1 {
+            return Err(elsewhere("a coupled controller"));
+        }
+        let (run, machine, trajectory) = match &sweep.base {
+            Base::Paper {
+                run,
+                trajectory_file,
+                ..
+            } => (format!("{run:?}"), None, trajectory_file.clone()),
+            Base::Machine {
+                run: MachineRun::M,
+                machine_file,
+                ..
+            } => ("M".to_string(), machine_file.clone(), None),
+            Base::Machine { .. } => return Err(elsewhere("a paper run on the machine")),
+            Base::Session { .. } => return Err(elsewhere("a plan's session")),
+        };
+        let mut gains = BTreeMap::new();
+        for (name, v) in &p.gains {
+            if run == "M" && !name.contains('/') {
+                for k in 0..3 {
+                    gains.insert(machine_gain_key(k, name), *v);
+                }
+            } else {
+                gains.insert(name.clone(), *v);
+            }
+        }
+        let form = crate::sim::perturb::PERTURBATION_FORMS
+            .iter()
+            .find(|(_, f)| *f == sweep.settings.perturbation_form)
+            .map(|(n, _)| n.to_string())
+            .unwrap_or_else(symmetric);
+        Ok(Self {
+            patient,
+            run: RunSettings {
+                run,
+                machine,
+                controller: p.controller_name.clone(),
+                trajectory,
+                seed: p.seed,
+                perturbation: p.kinematic,
+                noise_scale: p.noise_scale,
+                inertial_perturbation: (p.inertial != p.kinematic).then_some(p.inertial),
+                perturbation_form: form,
+                torso_stiffness_scale: p.environment.stiffness_scale,
+                torso_damping_scale: p.environment.damping_scale,
+                contact_offset_mm: p.environment.plane_offset_m * 1e3,
+                dt: sweep.settings.dt,
+                stop_at_contact_limit: sweep.settings.stop_at_contact_limit,
+            },
+            gains,
+            live: LiveSettings::default(),
+        })
+    }
+
     /// Whether the study runs the whole machine (run M).
     pub fn is_machine(&self) -> bool {
         matches!(self.run.run.as_str(), "M" | "m")
@@ -187,7 +333,14 @@ impl Study {
         let mut req = MachineRunRequest::new(MachineRun::M, controller_kind(&self.run.controller)?);
         req.seed = self.run.seed;
         req.perturbation = self.run.perturbation;
+        req.inertial_perturbation = self.run.inertial_perturbation;
+        req.perturbation_form = self.run.perturbation_form()?;
+        req.torso = self.run.environment();
         req.noise_scale = self.run.noise_scale;
+        req.stop_at_contact_limit = self.run.stop_at_contact_limit;
+        if let Some(dt) = self.run.dt {
+            req.dt = dt;
+        }
         for (key, v) in &self.gains {
             let Some((sgp, name)) = key.split_once('/') else {
                 return Err(format!(
@@ -217,7 +370,12 @@ impl Study {
         }
         req.seed = self.run.seed;
         req.perturbation = self.run.perturbation;
+        req.inertial_perturbation = self.run.inertial_perturbation;
+        req.perturbation_form = self.run.perturbation_form()?;
+        req.environment = self.run.environment();
         req.noise_scale = self.run.noise_scale;
+        req.stop_at_contact_limit = self.run.stop_at_contact_limit;
+        req.dt = self.run.dt;
         req.parameters = self.gains.iter().map(|(k, v)| (k.clone(), *v)).collect();
         Ok(req)
     }

@@ -10,6 +10,7 @@ mod panels;
 pub mod plan_editor;
 pub mod plots;
 pub mod state;
+pub mod sweeps;
 mod timeline;
 pub mod viewport;
 pub mod worker;
@@ -44,6 +45,8 @@ pub struct StudioOptions {
     pub height: f32,
     /// Start on the live rig, connected at once; the addresses override the study's.
     pub live: Option<(Option<String>, Option<String>)>,
+    /// A sweep's table to open in the sweep window.
+    pub sweep: Option<PathBuf>,
 }
 
 /// Open the window; returns when it closes.
@@ -61,6 +64,12 @@ pub fn run(options: StudioOptions) -> Result<(), String> {
         }
         study.live.addresses().map_err(|e| format!("--live: {e}"))?;
     }
+    let mut sweep_view = sweeps::SweepView::default();
+    if let Some(p) = &options.sweep {
+        sweep_view.load(p)?;
+        sweep_view.path = p.display().to_string();
+        sweep_view.open = true;
+    }
     let native = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("scolio-studio")
@@ -77,6 +86,7 @@ pub fn run(options: StudioOptions) -> Result<(), String> {
             app.screenshot = options.screenshot.clone();
             app.exit_after_frames = options.exit_after_frames;
             app.live_save_dir = Some(PathBuf::from("live-sessions"));
+            app.sweeps = sweep_view;
             if options.live.is_some() {
                 app.source = SourceKind::Live;
                 app.connect_live()?;
@@ -148,6 +158,8 @@ pub struct StudioApp {
     pub live_save_dir: Option<PathBuf>,
     /// The treatment plan for the study's patient, and its background check.
     pub plan_editor: plan_editor::PlanEditor,
+    /// A sweep's table, its plots, and the run a click opens.
+    pub sweeps: sweeps::SweepView,
 }
 
 /// The two sources of a studio: a simulation or the live rig.
@@ -221,6 +233,7 @@ impl StudioApp {
             live_generation: 0,
             live_specs: Vec::new(),
             live_save_dir: None,
+            sweeps: sweeps::SweepView::default(),
         };
         app.load_patient();
         app.rerun();
@@ -452,7 +465,46 @@ impl StudioApp {
             .min_size(180.0)
             .show(ui, |ui| self.bottom_panel(ui));
         egui::CentralPanel::default_margins().show(ui, |ui| self.view_3d(ui));
+        if self.sweeps.open {
+            let (mut open, mut row) = (true, None);
+            egui::Window::new("Sweep")
+                .open(&mut open)
+                .default_size([720.0, 520.0])
+                .show(ui.ctx(), |ui| row = self.sweeps.ui(ui));
+            self.sweeps.open = open;
+            if let Some(row) = row {
+                self.open_sweep_run(row);
+            }
+        }
         self.screenshot_mode(ui.ctx());
+    }
+
+    /// Open row `row` of the sweep window's table as the study: that run, with its exact
+    /// parameters, on the study's patient.
+    pub fn open_sweep_run(&mut self, row: usize) {
+        let Some(t) = self.sweeps.table.clone() else {
+            return;
+        };
+        let Some(i) = t.column("run").and_then(|v| v.number(row)) else {
+            return;
+        };
+        let study = match &self.sweeps.sweep {
+            Some(Ok(sweep)) => crate::scene::study::Study::of_sweep_run(
+                sweep,
+                i as u64,
+                self.study.patient.clone(),
+            ),
+            Some(Err(e)) => Err(e.clone()),
+            None => Err("no sweep open".into()),
+        };
+        match study {
+            Ok(s) => {
+                self.study = s;
+                self.rerun();
+                self.message = format!("sweep run {i}: {}", sweeps::row_summary(&t, row));
+            }
+            Err(e) => self.message = e,
+        }
     }
 
     fn top_bar(&mut self, ui: &mut egui::Ui) {
@@ -488,6 +540,9 @@ impl StudioApp {
             if ui.button("Export .rrd").clicked() {
                 self.message =
                     self.export_rrd(&PathBuf::from(&self.file_path).with_extension("rrd"));
+            }
+            if ui.button("Sweep").clicked() {
+                self.sweeps.open = !self.sweeps.open;
             }
             if ui.button("Screenshot").clicked() {
                 let path = PathBuf::from(&self.file_path).with_extension("png");

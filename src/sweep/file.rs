@@ -109,7 +109,11 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
                 ),
                 None => None,
             };
-            Base::Paper { run, trajectory }
+            Base::Paper {
+                run,
+                trajectory,
+                trajectory_file: b.trajectory.as_ref().map(|t| dir.join(t.get_ref())),
+            }
         }
         (None, Some(m), None) => {
             let run = src.choice(m, "base.machine", "machine run", &MACHINE_RUNS)?;
@@ -136,6 +140,7 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
                 machine: Box::new(machine),
                 torso: torso.map(Box::new),
                 correction,
+                machine_file: b.machine_file.as_ref().map(|p| dir.join(p.get_ref())),
             }
         }
         (None, None, Some(p)) => {
@@ -320,6 +325,7 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
         dimensions,
         sampling,
         spec_text: text.to_string(),
+        spec_path: path.to_path_buf(),
     };
     // Every name and every value a controller must accept, checked now by the controllers
     // themselves: a sweep that fails does so before its first run, naming the line.
@@ -475,4 +481,17 @@ fn dimension_values(
         None => None,
     };
     Ok(Values::Range { lo, hi, log, steps })
+}
+
+/// The sweep a table came from, read back from its metadata: the spec's text parsed as if at
+/// its path (so its relative paths resolve), and refused if the text is not the one the table's
+/// fingerprint names.
+pub fn sweep_of_table(meta: &super::table::Meta) -> Result<Sweep, String> {
+    if super::table::fingerprint(&meta.spec) != meta.fingerprint {
+        return Err(format!(
+            "the table's spec does not match its fingerprint {}: the table was altered",
+            meta.fingerprint
+        ));
+    }
+    parse_sweep(&meta.spec, Path::new(&meta.spec_path)).map_err(|e| e.to_string())
 }

@@ -38,6 +38,8 @@ pub enum Base {
     Paper {
         run: PaperRun,
         trajectory: Option<Trajectory>,
+        /// The trajectory's file, as the spec names it (resolved).
+        trajectory_file: Option<std::path::PathBuf>,
     },
     /// A machine run (M, or B-D as SGP2's motion) on a machine and its coupled torso.
     Machine {
@@ -46,6 +48,8 @@ pub enum Base {
         torso: Option<Box<CoupledTorso>>,
         /// Run M's correction fraction.
         correction: f64,
+        /// The machine's file (resolved); `None`: the shipped machine.
+        machine_file: Option<std::path::PathBuf>,
     },
     /// Session `session` (0-based) of a correction plan, on the plan's machine and torso.
     Session {
@@ -65,7 +69,9 @@ impl Base {
     /// The base as the report and the row metadata name it (`run B`, `machine run M`, ...).
     pub fn label(&self) -> String {
         match self {
-            Self::Paper { run, trajectory } => format!(
+            Self::Paper {
+                run, trajectory, ..
+            } => format!(
                 "run {run:?}{}",
                 if trajectory.is_some() {
                     " (own trajectory)"
@@ -247,8 +253,10 @@ pub struct Sweep {
     pub settings: Settings,
     pub dimensions: Vec<Dimension>,
     pub sampling: Sampling,
-    /// The spec's text, kept in every table it writes.
+    /// The spec's text, kept in every table it writes, and where it was read (its relative
+    /// paths resolve from there).
     pub spec_text: String,
+    pub spec_path: std::path::PathBuf,
 }
 
 impl Sweep {
@@ -420,6 +428,10 @@ pub fn run(
         name: sweep.name.clone(),
         base: sweep.base.label(),
         spec: sweep.spec_text.clone(),
+        spec_path: std::path::absolute(&sweep.spec_path)
+            .unwrap_or_else(|_| sweep.spec_path.clone())
+            .display()
+            .to_string(),
         fingerprint: table::fingerprint(&sweep.spec_text),
         total_runs: total,
         first_run: range.start,
@@ -441,7 +453,7 @@ pub fn run(
         .position(|c| c.name == "stopped")
         .expect("every table has a stopped column");
     let mut writer = table::TableWriter::create(out, columns, meta)?;
-    let chunk = (table::BATCH_ROWS as u64) * 4;
+    let chunk = table::BATCH_ROWS as u64;
     let mut stopped = 0;
     let mut at = range.start;
     progress(0, range.end - range.start);

@@ -16,17 +16,25 @@ use crate::sim::request::{RunRequest, prepare};
 /// The axes' names in column names, x y z alpha beta gamma.
 pub const AXES: [&str; 6] = ["x", "y", "z", "alpha", "beta", "gamma"];
 
-/// A point's settings, whichever base it runs on.
+/// A point's settings, whichever base it runs on: what run `i` of the sweep is, exactly.
 #[derive(Clone, Debug, PartialEq)]
-struct PointSettings {
-    seed: u64,
-    controller: (crate::sim::request::ControllerKind, bool),
-    controller_name: String,
-    kinematic: f64,
-    inertial: f64,
-    noise_scale: f64,
-    environment: EnvironmentChange,
-    gains: Vec<(String, f64)>,
+pub struct PointSettings {
+    pub seed: u64,
+    /// The law and whether its computed torque is the machine's.
+    pub controller: (crate::sim::request::ControllerKind, bool),
+    pub controller_name: String,
+    pub kinematic: f64,
+    pub inertial: f64,
+    pub noise_scale: f64,
+    pub environment: EnvironmentChange,
+    /// The base's gains, then the varied ones, in order (a later one wins).
+    pub gains: Vec<(String, f64)>,
+}
+
+/// The settings of run `i`.
+pub fn point_settings(sweep: &Sweep, i: u64) -> PointSettings {
+    let values: Vec<(usize, Value)> = sweep.point(i).into_iter().enumerate().collect();
+    settings_of(sweep, &values)
 }
 
 fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
@@ -89,7 +97,10 @@ fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
 }
 
 fn single_request(sweep: &Sweep, p: &PointSettings) -> Result<RunRequest, String> {
-    let Base::Paper { run, trajectory } = &sweep.base else {
+    let Base::Paper {
+        run, trajectory, ..
+    } = &sweep.base
+    else {
         unreachable!("single-SGP request of a machine base")
     };
     if p.controller.1 {

@@ -93,6 +93,9 @@ pub struct Meta {
     pub base: String,
     /// The spec's text and its fingerprint (FNV-1a of the text).
     pub spec: String,
+    /// Where the spec was read (absolute), so its relative paths resolve when a run is
+    /// reopened (the studio).
+    pub spec_path: String,
     pub fingerprint: String,
     pub total_runs: u64,
     /// The runs this file holds: `first..end`, `rows` of them (all, unless a partial merge).
@@ -105,7 +108,7 @@ pub struct Meta {
     pub part: String,
 }
 
-const KEYS: [&str; 10] = [
+const KEYS: [&str; 11] = [
     "scolio.sweep.name",
     "scolio.sweep.base",
     "scolio.sweep.spec",
@@ -116,6 +119,7 @@ const KEYS: [&str; 10] = [
     "scolio.sweep.rows",
     "scolio.sweep.parameters",
     "scolio.sweep.part",
+    "scolio.sweep.spec_path",
 ];
 
 impl Meta {
@@ -131,6 +135,7 @@ impl Meta {
             self.rows.to_string(),
             self.parameters.join(","),
             self.part.clone(),
+            self.spec_path.clone(),
         ];
         let mut kv: Vec<KeyValue> = KEYS
             .iter()
@@ -180,6 +185,7 @@ impl Meta {
                 .map(String::from)
                 .collect(),
             part: get(KEYS[9])?.into(),
+            spec_path: get(KEYS[10])?.into(),
         })
     }
 
