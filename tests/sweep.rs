@@ -447,3 +447,82 @@ fn the_slurm_script_shards_and_the_command_line_merges_and_reports() {
     );
     assert!(!dir.join("bad.parquet").exists());
 }
+
+#[test]
+fn every_shipped_sweep_reads_and_counts_its_runs() {
+    let expected = [
+        ("run_b_seeds.toml", 1000),
+        ("run_b_10k.toml", 10_000),
+        ("run_b_claims.toml", 2000),
+        ("run_c_claims.toml", 2000),
+        ("run_b_robustness.toml", 1024),
+        ("run_m_torso.toml", 200),
+        ("plan_session_torso.toml", 36),
+    ];
+    let mut seen = 0;
+    for e in std::fs::read_dir("assets/sweeps").unwrap() {
+        let path = e.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        let s = scolio_studio::sweep::file::load_sweep(&path).unwrap_or_else(|e| panic!("{e}"));
+        let want = expected
+            .iter()
+            .find(|(n, _)| *n == name)
+            .unwrap_or_else(|| panic!("{name}: add it to this test"))
+            .1;
+        assert_eq!(s.total_runs(), want, "{name}");
+        seen += 1;
+    }
+    assert_eq!(seen, expected.len());
+}
+
+/// A plan's session and a machine run as bases: the machine's columns (per SGP, the pads), and
+/// the torso's stiffness reaching the coupled torso: a stiffer torso pushes back harder on the
+/// pads for the same planned motion.
+#[test]
+fn a_plan_session_and_a_machine_run_sweep_into_machine_rows() {
+    let plan = r#"format = 1
+name = "plan"
+[base]
+plan = "../plans/shipped_25deg.toml"
+session = 1
+controller = "ic"
+stop_at_contact_limit = false
+[[vary]]
+parameter = "torso_stiffness_scale"
+values = [0.7, 1.3]
+"#;
+    let s = parse_sweep(plan, Path::new("assets/sweeps/inline.toml")).unwrap();
+    assert!(s.base.label().contains("session 1"));
+    let t = read_table(&run_to(&s, "plan.parquet", Shard::ALL, 2)).unwrap();
+    let v = |name: &str, i: usize| t.column(name).unwrap().number(i).unwrap();
+    assert_eq!(t.column("stopped").unwrap().number(0), Some(0.0));
+    assert!(v("peak_pad_force_n", 1) > 1.2 * v("peak_pad_force_n", 0));
+    for k in 1..=3 {
+        assert!(v(&format!("sgp{k}_peak_actuator_force_n"), 0) > 0.0);
+    }
+    assert!(
+        t.column("peak_pad")
+            .unwrap()
+            .text(0)
+            .unwrap()
+            .contains("pad")
+    );
+    let m = parse_sweep(
+        "format = 1\nname = \"m\"\n[base]\nmachine = \"M\"\ncorrection = 0.5\n[[vary]]\nparameter = \"sgp2/kd_x\"\nvalues = [40000.0]\n",
+        Path::new("m.toml"),
+    );
+    // MRAIC (the default) has no kd_x: refused at load, naming the value and the SGP.
+    let e = m.unwrap_err();
+    assert!(
+        e.message.contains("SGP2") && e.message.contains("kd_x"),
+        "{e}"
+    );
+    let m = parse_sweep(
+        "format = 1\nname = \"m\"\n[base]\nmachine = \"M\"\ncorrection = 0.5\ncontroller = \"ic\"\n[[vary]]\nparameter = \"sgp2/kd_x\"\nvalues = [40000.0]\n",
+        Path::new("m.toml"),
+    )
+    .unwrap();
+    let t = read_table(&run_to(&m, "m.parquet", Shard::ALL, 1)).unwrap();
+    assert_eq!(t.rows(), 1);
+    assert!(t.column("sgp2_rms_after_x").unwrap().number(0).is_some());
+}
