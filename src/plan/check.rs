@@ -419,7 +419,16 @@ pub fn check(plan: &Plan) -> Result<PlanCheck, String> {
     };
     let first_violation = unreachable.or_else(|| sessions.iter().find_map(first_in));
     let last = *plan.sessions.last().expect("at least one session");
-    let fraction = feasible_fraction(plan, &moves, &last);
+    // A last session at the full correction already had the analysis the bisection starts
+    // with: within every limit there, the fraction is 1 without running it again.
+    let full_within = sessions.last().is_some_and(|s| {
+        last.fraction == 1.0 && s.inverse_dynamics_error.is_none() && within(&s.inverse_dynamics)
+    });
+    let fraction = if full_within {
+        1.0
+    } else {
+        feasible_fraction(plan, &moves, &last)
+    };
     let (load, peak_pad) = super::planner::torso_load(&plan.machine, &plan.torso, &moves, 1.0)
         .unwrap_or((f64::NAN, f64::NAN));
     Ok(PlanCheck {

@@ -339,10 +339,6 @@ impl LiveRecorder {
         self.flush()?;
         Ok(self.report.clone())
     }
-
-    pub fn report(&self) -> &LiveRecordReport {
-        &self.report
-    }
 }
 
 fn start_render(

@@ -535,8 +535,17 @@ pub fn write_report(table: &Path, dir: &Path) -> Result<Vec<PathBuf>, String> {
             .map_err(|e| format!("{}: cannot write: {e}", md.display()))?;
         out.push(md);
     }
+    // A plotting library's panic on odd data must not take the report down with it.
     #[cfg(feature = "figures")]
-    out.extend(figures::write(&t, &r, dir)?);
+    out.extend(
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| figures::write(&t, &r, dir)))
+            .map_err(|_| {
+            format!(
+                "{}: report.json is written, but its figures could not be drawn",
+                dir.display()
+            )
+        })??,
+    );
     Ok(out)
 }
 
@@ -617,11 +626,12 @@ mod figures {
             .map_err(|e| format!("{}: {e}", path.display()))?;
             out.push(path);
         }
-        if let Some(first) = r
-            .importance
-            .iter()
-            .find(|i| DRAWN.contains(&i.metric.as_str()) && !i.parameters.is_empty())
-        {
+        // The first drawn metric with correlations (rms after contact on x, where it has any).
+        if let Some(first) = DRAWN.iter().find_map(|m| {
+            r.importance
+                .iter()
+                .find(|i| i.metric == *m && !i.parameters.is_empty())
+        }) {
             let path = dir.join("rank_correlation.png");
             bars(&path, r, &first.metric).map_err(|e| format!("{}: {e}", path.display()))?;
             out.push(path);
@@ -693,30 +703,31 @@ mod figures {
             .iter()
             .find(|i| i.metric == metric)
             .ok_or("no correlations")?;
-        let n = imp.parameters.len();
+        let n = imp.parameters.len() as f64;
         let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(format!("Spearman's rho with {metric}"), ("sans-serif", 24))
             .margin(16)
             .x_label_area_size(40)
-            .y_label_area_size(40)
-            .build_cartesian_2d(-1.0f64..1.0, 0..n)?;
+            .y_label_area_size(10)
+            .build_cartesian_2d(-1.0f64..1.0, 0.0f64..n.max(1.0))?;
         chart
             .configure_mesh()
             .disable_y_mesh()
-            .y_labels(0)
+            .y_label_formatter(&|_| String::new())
             .x_desc("rank correlation")
             .draw()?;
         for (k, (name, rho, _)) in imp.parameters.iter().enumerate() {
             let c = COLOURS[usize::from(*rho < 0.0)];
+            let y = k as f64;
             chart.draw_series(std::iter::once(Rectangle::new(
-                [(0.0, k), (*rho, k + 1)],
+                [(0.0, y + 0.15), (*rho, y + 0.85)],
                 c.mix(0.6).filled(),
             )))?;
             chart.draw_series(std::iter::once(Text::new(
                 format!("{name} {rho:+.2}"),
-                (if *rho < 0.0 { 0.02 } else { -0.6 }, k),
+                (if *rho < 0.0 { 0.02 } else { -0.6 }, y + 0.7),
                 ("sans-serif", 18),
             )))?;
         }

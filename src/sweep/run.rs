@@ -225,15 +225,19 @@ pub fn parameter_columns(sweep: &Sweep) -> Vec<Column> {
 
 /// The metric columns of one SGP, each name prefixed (`""` alone, `sgp1_` on the machine).
 fn sgp_metric_columns(prefix: &str, out: &mut Vec<Column>) {
-    let mut add = |name: String, kind, unit| out.push(Column::new(&name, kind, unit));
+    let mut add = |name: String, kind, unit: &str| out.push(Column::new(&name, kind, unit));
     add(format!("{prefix}contact_time_s"), Kind::F64, "s");
     for (group, unit) in [
         ("rms_before", "m|rad"),
         ("rms_after", "m|rad"),
         ("max_e_minus_em", "m|rad"),
     ] {
-        for a in AXES {
-            add(format!("{prefix}{group}_{a}"), Kind::F64, unit);
+        for (k, a) in AXES.iter().enumerate() {
+            add(
+                format!("{prefix}{group}_{a}"),
+                Kind::F64,
+                axis_unit(unit, k),
+            );
         }
     }
     add(format!("{prefix}peak_actuator_force_n"), Kind::F64, "N");
@@ -249,9 +253,27 @@ fn sgp_metric_columns(prefix: &str, out: &mut Vec<Column>) {
         ("final_kalman_cd", "N s/m|N m s/rad"),
         ("final_kalman_kd", "N/m|N m/rad"),
     ] {
-        for a in AXES {
-            add(format!("{prefix}{group}_{a}"), Kind::F64, unit);
+        for (k, a) in AXES.iter().enumerate() {
+            add(
+                format!("{prefix}{group}_{a}"),
+                Kind::F64,
+                axis_unit(unit, k),
+            );
         }
+    }
+}
+
+/// The unit of axis k from "translation|rotation" (one unit for both when there is no `|`).
+fn axis_unit(unit: &str, k: usize) -> &str {
+    match unit.split_once('|') {
+        Some((t, r)) => {
+            if k < 3 {
+                t
+            } else {
+                r
+            }
+        }
+        None => unit,
     }
 }
 
