@@ -234,3 +234,42 @@ fn a_rig_tick_and_a_host_update_allocate_nothing() {
     assert_eq!(allocations() - before, 0);
     assert_eq!(frames, 120);
 }
+
+/// The torso's online identification (issue: torso identification) allocates nothing per tick,
+/// nor does a changing torso's wrench.
+#[test]
+fn an_identification_tick_and_a_changing_torso_allocate_nothing() {
+    use scolio_studio::control::identify::{IdentifySettings, TorsoIdentifier};
+    use scolio_studio::model::torso::{Breathing, StiffnessStep, TorsoVariation};
+    let mut id = TorsoIdentifier::new(IdentifySettings::default()).unwrap();
+    let mut torso = shipped_torso("six", Pose::from_xyz_angles(&PAPER_Q0)).unwrap();
+    torso.variation = TorsoVariation {
+        step: Some(StiffnessStep {
+            at_s: 0.5,
+            fraction: 0.5,
+            rise_s: 0.2,
+        }),
+        drift_per_min: 0.1,
+        breathing: Some(Breathing {
+            amplitude_m: 2e-3,
+            frequency_hz: 0.25,
+            direction: Vec3::x(),
+        }),
+    };
+    let twist = Vec6::repeat(1e-3);
+    let before = allocations();
+    let mut sink = 0.0;
+    for i in 0..2000 {
+        let t = i as f64 * 1e-3;
+        let mut chi = PAPER_Q0;
+        chi[0] += 1e-3 * (8.0 * t).sin();
+        torso.time = t;
+        let f = torso
+            .split(&Pose::from_xyz_angles(&chi), &Default::default())
+            .force;
+        id.update(&chi, &twist, &f, 1e-3);
+        sink += id.estimate().stiffness[0];
+    }
+    assert_eq!(allocations() - before, 0);
+    assert!(sink.is_finite());
+}

@@ -3,6 +3,7 @@
 //! and its gains; a step maps the measured state, the desired trajectory point and the measured
 //! wrench to actuator forces. No heap allocation in a step.
 
+pub mod identify;
 pub mod impedance;
 pub mod kalman;
 pub mod lyapunov;

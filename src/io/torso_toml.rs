@@ -19,6 +19,23 @@ struct File {
     #[allow(dead_code)]
     description: String,
     pad: Vec<Pad>,
+    /// How the torso changes over a session (optional; constant without it).
+    #[serde(default)]
+    variation: Option<VariationToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VariationToml {
+    /// The patient tenses: stiffness x (1 + step_fraction) from step_at_s over step_rise_s.
+    step_at_s: Option<Spanned<f64>>,
+    step_fraction: Option<Spanned<f64>>,
+    step_rise_s: Option<Spanned<f64>>,
+    drift_per_min: Option<Spanned<f64>>,
+    /// Breathing: the rest pose moves along a direction of {A}.
+    breathing_amplitude_mm: Option<Spanned<f64>>,
+    breathing_frequency_hz: Option<Spanned<f64>>,
+    breathing_direction: Option<Spanned<[f64; 3]>>,
 }
 
 #[derive(Deserialize)]
@@ -66,7 +83,81 @@ pub fn parse_torso(text: &str, path: &Path, rest: Pose) -> Result<Torso, FileErr
             mass: non_negative(&pad.mass, "mass")?,
         });
     }
-    Ok(Torso { elements, rest })
+    let mut torso = Torso::new(elements, rest);
+    if let Some(v) = &f.variation {
+        torso.variation = variation(&src, v)?;
+    }
+    Ok(torso)
+}
+
+fn variation(
+    src: &Source,
+    v: &VariationToml,
+) -> Result<crate::model::torso::TorsoVariation, FileError> {
+    use crate::model::torso::{Breathing, StiffnessStep, TorsoVariation};
+    let num = |x: &Option<Spanned<f64>>, key: &str, min: f64| -> Result<Option<f64>, FileError> {
+        let Some(x) = x else { return Ok(None) };
+        let k = format!("variation.{key}");
+        let value = src.finite(x, &k)?;
+        if value < min {
+            return Err(src.error(Some(x.span()), &k, format!("must be >= {min}, got {value}")));
+        }
+        Ok(Some(value))
+    };
+    let step = match (
+        num(&v.step_at_s, "step_at_s", 0.0)?,
+        num(&v.step_fraction, "step_fraction", -0.9)?,
+    ) {
+        (Some(at_s), Some(fraction)) => Some(StiffnessStep {
+            at_s,
+            fraction,
+            rise_s: num(&v.step_rise_s, "step_rise_s", 0.0)?.unwrap_or(0.2),
+        }),
+        (None, None) if v.step_rise_s.is_none() => None,
+        _ => {
+            return Err(src.error(
+                None,
+                "variation.step_at_s",
+                "a stiffness step needs step_at_s and step_fraction (step_rise_s optional, 0.2 s)",
+            ));
+        }
+    };
+    let breathing = match (
+        num(&v.breathing_amplitude_mm, "breathing_amplitude_mm", 0.0)?,
+        num(&v.breathing_frequency_hz, "breathing_frequency_hz", 0.0)?,
+    ) {
+        (Some(a), Some(f)) => {
+            let d = match &v.breathing_direction {
+                Some(d) => Vec3::from(src.finite3(d, "variation.breathing_direction")?),
+                None => Vec3::x(),
+            };
+            if d.norm() < 1e-9 {
+                return Err(src.error(
+                    v.breathing_direction.as_ref().map(|d| d.span()),
+                    "variation.breathing_direction",
+                    "must not be zero",
+                ));
+            }
+            Some(Breathing {
+                amplitude_m: a * 1e-3,
+                frequency_hz: f,
+                direction: d.normalize(),
+            })
+        }
+        (None, None) if v.breathing_direction.is_none() => None,
+        _ => {
+            return Err(src.error(
+                None,
+                "variation.breathing_amplitude_mm",
+                "breathing needs breathing_amplitude_mm and breathing_frequency_hz (breathing_direction optional, {A}'s x)",
+            ));
+        }
+    };
+    Ok(TorsoVariation {
+        step,
+        drift_per_min: num(&v.drift_per_min, "drift_per_min", -1.0)?.unwrap_or(0.0),
+        breathing,
+    })
 }
 
 pub fn load_torso(path: &Path, rest: Pose) -> Result<Torso, FileError> {

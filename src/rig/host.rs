@@ -788,6 +788,7 @@ pub fn outcome_of_live(
             contact_limit_ticks: 0,
             contact_limit_first_s: None,
             contact_force_limit: limit,
+            identified: Vec::new(),
         },
         scenario,
         reference: None,

@@ -5,6 +5,7 @@
 
 use super::noise::SplitMix64;
 use super::plant::{EnvironmentModel, Plant, PlantError};
+use crate::control::identify::{IdentifySettings, TorsoEstimate, TorsoIdentifier};
 use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
 use crate::control::{ControlError, ControlInput, Controller, tracking_error};
 use crate::model::pose::{Pose, Twist, Vec3, Vec6};
@@ -57,6 +58,89 @@ pub struct Scenario {
     pub kalman: KalmanSettings,
     /// The safety limit on the contact force, 70 N, and what to do when it is exceeded.
     pub contact_limit: ContactLimit,
+    /// The torso identified online beside the controller (`control::identify`), or not.
+    pub identify: Option<IdentifySettings>,
+    /// A small probing motion added to the desired one, for the identification's excitation.
+    pub probe: Option<Probe>,
+}
+
+/// A small probing motion on the translations: amplitude_m[j] sin(2 pi frequency_hz[j] t), its
+/// amplitude ramped in over `ramp_s` (smoothstep). Bounded by construction ([`Probe::check`]):
+/// at most 2 mm and 5 Hz on an axis, so it stays well inside the stroke and the force limits.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Probe {
+    pub amplitude_m: [f64; 3],
+    pub frequency_hz: [f64; 3],
+    pub ramp_s: f64,
+}
+
+/// The probing motion's bounds.
+pub const PROBE_MAX_AMPLITUDE_M: f64 = 2e-3;
+pub const PROBE_MAX_FREQUENCY_HZ: f64 = 5.0;
+
+impl Probe {
+    /// 1 mm on x, y and z at 1.3, 1.7 and 2.3 Hz (frequencies apart, so the axes do not
+    /// excite each other's regressors alike), ramped in over 0.5 s.
+    pub fn default_probe() -> Self {
+        Self {
+            amplitude_m: [1e-3; 3],
+            frequency_hz: [1.3, 1.7, 2.3],
+            ramp_s: 0.5,
+        }
+    }
+
+    pub fn check(&self) -> Result<(), String> {
+        for j in 0..3 {
+            let (a, f) = (self.amplitude_m[j], self.frequency_hz[j]);
+            if !(a.is_finite() && (0.0..=PROBE_MAX_AMPLITUDE_M).contains(&a)) {
+                return Err(format!(
+                    "probing amplitude {:.3} mm is outside 0..{} mm",
+                    a * 1e3,
+                    PROBE_MAX_AMPLITUDE_M * 1e3
+                ));
+            }
+            if !(f.is_finite() && (0.0..=PROBE_MAX_FREQUENCY_HZ).contains(&f)) {
+                return Err(format!(
+                    "probing frequency {f} Hz is outside 0..{PROBE_MAX_FREQUENCY_HZ} Hz"
+                ));
+            }
+        }
+        if !(self.ramp_s.is_finite() && self.ramp_s >= 0.0) {
+            return Err(format!("probing ramp {} s must be >= 0", self.ramp_s));
+        }
+        Ok(())
+    }
+
+    /// Add the probe to a desired point at time t (position, velocity, acceleration).
+    pub fn apply(&self, p: &mut crate::model::trajectory::TrajectoryPoint, t: f64) {
+        let (g, g_d, g_dd) = if self.ramp_s > 0.0 && t < self.ramp_s {
+            let u = t / self.ramp_s;
+            let r = self.ramp_s;
+            (
+                u * u * (3.0 - 2.0 * u),
+                6.0 * u * (1.0 - u) / r,
+                (6.0 - 12.0 * u) / (r * r),
+            )
+        } else {
+            (1.0, 0.0, 0.0)
+        };
+        for j in 0..3 {
+            let w = 2.0 * std::f64::consts::PI * self.frequency_hz[j];
+            let a = self.amplitude_m[j];
+            let (sn, cs) = (w * t).sin_cos();
+            let (x, x_d, x_dd) = (a * sn, a * w * cs, -a * w * w * sn);
+            // (g x)' = g' x + g x', (g x)'' = g'' x + 2 g' x' + g x''.
+            let q = g * x;
+            let q_d = g_d * x + g * x_d;
+            let q_dd = g_dd * x + 2.0 * g_d * x_d + g * x_dd;
+            p.chi[j] += q;
+            p.chi_d[j] += q_d;
+            p.chi_dd[j] += q_dd;
+            p.pose.position[j] += q;
+            p.twist.linear[j] += q_d;
+            p.accel.linear[j] += q_dd;
+        }
+    }
 }
 
 /// The 70 N limit on the force the platform exerts on the torso (the force part of F_e).
@@ -152,6 +236,8 @@ pub struct RunResult {
     pub contact_limit_first_s: Option<f64>,
     /// The limit that applied (N).
     pub contact_force_limit: f64,
+    /// The torso's online estimate at each sample (empty without identification).
+    pub identified: Vec<TorsoEstimate>,
 }
 
 pub(crate) fn noisy_pose(pose: &Pose, s: &Vec6, rng: &mut SplitMix64, centered: bool) -> Pose {
@@ -197,6 +283,7 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
         contact_limit_ticks: 0,
         contact_limit_first_s: None,
         contact_force_limit: scenario.contact_limit.max_force,
+        identified: Vec::new(),
     };
     if !(scenario.dt.is_finite() && scenario.dt > 0.0) {
         return fail(format!(
@@ -210,6 +297,15 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
             scenario.duration
         ));
     }
+    if let Some(p) = &scenario.probe
+        && let Err(e) = p.check()
+    {
+        return fail(e);
+    }
+    let mut identifier = match scenario.identify.map(TorsoIdentifier::new).transpose() {
+        Ok(i) => i,
+        Err(e) => return fail(e),
+    };
     let start = scenario.trajectory.sample(0.0).pose;
     let mut plant = Plant::new(
         scenario.sgp.clone(),
@@ -223,6 +319,7 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
     controller.reset();
     let n = tick_count(scenario);
     let mut samples = Vec::with_capacity(n);
+    let mut identified = Vec::with_capacity(if identifier.is_some() { n } else { 0 });
     let dt = scenario.dt;
     let noise = &scenario.noise;
     let mut error = None;
@@ -230,7 +327,10 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
     let (mut limit_ticks, mut limit_first) = (0u64, None);
     for k in 0..n {
         let t = k as f64 * dt;
-        let desired = scenario.trajectory.sample(t);
+        let mut desired = scenario.trajectory.sample(t);
+        if let Some(p) = &scenario.probe {
+            p.apply(&mut desired, t);
+        }
         let truth = plant.state;
         let fe = match plant.wrench(&last_tau) {
             Ok(f) => f,
@@ -265,6 +365,10 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
         };
         let (e_m, e_d_m) = tracking_error(&desired, &pose_m, &twist_m);
         kalman.update(&e_m, &e_d_m, &fm, dt);
+        if let Some(idf) = identifier.as_mut() {
+            idf.update(&pose_m.to_xyz_angles(), &twist_m.to_vector(), &fm, dt);
+            identified.push(idf.estimate());
+        }
         let (e, _) = tracking_error(&desired, &truth.pose, &truth.twist);
         let d = controller.diagnostics();
         let (kal_md, kal_cd, kal_kd) = kalman.estimate();
@@ -324,5 +428,6 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
         contact_limit_ticks: limit_ticks,
         contact_limit_first_s: limit_first,
         contact_force_limit: scenario.contact_limit.max_force,
+        identified,
     }
 }

@@ -381,6 +381,8 @@ impl MachineRunOutcome {
                 disturbance: crate::model::pose::Vec6::zeros(),
                 kalman: sc.kalman,
                 contact_limit: sc.contact_limit,
+                identify: None,
+                probe: None,
             },
             result: RunResult {
                 samples: r.samples.iter().map(|s| s.sgp[k]).collect(),
@@ -390,6 +392,7 @@ impl MachineRunOutcome {
                 contact_limit_ticks: r.contact_limit_ticks,
                 contact_limit_first_s: r.contact_limit_first_s,
                 contact_force_limit: r.contact_force_limit,
+                identified: Vec::new(),
             },
             controller: format!("{} (SGP{})", self.controller, k + 1),
             reference,

@@ -38,8 +38,16 @@ impl EnvironmentModel {
     }
 
     fn reset(&mut self) {
-        if let Self::Plane(p) = self {
-            p.reset();
+        match self {
+            Self::Plane(p) => p.reset(),
+            Self::Torso(t) => t.time = 0.0,
+        }
+    }
+
+    /// The time a changing torso is at (a plane does not change).
+    fn set_time(&mut self, t: f64) {
+        if let Self::Torso(torso) = self {
+            torso.time = t;
         }
     }
 
@@ -189,6 +197,9 @@ pub struct Plant {
     /// Steps in which each actuator's command exceeded its limit.
     pub saturations: [u64; 6],
     contact: bool,
+    /// Time since the start (s): a changing torso's clock. Within an RK4 sub-step the torso
+    /// is held at the sub-step's start (its changes take 0.2 s and more; a sub-step is 1 ms).
+    pub time: f64,
 }
 
 impl Plant {
@@ -206,6 +217,7 @@ impl Plant {
             substeps: substeps.max(1),
             saturations: [0; 6],
             contact: false,
+            time: 0.0,
         };
         p.reset();
         p
@@ -214,6 +226,7 @@ impl Plant {
     pub fn reset(&mut self) {
         self.state = self.initial;
         self.saturations = [0; 6];
+        self.time = 0.0;
         self.environment.reset();
         self.contact = self.environment.update(&self.state.pose);
     }
@@ -268,6 +281,7 @@ impl Plant {
         let saturated = limited.iter().any(|l| *l);
         let h = dt / self.substeps as f64;
         for _ in 0..self.substeps {
+            self.environment.set_time(self.time);
             self.contact = self.environment.update(&self.state.pose);
             self.state = rk4_step(
                 &self.sgp,
@@ -278,7 +292,9 @@ impl Plant {
                 h,
             )
             .map_err(PlantError::Dynamics)?;
+            self.time += h;
         }
+        self.environment.set_time(self.time);
         self.contact = self.environment.update(&self.state.pose);
         let limbs = inverse_kinematics(&self.sgp, &self.state.pose);
         for (i, &l) in limbs.length.iter().enumerate() {

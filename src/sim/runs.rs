@@ -112,6 +112,8 @@ pub fn scenario(run: PaperRun, seed: u64) -> Scenario {
         disturbance: Vec6::zeros(),
         kalman: KalmanSettings::default(),
         contact_limit: ContactLimit::default(),
+        identify: None,
+        probe: None,
     }
 }
 

@@ -153,6 +153,7 @@ impl MachineSummary {
                 contact_limit_ticks: 0,
                 contact_limit_first_s: None,
                 contact_force_limit: run.contact_force_limit,
+                identified: Vec::new(),
             };
             let mut s = Summary::of(&single, scenario, controller, seed, None);
             s.error = error.clone();

@@ -1,0 +1,414 @@
+//! The torso identified online (the paper's future work, docs/model.md "Torso identification").
+//!
+//! The Kalman filter of eqs 25-30 estimates the impedance the closed loop realises; this
+//! estimates the torso's own. Per axis j of the ring's pose, from the measured wrench F_j, the
+//! measured displacement d_j = chi_j - chi_j(0) and rate v_j:
+//!
+//!   F_j = k_j d_j + c_j v_j + b_j,
+//!
+//! the torso's stiffness k_j, damping c_j, and the force b_j it exerts at the start pose (its
+//! rest pose is where F_j = 0: chi_j(0) - b_j / k_j). Recursive least squares with exponential
+//! forgetting (memory T: lambda = exp(-dt / T) per tick; Ljung and Soderstrom 1983) on the
+//! scaled regressor phi = [d / d_s, v / v_s, 1], so the information matrix is dimensionless.
+//!
+//! Persistence of excitation: the smallest eigenvalue of the normalised information matrix
+//! R = sum lambda^(n-i) phi phi^T / sum lambda^(n-i) (1 for a regressor that explores every
+//! direction at the scales, 0 for none). Below `min_excitation` the covariance is held (no
+//! forgetting): without excitation, forgetting would blow the covariance up (windup) and the
+//! next disturbance would throw the estimate anywhere. The axes are treated apart: the per-axis
+//! model leaves out the cross-axis stiffness, which the pads of a ring in its plane do not have.
+//! Nothing allocates: six 3 x 3 problems on the stack.
+
+use crate::model::pose::Vec6;
+use nalgebra::{SMatrix, SVector};
+
+/// How the identification runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IdentifySettings {
+    /// The forgetting's memory T (s): data older than a few T no longer count.
+    pub memory_s: f64,
+    /// The regressor's scales: a displacement (m or rad) and a rate (m/s or rad/s) of order one.
+    pub length_scale: f64,
+    pub rate_scale: f64,
+    /// Below this excitation the covariance is held.
+    pub min_excitation: f64,
+    /// The initial covariance (in the scaled parameters).
+    pub p0: f64,
+    /// The high-pass's corner (Hz): above the breathing, below the probe.
+    pub highpass_hz: f64,
+    /// The rest pose's running mean's memory (s): short, to follow the breathing (it lags by
+    /// about this much).
+    pub rest_memory_s: f64,
+}
+
+impl Default for IdentifySettings {
+    fn default() -> Self {
+        Self {
+            memory_s: 0.5,
+            length_scale: 1e-3,
+            rate_scale: 1e-2,
+            min_excitation: 1e-3,
+            p0: 1e6,
+            highpass_hz: 0.8,
+            rest_memory_s: 0.1,
+        }
+    }
+}
+
+impl IdentifySettings {
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("memory_s", self.memory_s),
+            ("length_scale", self.length_scale),
+            ("rate_scale", self.rate_scale),
+            ("p0", self.p0),
+            ("highpass_hz", self.highpass_hz),
+            ("rest_memory_s", self.rest_memory_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!(
+                    "identification {name} must be finite and > 0, got {v}"
+                ));
+            }
+        }
+        if !(self.min_excitation.is_finite() && self.min_excitation >= 0.0) {
+            return Err(format!(
+                "identification min_excitation must be >= 0, got {}",
+                self.min_excitation
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The estimate per axis (x y z alpha beta gamma).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TorsoEstimate {
+    /// k_j: N/m, then N m/rad.
+    pub stiffness: Vec6,
+    /// c_j: N s/m, then N m s/rad.
+    pub damping: Vec6,
+    /// The rest pose: the running mean of chi_j - (F_j - c_j v_j) / k_j (m, rad); the start
+    /// pose until k_j is positive.
+    pub rest: Vec6,
+    /// The excitation measure (smallest eigenvalue of R, dimensionless).
+    pub excitation: Vec6,
+}
+
+/// One biquad section (transposed direct form II).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Biquad {
+    b: [f64; 3],
+    a: [f64; 2],
+    s: [f64; 2],
+}
+
+impl Biquad {
+    /// A 2nd-order high-pass at `fc` with quality `q`, sampled at `dt` (bilinear transform,
+    /// prewarped).
+    fn highpass(fc: f64, q: f64, dt: f64) -> Self {
+        let k = (std::f64::consts::PI * fc * dt).tan();
+        let norm = 1.0 / (1.0 + k / q + k * k);
+        Self {
+            b: [norm, -2.0 * norm, norm],
+            a: [2.0 * (k * k - 1.0) * norm, (1.0 - k / q + k * k) * norm],
+            s: [0.0; 2],
+        }
+    }
+
+    /// As if the input had been `x0` for ever (a high-pass then outputs 0).
+    fn settle(&mut self, x0: f64) {
+        self.s = [-self.b[0] * x0, self.b[2] * x0];
+    }
+
+    #[inline]
+    fn step(&mut self, x: f64) -> f64 {
+        let y = self.b[0] * x + self.s[0];
+        self.s[0] = self.b[1] * x - self.a[0] * y + self.s[1];
+        self.s[1] = self.b[2] * x - self.a[1] * y;
+        y
+    }
+}
+
+/// A 4th-order Butterworth high-pass: two biquads (Q = 0.5412, 1.3066).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct HighPass([Biquad; 2]);
+
+impl HighPass {
+    fn new(fc: f64, dt: f64) -> Self {
+        Self([
+            Biquad::highpass(fc, 0.541_196_1, dt),
+            Biquad::highpass(fc, 1.306_563, dt),
+        ])
+    }
+
+    fn settle(&mut self, x0: f64) {
+        self.0[0].settle(x0);
+        self.0[1].settle(0.0);
+    }
+
+    #[inline]
+    fn step(&mut self, x: f64) -> f64 {
+        let y = self.0[0].step(x);
+        self.0[1].step(y)
+    }
+}
+
+/// Recursive least squares with forgetting on N scaled parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Rls<const N: usize> {
+    theta: SVector<f64, N>,
+    p: SMatrix<f64, N, N>,
+    /// The forgotten sums of phi phi^T and of 1 (for the excitation).
+    info: SMatrix<f64, N, N>,
+    weight: f64,
+}
+
+impl<const N: usize> Rls<N> {
+    fn new(p0: f64) -> Self {
+        Self {
+            theta: SVector::zeros(),
+            p: SMatrix::identity() * p0,
+            info: SMatrix::zeros(),
+            weight: 0.0,
+        }
+    }
+
+    /// The smaller eigenvalue of the normalised information of regressors i and j (a symmetric
+    /// 2 x 2, in closed form).
+    fn excitation(&self, i: usize, j: usize) -> f64 {
+        if self.weight <= 0.0 {
+            return 0.0;
+        }
+        let (a, b, c) = (
+            self.info[(i, i)] / self.weight,
+            self.info[(i, j)] / self.weight,
+            self.info[(j, j)] / self.weight,
+        );
+        let (m, d) = (0.5 * (a + c), 0.5 * (a - c));
+        (m - (d * d + b * b).sqrt()).max(0.0)
+    }
+
+    /// One step; `excited` says whether to forget (else the covariance is held).
+    fn update(&mut self, phi: &SVector<f64, N>, y: f64, lambda: f64, excited: bool) {
+        let l = if excited { lambda } else { 1.0 };
+        let p_phi = self.p * phi;
+        let gain = p_phi / (l + phi.dot(&p_phi));
+        self.theta += gain * (y - phi.dot(&self.theta));
+        self.p = (self.p - gain * p_phi.transpose()) / l;
+        // Symmetric by construction; rounding is not.
+        self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+
+    fn observe(&mut self, phi: &SVector<f64, N>, lambda: f64) {
+        self.info = self.info * lambda + phi * phi.transpose();
+        self.weight = self.weight * lambda + 1.0;
+    }
+}
+
+/// The online identification of the torso at one ring.
+///
+/// Translations are fitted together: F_x, F_y, F_z each on the three high-passed
+/// displacements and rates (the 3 x 3 stiffness and damping, whose off-diagonal terms a ring
+/// tilted at rest has; fitting each axis alone leaves them as a bias that beats between the
+/// probe's frequencies). Rotations are fitted axis by axis. The estimate reports the
+/// diagonals: the stiffness of each axis.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TorsoIdentifier {
+    pub settings: IdentifySettings,
+    started: bool,
+    /// F_x, F_y, F_z on [d_x d_y d_z v_x v_y v_z] (scaled).
+    translation: [Rls<6>; 3],
+    /// M_j on [d_j v_j] (scaled), j = alpha, beta, gamma.
+    rotation: [Rls<2>; 3],
+    /// High-passes of F, chi and the rate, per axis.
+    filters: [[HighPass; 3]; 6],
+    rest: [f64; 6],
+}
+
+impl TorsoIdentifier {
+    pub fn new(settings: IdentifySettings) -> Result<Self, String> {
+        settings.validate()?;
+        Ok(Self {
+            settings,
+            started: false,
+            translation: [Rls::new(settings.p0); 3],
+            rotation: [Rls::new(settings.p0); 3],
+            filters: [[HighPass::default(); 3]; 6],
+            rest: [0.0; 6],
+        })
+    }
+
+    pub fn reset(&mut self) {
+        *self = Self {
+            settings: self.settings,
+            started: false,
+            translation: [Rls::new(self.settings.p0); 3],
+            rotation: [Rls::new(self.settings.p0); 3],
+            filters: [[HighPass::default(); 3]; 6],
+            rest: [0.0; 6],
+        };
+    }
+
+    /// One tick: the measured pose (x y z and XYZ angles), its rate (linear velocity and, for
+    /// the small rotations of a ring, the angular velocity), the measured wrench, the tick `dt`.
+    /// A sample with a non-finite value is skipped. Nothing allocates.
+    pub fn update(&mut self, chi: &[f64; 6], rate: &Vec6, wrench: &Vec6, dt: f64) {
+        let s = self.settings;
+        if !(chi.iter().all(|v| v.is_finite())
+            && rate.iter().all(|v| v.is_finite())
+            && wrench.iter().all(|v| v.is_finite())
+            && dt > 0.0)
+        {
+            return;
+        }
+        if !self.started {
+            self.started = true;
+            for j in 0..6 {
+                self.filters[j] = [HighPass::new(s.highpass_hz, dt); 3];
+                self.filters[j][0].settle(wrench[j]);
+                self.filters[j][1].settle(chi[j]);
+                self.filters[j][2].settle(rate[j]);
+                self.rest[j] = chi[j];
+            }
+        }
+        let mut f = [0.0; 6];
+        let mut d = [0.0; 6];
+        let mut v = [0.0; 6];
+        for j in 0..6 {
+            f[j] = self.filters[j][0].step(wrench[j]);
+            d[j] = self.filters[j][1].step(chi[j]) / s.length_scale;
+            v[j] = self.filters[j][2].step(rate[j]) / s.rate_scale;
+        }
+        let lambda = (-dt / s.memory_s).exp();
+        let phi = SVector::<f64, 6>::from([d[0], d[1], d[2], v[0], v[1], v[2]]);
+        for (j, rls) in self.translation.iter_mut().enumerate() {
+            rls.observe(&phi, lambda);
+            let excited = rls.excitation(j, j + 3) >= s.min_excitation;
+            rls.update(&phi, f[j], lambda, excited);
+        }
+        for (i, rls) in self.rotation.iter_mut().enumerate() {
+            let j = i + 3;
+            let phi = SVector::<f64, 2>::new(d[j], v[j]);
+            rls.observe(&phi, lambda);
+            let excited = rls.excitation(0, 1) >= s.min_excitation;
+            rls.update(&phi, f[j], lambda, excited);
+        }
+        // The rest pose: where the torso's force, less its damping, would vanish.
+        let e = self.estimate_impedance();
+        let rest_gain = 1.0 - (-dt / s.rest_memory_s).exp();
+        for j in 0..6 {
+            if e.0[j] > 0.0 {
+                let at_rest = chi[j] - (wrench[j] - e.1[j] * rate[j]) / e.0[j];
+                self.rest[j] += rest_gain * (at_rest - self.rest[j]);
+            }
+        }
+    }
+
+    /// The diagonal stiffness and damping, in SI units.
+    fn estimate_impedance(&self) -> (Vec6, Vec6) {
+        let s = &self.settings;
+        let (mut k, mut c) = (Vec6::zeros(), Vec6::zeros());
+        for (j, rls) in self.translation.iter().enumerate() {
+            k[j] = rls.theta[j] / s.length_scale;
+            c[j] = rls.theta[j + 3] / s.rate_scale;
+        }
+        for (i, rls) in self.rotation.iter().enumerate() {
+            k[i + 3] = rls.theta[0] / s.length_scale;
+            c[i + 3] = rls.theta[1] / s.rate_scale;
+        }
+        (k, c)
+    }
+
+    pub fn estimate(&self) -> TorsoEstimate {
+        let (stiffness, damping) = self.estimate_impedance();
+        let mut excitation = Vec6::zeros();
+        for (j, rls) in self.translation.iter().enumerate() {
+            excitation[j] = rls.excitation(j, j + 3);
+        }
+        for (i, rls) in self.rotation.iter().enumerate() {
+            excitation[i + 3] = rls.excitation(0, 1);
+        }
+        TorsoEstimate {
+            stiffness,
+            damping,
+            rest: Vec6::from(self.rest),
+            excitation,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2, Vector2};
+
+    /// A torso of known k = 3000 N/m and c = 80 N s/m whose rest pose breathes 3 mm at 0.25 Hz,
+    /// pressed by a probing motion, with uniform force noise of 1 N: the estimate recovers k
+    /// and c, and the recursion equals the weighted least-squares solution on the same
+    /// filtered data (the second formulation: the normal equations solved at once).
+    #[test]
+    fn rls_recovers_a_known_torso_and_equals_weighted_least_squares() {
+        let (k, c, dt) = (3000.0, 80.0, 1e-3);
+        let settings = IdentifySettings::default();
+        let mut id = TorsoIdentifier::new(settings).unwrap();
+        let mut state = 7u64;
+        let mut noise = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let tau = std::f64::consts::TAU;
+        let lambda = (-dt / settings.memory_s).exp();
+        let mut filters = [HighPass::new(settings.highpass_hz, dt); 3];
+        let (mut a, mut b) = (Matrix2::zeros(), Vector2::zeros());
+        for i in 0..6000 {
+            let t = i as f64 * dt;
+            let x = 1e-3 * (tau * 1.5 * t).sin() + 0.5e-3 * (tau * 2.1 * t).sin() + 0.01;
+            let v = 1e-3 * tau * 1.5 * (tau * 1.5 * t).cos()
+                + 0.5e-3 * tau * 2.1 * (tau * 2.1 * t).cos();
+            let rest = 3e-3 * (tau * 0.25 * t).sin();
+            let f = k * (x - rest) + c * v + noise();
+            let mut chi = [0.0; 6];
+            chi[0] = x;
+            let mut rate = Vec6::zeros();
+            rate[0] = v;
+            let mut w = Vec6::zeros();
+            w[0] = f;
+            id.update(&chi, &rate, &w, dt);
+            if i == 0 {
+                filters[0].settle(f);
+                filters[1].settle(x);
+                filters[2].settle(v);
+            }
+            let (fy, fx, fv) = (filters[0].step(f), filters[1].step(x), filters[2].step(v));
+            let phi = Vector2::new(fx / settings.length_scale, fv / settings.rate_scale);
+            a = a * lambda + phi * phi.transpose();
+            b = b * lambda + phi * fy;
+        }
+        let e = id.estimate();
+        assert!(
+            (e.stiffness[0] / k - 1.0).abs() < 0.02,
+            "k {}",
+            e.stiffness[0]
+        );
+        assert!((e.damping[0] / c - 1.0).abs() < 0.1, "c {}", e.damping[0]);
+        let wls = a.lu().solve(&b).unwrap();
+        let k_wls = wls[0] / settings.length_scale;
+        assert!(
+            (e.stiffness[0] - k_wls).abs() < 1e-6 * k,
+            "{} {k_wls}",
+            e.stiffness[0]
+        );
+        // The excitation is that of a regressor of order one; an axis never moved has none.
+        assert!(e.excitation[0] > 0.05 && e.excitation[1] == 0.0);
+        // The rest pose follows the breathing (within a millimetre of where it is now).
+        let now = 3e-3 * (tau * 0.25 * 5.999).sin();
+        assert!(
+            (e.rest[0] - now).abs() < 1e-3,
+            "rest {} vs {now}",
+            e.rest[0]
+        );
+    }
+}
