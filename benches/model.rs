@@ -350,6 +350,40 @@ fn rig_loopback(c: &mut Criterion) {
     group.finish();
 }
 
+/// Target < 2 us: one tick of the torso's online identification at one ring (issue: torso
+/// identification), the estimate read back as the studio and the CSV do.
+fn identification(c: &mut Criterion) {
+    use scolio_studio::control::identify::{IdentifySettings, TorsoIdentifier};
+    let mut id = TorsoIdentifier::new(IdentifySettings::default()).unwrap();
+    let mut t = 0.0f64;
+    c.bench_function("torso identification update (one ring)", |b| {
+        b.iter(|| {
+            t += 1e-3;
+            let mut chi = PAPER_Q0;
+            chi[0] += 1e-3 * (8.0 * t).sin();
+            chi[1] += 1e-3 * (11.0 * t).sin();
+            let rate = Vec6::new(
+                8e-3 * (8.0 * t).cos(),
+                11e-3 * (11.0 * t).cos(),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            );
+            let f = Vec6::new(
+                3.8 * (8.0 * t).sin(),
+                3.9 * (11.0 * t).sin(),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            );
+            id.update(&chi, &rate, &f, 1e-3);
+            id.estimate()
+        })
+    });
+}
+
 criterion_group!(
     benches,
     bench,
@@ -358,6 +392,7 @@ criterion_group!(
     rig,
     rig_host,
     rig_tick,
-    rig_loopback
+    rig_loopback,
+    identification
 );
 criterion_main!(benches);

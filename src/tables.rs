@@ -118,6 +118,41 @@ pub fn write_closed_loop(
     )
 }
 
+/// The identification's columns (`--identify`), after the closed loop's: the stiffness,
+/// damping and rest-pose estimates and the excitation per axis.
+pub fn identify_columns() -> Vec<String> {
+    let mut c = Vec::new();
+    for group in ["ke_hat", "ce_hat", "rest_hat", "excitation"] {
+        for a in crate::control::AXES {
+            c.push(format!("{group}_{a}"));
+        }
+    }
+    c
+}
+
+/// The closed-loop table with the identification's columns after the closed loop's.
+pub fn write_closed_loop_identified(
+    path: &Path,
+    samples: &[crate::sim::closed_loop::Sample],
+    identified: &[crate::control::identify::TorsoEstimate],
+) -> Result<(), FileError> {
+    let mut columns = closed_loop_columns();
+    columns.extend(identify_columns());
+    let rows: Vec<_> = samples.iter().zip(identified).collect();
+    write_table(
+        path,
+        &columns,
+        &rows,
+        |(s, _)| s.t,
+        |row, (s, e)| {
+            push_closed_loop(row, s);
+            for v in [&e.stiffness, &e.damping, &e.rest, &e.excitation] {
+                row.extend(v.iter().map(|x| number(*x)));
+            }
+        },
+    )
+}
+
 /// One sample's columns after `t` (the order of [`closed_loop_columns`]).
 fn push_closed_loop(row: &mut Vec<String>, s: &crate::sim::closed_loop::Sample) {
     row.extend(channels().iter().map(|c| number(c.value(s))));

@@ -214,3 +214,90 @@ fn breathing_does_not_bias_the_stiffness_by_more_than_10_percent() {
         );
     }
 }
+
+/// `scolio simulate --identify --probe --torso-file`: the CSV's estimate columns and the
+/// summary's `torso_identified` beside the truth (within 10 % on x and y, the pads' plane).
+#[test]
+fn simulate_identify_writes_the_estimate_and_the_truth() {
+    let dir = std::env::temp_dir().join(format!("scolio-identify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let torso = std::path::absolute("assets/torso/six_pads_breathing.toml").unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args([
+            "simulate",
+            "--run",
+            "D",
+            "--controller",
+            "ic",
+            "--dt",
+            "0.001",
+        ])
+        .args([
+            "--gain",
+            "kd_x=40000",
+            "--gain",
+            "kd_y=40000",
+            "--gain",
+            "kd_z=40000",
+        ])
+        .arg("--torso-file")
+        .arg(&torso)
+        .args([
+            "--identify",
+            "--probe",
+            "--out",
+            "id.csv",
+            "--summary",
+            "id.json",
+        ])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.join("id.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    for c in ["ke_hat_x", "ce_hat_y", "rest_hat_z", "excitation_gamma"] {
+        assert!(header.contains(&c), "{c}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("id.json")).unwrap()).unwrap();
+    let t = &json["torso_identified"];
+    for j in 0..2 {
+        let (k, truth) = (
+            t["stiffness"][j].as_f64().unwrap(),
+            t["stiffness_truth"][j].as_f64().unwrap(),
+        );
+        assert!((k - truth).abs() < 0.1 * truth, "axis {j}: {k} vs {truth}");
+    }
+    // Without --identify neither the columns nor the field.
+    let plain = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args([
+            "simulate",
+            "--run",
+            "B",
+            "--controller",
+            "ic",
+            "--out",
+            "b.csv",
+            "--summary",
+            "b.json",
+        ])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(plain.status.success());
+    assert!(
+        !std::fs::read_to_string(dir.join("b.csv"))
+            .unwrap()
+            .contains("ke_hat_x")
+    );
+    assert!(
+        !std::fs::read_to_string(dir.join("b.json"))
+            .unwrap()
+            .contains("torso_identified")
+    );
+}

@@ -284,6 +284,18 @@ pub struct SimulateArgs {
     /// The JSON summary.
     #[arg(long)]
     pub summary: PathBuf,
+    /// Identify the torso online (docs/model.md "Torso identification"): the CSV gains
+    /// ke_hat_*, ce_hat_*, rest_hat_*, excitation_*, the summary `torso_identified`.
+    #[arg(long)]
+    pub identify: bool,
+    /// With --identify: the small probing motion (1 mm at 1.3, 1.7, 2.3 Hz on x, y, z) that
+    /// excites the torso where the motion does not.
+    #[arg(long, requires = "identify")]
+    pub probe: bool,
+    /// Press on this torso file instead of the run's environment (its `[variation]`: a
+    /// stiffness step, a drift, breathing); the rest pose is the motion's start.
+    #[arg(long, value_name = "FILE")]
+    pub torso_file: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -429,22 +441,45 @@ pub(super) fn machine_of(
 
 pub(super) fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
     if let Some(machine) = machine_of(&args.spec, args.machine.as_ref())? {
+        if args.identify || args.torso_file.is_some() {
+            return Err(
+                "--identify and --torso-file are for a single SGP's run (the machine's per-ring identification is not built yet)".into(),
+            );
+        }
         return machine_simulate_command(args, &machine);
     }
     use crate::sim::request::run_request;
     use crate::sim::summary::Summary;
     use crate::tables::write_closed_loop;
 
-    let outcome = run_request(&args.spec.request()?)?;
+    let mut req = args.spec.request()?;
+    if args.identify {
+        req.identify = Some(Default::default());
+    }
+    if args.probe {
+        req.probe = Some(crate::sim::closed_loop::Probe::default_probe());
+    }
+    if let Some(path) = &args.torso_file {
+        let run = crate::sim::runs::trajectory(req.run);
+        let start = req.trajectory.as_ref().unwrap_or(&run).sample(0.0).pose;
+        req.torso = Some(load_torso(path, start).map_err(|e| e.to_string())?);
+    }
+    let outcome = run_request(&req)?;
     let (sc, result) = (&outcome.scenario, &outcome.result);
-    write_closed_loop(&args.out, &result.samples).map_err(|e| e.to_string())?;
-    let summary = Summary::of(
+    if args.identify {
+        crate::tables::write_closed_loop_identified(&args.out, &result.samples, &result.identified)
+    } else {
+        write_closed_loop(&args.out, &result.samples)
+    }
+    .map_err(|e| e.to_string())?;
+    let mut summary = Summary::of(
         result,
         &sc.name,
         &outcome.controller,
         args.spec.seed,
         outcome.reference.map(|(a, b)| (a.into(), b.into())),
     );
+    summary.torso_identified = crate::sim::summary::TorsoIdentified::of(result, &sc.environment);
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(&args.summary, json + "\n")
         .map_err(|e| format!("{}: cannot write: {e}", args.summary.display()))?;

@@ -49,6 +49,12 @@ pub struct RunRequest {
     pub parameters: Vec<(String, f64)>,
     /// Scale of the run's measurement noise (1: the paper's, 0: none).
     pub noise_scale: f64,
+    /// Identify the torso online beside the controller (`control::identify`).
+    pub identify: Option<crate::control::identify::IdentifySettings>,
+    /// The small probing motion for the identification's excitation.
+    pub probe: Option<crate::sim::closed_loop::Probe>,
+    /// A torso to press on instead of the run's environment (rest pose: the motion's start).
+    pub torso: Option<crate::model::torso::Torso>,
 }
 
 impl RunRequest {
@@ -69,6 +75,9 @@ impl RunRequest {
             stop_at_contact_limit: true,
             parameters: Vec::new(),
             noise_scale: 1.0,
+            identify: None,
+            probe: None,
+            torso: None,
         }
     }
 }
@@ -143,7 +152,12 @@ pub fn prepare(req: &RunRequest) -> Result<Prepared, String> {
     sc.noise.twist *= req.noise_scale;
     sc.noise.wrench *= req.noise_scale;
     sc.kalman.form = req.kalman;
+    if let Some(t) = &req.torso {
+        sc.environment = crate::sim::plant::EnvironmentModel::Torso(t.clone());
+    }
     req.environment.apply(&mut sc.environment)?;
+    sc.identify = req.identify;
+    sc.probe = req.probe;
     sc.contact_limit.stop = req.stop_at_contact_limit;
     let model = perturb_model(
         &sc.sgp,

@@ -44,6 +44,48 @@ pub struct Summary {
     pub wall_time_s: f64,
     /// Why the run stopped early; null when it ran to the end.
     pub error: Option<String>,
+    /// The torso identified online (`--identify`): the last estimate beside the truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub torso_identified: Option<TorsoIdentified>,
+}
+
+/// The last online estimate of the torso per axis (x y z alpha beta gamma) beside the torso's
+/// own values then (the diagonals of its stiffness and damping at rest; for the plane, Ke and
+/// Ce); units N/m and N m/rad, N s/m and N m s/rad, m and rad.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TorsoIdentified {
+    pub stiffness: Axes,
+    pub stiffness_truth: Axes,
+    pub damping: Axes,
+    pub damping_truth: Axes,
+    pub rest: Axes,
+    pub excitation: Axes,
+    pub t_s: f64,
+}
+
+impl TorsoIdentified {
+    /// From the run's last estimate and its environment at the last sample's time.
+    pub fn of(run: &RunResult, environment: &super::plant::EnvironmentModel) -> Option<Self> {
+        let e = run.identified.last()?;
+        let t = run.samples.last().map_or(0.0, |s| s.t);
+        let (k, c) = match environment {
+            super::plant::EnvironmentModel::Torso(torso) => {
+                let mut at = torso.clone();
+                at.time = t;
+                at.axis_impedance()
+            }
+            super::plant::EnvironmentModel::Plane(p) => (p.stiffness, p.damping),
+        };
+        Some(Self {
+            stiffness: e.stiffness.into(),
+            stiffness_truth: k.into(),
+            damping: e.damping.into(),
+            damping_truth: c.into(),
+            rest: e.rest.into(),
+            excitation: e.excitation.into(),
+            t_s: t,
+        })
+    }
 }
 
 fn stats<'a>(it: impl Iterator<Item = &'a super::closed_loop::Sample>) -> ErrorStats {
@@ -107,6 +149,7 @@ impl Summary {
             steps: s.len(),
             wall_time_s: run.wall_time_s,
             error: run.error.as_ref().map(|e| e.to_string()),
+            torso_identified: None,
         }
     }
 }
