@@ -842,3 +842,49 @@ fn a_sweep_table_opens_and_a_clicked_point_opens_that_exact_run() {
     h.state_mut().sweeps.plot = scolio_studio::studio::sweeps::SweepPlot::Histogram;
     h.run();
 }
+
+/// The torso identified in the studio: the study's switches reach the run, and the plots show
+/// the estimate beside the torso's own (six pads on run D) and the excitation; the estimate
+/// ends within 10 % of the truth on x and y.
+#[test]
+fn the_studio_identifies_the_torso_and_plots_the_estimate_beside_the_truth() {
+    use scolio_studio::studio::plot_series;
+    let mut study = Study::default();
+    study.run.run = "D".into();
+    study.run.controller = "ic".into();
+    study.run.identify = true;
+    study.run.probe = true;
+    study.run.torso_file = Some(std::path::absolute("assets/torso/six_pads.toml").unwrap());
+    let mut a = StudioApp::new(study, egui::Context::default());
+    assert!(
+        a.wait_for_run(Duration::from_secs(120)),
+        "{:?}",
+        a.run_error
+    );
+    let o = a.outcome.as_ref().expect("the run arrives");
+    assert_eq!(o.result.identified.len(), o.result.samples.len());
+    for axis in 0..2 {
+        let s = plot_series(o, PlotKind::TorsoIdentified, axis);
+        assert_eq!(s.len(), 4, "estimate and truth, stiffness and damping");
+        let (k, truth) = (s[0].1.last().unwrap()[1], s[1].1.last().unwrap()[1]);
+        assert!(
+            (k - truth).abs() < 0.1 * truth,
+            "axis {axis}: {k} vs {truth}"
+        );
+    }
+    let ex = plot_series(o, PlotKind::Excitation, 0);
+    assert_eq!(ex.len(), 6);
+    assert!(ex[0].1.last().unwrap()[1] > 0.01);
+    // A study file keeps the switches.
+    let text = a.study.to_toml();
+    assert!(
+        text.contains("identify = true") && text.contains("probe = true"),
+        "{text}"
+    );
+    // The window draws the new plots.
+    let mut h = harness(a);
+    h.state_mut().plot = PlotKind::TorsoIdentified;
+    h.run();
+    h.state_mut().plot = PlotKind::Excitation;
+    h.run();
+}

@@ -120,6 +120,18 @@ pub struct RunSettings {
     /// Stop at the 70 N contact limit (else only count).
     #[serde(default = "yes", skip_serializing_if = "is_true")]
     pub stop_at_contact_limit: bool,
+    /// Identify the torso online (runs B-D), with the probing motion or not.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub identify: bool,
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub probe: bool,
+    /// A torso file to press on instead of the run's environment (runs B-D).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torso_file: Option<PathBuf>,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 fn symmetric() -> String {
@@ -196,6 +208,9 @@ impl Default for Study {
                 contact_offset_mm: 0.0,
                 dt: None,
                 stop_at_contact_limit: true,
+                identify: false,
+                probe: false,
+                torso_file: None,
             },
             gains: BTreeMap::new(),
             live: LiveSettings::default(),
@@ -299,6 +314,9 @@ impl Study {
                 contact_offset_mm: p.environment.plane_offset_m * 1e3,
                 dt: sweep.settings.dt,
                 stop_at_contact_limit: sweep.settings.stop_at_contact_limit,
+                identify: false,
+                probe: false,
+                torso_file: None,
             },
             gains,
             live: LiveSettings::default(),
@@ -376,6 +394,20 @@ impl Study {
         req.noise_scale = self.run.noise_scale;
         req.stop_at_contact_limit = self.run.stop_at_contact_limit;
         req.dt = self.run.dt;
+        if self.run.identify {
+            req.identify = Some(Default::default());
+        }
+        if self.run.identify && self.run.probe {
+            req.probe = Some(crate::sim::closed_loop::Probe::default_probe());
+        }
+        if let Some(path) = &self.run.torso_file {
+            let start = match &req.trajectory {
+                Some(t) => t.sample(0.0).pose,
+                None => crate::sim::runs::trajectory(req.run).sample(0.0).pose,
+            };
+            req.torso =
+                Some(crate::io::torso_toml::load_torso(path, start).map_err(|e| e.to_string())?);
+        }
         req.parameters = self.gains.iter().map(|(k, v)| (k.clone(), *v)).collect();
         Ok(req)
     }

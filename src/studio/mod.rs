@@ -273,7 +273,8 @@ impl StudioApp {
                         return;
                     }
                 }
-                self.worker.submit(worker::Request::Single(req), patient);
+                self.worker
+                    .submit(worker::Request::Single(Box::new(req)), patient);
             }
             Err(e) => self.run_error = Some(e),
         }
@@ -706,6 +707,40 @@ impl StudioApp {
         changed |= ui
             .add(egui::Slider::new(&mut self.study.run.noise_scale, 0.0..=3.0).text("noise scale"))
             .changed();
+        if !self.study.is_machine() {
+            ui.horizontal(|ui| {
+                changed |= ui
+                    .checkbox(&mut self.study.run.identify, "identify the torso")
+                    .changed();
+                ui.add_enabled_ui(self.study.run.identify, |ui| {
+                    changed |= ui
+                        .checkbox(&mut self.study.run.probe, "probing motion")
+                        .changed();
+                });
+            });
+            let mut torso = self
+                .study
+                .run
+                .torso_file
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default();
+            ui.horizontal(|ui| {
+                let l = ui.label("torso file");
+                let r = ui
+                    .add(
+                        egui::TextEdit::singleline(&mut torso)
+                            .hint_text("the run's own")
+                            .desired_width(160.0),
+                    )
+                    .labelled_by(l.id);
+                if r.lost_focus() {
+                    self.study.run.torso_file =
+                        (!torso.trim().is_empty()).then(|| PathBuf::from(torso.trim()));
+                    changed = true;
+                }
+            });
+        }
         ui.separator();
         ui.label("patient");
         let mut scan = self.study.patient.scan.display().to_string();

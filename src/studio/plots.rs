@@ -20,6 +20,11 @@ pub enum PlotKind {
     Pose,
     /// All values of one channel group (`twist`, `chat`, `fm`, `contact`).
     Channels(&'static str),
+    /// The torso identified online (the study's "identify the torso"): the stiffness estimate
+    /// of one axis beside the torso's own, and the damping's.
+    TorsoIdentified,
+    /// The identification's excitation measure, every axis.
+    Excitation,
 }
 
 /// The groups the paper's plots (and [`PlotKind::Pose`]) show.
@@ -50,6 +55,8 @@ impl PlotKind {
             Self::BHat,
             Self::Kalman,
             Self::Pose,
+            Self::TorsoIdentified,
+            Self::Excitation,
         ];
         out.extend(
             channels::group_names()
@@ -71,12 +78,17 @@ impl PlotKind {
             Self::Kalman => "Kalman vs desired".into(),
             Self::Pose => "pose".into(),
             Self::Channels(g) => g.into(),
+            Self::TorsoIdentified => "torso identified".into(),
+            Self::Excitation => "excitation".into(),
         }
     }
 
     /// Whether the plot shows one axis at a time (chosen beside it).
     pub fn per_axis(self) -> bool {
-        matches!(self, Self::AHat | Self::BHat | Self::Kalman | Self::Pose)
+        matches!(
+            self,
+            Self::AHat | Self::BHat | Self::Kalman | Self::Pose | Self::TorsoIdentified
+        )
     }
 }
 
@@ -179,5 +191,74 @@ pub fn plot_series_in(
             .map(|c| line(c, 1.0))
             .collect(),
         PlotKind::Channels(g) => channels::group(g).map(|c| line(c, 1.0)).collect(),
+        PlotKind::TorsoIdentified | PlotKind::Excitation => {
+            identification_series(outcome, kind, axis, window)
+        }
     }
+}
+
+/// The identification's series: its estimate (one per sample) beside the truth of the
+/// scenario's environment at each time (a torso's variation included), or the excitation.
+/// Empty for a run without identification.
+fn identification_series(
+    outcome: &RunOutcome,
+    kind: PlotKind,
+    axis: usize,
+    window: Option<(f64, f64)>,
+) -> Vec<Series> {
+    use crate::sim::plant::EnvironmentModel;
+    let r = &outcome.result;
+    let n = r.identified.len().min(r.samples.len());
+    let (a, b) = window.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+    let rows: Vec<usize> = (0..n)
+        .filter(|&i| (a..=b).contains(&r.samples[i].t))
+        .collect();
+    let stride = rows.len().div_ceil(MAX_PLOT_POINTS).max(1);
+    let pick = |f: &dyn Fn(usize) -> f64| -> Vec<[f64; 2]> {
+        rows.iter()
+            .step_by(stride)
+            .map(|&i| [r.samples[i].t, f(i)])
+            .collect()
+    };
+    if kind == PlotKind::Excitation {
+        return (0..6)
+            .map(|j| {
+                (
+                    format!("excitation {}", AXES[j]),
+                    pick(&|i| r.identified[i].excitation[j]),
+                )
+            })
+            .collect();
+    }
+    let unit = if axis < 3 { "N/m" } else { "N m/rad" };
+    let damping_unit = if axis < 3 { "N s/m" } else { "N m s/rad" };
+    let truth = |t: f64| -> (f64, f64) {
+        match &outcome.scenario.environment {
+            EnvironmentModel::Torso(torso) => {
+                let mut at = torso.clone();
+                at.time = t;
+                let (k, c) = at.axis_impedance();
+                (k[axis], c[axis])
+            }
+            EnvironmentModel::Plane(p) => (p.stiffness[axis], p.damping[axis]),
+        }
+    };
+    vec![
+        (
+            format!("k^ {} ({unit})", AXES[axis]),
+            pick(&|i| r.identified[i].stiffness[axis]),
+        ),
+        (
+            format!("k {} truth ({unit})", AXES[axis]),
+            pick(&|i| truth(r.samples[i].t).0),
+        ),
+        (
+            format!("c^ {} x 10 ({damping_unit})", AXES[axis]),
+            pick(&|i| 10.0 * r.identified[i].damping[axis]),
+        ),
+        (
+            format!("c {} truth x 10 ({damping_unit})", AXES[axis]),
+            pick(&|i| 10.0 * truth(r.samples[i].t).1),
+        ),
+    ]
 }

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 /// What to run: one SGP's closed loop, or the whole machine's.
 pub enum Request {
-    Single(RunRequest),
+    Single(Box<RunRequest>),
     Machine {
         request: MachineRunRequest,
         machine: Arc<(Exoskeleton, Option<CoupledTorso>)>,
