@@ -49,6 +49,31 @@ pub struct StudioOptions {
     pub sweep: Option<PathBuf>,
 }
 
+/// A labelled path field for an optional file ("the run's own" when empty); true when an edit
+/// was committed (focus left the field).
+fn optional_path_field(ui: &mut egui::Ui, label: &str, path: &mut Option<PathBuf>) -> bool {
+    let mut text = path
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
+    let mut changed = false;
+    ui.horizontal(|ui| {
+        let l = ui.label(label);
+        let r = ui
+            .add(
+                egui::TextEdit::singleline(&mut text)
+                    .hint_text("the run's own")
+                    .desired_width(160.0),
+            )
+            .labelled_by(l.id);
+        if r.lost_focus() {
+            *path = (!text.trim().is_empty()).then(|| PathBuf::from(text.trim()));
+            changed = true;
+        }
+    });
+    changed
+}
+
 /// Open the window; returns when it closes.
 pub fn run(options: StudioOptions) -> Result<(), String> {
     let mut study = match &options.study {
@@ -673,28 +698,7 @@ impl StudioApp {
                     .changed();
             }
         });
-        let mut traj = self
-            .study
-            .run
-            .trajectory
-            .as_ref()
-            .map(|p| p.display().to_string())
-            .unwrap_or_default();
-        ui.horizontal(|ui| {
-            let l = ui.label("trajectory");
-            let r = ui
-                .add(
-                    egui::TextEdit::singleline(&mut traj)
-                        .hint_text("the run's own")
-                        .desired_width(160.0),
-                )
-                .labelled_by(l.id);
-            if r.lost_focus() {
-                self.study.run.trajectory =
-                    (!traj.trim().is_empty()).then(|| PathBuf::from(traj.trim()));
-                changed = true;
-            }
-        });
+        changed |= optional_path_field(ui, "trajectory", &mut self.study.run.trajectory);
         changed |= ui
             .add(egui::Slider::new(&mut self.study.run.seed, 0..=1000).text("seed"))
             .changed();
@@ -718,28 +722,7 @@ impl StudioApp {
                         .changed();
                 });
             });
-            let mut torso = self
-                .study
-                .run
-                .torso_file
-                .as_ref()
-                .map(|p| p.display().to_string())
-                .unwrap_or_default();
-            ui.horizontal(|ui| {
-                let l = ui.label("torso file");
-                let r = ui
-                    .add(
-                        egui::TextEdit::singleline(&mut torso)
-                            .hint_text("the run's own")
-                            .desired_width(160.0),
-                    )
-                    .labelled_by(l.id);
-                if r.lost_focus() {
-                    self.study.run.torso_file =
-                        (!torso.trim().is_empty()).then(|| PathBuf::from(torso.trim()));
-                    changed = true;
-                }
-            });
+            changed |= optional_path_field(ui, "torso file", &mut self.study.run.torso_file);
         }
         ui.separator();
         ui.label("patient");
