@@ -132,7 +132,7 @@ fn latin_hypercube_uses_each_stratum_of_each_dimension_once() {
 
 #[test]
 fn a_sweep_file_with_a_mistake_names_its_line_and_key() {
-    let cases: [(&str, &str, &str); 8] = [
+    let cases: [(&str, &str, &str); 9] = [
         ("format = 1", "format = 2", "format"),
         (
             "parameter = \"b0_x\"",
@@ -157,6 +157,7 @@ fn a_sweep_file_with_a_mistake_names_its_line_and_key() {
         ),
         ("run = \"B\"", "run = \"B\"\nmachine = \"M\"", "base"),
         ("from = 5", "from = -1", "vary[0].from"),
+        ("run = \"B\"", "run = \"B\"\nsession = 2", "base.session"),
     ];
     for (from, to, key) in cases {
         let text = LHS.replacen(from, to, 1);

@@ -195,6 +195,20 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
             "a trajectory replaces a single-SGP run's motion (base.run)",
         ));
     }
+    if b.session.is_some() && !matches!(base, Base::Session { .. }) {
+        return Err(src.error(
+            b.session.as_ref().map(|t| t.span()),
+            "base.session",
+            "a session goes with a plan (base.plan)",
+        ));
+    }
+    if b.correction.is_some() && !matches!(base, Base::Machine { .. }) {
+        return Err(src.error(
+            b.correction.as_ref().map(|t| t.span()),
+            "base.correction",
+            "a correction fraction goes with a machine run (base.machine)",
+        ));
+    }
     if b.machine_file.is_some() && !matches!(base, Base::Machine { .. }) {
         return Err(src.error(
             b.machine_file.as_ref().map(|t| t.span()),
