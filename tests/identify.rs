@@ -301,3 +301,284 @@ fn simulate_identify_writes_the_estimate_and_the_truth() {
             .contains("torso_identified")
     );
 }
+
+/// A closed loop on the identification scenario with `controller` (no identification beside
+/// it: the VIC has its own).
+fn run_controller(
+    seed: u64,
+    variation: TorsoVariation,
+    hold: f64,
+    controller: &mut dyn scolio_studio::control::Controller,
+) -> (Scenario, RunResult) {
+    let (mut sc, _) = run_with(
+        seed,
+        TorsoVariation::default(),
+        0.1,
+        IdentifySettings::default(),
+        true,
+    );
+    let mut q = PAPER_Q0;
+    q[1] -= 0.010;
+    sc.trajectory = Trajectory::new(
+        PAPER_Q0,
+        vec![
+            Segment {
+                kind: SegmentKind::Quintic { to: q },
+                duration: 2.0,
+            },
+            Segment {
+                kind: SegmentKind::Hold,
+                duration: hold,
+            },
+        ],
+    )
+    .unwrap();
+    sc.duration = sc.trajectory.duration();
+    if let EnvironmentModel::Torso(t) = &mut sc.environment {
+        t.variation = variation;
+    }
+    sc.identify = None;
+    sc.contact_limit.stop = false;
+    let r = simulate(&sc, controller);
+    (sc, r)
+}
+
+fn model(sc: &Scenario, seed: u64) -> scolio_studio::model::sgp::Sgp {
+    perturb_model(
+        &sc.sgp,
+        &Perturbation {
+            kinematic: 0.3,
+            inertial: 0.3,
+            seed,
+            form: Default::default(),
+        },
+    )
+    .unwrap()
+}
+
+/// The share of ticks from `from_s` on with the ring's force in [lo, hi] N, and the peak.
+fn in_band(r: &RunResult, from_s: f64, lo: f64, hi: f64) -> (f64, f64) {
+    let (mut n, mut inside, mut peak) = (0, 0, 0.0f64);
+    for s in r.samples.iter().filter(|s| s.t >= from_s) {
+        let f = s.fe.fixed_rows::<3>(0).norm();
+        n += 1;
+        inside += usize::from((lo..=hi).contains(&f));
+        peak = peak.max(f);
+    }
+    (inside as f64 / n.max(1) as f64, peak)
+}
+
+fn vic(
+    sc: &Scenario,
+    seed: u64,
+) -> scolio_studio::control::variable_impedance::VariableImpedanceController {
+    use scolio_studio::control::variable_impedance::{
+        VariableImpedanceController, VariableImpedanceGains,
+    };
+    VariableImpedanceController::new(
+        model(sc, seed),
+        VariableImpedanceGains::default_for(ic_gains(PaperRun::B)),
+        IdentifySettings::default(),
+    )
+    .unwrap()
+}
+
+fn tensing() -> TorsoVariation {
+    TorsoVariation {
+        step: Some(StiffnessStep {
+            at_s: 3.0,
+            fraction: 0.5,
+            rise_s: 0.2,
+        }),
+        ..Default::default()
+    }
+}
+
+fn breathing() -> TorsoVariation {
+    TorsoVariation {
+        breathing: Some(Breathing {
+            amplitude_m: 2e-3,
+            frequency_hz: 0.25,
+            direction: nalgebra::Vector3::x(),
+        }),
+        ..Default::default()
+    }
+}
+
+/// The variable-impedance controller keeps the ring's corrective force in its 20-40 N band
+/// when the patient tenses (+50 % stiffness at 3 s), where fixed IC leaves it: from 2.5 s on,
+/// in band longer than IC on every seed, in band on the median seed at least 80 % of the time
+/// (the 100-seed median is 95 %, its 5 % quantile 27 %: a few seeds' identification lags the
+/// step), and its peak under IC's and under 70 N on every seed. The mechanism is the
+/// stiffness following the identified torso: pinned at IC's 40,000 N/m (kd_min = kd_max) the
+/// same controller does no better than IC (asserted).
+#[test]
+fn vic_keeps_the_force_in_its_band_when_the_patient_tenses() {
+    let mut shares = Vec::new();
+    for seed in 1..=30 {
+        let (sc, _) = run_with(
+            seed,
+            TorsoVariation::default(),
+            0.1,
+            IdentifySettings::default(),
+            true,
+        );
+        let mut ic = ImpedanceController::new(model(&sc, seed), ic_gains(PaperRun::B)).unwrap();
+        let (_, r_ic) = run_controller(seed, tensing(), 4.0, &mut ic);
+        let mut v = vic(&sc, seed);
+        let (_, r_v) = run_controller(seed, tensing(), 4.0, &mut v);
+        assert!(r_ic.error.is_none() && r_v.error.is_none(), "seed {seed}");
+        let ((s_ic, p_ic), (s_v, p_v)) = (
+            in_band(&r_ic, 2.5, 20.0, 40.0),
+            in_band(&r_v, 2.5, 20.0, 40.0),
+        );
+        assert!(s_v > s_ic, "seed {seed}: VIC {s_v} IC {s_ic}");
+        assert!(
+            p_v < p_ic && p_v < 70.0,
+            "seed {seed}: peaks VIC {p_v} IC {p_ic}"
+        );
+        // The tank's ledger balances and never went below its floor.
+        let (g, l) = (v.gains, v.ledger());
+        let level = g.tank_initial_j + l.recovered_j - l.injected_j + l.returned_j;
+        assert!(
+            (v.tank_energy() - level).abs() < 1e-12,
+            "seed {seed}: {l:?}"
+        );
+        assert!(v.tank_energy() >= g.tank_min_j);
+        shares.push(s_v);
+    }
+    shares.sort_by(f64::total_cmp);
+    let median = shares[shares.len() / 2];
+    eprintln!(
+        "VIC in band after the step: median {median:.2}, least {:.2} over 30 seeds",
+        shares[0]
+    );
+    assert!(median >= 0.8, "median {median}");
+    for seed in 1..=5 {
+        let (sc, _) = run_with(
+            seed,
+            TorsoVariation::default(),
+            0.1,
+            IdentifySettings::default(),
+            true,
+        );
+        let mut ic = ImpedanceController::new(model(&sc, seed), ic_gains(PaperRun::B)).unwrap();
+        let (_, r_ic) = run_controller(seed, tensing(), 4.0, &mut ic);
+        let mut pinned = vic(&sc, seed);
+        use scolio_studio::control::Controller;
+        pinned.set_parameter("kd_max", 40000.0).unwrap();
+        pinned.set_parameter("kd_min", 39999.0).unwrap();
+        let (_, r_p) = run_controller(seed, tensing(), 4.0, &mut pinned);
+        let (s_ic, s_p) = (
+            in_band(&r_ic, 2.5, 20.0, 40.0).0,
+            in_band(&r_p, 2.5, 20.0, 40.0).0,
+        );
+        assert!(
+            s_p < 0.6 && (s_p - s_ic).abs() < 0.15,
+            "seed {seed}: pinned {s_p} IC {s_ic}"
+        );
+    }
+}
+
+/// The energy tank is what keeps the varying stiffness passive: with a tank too small to pay
+/// for any increase (floor at its start), every increase the identification asks for is
+/// refused and the stiffness only comes down (from IC's 40,000 N/m), never up; the ledger
+/// still balances.
+#[test]
+fn the_tank_refuses_the_stiffness_increases_it_cannot_pay_for() {
+    use scolio_studio::control::Controller;
+    let (sc, _) = run_with(
+        1,
+        TorsoVariation::default(),
+        0.1,
+        IdentifySettings::default(),
+        true,
+    );
+    let mut v = vic(&sc, 1);
+    v.set_parameter("tank_max_j", 0.0011).unwrap();
+    v.gains.tank_initial_j = 0.001;
+    v.gains.tank_min_j = 0.001;
+    v.reset();
+    // Breathing moves the estimate up and down: increases are asked for.
+    let (_, r) = run_controller(1, breathing(), 4.0, &mut v);
+    assert!(r.error.is_none());
+    let l = v.ledger();
+    assert!(l.refusals > 0, "{l:?}");
+    assert!(
+        l.injected_j <= 0.0011 - 0.001 + l.recovered_j + l.returned_j + 1e-12,
+        "{l:?}"
+    );
+    assert!(v.tank_energy() >= 0.001 - 1e-15);
+}
+
+/// One run's share of ticks in band, peak force (N) and rms tracking error (m).
+type Outcome = (f64, f64, f64);
+
+/// docs/results.md "Variable impedance": IC, MRAIC and the VIC side by side under the step and
+/// under breathing, 100 seeds: the share of ticks in the 20-40 N band from 2.5 s, the peak
+/// force, the rms tracking error (`cargo test --test identify results -- --nocapture`). Each
+/// run must go through.
+#[test]
+fn variable_impedance_results_over_100_seeds() {
+    use scolio_studio::control::mraic::MraicController;
+    use scolio_studio::sim::runs::{RunDReference, mraic_gains};
+    for (name, variation) in [("step", tensing()), ("breathing", breathing())] {
+        let mut rows: Vec<(&str, Vec<Outcome>)> = vec![
+            ("IC", Vec::new()),
+            ("MRAIC", Vec::new()),
+            ("VIC", Vec::new()),
+        ];
+        for seed in 1..=100 {
+            let (sc, _) = run_with(
+                seed,
+                TorsoVariation::default(),
+                0.1,
+                IdentifySettings::default(),
+                true,
+            );
+            let mut ic = ImpedanceController::new(model(&sc, seed), ic_gains(PaperRun::B)).unwrap();
+            let mut mr = MraicController::new(
+                model(&sc, seed),
+                mraic_gains(PaperRun::B, RunDReference::Paper),
+            )
+            .unwrap();
+            let mut v = vic(&sc, seed);
+            let controllers: [&mut dyn scolio_studio::control::Controller; 3] =
+                [&mut ic, &mut mr, &mut v];
+            for (k, c) in controllers.into_iter().enumerate() {
+                let (_, r) = run_controller(seed, variation, 4.0, c);
+                assert!(
+                    r.error.is_none(),
+                    "{name} {} seed {seed}: {:?}",
+                    rows[k].0,
+                    r.error
+                );
+                let (share, peak) = in_band(&r, 2.5, 20.0, 40.0);
+                let late: Vec<f64> = r
+                    .samples
+                    .iter()
+                    .filter(|s| s.t >= 2.5)
+                    .map(|s| s.e.fixed_rows::<3>(0).norm_squared())
+                    .collect();
+                let rms = (late.iter().sum::<f64>() / late.len() as f64).sqrt();
+                rows[k].1.push((share, peak, rms));
+            }
+        }
+        for (c, v) in &rows {
+            let median = |f: &dyn Fn(&(f64, f64, f64)) -> f64| {
+                let mut x: Vec<f64> = v.iter().map(f).collect();
+                x.sort_by(f64::total_cmp);
+                (
+                    x[x.len() / 2],
+                    x[x.len() / 20],
+                    x[x.len() - 1 - x.len() / 20],
+                )
+            };
+            let (s, p, e) = (median(&|r| r.0), median(&|r| r.1), median(&|r| r.2 * 1e3));
+            eprintln!(
+                "{name} | {c} | in band {:.2} [{:.2} .. {:.2}] | peak {:.1} N [{:.1} .. {:.1}] | rms e {:.2} mm [{:.2} .. {:.2}]",
+                s.0, s.1, s.2, p.0, p.1, p.2, e.0, e.1, e.2
+            );
+        }
+    }
+}

@@ -8,6 +8,7 @@ pub mod impedance;
 pub mod kalman;
 pub mod lyapunov;
 pub mod mraic;
+pub mod variable_impedance;
 
 use crate::model::dynamics::{DynamicsError, inverse_dynamics};
 use crate::model::pose::{Accel, Pose, Twist, Vec3, Vec6};

@@ -1,0 +1,310 @@
+//! Variable impedance from the identified torso (the paper's future work; docs/model.md
+//! "Variable impedance").
+//!
+//! IC's law (eq 24), whose desired stiffness Kd on each translational axis follows the torso
+//! identified online ([`super::identify`]) so that the corrective force stays in a band: with
+//! the ring's impedance Kd in series with the torso's k^, a desired penetration D (the desired
+//! pose less the identified rest pose) carries F = Kd k^ / (Kd + k^) D at rest, so the band's
+//! middle F* asks for Kd = F* k^ / (k^ |D| - F*), clamped to [kd_min, kd_max], on the axes
+//! that press (|D| > 1 mm; F* shared among them by |D_j| / |D|). Cd keeps its damping ratio,
+//! Cd = 2 zeta sqrt(Kd Md).
+//!
+//! Passivity while Kd varies: an energy tank (Ferraguti, Secchi and Fantuzzi, "A tank-based
+//! approach to impedance control with variable stiffness", ICRA 2013). Raising the stiffness
+//! by dK with a tracking error e injects dK e^2 / 2 into the virtual spring: it is drawn from
+//! the tank, and refused (Kd held) when the tank would fall below its floor. Lowering it gives
+//! the energy back. The damping's dissipation Cd e_d^2 dt refills the tank up to its cap. So
+//! the virtual spring's energy never comes from nothing: the tank's level plus what was
+//! injected always equals its start plus what the damping dissipated into it (less what the cap
+//! threw away), whatever the identification does.
+
+use super::identify::{IdentifySettings, TorsoEstimate, TorsoIdentifier};
+use super::impedance::{ImpedanceController, ImpedanceGains};
+use super::{ControlError, ControlInput, Controller, Diagnostics, ParamSpec, axis_of};
+use crate::model::sgp::Sgp;
+
+/// The band, the stiffness range and the tank.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VariableImpedanceGains {
+    /// Md, and Cd, Kd to start from.
+    pub base: ImpedanceGains,
+    /// The corrective force's band on the ring (N).
+    pub band_lo_n: f64,
+    pub band_hi_n: f64,
+    /// The stiffness Kd may take on a translational axis (N/m).
+    pub kd_min: f64,
+    pub kd_max: f64,
+    /// The damping ratio Cd keeps while Kd varies.
+    pub zeta: f64,
+    /// The tank (J): its start, its floor and its cap.
+    pub tank_initial_j: f64,
+    pub tank_min_j: f64,
+    pub tank_max_j: f64,
+}
+
+impl VariableImpedanceGains {
+    /// Run B's IC gains to start from, the band 20 to 40 N, Kd in [2000, 80000] N/m.
+    pub fn default_for(base: ImpedanceGains) -> Self {
+        Self {
+            base,
+            band_lo_n: 20.0,
+            band_hi_n: 40.0,
+            kd_min: 2000.0,
+            kd_max: 80000.0,
+            zeta: 1.0,
+            tank_initial_j: 0.05,
+            tank_min_j: 0.001,
+            tank_max_j: 0.1,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), ControlError> {
+        self.base.validate()?;
+        let bad = |name: &'static str, value: f64, why: &'static str| ControlError::BadParameter {
+            name: name.into(),
+            value,
+            why: why.into(),
+        };
+        let all = [
+            ("band_lo_n", self.band_lo_n),
+            ("band_hi_n", self.band_hi_n),
+            ("kd_min", self.kd_min),
+            ("kd_max", self.kd_max),
+            ("zeta", self.zeta),
+            ("tank_initial_j", self.tank_initial_j),
+            ("tank_min_j", self.tank_min_j),
+            ("tank_max_j", self.tank_max_j),
+        ];
+        for (n, v) in all {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(n, v, "must be finite and >= 0"));
+            }
+        }
+        if !(self.band_lo_n < self.band_hi_n && self.band_hi_n <= 70.0) {
+            return Err(bad(
+                "band_hi_n",
+                self.band_hi_n,
+                "the band needs lo < hi <= 70 N (the pad limit)",
+            ));
+        }
+        if !(self.kd_min > 0.0 && self.kd_min < self.kd_max) {
+            return Err(bad("kd_max", self.kd_max, "needs 0 < kd_min < kd_max"));
+        }
+        if !(self.tank_min_j <= self.tank_initial_j && self.tank_initial_j <= self.tank_max_j) {
+            return Err(bad(
+                "tank_initial_j",
+                self.tank_initial_j,
+                "needs tank_min_j <= tank_initial_j <= tank_max_j",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The tank's ledger, for the passivity check.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TankLedger {
+    /// Energy injected into the virtual spring by raising Kd (J), and given back by lowering.
+    pub injected_j: f64,
+    pub returned_j: f64,
+    /// Energy the damping dissipated into the tank, and what the cap threw away (J).
+    pub recovered_j: f64,
+    pub spilled_j: f64,
+    /// Stiffness increases refused for want of energy.
+    pub refusals: u64,
+}
+
+pub struct VariableImpedanceController {
+    inner: ImpedanceController,
+    pub gains: VariableImpedanceGains,
+    identifier: TorsoIdentifier,
+    tank: f64,
+    ledger: TankLedger,
+    estimate: TorsoEstimate,
+}
+
+impl VariableImpedanceController {
+    pub fn new(
+        model: Sgp,
+        gains: VariableImpedanceGains,
+        identify: IdentifySettings,
+    ) -> Result<Self, ControlError> {
+        gains.validate()?;
+        let identifier =
+            TorsoIdentifier::new(identify).map_err(|why| ControlError::BadParameter {
+                name: "identification".into(),
+                value: f64::NAN,
+                why,
+            })?;
+        Ok(Self {
+            inner: ImpedanceController::new(model, gains.base)?,
+            gains,
+            identifier,
+            tank: gains.tank_initial_j,
+            ledger: TankLedger::default(),
+            estimate: TorsoEstimate::default(),
+        })
+    }
+
+    /// The tank's level (J).
+    pub fn tank_energy(&self) -> f64 {
+        self.tank
+    }
+
+    pub fn ledger(&self) -> TankLedger {
+        self.ledger
+    }
+
+    /// The stiffness and damping in use.
+    pub fn impedance(&self) -> ImpedanceGains {
+        self.inner.gains
+    }
+
+    pub fn estimate(&self) -> TorsoEstimate {
+        self.estimate
+    }
+
+    /// The stiffness the band asks for on each translational axis (None: keep it).
+    fn wanted(&self, input: &ControlInput) -> [Option<f64>; 3] {
+        let g = &self.gains;
+        let e = &self.estimate;
+        let min_ex = self.identifier.settings.min_excitation;
+        let d: [f64; 3] = std::array::from_fn(|j| input.desired.chi[j] - e.rest[j]);
+        let pressing: [bool; 3] = std::array::from_fn(|j| d[j].abs() > 1e-3);
+        let norm = (0..3)
+            .filter(|&j| pressing[j])
+            .map(|j| d[j] * d[j])
+            .sum::<f64>()
+            .sqrt();
+        let target = 0.5 * (g.band_lo_n + g.band_hi_n);
+        std::array::from_fn(|j| {
+            let k = e.stiffness[j];
+            if !pressing[j] || e.excitation[j] < min_ex || k <= 0.0 || norm <= 0.0 {
+                return None;
+            }
+            let f = target * d[j].abs() / norm;
+            let need = k * d[j].abs() - f;
+            let kd = if need > 0.0 { f * k / need } else { g.kd_max };
+            Some(kd.clamp(g.kd_min, g.kd_max))
+        })
+    }
+}
+
+impl Controller for VariableImpedanceController {
+    fn name(&self) -> &'static str {
+        "vic"
+    }
+
+    fn reset(&mut self) {
+        self.inner.gains = self.gains.base;
+        self.identifier.reset();
+        self.tank = self.gains.tank_initial_j;
+        self.ledger = TankLedger::default();
+        self.estimate = TorsoEstimate::default();
+        self.inner.reset();
+    }
+
+    fn step(&mut self, input: &ControlInput) -> Result<[f64; 6], ControlError> {
+        let g = self.gains;
+        self.identifier.update(
+            &input.pose.to_xyz_angles(),
+            &input.twist.to_vector(),
+            input.wrench,
+            input.dt,
+        );
+        self.estimate = self.identifier.estimate();
+        let (e, e_d) = super::tracking_error(input.desired, input.pose, input.twist);
+        let wanted = self.wanted(input);
+        for (j, want) in wanted.iter().enumerate() {
+            let kd = &mut self.inner.gains.kd[j];
+            // The damping's dissipation refills the tank, up to its cap.
+            let dissipated = self.inner.gains.cd[j] * e_d[j] * e_d[j] * input.dt;
+            let room = (g.tank_max_j - self.tank).max(0.0);
+            self.tank += dissipated.min(room);
+            self.ledger.recovered_j += dissipated.min(room);
+            self.ledger.spilled_j += (dissipated - room).max(0.0);
+            let Some(want) = *want else { continue };
+            let cost = 0.5 * (want - *kd) * e[j] * e[j];
+            if cost > 0.0 {
+                if self.tank - cost < g.tank_min_j {
+                    self.ledger.refusals += 1;
+                    continue;
+                }
+                self.tank -= cost;
+                self.ledger.injected_j += cost;
+            } else {
+                let back = (-cost).min((g.tank_max_j - self.tank).max(0.0));
+                self.tank += back;
+                self.ledger.returned_j += back;
+                self.ledger.spilled_j += -cost - back;
+            }
+            *kd = want;
+            let md = self.inner.gains.md[j];
+            self.inner.gains.cd[j] = 2.0 * g.zeta * (want * md).sqrt();
+        }
+        self.inner.step(input)
+    }
+
+    fn diagnostics(&self) -> Diagnostics {
+        self.inner.diagnostics()
+    }
+
+    fn parameters(&self) -> Vec<ParamSpec> {
+        let g = &self.gains;
+        let mut out = self.inner.parameters();
+        for (name, unit, value, min, max) in [
+            ("band_lo_n", "N", g.band_lo_n, 0.0, 70.0),
+            ("band_hi_n", "N", g.band_hi_n, 0.0, 70.0),
+            ("kd_min", "N/m", g.kd_min, 1.0, 1e6),
+            ("kd_max", "N/m", g.kd_max, 1.0, 1e6),
+            ("zeta", "", g.zeta, 0.0, 10.0),
+            ("tank_max_j", "J", g.tank_max_j, 0.0, 10.0),
+        ] {
+            out.push(ParamSpec {
+                name: name.into(),
+                unit,
+                value,
+                min,
+                max,
+            });
+        }
+        out
+    }
+
+    fn set_parameter(&mut self, name: &str, value: f64) -> Result<(), ControlError> {
+        let mut g = self.gains;
+        let slot = match name {
+            "band_lo_n" => Some(&mut g.band_lo_n),
+            "band_hi_n" => Some(&mut g.band_hi_n),
+            "kd_min" => Some(&mut g.kd_min),
+            "kd_max" => Some(&mut g.kd_max),
+            "zeta" => Some(&mut g.zeta),
+            "tank_max_j" => Some(&mut g.tank_max_j),
+            _ => None,
+        };
+        match slot {
+            Some(s) => {
+                *s = value;
+                g.tank_initial_j = g.tank_initial_j.min(g.tank_max_j);
+                g.tank_min_j = g.tank_min_j.min(g.tank_initial_j);
+                g.validate()?;
+                self.gains = g;
+                Ok(())
+            }
+            None => {
+                // md, cd, kd: the starting impedance.
+                self.inner.set_parameter(name, value)?;
+                for (prefix, v) in [
+                    ("md", &mut self.gains.base.md),
+                    ("cd", &mut self.gains.base.cd),
+                    ("kd", &mut self.gains.base.kd),
+                ] {
+                    if let Some(k) = axis_of(name, prefix) {
+                        v[k] = value;
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
+}
