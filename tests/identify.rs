@@ -273,6 +273,39 @@ fn simulate_identify_writes_the_estimate_and_the_truth() {
         );
         assert!((k - truth).abs() < 0.1 * truth, "axis {j}: {k} vs {truth}");
     }
+    // The variable-impedance controller from the command line; refused on the machine.
+    let vic = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args([
+            "simulate",
+            "--run",
+            "D",
+            "--controller",
+            "vic",
+            "--dt",
+            "0.001",
+            "--probe",
+        ])
+        .arg("--torso-file")
+        .arg(&torso)
+        .args(["--out", "v.csv", "--summary", "v.json"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        vic.status.success(),
+        "{}",
+        String::from_utf8_lossy(&vic.stderr)
+    );
+    let machine = std::path::absolute("assets/exoskeleton/machine.toml").unwrap();
+    let refused = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(["simulate", "--run", "M", "--controller", "vic", "--machine"])
+        .arg(&machine)
+        .args(["--out", "m.csv", "--summary", "m.json"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(refused.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("single SGP"));
     // Without --identify neither the columns nor the field.
     let plain = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
         .args([

@@ -48,6 +48,9 @@ pub enum ControllerChoice {
     IcCoupled,
     /// With --machine: MRAIC with the machine model's computed torque.
     MraicCoupled,
+    /// Variable impedance from the identified torso, with an energy tank (a single SGP; its
+    /// stiffness adapts only where the motion excites the torso: give --probe).
+    Vic,
 }
 
 impl ControllerChoice {
@@ -59,6 +62,7 @@ impl ControllerChoice {
             Self::Mraic => (ControllerKind::Mraic, false),
             Self::IcCoupled => (ControllerKind::Ic, true),
             Self::MraicCoupled => (ControllerKind::Mraic, true),
+            Self::Vic => (ControllerKind::Vic, false),
         }
     }
 
@@ -154,6 +158,7 @@ impl RunArgs {
                 match crate::scene::study::controller_kind(&study.run.controller)? {
                     crate::sim::request::ControllerKind::Ic => ControllerChoice::Ic,
                     crate::sim::request::ControllerKind::Mraic => ControllerChoice::Mraic,
+                    crate::sim::request::ControllerKind::Vic => ControllerChoice::Vic,
                 },
             ),
             None => None,
@@ -288,9 +293,9 @@ pub struct SimulateArgs {
     /// ke_hat_*, ce_hat_*, rest_hat_*, excitation_*, the summary `torso_identified`.
     #[arg(long)]
     pub identify: bool,
-    /// With --identify: the small probing motion (1 mm at 1.3, 1.7, 2.3 Hz on x, y, z) that
-    /// excites the torso where the motion does not.
-    #[arg(long, requires = "identify")]
+    /// The small probing motion (1 mm at 1.3, 1.7, 2.3 Hz on x, y, z) that excites the torso
+    /// where the motion does not (for --identify and for the vic controller).
+    #[arg(long)]
     pub probe: bool,
     /// Press on this torso file instead of the run's environment (its `[variation]`: a
     /// stiffness step, a drift, breathing); the rest pose is the motion's start.

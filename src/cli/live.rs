@@ -388,6 +388,9 @@ fn record_live(
         Some(c) => Some(match c.single()? {
             crate::sim::request::ControllerKind::Ic => ControllerId::Ic,
             crate::sim::request::ControllerKind::Mraic => ControllerId::Mraic,
+            crate::sim::request::ControllerKind::Vic => {
+                return Err("the rig runs ic or mraic; vic is a simulation's".into());
+            }
         }),
     };
     let mut gains: [Vec<(String, f64)>; 3] = Default::default();

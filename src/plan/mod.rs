@@ -153,6 +153,7 @@ impl PlanControl {
         let base = match self.controller {
             ControllerKind::Ic => "ic",
             ControllerKind::Mraic => "mraic",
+            ControllerKind::Vic => "vic",
         };
         if self.coupled {
             format!("{base}-coupled")

@@ -237,7 +237,10 @@ pub fn controller_kind(name: &str) -> Result<ControllerKind, String> {
     match name {
         "ic" | "IC" => Ok(ControllerKind::Ic),
         "mraic" | "MRAIC" => Ok(ControllerKind::Mraic),
-        other => Err(format!("controller \"{other}\" is not one of ic, mraic")),
+        "vic" | "VIC" => Ok(ControllerKind::Vic),
+        other => Err(format!(
+            "controller \"{other}\" is not one of ic, mraic, vic"
+        )),
     }
 }
 
@@ -397,7 +400,7 @@ impl Study {
         if self.run.identify {
             req.identify = Some(Default::default());
         }
-        if self.run.identify && self.run.probe {
+        if self.run.probe {
             req.probe = Some(crate::sim::closed_loop::Probe::default_probe());
         }
         if let Some(path) = &self.run.torso_file {

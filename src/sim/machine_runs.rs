@@ -288,6 +288,12 @@ pub fn prepare_machine_on(
                 MraicController::new(model, mraic_gains(PaperRun::B, RunDReference::Paper))
                     .map_err(|e| e.to_string())?,
             ),
+            ControllerKind::Vic => {
+                return Err(
+                    "vic runs on a single SGP: the machine's per-ring identification is not built yet"
+                        .into(),
+                );
+            }
         };
         for (name, value) in &req.parameters[k] {
             c.set_parameter(name, *value)

@@ -19,6 +19,9 @@ pub enum ControllerKind {
     Ic,
     /// Model reference adaptive impedance control, eqs 31-46.
     Mraic,
+    /// Variable impedance from the identified torso, with an energy tank
+    /// (`control::variable_impedance`; a single SGP's runs).
+    Vic,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -182,6 +185,19 @@ pub fn prepare(req: &RunRequest) -> Result<Prepared, String> {
                 reference,
             )
         }
+        ControllerKind::Vic => (
+            Box::new(
+                crate::control::variable_impedance::VariableImpedanceController::new(
+                    model,
+                    crate::control::variable_impedance::VariableImpedanceGains::default_for(
+                        desired,
+                    ),
+                    req.identify.unwrap_or_default(),
+                )
+                .map_err(|e| e.to_string())?,
+            ),
+            None,
+        ),
     };
     for (name, value) in &req.parameters {
         controller

@@ -692,7 +692,7 @@ impl StudioApp {
         });
         ui.horizontal(|ui| {
             ui.label("controller");
-            for (c, label) in [("ic", "IC"), ("mraic", "MRAIC")] {
+            for (c, label) in [("ic", "IC"), ("mraic", "MRAIC"), ("vic", "VIC")] {
                 changed |= ui
                     .selectable_value(&mut self.study.run.controller, c.to_string(), label)
                     .changed();

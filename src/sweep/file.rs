@@ -80,7 +80,13 @@ const MACHINE_RUNS: [(&str, MachineRun); 4] = [
 ];
 
 /// The controllers a sweep may name (the coupled ones on the machine only).
-pub const CONTROLLERS: [(&str, (ControllerKind, bool)); 4] = crate::plan::file::CONTROLLERS;
+pub const CONTROLLERS: [(&str, (ControllerKind, bool)); 5] = [
+    ("ic", (ControllerKind::Ic, false)),
+    ("mraic", (ControllerKind::Mraic, false)),
+    ("ic-coupled", (ControllerKind::Ic, true)),
+    ("mraic-coupled", (ControllerKind::Mraic, true)),
+    ("vic", (ControllerKind::Vic, false)),
+];
 
 /// Read a sweep file; its paths are relative to its folder.
 pub fn load_sweep(path: &Path) -> Result<Sweep, FileError> {
@@ -436,7 +442,7 @@ fn dimension_values(
                     return Err(src.error(
                         Some(values.span()),
                         &format!("vary[{j}].values[{i}]"),
-                        format!("unknown controller \"{s}\", expected ic, mraic, ic-coupled or mraic-coupled"),
+                        format!("unknown controller \"{s}\", expected ic, mraic, ic-coupled, mraic-coupled or vic"),
                     ));
                 }
                 names.push(s.to_string());
