@@ -2,13 +2,14 @@
 //! (MODEL.md section 5; docs/results.md has the table of paper versus ours), and the checks of
 //! the controllers, the Kalman filter and the plant that make those numbers trustworthy.
 
+mod common;
+
 use scolio_studio::control::impedance::{ImpedanceController, ImpedanceGains};
 use scolio_studio::control::kalman::KalmanForm;
 use scolio_studio::control::mraic::{AdaptationWeights, MraicController, MraicGains};
 use scolio_studio::control::{ControlError, Controller};
 use scolio_studio::model::pose::Vec6;
 use scolio_studio::sim::closed_loop::{NoiseModel, RunError, RunResult, Scenario, simulate};
-use scolio_studio::sim::perturb::{Perturbation, perturb_model};
 use scolio_studio::sim::plant::PlantError;
 use scolio_studio::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, scenario};
 use scolio_studio::sim::summary::Summary;
@@ -16,16 +17,7 @@ use scolio_studio::sim::summary::Summary;
 const SEEDS: std::ops::RangeInclusive<u64> = 1..=10;
 
 fn perturbed(sc: &Scenario, seed: u64) -> scolio_studio::model::sgp::Sgp {
-    perturb_model(
-        &sc.sgp,
-        &Perturbation {
-            kinematic: 0.3,
-            inertial: 0.3,
-            seed,
-            form: Default::default(),
-        },
-    )
-    .unwrap()
+    common::perturbed(&sc.sgp, seed)
 }
 
 /// Run `run` with IC and with MRAIC (the paper's gains, 30 % perturbed model, the paper's noise).

@@ -2,6 +2,8 @@
 //! own stiffness, over many seeds with the paper's noise; a stiffness step, a drift and the
 //! breathing of the ribcage; and the checks of the estimator against a batch least-squares fit.
 
+mod common;
+
 use scolio_studio::control::identify::IdentifySettings;
 use scolio_studio::control::impedance::ImpedanceController;
 use scolio_studio::io::torso_toml::shipped_torso;
@@ -10,21 +12,19 @@ use scolio_studio::model::pose::Vec6;
 use scolio_studio::model::torso::{Breathing, StiffnessStep, TorsoVariation};
 use scolio_studio::model::trajectory::{PAPER_Q0, Segment, SegmentKind, Trajectory};
 use scolio_studio::sim::closed_loop::{Probe, RunResult, Scenario, simulate};
-use scolio_studio::sim::perturb::{Perturbation, perturb_model};
 use scolio_studio::sim::plant::EnvironmentModel;
 use scolio_studio::sim::runs::{PaperRun, ic_gains, scenario};
 
-/// Run D's motion (quintic -10 mm in y over 2 s) held for `hold` s, on the six-pad torso with
-/// `variation`, IC with run B's gains at 1 kHz (run D's, at 1 kHz on six pads, let the ring's
-/// orientation drift into a stroke end on some seeds), the paper's noise and 30 % model error of
-/// `seed`, identification with `settings`, the probe on or off.
-fn run_with(
+/// The identification scenario: run D's motion (quintic -10 mm in y over 2 s) held for `hold`
+/// s, on the six-pad torso with `variation`, at 1 kHz, the paper's noise of `seed`, the given
+/// identification and the probe on or off.
+fn setup(
     seed: u64,
     variation: TorsoVariation,
     hold: f64,
-    settings: IdentifySettings,
+    identify: Option<IdentifySettings>,
     probe: bool,
-) -> (Scenario, RunResult) {
+) -> Scenario {
     let mut sc = scenario(PaperRun::D, seed);
     let mut q = PAPER_Q0;
     q[1] -= 0.010;
@@ -47,19 +47,23 @@ fn run_with(
     let mut torso = shipped_torso("six", Pose::from_xyz_angles(&PAPER_Q0)).unwrap();
     torso.variation = variation;
     sc.environment = EnvironmentModel::Torso(torso);
-    sc.identify = Some(settings);
+    sc.identify = identify;
     sc.probe = probe.then(Probe::default_probe);
-    let model = perturb_model(
-        &sc.sgp,
-        &Perturbation {
-            kinematic: 0.3,
-            inertial: 0.3,
-            seed,
-            form: Default::default(),
-        },
-    )
-    .unwrap();
-    let mut ic = ImpedanceController::new(model, ic_gains(PaperRun::B)).unwrap();
+    sc
+}
+
+/// The scenario of [`setup`] with identification `settings`, IC with run B's gains (run D's,
+/// at 1 kHz on six pads, let the ring's orientation drift into a stroke end on some seeds) on
+/// the 30 % model error of `seed`.
+fn run_with(
+    seed: u64,
+    variation: TorsoVariation,
+    hold: f64,
+    settings: IdentifySettings,
+    probe: bool,
+) -> (Scenario, RunResult) {
+    let sc = setup(seed, variation, hold, Some(settings), probe);
+    let mut ic = ImpedanceController::new(model(seed), ic_gains(PaperRun::B)).unwrap();
     let r = simulate(&sc, &mut ic);
     assert!(r.error.is_none(), "seed {seed}: {:?}", r.error);
     (sc, r)
@@ -336,57 +340,22 @@ fn simulate_identify_writes_the_estimate_and_the_truth() {
 }
 
 /// A closed loop on the identification scenario with `controller` (no identification beside
-/// it: the VIC has its own).
+/// it: the VIC has its own), through the 70 N limit (counted, not stopped).
 fn run_controller(
     seed: u64,
     variation: TorsoVariation,
     hold: f64,
     controller: &mut dyn scolio_studio::control::Controller,
 ) -> (Scenario, RunResult) {
-    let (mut sc, _) = run_with(
-        seed,
-        TorsoVariation::default(),
-        0.1,
-        IdentifySettings::default(),
-        true,
-    );
-    let mut q = PAPER_Q0;
-    q[1] -= 0.010;
-    sc.trajectory = Trajectory::new(
-        PAPER_Q0,
-        vec![
-            Segment {
-                kind: SegmentKind::Quintic { to: q },
-                duration: 2.0,
-            },
-            Segment {
-                kind: SegmentKind::Hold,
-                duration: hold,
-            },
-        ],
-    )
-    .unwrap();
-    sc.duration = sc.trajectory.duration();
-    if let EnvironmentModel::Torso(t) = &mut sc.environment {
-        t.variation = variation;
-    }
-    sc.identify = None;
+    let mut sc = setup(seed, variation, hold, None, true);
     sc.contact_limit.stop = false;
     let r = simulate(&sc, controller);
     (sc, r)
 }
 
-fn model(sc: &Scenario, seed: u64) -> scolio_studio::model::sgp::Sgp {
-    perturb_model(
-        &sc.sgp,
-        &Perturbation {
-            kinematic: 0.3,
-            inertial: 0.3,
-            seed,
-            form: Default::default(),
-        },
-    )
-    .unwrap()
+/// The controllers' model of SGP2 (the scenario's) with the 30 % error of `seed`.
+fn model(seed: u64) -> scolio_studio::model::sgp::Sgp {
+    common::perturbed(&scolio_studio::io::sgp_toml::paper_sgp2(), seed)
 }
 
 /// The share of ticks from `from_s` on with the ring's force in [lo, hi] N, and the peak.
@@ -401,15 +370,13 @@ fn in_band(r: &RunResult, from_s: f64, lo: f64, hi: f64) -> (f64, f64) {
     (inside as f64 / n.max(1) as f64, peak)
 }
 
-fn vic(
-    sc: &Scenario,
-    seed: u64,
-) -> scolio_studio::control::variable_impedance::VariableImpedanceController {
+/// The variable-impedance controller from run B's IC gains, on the model error of `seed`.
+fn vic(seed: u64) -> scolio_studio::control::variable_impedance::VariableImpedanceController {
     use scolio_studio::control::variable_impedance::{
         VariableImpedanceController, VariableImpedanceGains,
     };
     VariableImpedanceController::new(
-        model(sc, seed),
+        model(seed),
         VariableImpedanceGains::default_for(ic_gains(PaperRun::B)),
         IdentifySettings::default(),
     )
@@ -449,16 +416,9 @@ fn breathing() -> TorsoVariation {
 fn vic_keeps_the_force_in_its_band_when_the_patient_tenses() {
     let mut shares = Vec::new();
     for seed in 1..=30 {
-        let (sc, _) = run_with(
-            seed,
-            TorsoVariation::default(),
-            0.1,
-            IdentifySettings::default(),
-            true,
-        );
-        let mut ic = ImpedanceController::new(model(&sc, seed), ic_gains(PaperRun::B)).unwrap();
+        let mut ic = ImpedanceController::new(model(seed), ic_gains(PaperRun::B)).unwrap();
         let (_, r_ic) = run_controller(seed, tensing(), 4.0, &mut ic);
-        let mut v = vic(&sc, seed);
+        let mut v = vic(seed);
         let (_, r_v) = run_controller(seed, tensing(), 4.0, &mut v);
         assert!(r_ic.error.is_none() && r_v.error.is_none(), "seed {seed}");
         let ((s_ic, p_ic), (s_v, p_v)) = (
@@ -488,16 +448,9 @@ fn vic_keeps_the_force_in_its_band_when_the_patient_tenses() {
     );
     assert!(median >= 0.8, "median {median}");
     for seed in 1..=5 {
-        let (sc, _) = run_with(
-            seed,
-            TorsoVariation::default(),
-            0.1,
-            IdentifySettings::default(),
-            true,
-        );
-        let mut ic = ImpedanceController::new(model(&sc, seed), ic_gains(PaperRun::B)).unwrap();
+        let mut ic = ImpedanceController::new(model(seed), ic_gains(PaperRun::B)).unwrap();
         let (_, r_ic) = run_controller(seed, tensing(), 4.0, &mut ic);
-        let mut pinned = vic(&sc, seed);
+        let mut pinned = vic(seed);
         use scolio_studio::control::Controller;
         pinned.set_parameter("kd_max", 40000.0).unwrap();
         pinned.set_parameter("kd_min", 39999.0).unwrap();
@@ -520,14 +473,7 @@ fn vic_keeps_the_force_in_its_band_when_the_patient_tenses() {
 #[test]
 fn the_tank_refuses_the_stiffness_increases_it_cannot_pay_for() {
     use scolio_studio::control::Controller;
-    let (sc, _) = run_with(
-        1,
-        TorsoVariation::default(),
-        0.1,
-        IdentifySettings::default(),
-        true,
-    );
-    let mut v = vic(&sc, 1);
+    let mut v = vic(1);
     v.set_parameter("tank_max_j", 0.0011).unwrap();
     v.gains.tank_initial_j = 0.001;
     v.gains.tank_min_j = 0.001;
@@ -562,20 +508,11 @@ fn variable_impedance_results_over_100_seeds() {
             ("VIC", Vec::new()),
         ];
         for seed in 1..=100 {
-            let (sc, _) = run_with(
-                seed,
-                TorsoVariation::default(),
-                0.1,
-                IdentifySettings::default(),
-                true,
-            );
-            let mut ic = ImpedanceController::new(model(&sc, seed), ic_gains(PaperRun::B)).unwrap();
-            let mut mr = MraicController::new(
-                model(&sc, seed),
-                mraic_gains(PaperRun::B, RunDReference::Paper),
-            )
-            .unwrap();
-            let mut v = vic(&sc, seed);
+            let mut ic = ImpedanceController::new(model(seed), ic_gains(PaperRun::B)).unwrap();
+            let mut mr =
+                MraicController::new(model(seed), mraic_gains(PaperRun::B, RunDReference::Paper))
+                    .unwrap();
+            let mut v = vic(seed);
             let controllers: [&mut dyn scolio_studio::control::Controller; 3] =
                 [&mut ic, &mut mr, &mut v];
             for (k, c) in controllers.into_iter().enumerate() {

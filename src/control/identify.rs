@@ -229,25 +229,23 @@ pub struct TorsoIdentifier {
 impl TorsoIdentifier {
     pub fn new(settings: IdentifySettings) -> Result<Self, String> {
         settings.validate()?;
-        Ok(Self {
+        Ok(Self::fresh(settings))
+    }
+
+    pub fn reset(&mut self) {
+        *self = Self::fresh(self.settings);
+    }
+
+    /// A new identifier of checked `settings`.
+    fn fresh(settings: IdentifySettings) -> Self {
+        Self {
             settings,
             started: false,
             translation: [Rls::new(settings.p0); 3],
             rotation: [Rls::new(settings.p0); 3],
             filters: [[HighPass::default(); 3]; 6],
             rest: [0.0; 6],
-        })
-    }
-
-    pub fn reset(&mut self) {
-        *self = Self {
-            settings: self.settings,
-            started: false,
-            translation: [Rls::new(self.settings.p0); 3],
-            rotation: [Rls::new(self.settings.p0); 3],
-            filters: [[HighPass::default(); 3]; 6],
-            rest: [0.0; 6],
-        };
+        }
     }
 
     /// One tick: the measured pose (x y z and XYZ angles), its rate (linear velocity and, for

@@ -349,9 +349,9 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
     };
     // Every name and every value a controller must accept, checked now by the controllers
     // themselves: a sweep that fails does so before its first run, naming the line.
-    for (j, d) in sweep.dimensions.iter().enumerate() {
-        let span = f.vary[j].parameter.span();
-        super::run::check_dimension(&sweep, d)
+    for (j, v) in f.vary.iter().enumerate() {
+        let span = v.parameter.span();
+        super::run::check_dimension(&sweep, j)
             .map_err(|e| src.error(Some(span), &format!("vary[{j}].parameter"), e))?;
     }
     super::run::check_base(&sweep).map_err(|e| {

@@ -4,7 +4,7 @@
 //! reason, never an error of the sweep.
 
 use super::table::{Cell, Column, Kind};
-use super::{Base, Dimension, Parameter, Sweep, Value, Values};
+use super::{Base, Parameter, Sweep, Value, Values};
 use crate::model::kinematics::inverse_kinematics;
 use crate::model::pose::Pose;
 use crate::model::sgp::Sgp;
@@ -175,12 +175,8 @@ pub fn check_base(sweep: &Sweep) -> Result<(), String> {
 
 /// Each of a dimension's values (a range's ends) set alone on the base must prepare: a gain
 /// name the controller does not have, a value out of its range, an offset without a plane.
-pub fn check_dimension(sweep: &Sweep, d: &Dimension) -> Result<(), String> {
-    let j = sweep
-        .dimensions
-        .iter()
-        .position(|x| x == d)
-        .expect("a dimension of the sweep");
+pub fn check_dimension(sweep: &Sweep, j: usize) -> Result<(), String> {
+    let d = &sweep.dimensions[j];
     let probes: Vec<Value> = match &d.values {
         Values::List(v) => v.iter().map(|x| Value::Number(*x)).collect(),
         Values::Labels(v) => (0..v.len()).map(Value::Label).collect(),

@@ -7,6 +7,21 @@ use scolio_studio::model::sgp::{CoriolisForm, Sgp, TransverseInertia};
 use scolio_studio::model::trajectory::{PAPER_Q0, Segment, SegmentKind, Trajectory};
 use scolio_studio::sim::noise::SplitMix64;
 
+/// `sgp` as a controller's model: every kinematic and inertial parameter off by up to 30 % (the
+/// paper's perturbation), drawn from `seed`.
+pub fn perturbed(sgp: &Sgp, seed: u64) -> Sgp {
+    scolio_studio::sim::perturb::perturb_model(
+        sgp,
+        &scolio_studio::sim::perturb::Perturbation {
+            kinematic: 0.3,
+            inertial: 0.3,
+            seed,
+            form: Default::default(),
+        },
+    )
+    .unwrap()
+}
+
 /// The `scolio` binary run in `dir` with `args`, as a user runs it.
 pub fn scolio_in(args: &[&str], dir: &std::path::Path) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
