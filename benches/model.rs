@@ -16,6 +16,12 @@
 //!   reported as the time per message: < 500 us (issue "The live rig"). Flat sampling, 10
 //!   samples of 2000 messages (2 s of stream each).
 //!
+//! - one tick of the torso's online identification at one ring: < 2 us (issue: torso
+//!   identification).
+//! - one tick of the variable-impedance controller (identification, the band's stiffness, the
+//!   tank, IC's law), in contact: < 10 us, so three (one per SGP) fit thrice in the machine
+//!   tick's 100 us budget (the software rig tick's target above) beside the plant.
+//!
 //! Run: `cargo bench --no-default-features --bench model`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -262,6 +268,7 @@ fn rig_tick(c: &mut Criterion) {
         timestamp_us: 0,
         payload: Payload::SetPoint(SetPoint {
             enable: true,
+            probe: false,
             controller: ControllerId::Mraic,
             targets: [
                 target([0.0; 6]),
@@ -384,8 +391,45 @@ fn identification(c: &mut Criterion) {
     });
 }
 
+/// Target < 10 us: one variable-impedance tick in contact (run D's six pads, t = 1 s).
+fn variable_impedance(c: &mut Criterion) {
+    use scolio_studio::control::identify::IdentifySettings;
+    use scolio_studio::control::variable_impedance::{
+        VariableImpedanceController, VariableImpedanceGains,
+    };
+    use scolio_studio::sim::runs::ic_gains;
+    let sc = scenario(PaperRun::D, 1);
+    let mut ctrl = VariableImpedanceController::new(
+        sc.sgp.clone(),
+        VariableImpedanceGains::default_for(ic_gains(PaperRun::B)),
+        IdentifySettings::default(),
+    )
+    .unwrap();
+    let desired = sc.trajectory.sample(1.0);
+    let twist = Default::default();
+    let mut t = 0.0f64;
+    c.bench_function("variable-impedance controller tick", |b| {
+        b.iter(|| {
+            t += 1e-3;
+            let mut pose = desired.pose;
+            pose.position.x += 1e-3 * (8.0 * t).sin();
+            let fm = Vec6::new(30.0 + 3.8 * (8.0 * t).sin(), 2.0, 0.0, 0.0, 0.0, 0.0);
+            let input = ControlInput {
+                t,
+                dt: 1e-3,
+                desired: &desired,
+                pose: &pose,
+                twist: &twist,
+                wrench: &fm,
+            };
+            black_box(ctrl.step(&input).unwrap())
+        })
+    });
+}
+
 criterion_group!(
     benches,
+    variable_impedance,
     bench,
     closed_loop,
     patient,

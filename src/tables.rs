@@ -146,9 +146,7 @@ pub fn write_closed_loop_identified(
         |(s, _)| s.t,
         |row, (s, e)| {
             push_closed_loop(row, s);
-            for v in [&e.stiffness, &e.damping, &e.rest, &e.excitation] {
-                row.extend(v.iter().map(|x| number(*x)));
-            }
+            push_estimate(row, e);
         },
     )
 }
@@ -160,8 +158,9 @@ fn push_closed_loop(row: &mut Vec<String>, s: &crate::sim::closed_loop::Sample) 
 
 /// Columns of a machine's closed-loop table: `t`, then for k = 1, 2, 3 the closed-loop columns
 /// of SGP k with the prefix `sgpk_` (relative pose in {A_k}, its ring's wrench on the torso in
-/// {A_k}) followed by `sgpk_pad1..sgpk_pad6`, the forces of ring k's six pads (N).
-pub fn machine_closed_loop_columns() -> Vec<String> {
+/// {A_k}) followed by `sgpk_pad1..sgpk_pad6`, the forces of ring k's six pads (N), and, with
+/// the identification, ring k's `sgpk_ke_hat_x..sgpk_excitation_gamma` (in {H}).
+pub fn machine_closed_loop_columns(identified: bool) -> Vec<String> {
     let single = closed_loop_columns();
     let mut c = vec!["t".to_string()];
     for k in 1..=3 {
@@ -171,6 +170,9 @@ pub fn machine_closed_loop_columns() -> Vec<String> {
                 .iter()
                 .map(|(column, _)| format!("sgp{k}_{column}")),
         );
+        if identified {
+            c.extend(identify_columns().iter().map(|n| format!("sgp{k}_{n}")));
+        }
     }
     c
 }
@@ -182,18 +184,26 @@ pub struct MachineTableWriter {
     w: csv::Writer<std::fs::File>,
     path: std::path::PathBuf,
     row: Vec<String>,
+    identified: bool,
     pub rows: u64,
 }
 
 impl MachineTableWriter {
+    /// A table of the closed loop's and the pads' columns.
     pub fn create(path: &Path) -> Result<Self, FileError> {
+        Self::create_with(path, false)
+    }
+
+    /// With `identified`, each ring's identification columns too.
+    pub fn create_with(path: &Path, identified: bool) -> Result<Self, FileError> {
         let mut w = csv::Writer::from_path(path).map_err(|e| write_error(path, e))?;
-        let columns = machine_closed_loop_columns();
+        let columns = machine_closed_loop_columns(identified);
         w.write_record(&columns).map_err(|e| write_error(path, e))?;
         Ok(Self {
             w,
             path: path.to_path_buf(),
             row: Vec::with_capacity(columns.len()),
+            identified,
             rows: 0,
         })
     }
@@ -202,11 +212,27 @@ impl MachineTableWriter {
         &mut self,
         s: &crate::sim::machine_loop::MachineRunSample,
     ) -> Result<(), FileError> {
+        self.push_identified(s, None)
+    }
+
+    /// A row with each ring's estimate (its cells are empty where `estimate` is `None` on a
+    /// table with the identification's columns; ignored on one without).
+    pub fn push_identified(
+        &mut self,
+        s: &crate::sim::machine_loop::MachineRunSample,
+        estimate: Option<&[crate::control::identify::TorsoEstimate; 3]>,
+    ) -> Result<(), FileError> {
         self.row.clear();
         self.row.push(number(s.t));
         for k in 0..3 {
             push_closed_loop(&mut self.row, &s.sgp[k]);
             self.row.extend(s.pads[k].iter().map(|&x| number(x)));
+            if self.identified {
+                match estimate {
+                    Some(e) => push_estimate(&mut self.row, &e[k]),
+                    None => self.row.extend((0..24).map(|_| String::new())),
+                }
+            }
         }
         self.rows += 1;
         self.w
@@ -223,14 +249,32 @@ impl MachineTableWriter {
     }
 }
 
+/// One estimate's 24 cells, in the order of [`identify_columns`].
+fn push_estimate(row: &mut Vec<String>, e: &crate::control::identify::TorsoEstimate) {
+    for v in [&e.stiffness, &e.damping, &e.rest, &e.excitation] {
+        row.extend(v.iter().map(|x| number(*x)));
+    }
+}
+
 /// Write the samples of a machine run (partial runs included) to `path`.
 pub fn write_machine_closed_loop(
     path: &Path,
     samples: &[crate::sim::machine_loop::MachineRunSample],
 ) -> Result<(), FileError> {
-    let mut w = MachineTableWriter::create(path)?;
-    for s in samples {
-        w.push(s)?;
+    write_machine_closed_loop_identified(path, samples, &[])
+}
+
+/// The machine table with each ring's identification columns where `identified` has one
+/// estimate per sample (none: the plain table).
+pub fn write_machine_closed_loop_identified(
+    path: &Path,
+    samples: &[crate::sim::machine_loop::MachineRunSample],
+    identified: &[[crate::control::identify::TorsoEstimate; 3]],
+) -> Result<(), FileError> {
+    let with = !identified.is_empty();
+    let mut w = MachineTableWriter::create_with(path, with)?;
+    for (i, s) in samples.iter().enumerate() {
+        w.push_identified(s, identified.get(i))?;
     }
     w.flush()
 }

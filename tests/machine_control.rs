@@ -189,9 +189,12 @@ fn simulate_machine_command_writes_the_sgpk_table_and_summary() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let csv = std::fs::read_to_string(dir.join("m.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    assert_eq!(header, scolio_studio::tables::machine_closed_loop_columns());
+    assert_eq!(
+        header,
+        scolio_studio::tables::machine_closed_loop_columns(false)
+    );
     assert!(header.contains(&"sgp3_tau6") && header.contains(&"sgp2_pad1"));
-    assert_eq!(header.len(), 274, "docs/cli.md: 1 + 3 x (85 + 6) columns");
+    assert_eq!(header.len(), 295, "docs/cli.md: 1 + 3 x (92 + 6) columns");
     assert_eq!(csv.lines().count(), 1 + 3001);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("m.json")).unwrap()).unwrap();

@@ -210,6 +210,7 @@ fn a_rig_tick_and_a_host_update_allocate_nothing() {
         timestamp_us: 0,
         payload: Payload::SetPoint(SetPoint {
             enable: true,
+            probe: false,
             controller: ControllerId::Mraic,
             targets: [
                 target([0.0; 6]),
@@ -269,6 +270,31 @@ fn an_identification_tick_and_a_changing_torso_allocate_nothing() {
             .force;
         id.update(&chi, &twist, &f, 1e-3);
         sink += id.estimate().stiffness[0];
+    }
+    assert_eq!(allocations() - before, 0);
+    assert!(sink.is_finite());
+}
+
+/// The machine's identification of its three rings together (`RingsIdentifier`, on the
+/// machine loop and the host's telemetry) allocates nothing per tick.
+#[test]
+fn the_three_rings_identification_allocates_nothing() {
+    use scolio_studio::control::identify::{IdentifySettings, RingsIdentifier};
+    let mut id = RingsIdentifier::new(IdentifySettings::default()).unwrap();
+    let before = allocations();
+    let mut sink = 0.0;
+    for i in 0..2000 {
+        let t = i as f64 * 1e-3;
+        let chi: [[f64; 6]; 3] = std::array::from_fn(|k| {
+            let mut c = [0.0; 6];
+            c[0] = 1e-3 * ((6.0 + k as f64) * t).sin();
+            c[1] = 1e-3 * ((9.0 + k as f64) * t).sin();
+            c
+        });
+        let rate = [Vec6::repeat(1e-3); 3];
+        let w: [Vec6; 3] = std::array::from_fn(|k| Vec6::repeat(3000.0 * chi[k][0]));
+        id.update(&chi, &rate, &w, 1e-3);
+        sink += id.estimate()[1].stiffness[0];
     }
     assert_eq!(allocations() - before, 0);
     assert!(sink.is_finite());

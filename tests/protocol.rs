@@ -40,6 +40,7 @@ fn setpoint_example() -> Message {
         timestamp_us: 2_000_000,
         payload: Payload::SetPoint(SetPoint {
             enable: true,
+            probe: false,
             controller: ControllerId::Mraic,
             targets: [
                 rest,
@@ -209,6 +210,19 @@ fn every_malformed_datagram_is_refused_with_its_reason() {
     assert_eq!(
         decode(&reseal(b)),
         Err(DecodeError::Field { name: "controller" })
+    );
+    // The probe byte (set-point byte 2): 1 switches the probing motion on, 2 is refused.
+    let mut b = bytes_of(&setpoint_example());
+    b[HEADER_LEN + 2] = 1;
+    match decode(&reseal(b)).unwrap().payload {
+        Payload::SetPoint(sp) => assert!(sp.probe),
+        other => panic!("{other:?}"),
+    }
+    let mut b = bytes_of(&setpoint_example());
+    b[HEADER_LEN + 2] = 2;
+    assert_eq!(
+        decode(&reseal(b)),
+        Err(DecodeError::Field { name: "probe" })
     );
     let mut b = good.clone();
     b[6] = 0;

@@ -888,3 +888,63 @@ fn the_studio_identifies_the_torso_and_plots_the_estimate_beside_the_truth() {
     h.state_mut().plot = PlotKind::Excitation;
     h.run();
 }
+
+/// The variable-impedance controller in the studio (issue: "the tank's energy, the force
+/// band"): the contact-wrench plot carries the force's magnitude and the band's two lines, the
+/// `tank` and `kd` channels are plots of their own (the tank moves, Kd varies); and run M with
+/// the identification shows each SGP's ring's estimate alone (no truth: that view has no torso).
+#[test]
+fn the_studio_shows_the_vics_band_and_tank_and_run_ms_identification() {
+    use scolio_studio::studio::plot_series;
+    let mut study = Study::default();
+    study.run.run = "D".into();
+    study.run.controller = "vic".into();
+    study.run.probe = true;
+    study.run.torso_file = Some(std::path::absolute("assets/torso/six_pads_tensing.toml").unwrap());
+    let mut a = StudioApp::new(study, egui::Context::default());
+    assert!(
+        a.wait_for_run(Duration::from_secs(120)),
+        "{:?}",
+        a.run_error
+    );
+    let o = a.outcome.as_ref().expect("the run arrives");
+    assert_eq!(o.force_band, Some((20.0, 40.0)));
+    let w = plot_series(o, PlotKind::Wrench, 0);
+    let names: Vec<&str> = w.iter().map(|s| s.0.as_str()).collect();
+    assert!(
+        names.contains(&"band 20 N") && names.contains(&"band 40 N"),
+        "{names:?}"
+    );
+    let tank = plot_series(o, PlotKind::Channels("tank"), 0);
+    let values: Vec<f64> = tank[0].1.iter().map(|p| p[1]).collect();
+    let (lo, hi) = values
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+    assert!(hi > lo && lo >= 0.0, "the tank moves: {lo} .. {hi}");
+    let kd = plot_series(o, PlotKind::Channels("kd"), 0);
+    let kx: Vec<f64> = kd[0].1.iter().map(|p| p[1]).collect();
+    assert!(
+        kx.iter().any(|v| (v - kx[0]).abs() > 1.0),
+        "the VIC's Kd varies"
+    );
+    let mut h = harness(a);
+    h.state_mut().plot = PlotKind::Channels("tank");
+    h.run();
+    // Run M with the identification: the estimate alone, for the chosen SGP's ring.
+    let mut study = Study::default();
+    study.run.identify = true;
+    study.run.probe = true;
+    assert!(study.is_machine());
+    let mut m = StudioApp::new(study, egui::Context::default());
+    assert!(
+        m.wait_for_run(Duration::from_secs(180)),
+        "{:?}",
+        m.run_error
+    );
+    let o = m.outcome.as_ref().expect("run M arrives");
+    assert_eq!(o.result.identified.len(), o.result.samples.len());
+    let s = plot_series(o, PlotKind::TorsoIdentified, 0);
+    assert_eq!(s.len(), 2, "stiffness and damping, no truth");
+    let k = s[0].1.last().unwrap()[1];
+    assert!(k > 1000.0 && k < 10000.0, "T7's x stiffness {k}");
+}

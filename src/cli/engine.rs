@@ -290,15 +290,18 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub summary: PathBuf,
     /// Identify the torso online (docs/model.md "Torso identification"): the CSV gains
-    /// ke_hat_*, ce_hat_*, rest_hat_*, excitation_*, the summary `torso_identified`.
+    /// ke_hat_*, ce_hat_*, rest_hat_*, excitation_*, the summary `torso_identified`; on the
+    /// machine per ring, as sgpk_ke_hat_* (in {H}) and each sgpk summary's `torso_identified`.
     #[arg(long)]
     pub identify: bool,
     /// The small probing motion (1 mm at 1.3, 1.7, 2.3 Hz on x, y, z) that excites the torso
-    /// where the motion does not (for --identify and for the vic controller).
+    /// where the motion does not (for --identify and for the vic controller); on the machine
+    /// each ring at its own three frequencies.
     #[arg(long)]
     pub probe: bool,
     /// Press on this torso file instead of the run's environment (its `[variation]`: a
-    /// stiffness step, a drift, breathing); the rest pose is the motion's start.
+    /// stiffness step, a drift, breathing); the rest pose is the motion's start. With
+    /// --machine, a coupled-torso file in place of the one the machine file names.
     #[arg(long, value_name = "FILE")]
     pub torso_file: Option<PathBuf>,
 }
@@ -446,11 +449,6 @@ pub(super) fn machine_of(
 
 pub(super) fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
     if let Some(machine) = machine_of(&args.spec, args.machine.as_ref())? {
-        if args.identify || args.torso_file.is_some() {
-            return Err(
-                "--identify and --torso-file are for a single SGP's run (the machine's per-ring identification is not built yet)".into(),
-            );
-        }
         return machine_simulate_command(args, &machine);
     }
     use crate::sim::request::run_request;
@@ -609,12 +607,22 @@ fn machine_inverse_dynamics_command(
     Ok(())
 }
 
+/// What `simulate` adds to a machine run: the identification at each ring, the rings' probing
+/// motion, a coupled-torso file in place of the one the machine file names.
+#[derive(Default)]
+pub(super) struct MachineTorsoOptions<'a> {
+    pub identify: bool,
+    pub probe: bool,
+    pub torso_file: Option<&'a std::path::Path>,
+}
+
 /// A machine run as `simulate` and `record` ask for it: the machine file (and the coupled torso
 /// it names), the run and the controller of `spec`, run M's correction.
 pub(super) fn machine_outcome(
     spec: &RunArgs,
     machine: &std::path::Path,
     correction: f64,
+    torso_options: &MachineTorsoOptions,
 ) -> Result<
     (
         crate::model::machine::Exoskeleton,
@@ -628,7 +636,13 @@ pub(super) fn machine_outcome(
     if spec.trajectory.is_some() {
         return Err("--trajectory with --machine: give a machine run (--run M|B|C|D); machine trajectories go to `scolio inverse-dynamics --machine`".into());
     }
-    let (ex, torso) = load_machine_and_torso(machine).map_err(|e| e.to_string())?;
+    let (ex, mut torso) = load_machine_and_torso(machine).map_err(|e| e.to_string())?;
+    if let Some(path) = torso_options.torso_file {
+        let rest = ex.moving_ring_rest();
+        torso = Some(
+            crate::io::machine_toml::load_coupled_torso(path, rest).map_err(|e| e.to_string())?,
+        );
+    }
     let mut req = match spec.study()? {
         Some(study) if study.is_machine() => study.machine_request()?.0,
         Some(study) => {
@@ -668,25 +682,41 @@ pub(super) fn machine_outcome(
         KalmanChoice::PerAxis => crate::control::kalman::KalmanForm::PerAxis,
     };
     req.stop_at_contact_limit = spec.contact_limit == ContactLimitChoice::Stop;
+    if torso_options.identify {
+        req.identify = Some(Default::default());
+    }
+    if torso_options.probe {
+        req.probe = Some(crate::sim::machine_loop::machine_default_probe());
+    }
     let outcome = run_machine(&ex, torso.as_ref(), &req)?;
     Ok((ex, outcome))
 }
 
 /// `scolio simulate --machine FILE`: a closed-loop run of the whole machine.
 fn machine_simulate_command(args: &SimulateArgs, machine: &std::path::Path) -> Result<(), String> {
-    use crate::sim::summary::MachineSummary;
-    use crate::tables::write_machine_closed_loop;
+    use crate::sim::summary::{MachineSummary, TorsoIdentified};
+    use crate::tables::write_machine_closed_loop_identified;
     let spec = &args.spec;
-    let (ex, outcome) = machine_outcome(spec, machine, args.correction)?;
+    let options = MachineTorsoOptions {
+        identify: args.identify,
+        probe: args.probe,
+        torso_file: args.torso_file.as_deref(),
+    };
+    let (ex, outcome) = machine_outcome(spec, machine, args.correction, &options)?;
     let ex = &ex;
     let result = &outcome.result;
-    write_machine_closed_loop(&args.out, &result.samples).map_err(|e| e.to_string())?;
-    let summary = MachineSummary::of(
+    write_machine_closed_loop_identified(&args.out, &result.samples, &result.identified)
+        .map_err(|e| e.to_string())?;
+    let mut summary = MachineSummary::of(
         result,
         &outcome.scenario.name,
         &outcome.controller,
         spec.seed,
     );
+    let [i1, i2, i3] = TorsoIdentified::of_machine(result, &outcome.scenario);
+    summary.sgp1.torso_identified = i1;
+    summary.sgp2.torso_identified = i2;
+    summary.sgp3.torso_identified = i3;
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(&args.summary, json + "\n")
         .map_err(|e| format!("{}: cannot write: {e}", args.summary.display()))?;

@@ -47,6 +47,12 @@ pub struct RigEmulatorArgs {
     /// be given the same one.
     #[arg(long)]
     pub machine: Option<PathBuf>,
+    /// The torso the software rig's pads press on, a coupled-torso file (docs/cli.md, "Machine
+    /// files"), in place of the one the machine file names: its tissue, its spine and its
+    /// `[variation]` (the patient tenses, drifts, breathes); its pads' layout must be the
+    /// machine's, which the host also reads.
+    #[arg(long, value_name = "FILE")]
+    pub torso_file: Option<PathBuf>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
 }
@@ -220,7 +226,8 @@ fn record_machine(
     machine: &std::path::Path,
     t0: std::time::Instant,
 ) -> Result<(), String> {
-    let (ex, outcome) = super::engine::machine_outcome(&args.spec, machine, args.correction)?;
+    let (ex, outcome) =
+        super::engine::machine_outcome(&args.spec, machine, args.correction, &Default::default())?;
     let r = &outcome.result;
     let scene = crate::scene::scene_of_machine_run(patient, &ex, r);
     let options = args.options();
@@ -308,7 +315,18 @@ pub(super) fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String>
             Some((channel(c)?, a))
         }
     };
-    let mut rig = RigSim::with_machine(args.seed, rig_machine(args.machine.as_deref())?);
+    let mut machine = rig_machine(args.machine.as_deref())?;
+    if let Some(path) = &args.torso_file {
+        let torso = crate::io::machine_toml::load_coupled_torso(
+            path,
+            machine.exoskeleton.moving_ring_rest(),
+        )
+        .map_err(|e| e.to_string())?;
+        machine
+            .set_torso(torso)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    let mut rig = RigSim::with_machine(args.seed, machine);
     if let Some(path) = &args.calibration {
         rig.calibration = crate::rig::calibration::Calibration::load(path)?;
     }

@@ -154,20 +154,23 @@ impl HighPass {
     }
 }
 
-/// Recursive least squares with forgetting on N scaled parameters.
+/// Recursive least squares with forgetting on N scaled parameters, one output.
+type Rls<const N: usize> = MultiRls<N, 1>;
+
+/// Recursive least squares with forgetting on N scaled parameters for M outputs that share
+/// one regressor (so one covariance): theta is N x M.
 #[derive(Clone, Copy, Debug, PartialEq)]
-struct Rls<const N: usize> {
-    theta: SVector<f64, N>,
+struct MultiRls<const N: usize, const M: usize> {
+    theta: SMatrix<f64, N, M>,
     p: SMatrix<f64, N, N>,
-    /// The forgotten sums of phi phi^T and of 1 (for the excitation).
     info: SMatrix<f64, N, N>,
     weight: f64,
 }
 
-impl<const N: usize> Rls<N> {
+impl<const N: usize, const M: usize> MultiRls<N, M> {
     fn new(p0: f64) -> Self {
         Self {
-            theta: SVector::zeros(),
+            theta: SMatrix::zeros(),
             p: SMatrix::identity() * p0,
             info: SMatrix::zeros(),
             weight: 0.0,
@@ -189,20 +192,20 @@ impl<const N: usize> Rls<N> {
         (m - (d * d + b * b).sqrt()).max(0.0)
     }
 
-    /// One step; `excited` says whether to forget (else the covariance is held).
-    fn update(&mut self, phi: &SVector<f64, N>, y: f64, lambda: f64, excited: bool) {
-        let l = if excited { lambda } else { 1.0 };
-        let p_phi = self.p * phi;
-        let gain = p_phi / (l + phi.dot(&p_phi));
-        self.theta += gain * (y - phi.dot(&self.theta));
-        self.p = (self.p - gain * p_phi.transpose()) / l;
-        // Symmetric by construction; rounding is not.
-        self.p = (self.p + self.p.transpose()) * 0.5;
-    }
-
     fn observe(&mut self, phi: &SVector<f64, N>, lambda: f64) {
         self.info = self.info * lambda + phi * phi.transpose();
         self.weight = self.weight * lambda + 1.0;
+    }
+
+    /// One step; `excited` says whether to forget (else the covariance is held).
+    fn update(&mut self, phi: &SVector<f64, N>, y: &SVector<f64, M>, lambda: f64, excited: bool) {
+        let l = if excited { lambda } else { 1.0 };
+        let p_phi = self.p * phi;
+        let gain = p_phi / (l + phi.dot(&p_phi));
+        let residual = y.transpose() - phi.transpose() * self.theta;
+        self.theta += gain * residual;
+        self.p = (self.p - gain * p_phi.transpose()) / l;
+        self.p = (self.p + self.p.transpose()) * 0.5;
     }
 }
 
@@ -252,13 +255,36 @@ impl TorsoIdentifier {
     /// the small rotations of a ring, the angular velocity), the measured wrench, the tick `dt`.
     /// A sample with a non-finite value is skipped. Nothing allocates.
     pub fn update(&mut self, chi: &[f64; 6], rate: &Vec6, wrench: &Vec6, dt: f64) {
+        let Some(x) = self.filtered(chi, rate, wrench, dt) else {
+            return;
+        };
+        let lambda = (-dt / self.settings.memory_s).exp();
+        let (d, v) = (&x.d, &x.v);
+        let phi = SVector::<f64, 6>::from([d[0], d[1], d[2], v[0], v[1], v[2]]);
+        for (j, rls) in self.translation.iter_mut().enumerate() {
+            fit(rls, &phi, x.f[j], lambda, j, self.settings.min_excitation);
+        }
+        self.fit_rotations(&x, lambda);
+        let (k, c) = self.estimate_impedance();
+        self.update_rest(chi, rate, wrench, dt, &k, &c);
+    }
+
+    /// The high-passed wrench, and the displacement and rate scaled; `None` for a sample with a
+    /// non-finite value (skipped). The filters start settled on the first sample.
+    fn filtered(
+        &mut self,
+        chi: &[f64; 6],
+        rate: &Vec6,
+        wrench: &Vec6,
+        dt: f64,
+    ) -> Option<Filtered> {
         let s = self.settings;
         if !(chi.iter().all(|v| v.is_finite())
             && rate.iter().all(|v| v.is_finite())
             && wrench.iter().all(|v| v.is_finite())
             && dt > 0.0)
         {
-            return;
+            return None;
         }
         if !self.started {
             self.started = true;
@@ -270,34 +296,39 @@ impl TorsoIdentifier {
                 self.rest[j] = chi[j];
             }
         }
-        let mut f = [0.0; 6];
-        let mut d = [0.0; 6];
-        let mut v = [0.0; 6];
+        let mut x = Filtered::default();
         for j in 0..6 {
-            f[j] = self.filters[j][0].step(wrench[j]);
-            d[j] = self.filters[j][1].step(chi[j]) / s.length_scale;
-            v[j] = self.filters[j][2].step(rate[j]) / s.rate_scale;
+            x.f[j] = self.filters[j][0].step(wrench[j]);
+            x.d[j] = self.filters[j][1].step(chi[j]) / s.length_scale;
+            x.v[j] = self.filters[j][2].step(rate[j]) / s.rate_scale;
         }
-        let lambda = (-dt / s.memory_s).exp();
-        let phi = SVector::<f64, 6>::from([d[0], d[1], d[2], v[0], v[1], v[2]]);
-        for (j, rls) in self.translation.iter_mut().enumerate() {
-            rls.observe(&phi, lambda);
-            let excited = rls.excitation(j, j + 3) >= s.min_excitation;
-            rls.update(&phi, f[j], lambda, excited);
-        }
+        Some(x)
+    }
+
+    /// The rotations, axis by axis on their own displacement and rate.
+    fn fit_rotations(&mut self, x: &Filtered, lambda: f64) {
         for (i, rls) in self.rotation.iter_mut().enumerate() {
             let j = i + 3;
-            let phi = SVector::<f64, 2>::new(d[j], v[j]);
-            rls.observe(&phi, lambda);
-            let excited = rls.excitation(0, 1) >= s.min_excitation;
-            rls.update(&phi, f[j], lambda, excited);
+            let phi = SVector::<f64, 2>::new(x.d[j], x.v[j]);
+            fit(rls, &phi, x.f[j], lambda, 0, self.settings.min_excitation);
         }
-        // The rest pose: where the torso's force, less its damping, would vanish.
-        let e = self.estimate_impedance();
-        let rest_gain = 1.0 - (-dt / s.rest_memory_s).exp();
+    }
+
+    /// The rest pose: where the torso's force, less its damping, would vanish (stiffness `k`
+    /// and damping `c` per axis).
+    fn update_rest(
+        &mut self,
+        chi: &[f64; 6],
+        rate: &Vec6,
+        wrench: &Vec6,
+        dt: f64,
+        k: &Vec6,
+        c: &Vec6,
+    ) {
+        let rest_gain = 1.0 - (-dt / self.settings.rest_memory_s).exp();
         for j in 0..6 {
-            if e.0[j] > 0.0 {
-                let at_rest = chi[j] - (wrench[j] - e.1[j] * rate[j]) / e.0[j];
+            if k[j] > 0.0 {
+                let at_rest = chi[j] - (wrench[j] - c[j] * rate[j]) / k[j];
                 self.rest[j] += rest_gain * (at_rest - self.rest[j]);
             }
         }
@@ -311,11 +342,16 @@ impl TorsoIdentifier {
             k[j] = rls.theta[j] / s.length_scale;
             c[j] = rls.theta[j + 3] / s.rate_scale;
         }
+        self.rotation_impedance(&mut k, &mut c);
+        (k, c)
+    }
+
+    fn rotation_impedance(&self, k: &mut Vec6, c: &mut Vec6) {
+        let s = &self.settings;
         for (i, rls) in self.rotation.iter().enumerate() {
             k[i + 3] = rls.theta[0] / s.length_scale;
             c[i + 3] = rls.theta[1] / s.rate_scale;
         }
-        (k, c)
     }
 
     pub fn estimate(&self) -> TorsoEstimate {
@@ -324,15 +360,159 @@ impl TorsoIdentifier {
         for (j, rls) in self.translation.iter().enumerate() {
             excitation[j] = rls.excitation(j, j + 3);
         }
-        for (i, rls) in self.rotation.iter().enumerate() {
-            excitation[i + 3] = rls.excitation(0, 1);
-        }
+        self.rotation_excitation(&mut excitation);
         TorsoEstimate {
             stiffness,
             damping,
             rest: Vec6::from(self.rest),
             excitation,
         }
+    }
+
+    fn rotation_excitation(&self, excitation: &mut Vec6) {
+        for (i, rls) in self.rotation.iter().enumerate() {
+            excitation[i + 3] = rls.excitation(0, 1);
+        }
+    }
+}
+
+/// One tick's filtered data: the wrench, and the displacement and rate scaled.
+#[derive(Clone, Copy, Debug, Default)]
+struct Filtered {
+    f: [f64; 6],
+    d: [f64; 6],
+    v: [f64; 6],
+}
+
+/// One RLS step on output y, forgetting only while the regressors `j` and `j + 3` (or 0 and 1
+/// for a rotation's) are excited.
+#[inline]
+fn fit<const N: usize>(
+    rls: &mut Rls<N>,
+    phi: &SVector<f64, N>,
+    y: f64,
+    lambda: f64,
+    j: usize,
+    min_excitation: f64,
+) {
+    rls.observe(phi, lambda);
+    let ex = if N == 2 {
+        rls.excitation(0, 1)
+    } else {
+        rls.excitation(j, j + 3)
+    };
+    rls.update(
+        phi,
+        &SVector::<f64, 1>::new(y),
+        lambda,
+        ex >= min_excitation,
+    );
+}
+
+/// The torso at the machine's three rings (T11, T7, T4), identified together.
+///
+/// The rings press on levels the spine couples, so ring k's force also moves with the other
+/// rings (F_k = K_kk x_k + sum K_kl x_l), and on the machine their motions are not independent:
+/// ring k rides on the SGPs below it, each of which yields to the torso. Fitted on its own
+/// motion alone, ring k's stiffness takes in its neighbours' (measured on the shipped patient:
+/// T7's and T4's estimates near their pads' own stiffness, not the coupled one; mean +19 %).
+/// So each ring's translations are fitted on its own displacement and rate and on the other two
+/// rings' displacements and rates (18 regressors: the levels' damping couples them too), and
+/// the estimate is K_kk: the ring's stiffness with the others held, which is what
+/// `CoupledTorso::ring_impedance` gives. Rotations and the rest pose are each ring's own
+/// ([`TorsoIdentifier`]). Every ring's pose, rate and wrench are in one frame ({H} on the
+/// machine).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RingsIdentifier {
+    rings: [TorsoIdentifier; 3],
+    /// Ring k's F_x, F_y, F_z on [d_k, v_k, d_others, v_others] (scaled), one covariance.
+    translation: [MultiRls<18, 3>; 3],
+}
+
+impl RingsIdentifier {
+    pub fn new(settings: IdentifySettings) -> Result<Self, String> {
+        Ok(Self {
+            rings: [TorsoIdentifier::new(settings)?; 3],
+            translation: [MultiRls::new(settings.p0); 3],
+        })
+    }
+
+    pub fn settings(&self) -> IdentifySettings {
+        self.rings[0].settings
+    }
+
+    /// One tick of the three rings (each ring's pose, rate and wrench as
+    /// [`TorsoIdentifier::update`] takes them). A tick with a non-finite value anywhere is
+    /// skipped. Nothing allocates.
+    pub fn update(&mut self, chi: &[[f64; 6]; 3], rate: &[Vec6; 3], wrench: &[Vec6; 3], dt: f64) {
+        let all_finite = (0..3).all(|k| {
+            chi[k].iter().all(|v| v.is_finite())
+                && rate[k].iter().all(|v| v.is_finite())
+                && wrench[k].iter().all(|v| v.is_finite())
+        });
+        if !all_finite || dt.is_nan() || dt <= 0.0 {
+            return;
+        }
+        let mut x = [Filtered::default(); 3];
+        for k in 0..3 {
+            match self.rings[k].filtered(&chi[k], &rate[k], &wrench[k], dt) {
+                Some(f) => x[k] = f,
+                None => return,
+            }
+        }
+        let s = self.settings();
+        let lambda = (-dt / s.memory_s).exp();
+        for k in 0..3 {
+            // The other two rings: through the levels and the spine each moves ring k's force
+            // (T4's with T11's too: leaving T11 out of T4's fit doubled its error).
+            let (a, b) = (&x[(k + 1) % 3], &x[(k + 2) % 3]);
+            let (d, v) = (&x[k].d, &x[k].v);
+            let (da, va, db, vb) = (&a.d, &a.v, &b.d, &b.v);
+            let phi = SVector::<f64, 18>::from([
+                d[0], d[1], d[2], v[0], v[1], v[2], da[0], da[1], da[2], db[0], db[1], db[2],
+                va[0], va[1], va[2], vb[0], vb[1], vb[2],
+            ]);
+            let rls = &mut self.translation[k];
+            rls.observe(&phi, lambda);
+            // Forget while every translation of the ring is excited (one covariance).
+            let excited = (0..3).all(|j| rls.excitation(j, j + 3) >= s.min_excitation);
+            let y = SVector::<f64, 3>::new(x[k].f[0], x[k].f[1], x[k].f[2]);
+            rls.update(&phi, &y, lambda, excited);
+            self.rings[k].fit_rotations(&x[k], lambda);
+            let (kk, cc) = self.impedance(k);
+            self.rings[k].update_rest(&chi[k], &rate[k], &wrench[k], dt, &kk, &cc);
+        }
+    }
+
+    /// Ring k's diagonal stiffness and damping, in SI units.
+    fn impedance(&self, k: usize) -> (Vec6, Vec6) {
+        let s = self.settings();
+        let (mut kk, mut cc) = (Vec6::zeros(), Vec6::zeros());
+        let theta = &self.translation[k].theta;
+        for j in 0..3 {
+            kk[j] = theta[(j, j)] / s.length_scale;
+            cc[j] = theta[(j + 3, j)] / s.rate_scale;
+        }
+        self.rings[k].rotation_impedance(&mut kk, &mut cc);
+        (kk, cc)
+    }
+
+    /// Each ring's estimate (T11, T7, T4).
+    pub fn estimate(&self) -> [TorsoEstimate; 3] {
+        std::array::from_fn(|k| {
+            let (stiffness, damping) = self.impedance(k);
+            let mut excitation = Vec6::zeros();
+            for j in 0..3 {
+                excitation[j] = self.translation[k].excitation(j, j + 3);
+            }
+            self.rings[k].rotation_excitation(&mut excitation);
+            TorsoEstimate {
+                stiffness,
+                damping,
+                rest: Vec6::from(self.rings[k].rest),
+                excitation,
+            }
+        })
     }
 }
 

@@ -73,7 +73,10 @@ impl Controller for ImpedanceController {
     }
 
     fn diagnostics(&self) -> Diagnostics {
-        Diagnostics::default()
+        Diagnostics {
+            kd: self.gains.kd,
+            ..Diagnostics::default()
+        }
     }
 
     fn parameters(&self) -> Vec<ParamSpec> {

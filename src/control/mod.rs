@@ -84,6 +84,11 @@ pub struct Diagnostics {
     pub a_hat: Vec6,
     pub b_hat: Vec6,
     pub c_hat: Vec6,
+    /// The desired stiffness Kd in effect, per axis (IC's; the variable-impedance controller's
+    /// as it varies; 0 for MRAIC, whose reference model stands in for it).
+    pub kd: Vec6,
+    /// The variable-impedance controller's energy tank (J; 0 for the others).
+    pub tank_j: f64,
 }
 
 /// The interface every interaction controller implements.

@@ -263,6 +263,7 @@ impl Controller for MraicController {
             a_hat: self.state.a_hat.diagonal(),
             b_hat: self.state.b_hat.diagonal(),
             c_hat: self.state.c_hat,
+            ..Diagnostics::default()
         }
     }
 

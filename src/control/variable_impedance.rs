@@ -246,7 +246,10 @@ impl Controller for VariableImpedanceController {
     }
 
     fn diagnostics(&self) -> Diagnostics {
-        self.inner.diagnostics()
+        Diagnostics {
+            tank_j: self.tank,
+            ..self.inner.diagnostics()
+        }
     }
 
     fn parameters(&self) -> Vec<ParamSpec> {

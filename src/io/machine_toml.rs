@@ -238,6 +238,10 @@ struct TorsoFileToml {
     description: String,
     level: Vec<LevelToml>,
     segment: Vec<SegmentToml>,
+    /// How the pads change over a session (optional; constant without it): the single torso's
+    /// `[variation]` (docs/cli.md "Torso files"), breathing along a direction of {H}.
+    #[serde(default)]
+    variation: Option<super::torso_toml::VariationToml>,
 }
 
 #[derive(Deserialize)]
@@ -353,8 +357,11 @@ pub fn parse_coupled_torso(
         };
     }
     let levels: [TorsoLevel; 3] = levels.try_into().expect("three levels");
-    let torso = CoupledTorso::new(levels, segments, ring_rest);
+    let mut torso = CoupledTorso::new(levels, segments, ring_rest);
     torso.validate().map_err(|e| src.error(None, "level", e))?;
+    if let Some(v) = &f.variation {
+        torso.variation = super::torso_toml::variation(&src, v)?;
+    }
     Ok(torso)
 }
 
@@ -398,7 +405,7 @@ pub fn torso_toml(t: &CoupledTorso) -> String {
             v6(&seg.damping)
         );
     }
-    s
+    s + &super::torso_toml::variation_toml(&t.variation)
 }
 
 // ---- Machine trajectories ----

@@ -24,9 +24,10 @@ struct File {
     variation: Option<VariationToml>,
 }
 
+/// A torso file's `[variation]` table (also a coupled-torso file's, `crate::io::machine_toml`).
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct VariationToml {
+pub(super) struct VariationToml {
     /// The patient tenses: stiffness x (1 + step_fraction) from step_at_s over step_rise_s.
     step_at_s: Option<Spanned<f64>>,
     step_fraction: Option<Spanned<f64>>,
@@ -90,7 +91,7 @@ pub fn parse_torso(text: &str, path: &Path, rest: Pose) -> Result<Torso, FileErr
     Ok(torso)
 }
 
-fn variation(
+pub(super) fn variation(
     src: &Source,
     v: &VariationToml,
 ) -> Result<crate::model::torso::TorsoVariation, FileError> {
@@ -158,6 +159,36 @@ fn variation(
         drift_per_min: num(&v.drift_per_min, "drift_per_min", -1.0)?.unwrap_or(0.0),
         breathing,
     })
+}
+
+/// A torso's variation as a file's `[variation]` table (empty for a constant torso), the
+/// inverse of the parser.
+pub fn variation_toml(v: &crate::model::torso::TorsoVariation) -> String {
+    if v.is_constant() {
+        return String::new();
+    }
+    let mut s = String::from("\n[variation]\n");
+    if let Some(step) = &v.step {
+        s += &format!(
+            "step_at_s = {}\nstep_fraction = {}\nstep_rise_s = {}\n",
+            step.at_s, step.fraction, step.rise_s
+        );
+    }
+    if v.drift_per_min != 0.0 {
+        s += &format!("drift_per_min = {}\n", v.drift_per_min);
+    }
+    if let Some(b) = &v.breathing {
+        let d = b.direction;
+        s += &format!(
+            "breathing_amplitude_mm = {}\nbreathing_frequency_hz = {}\nbreathing_direction = [{}, {}, {}]\n",
+            b.amplitude_m * 1e3,
+            b.frequency_hz,
+            d.x,
+            d.y,
+            d.z
+        );
+    }
+    s
 }
 
 pub fn load_torso(path: &Path, rest: Pose) -> Result<Torso, FileError> {

@@ -12,10 +12,16 @@
 //! from rest, in {H}, and its points move as q = q_e + u_t + u_r x (q_e - c_k). Gravity on the
 //! torso is not modelled (the rest pose is the loaded equilibrium). docs/model.md gives the
 //! values and their sources; all are parameters (`crate::io::machine_toml`).
+//!
+//! The torso may change over a session as the single ring's does ([`TorsoVariation`]): every
+//! pad's stiffness steps or drifts (the spine's does not: the patient tenses the muscles under
+//! the pads), and the breathing moves the tissue under every pad of every level by the same
+//! displacement b(t) in {H}. The time is the caller's ([`CoupledTorso::time`], set by the
+//! machine loop before each step).
 
 use super::machine::RingMotion;
-use super::pose::{Pose, Vec3, Vec6};
-use super::torso::ContactElement;
+use super::pose::{Mat6, Pose, Vec3, Vec6};
+use super::torso::{ContactElement, TorsoVariation};
 
 /// One pad of a ring: eq 18's element, without its mass (lumped into the level).
 pub type Pad = ContactElement;
@@ -60,6 +66,9 @@ pub struct CoupledTorso {
     pub levels: [TorsoLevel; 3],
     pub segments: [SpineSegment; 3],
     pub ring_rest: [Pose; 3],
+    /// How the pads change over time, and the time the torso is at (s).
+    pub variation: TorsoVariation,
+    pub time: f64,
     /// Each pad at rest in {H}: its push direction, its point, and the point's lever about the
     /// level's centre.
     at_rest: [[(Vec3, Vec3, Vec3); 6]; 3],
@@ -128,7 +137,19 @@ impl CoupledTorso {
             levels,
             segments,
             ring_rest,
+            variation: TorsoVariation::default(),
+            time: 0.0,
             at_rest,
+        }
+    }
+
+    /// The factor on every pad's stiffness now (1 for a constant torso).
+    #[inline]
+    fn pad_factor(&self) -> f64 {
+        if self.variation.is_constant() {
+            1.0
+        } else {
+            self.variation.stiffness_factor(self.time)
         }
     }
 
@@ -143,8 +164,9 @@ impl CoupledTorso {
         let (n, rest_point, lever) = self.at_rest[k][j];
         let point = ring.pose.transform_point(&pad.point);
         let (u, ud) = (&s.u[k], &s.u_dot[k]);
-        let tissue = rest_point + lin(u) + ang(u).cross(&lever);
-        let tissue_d = lin(ud) + ang(ud).cross(&lever);
+        let (b, b_dot) = self.variation.rest_motion(self.time);
+        let tissue = rest_point + b + lin(u) + ang(u).cross(&lever);
+        let tissue_d = b_dot + lin(ud) + ang(ud).cross(&lever);
         let point_d = ring.twist.linear + ring.twist.angular.cross(&(point - ring.pose.position));
         PadState {
             n,
@@ -162,11 +184,12 @@ impl CoupledTorso {
         let mut on_level = [Vec6::zeros(); 3];
         let mut dissipation = 0.0;
         let mut pads = [[0.0; 6]; 3];
+        let factor = self.pad_factor();
         for k in 0..3 {
             let level = &self.levels[k];
             for (j, pad) in level.pads.iter().take(6).enumerate() {
                 let p = self.pad_state(k, j, pad, &rings[k], s);
-                pads[k][j] = pad.stiffness * p.delta + pad.damping * p.rate;
+                pads[k][j] = factor * pad.stiffness * p.delta + pad.damping * p.rate;
                 let f = pads[k][j] * p.n;
                 dissipation += pad.damping * p.rate * p.rate;
                 let arm = p.point - rings[k].pose.position;
@@ -254,13 +277,107 @@ impl CoupledTorso {
         })
     }
 
+    /// The torso's impedance at ring k (0-based) with the other rings held at `rings` (poses in
+    /// {H}), now: the stiffness and damping of the wrench ring k exerts on the torso (at O_Bk, in
+    /// {H}, on [translation; rotation vector] of the ring in {H}) at low frequency, where the
+    /// levels follow quasi-statically (their inertia left out). This is what ring k's force
+    /// sensors and its motion can identify: its pads in series with the levels and the spine.
+    ///
+    /// With the levels' net forces L_u u + L_ud u_dot + L_r x + L_rd x_dot = 0 and the ring's
+    /// wrench W = W_r x + W_rd x_dot + W_u u + W_ud u_dot (each Jacobian by differences of
+    /// [`CoupledTorso::forces`]: exact for u, u_dot and the twist, in which they are affine; central
+    /// for the pose), the first order in s of the transfer x -> W gives, with A = L_u^-1 L_r:
+    /// K = W_r - W_u A and C = W_rd - W_ud A - W_u L_u^-1 (L_rd - L_ud A).
+    /// `None` when the levels are not held (see [`CoupledTorso::equilibrium`]).
+    pub fn ring_impedance(&self, k: usize, rings: &[Pose; 3]) -> Option<(Mat6, Mat6)> {
+        use nalgebra::SMatrix;
+        let base = self.equilibrium(rings)?;
+        let still = |p: &Pose| RingMotion {
+            pose: *p,
+            twist: Default::default(),
+            accel: Default::default(),
+        };
+        let motion = [still(&rings[0]), still(&rings[1]), still(&rings[2])];
+        // The ring's wrench and the levels' net forces (M u_dd) at a state.
+        let eval = |m: &[RingMotion; 3], s: &TorsoState| -> (Vec6, SMatrix<f64, 18, 1>) {
+            let f = self.forces(m, s);
+            let net = SMatrix::<f64, 18, 1>::from_fn(|i, _| {
+                f.u_dd[i / 6][i % 6] * self.levels[i / 6].inertia6()[i % 6]
+            });
+            (f.on_torso[k], net)
+        };
+        let (w0, l0) = eval(&motion, &base);
+        let (mut l_u, mut l_ud) = (
+            SMatrix::<f64, 18, 18>::zeros(),
+            SMatrix::<f64, 18, 18>::zeros(),
+        );
+        let (mut w_u, mut w_ud) = (
+            SMatrix::<f64, 6, 18>::zeros(),
+            SMatrix::<f64, 6, 18>::zeros(),
+        );
+        for j in 0..18 {
+            let mut s = base;
+            s.u[j / 6][j % 6] += 1.0;
+            let (w, l) = eval(&motion, &s);
+            l_u.set_column(j, &(l - l0));
+            w_u.set_column(j, &(w - w0));
+            let mut s = base;
+            s.u_dot[j / 6][j % 6] += 1.0;
+            let (w, l) = eval(&motion, &s);
+            l_ud.set_column(j, &(l - l0));
+            w_ud.set_column(j, &(w - w0));
+        }
+        let (mut l_r, mut l_rd) = (
+            SMatrix::<f64, 18, 6>::zeros(),
+            SMatrix::<f64, 18, 6>::zeros(),
+        );
+        let (mut w_r, mut w_rd) = (Mat6::zeros(), Mat6::zeros());
+        let h = 1e-6;
+        for j in 0..6 {
+            let moved = |sign: f64| {
+                let mut m = motion;
+                let p = &mut m[k].pose;
+                let mut e = Vec3::zeros();
+                e[j % 3] = sign * h;
+                if j < 3 {
+                    p.position += e;
+                } else {
+                    p.rotation = nalgebra::UnitQuaternion::from_scaled_axis(e) * p.rotation;
+                }
+                eval(&m, &base)
+            };
+            let ((wp, lp), (wm, lm)) = (moved(1.0), moved(-1.0));
+            l_r.set_column(j, &((lp - lm) / (2.0 * h)));
+            w_r.set_column(j, &((wp - wm) / (2.0 * h)));
+            let mut m = motion;
+            if j < 3 {
+                m[k].twist.linear[j] = 1.0;
+            } else {
+                m[k].twist.angular[j - 3] = 1.0;
+            }
+            let (w, l) = eval(&m, &base);
+            l_rd.set_column(j, &(l - l0));
+            w_rd.set_column(j, &(w - w0));
+        }
+        let lu = l_u.lu();
+        let a = lu.solve(&l_r)?;
+        let stiffness = w_r - w_u * a;
+        let damping = w_rd - w_ud * a - w_u * lu.solve(&(l_rd - l_ud * a))?;
+        (stiffness
+            .iter()
+            .chain(damping.iter())
+            .all(|x| x.is_finite()))
+        .then_some((stiffness, damping))
+    }
+
     /// Energy stored in the torso: the pads' and the spine's springs and the levels' motion (J).
     pub fn energy(&self, rings: &[RingMotion; 3], s: &TorsoState) -> f64 {
         let mut e = 0.0;
+        let factor = self.pad_factor();
         for (k, (level, ring)) in self.levels.iter().zip(rings).enumerate() {
             for (j, pad) in level.pads.iter().take(6).enumerate() {
                 let p = self.pad_state(k, j, pad, ring, s);
-                e += 0.5 * pad.stiffness * p.delta * p.delta;
+                e += 0.5 * factor * pad.stiffness * p.delta * p.delta;
             }
             let ud = s.u_dot[k];
             e += 0.5 * level.mass * lin(&ud).norm_squared()

@@ -31,7 +31,16 @@ pub const FLUSH_S: f64 = 0.8;
 /// The channel groups a live recording leaves out: the rig's controller's internals the
 /// telemetry does not carry (the reference-model error, A^, B^, c^; the host's samples hold
 /// zeros there), and fm, which on the rig is fe (both are the pads' wrench).
-pub const HOST_UNKNOWN: &[&str] = &["em", "e_minus_em", "ahat", "bhat", "chat", "fm"];
+pub const HOST_UNKNOWN: &[&str] = &[
+    "em",
+    "e_minus_em",
+    "ahat",
+    "bhat",
+    "chat",
+    "fm",
+    "kd",
+    "tank",
+];
 
 /// Where and how a live session is recorded.
 #[derive(Clone, Debug)]

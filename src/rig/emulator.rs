@@ -85,6 +85,8 @@ pub struct RigSim {
     pub true_stroke_mm: [f64; CHANNELS],
     /// True pad forces (N, + pushing into the torso) of the last tick.
     pub true_pad_n: [f64; CHANNELS],
+    /// The rings' probing motion (set-point byte 2), switched on and off by set-points.
+    pub probe: crate::sim::machine_loop::ProbeSwitch,
     /// The rig's own log of the three true platform poses at each telemetry timestamp (us), kept
     /// while it has room: reserve capacity to use it (the tick never grows it).
     pub log: Vec<(u64, [Pose; 3])>,
@@ -135,6 +137,7 @@ impl RigSim {
             rng: SplitMix64::new(seed),
             true_stroke_mm: [0.0; CHANNELS],
             true_pad_n: [0.0; CHANNELS],
+            probe: Default::default(),
             log: Vec::new(),
         }
     }
@@ -157,6 +160,7 @@ impl RigSim {
                 self.enabled = s.enable && !self.estop;
                 self.controller = s.controller;
                 let t = self.now_us as f64 * 1e-6;
+                self.probe.set(s.probe, t);
                 self.target_clamped = false;
                 for (k, sent) in s.targets.iter().enumerate() {
                     let rest = self.machine.rest_chi(k);
@@ -253,13 +257,24 @@ impl RigSim {
             1.0
         };
         let mut limit = false;
+        // The torso's clock (its variation: a step, a drift, breathing).
+        self.machine.torso.time = t;
+        let probes = crate::sim::machine_loop::machine_default_probe();
+        let probe = self.probe.offsets(&probes, t);
+        let base_rest = crate::sim::machine_loop::base_rest(&self.machine.exoskeleton);
         // Each controller sees its SGP's pose and the wrench its ring's pads read.
         let sensed = self
             .machine
             .pads_wrench(&self.state.machine.pose, &self.pad_reading);
         let mut tau = [[0.0; 6]; 3];
         for (k, u) in self.units.iter_mut().enumerate() {
-            let desired = u.trajectory.sample(t - u.since);
+            let mut desired = u.trajectory.sample(t - u.since);
+            if let Some(q) = &probe {
+                crate::sim::closed_loop::add_translation(
+                    &mut desired,
+                    &crate::sim::machine_loop::sgp_probe(k, q, &base_rest[k]),
+                );
+            }
             let input = ControlInput {
                 t,
                 dt,

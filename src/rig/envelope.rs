@@ -47,6 +47,26 @@ impl RigMachine {
         Ok(Self { exoskeleton, torso })
     }
 
+    /// Press on `torso` instead: its tissue, spine and variation; refused unless its pads sit
+    /// where this machine's do (the host reads their layout from the machine file).
+    pub fn set_torso(&mut self, torso: CoupledTorso) -> Result<(), String> {
+        for (k, (a, b)) in self.torso.levels.iter().zip(&torso.levels).enumerate() {
+            let same = a.pads.len() == b.pads.len()
+                && a.pads.iter().zip(&b.pads).all(|(p, q)| {
+                    (p.point - q.point).norm() < 1e-9 && (p.direction - q.direction).norm() < 1e-9
+                });
+            if !same {
+                return Err(format!(
+                    "ring {} ({}): its pads are not where the machine's are",
+                    k + 1,
+                    a.name
+                ));
+            }
+        }
+        self.torso = torso;
+        Ok(())
+    }
+
     /// Rest pose of SGP k (0-based) as the six coordinates of its set-points' zero.
     pub fn rest_chi(&self, k: usize) -> [f64; 6] {
         self.exoskeleton.rest[k].to_xyz_angles()

@@ -371,6 +371,7 @@ impl LiveSession {
                 enable: false,
                 controller: ControllerId::None,
                 targets: [rest; 3],
+                probe: false,
             },
             setpoints: 0,
             rearms: 0,
@@ -426,21 +427,40 @@ impl LiveSession {
 
     /// Enable or disable the rig with `controller` and `targets`, each clamped to the envelope
     /// (+-50 mm, +-20 deg, every limb inside its stroke) before it is sent. Returns what was sent.
-    /// Enabling clears an emergency stop (on the rig as well).
+    /// Enabling clears an emergency stop (on the rig as well). The probing motion stays as it
+    /// was ([`LiveSession::set_probe`]).
     pub fn set_point(
         &self,
         enable: bool,
         controller: ControllerId,
         targets: &[Target; 3],
     ) -> Result<SetPoint, String> {
-        let sp = SetPoint {
+        let probe = lock(&self.shared).wanted.probe;
+        self.send_set_point(SetPoint {
             enable,
             controller,
             targets: std::array::from_fn(|k| {
                 let sgp = &self.machine.exoskeleton.sgps[k];
                 clamp_target_to_stroke(sgp, &self.machine.rest_chi(k), &targets[k])
             }),
-        };
+            probe,
+        })
+    }
+
+    /// Switch the rings' probing motion on or off (docs/protocol.md "Set-point": 1 mm per ring
+    /// at its own frequencies, ramped in and out over 0.5 s), for the torso's identification:
+    /// the last set-point sent again with the probe's flag. Like any set-point it restarts the
+    /// rig's plan from where the platforms are, so switch it while they hold.
+    pub fn set_probe(&self, on: bool) -> Result<SetPoint, String> {
+        let wanted = lock(&self.shared).wanted;
+        self.send_set_point(SetPoint {
+            probe: on,
+            ..wanted
+        })
+    }
+
+    fn send_set_point(&self, sp: SetPoint) -> Result<SetPoint, String> {
+        let enable = sp.enable;
         {
             let mut s = lock(&self.shared);
             s.wanted = sp;
@@ -628,6 +648,7 @@ fn link_loop(
         if setpoints != planned {
             planned = setpoints;
             state.set_targets(&wanted.targets);
+            state.set_probe(wanted.probe);
         }
         let frame = state.update(msg.timestamp_us, &telemetry);
         let mut guard: Option<ContactAction> = None;
@@ -675,11 +696,13 @@ fn link_loop(
             last_estop = Some(Instant::now());
         }
         if guard == Some(ContactAction::Retreat) {
+            // Back to rest, the probing motion off.
             let sp = SetPoint {
                 targets: [Target {
                     pose: [0.0; 6],
                     duration_s: 1.0,
                 }; 3],
+                probe: false,
                 ..wanted
             };
             {
@@ -792,6 +815,7 @@ pub fn outcome_of_live(
         },
         scenario,
         reference: None,
+        force_band: None,
         desired: crate::sim::runs::ic_gains(PaperRun::B),
     }
 }

@@ -2,10 +2,12 @@
 //! strokes (each SGP's own geometry, warm started), actuator forces from the duty cycles, each
 //! ring's wrench from its six pads (their layout in the rig's machine), and each SGP as the same
 //! sample a simulation gives, with its own Kalman estimate of the impedance it realises
-//! (eqs 25-30) updated online. No sockets.
+//! (eqs 25-30) updated online, and the torso identified at each ring (`control::identify`, on
+//! the ring's motion in {H} from the strokes and its wrench from its pads). No sockets.
 
 use super::envelope::{RigMachine, hold_at, setpoint_plan};
 use super::protocol::{CHANNELS, ControllerId, Target, Telemetry};
+use crate::control::identify::{IdentifySettings, RingsIdentifier, TorsoEstimate};
 use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
 use crate::control::tracking_error;
 use crate::model::kinematics::{FkOptions, forward_kinematics};
@@ -36,6 +38,11 @@ pub struct LiveFrame {
     pub controller: ControllerId,
     /// Each SGP as a simulation's sample (plots), with its own Kalman estimate.
     pub samples: [Sample; 3],
+    /// The torso identified at each ring (T11, T7, T4), in {H}: stiffness, damping, rest pose
+    /// and excitation per axis.
+    pub identified: [TorsoEstimate; 3],
+    /// The rings' probing motion is on (as the host last asked for it).
+    pub probe: bool,
 }
 
 /// Telemetry to live frames, message by message.
@@ -56,6 +63,15 @@ pub struct LiveState {
     /// poses it reports).
     pending: Option<[Target; 3]>,
     pub fk_failures: u64,
+    identifier: RingsIdentifier,
+    /// Each ring's pose as identified (position, rotation from rest in {H}) at the previous
+    /// message, for its rate.
+    prev_rings: Option<[[f64; 6]; 3]>,
+    /// The probing motion as the rig runs it (switched by the set-points sent), and the switch
+    /// not yet applied (at the next message, as the targets).
+    probe: crate::sim::machine_loop::ProbeSwitch,
+    probe_pending: Option<bool>,
+    base_rest: [Pose; 3],
 }
 
 impl Default for LiveState {
@@ -74,11 +90,23 @@ impl LiveState {
             prev: None,
             t0_us: None,
             plans: std::array::from_fn(|k| hold_at(machine.rest_chi(k))),
-            machine,
             since: 0.0,
             pending: None,
             fk_failures: 0,
+            identifier: RingsIdentifier::new(IdentifySettings::default())
+                .expect("the default identification settings are valid"),
+            prev_rings: None,
+            probe: Default::default(),
+            probe_pending: None,
+            base_rest: crate::sim::machine_loop::base_rest(&machine.exoskeleton),
+            machine,
         }
+    }
+
+    /// The probing motion was switched on or off by the set-point just sent: from the next
+    /// message on, the desired poses carry it as the rig adds it.
+    pub fn set_probe(&mut self, on: bool) {
+        self.probe_pending = Some(on);
     }
 
     pub fn machine(&self) -> &RigMachine {
@@ -138,10 +166,24 @@ impl LiveState {
         let t0 = *self.t0_us.get_or_insert(timestamp_us);
         let t_s = timestamp_us.saturating_sub(t0) as f64 * 1e-6;
         self.plan(&poses, t_s);
-        let desired: [TrajectoryPoint; 3] =
-            std::array::from_fn(|k| self.plans[k].sample(t_s - self.since));
+        if let Some(on) = self.probe_pending.take() {
+            self.probe.set(on, t_s);
+        }
+        let probes = crate::sim::machine_loop::machine_default_probe();
+        let probe = self.probe.offsets(&probes, t_s);
+        let desired: [TrajectoryPoint; 3] = std::array::from_fn(|k| {
+            let mut d = self.plans[k].sample(t_s - self.since);
+            if let Some(q) = &probe {
+                crate::sim::closed_loop::add_translation(
+                    &mut d,
+                    &crate::sim::machine_loop::sgp_probe(k, q, &self.base_rest[k]),
+                );
+            }
+            d
+        });
         let pad_n: [f64; CHANNELS] = std::array::from_fn(|i| t.contact_n[i] as f64);
         let wrench = self.machine.pads_wrench(&poses, &pad_n);
+        self.identify(&poses, &pad_n, dt);
         let sgps = &self.machine.exoskeleton.sgps;
         let actuator_n: [f64; CHANNELS] = std::array::from_fn(|i| {
             t.duty_permille[i] as f64 * 1e-3 * sgps[i / 6].actuator.max_force
@@ -170,6 +212,9 @@ impl LiveState {
                 kal_kd,
                 contact: pad_n[6 * k..6 * k + 6].iter().any(|f| f.abs() > 0.5),
                 fm,
+                // The rig's controllers' stiffness and tank are not in its telemetry.
+                kd: Vec6::zeros(),
+                tank_j: 0.0,
             });
         }
         let samples = samples.map(|s| s.expect("every SGP sampled"));
@@ -185,6 +230,32 @@ impl LiveState {
             status: t.status,
             controller: t.controller,
             samples,
+            identified: self.identifier.estimate(),
+            probe: self.probe.is_on(),
         })
+    }
+
+    /// Each ring's identification: its pose in {H} from the three SGPs' (the strokes), its rate
+    /// by the difference to the previous message, its pads' wrench in {H}.
+    fn identify(&mut self, poses: &[Pose; 3], pad_n: &[f64; CHANNELS], dt: f64) {
+        let ex = &self.machine.exoskeleton;
+        let rings = ex.ring_poses(poses);
+        let rest = ex.ring_poses(&ex.rest);
+        let chi: [[f64; 6]; 3] = std::array::from_fn(|k| {
+            crate::sim::machine_loop::ring_chi(&rings[k + 1], &rest[k + 1])
+        });
+        let rate: [Vec6; 3] = match self.prev_rings {
+            Some(prev) => {
+                std::array::from_fn(|k| Vec6::from_fn(|i, _| (chi[k][i] - prev[k][i]) / dt))
+            }
+            None => [Vec6::zeros(); 3],
+        };
+        self.prev_rings = Some(chi);
+        let w: [Vec6; 3] = std::array::from_fn(|k| {
+            self.machine
+                .torso
+                .wrench_of_pads(k, &rings[k + 1], &pad_n[6 * k..6 * k + 6])
+        });
+        self.identifier.update(&chi, &rate, &w, dt);
     }
 }

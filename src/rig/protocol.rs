@@ -149,6 +149,9 @@ pub struct SetPoint {
     pub enable: bool,
     pub controller: ControllerId,
     pub targets: [Target; 3],
+    /// The rings' probing motion on (byte 2; docs/protocol.md "Set-point"): the rig adds it to
+    /// every SGP's motion, ramped in and out, for the torso's identification.
+    pub probe: bool,
 }
 
 /// Host to rig: the parameters of one SGP's controller, in the documented order (IC: Md, Cd, Kd;
@@ -367,7 +370,8 @@ pub fn encode(msg: &Message, out: &mut [u8; MAX_DATAGRAM]) -> usize {
         Payload::SetPoint(s) => {
             w.u8(s.enable as u8);
             w.u8(s.controller as u8);
-            w.u16(0);
+            w.u8(s.probe as u8);
+            w.u8(0);
             for t in &s.targets {
                 t.pose.iter().for_each(|v| w.f32(*v));
                 w.f32(t.duration_s);
@@ -478,7 +482,12 @@ pub fn decode(d: &[u8]) -> Result<Message, DecodeError> {
                 _ => return Err(DecodeError::Field { name: "enable" }),
             };
             let c = controller(r.u8())?;
-            let _ = r.u16();
+            let probe = match r.u8() {
+                0 => false,
+                1 => true,
+                _ => return Err(DecodeError::Field { name: "probe" }),
+            };
+            let _ = r.u8();
             let mut targets = [Target {
                 pose: [0.0; 6],
                 duration_s: 0.0,
@@ -496,6 +505,7 @@ pub fn decode(d: &[u8]) -> Result<Message, DecodeError> {
                 enable,
                 controller: c,
                 targets,
+                probe,
             })
         }
         Kind::Gains => {

@@ -128,6 +128,18 @@ impl Scene {
 /// dropped, as often as needed, so the oldest is always kept and the older part spans the whole
 /// history evenly). Amortised O(1) per item pushed when called after each batch.
 pub fn bound_history<T>(items: &mut Vec<T>, time: impl Fn(&T) -> f64, recent_s: f64, older: usize) {
+    bound_history_with(items, time, recent_s, older, &mut Vec::<()>::new());
+}
+
+/// [`bound_history`], keeping `companion` (one item per item, e.g. each sample's estimate)
+/// aligned: the same ones kept of both. A companion of another length is left alone.
+pub fn bound_history_with<T, U>(
+    items: &mut Vec<T>,
+    time: impl Fn(&T) -> f64,
+    recent_s: f64,
+    older: usize,
+    companion: &mut Vec<U>,
+) {
     let Some(last) = items.last().map(&time) else {
         return;
     };
@@ -135,11 +147,20 @@ pub fn bound_history<T>(items: &mut Vec<T>, time: impl Fn(&T) -> f64, recent_s: 
     if split <= older.max(1) {
         return;
     }
+    let keep = |i: usize| i >= split || i.is_multiple_of(2);
+    if companion.len() == items.len() {
+        let mut i = 0;
+        companion.retain(|_| {
+            let k = keep(i);
+            i += 1;
+            k
+        });
+    }
     let mut i = 0;
     items.retain(|_| {
-        let keep = i >= split || i % 2 == 0;
+        let k = keep(i);
         i += 1;
-        keep
+        k
     });
 }
 

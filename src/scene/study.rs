@@ -120,12 +120,13 @@ pub struct RunSettings {
     /// Stop at the 70 N contact limit (else only count).
     #[serde(default = "yes", skip_serializing_if = "is_true")]
     pub stop_at_contact_limit: bool,
-    /// Identify the torso online (runs B-D), with the probing motion or not.
+    /// Identify the torso online (runs B-D; run M at each ring), with the probing motion or not.
     #[serde(default, skip_serializing_if = "is_false")]
     pub identify: bool,
     #[serde(default, skip_serializing_if = "is_false")]
     pub probe: bool,
-    /// A torso file to press on instead of the run's environment (runs B-D).
+    /// A torso file to press on instead of the run's environment (runs B-D: a `[[pad]]` file;
+    /// run M: a coupled-torso file).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub torso_file: Option<PathBuf>,
 }
@@ -376,6 +377,20 @@ impl Study {
             };
             req.parameters[k].push((name.to_string(), *v));
         }
+        if self.run.identify {
+            req.identify = Some(Default::default());
+        }
+        if self.run.probe {
+            req.probe = Some(crate::sim::machine_loop::machine_default_probe());
+        }
+        // A machine study's torso file is a coupled torso (its [variation] too).
+        let torso = match &self.run.torso_file {
+            Some(path) => Some(
+                crate::io::machine_toml::load_coupled_torso(path, ex.moving_ring_rest())
+                    .map_err(|e| e.to_string())?,
+            ),
+            None => torso,
+        };
         Ok((req, ex, torso))
     }
 

@@ -74,6 +74,8 @@ enum Kind {
     PerAxis(&'static str, &'static str),
     /// One value: 0 or 1.
     Flag,
+    /// One value in this unit.
+    Scalar(&'static str),
 }
 
 struct Group {
@@ -163,6 +165,7 @@ fn channel(g: &Group, index: usize) -> Channel {
             )
         }
         Kind::Flag => (g.name.to_string(), g.name.to_string(), "1", "1", 1.0),
+        Kind::Scalar(u) => (g.name.to_string(), g.name.to_string(), u, u, 1.0),
     };
     Channel {
         group: g.name,
@@ -178,11 +181,15 @@ fn channel(g: &Group, index: usize) -> Channel {
 }
 
 fn width(kind: Kind) -> usize {
-    if matches!(kind, Kind::Flag) { 1 } else { 6 }
+    if matches!(kind, Kind::Flag | Kind::Scalar(_)) {
+        1
+    } else {
+        6
+    }
 }
 
 /// The groups after the pose, in the CSV's order.
-const GROUPS: [Group; 13] = [
+const GROUPS: [Group; 15] = [
     g(
         "twist",
         "the platform's true twist in {A}",
@@ -258,6 +265,18 @@ const GROUPS: [Group; 13] = [
         Kind::Wrench,
         |s| v6(&s.fm),
     ),
+    g(
+        "kd",
+        "the desired stiffness Kd in effect (IC's; the variable-impedance controller's as it varies; 0 for MRAIC and on the rig)",
+        Kind::PerAxis("N/m", "N m/rad"),
+        |s| v6(&s.kd),
+    ),
+    g(
+        "tank",
+        "the variable-impedance controller's energy tank (0 for the others)",
+        Kind::Scalar("J"),
+        |s| [s.tank_j, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ),
 ];
 
 const DESIRED: Group = g("chi_d", "desired pose of {B} in {A}", Kind::Pose, |s| {
@@ -284,7 +303,7 @@ const E_MINUS_EM: Group = g(
 pub fn channels() -> &'static [Channel] {
     static TABLE: OnceLock<Vec<Channel>> = OnceLock::new();
     TABLE.get_or_init(|| {
-        let mut out = Vec::with_capacity(85);
+        let mut out = Vec::with_capacity(92);
         for i in 0..6 {
             out.push(channel(&DESIRED, i));
             out.push(channel(&ACTUAL, i));
@@ -358,6 +377,8 @@ mod tests {
             kal_kd: Default::default(),
             contact: true,
             fm: Default::default(),
+            kd: Default::default(),
+            tank_j: 0.0,
         };
         let mut k = 2.0;
         let mut next = || {
@@ -398,6 +419,10 @@ mod tests {
         for i in 0..6 {
             s.fm[i] = next();
         }
+        for i in 0..6 {
+            s.kd[i] = next();
+        }
+        s.tank_j = next();
         // In the CSV's order the values count up from 3, contact (1) in its place.
         let mut expected = 3.0;
         for (j, c) in channels().iter().enumerate() {
@@ -408,11 +433,11 @@ mod tests {
             assert_eq!(c.value(&s), expected, "{}", c.column);
             expected += 1.0;
         }
-        assert_eq!(channels().len(), 85);
+        assert_eq!(channels().len(), 92);
         let mut columns: Vec<&str> = channels().iter().map(|c| c.column.as_str()).collect();
         columns.sort();
         columns.dedup();
-        assert_eq!(columns.len(), 85, "column names are unique");
+        assert_eq!(columns.len(), 92, "column names are unique");
         // e - em is e's value less em's.
         for (i, d) in derived().iter().enumerate() {
             assert_eq!(d.value(&s), s.e[i] - s.em[i]);

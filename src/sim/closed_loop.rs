@@ -71,6 +71,8 @@ pub struct Scenario {
 pub struct Probe {
     pub amplitude_m: [f64; 3],
     pub frequency_hz: [f64; 3],
+    /// Each axis's phase at t = 0 (rad).
+    pub phase_rad: [f64; 3],
     pub ramp_s: f64,
 }
 
@@ -85,6 +87,7 @@ impl Probe {
         Self {
             amplitude_m: [1e-3; 3],
             frequency_hz: [1.3, 1.7, 2.3],
+            phase_rad: [0.0; 3],
             ramp_s: 0.5,
         }
     }
@@ -111,35 +114,81 @@ impl Probe {
         Ok(())
     }
 
-    /// Add the probe to a desired point at time t (position, velocity, acceleration).
-    pub fn apply(&self, p: &mut crate::model::trajectory::TrajectoryPoint, t: f64) {
-        let (g, g_d, g_dd) = if self.ramp_s > 0.0 && t < self.ramp_s {
-            let u = t / self.ramp_s;
-            let r = self.ramp_s;
-            (
-                u * u * (3.0 - 2.0 * u),
-                6.0 * u * (1.0 - u) / r,
-                (6.0 - 12.0 * u) / (r * r),
-            )
-        } else {
-            (1.0, 0.0, 0.0)
+    /// The probe's translation, velocity and acceleration at time t (m, m/s, m/s^2).
+    pub fn offset(&self, t: f64) -> [[f64; 3]; 3] {
+        self.offset_until(t, None)
+    }
+
+    /// The probe switched on at time 0 and, where `off_s` is given, off at `off_s`: ramped in
+    /// over `ramp_s` from 0 and out over `ramp_s` from `off_s` (smoothsteps), so its position,
+    /// velocity and acceleration stay continuous both ways. Zero after the ramp out.
+    pub fn offset_until(&self, t: f64, off_s: Option<f64>) -> [[f64; 3]; 3] {
+        let r = self.ramp_s;
+        // A smoothstep from 0 at `from` to 1 at `from + r`, with its two derivatives.
+        let rise = |from: f64| -> (f64, f64, f64) {
+            if r <= 0.0 {
+                return (f64::from(u8::from(t >= from)), 0.0, 0.0);
+            }
+            let u = (t - from) / r;
+            if u <= 0.0 {
+                (0.0, 0.0, 0.0)
+            } else if u >= 1.0 {
+                (1.0, 0.0, 0.0)
+            } else {
+                (
+                    u * u * (3.0 - 2.0 * u),
+                    6.0 * u * (1.0 - u) / r,
+                    (6.0 - 12.0 * u) / (r * r),
+                )
+            }
         };
+        let (mut g, mut g_d, mut g_dd) = rise(0.0);
+        if t < 0.0 {
+            (g, g_d, g_dd) = (0.0, 0.0, 0.0);
+        }
+        if let Some(off) = off_s {
+            // g (1 - s): the product rule.
+            let (s, s_d, s_dd) = rise(off);
+            (g, g_d, g_dd) = (
+                g * (1.0 - s),
+                g_d * (1.0 - s) - g * s_d,
+                g_dd * (1.0 - s) - 2.0 * g_d * s_d - g * s_dd,
+            );
+        }
+        let mut out = [[0.0; 3]; 3];
+        if g == 0.0 && g_d == 0.0 && g_dd == 0.0 {
+            return out;
+        }
+        #[allow(clippy::needless_range_loop)] // j indexes the three axes of four arrays
         for j in 0..3 {
             let w = 2.0 * std::f64::consts::PI * self.frequency_hz[j];
             let a = self.amplitude_m[j];
-            let (sn, cs) = (w * t).sin_cos();
+            let (sn, cs) = (w * t + self.phase_rad[j]).sin_cos();
             let (x, x_d, x_dd) = (a * sn, a * w * cs, -a * w * w * sn);
             // (g x)' = g' x + g x', (g x)'' = g'' x + 2 g' x' + g x''.
-            let q = g * x;
-            let q_d = g_d * x + g * x_d;
-            let q_dd = g_dd * x + 2.0 * g_d * x_d + g * x_dd;
-            p.chi[j] += q;
-            p.chi_d[j] += q_d;
-            p.chi_dd[j] += q_dd;
-            p.pose.position[j] += q;
-            p.twist.linear[j] += q_d;
-            p.accel.linear[j] += q_dd;
+            out[0][j] = g * x;
+            out[1][j] = g_d * x + g * x_d;
+            out[2][j] = g_dd * x + 2.0 * g_d * x_d + g * x_dd;
         }
+        out
+    }
+
+    /// Add the probe to a desired point at time t (position, velocity, acceleration).
+    pub fn apply(&self, p: &mut crate::model::trajectory::TrajectoryPoint, t: f64) {
+        add_translation(p, &self.offset(t));
+    }
+}
+
+/// Add a translation with its velocity and acceleration (`[q, q_d, q_dd]`) to a desired point.
+pub fn add_translation(p: &mut crate::model::trajectory::TrajectoryPoint, q: &[[f64; 3]; 3]) {
+    #[allow(clippy::needless_range_loop)] // j indexes the three axes of six fields
+    for j in 0..3 {
+        p.chi[j] += q[0][j];
+        p.chi_d[j] += q[1][j];
+        p.chi_dd[j] += q[2][j];
+        p.pose.position[j] += q[0][j];
+        p.twist.linear[j] += q[1][j];
+        p.accel.linear[j] += q[2][j];
     }
 }
 
@@ -187,6 +236,10 @@ pub struct Sample {
     pub contact: bool,
     /// Measured wrench F_m.
     pub fm: Vec6,
+    /// The desired stiffness in effect (Diagnostics::kd) and the variable-impedance
+    /// controller's energy tank (J).
+    pub kd: Vec6,
+    pub tank_j: f64,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -403,6 +456,8 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
             kal_kd,
             contact,
             fm,
+            kd: d.kd,
+            tank_j: d.tank_j,
         });
         let contact_force = fe.fixed_rows::<3>(0).norm();
         if contact_force > scenario.contact_limit.max_force {

@@ -6,9 +6,13 @@
 //! of the 18 forces to the actuators' limit (counting), integrate, check the 18 strokes and the
 //! 18 pads against the contact limit. Samples are preallocated; a tick allocates nothing.
 
-use super::closed_loop::{ContactLimit, NoiseModel, RunError, Sample, noisy, noisy_pose};
+use super::closed_loop::{
+    ContactLimit, NoiseModel, PROBE_MAX_AMPLITUDE_M, Probe, RunError, Sample, add_translation,
+    noisy, noisy_pose,
+};
 use super::noise::SplitMix64;
 use super::plant::PlantError;
+use crate::control::identify::{IdentifySettings, RingsIdentifier, TorsoEstimate};
 use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
 use crate::control::{ControlInput, Controller, tracking_error};
 use crate::model::coupled_torso::CoupledTorso;
@@ -40,6 +44,115 @@ pub struct MachineScenario {
     /// of the three SGPs (as in the controllers) and of the machine they form. `None`: the
     /// decentralised design, each controller's forces as it computes them.
     pub coupled: Option<CoupledModel>,
+    /// The torso identified online at each ring (`control::identify`), or not: on ring k's
+    /// motion in {H} (from the measured poses of the SGPs below it) and the measured wrench it
+    /// exerts on the torso, in {H} (the patient frame).
+    pub identify: Option<IdentifySettings>,
+    /// A small probing motion of each ring (T11, T7, T4) in {H}. SGP k's desired pose gets its
+    /// ring's probe less the probe of the ring below it (in {A_k} at rest), so each ring moves
+    /// at its own frequencies and its identification is not fed its neighbours' motion alike.
+    pub probe: Option<[Probe; 3]>,
+}
+
+/// The machine's default probe: 2 mm on x, y, z of each ring (the bound: the T4 ring, at the
+/// top of three yielding SGPs, moves about half of it), nine frequencies 0.45 Hz apart from
+/// 1 Hz (T11 at 1.0, 2.35, 3.7 Hz; T7 at 1.45, 2.8, 4.15; T4 at 1.9, 3.25, 4.6) so that each
+/// ring's axes differ from every other's within the identification's memory, and phases by the
+/// golden angle (2.4 rad apart in that order) so they do not all start together: started in
+/// phase, the nine sinusoids are nearly collinear for the first second and the T4 ring's
+/// estimate was 13 to 17 % off at 2 s on 2 of 8 seeds (docs/model.md).
+pub fn machine_default_probe() -> [Probe; 3] {
+    const GOLDEN_ANGLE: f64 = 2.399_963_229_728_653;
+    let f = |i: f64| 1.0 + 0.45 * i;
+    let p = |i: f64| (i * GOLDEN_ANGLE) % std::f64::consts::TAU;
+    let at = |i: [f64; 3]| Probe {
+        amplitude_m: [PROBE_MAX_AMPLITUDE_M; 3],
+        frequency_hz: i.map(f),
+        phase_rad: i.map(p),
+        ..Probe::default_probe()
+    };
+    [
+        at([0.0, 3.0, 6.0]),
+        at([1.0, 4.0, 7.0]),
+        at([2.0, 5.0, 8.0]),
+    ]
+}
+
+/// The rings' probing motion switched on and off over a session (the rig's, and the host's
+/// copy of it): on at a time, ramped in from then; off at a time, ramped out from then
+/// ([`Probe::offset_until`]), so the motion stays smooth whenever it is switched.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ProbeSwitch {
+    /// When it was switched on, and, since then, when off (s, the caller's clock).
+    on_since: Option<f64>,
+    off_at: Option<f64>,
+    /// Switched on again while ramping out: on again once the ramp out has ended.
+    again: bool,
+}
+
+impl ProbeSwitch {
+    /// Switch on or off at time t (no change when it already is).
+    pub fn set(&mut self, on: bool, t: f64) {
+        match (on, self.on_since, self.off_at) {
+            (true, None, _) => (self.on_since, self.off_at) = (Some(t), None),
+            // On again while ramping out: the ramp out ends first (a smooth restart from
+            // amplitude zero), then it is on again.
+            (true, Some(_), Some(_)) => self.again = true,
+            (false, Some(_), None) => self.off_at = Some(t),
+            (false, Some(_), Some(_)) => self.again = false,
+            _ => {}
+        }
+    }
+
+    /// Whether it is on, or will be once its ramp out ends.
+    pub fn is_on(&self) -> bool {
+        (self.on_since.is_some() && self.off_at.is_none()) || self.again
+    }
+
+    /// The rings' offsets at time t (none when off and ramped out).
+    pub fn offsets(&mut self, probes: &[Probe; 3], t: f64) -> Option<[[[f64; 3]; 3]; 3]> {
+        let since = self.on_since?;
+        let off = self.off_at.map(|o| o - since);
+        let ramp = probes.iter().fold(0.0f64, |m, p| m.max(p.ramp_s));
+        if let Some(o) = off
+            && t - since > o + ramp
+        {
+            let again = self.again;
+            *self = Self::default();
+            if again {
+                self.on_since = Some(t);
+            }
+            return None;
+        }
+        Some(probes.map(|p| p.offset_until(t - since, off)))
+    }
+}
+
+/// SGP k's share of the rings' probes: ring k's offset less ring k-1's (the hip's is none),
+/// turned into {A_k} at rest (`base_rest`: SGP k's base frame at the machine's rest, in {H}).
+pub fn sgp_probe(k: usize, rings: &[[[f64; 3]; 3]; 3], base_rest: &Pose) -> [[f64; 3]; 3] {
+    let inv = base_rest.rotation.inverse();
+    std::array::from_fn(|i| {
+        let mut v = Vec3::from(rings[k][i]);
+        if k > 0 {
+            v -= Vec3::from(rings[k - 1][i]);
+        }
+        (inv * v).into()
+    })
+}
+
+/// Each SGP's base frame {A_k} at the machine's rest, in {H}.
+pub fn base_rest(ex: &Exoskeleton) -> [Pose; 3] {
+    let rings = ex.ring_poses(&ex.rest);
+    std::array::from_fn(|k| rings[k].compose(&ex.mounts[k]))
+}
+
+/// Ring k's pose as the identification takes it: its position in {H} and its rotation from
+/// rest as a rotation vector in {H} (small for a ring).
+pub fn ring_chi(ring: &Pose, rest: &Pose) -> [f64; 6] {
+    let r = (ring.rotation * rest.rotation.inverse()).scaled_axis();
+    let p = ring.position;
+    [p.x, p.y, p.z, r.x, r.y, r.z]
 }
 
 /// The controllers' model for the coupled computed torque: each SGP's (perturbed) model, the
@@ -109,6 +222,9 @@ pub struct MachineRunResult {
     pub contact_limit_ticks: u64,
     pub contact_limit_first_s: Option<f64>,
     pub contact_force_limit: f64,
+    /// The torso's online estimate at each ring (T11, T7, T4) at each sample (empty without
+    /// identification).
+    pub identified: Vec<[TorsoEstimate; 3]>,
 }
 
 /// A trajectory point of a held pose (an SGP without a trajectory of its own).
@@ -159,6 +275,7 @@ pub fn simulate_machine(
         contact_limit_ticks: 0,
         contact_limit_first_s: None,
         contact_force_limit: limit_n,
+        identified: Vec::new(),
     };
     let bad = |out: &mut MachineRunResult, e: String| {
         out.error = Some((None, RunError::BadSettings(e)));
@@ -183,8 +300,28 @@ pub fn simulate_machine(
         bad(&mut out, e);
         return out;
     }
+    if let Some(e) = scenario
+        .probe
+        .iter()
+        .flatten()
+        .find_map(|p| p.check().err())
+    {
+        bad(&mut out, e);
+        return out;
+    }
+    let mut identifier = match scenario.identify.map(RingsIdentifier::new).transpose() {
+        Ok(i) => i,
+        Err(e) => {
+            bad(&mut out, e);
+            return out;
+        }
+    };
     let ex = &scenario.machine;
-    let torso = scenario.torso.as_ref();
+    // The torso at the time of the tick (its variation); cloned once, before the loop.
+    let mut torso_now = scenario.torso.clone();
+    let ring_rest = ex.ring_poses(&ex.rest);
+    // Each SGP's base {A_k} at rest, in {H}: the probe's difference is turned into it.
+    let base_rest = base_rest(ex);
     let mut state = MachineSimState {
         machine: ex.rest_state(),
         torso: Default::default(),
@@ -198,13 +335,21 @@ pub fn simulate_machine(
     let noise = &scenario.noise;
     let n = machine_tick_count(scenario);
     out.samples.reserve_exact(n);
+    if identifier.is_some() {
+        out.identified.reserve_exact(n);
+    }
     let dt = scenario.dt;
     let substeps = scenario.substeps.max(1);
     for tick in 0..n {
         let t = tick as f64 * dt;
+        if let Some(tr) = torso_now.as_mut() {
+            tr.time = t;
+        }
+        let torso = torso_now.as_ref();
         let chain = chain_motion(ex, &state.machine, &[Accel::default(); 3]);
         let rings = [chain.rings[1], chain.rings[2], chain.rings[3]];
         let forces = torso.map(|tr| tr.forces(&rings, &state.torso));
+        let probe = scenario.probe.map(|p| p.map(|p| p.offset(t)));
         let on_torso = forces.map_or([Vec6::zeros(); 3], |f| f.on_torso);
         let pads = forces.map_or([[0.0; 6]; 3], |f| f.pads);
         let mut command = [[0.0; 6]; 3];
@@ -213,7 +358,10 @@ pub fn simulate_machine(
         let mut measured_wrench = [Vec6::zeros(); 3];
         let mut desired_accel = [Accel::default(); 3];
         for k in 0..3 {
-            let d = desired(scenario, k, t);
+            let mut d = desired(scenario, k, t);
+            if let Some(q) = &probe {
+                add_translation(&mut d, &sgp_probe(k, q, &base_rest[k]));
+            }
             desired_accel[k] = d.accel;
             let (pose, twist) = (state.machine.pose[k], state.machine.twist[k]);
             // The wrench ring k exerts on the torso, at O_Bk, in {A_k} (what SGP k's controller
@@ -268,10 +416,22 @@ pub fn simulate_machine(
                 kal_kd,
                 contact: torso.is_some(),
                 fm,
+                kd: diag.kd,
+                tank_j: diag.tank_j,
             });
         }
         if out.error.is_some() {
             break;
+        }
+        if let Some(id) = identifier.as_mut() {
+            // Each ring's motion in {H} from the measured poses of the SGPs below it, and its
+            // measured wrench turned from {A_k} into {H}.
+            let m = chain_motion(ex, &measured, &[Accel::default(); 3]);
+            let chi = std::array::from_fn(|k| ring_chi(&m.rings[k + 1].pose, &ring_rest[k + 1]));
+            let rate = std::array::from_fn(|k| m.rings[k + 1].twist.to_vector());
+            let w = std::array::from_fn(|k| rotate(&m.base[k].rotation, &measured_wrench[k]));
+            id.update(&chi, &rate, &w, dt);
+            out.identified.push(id.estimate());
         }
         if let Some(model) = &scenario.coupled {
             match coupled_torque(
@@ -341,8 +501,11 @@ pub fn simulate_machine(
             break; // the last tick records the state at the end
         }
         let h = dt / substeps as f64;
-        for _ in 0..substeps {
-            match rk4_step(ex, torso, &state, &tau, h) {
+        for i in 0..substeps {
+            if let Some(tr) = torso_now.as_mut() {
+                tr.time = t + i as f64 * h;
+            }
+            match rk4_step(ex, torso_now.as_ref(), &state, &tau, h) {
                 Ok(s) => state = s,
                 Err(e) => {
                     out.error = Some((

@@ -156,6 +156,13 @@ pub struct MachineRunRequest {
     /// The coupled computed torque (`ic-coupled`, `mraic-coupled`): the controllers' machine
     /// model feeds each SGP's base motion and the reaction of the SGP above forward.
     pub coupled: bool,
+    /// Identify the torso online at each ring (`control::identify`).
+    pub identify: Option<crate::control::identify::IdentifySettings>,
+    /// A small probing motion of each ring in {H} ([`super::machine_loop::machine_default_probe`]).
+    pub probe: Option<[super::closed_loop::Probe; 3]>,
+    /// The coupled torso changes over the run (a stiffness step, a drift, breathing), in
+    /// place of the torso file's own `[variation]`.
+    pub variation: Option<crate::model::torso::TorsoVariation>,
 }
 
 impl MachineRunRequest {
@@ -176,6 +183,9 @@ impl MachineRunRequest {
             correction: 1.0,
             parameters: Default::default(),
             coupled: false,
+            identify: None,
+            probe: None,
+            variation: None,
         }
     }
 }
@@ -241,9 +251,12 @@ pub fn prepare_machine_on(
             Some(t) => {
                 let mut t = t.clone();
                 req.torso.apply_torso(&mut t)?;
+                if let Some(v) = req.variation {
+                    t.variation = v;
+                }
                 Some(t)
             }
-            None if req.torso != EnvironmentChange::NONE => {
+            None if req.torso != EnvironmentChange::NONE || req.variation.is_some() => {
                 return Err("a torso change needs a machine with its coupled torso".into());
             }
             None => None,
@@ -262,6 +275,8 @@ pub fn prepare_machine_on(
             ..ContactLimit::default()
         },
         coupled: None,
+        identify: req.identify,
+        probe: req.probe,
     };
     let mut scenario = scenario;
     // The paper's run-B gains on every SGP (the decentralised design: the same controller law,
@@ -398,10 +413,12 @@ impl MachineRunOutcome {
                 contact_limit_ticks: r.contact_limit_ticks,
                 contact_limit_first_s: r.contact_limit_first_s,
                 contact_force_limit: r.contact_force_limit,
-                identified: Vec::new(),
+                // Ring k's identification (in {H}; shown alone: this view has no torso).
+                identified: r.identified.iter().map(|e| e[k]).collect(),
             },
             controller: format!("{} (SGP{})", self.controller, k + 1),
             reference,
+            force_band: None,
             desired: ic_gains(PaperRun::B),
         }
     }

@@ -95,6 +95,16 @@ pub struct RunOutcome {
     pub reference: Option<(Vec6, Vec6)>,
     /// The desired impedance the Kalman estimate is compared with.
     pub desired: ImpedanceGains,
+    /// The band the controller keeps the corrective force in (N; the variable-impedance
+    /// controller's `band_lo_n`, `band_hi_n`), for the plots.
+    pub force_band: Option<(f64, f64)>,
+}
+
+/// The corrective force's band among a controller's parameters (`band_lo_n`, `band_hi_n`).
+pub fn force_band(controller: &dyn Controller) -> Option<(f64, f64)> {
+    let p = controller.parameters();
+    let value = |name: &str| p.iter().find(|s| s.name == name).map(|s| s.value);
+    Some((value("band_lo_n")?, value("band_hi_n")?))
 }
 
 /// The scenario and the controller of a request, ready to run.
@@ -116,6 +126,7 @@ pub fn run_request(req: &RunRequest) -> Result<RunOutcome, String> {
     let result = simulate(&scenario, controller.as_mut());
     Ok(RunOutcome {
         controller: controller.name().to_string(),
+        force_band: force_band(controller.as_ref()),
         scenario,
         result,
         reference,

@@ -88,6 +88,47 @@ impl TorsoIdentified {
     }
 }
 
+impl TorsoIdentified {
+    /// Each ring's (T11, T7, T4) last estimate beside the coupled torso's own impedance at that
+    /// ring then ([`CoupledTorso::ring_impedance`]'s diagonals, in {H}: the ring's pads in series
+    /// with the levels and the spine, the other rings held where they were), for the `sgpk`
+    /// summaries of a machine run; none where the run did not identify or has no torso.
+    ///
+    /// [`CoupledTorso::ring_impedance`]: crate::model::coupled_torso::CoupledTorso::ring_impedance
+    pub fn of_machine(
+        run: &super::machine_loop::MachineRunResult,
+        scenario: &super::machine_loop::MachineScenario,
+    ) -> [Option<Self>; 3] {
+        let (Some(e), Some(last), Some(torso)) = (
+            run.identified.last(),
+            run.samples.last(),
+            scenario.torso.as_ref(),
+        ) else {
+            return [None, None, None];
+        };
+        let ex = &scenario.machine;
+        let poses = last
+            .sgp
+            .map(|s| crate::model::pose::Pose::from_xyz_angles(&s.chi));
+        let rings = ex.ring_poses(&poses);
+        let mut at = torso.clone();
+        at.time = last.t;
+        let rings = [rings[1], rings[2], rings[3]];
+        std::array::from_fn(|k| {
+            let (kk, cc) = at.ring_impedance(k, &rings)?;
+            Some(Self {
+                stiffness: e[k].stiffness.into(),
+                stiffness_truth: kk.diagonal().into(),
+                damping: e[k].damping.into(),
+                damping_truth: cc.diagonal().into(),
+                rest: e[k].rest.into(),
+                excitation: e[k].excitation.into(),
+                t_s: last.t,
+            })
+        })
+    }
+}
+
 fn stats<'a>(it: impl Iterator<Item = &'a super::closed_loop::Sample>) -> ErrorStats {
     let mut sq = [0.0; 6];
     let mut mx = [0.0f64; 6];

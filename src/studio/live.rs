@@ -328,19 +328,23 @@ impl StudioApp {
         let outcome = self.outcome.get_or_insert_with(|| {
             // The whole bounded history at once (1 kHz): no doubling of a large buffer later.
             let bound = (recent_s * 1000.0 * 1.05) as usize + older + 4096;
-            outcome_of_live(
+            let mut o = outcome_of_live(
                 Vec::with_capacity(bound),
                 &live.rig,
                 &live.machine,
                 1,
                 frames[0].controller,
-            )
+            );
+            o.result.identified.reserve_exact(bound);
+            o
         });
         let ex = &live.machine.exoskeleton;
         let limits = self.limits.get_or_insert_with(|| live_limits_start(ex));
         let mut new_scene = false;
         for f in &frames {
             outcome.result.samples.push(f.samples[1]);
+            // T7's identification, SGP2's ring (the plots show SGP2), with the samples.
+            outcome.result.identified.push(f.identified[1]);
             live_limits_update(limits, f);
             match &mut self.scene {
                 Some(scene) => {
@@ -357,7 +361,14 @@ impl StudioApp {
                 }
             }
         }
-        crate::scene::bound_history(&mut outcome.result.samples, |s| s.t, recent_s, older);
+        let r = &mut outcome.result;
+        crate::scene::bound_history_with(
+            &mut r.samples,
+            |s| s.t,
+            recent_s,
+            older,
+            &mut r.identified,
+        );
         if let Some(scene) = &mut self.scene {
             scene.bound_history(recent_s, older / 10);
         }

@@ -711,19 +711,19 @@ impl StudioApp {
         changed |= ui
             .add(egui::Slider::new(&mut self.study.run.noise_scale, 0.0..=3.0).text("noise scale"))
             .changed();
-        if !self.study.is_machine() {
-            ui.horizontal(|ui| {
+        // Runs B-D identify the torso at SGP2's ring, run M at each ring (the plots show the
+        // chosen SGP's); the torso file is a `[[pad]]` file, or run M's coupled torso.
+        ui.horizontal(|ui| {
+            changed |= ui
+                .checkbox(&mut self.study.run.identify, "identify the torso")
+                .changed();
+            ui.add_enabled_ui(self.study.run.identify, |ui| {
                 changed |= ui
-                    .checkbox(&mut self.study.run.identify, "identify the torso")
+                    .checkbox(&mut self.study.run.probe, "probing motion")
                     .changed();
-                ui.add_enabled_ui(self.study.run.identify, |ui| {
-                    changed |= ui
-                        .checkbox(&mut self.study.run.probe, "probing motion")
-                        .changed();
-                });
             });
-            changed |= optional_path_field(ui, "torso file", &mut self.study.run.torso_file);
-        }
+        });
+        changed |= optional_path_field(ui, "torso file", &mut self.study.run.torso_file);
         ui.separator();
         ui.label("patient");
         let mut scan = self.study.patient.scan.display().to_string();

@@ -146,7 +146,18 @@ pub fn plot_series_in(
     match kind {
         PlotKind::ErrorAndReference => groups(&["e", "em"], 3),
         PlotKind::ErrorMinusReference => groups(&["e_minus_em"], 6),
-        PlotKind::Wrench => groups(&["fe"], 3),
+        PlotKind::Wrench => {
+            let mut v = groups(&["fe"], 3);
+            // The variable-impedance controller's band, on the force's magnitude.
+            if let Some((lo, hi)) = outcome.force_band {
+                let fe = channels::group("fe").take(3).collect::<Vec<_>>();
+                let norm = |x: &Sample| fe.iter().map(|c| c.value(x).powi(2)).sum::<f64>().sqrt();
+                v.push(("|fe| (N)".into(), points(&norm)));
+                v.push(constant(format!("band {lo:.0} N"), lo));
+                v.push(constant(format!("band {hi:.0} N"), hi));
+            }
+            v
+        }
         PlotKind::ActuatorForces => {
             let limit = outcome.scenario.sgp.actuator.max_force;
             let mut v = groups(&["tau"], 6);
@@ -243,22 +254,31 @@ fn identification_series(
             EnvironmentModel::Plane(p) => (p.stiffness[axis], p.damping[axis]),
         }
     };
-    vec![
-        (
-            format!("k^ {} ({unit})", AXES[axis]),
-            pick(&|i| r.identified[i].stiffness[axis]),
-        ),
-        (
+    // The truth where the scenario knows it (a simulation's torso or plane); alone on the live
+    // rig and on a machine run's SGP view, whose scenario holds no torso.
+    let known = match &outcome.scenario.environment {
+        EnvironmentModel::Torso(torso) => !torso.elements.is_empty(),
+        EnvironmentModel::Plane(_) => true,
+    };
+    let mut out = vec![(
+        format!("k^ {} ({unit})", AXES[axis]),
+        pick(&|i| r.identified[i].stiffness[axis]),
+    )];
+    if known {
+        out.push((
             format!("k {} truth ({unit})", AXES[axis]),
             pick(&|i| truth(r.samples[i].t).0),
-        ),
-        (
-            format!("c^ {} x 10 ({damping_unit})", AXES[axis]),
-            pick(&|i| 10.0 * r.identified[i].damping[axis]),
-        ),
-        (
+        ));
+    }
+    out.push((
+        format!("c^ {} x 10 ({damping_unit})", AXES[axis]),
+        pick(&|i| 10.0 * r.identified[i].damping[axis]),
+    ));
+    if known {
+        out.push((
             format!("c {} truth x 10 ({damping_unit})", AXES[axis]),
             pick(&|i| 10.0 * truth(r.samples[i].t).1),
-        ),
-    ]
+        ));
+    }
+    out
 }
