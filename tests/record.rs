@@ -438,23 +438,22 @@ fn a_live_session_with_the_software_rig_is_recorded_like_a_simulation() {
     assert!(err.contains("telemetry messages"), "{err}");
     let d = decode(&path);
     // The recording's plots at the default 100 samples per second of rig time, its 3D frames
-    // at 25; the session log beside it has every message at 1 kHz. (2 s of wall time, and the
-    // frames still on their way when it ends.)
+    // at 25; the session log beside it has every message at 1 kHz. Judged against the messages
+    // the host took (its 2 s of wall time hold fewer on a loaded machine: 168 plot samples in a
+    // CI run with the other recordings rendering beside it), and the frames still on their way
+    // when it ends.
+    let (_, csv_rows) = read_partial_csv(&path.with_extension("session").join("telemetry.csv"));
+    let messages = csv_rows.len();
+    assert!(messages > 1400, "{messages} messages in 2 s at 1 kHz");
     let rows = d.rows("/plots/sgp2/e/x");
     assert!(
-        (180..=230).contains(&rows),
-        "{rows} samples in 2 s at 100 Hz"
+        rows.abs_diff(messages / 10) <= 15,
+        "{rows} samples for {messages} messages at 100 per 1000"
     );
     let frames = d.rows("/exo/sgp2/limb/1");
     assert!(
-        (45..=58).contains(&frames),
-        "{frames} 3D frames in 2 s at 25 Hz"
-    );
-    let (_, csv_rows) = read_partial_csv(&path.with_extension("session").join("telemetry.csv"));
-    assert!(
-        csv_rows.len() > 1800,
-        "{} messages in 2 s at 1 kHz",
-        csv_rows.len()
+        frames + 15 >= messages / 40 && frames <= messages / 40 + 8,
+        "{frames} 3D frames for {messages} messages at 25 per 1000"
     );
     assert_eq!(d.rows("/plots/sgp2/kal_kd/x"), rows);
     // Every SGP is plotted, each with its own impedance estimate and its ring's pads.
