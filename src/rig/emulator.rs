@@ -85,8 +85,11 @@ pub struct RigSim {
     pub true_stroke_mm: [f64; CHANNELS],
     /// True pad forces (N, + pushing into the torso) of the last tick.
     pub true_pad_n: [f64; CHANNELS],
-    /// The rings' probing motion (set-point byte 2), switched on and off by set-points.
+    /// The rings' probing motion (set-point byte 2), switched on and off by set-points; the
+    /// probes it runs and each SGP's base at rest (built once).
     pub probe: crate::sim::machine_loop::ProbeSwitch,
+    probes: [crate::sim::closed_loop::Probe; 3],
+    base_rest: [Pose; 3],
     /// The rig's own log of the three true platform poses at each telemetry timestamp (us), kept
     /// while it has room: reserve capacity to use it (the tick never grows it).
     pub log: Vec<(u64, [Pose; 3])>,
@@ -101,6 +104,7 @@ impl RigSim {
     /// The software rig of `machine`, at rest, disabled.
     pub fn with_machine(seed: u64, machine: RigMachine) -> Self {
         let ex = &machine.exoskeleton;
+        let base_rest = crate::sim::machine_loop::base_rest(ex);
         let units = std::array::from_fn(|k| {
             let (ic, mraic) = preset_controllers(&ex.sgps[k]);
             Unit {
@@ -138,6 +142,8 @@ impl RigSim {
             true_stroke_mm: [0.0; CHANNELS],
             true_pad_n: [0.0; CHANNELS],
             probe: Default::default(),
+            probes: crate::sim::machine_loop::machine_default_probe(),
+            base_rest,
             log: Vec::new(),
         }
     }
@@ -259,9 +265,8 @@ impl RigSim {
         let mut limit = false;
         // The torso's clock (its variation: a step, a drift, breathing).
         self.machine.torso.time = t;
-        let probes = crate::sim::machine_loop::machine_default_probe();
-        let probe = self.probe.offsets(&probes, t);
-        let base_rest = crate::sim::machine_loop::base_rest(&self.machine.exoskeleton);
+        let probe = self.probe.offsets(&self.probes, t);
+        let base_rest = &self.base_rest;
         // Each controller sees its SGP's pose and the wrench its ring's pads read.
         let sensed = self
             .machine
