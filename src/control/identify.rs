@@ -262,7 +262,14 @@ impl TorsoIdentifier {
         let (d, v) = (&x.d, &x.v);
         let phi = SVector::<f64, 6>::from([d[0], d[1], d[2], v[0], v[1], v[2]]);
         for (j, rls) in self.translation.iter_mut().enumerate() {
-            fit(rls, &phi, x.f[j], lambda, j, self.settings.min_excitation);
+            fit(
+                rls,
+                &phi,
+                x.f[j],
+                lambda,
+                (j, j + 3),
+                self.settings.min_excitation,
+            );
         }
         self.fit_rotations(&x, lambda);
         let (k, c) = self.estimate_impedance();
@@ -310,7 +317,14 @@ impl TorsoIdentifier {
         for (i, rls) in self.rotation.iter_mut().enumerate() {
             let j = i + 3;
             let phi = SVector::<f64, 2>::new(x.d[j], x.v[j]);
-            fit(rls, &phi, x.f[j], lambda, 0, self.settings.min_excitation);
+            fit(
+                rls,
+                &phi,
+                x.f[j],
+                lambda,
+                (0, 1),
+                self.settings.min_excitation,
+            );
         }
     }
 
@@ -384,23 +398,19 @@ struct Filtered {
     v: [f64; 6],
 }
 
-/// One RLS step on output y, forgetting only while the regressors `j` and `j + 3` (or 0 and 1
-/// for a rotation's) are excited.
+/// One RLS step on output y, forgetting only while the axis's own regressors `excited` (its
+/// displacement's and its rate's indices in `phi`) are excited.
 #[inline]
 fn fit<const N: usize>(
     rls: &mut Rls<N>,
     phi: &SVector<f64, N>,
     y: f64,
     lambda: f64,
-    j: usize,
+    excited: (usize, usize),
     min_excitation: f64,
 ) {
     rls.observe(phi, lambda);
-    let ex = if N == 2 {
-        rls.excitation(0, 1)
-    } else {
-        rls.excitation(j, j + 3)
-    };
+    let ex = rls.excitation(excited.0, excited.1);
     rls.update(
         phi,
         &SVector::<f64, 1>::new(y),

@@ -275,10 +275,7 @@ impl RigSim {
         for (k, u) in self.units.iter_mut().enumerate() {
             let mut desired = u.trajectory.sample(t - u.since);
             if let Some(q) = &probe {
-                crate::sim::closed_loop::add_translation(
-                    &mut desired,
-                    &crate::sim::machine_loop::sgp_probe(k, q, &base_rest[k]),
-                );
+                crate::sim::machine_loop::add_ring_probe(&mut desired, k, q, &base_rest[k]);
             }
             let input = ControlInput {
                 t,

@@ -72,22 +72,34 @@ impl RigMachine {
         self.exoskeleton.rest[k].to_xyz_angles()
     }
 
-    /// The wrench ring k+1 exerts on the torso, at O_Bk in SGP k's base frame {A_k} (the F_e its
-    /// controller and its impedance estimate take), from its six pads' readings (N, signed, +
-    /// pushing) and the three SGPs' poses: the force sensors are the only contact measurement.
-    pub fn pads_wrench(&self, poses: &[Pose; 3], pad_n: &[f64; 18]) -> [Vec6; 3] {
-        let ex = &self.exoskeleton;
-        let rings = ex.ring_poses(poses);
-        std::array::from_fn(|k| {
-            let w = self
-                .torso
-                .wrench_of_pads(k, &rings[k + 1], &pad_n[6 * k..6 * k + 6]);
-            let to_a = rings[k].compose(&ex.mounts[k]).rotation.inverse();
-            let f = to_a * crate::model::pose::Vec3::new(w[0], w[1], w[2]);
-            let m = to_a * crate::model::pose::Vec3::new(w[3], w[4], w[5]);
-            Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z)
-        })
+    /// The rings' poses in {H} (hip, T11, T7, T4) and the wrench each moving ring exerts on the
+    /// torso, at its origin, in {H}, from its six pads' readings (N, signed, + pushing) and the
+    /// three SGPs' poses: the force sensors are the only contact measurement.
+    pub fn rings_wrench(&self, poses: &[Pose; 3], pad_n: &[f64; 18]) -> ([Pose; 4], [Vec6; 3]) {
+        let rings = self.exoskeleton.ring_poses(poses);
+        let w = std::array::from_fn(|k| {
+            self.torso
+                .wrench_of_pads(k, &rings[k + 1], &pad_n[6 * k..6 * k + 6])
+        });
+        (rings, w)
     }
+
+    /// The wrench ring k+1 exerts on the torso, at O_Bk in SGP k's base frame {A_k} (the F_e its
+    /// controller and its impedance estimate take): [`Self::rings_wrench`] turned into {A_k}.
+    pub fn pads_wrench(&self, poses: &[Pose; 3], pad_n: &[f64; 18]) -> [Vec6; 3] {
+        let (rings, w) = self.rings_wrench(poses, pad_n);
+        in_base_frames(&self.exoskeleton, &rings, &w)
+    }
+}
+
+/// Wrenches given in {H} at each moving ring, expressed in each SGP's base frame {A_k}.
+pub fn in_base_frames(ex: &Exoskeleton, rings: &[Pose; 4], w: &[Vec6; 3]) -> [Vec6; 3] {
+    std::array::from_fn(|k| {
+        let to_a = rings[k].compose(&ex.mounts[k]).rotation.inverse();
+        let f = to_a * crate::model::pose::Vec3::new(w[k][0], w[k][1], w[k][2]);
+        let m = to_a * crate::model::pose::Vec3::new(w[k][3], w[k][4], w[k][5]);
+        Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z)
+    })
 }
 
 /// A trajectory that holds `chi` (longer than any session).

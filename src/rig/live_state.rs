@@ -71,7 +71,11 @@ pub struct LiveState {
     /// not yet applied (at the next message, as the targets).
     probe: crate::sim::machine_loop::ProbeSwitch,
     probe_pending: Option<bool>,
+    /// Each SGP's base and each ring at the machine's rest, in {H}, and the rings' probes: the
+    /// machine's, fixed for the session.
     base_rest: [Pose; 3],
+    ring_rest: [Pose; 4],
+    probes: [crate::sim::closed_loop::Probe; 3],
 }
 
 impl Default for LiveState {
@@ -99,6 +103,8 @@ impl LiveState {
             probe: Default::default(),
             probe_pending: None,
             base_rest: crate::sim::machine_loop::base_rest(&machine.exoskeleton),
+            ring_rest: machine.exoskeleton.ring_poses(&machine.exoskeleton.rest),
+            probes: crate::sim::machine_loop::machine_default_probe(),
             machine,
         }
     }
@@ -169,21 +175,18 @@ impl LiveState {
         if let Some(on) = self.probe_pending.take() {
             self.probe.set(on, t_s);
         }
-        let probes = crate::sim::machine_loop::machine_default_probe();
-        let probe = self.probe.offsets(&probes, t_s);
+        let probe = self.probe.offsets(&self.probes, t_s);
         let desired: [TrajectoryPoint; 3] = std::array::from_fn(|k| {
             let mut d = self.plans[k].sample(t_s - self.since);
             if let Some(q) = &probe {
-                crate::sim::closed_loop::add_translation(
-                    &mut d,
-                    &crate::sim::machine_loop::sgp_probe(k, q, &self.base_rest[k]),
-                );
+                crate::sim::machine_loop::add_ring_probe(&mut d, k, q, &self.base_rest[k]);
             }
             d
         });
         let pad_n: [f64; CHANNELS] = std::array::from_fn(|i| t.contact_n[i] as f64);
-        let wrench = self.machine.pads_wrench(&poses, &pad_n);
-        self.identify(&poses, &pad_n, dt);
+        let (rings, on_torso) = self.machine.rings_wrench(&poses, &pad_n);
+        let wrench = super::envelope::in_base_frames(&self.machine.exoskeleton, &rings, &on_torso);
+        self.identify(&rings, &on_torso, dt);
         let sgps = &self.machine.exoskeleton.sgps;
         let actuator_n: [f64; CHANNELS] = std::array::from_fn(|i| {
             t.duty_permille[i] as f64 * 1e-3 * sgps[i / 6].actuator.max_force
@@ -236,13 +239,10 @@ impl LiveState {
     }
 
     /// Each ring's identification: its pose in {H} from the three SGPs' (the strokes), its rate
-    /// by the difference to the previous message, its pads' wrench in {H}.
-    fn identify(&mut self, poses: &[Pose; 3], pad_n: &[f64; CHANNELS], dt: f64) {
-        let ex = &self.machine.exoskeleton;
-        let rings = ex.ring_poses(poses);
-        let rest = ex.ring_poses(&ex.rest);
+    /// by the difference to the previous message, its pads' wrench `on_torso` in {H}.
+    fn identify(&mut self, rings: &[Pose; 4], on_torso: &[Vec6; 3], dt: f64) {
         let chi: [[f64; 6]; 3] = std::array::from_fn(|k| {
-            crate::sim::machine_loop::ring_chi(&rings[k + 1], &rest[k + 1])
+            crate::sim::machine_loop::ring_chi(&rings[k + 1], &self.ring_rest[k + 1])
         });
         let rate: [Vec6; 3] = match self.prev_rings {
             Some(prev) => {
@@ -251,11 +251,6 @@ impl LiveState {
             None => [Vec6::zeros(); 3],
         };
         self.prev_rings = Some(chi);
-        let w: [Vec6; 3] = std::array::from_fn(|k| {
-            self.machine
-                .torso
-                .wrench_of_pads(k, &rings[k + 1], &pad_n[6 * k..6 * k + 6])
-        });
-        self.identifier.update(&chi, &rate, &w, dt);
+        self.identifier.update(&chi, &rate, on_torso, dt);
     }
 }

@@ -141,6 +141,17 @@ pub fn sgp_probe(k: usize, rings: &[[[f64; 3]; 3]; 3], base_rest: &Pose) -> [[f6
     })
 }
 
+/// SGP k's desired point with its share of the rings' probe offsets added ([`sgp_probe`]): the
+/// one way the machine loop, the software rig and the host's copy of the rig add the probe.
+pub fn add_ring_probe(
+    d: &mut TrajectoryPoint,
+    k: usize,
+    rings: &[[[f64; 3]; 3]; 3],
+    base_rest: &Pose,
+) {
+    add_translation(d, &sgp_probe(k, rings, base_rest));
+}
+
 /// Each SGP's base frame {A_k} at the machine's rest, in {H}.
 pub fn base_rest(ex: &Exoskeleton) -> [Pose; 3] {
     let rings = ex.ring_poses(&ex.rest);
@@ -360,7 +371,7 @@ pub fn simulate_machine(
         for k in 0..3 {
             let mut d = desired(scenario, k, t);
             if let Some(q) = &probe {
-                add_translation(&mut d, &sgp_probe(k, q, &base_rest[k]));
+                add_ring_probe(&mut d, k, q, &base_rest[k]);
             }
             desired_accel[k] = d.accel;
             let (pose, twist) = (state.machine.pose[k], state.machine.twist[k]);
