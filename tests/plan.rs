@@ -242,6 +242,35 @@ fn an_impossible_move_exits_3_naming_the_limit_and_a_fraction_below_one() {
     assert!(peaks(f + 0.01).iter().any(|l| l.passed()));
 }
 
+/// A target the Cobb angle jumps over toward the body axis (23 deg on the shipped patient: the
+/// thoracic curve reads 26.2 deg, then 18.8 once the reversal inside it reaches 5 deg) exits 3
+/// with the planner's limit, naming the jump on either side of the target, and checks the whole
+/// straightening (its Cobb angle the value given).
+#[test]
+fn a_target_the_cobb_angle_jumps_over_is_reported_with_the_jump() {
+    let dir = scratch("gap");
+    let plan = shipped_plan(&dir, "[target]\ncobb_deg = 23.0", "");
+    check_exits(&plan, &dir, 3);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/report.json")).unwrap())
+            .unwrap();
+    let v = &report["first_violation"];
+    assert_eq!(v["by"], "planner", "{v}");
+    let at = v["at"].as_str().unwrap();
+    assert!(at.contains("jumps from"), "{at}");
+    let numbers: Vec<f64> = at[at.find("jumps from").unwrap()..]
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    let (a, b) = (numbers[0], numbers[1]);
+    assert!(a > 23.0 && 23.0 > b, "{at}");
+    let whole = v["value"].as_f64().unwrap();
+    assert!(
+        (report["cobb_after_deg"].as_f64().unwrap() - whole).abs() < 1e-9 && whole < 23.0,
+        "{v}"
+    );
+}
+
 #[test]
 fn the_checks_coarser_torso_steps_give_the_simulations_peaks() {
     // The check advances the torso in 1 ms RK4 steps; the simulations in 0.25 ms. On a session
@@ -501,7 +530,8 @@ fn the_planner_meets_the_targets_it_says_it_meets_and_refuses_the_others() {
     };
     let prev = cobb(1.0);
     let whole = prev;
-    for target in [22.0, 24.0, 26.0, 28.0, 30.0, 32.0, 34.0] {
+    let before = cobb(0.0);
+    for target in [22.0, 23.0, 24.0, 26.0, 28.0, 30.0, 32.0, 34.0] {
         let p = plan_for_cobb(&plan.spine, &plan.machine, &plan.torso, target).unwrap();
         let after =
             major_cobb(&scolio_studio::plan::corrected_spine(&plan.spine, &p.moves, 1.0).unwrap());
@@ -513,6 +543,18 @@ fn the_planner_meets_the_targets_it_says_it_meets_and_refuses_the_others() {
             // Refused: what it gives instead is the whole straightening, which misses it.
             assert!((after - target).abs() > 0.05, "{target} refused at {after}");
             assert!((after - whole).abs() < 1e-6, "{target}: {after} vs {whole}");
+            // Between the angles the straightening passes through, it names the jump across
+            // the target; and it is a jump: no step of the straightening 10 times finer than
+            // the planner's (the angle moves by about 0.002 deg per step between jumps) meets it
+            // to the planner's 0.05 deg.
+            if whole < target && target < before {
+                let (a, b) = p.gap.unwrap_or_else(|| panic!("{target}: no gap named"));
+                assert!(a > target && target > b, "{target}: gap {a} .. {b}");
+                let near = (0..=4000)
+                    .map(|i| cobb(i as f64 / 4000.0))
+                    .any(|c| (c - target).abs() <= 0.05);
+                assert!(!near, "{target}: the straightening does come near it");
+            }
         }
         eprintln!("target {target}: {after:.2} deg, met {}", p.meets_target);
     }

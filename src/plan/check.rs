@@ -291,21 +291,38 @@ pub struct PlanCheck {
     pub peak_static_pad_n: f64,
 }
 
-/// The moves a plan checks (its own, or the planner's for its target Cobb angle) and whether
-/// they reach the target.
-pub fn resolve(plan: &Plan) -> Result<([VertebraMove; 3], bool), String> {
+/// The moves a plan checks, whether they reach its target, and where they do not, the jump of
+/// the Cobb angle across it ([`super::planner::Planned::gap`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Resolved {
+    pub moves: [VertebraMove; 3],
+    pub meets_target: bool,
+    pub gap: Option<(f64, f64)>,
+}
+
+/// The moves a plan checks: its own, or the planner's for its target Cobb angle.
+pub fn resolve(plan: &Plan) -> Result<Resolved, String> {
     match &plan.target {
-        super::Target::Moves(m) => Ok((*m, true)),
+        super::Target::Moves(m) => Ok(Resolved {
+            moves: *m,
+            meets_target: true,
+            gap: None,
+        }),
         super::Target::Cobb(c) => {
-            super::planner::plan_for_cobb(&plan.spine, &plan.machine, &plan.torso, *c)
-                .map(|p| (p.moves, p.meets_target))
+            super::planner::plan_for_cobb(&plan.spine, &plan.machine, &plan.torso, *c).map(|p| {
+                Resolved {
+                    moves: p.moves,
+                    meets_target: p.meets_target,
+                    gap: p.gap,
+                }
+            })
         }
     }
 }
 
 /// The moves a plan checks.
 pub fn resolve_moves(plan: &Plan) -> Result<[VertebraMove; 3], String> {
-    resolve(plan).map(|(m, _)| m)
+    resolve(plan).map(|r| r.moves)
 }
 
 /// A session at `fraction` of `moves`: its trajectory.
@@ -357,7 +374,11 @@ pub fn check(plan: &Plan) -> Result<PlanCheck, String> {
     if plan.sessions.is_empty() {
         return Err("a plan needs at least one session".into());
     }
-    let (moves, meets_target) = resolve(plan)?;
+    let Resolved {
+        moves,
+        meets_target,
+        gap,
+    } = resolve(plan)?;
     let cobb_before = major_cobb(&plan.spine);
     let cobb_at = |f: f64| corrected_spine(&plan.spine, &moves, f).map(|s| major_cobb(&s));
     let one = |i: usize| -> Result<SessionCheck, String> {
@@ -410,7 +431,13 @@ pub fn check(plan: &Plan) -> Result<PlanCheck, String> {
             session: 0,
             by: "planner",
             limit: "target Cobb angle".into(),
-            at: "no moves of T11, T7 and T4 toward the body axis reach it; the whole straightening is checked".into(),
+            at: match gap {
+                Some((before, after)) => format!(
+                    "no moves of T11, T7 and T4 toward the body axis reach it: toward the axis the major Cobb angle jumps from {before:.1} to {after:.1} deg, where a reversal of the tilt inside the curve reaches {:.0} deg and splits it; the whole straightening is checked",
+                    crate::patient::spine::MIN_REVERSAL_DEG
+                ),
+                None => "no moves of T11, T7 and T4 toward the body axis reach it; the whole straightening is checked".into(),
+            },
             t_s: 0.0,
             value: cobb_at(1.0)?,
             allowed: target,

@@ -39,6 +39,34 @@ pub struct Planned {
     /// Whether the moves reach the target. Where no moves toward the body axis do, the planner
     /// gives the whole straightening (every driven vertebra on the axis) and says so here.
     pub meets_target: bool,
+    /// Where the target is not met but lies between the Cobb angles the straightening passes
+    /// through: the major Cobb angle just before and just after the jump across it (deg).
+    pub gap: Option<(f64, f64)>,
+}
+
+/// The straightening's steps the gap is looked for at (fractions of the way to the axis).
+const GAP_STEPS: usize = 400;
+
+/// The jump of the major Cobb angle across `target` along the straightening (each driven
+/// vertebra toward the axis in proportion to its offset, by `offset`): the angle just before
+/// and just after it, where the angle passes the target by more than 1 deg in one step of
+/// 1/400 of the way (a reversal of the tilt inside the curve reaching
+/// `patient::spine::MIN_REVERSAL_DEG` splits it).
+fn gap_across(spine: &Spine, offset: &[f64; 3], target: f64) -> Option<(f64, f64)> {
+    let cobb = |f: f64| {
+        corrected_spine(spine, &coronal(offset.map(|y| -y * f)), 1.0)
+            .map(|sp| major_cobb(&sp))
+            .ok()
+    };
+    let mut prev = cobb(0.0)?;
+    for i in 1..=GAP_STEPS {
+        let c = cobb(i as f64 / GAP_STEPS as f64)?;
+        if (prev - target) * (c - target) < 0.0 && (prev - c).abs() > 1.0 {
+            return Some((prev, c));
+        }
+        prev = c;
+    }
+    None
 }
 
 /// The torso's load with the rings at `fraction` of `moves`: the sum of the pads' squared forces
@@ -200,6 +228,10 @@ pub fn plan_for_cobb(
         return Err(format!("target Cobb angle {target_deg} deg must be >= 0"));
     }
     let before = major_cobb(spine);
+    let offset: [f64; 3] = std::array::from_fn(|k| {
+        let i = crate::patient::spine::vertebra_index(DRIVEN[k]).expect("driven vertebrae exist");
+        spine.centres[i].y
+    });
     let done = |moves: [VertebraMove; 3], meets_target: bool| -> Result<Planned, String> {
         let cobb_deg = major_cobb(&corrected_spine(spine, &moves, 1.0)?);
         // Met is what the corrected spine measures, not what the search believed: the target,
@@ -215,16 +247,17 @@ pub fn plan_for_cobb(
             load_n2,
             peak_pad_n,
             meets_target,
+            gap: if meets_target {
+                None
+            } else {
+                gap_across(spine, &offset, target_deg)
+            },
         })
     };
     if target_deg >= before {
         return done([VertebraMove::default(); 3], true);
     }
     // The straightening direction: each driven vertebra back to the body axis (y = 0).
-    let offset: [f64; 3] = std::array::from_fn(|k| {
-        let i = crate::patient::spine::vertebra_index(DRIVEN[k]).expect("driven vertebrae exist");
-        spine.centres[i].y
-    });
     let n = offset.iter().map(|x| x * x).sum::<f64>().sqrt();
     let u0 = if n > 1e-9 {
         offset.map(|x| x.abs() / n)
