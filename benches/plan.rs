@@ -1,6 +1,9 @@
 //! Speed of a correction plan's check (issue "Correction plans"), on the 2-core CI machine:
 //! - the shipped patient, target 25 deg, 12 sessions (2 s ramp, 5 s hold, 2 s release): the
 //!   planner, every session's inverse dynamics and closed loop, the feasible fraction:  < 2 s
+//! - the studio's re-check after an edit, its first answer: the same plan's preview (the
+//!   planner, every session's inverse dynamics, the feasible fraction; the closed loops follow
+//!   in the background):                                                                < 300 ms
 //! - the planner alone (least torso load for 25 deg): reported.
 //!
 //! Run: `cargo bench --no-default-features --bench plan`.
@@ -34,6 +37,18 @@ fn bench(c: &mut Criterion) {
     group.sample_size(10);
     group.bench_function("check a 12-session plan (target 25 deg)", |b| {
         b.iter(|| black_box(scolio_studio::plan::check::check(&plan).unwrap()))
+    });
+    group.bench_function("studio re-check preview of the 12-session plan", |b| {
+        b.iter(|| {
+            black_box(
+                scolio_studio::plan::check::check_at(
+                    &plan,
+                    scolio_studio::plan::check::Depth::Preview,
+                    &|| true,
+                )
+                .unwrap(),
+            )
+        })
     });
     group.bench_function("planner: least-load moves for 25 deg", |b| {
         b.iter(|| {

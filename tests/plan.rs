@@ -271,21 +271,55 @@ fn a_target_the_cobb_angle_jumps_over_is_reported_with_the_jump() {
     );
 }
 
+/// The check advances the torso in RK4 steps of 2 ms where the torso's fastest mode allows it
+/// (`torso_substep`: |h lambda| <= 2), the simulations in 0.25 ms. On a session of the shipped
+/// plan the peaks agree to 1 % (they do to 0.01 %). On a torso ten times as stiff (its fastest
+/// mode about 3.2 times as fast) the step is shortened and the peaks still agree; the mechanism
+/// is that shortening: kept at 2 ms, RK4 is unstable there and the peaks are far off (asserted).
 #[test]
 fn the_checks_coarser_torso_steps_give_the_simulations_peaks() {
-    // The check advances the torso in 1 ms RK4 steps; the simulations in 0.25 ms. On a session
-    // of the shipped plan the peaks agree to 1 %.
+    use scolio_studio::plan::check::{
+        TORSO_SUBSTEP, inverse_dynamics_peaks, inverse_dynamics_peaks_within, resolve_moves,
+        torso_substep, trajectory_of,
+    };
     let dir = scratch("substep");
-    let (_, p) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 20.0", "")).unwrap();
-    let m = scolio_studio::plan::check::resolve_moves(&p).unwrap();
-    let s = *p.sessions.last().unwrap();
-    let t = scolio_studio::plan::check::trajectory_of(&p, &m, &s).unwrap();
-    let fine = scolio_studio::plan::check::inverse_dynamics_peaks_within(&p, &t, 2.5e-4).unwrap();
-    let coarse = scolio_studio::plan::check::inverse_dynamics_peaks(&p, &t).unwrap();
-    for (a, b) in fine.iter().zip(&coarse) {
-        eprintln!("{}: {:.4} vs {:.4} {}", a.limit, a.peak, b.peak, a.unit);
-        assert!((a.peak - b.peak).abs() <= 0.01 * a.peak, "{}", a.limit);
+    let (_, mut p) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 20.0", "")).unwrap();
+    let agree = |p: &scolio_studio::plan::Plan| {
+        let m = resolve_moves(p).unwrap();
+        let s = *p.sessions.last().unwrap();
+        let t = trajectory_of(p, &m, &s).unwrap();
+        let fine = inverse_dynamics_peaks_within(p, &t, 2.5e-4).unwrap();
+        let coarse = inverse_dynamics_peaks(p, &t).unwrap();
+        for (a, b) in fine.iter().zip(&coarse) {
+            eprintln!("{}: {:.4} vs {:.4} {}", a.limit, a.peak, b.peak, a.unit);
+            assert!((a.peak - b.peak).abs() <= 0.01 * a.peak, "{}", a.limit);
+        }
+        (t, fine)
+    };
+    assert_eq!(torso_substep(&p.torso), TORSO_SUBSTEP);
+    agree(&p);
+    for level in p.torso.levels.iter_mut() {
+        for pad in level.pads.iter_mut() {
+            pad.stiffness *= 10.0;
+        }
     }
+    for s in p.torso.segments.iter_mut() {
+        s.stiffness *= 10.0;
+    }
+    let h = torso_substep(&p.torso);
+    eprintln!("stiffer torso: {h:e} s");
+    assert!(h < 0.8 * TORSO_SUBSTEP, "{h}");
+    let (t, fine) = agree(&p);
+    let kept = inverse_dynamics_peaks_within(&p, &t, TORSO_SUBSTEP);
+    let off = kept.map_or(true, |k| {
+        k.iter()
+            .zip(&fine)
+            .any(|(a, b)| (a.peak - b.peak).abs() > 0.01 * b.peak || !a.peak.is_finite())
+    });
+    assert!(
+        off,
+        "2 ms steps on the stiff torso agree: the shortening is not what keeps them"
+    );
 }
 
 #[test]
@@ -557,5 +591,43 @@ fn the_planner_meets_the_targets_it_says_it_meets_and_refuses_the_others() {
             }
         }
         eprintln!("target {target}: {after:.2} deg, met {}", p.meets_target);
+    }
+}
+
+/// The studio's preview of an edit (`Depth::Preview`): everything of the full check but the
+/// closed loops, so its inverse dynamics, Cobb angles, moves and feasible fraction are the full
+/// check's exactly, no session has a closed loop, and its verdict is never stricter than the
+/// full one (the closed loops only add limits). A check asked to stop (a newer edit) runs no
+/// closed loop either.
+#[test]
+fn a_preview_is_the_full_check_without_the_closed_loops() {
+    use scolio_studio::plan::check::{Depth, check, check_at};
+    let dir = scratch("preview");
+    let (_, plan) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 28.0", "")).unwrap();
+    let full = check(&plan).unwrap();
+    let preview = check_at(&plan, Depth::Preview, &|| true).unwrap();
+    let stopped = check_at(&plan, Depth::Full, &|| false).unwrap();
+    assert_eq!(full.depth, Depth::Full);
+    for p in [&preview, &stopped] {
+        assert_eq!(p.depth, Depth::Preview);
+        assert_eq!(p.moves, full.moves);
+        assert_eq!(p.feasible_fraction, full.feasible_fraction);
+        assert!(
+            !full.feasible || p.feasible,
+            "a preview stricter than the full check"
+        );
+        for (a, b) in p.sessions.iter().zip(&full.sessions) {
+            assert!(a.closed_loop.is_none() && b.closed_loop.is_some());
+            assert_eq!(a.cobb_deg, b.cobb_deg);
+            assert_eq!(a.inverse_dynamics, b.inverse_dynamics);
+        }
+    }
+    // Where the full check fails on the inverse dynamics, so does the preview, at the same place.
+    if full
+        .first_violation
+        .as_ref()
+        .is_some_and(|v| v.by == "inverse dynamics")
+    {
+        assert_eq!(preview.first_violation, full.first_violation);
     }
 }

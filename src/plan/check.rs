@@ -20,10 +20,76 @@ use crate::sim::machine_runs::{MachineRun, MachineRunRequest, prepare_machine_on
 
 /// The sample period of the check's inverse dynamics (s): the session's quintics are smooth.
 pub const ANALYSIS_DT: f64 = 2e-3;
-/// The RK4 sub-step of the torso's levels in the check's inverse dynamics (s): their stiffest
-/// mode (near 140 Hz) at omega h = 0.9, well inside RK4's stability; the peaks agree with the
-/// simulations' 0.25 ms sub-steps to 1 % (`tests/plan.rs`), at a quarter of the cost.
-pub const TORSO_SUBSTEP: f64 = 1e-3;
+/// The longest RK4 sub-step of the torso's levels in the check's inverse dynamics (s): one step
+/// per sample. It is shortened where the torso's fastest mode needs it ([`torso_substep`]); on
+/// the shipped patient (fastest eigenvalue about -1290 1/s, a damped mode: h lambda = -2.6,
+/// inside RK4's -2.79) it stands, and the peaks agree with the simulations' 0.25 ms sub-steps
+/// to 0.01 % (`tests/plan.rs`) at an eighth of their cost.
+pub const TORSO_SUBSTEP: f64 = 2e-3;
+
+/// The torso's RK4 sub-step for the check: [`TORSO_SUBSTEP`] where it keeps every mode of the
+/// levels' motion, linearised at the rings' rest (x' = A x, x = (u, u_dot), A by central
+/// differences of the levels' accelerations), inside RK4's region of absolute stability
+/// (|R(h lambda)| <= 1 for each eigenvalue lambda, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24);
+/// else 0.8 of the longest step that does (found by bisection).
+pub fn torso_substep(torso: &crate::model::coupled_torso::CoupledTorso) -> f64 {
+    use crate::model::coupled_torso::TorsoState;
+    use crate::model::machine::RingMotion;
+    use nalgebra::SMatrix;
+    let rings = torso.ring_rest;
+    let base = torso.equilibrium(&rings).unwrap_or_default();
+    let motion = rings.map(|pose| RingMotion {
+        pose,
+        twist: Default::default(),
+        accel: Default::default(),
+    });
+    let accel = |s: &TorsoState| torso.forces(&motion, s).u_dd;
+    let mut a = SMatrix::<f64, 36, 36>::zeros();
+    let eps = 1e-7;
+    for j in 0..36 {
+        let (mut plus, mut minus) = (base, base);
+        let (l, i) = ((j % 18) / 6, j % 6);
+        if j < 18 {
+            plus.u[l][i] += eps;
+            minus.u[l][i] -= eps;
+            // Row j of A: u_j' = u_dot_j.
+            a[(j, j + 18)] = 1.0;
+        } else {
+            plus.u_dot[l][i] += eps;
+            minus.u_dot[l][i] -= eps;
+        }
+        let (p, m) = (accel(&plus), accel(&minus));
+        for r in 0..18 {
+            a[(18 + r, j)] = (p[r / 6][r % 6] - m[r / 6][r % 6]) / (2.0 * eps);
+        }
+    }
+    let lambda = a.complex_eigenvalues();
+    if lambda
+        .iter()
+        .any(|l| !(l.re.is_finite() && l.im.is_finite()))
+    {
+        return TORSO_SUBSTEP;
+    }
+    let stable = |h: f64| {
+        lambda.iter().all(|l| {
+            let z = l * h;
+            (1.0 + z + z * z / 2.0 + z * z * z / 6.0 + z * z * z * z / 24.0).norm() <= 1.0
+        })
+    };
+    if stable(TORSO_SUBSTEP) {
+        return TORSO_SUBSTEP;
+    }
+    let (mut lo, mut hi) = (0.0, TORSO_SUBSTEP);
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if stable(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.8 * lo
+}
 
 /// The names of the limits, in the order of [`LimitPeak`] lists.
 pub const LIMIT_NAMES: [&str; 4] = ["stroke", "actuator force", "pad force", "condition"];
@@ -115,7 +181,7 @@ pub fn inverse_dynamics_peaks(
     plan: &Plan,
     trajectory: &MachineTrajectory,
 ) -> Result<[LimitPeak; 4], String> {
-    inverse_dynamics_peaks_within(plan, trajectory, TORSO_SUBSTEP)
+    inverse_dynamics_peaks_within(plan, trajectory, torso_substep(&plan.torso))
 }
 
 /// [`inverse_dynamics_peaks`] with the torso's levels advanced in RK4 sub-steps of at most
@@ -130,6 +196,7 @@ pub fn inverse_dynamics_peaks_within(
     let mut peaks = limit_peaks(&plan.limits);
     let n = (trajectory.duration() / ANALYSIS_DT).round() as usize + 1;
     let mut levels = Default::default();
+    let (mut last_poses, mut cond) = (None, [0.0; 3]);
     for k in 0..n {
         let t = k as f64 * ANALYSIS_DT;
         let p = trajectory.sample(ex, t);
@@ -147,12 +214,14 @@ pub fn inverse_dynamics_peaks_within(
             .forces(&[chain.rings[1], chain.rings[2], chain.rings[3]], &levels)
             .pads;
         observe_pads(pad, &pads, t);
-        for (j, limbs) in id.limbs.iter().enumerate() {
-            condition.observe(
-                condition_number(&jacobian(limbs)),
-                || format!("SGP{}", j + 1),
-                t,
-            );
+        // The Jacobians' condition depends on the poses alone: computed again only where they
+        // moved (a hold keeps them, about half of a session).
+        if last_poses != Some(p.state.pose) {
+            cond = std::array::from_fn(|j| condition_number(&jacobian(&id.limbs[j])));
+            last_poses = Some(p.state.pose);
+        }
+        for (j, c) in cond.iter().enumerate() {
+            condition.observe(*c, || format!("SGP{}", j + 1), t);
         }
         levels = torso_step_within(
             ex,
@@ -248,7 +317,21 @@ pub struct SessionCheck {
     pub inverse_dynamics: Vec<LimitPeak>,
     /// An inverse dynamics that could not be completed, and why.
     pub inverse_dynamics_error: Option<String>,
-    pub closed_loop: ClosedLoopCheck,
+    /// What the closed loop did; None in a preview ([`Depth::Preview`]), which does not run it.
+    pub closed_loop: Option<ClosedLoopCheck>,
+}
+
+/// How much of a plan a check runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Depth {
+    /// Everything: the planner, every session's inverse dynamics and closed loop, the feasible
+    /// fraction. What `scolio plan check` writes.
+    Full,
+    /// All but the closed loops: the verdict and margins of what the plan needs of the machine
+    /// (the inverse dynamics), in a fraction of the time, for the studio to show while an edit's
+    /// full check runs. Its verdict can only be the full one's or more lenient (the closed loops
+    /// add limits, never remove one).
+    Preview,
 }
 
 /// The first limit a plan passes.
@@ -289,6 +372,9 @@ pub struct PlanCheck {
     /// forces (N^2) and the largest (N).
     pub torso_load_n2: f64,
     pub peak_static_pad_n: f64,
+    /// How much of the plan was checked (not in report.json, which is always a full check).
+    #[serde(skip)]
+    pub depth: Depth,
 }
 
 /// The moves a plan checks, whether they reach its target, and where they do not, the jump of
@@ -371,6 +457,17 @@ pub fn feasible_fraction(plan: &Plan, moves: &[VertebraMove; 3], times: &Session
 
 /// Check every session of `plan` (the sessions on the machine's cores, two at a time on two).
 pub fn check(plan: &Plan) -> Result<PlanCheck, String> {
+    check_at(plan, Depth::Full, &|| true)
+}
+
+/// Check `plan` to `depth`. `wanted` is asked before each session's closed loop: once it says
+/// no (a newer edit supersedes this one), the closed loops left are not run and the check
+/// returns what it has as a preview.
+pub fn check_at(
+    plan: &Plan,
+    depth: Depth,
+    wanted: &(dyn Fn() -> bool + Sync),
+) -> Result<PlanCheck, String> {
     if plan.sessions.is_empty() {
         return Err("a plan needs at least one session".into());
     }
@@ -395,7 +492,8 @@ pub fn check(plan: &Plan) -> Result<PlanCheck, String> {
             cobb_deg: cobb_at(session.fraction)?,
             inverse_dynamics,
             inverse_dynamics_error,
-            closed_loop: closed_loop(plan, &trajectory, i),
+            closed_loop: (depth == Depth::Full && wanted())
+                .then(|| closed_loop(plan, &trajectory, i)),
         })
     };
     let n = plan.sessions.len();
@@ -458,6 +556,11 @@ pub fn check(plan: &Plan) -> Result<PlanCheck, String> {
     };
     let (load, peak_pad) = super::planner::torso_load(&plan.machine, &plan.torso, &moves, 1.0)
         .unwrap_or((f64::NAN, f64::NAN));
+    let depth = if sessions.iter().all(|s| s.closed_loop.is_some()) {
+        Depth::Full
+    } else {
+        Depth::Preview
+    };
     Ok(PlanCheck {
         name: plan.name.clone(),
         controller: plan.control.name(),
@@ -476,6 +579,7 @@ pub fn check(plan: &Plan) -> Result<PlanCheck, String> {
         cobb_at_feasible_fraction_deg: cobb_at(fraction)?,
         torso_load_n2: load,
         peak_static_pad_n: peak_pad,
+        depth,
     })
 }
 
@@ -499,7 +603,7 @@ fn first_in(s: &SessionCheck) -> Option<Violation> {
     for p in &s.inverse_dynamics {
         consider("inverse dynamics", p);
     }
-    for p in &s.closed_loop.limits {
+    for p in s.closed_loop.iter().flat_map(|c| &c.limits) {
         consider("closed loop", p);
     }
     if found.is_none() {
@@ -513,13 +617,15 @@ fn first_in(s: &SessionCheck) -> Option<Violation> {
                 value: f64::NAN,
                 allowed: f64::NAN,
             });
-        } else if let Some(e) = &s.closed_loop.stopped {
+        } else if let Some(cl) = &s.closed_loop
+            && let Some(e) = &cl.stopped
+        {
             found = Some(Violation {
                 session: s.session,
                 by: "closed loop",
                 limit: "run stopped".into(),
                 at: e.clone(),
-                t_s: s.closed_loop.limits[0].t_s,
+                t_s: cl.limits[0].t_s,
                 value: f64::NAN,
                 allowed: f64::NAN,
             });

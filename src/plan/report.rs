@@ -155,18 +155,23 @@ of the closed loop: {ctrl}. Static torso load at the full correction: peak pad {
         for p in &s.inverse_dynamics {
             h += &cell(p);
         }
-        for p in &s.closed_loop.limits {
-            h += &cell(p);
+        match &s.closed_loop {
+            Some(cl) => {
+                for p in &cl.limits {
+                    h += &cell(p);
+                }
+                let e = cl.rms_error_mm;
+                let _ = write!(
+                    h,
+                    "<td>{:.2} / {:.2} / {:.2}</td><td>{}</td></tr>",
+                    e[0],
+                    e[1],
+                    e[2],
+                    esc(cl.stopped.as_deref().unwrap_or(""))
+                );
+            }
+            None => h += "<td colspan=5>closed loop not run (a preview)</td></tr>",
         }
-        let e = s.closed_loop.rms_error_mm;
-        let _ = write!(
-            h,
-            "<td>{:.2} / {:.2} / {:.2}</td><td>{}</td></tr>",
-            e[0],
-            e[1],
-            e[2],
-            esc(s.closed_loop.stopped.as_deref().unwrap_or(""))
-        );
     }
     h += "</table><h2>Figures</h2>";
     h += &figures(plan, c)?;
@@ -337,7 +342,9 @@ fn figures(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
             format!("{name} (CL)"),
             light[j],
             per_session(&|s| {
-                100.0 * s.closed_loop.limits[j].margin / s.closed_loop.limits[j].allowed
+                s.closed_loop.as_ref().map_or(f64::NAN, |c| {
+                    100.0 * c.limits[j].margin / c.limits[j].allowed
+                })
             }),
         ));
     }

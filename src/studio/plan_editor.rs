@@ -5,10 +5,12 @@
 //! view, its limiting limb or pad picked.
 
 use super::StudioApp;
-use crate::plan::check::PlanCheck;
+use crate::plan::check::{Depth, PlanCheck, check_at};
 use crate::plan::file::{PlanFile, open_plan, parse_plan, plan_toml};
 use crate::plan::{DRIVEN, Limits, Plan, PlanControl, Target, VertebraMove, rising_sessions};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
 /// The sessions' generator: how many, the fraction's rise, each session's times.
@@ -43,7 +45,8 @@ pub struct PlanEditor {
     pub path: String,
     pub file: PlanFile,
     pub schedule: Schedule,
-    /// The check of the latest edit, once it arrives; `checking` while one runs.
+    /// The check of the latest edit, once it arrives (its preview first, then the full check);
+    /// `checking` until the full check arrives.
     pub check: Option<PlanCheck>,
     pub checking: bool,
     pub error: Option<String>,
@@ -51,6 +54,8 @@ pub struct PlanEditor {
     jobs: Sender<(u64, Plan)>,
     done: Receiver<CheckResult>,
     latest: u64,
+    /// The newest edit's number, shared with the checker (which drops a superseded check).
+    newest: Arc<AtomicU64>,
 }
 
 impl PlanEditor {
@@ -59,18 +64,32 @@ impl PlanEditor {
     pub fn new(landmarks: PathBuf, machine: PathBuf, wake: impl Fn() + Send + 'static) -> Self {
         let (jobs, job_rx) = channel::<(u64, Plan)>();
         let (done_tx, done) = channel::<CheckResult>();
+        let newest = Arc::new(AtomicU64::new(0));
+        let seen = Arc::clone(&newest);
         std::thread::Builder::new()
             .name("scolio-plan".into())
             .spawn(move || {
+                // Each edit: a preview (no closed loops) at once, then the full check, both sent;
+                // a newer edit stops the full check between sessions and goes first.
                 while let Ok(mut next) = job_rx.recv() {
                     while let Ok(newer) = job_rx.try_recv() {
                         next = newer;
                     }
                     let (generation, plan) = next;
-                    let r = crate::plan::check::check(&plan);
-                    wake();
-                    if done_tx.send((generation, r)).is_err() {
-                        break;
+                    let wanted = || seen.load(Ordering::Relaxed) == generation;
+                    for depth in [Depth::Preview, Depth::Full] {
+                        if !wanted() {
+                            break;
+                        }
+                        let r = check_at(&plan, depth, &wanted);
+                        let failed = r.is_err();
+                        wake();
+                        if done_tx.send((generation, r)).is_err() {
+                            return;
+                        }
+                        if failed {
+                            break;
+                        }
                     }
                 }
             })
@@ -101,6 +120,7 @@ impl PlanEditor {
             jobs,
             done,
             latest: 0,
+            newest,
         };
         editor.apply_schedule();
         editor
@@ -124,6 +144,7 @@ impl PlanEditor {
         match open_plan(&self.file) {
             Ok(plan) => {
                 self.latest += 1;
+                self.newest.store(self.latest, Ordering::Relaxed);
                 self.checking = true;
                 self.error = None;
                 let _ = self.jobs.send((self.latest, plan));
@@ -135,24 +156,35 @@ impl PlanEditor {
         }
     }
 
-    /// Take the check of the latest edit if it arrived. Returns whether it did.
+    /// Take the check of the latest edit if it arrived (a preview, or the full check). Returns
+    /// whether one did.
     pub fn poll(&mut self) -> bool {
         let mut changed = false;
         while let Ok((generation, r)) = self.done.try_recv() {
             if generation != self.latest {
                 continue;
             }
-            self.checking = false;
             changed = true;
             match r {
                 Ok(c) => {
+                    self.checking = c.depth != Depth::Full;
                     self.check = Some(c);
                     self.error = None;
                 }
-                Err(e) => self.error = Some(e),
+                Err(e) => {
+                    self.checking = false;
+                    self.error = Some(e);
+                }
             }
         }
         changed
+    }
+
+    /// Whether the check shown is a preview (no closed loops yet).
+    pub fn previewing(&self) -> bool {
+        self.check
+            .as_ref()
+            .is_some_and(|c| c.depth == Depth::Preview)
     }
 
     /// Wait (up to `timeout`) for the latest edit's check: for tests and scripts.
@@ -249,7 +281,7 @@ impl StudioApp {
             .and_then(|s| {
                 s.inverse_dynamics
                     .iter()
-                    .chain(&s.closed_loop.limits)
+                    .chain(s.closed_loop.iter().flat_map(|c| &c.limits))
                     .min_by(|a, b| (a.margin / a.allowed).total_cmp(&(b.margin / b.allowed)))
             })
             .and_then(|p| limiting_part(&p.at));
@@ -438,7 +470,11 @@ impl StudioApp {
         if e.checking {
             ui.horizontal(|ui| {
                 ui.spinner();
-                ui.label("checking");
+                ui.label(if e.previewing() {
+                    "preview (what the plan needs of the machine); the closed loops are running"
+                } else {
+                    "checking"
+                });
             });
         }
         if let Some(err) = &e.error {
@@ -464,7 +500,12 @@ impl StudioApp {
                     ),
                 ),
             };
-            ui.colored_label(verdict.0, verdict.1);
+            let so_far = if c.depth == Depth::Preview {
+                " (so far: the closed loops are not in yet)"
+            } else {
+                ""
+            };
+            ui.colored_label(verdict.0, format!("{}{so_far}", verdict.1));
             ui.label(format!(
                 "Cobb {:.1} -> {:.1} deg; {:.0} % of it within every limit ({:.1} deg)",
                 c.cobb_before_deg,
@@ -483,7 +524,7 @@ impl StudioApp {
                         let least = s
                             .inverse_dynamics
                             .iter()
-                            .chain(&s.closed_loop.limits)
+                            .chain(s.closed_loop.iter().flat_map(|c| &c.limits))
                             .min_by(|a, b| {
                                 (a.margin / a.allowed).total_cmp(&(b.margin / b.allowed))
                             });
