@@ -574,6 +574,15 @@ fn the_treatment_plan_is_edited_checked_in_the_background_and_a_session_played()
         .set_value_accesskit(26.0);
     h.step();
     assert!(h.state().plan_editor.checking, "the edit starts a check");
+    // Its preview (no closed loops) comes first, then the full check replaces it.
+    let until = std::time::Instant::now() + Duration::from_secs(120);
+    let mut saw_preview = false;
+    while h.state().plan_editor.checking && std::time::Instant::now() < until {
+        h.state_mut().plan_editor.poll();
+        saw_preview |= h.state().plan_editor.previewing();
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(saw_preview, "no preview came before the full check");
     assert!(h.state_mut().plan_editor.wait(Duration::from_secs(120)));
     h.run();
     let c = h
@@ -582,6 +591,8 @@ fn the_treatment_plan_is_edited_checked_in_the_background_and_a_session_played()
         .check
         .clone()
         .expect("the check arrived");
+    assert_eq!(c.depth, scolio_studio::plan::check::Depth::Full);
+    assert!(c.sessions.iter().all(|s| s.closed_loop.is_some()));
     assert!(c.feasible, "{:?}", c.first_violation);
     assert!(
         (c.cobb_after_deg - 26.0).abs() < 0.05,
