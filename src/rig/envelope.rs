@@ -96,9 +96,7 @@ impl RigMachine {
 pub fn in_base_frames(ex: &Exoskeleton, rings: &[Pose; 4], w: &[Vec6; 3]) -> [Vec6; 3] {
     std::array::from_fn(|k| {
         let to_a = rings[k].compose(&ex.mounts[k]).rotation.inverse();
-        let f = to_a * crate::model::pose::Vec3::new(w[k][0], w[k][1], w[k][2]);
-        let m = to_a * crate::model::pose::Vec3::new(w[k][3], w[k][4], w[k][5]);
-        Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z)
+        crate::sim::machine_loop::rotate_wrench(&to_a, &w[k])
     })
 }
 

@@ -189,7 +189,8 @@ fn coupled_torque(
     command: &[[f64; 6]; 3],
 ) -> Result<[[f64; 6]; 3], crate::model::dynamics::DynamicsError> {
     // The wrenches back in {H}, where the machine's inverse dynamics takes them.
-    let on_torso: [Vec6; 3] = std::array::from_fn(|k| rotate(&base[k].rotation, &wrench_a[k]));
+    let on_torso: [Vec6; 3] =
+        std::array::from_fn(|k| rotate_wrench(&base[k].rotation, &wrench_a[k]));
     let machine = crate::model::machine::inverse_dynamics(
         &model.machine,
         measured,
@@ -259,8 +260,9 @@ fn desired(s: &MachineScenario, k: usize, t: f64) -> TrajectoryPoint {
     }
 }
 
-/// A wrench given in {H}, expressed in the frame with rotation `to` (from {H}).
-fn rotate(to: &nalgebra::UnitQuaternion<f64>, w: &Vec6) -> Vec6 {
+/// A wrench (force, moment) turned by the rotation `to`: a wrench given in {H} expressed in the
+/// frame whose rotation from {H} is `to`'s inverse, or back.
+pub fn rotate_wrench(to: &nalgebra::UnitQuaternion<f64>, w: &Vec6) -> Vec6 {
     let f = to * Vec3::new(w[0], w[1], w[2]);
     let m = to * Vec3::new(w[3], w[4], w[5]);
     Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z)
@@ -377,7 +379,7 @@ pub fn simulate_machine(
             let (pose, twist) = (state.machine.pose[k], state.machine.twist[k]);
             // The wrench ring k exerts on the torso, at O_Bk, in {A_k} (what SGP k's controller
             // and its Kalman estimate take as F_e).
-            let fe = rotate(&chain.base[k].rotation.inverse(), &on_torso[k]);
+            let fe = rotate_wrench(&chain.base[k].rotation.inverse(), &on_torso[k]);
             let pose_m = noisy_pose(&pose, &noise.pose, &mut rng, noise.centered);
             let twist_m = Twist::from_vector(&noisy(
                 &twist.to_vector(),
@@ -440,7 +442,8 @@ pub fn simulate_machine(
             let m = chain_motion(ex, &measured, &[Accel::default(); 3]);
             let chi = std::array::from_fn(|k| ring_chi(&m.rings[k + 1].pose, &ring_rest[k + 1]));
             let rate = std::array::from_fn(|k| m.rings[k + 1].twist.to_vector());
-            let w = std::array::from_fn(|k| rotate(&m.base[k].rotation, &measured_wrench[k]));
+            let w =
+                std::array::from_fn(|k| rotate_wrench(&m.base[k].rotation, &measured_wrench[k]));
             id.update(&chi, &rate, &w, dt);
             out.identified.push(id.estimate());
         }
