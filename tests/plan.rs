@@ -322,6 +322,68 @@ fn the_checks_coarser_torso_steps_give_the_simulations_peaks() {
     );
 }
 
+/// The check's inverse dynamics reuses what a sample shares with its neighbours: a hold's
+/// motion pass (chain, limbs, J^T factorised) while only the torso's wrench changes, each
+/// sample's rings at the pads for the torso's wrench, the pads observed and the first stage of
+/// the levels' RK4 step, the next sample's rings for its last. A plain analysis that computes
+/// everything afresh at every sample (`inverse_dynamics`, `CoupledTorso::forces`,
+/// `torso_step_within` at the same sub-step) gives the same peaks to 1e-9. Checked once: with
+/// the pass never made again after the first sample, the actuator force's peak is 0.15 % off
+/// (34.609 against 34.559 N) and this fails.
+#[test]
+fn the_checks_reused_inverse_dynamics_is_the_plain_analysis() {
+    use scolio_studio::model::machine::inverse_dynamics;
+    use scolio_studio::model::machine_integrator::{ring_motion, torso_step_within};
+    use scolio_studio::plan::check::{
+        ANALYSIS_DT, inverse_dynamics_peaks_within, resolve_moves, trajectory_of,
+    };
+    let dir = scratch("reuse");
+    let (_, p) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 25.0", "")).unwrap();
+    let m = resolve_moves(&p).unwrap();
+    let session = *p.sessions.last().unwrap();
+    let t = trajectory_of(&p, &m, &session).unwrap();
+    let h = 5e-4;
+    let peaks = inverse_dynamics_peaks_within(&p, &t, h).unwrap();
+    let (ex, torso) = (&p.machine, &p.torso);
+    let n = (t.duration() / ANALYSIS_DT).round() as usize + 1;
+    let (mut levels, mut tau_peak, mut pad_peak) = (Default::default(), 0.0_f64, 0.0_f64);
+    for k in 0..n {
+        let at = k as f64 * ANALYSIS_DT;
+        let s = t.sample(ex, at);
+        let f = torso.forces(&ring_motion(ex, &s.state), &levels);
+        let id = inverse_dynamics(ex, &s.state, &s.accel, &f.on_torso).unwrap();
+        tau_peak = id
+            .tau
+            .iter()
+            .flatten()
+            .fold(tau_peak, |m, x| m.max(x.abs()));
+        pad_peak = f
+            .pads
+            .iter()
+            .flatten()
+            .fold(pad_peak, |m, x| m.max(x.abs()));
+        levels = torso_step_within(
+            ex,
+            torso,
+            &levels,
+            |dt| t.sample(ex, at + dt).state,
+            ANALYSIS_DT,
+            h,
+        );
+    }
+    let [_, force, pad, _] = &peaks;
+    eprintln!(
+        "actuator {:.6} vs {tau_peak:.6} N, pad {:.6} vs {pad_peak:.6} N",
+        force.peak, pad.peak
+    );
+    assert!(
+        (force.peak - tau_peak).abs() <= 1e-9 * tau_peak,
+        "actuator force"
+    );
+    assert!((pad.peak - pad_peak).abs() <= 1e-9 * pad_peak, "pad force");
+    assert!(pad_peak > 1.0 && tau_peak > 1.0);
+}
+
 #[test]
 fn bad_plan_files_are_refused_with_the_line_and_key() {
     let dir = scratch("bad");

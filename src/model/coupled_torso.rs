@@ -72,6 +72,20 @@ pub struct CoupledTorso {
     /// Each pad at rest in {H}: its push direction, its point, and the point's lever about the
     /// level's centre.
     at_rest: [[(Vec3, Vec3, Vec3); 6]; 3],
+    /// Each pad's unit wrench on its level, w = [n; lever x n]: a force f along n pushes the
+    /// level with f w, and the level's displacement u shortens the pad by w . u.
+    on_level_unit: [[Vec6; 6]; 3],
+}
+
+/// What the torso's forces take from the rings' motion alone, pad by pad: the deflection and
+/// its rate with the levels at rest (u = 0, u_dot = 0), and the pad's unit wrench on the torso
+/// at O_Bk, [n; arm x n]. The levels' state enters linearly ([`CoupledTorso::forces_at`]), so
+/// an integrator that evaluates one ring motion at several level states makes this once.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RingsAtPads {
+    delta: [[f64; 6]; 3],
+    rate: [[f64; 6]; 3],
+    on_torso_unit: [[Vec6; 6]; 3],
 }
 
 /// The torso's state: each level's displacement from rest and its rate (see the module).
@@ -105,16 +119,6 @@ fn ang(v: &Vec6) -> Vec3 {
     Vec3::new(v[3], v[4], v[5])
 }
 
-/// One pad's push direction (fixed in {H}), deflection and rate.
-struct PadState {
-    n: Vec3,
-    /// Contact point on the ring, its rest point (the level's point), in {H}.
-    point: Vec3,
-    rest_point: Vec3,
-    delta: f64,
-    rate: f64,
-}
-
 impl CoupledTorso {
     /// The torso of these levels, segments and ring rest poses (each level must have six pads:
     /// [`CoupledTorso::validate`]).
@@ -133,6 +137,13 @@ impl CoupledTorso {
                 None => (Vec3::zeros(), Vec3::zeros(), Vec3::zeros()),
             })
         });
+        let on_level_unit = std::array::from_fn(|k| {
+            std::array::from_fn(|j| {
+                let (n, _, lever): (Vec3, Vec3, Vec3) = at_rest[k][j];
+                let m = lever.cross(&n);
+                Vec6::new(n.x, n.y, n.z, m.x, m.y, m.z)
+            })
+        });
         Self {
             levels,
             segments,
@@ -140,6 +151,7 @@ impl CoupledTorso {
             variation: TorsoVariation::default(),
             time: 0.0,
             at_rest,
+            on_level_unit,
         }
     }
 
@@ -153,50 +165,62 @@ impl CoupledTorso {
         }
     }
 
-    fn pad_state(
-        &self,
-        k: usize,
-        j: usize,
-        pad: &Pad,
-        ring: &RingMotion,
-        s: &TorsoState,
-    ) -> PadState {
-        let (n, rest_point, lever) = self.at_rest[k][j];
-        let point = ring.pose.transform_point(&pad.point);
-        let (u, ud) = (&s.u[k], &s.u_dot[k]);
+    /// The rings' part of every pad's deflection and rate, at the torso's time (the breathing
+    /// moves the rest pose): for pad j of ring k with push direction n, rest point r and point
+    /// p = o + R p_j on the ring, delta = n . (p - r - b) and rate = n . (v + omega x R p_j - b_dot).
+    pub fn at_pads(&self, rings: &[RingMotion; 3]) -> RingsAtPads {
         let (b, b_dot) = self.variation.rest_motion(self.time);
-        let tissue = rest_point + b + lin(u) + ang(u).cross(&lever);
-        let tissue_d = b_dot + lin(ud) + ang(ud).cross(&lever);
-        let point_d = ring.twist.linear + ring.twist.angular.cross(&(point - ring.pose.position));
-        PadState {
-            n,
-            point,
-            rest_point,
-            delta: n.dot(&(point - tissue)),
-            rate: n.dot(&(point_d - tissue_d)),
+        let mut out = RingsAtPads {
+            delta: [[0.0; 6]; 3],
+            rate: [[0.0; 6]; 3],
+            on_torso_unit: [[Vec6::zeros(); 6]; 3],
+        };
+        for (k, ring) in rings.iter().enumerate() {
+            let rot = ring.pose.rotation_matrix();
+            let (o, v, w) = (ring.pose.position, ring.twist.linear, ring.twist.angular);
+            for (j, pad) in self.levels[k].pads.iter().take(6).enumerate() {
+                let (n, rest_point, _) = self.at_rest[k][j];
+                let arm = rot * pad.point;
+                out.delta[k][j] = n.dot(&(o + arm - rest_point - b));
+                out.rate[k][j] = n.dot(&(v + w.cross(&arm) - b_dot));
+                let m = arm.cross(&n);
+                out.on_torso_unit[k][j] = Vec6::new(n.x, n.y, n.z, m.x, m.y, m.z);
+            }
         }
+        out
+    }
+
+    /// Each pad's deflection (m, positive pressing) and its rate at the levels' state.
+    #[inline]
+    fn pad_deflection(&self, at: &RingsAtPads, k: usize, j: usize, s: &TorsoState) -> (f64, f64) {
+        let w = &self.on_level_unit[k][j];
+        (
+            at.delta[k][j] - w.dot(&s.u[k]),
+            at.rate[k][j] - w.dot(&s.u_dot[k]),
+        )
     }
 
     /// The pads' and spine's forces for the rings' motion (`rings[k]` is ring k+1's absolute
     /// motion: T11, T7, T4) and the torso's state; the levels' accelerations.
     pub fn forces(&self, rings: &[RingMotion; 3], s: &TorsoState) -> TorsoForces {
+        self.forces_at(&self.at_pads(rings), s)
+    }
+
+    /// [`CoupledTorso::forces`] from the rings' part made once ([`CoupledTorso::at_pads`]).
+    pub fn forces_at(&self, at: &RingsAtPads, s: &TorsoState) -> TorsoForces {
         let mut on_torso = [Vec6::zeros(); 3];
         let mut on_level = [Vec6::zeros(); 3];
         let mut dissipation = 0.0;
         let mut pads = [[0.0; 6]; 3];
         let factor = self.pad_factor();
         for k in 0..3 {
-            let level = &self.levels[k];
-            for (j, pad) in level.pads.iter().take(6).enumerate() {
-                let p = self.pad_state(k, j, pad, &rings[k], s);
-                pads[k][j] = factor * pad.stiffness * p.delta + pad.damping * p.rate;
-                let f = pads[k][j] * p.n;
-                dissipation += pad.damping * p.rate * p.rate;
-                let arm = p.point - rings[k].pose.position;
-                let m = arm.cross(&f);
-                on_torso[k] += Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z);
-                let m = (p.rest_point - level.centre).cross(&f);
-                on_level[k] += Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z);
+            for (j, pad) in self.levels[k].pads.iter().take(6).enumerate() {
+                let (delta, rate) = self.pad_deflection(at, k, j, s);
+                let f = factor * pad.stiffness * delta + pad.damping * rate;
+                pads[k][j] = f;
+                dissipation += pad.damping * rate * rate;
+                on_torso[k] += at.on_torso_unit[k][j] * f;
+                on_level[k] += self.on_level_unit[k][j] * f;
             }
         }
         for (j, seg) in self.segments.iter().enumerate() {
@@ -374,10 +398,11 @@ impl CoupledTorso {
     pub fn energy(&self, rings: &[RingMotion; 3], s: &TorsoState) -> f64 {
         let mut e = 0.0;
         let factor = self.pad_factor();
-        for (k, (level, ring)) in self.levels.iter().zip(rings).enumerate() {
+        let at = self.at_pads(rings);
+        for (k, level) in self.levels.iter().enumerate() {
             for (j, pad) in level.pads.iter().take(6).enumerate() {
-                let p = self.pad_state(k, j, pad, ring, s);
-                e += 0.5 * factor * pad.stiffness * p.delta * p.delta;
+                let (delta, _) = self.pad_deflection(&at, k, j, s);
+                e += 0.5 * factor * pad.stiffness * delta * delta;
             }
             let ud = s.u_dot[k];
             e += 0.5 * level.mass * lin(&ud).norm_squared()

@@ -271,20 +271,100 @@ pub fn inverse_dynamics(
     accel: &MachineAccel,
     torso: &[Vec6; 3],
 ) -> Result<MachineInverseDynamics, DynamicsError> {
-    let ne = newton_euler(ex, state, accel, torso)?;
-    Ok(MachineInverseDynamics {
-        tau: ne.tau,
-        limbs: std::array::from_fn(|k| inverse_kinematics(&ex.sgps[k], &state.pose[k])),
-        load_from_above: ne.load_from_above,
-        chain: ne.chain,
+    motion_pass(ex, state, accel)?.inverse_dynamics(ex, torso)
+}
+
+/// The part of the machine's inverse dynamics that depends on the motion alone: the chain,
+/// every limb solved body by body, each SGP's limbs and its J^T factorised. Made once for a
+/// state and acceleration, it gives the forces for any torso wrench
+/// ([`MotionPass::inverse_dynamics`]), as a hold does sample after sample while the torso's
+/// levels settle under still rings.
+#[derive(Clone, Debug)]
+pub struct MotionPass {
+    chain: ChainMotion,
+    limbs: [[LimbForces; 6]; 3],
+    /// Each SGP's J^T (columns [s_i; arm_b x s_i], in {H}), factorised.
+    jt: [nalgebra::LU<f64, nalgebra::U6, nalgebra::U6>; 3],
+    kinematics: [Limbs; 3],
+}
+
+/// The motion's part of [`inverse_dynamics`] at a state and acceleration.
+pub fn motion_pass(
+    ex: &Exoskeleton,
+    state: &MachineState,
+    accel: &MachineAccel,
+) -> Result<MotionPass, DynamicsError> {
+    let LimbPass { chain, limbs } = limb_pass(ex, state, accel, None)?;
+    let jt = std::array::from_fn(|k| {
+        let mut jt = Mat6::zeros();
+        for (i, lf) in limbs[k].iter().enumerate() {
+            jt.set_column(i, &wrench(&lf.s, &lf.arm_b));
+        }
+        jt.lu()
+    });
+    Ok(MotionPass {
+        chain,
+        limbs,
+        jt,
+        kinematics: std::array::from_fn(|k| inverse_kinematics(&ex.sgps[k], &state.pose[k])),
     })
 }
 
-/// What the recursion leaves: the forces, the loads and the chain.
-struct NewtonEuler {
-    tau: [[f64; 6]; 3],
-    load_from_above: [Vec6; 3],
-    chain: ChainMotion,
+impl MotionPass {
+    /// The chain's motion this pass was made at.
+    pub fn chain(&self) -> &ChainMotion {
+        &self.chain
+    }
+
+    /// The 18 forces of this motion while ring k exerts `torso[k]` on the torso: the inward
+    /// recursion, ring T4, then T7, then T11, each ring's Newton-Euler equations solved for
+    /// what its SGP's limbs supply.
+    pub fn inverse_dynamics(
+        &self,
+        ex: &Exoskeleton,
+        torso: &[Vec6; 3],
+    ) -> Result<MachineInverseDynamics, DynamicsError> {
+        let (tau, load_from_above) = self.forces(ex, torso)?;
+        Ok(MachineInverseDynamics {
+            tau,
+            limbs: self.kinematics,
+            load_from_above,
+            chain: self.chain,
+        })
+    }
+
+    /// Each SGP's limbs at this motion's poses.
+    pub fn limbs(&self) -> &[Limbs; 3] {
+        &self.kinematics
+    }
+
+    /// [`MotionPass::inverse_dynamics`]'s forces alone: tau of the three SGPs and the load from
+    /// above on each ring.
+    #[allow(clippy::type_complexity)]
+    pub fn forces(
+        &self,
+        ex: &Exoskeleton,
+        torso: &[Vec6; 3],
+    ) -> Result<([[f64; 6]; 3], [Vec6; 3]), DynamicsError> {
+        check_torso(torso)?;
+        let mut tau = [[0.0; 6]; 3];
+        let mut load_from_above = [Vec6::zeros(); 3];
+        for k in (0..3).rev() {
+            let above = if k < 2 { tau[k + 1] } else { [0.0; 6] };
+            let (rhs, load) = ring_demand(ex, &self.chain, &self.limbs, torso, k, &above);
+            load_from_above[k] = load;
+            let t = self.jt[k]
+                .solve(&rhs)
+                .ok_or(DynamicsError::SingularJacobian)?;
+            if !t.iter().all(|x| x.is_finite()) {
+                return Err(DynamicsError::NonFinite {
+                    what: "actuator force",
+                });
+            }
+            tau[k] = t.into();
+        }
+        Ok((tau, load_from_above))
+    }
 }
 
 /// The chain and every limb solved body by body (the outward recursion and the limbs).
@@ -293,19 +373,28 @@ struct LimbPass {
     limbs: [[LimbForces; 6]; 3],
 }
 
+fn check_torso(torso: &[Vec6; 3]) -> Result<(), DynamicsError> {
+    if torso.iter().all(|w| w.iter().all(|c| c.is_finite())) {
+        Ok(())
+    } else {
+        Err(DynamicsError::NonFinite {
+            what: "torso wrench",
+        })
+    }
+}
+
 fn limb_pass(
     ex: &Exoskeleton,
     state: &MachineState,
     accel: &MachineAccel,
-    torso: &[Vec6; 3],
     chain: Option<&ChainMotion>,
 ) -> Result<LimbPass, DynamicsError> {
     for k in 0..3 {
         if !state.pose[k].is_finite() {
             return Err(DynamicsError::NonFinite { what: "pose" });
         }
-        let v = [state.twist[k].to_vector(), accel[k].to_vector(), torso[k]];
-        for (x, what) in v.iter().zip(["twist", "acceleration", "torso wrench"]) {
+        let v = [state.twist[k].to_vector(), accel[k].to_vector()];
+        for (x, what) in v.iter().zip(["twist", "acceleration"]) {
             if !x.iter().all(|c| c.is_finite()) {
                 return Err(DynamicsError::NonFinite { what });
             }
@@ -340,39 +429,6 @@ fn limb_pass(
         }
     }
     Ok(LimbPass { chain, limbs })
-}
-
-fn newton_euler(
-    ex: &Exoskeleton,
-    state: &MachineState,
-    accel: &MachineAccel,
-    torso: &[Vec6; 3],
-) -> Result<NewtonEuler, DynamicsError> {
-    let LimbPass { chain, limbs } = limb_pass(ex, state, accel, torso, None)?;
-    let mut tau = [[0.0; 6]; 3];
-    let mut load_from_above = [Vec6::zeros(); 3];
-    // Inward: ring T4, then T7, then T11.
-    for k in (0..3).rev() {
-        let above = if k < 2 { tau[k + 1] } else { [0.0; 6] };
-        let (rhs, load) = ring_demand(ex, &chain, &limbs, torso, k, &above);
-        load_from_above[k] = load;
-        let mut jt = Mat6::zeros();
-        for (i, lf) in limbs[k].iter().enumerate() {
-            jt.set_column(i, &wrench(&lf.s, &lf.arm_b));
-        }
-        let t = jt.lu().solve(&rhs).ok_or(DynamicsError::SingularJacobian)?;
-        if !t.iter().all(|x| x.is_finite()) {
-            return Err(DynamicsError::NonFinite {
-                what: "actuator force",
-            });
-        }
-        tau[k] = t.into();
-    }
-    Ok(NewtonEuler {
-        tau,
-        load_from_above,
-        chain,
-    })
 }
 
 /// Ring k's Newton-Euler equations solved for what SGP k's limbs must supply:
@@ -616,7 +672,8 @@ fn forward_dynamics_on(
     // forces applied (the actuators' wrenches on the ring less its demand: inertia, gravity, the
     // torso, the limbs' own dynamics). No 6 x 6 solve: the forces are given.
     let zero = [Accel::default(); 3];
-    let bias = limb_pass(ex, state, &zero, torso, chain)?;
+    check_torso(torso)?;
+    let bias = limb_pass(ex, state, &zero, chain)?;
     let mut q = Vec18::zeros();
     for k in 0..3 {
         let above = if k < 2 { tau[k + 1] } else { [0.0; 6] };

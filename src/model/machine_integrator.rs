@@ -2,11 +2,10 @@
 //! coupled torso's levels. Each relative orientation is a unit quaternion, q_dot = 1/2 [0; omega] q
 //! with omega in {A_k}, renormalised after the step. No heap allocation.
 
-use super::coupled_torso::{CoupledTorso, TorsoState};
+use super::coupled_torso::{CoupledTorso, RingsAtPads, TorsoState};
 use super::dynamics::DynamicsError;
 use super::machine::{
-    Exoskeleton, MachineAccel, MachineState, chain_motion, forward_dynamics_with_chain,
-    inverse_dynamics,
+    Exoskeleton, MachineAccel, MachineState, RingMotion, chain_motion, forward_dynamics_with_chain,
 };
 use super::pose::{Accel, Pose, Twist, Vec3, Vec6};
 use nalgebra::{Quaternion, UnitQuaternion};
@@ -148,21 +147,6 @@ pub fn rk4_step(
     Ok(next)
 }
 
-/// The machine's inverse dynamics with the coupled torso's wrench at the state: what a
-/// prescribed motion needs (the torso itself is advanced by [`torso_step`]).
-pub fn inverse_dynamics_with_torso(
-    ex: &Exoskeleton,
-    torso: Option<&CoupledTorso>,
-    s: &MachineSimState,
-    accel: &MachineAccel,
-) -> Result<(super::machine::MachineInverseDynamics, [Vec6; 3]), DynamicsError> {
-    let (on_torso, _, _) = torso_wrenches(ex, torso, s);
-    Ok((
-        inverse_dynamics(ex, &s.machine, accel, &on_torso)?,
-        on_torso,
-    ))
-}
-
 /// Longest RK4 sub-step of the torso's levels under a prescribed motion (s): the spine's axial
 /// mode of the shipped levels is near 140 Hz, well inside RK4's stability at this step.
 pub const TORSO_SUBSTEP: f64 = 2.5e-4;
@@ -190,36 +174,89 @@ pub fn torso_step_within(
     dt: f64,
     substep: f64,
 ) -> TorsoState {
+    let start = torso.at_pads(&ring_motion(ex, &machine_at(0.0)));
+    let end = torso.at_pads(&ring_motion(ex, &machine_at(dt)));
+    let start_u_dd = torso.forces_at(&start, state).u_dd;
+    torso_step_between(
+        ex,
+        torso,
+        state,
+        &start,
+        &start_u_dd,
+        &end,
+        machine_at,
+        dt,
+        substep,
+    )
+}
+
+/// The rings' absolute motion (T11, T7, T4: pose and twist, no acceleration) at a machine
+/// state: what the torso's forces take.
+pub fn ring_motion(ex: &Exoskeleton, state: &MachineState) -> [RingMotion; 3] {
+    let chain = chain_motion(ex, state, &[Accel::default(); 3]);
+    [chain.rings[1], chain.rings[2], chain.rings[3]]
+}
+
+/// [`torso_step_within`] for a caller that already has the rings' part of the pads at the
+/// step's start and end (`start`, `end`: [`CoupledTorso::at_pads`] of [`ring_motion`] at
+/// `machine_at(0)` and `machine_at(dt)`) and the levels' accelerations at the start
+/// (`start_u_dd`: RK4's first stage), as an analysis along a trajectory does at each sample.
+/// The same RK4: each sub-step's two midpoint stages share the rings at its middle, and the
+/// end of one sub-step starts the next.
+#[allow(clippy::too_many_arguments)]
+pub fn torso_step_between(
+    ex: &Exoskeleton,
+    torso: &CoupledTorso,
+    state: &TorsoState,
+    start: &RingsAtPads,
+    start_u_dd: &[Vec6; 3],
+    end: &RingsAtPads,
+    machine_at: impl Fn(f64) -> MachineState,
+    dt: f64,
+    substep: f64,
+) -> TorsoState {
     let n = (dt / substep).ceil().max(1.0) as usize;
     let h = dt / n as f64;
+    let at = |t: f64| torso.at_pads(&ring_motion(ex, &machine_at(t)));
     let mut s = *state;
+    if n == 1 {
+        return torso_rk4(torso, &s, start_u_dd, &at(0.5 * dt), end, dt);
+    }
+    let mut from = *start;
     for j in 0..n {
         let t0 = j as f64 * h;
-        s = torso_rk4(ex, torso, &s, |t| machine_at(t0 + t), h);
+        let mid = at(t0 + 0.5 * h);
+        let to = if j + 1 == n { *end } else { at(t0 + h) };
+        let k1 = if j == 0 {
+            *start_u_dd
+        } else {
+            torso.forces_at(&from, &s).u_dd
+        };
+        s = torso_rk4(torso, &s, &k1, &mid, &to, h);
+        from = to;
     }
     s
 }
 
+/// One RK4 step of the levels (u_dot, u_dd) from `state`, whose accelerations are `k1`, with
+/// the rings at `mid` half-way through the step and at `end` at its end.
 fn torso_rk4(
-    ex: &Exoskeleton,
     torso: &CoupledTorso,
     state: &TorsoState,
-    machine_at: impl Fn(f64) -> MachineState,
+    k1: &[Vec6; 3],
+    mid: &RingsAtPads,
+    end: &RingsAtPads,
     dt: f64,
 ) -> TorsoState {
-    let rate = |t: f64, s: &TorsoState| {
-        let chain = chain_motion(ex, &machine_at(t), &[Accel::default(); 3]);
-        let f = torso.forces(&[chain.rings[1], chain.rings[2], chain.rings[3]], s);
-        (s.u_dot, f.u_dd)
-    };
+    let rate = |at: &RingsAtPads, s: &TorsoState| (s.u_dot, torso.forces_at(at, s).u_dd);
     let step = |s: &TorsoState, d: &([Vec6; 3], [Vec6; 3]), h: f64| TorsoState {
         u: std::array::from_fn(|k| s.u[k] + d.0[k] * h),
         u_dot: std::array::from_fn(|k| s.u_dot[k] + d.1[k] * h),
     };
-    let k1 = rate(0.0, state);
-    let k2 = rate(0.5 * dt, &step(state, &k1, 0.5 * dt));
-    let k3 = rate(0.5 * dt, &step(state, &k2, 0.5 * dt));
-    let k4 = rate(dt, &step(state, &k3, dt));
+    let k1 = (state.u_dot, *k1);
+    let k2 = rate(mid, &step(state, &k1, 0.5 * dt));
+    let k3 = rate(mid, &step(state, &k2, 0.5 * dt));
+    let k4 = rate(end, &step(state, &k3, dt));
     TorsoState {
         u: std::array::from_fn(|k| {
             state.u[k] + (k1.0[k] + (k2.0[k] + k3.0[k]) * 2.0 + k4.0[k]) * (dt / 6.0)

@@ -11,11 +11,11 @@
 
 use super::{Limits, Plan, Session, VertebraMove, corrected_spine, major_cobb, session_trajectory};
 use crate::model::kinematics::{condition_number, jacobian};
-use crate::model::machine::{MachineTrajectory, chain_motion};
-use crate::model::machine_integrator::{
-    MachineSimState, inverse_dynamics_with_torso, torso_step_within,
+use crate::model::machine::{
+    MachineAccel, MachineState, MachineTrajectory, MotionPass, motion_pass,
 };
-use crate::model::pose::{Accel, Pose};
+use crate::model::machine_integrator::{ring_motion, torso_step_between};
+use crate::model::pose::Pose;
 use crate::sim::machine_runs::{MachineRun, MachineRunRequest, prepare_machine_on};
 
 /// The sample period of the check's inverse dynamics (s): the session's quintics are smooth.
@@ -149,8 +149,15 @@ const RINGS: [&str; 3] = ["T11", "T7", "T4"];
 
 /// Observe the strokes (twice the travel from mid-stroke, mm) of the three SGPs at `pose`.
 fn observe_strokes(plan: &Plan, peak: &mut LimitPeak, pose: &[Pose; 3], t: f64) {
-    for (k, sgp) in plan.machine.sgps.iter().enumerate() {
-        let l = crate::model::kinematics::inverse_kinematics(sgp, &pose[k]).length;
+    let lengths = std::array::from_fn(|k| {
+        crate::model::kinematics::inverse_kinematics(&plan.machine.sgps[k], &pose[k]).length
+    });
+    observe_lengths(plan, peak, &lengths, t);
+}
+
+/// [`observe_strokes`] from the limbs' lengths (m).
+fn observe_lengths(plan: &Plan, peak: &mut LimitPeak, lengths: &[[f64; 6]; 3], t: f64) {
+    for (k, (sgp, l)) in plan.machine.sgps.iter().zip(lengths).enumerate() {
         let a = &sgp.actuator;
         for (i, (l, r)) in l.iter().zip(&a.retracted_length).enumerate() {
             let used = 2.0 * (l - r - 0.5 * a.stroke).abs() * 1e3;
@@ -197,40 +204,59 @@ pub fn inverse_dynamics_peaks_within(
     let n = (trajectory.duration() / ANALYSIS_DT).round() as usize + 1;
     let mut levels = Default::default();
     let (mut last_poses, mut cond) = (None, [0.0; 3]);
+    // Each sample's rings and levels' forces serve three things: the torso's wrench in the
+    // inverse dynamics, the pad forces observed, and the first stage of the levels' RK4 step;
+    // the next sample's rings end that step.
+    // The motion's part of the inverse dynamics is made again only where the motion changed:
+    // through a hold only the torso's wrench does.
+    let mut p = trajectory.sample(ex, 0.0);
+    let mut rings = torso.at_pads(&ring_motion(ex, &p.state));
+    let mut pass: Option<((MachineState, MachineAccel), MotionPass)> = None;
     for k in 0..n {
         let t = k as f64 * ANALYSIS_DT;
-        let p = trajectory.sample(ex, t);
-        let s = MachineSimState {
-            machine: p.state,
-            torso: levels,
+        let at = |e| format!("inverse dynamics at t = {t:.3} s: {e}");
+        let motion = (p.state, p.accel);
+        let pass = match &mut pass {
+            Some((m, pass)) if *m == motion => pass,
+            slot => {
+                &slot
+                    .insert((motion, motion_pass(ex, &p.state, &p.accel).map_err(at)?))
+                    .1
+            }
         };
-        let (id, _) = inverse_dynamics_with_torso(ex, Some(torso), &s, &p.accel)
-            .map_err(|e| format!("inverse dynamics at t = {t:.3} s: {e}"))?;
+        let f = torso.forces_at(&rings, &levels);
+        let (tau, _) = pass.forces(ex, &f.on_torso).map_err(at)?;
+        let limbs = pass.limbs();
         let [stroke, force, pad, condition] = &mut peaks;
-        observe_strokes(plan, stroke, &p.state.pose, t);
-        observe_forces(force, &id.tau, t);
-        let chain = chain_motion(ex, &p.state, &[Accel::default(); 3]);
-        let pads = torso
-            .forces(&[chain.rings[1], chain.rings[2], chain.rings[3]], &levels)
-            .pads;
-        observe_pads(pad, &pads, t);
+        observe_lengths(plan, stroke, &limbs.each_ref().map(|l| l.length), t);
+        observe_forces(force, &tau, t);
+        observe_pads(pad, &f.pads, t);
         // The Jacobians' condition depends on the poses alone: computed again only where they
         // moved (a hold keeps them, about half of a session).
         if last_poses != Some(p.state.pose) {
-            cond = std::array::from_fn(|j| condition_number(&jacobian(&id.limbs[j])));
+            cond = std::array::from_fn(|j| condition_number(&jacobian(&limbs[j])));
             last_poses = Some(p.state.pose);
         }
         for (j, c) in cond.iter().enumerate() {
             condition.observe(*c, || format!("SGP{}", j + 1), t);
         }
-        levels = torso_step_within(
+        if k + 1 == n {
+            break;
+        }
+        let next = trajectory.sample(ex, (k + 1) as f64 * ANALYSIS_DT);
+        let next_rings = torso.at_pads(&ring_motion(ex, &next.state));
+        levels = torso_step_between(
             ex,
             torso,
             &levels,
+            &rings,
+            &f.u_dd,
+            &next_rings,
             |h| trajectory.sample(ex, t + h).state,
             ANALYSIS_DT,
             torso_substep,
         );
+        (p, rings) = (next, next_rings);
     }
     Ok(peaks)
 }

@@ -6,8 +6,8 @@
 use super::inverse_dynamics_run::{AnalysisError, AnalysisOptions, sample_count};
 use crate::model::coupled_torso::{CoupledTorso, TorsoState};
 use crate::model::kinematics::{condition_number, jacobian};
-use crate::model::machine::{Exoskeleton, MachineTrajectory};
-use crate::model::machine_integrator::{MachineSimState, inverse_dynamics_with_torso, torso_step};
+use crate::model::machine::{Exoskeleton, MachineState, MachineTrajectory, inverse_dynamics};
+use crate::model::machine_integrator::{TORSO_SUBSTEP, ring_motion, torso_step_between};
 use crate::model::pose::{Twist, Vec6};
 use std::fmt;
 
@@ -58,14 +58,18 @@ pub fn run_machine_inverse_dynamics(
     let n = sample_count(trajectory.duration(), dt);
     let mut out = Vec::with_capacity(n);
     let mut torso_state = TorsoState::default();
+    // Each sample's rings and levels' forces give the torso's wrench and the first stage of the
+    // levels' RK4 step; the next sample's rings end that step.
+    let mut p = trajectory.sample(ex, 0.0);
+    let at_pads = |st: &MachineState| torso.map(|tr| tr.at_pads(&ring_motion(ex, st)));
+    let mut rings = at_pads(&p.state);
     for k in 0..n {
         let t = k as f64 * dt;
-        let p = trajectory.sample(ex, t);
-        let s = MachineSimState {
-            machine: p.state,
-            torso: torso_state,
-        };
-        let (id, wrench) = inverse_dynamics_with_torso(ex, torso, &s, &p.accel)
+        let forces = torso
+            .zip(rings.as_ref())
+            .map(|(tr, at)| tr.forces_at(at, &torso_state));
+        let wrench = forces.map_or([Vec6::zeros(); 3], |f| f.on_torso);
+        let id = inverse_dynamics(ex, &p.state, &p.accel, &wrench)
             .map_err(|source| whole(AnalysisError::Dynamics { t, source }))?;
         for (j, sgp) in ex.sgps.iter().enumerate() {
             let at = |error| MachineAnalysisError {
@@ -103,15 +107,26 @@ pub fn run_machine_inverse_dynamics(
             tau: id.tau,
             wrench,
         });
-        if let Some(torso) = torso {
-            torso_state = torso_step(
+        if k + 1 == n {
+            break;
+        }
+        let next = trajectory.sample(ex, (k + 1) as f64 * dt);
+        let next_rings = at_pads(&next.state);
+        if let (Some(torso), Some(f), Some(from), Some(to)) = (torso, &forces, &rings, &next_rings)
+        {
+            torso_state = torso_step_between(
                 ex,
                 torso,
                 &torso_state,
+                from,
+                &f.u_dd,
+                to,
                 |h| trajectory.sample(ex, t + h).state,
                 dt,
+                TORSO_SUBSTEP,
             );
         }
+        (p, rings) = (next, next_rings);
     }
     Ok(out)
 }
