@@ -4,6 +4,8 @@
 //! - the studio's re-check after an edit, its first answer: the same plan's preview (the
 //!   planner, every session's inverse dynamics, the feasible fraction; the closed loops follow
 //!   in the background):                                                                < 300 ms
+//! - the studio's re-check after an edit of one session's times (the checker keeps the rest
+//!   from the check before: `CheckCache`), its first answer:                          < 300 ms
 //! - the planner alone (least torso load for 25 deg): reported.
 //!
 //! Run: `cargo bench --no-default-features --bench plan`.
@@ -48,6 +50,21 @@ fn bench(c: &mut Criterion) {
                 )
                 .unwrap(),
             )
+        })
+    });
+    group.bench_function("studio re-check preview after one session's edit", |b| {
+        use scolio_studio::plan::check::{CheckCache, Depth, check_with};
+        // Two plans a hold apart in session 6; each iteration checks the other one, so the
+        // kept check is always the one before the edit.
+        let mut edited = plan.clone();
+        edited.sessions[5].hold_s += 0.5;
+        let mut cache = CheckCache::default();
+        check_with(&plan, Depth::Preview, &|| true, &mut cache).unwrap();
+        let mut flip = false;
+        b.iter(|| {
+            flip = !flip;
+            let p = if flip { &edited } else { &plan };
+            black_box(check_with(p, Depth::Preview, &|| true, &mut cache).unwrap())
         })
     });
     group.bench_function("planner: least-load moves for 25 deg", |b| {

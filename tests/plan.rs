@@ -693,3 +693,67 @@ fn a_preview_is_the_full_check_without_the_closed_loops() {
         assert_eq!(preview.first_violation, full.first_violation);
     }
 }
+
+/// The studio's checker keeps what an edit did not change (`CheckCache`): each edit's check,
+/// reusing the one before, is the check of the edited plan made from nothing (the same JSON),
+/// and computes only what the edit touched: the same plan nothing; one session's hold that
+/// session's inverse dynamics and closed loop; a limit neither (a peak does not depend on its
+/// limit); the controllers' seed every closed loop and no inverse dynamics; another target the
+/// planner and everything. Checked once: with the kept analyses never looked up, the same plan
+/// checked again re-runs all three and this fails.
+#[test]
+fn a_check_reusing_the_last_one_is_the_plain_check_and_runs_only_what_changed() {
+    use scolio_studio::plan::check::{CheckCache, Computed, Depth, check, check_with};
+    let dir = scratch("cache");
+    let (_, mut plan) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 28.0", "")).unwrap();
+    plan.sessions.insert(
+        0,
+        scolio_studio::plan::Session {
+            fraction: 0.3,
+            ..plan.sessions[0]
+        },
+    );
+    let mut cache = CheckCache::default();
+    let mut step = |plan: &scolio_studio::plan::Plan, what: &str| {
+        let kept = check_with(plan, Depth::Full, &|| true, &mut cache).unwrap();
+        let fresh = check(plan).unwrap();
+        assert_eq!(kept.depth, Depth::Full, "{what}");
+        assert_eq!(
+            serde_json::to_value(&kept).unwrap(),
+            serde_json::to_value(&fresh).unwrap(),
+            "{what}: the kept check differs from the plain one"
+        );
+        let c = cache.computed();
+        eprintln!("{what}: {c:?}");
+        (c, fresh)
+    };
+    let all = |fraction| Computed {
+        planner: true,
+        analyses: 3,
+        closed_loops: 3,
+        fraction,
+    };
+    let (first, fresh) = step(&plan, "first");
+    let bisects = fresh.feasible_fraction < 1.0;
+    assert_eq!(first, all(bisects));
+    let (again, _) = step(&plan, "again");
+    assert_eq!(again, Computed::default());
+    plan.sessions[1].hold_s += 0.5;
+    let (c, _) = step(&plan, "one session's hold");
+    assert_eq!((c.planner, c.analyses, c.closed_loops), (false, 1, 1));
+    plan.limits.contact_n = 40.0;
+    let (c, fresh) = step(&plan, "the pad limit");
+    assert_eq!((c.planner, c.analyses, c.closed_loops), (false, 0, 0));
+    assert!(
+        fresh
+            .sessions
+            .iter()
+            .all(|s| s.inverse_dynamics[2].allowed == 40.0)
+    );
+    plan.control.seed += 1;
+    let (c, _) = step(&plan, "the seed");
+    assert_eq!((c.planner, c.analyses, c.closed_loops), (false, 0, 3));
+    plan.target = scolio_studio::plan::Target::Cobb(27.0);
+    let (c, _) = step(&plan, "the target");
+    assert_eq!((c.planner, c.analyses, c.closed_loops), (true, 3, 3));
+}

@@ -10,9 +10,10 @@
 //! session's times.
 
 use super::{Limits, Plan, Session, VertebraMove, corrected_spine, major_cobb, session_trajectory};
+use crate::model::coupled_torso::CoupledTorso;
 use crate::model::kinematics::{condition_number, jacobian};
 use crate::model::machine::{
-    MachineAccel, MachineState, MachineTrajectory, MotionPass, motion_pass,
+    Exoskeleton, MachineAccel, MachineState, MachineTrajectory, MotionPass, motion_pass,
 };
 use crate::model::machine_integrator::{ring_motion, torso_step_between};
 use crate::model::pose::Pose;
@@ -494,61 +495,218 @@ pub fn check_at(
     depth: Depth,
     wanted: &(dyn Fn() -> bool + Sync),
 ) -> Result<PlanCheck, String> {
+    check_with(plan, depth, wanted, &mut CheckCache::default())
+}
+
+/// The moves and a session's times: what a session's inverse dynamics depends on besides the
+/// patient.
+type SessionKey = ([VertebraMove; 3], Session);
+
+/// What one check of a plan leaves for the next (the studio's checker keeps one across the
+/// edits of a plan), each part under everything it depends on: the planner's moves under the
+/// target; each session's inverse dynamics under the moves and its times; its closed loop
+/// under those, its place, the plan's name and the controllers; the feasible fraction under the
+/// moves, the last session's times and the limits. All of it under the patient (spine, machine,
+/// torso): another patient empties it. A limit's peaks do not depend on the limit (only its
+/// margin does): they are kept as observed and set against the plan's limits on use. It keeps
+/// what the latest check used and nothing older, so its memory is bounded by one plan's.
+#[derive(Debug, Default)]
+pub struct CheckCache {
+    patient: Option<(
+        crate::patient::spine::Spine,
+        Box<Exoskeleton>,
+        Box<CoupledTorso>,
+    )>,
+    resolved: Option<(super::Target, Resolved)>,
+    analyses: Vec<(SessionKey, Result<[LimitPeak; 4], String>)>,
+    closed_loops: Vec<(
+        (SessionKey, usize, String, super::PlanControl),
+        ClosedLoopCheck,
+    )>,
+    fraction: Option<((SessionKey, Limits), f64)>,
+    computed: Computed,
+}
+
+/// What the latest check with a [`CheckCache`] computed, rather than took from it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Computed {
+    /// The planner ran (a Cobb target that changed).
+    pub planner: bool,
+    /// Sessions whose inverse dynamics ran, and whose closed loop ran.
+    pub analyses: usize,
+    pub closed_loops: usize,
+    /// The feasible fraction's bisection ran.
+    pub fraction: bool,
+}
+
+impl CheckCache {
+    /// What the latest check computed.
+    pub fn computed(&self) -> Computed {
+        self.computed
+    }
+
+    /// Keep what was computed for `plan`'s patient; empty it for another.
+    fn for_patient(&mut self, plan: &Plan) {
+        let same = self
+            .patient
+            .as_ref()
+            .is_some_and(|(spine, machine, torso)| {
+                *spine == plan.spine && **machine == plan.machine && **torso == plan.torso
+            });
+        if !same {
+            *self = Self {
+                patient: Some((
+                    plan.spine.clone(),
+                    Box::new(plan.machine.clone()),
+                    Box::new(plan.torso.clone()),
+                )),
+                ..Self::default()
+            };
+        }
+    }
+}
+
+/// A limit's peak set against `allowed`: its margin is allowed - peak, whatever it was checked
+/// against.
+fn against(mut p: LimitPeak, allowed: f64) -> LimitPeak {
+    p.allowed = allowed;
+    p.margin = allowed - p.peak;
+    p
+}
+
+/// [`check_at`] reusing what `cache` kept from an earlier check of the same patient, and
+/// leaving this check's parts there: an edit of one session re-runs that session, an edit of
+/// the limits re-runs nothing but the feasible fraction, an edit of the controllers only the
+/// closed loops. A check that reuses everything is the same check: the results do not depend
+/// on what was kept.
+pub fn check_with(
+    plan: &Plan,
+    depth: Depth,
+    wanted: &(dyn Fn() -> bool + Sync),
+    cache: &mut CheckCache,
+) -> Result<PlanCheck, String> {
     if plan.sessions.is_empty() {
         return Err("a plan needs at least one session".into());
     }
+    cache.for_patient(plan);
+    cache.computed = Computed::default();
+    let resolved = match &cache.resolved {
+        Some((target, r)) if *target == plan.target => *r,
+        _ => {
+            cache.computed.planner = matches!(plan.target, super::Target::Cobb(_));
+            let r = resolve(plan)?;
+            cache.resolved = Some((plan.target.clone(), r));
+            r
+        }
+    };
     let Resolved {
         moves,
         meets_target,
         gap,
-    } = resolve(plan)?;
+    } = resolved;
     let cobb_before = major_cobb(&plan.spine);
     let cobb_at = |f: f64| corrected_spine(&plan.spine, &moves, f).map(|s| major_cobb(&s));
-    let one = |i: usize| -> Result<SessionCheck, String> {
+    let allowed = limit_peaks(&plan.limits).map(|p| p.allowed);
+    let kept: &CheckCache = cache;
+    type Analysis = (SessionKey, Result<[LimitPeak; 4], String>);
+    let one = |i: usize| -> Result<(SessionCheck, Analysis, bool, bool), String> {
         let session = plan.sessions[i];
-        let trajectory = trajectory_of(plan, &moves, &session)?;
-        let (inverse_dynamics, inverse_dynamics_error) =
-            match inverse_dynamics_peaks(plan, &trajectory) {
-                Ok(p) => (p.to_vec(), None),
-                Err(e) => (Vec::new(), Some(e)),
-            };
+        let key = (moves, session);
+        let loop_key = (key, i, plan.name.clone(), plan.control);
+        let analysis = kept.analyses.iter().find(|(k, _)| *k == key).map(|x| &x.1);
+        let kept_loop = kept.closed_loops.iter().find(|(k, _)| *k == loop_key);
+        let run_loop = depth == Depth::Full && kept_loop.is_none() && wanted();
+        let trajectory = if analysis.is_none() || run_loop {
+            Some(trajectory_of(plan, &moves, &session)?)
+        } else {
+            None
+        };
+        let analyse = analysis.is_none();
+        let analysis = match (analysis, &trajectory) {
+            (Some(a), _) => a.clone(),
+            (None, Some(t)) => inverse_dynamics_peaks(plan, t),
+            (None, None) => unreachable!("a trajectory is made where no analysis is kept"),
+        };
+        let closed_loop = match (kept_loop, &trajectory) {
+            (Some((_, c)), _) => Some(c.clone()),
+            (None, Some(t)) if run_loop => Some(closed_loop(plan, t, i)),
+            _ => None,
+        };
+        let (inverse_dynamics, inverse_dynamics_error) = match &analysis {
+            Ok(p) => (
+                p.iter()
+                    .zip(allowed)
+                    .map(|(p, a)| against(p.clone(), a))
+                    .collect(),
+                None,
+            ),
+            Err(e) => (Vec::new(), Some(e.clone())),
+        };
         Ok(SessionCheck {
             session: i + 1,
             times: session,
             cobb_deg: cobb_at(session.fraction)?,
             inverse_dynamics,
             inverse_dynamics_error,
-            closed_loop: (depth == Depth::Full && wanted())
-                .then(|| closed_loop(plan, &trajectory, i)),
+            closed_loop: closed_loop.map(|mut c| {
+                c.limits = std::array::from_fn(|j| against(c.limits[j].clone(), allowed[j]));
+                c
+            }),
         })
+        .map(|s| (s, (key, analysis), analyse, run_loop))
     };
+    // The sessions on the machine's cores, each core taking the next session not yet taken.
     let n = plan.sessions.len();
     let threads = std::thread::available_parallelism()
         .map_or(1, |p| p.get())
         .clamp(1, n);
-    let mut results: Vec<Option<Result<SessionCheck, String>>> = (0..n).map(|_| None).collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut results: Vec<Option<_>> = (0..n).map(|_| None).collect();
     std::thread::scope(|scope| {
-        let chunks: Vec<_> = (0..threads)
-            .map(|w| {
-                let one = &one;
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                let (one, next) = (&one, &next);
                 scope.spawn(move || {
-                    (w..n)
-                        .step_by(threads)
-                        .map(|i| (i, one(i)))
-                        .collect::<Vec<_>>()
+                    let mut done = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if i >= n {
+                            break done;
+                        }
+                        done.push((i, one(i)));
+                    }
                 })
             })
             .collect();
-        for c in chunks {
-            for (i, r) in c.join().expect("a session's check does not panic") {
+        for w in workers {
+            for (i, r) in w.join().expect("a session's check does not panic") {
                 results[i] = Some(r);
             }
         }
     });
-    let sessions: Vec<SessionCheck> = results
+    let results: Vec<_> = results
         .into_iter()
         .map(|r| r.expect("every session checked"))
         .collect::<Result<_, _>>()?;
+    let mut sessions = Vec::with_capacity(n);
+    let (mut analyses, mut closed_loops) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for (i, (s, analysis, analysed, looped)) in results.into_iter().enumerate() {
+        cache.computed.analyses += usize::from(analysed);
+        cache.computed.closed_loops += usize::from(looped);
+        if let Some(c) = &s.closed_loop {
+            let key = (
+                (moves, plan.sessions[i]),
+                i,
+                plan.name.clone(),
+                plan.control,
+            );
+            closed_loops.push((key, c.clone()));
+        }
+        analyses.push(analysis);
+        sessions.push(s);
+    }
+    cache.analyses = analyses;
+    cache.closed_loops = closed_loops;
     // A target no moves toward the body axis reach is the first thing the plan fails.
     let unreachable = match plan.target {
         super::Target::Cobb(target) if !meets_target => Some(Violation {
@@ -575,10 +733,19 @@ pub fn check_at(
     let full_within = sessions.last().is_some_and(|s| {
         last.fraction == 1.0 && s.inverse_dynamics_error.is_none() && within(&s.inverse_dynamics)
     });
+    let fraction_key = ((moves, last), plan.limits);
     let fraction = if full_within {
         1.0
     } else {
-        feasible_fraction(plan, &moves, &last)
+        match &cache.fraction {
+            Some((k, f)) if *k == fraction_key => *f,
+            _ => {
+                cache.computed.fraction = true;
+                let f = feasible_fraction(plan, &moves, &last);
+                cache.fraction = Some((fraction_key, f));
+                f
+            }
+        }
     };
     let (load, peak_pad) = super::planner::torso_load(&plan.machine, &plan.torso, &moves, 1.0)
         .unwrap_or((f64::NAN, f64::NAN));

@@ -5,7 +5,7 @@
 //! view, its limiting limb or pad picked.
 
 use super::StudioApp;
-use crate::plan::check::{Depth, PlanCheck, check_at};
+use crate::plan::check::{CheckCache, Depth, PlanCheck, check_with};
 use crate::plan::file::{PlanFile, open_plan, parse_plan, plan_toml};
 use crate::plan::{DRIVEN, Limits, Plan, PlanControl, Target, VertebraMove, rising_sessions};
 use std::path::PathBuf;
@@ -70,7 +70,10 @@ impl PlanEditor {
             .name("scolio-plan".into())
             .spawn(move || {
                 // Each edit: a preview (no closed loops) at once, then the full check, both sent;
-                // a newer edit stops the full check between sessions and goes first.
+                // a newer edit stops the full check between sessions and goes first. What an
+                // edit did not change is taken from the checks before it (`CheckCache`): a
+                // preview whose closed loops were all kept is the full check, sent once.
+                let mut cache = CheckCache::default();
                 while let Ok(mut next) = job_rx.recv() {
                     while let Ok(newer) = job_rx.try_recv() {
                         next = newer;
@@ -81,14 +84,14 @@ impl PlanEditor {
                         if !wanted() {
                             break;
                         }
-                        let r = check_at(&plan, depth, &wanted);
-                        let failed = r.is_err();
+                        let r = check_with(&plan, depth, &wanted, &mut cache);
+                        let finished = r.as_ref().map_or(true, |c| c.depth == Depth::Full);
                         wake();
                         if done_tx.send((generation, r)).is_err() {
                             return;
                         }
-                        if failed {
-                            break;
+                        if finished {
+                            break; // an error, or the full check already
                         }
                     }
                 }
