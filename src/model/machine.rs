@@ -530,48 +530,7 @@ pub fn absolute_mass_matrix(ex: &Exoskeleton, chain: &ChainMotion) -> Mat18 {
 
 /// M_V from the limbs' geometry (each limb's s, l and arms on its two rings).
 fn absolute_mass_of(ex: &Exoskeleton, chain: &ChainMotion, limbs: &[[LimbForces; 6]; 3]) -> Mat18 {
-    // Diagonal blocks (ring k with itself) and the blocks joining ring k-1 and ring k.
-    let mut diag = [Mat6::zeros(); 3];
-    let mut off = [Mat6::zeros(); 3];
-    for k in 0..3 {
-        let sgp = &ex.sgps[k];
-        let ring = &chain.rings[k + 1];
-        let r = ring.pose.rotation_matrix();
-        let d = &mut diag[k];
-        for i in 0..3 {
-            d[(i, i)] += sgp.platform_mass;
-        }
-        let inertia = r * sgp.platform_inertia * r.transpose();
-        let cur = d.fixed_view::<3, 3>(3, 3) + inertia;
-        d.fixed_view_mut::<3, 3>(3, 3).copy_from(&cur);
-        let lb = &sgp.limb;
-        let (it1, it2) = sgp.body_transverse_inertia();
-        let (m1, m2) = (lb.cylinder_mass, lb.piston_mass);
-        for lf in &limbs[k] {
-            let (s, l, arm_a, arm_b) = (lf.s, lf.l, lf.arm_a, lf.arm_b);
-            let (b1, b2) = (lb.cylinder_com / l, lb.piston_com / l);
-            let rot = (it1 + it2) / (l * l);
-            let wb = wrench(&s, &arm_b);
-            // Each block is alpha I + mu P = (alpha + mu) I - mu s s^T (P = I - s s^T).
-            let mu_bb = m1 * b1 * b1 + m2 * (b2 * b2 - 2.0 * b2) + rot;
-            add_pair(&mut diag[k], m2 + mu_bb, mu_bb, &arm_b, &arm_b, &wb, &wb);
-            if k > 0 {
-                let wa = wrench(&s, &arm_a);
-                let mu_aa = m1 * (b1 * b1 - 2.0 * b1) + m2 * b2 * b2 + rot;
-                add_pair(
-                    &mut diag[k - 1],
-                    m1 + mu_aa,
-                    mu_aa,
-                    &arm_a,
-                    &arm_a,
-                    &wa,
-                    &wa,
-                );
-                let mu_ab = m1 * (b1 - b1 * b1) + m2 * (b2 - b2 * b2) - rot;
-                add_pair(&mut off[k], mu_ab, mu_ab, &arm_a, &arm_b, &wa, &wb);
-            }
-        }
-    }
+    let (diag, off) = absolute_mass_blocks(ex, chain, limbs);
     let mut mv = Mat18::zeros();
     for k in 0..3 {
         mv.fixed_view_mut::<6, 6>(6 * k, 6 * k).copy_from(&diag[k]);
@@ -585,22 +544,132 @@ fn absolute_mass_of(ex: &Exoskeleton, chain: &ChainMotion, limbs: &[[LimbForces;
     mv
 }
 
-/// block += G_a^T (c I - mu s s^T) G_b with G = [I, -(r)x]: c [I, -(r_b)x; (r_a)x, (r_a . r_b) I - r_b r_a^T]
-/// - mu w_a w_b^T, where w = G^T s = [s; r x s].
-#[inline]
-fn add_pair(block: &mut Mat6, c: f64, mu: f64, ra: &Vec3, rb: &Vec3, wa: &Vec6, wb: &Vec6) {
-    let (xa, xb) = (skew(ra), skew(rb));
-    let dot = ra.dot(rb);
-    for i in 0..3 {
-        block[(i, i)] += c;
-        block[(i + 3, i + 3)] += c * dot;
-        for j in 0..3 {
-            block[(i, j + 3)] -= c * xb[(i, j)];
-            block[(i + 3, j)] += c * xa[(i, j)];
-            block[(i + 3, j + 3)] -= c * rb[i] * ra[j];
+/// M_V's blocks: `diag[k]` (ring k+1 with itself) and `off[k]` (ring k with ring k+1, the
+/// block above the diagonal; `off[0]` is unused).
+fn absolute_mass_blocks(
+    ex: &Exoskeleton,
+    chain: &ChainMotion,
+    limbs: &[[LimbForces; 6]; 3],
+) -> ([Mat6; 3], [Mat6; 3]) {
+    let mut diag: [BlockSum; 3] = Default::default();
+    let mut off: [BlockSum; 3] = Default::default();
+    let mut own = [Mat6::zeros(); 3];
+    for k in 0..3 {
+        let sgp = &ex.sgps[k];
+        let ring = &chain.rings[k + 1];
+        let r = ring.pose.rotation_matrix();
+        let d = &mut own[k];
+        for i in 0..3 {
+            d[(i, i)] = sgp.platform_mass;
+        }
+        let inertia = r * sgp.platform_inertia * r.transpose();
+        d.fixed_view_mut::<3, 3>(3, 3).copy_from(&inertia);
+        let lb = &sgp.limb;
+        let (it1, it2) = sgp.body_transverse_inertia();
+        let (m1, m2) = (lb.cylinder_mass, lb.piston_mass);
+        for lf in &limbs[k] {
+            let (s, l, arm_a, arm_b) = (lf.s, lf.l, lf.arm_a, lf.arm_b);
+            let (b1, b2) = (lb.cylinder_com / l, lb.piston_com / l);
+            let rot = (it1 + it2) / (l * l);
+            let wb = wrench(&s, &arm_b);
+            // Each block is alpha I + mu P = (alpha + mu) I - mu s s^T (P = I - s s^T).
+            let mu_bb = m1 * b1 * b1 + m2 * (b2 * b2 - 2.0 * b2) + rot;
+            diag[k].add(m2 + mu_bb, mu_bb, &arm_b, &arm_b, &wb, &wb);
+            if k > 0 {
+                let wa = wrench(&s, &arm_a);
+                let mu_aa = m1 * (b1 * b1 - 2.0 * b1) + m2 * b2 * b2 + rot;
+                diag[k - 1].add(m1 + mu_aa, mu_aa, &arm_a, &arm_a, &wa, &wa);
+                let mu_ab = m1 * (b1 - b1 * b1) + m2 * (b2 - b2 * b2) - rot;
+                off[k].add(mu_ab, mu_ab, &arm_a, &arm_b, &wa, &wb);
+            }
         }
     }
-    block.ger(-mu, wa, wb, 1.0);
+    (
+        std::array::from_fn(|k| diag[k].block() + own[k]),
+        std::array::from_fn(|k| off[k].block()),
+    )
+}
+
+/// The limbs' terms of one 6 x 6 block of M_V, summed limb by limb: each adds
+/// c G_a^T G_b - mu w_a w_b^T with G = [I, -(r)x], that is
+/// c [I, -(r_b)x; (r_a)x, (r_a . r_b) I - r_b r_a^T] - mu w_a w_b^T, where w = G^T s = [s; r x s].
+/// The parts linear in c are kept as sums (the skew matrices of sums are the sums of the skew
+/// matrices) and the block is formed once.
+#[derive(Default)]
+struct BlockSum {
+    c: f64,
+    c_ra: Vec3,
+    c_rb: Vec3,
+    c_dot: f64,
+    /// -sum c r_b r_a^T.
+    c_outer: nalgebra::Matrix3<f64>,
+    /// sum mu w_a w_b^T.
+    mu_ww: Mat6,
+}
+
+impl BlockSum {
+    #[inline(always)]
+    fn add(&mut self, c: f64, mu: f64, ra: &Vec3, rb: &Vec3, wa: &Vec6, wb: &Vec6) {
+        self.c += c;
+        self.c_ra += ra * c;
+        self.c_rb += rb * c;
+        self.c_dot += c * ra.dot(rb);
+        // The two outer products written out: nalgebra's ger goes column by column through a
+        // general axpy, several times slower at these sizes.
+        let crb = rb * c;
+        for j in 0..3 {
+            for i in 0..3 {
+                self.c_outer[(i, j)] -= crb[i] * ra[j];
+            }
+        }
+        let mwa = wa * mu;
+        for j in 0..6 {
+            for i in 0..6 {
+                self.mu_ww[(i, j)] += mwa[i] * wb[j];
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn block(&self) -> Mat6 {
+        let mut b = -self.mu_ww;
+        let (xa, xb) = (skew(&self.c_ra), skew(&self.c_rb));
+        for i in 0..3 {
+            b[(i, i)] += self.c;
+            b[(i + 3, i + 3)] += self.c_dot;
+            for j in 0..3 {
+                b[(i, j + 3)] -= xb[(i, j)];
+                b[(i + 3, j)] += xa[(i, j)];
+                b[(i + 3, j + 3)] += self.c_outer[(i, j)];
+            }
+        }
+        b
+    }
+}
+
+/// Solve M_V y = q for M_V block tridiagonal (`diag`, `off` as [`absolute_mass_blocks`] gives
+/// them) by block elimination down the chain with each pivot block's Cholesky factor:
+/// S_0 = D_0, S_k = D_k - O_k^T S_(k-1)^-1 O_k, z_k = q_k - O_k^T S_(k-1)^-1 z_(k-1), then
+/// y_2 = S_2^-1 z_2, y_k = S_k^-1 (z_k - O_(k+1) y_(k+1)). M_V is positive definite exactly
+/// when every S_k is; otherwise None.
+fn solve_block_tridiagonal(diag: &[Mat6; 3], off: &[Mat6; 3], q: &Vec18) -> Option<Vec18> {
+    let block = |k: usize| -> Vec6 { q.fixed_rows::<6>(6 * k).into_owned() };
+    let f0 = diag[0].cholesky()?;
+    let x1 = f0.solve(&off[1]);
+    let f1 = (diag[1] - off[1].transpose() * x1).cholesky()?;
+    let x2 = f1.solve(&off[2]);
+    let f2 = (diag[2] - off[2].transpose() * x2).cholesky()?;
+    let z0 = block(0);
+    let z1 = block(1) - off[1].transpose() * f0.solve(&z0);
+    let z2 = block(2) - off[2].transpose() * f1.solve(&z1);
+    let y2 = f2.solve(&z2);
+    let y1 = f1.solve(&(z1 - off[2] * y2));
+    let y0 = f0.solve(&(z0 - off[1] * y1));
+    let mut y = Vec18::zeros();
+    for (k, v) in [y0, y1, y2].iter().enumerate() {
+        y.fixed_rows_mut::<6>(6 * k).copy_from(v);
+    }
+    Some(y)
 }
 
 /// Phi_kj nu: SGP j's relative twist nu (in {A_j}) as the twist it gives ring k at o_k in {H}.
@@ -686,10 +755,9 @@ fn forward_dynamics_on(
         }
         q.fixed_rows_mut::<6>(6 * k).copy_from(&(applied - demand));
     }
-    let y = absolute_mass_of(ex, &bias.chain, &bias.limbs)
-        .cholesky()
-        .ok_or(DynamicsError::MassNotPositiveDefinite)?
-        .solve(&q);
+    let (diag, off) = absolute_mass_blocks(ex, &bias.chain, &bias.limbs);
+    let y =
+        solve_block_tridiagonal(&diag, &off, &q).ok_or(DynamicsError::MassNotPositiveDefinite)?;
     let acc = relative_from_absolute(&bias.chain, &y);
     if !acc.iter().all(|x| x.is_finite()) {
         return Err(DynamicsError::NonFinite {
