@@ -262,3 +262,27 @@ fn the_coupled_computed_torque_removes_sgp1_s_yield_to_the_load_above() {
         );
     }
 }
+
+/// A run whose samples go to an observer (`Samples::Observe`: a plan's check and a sweep take
+/// their metrics as the run goes and keep nothing) sees every tick the kept run keeps, equal,
+/// in order, and ends the same way; its result holds no samples.
+#[test]
+fn an_observed_machine_run_sees_every_sample_a_kept_run_keeps() {
+    use scolio_studio::sim::machine_loop::{
+        MachineRunSample, Samples, simulate_machine, simulate_machine_to,
+    };
+    use scolio_studio::sim::machine_runs::prepare_machine;
+    let (ex, torso) = shipped();
+    let req = MachineRunRequest::new(MachineRun::M, ControllerKind::Mraic);
+    let (mut scenario, mut controllers) = prepare_machine(&ex, Some(&torso), &req).unwrap();
+    scenario.duration = 1.0;
+    let kept = simulate_machine(&scenario, &mut controllers);
+    let mut seen: Vec<MachineRunSample> = Vec::new();
+    let mut observe = |s: &MachineRunSample| seen.push(*s);
+    let observed = simulate_machine_to(&scenario, &mut controllers, Samples::Observe(&mut observe));
+    assert!(kept.samples.len() > 900, "{}", kept.samples.len());
+    assert!(observed.samples.is_empty());
+    assert_eq!(seen, kept.samples);
+    assert_eq!(observed.saturations, kept.saturations);
+    assert_eq!(observed.error.is_some(), kept.error.is_some());
+}

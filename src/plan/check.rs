@@ -309,9 +309,9 @@ pub fn closed_loop(plan: &Plan, trajectory: &MachineTrajectory, index: usize) ->
             return out;
         }
     };
-    let r = crate::sim::machine_loop::simulate_machine(&scenario, &mut controllers);
-    let mut sq = [0.0; 3];
-    for s in &r.samples {
+    // Each tick observed as it is made, none kept.
+    let (mut sq, mut ticks) = ([0.0; 3], 0usize);
+    let mut observe = |s: &crate::sim::machine_loop::MachineRunSample| {
         let pose: [Pose; 3] = std::array::from_fn(|k| Pose::from_xyz_angles(&s.sgp[k].chi));
         let [stroke, force, pad] = &mut out.limits;
         observe_strokes(plan, stroke, &pose, s.t);
@@ -320,8 +320,14 @@ pub fn closed_loop(plan: &Plan, trajectory: &MachineTrajectory, index: usize) ->
         for (q, x) in sq.iter_mut().zip(&s.sgp) {
             *q += x.e.fixed_rows::<3>(0).norm_squared();
         }
-    }
-    let n = r.samples.len().max(1) as f64;
+        ticks += 1;
+    };
+    let r = crate::sim::machine_loop::simulate_machine_to(
+        &scenario,
+        &mut controllers,
+        crate::sim::machine_loop::Samples::Observe(&mut observe),
+    );
+    let n = ticks.max(1) as f64;
     out.rms_error_mm = sq.map(|x| (x / n).sqrt() * 1e3);
     out.saturated_ticks = r.saturations.iter().flatten().sum();
     out.stopped = r.error.map(|(k, e)| match k {

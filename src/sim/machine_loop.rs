@@ -273,10 +273,29 @@ pub fn machine_tick_count(s: &MachineScenario) -> usize {
     (s.duration / s.dt + 1e-9).floor() as usize + 1
 }
 
-/// Run the three `controllers` (SGP1, SGP2, SGP3) on `scenario` from rest.
+/// Where a machine run's samples go.
+pub enum Samples<'a> {
+    /// Into the result, every tick's (a run for its tables, its recording or the scene).
+    Keep,
+    /// To an observer, one tick at a time, and not kept (a check or a sweep that needs only
+    /// what it derives from them): the run's memory does not grow with its length. The result's
+    /// `samples` stays empty.
+    Observe(&'a mut dyn FnMut(&MachineRunSample)),
+}
+
+/// Run the three `controllers` (SGP1, SGP2, SGP3) on `scenario` from rest, keeping every sample.
 pub fn simulate_machine(
     scenario: &MachineScenario,
     controllers: &mut [Box<dyn Controller>; 3],
+) -> MachineRunResult {
+    simulate_machine_to(scenario, controllers, Samples::Keep)
+}
+
+/// [`simulate_machine`] with its samples sent where `samples` says.
+pub fn simulate_machine_to(
+    scenario: &MachineScenario,
+    controllers: &mut [Box<dyn Controller>; 3],
+    mut samples: Samples<'_>,
 ) -> MachineRunResult {
     let started = std::time::Instant::now();
     let limit_n = scenario.contact_limit.max_force;
@@ -347,7 +366,9 @@ pub fn simulate_machine(
     let mut rng = SplitMix64::new(scenario.noise.seed);
     let noise = &scenario.noise;
     let n = machine_tick_count(scenario);
-    out.samples.reserve_exact(n);
+    if matches!(samples, Samples::Keep) {
+        out.samples.reserve_exact(n);
+    }
     if identifier.is_some() {
         out.identified.reserve_exact(n);
     }
@@ -366,7 +387,7 @@ pub fn simulate_machine(
         let on_torso = forces.map_or([Vec6::zeros(); 3], |f| f.on_torso);
         let pads = forces.map_or([[0.0; 6]; 3], |f| f.pads);
         let mut command = [[0.0; 6]; 3];
-        let mut samples = [None; 3];
+        let mut tick_samples = [None; 3];
         let mut measured = state.machine;
         let mut measured_wrench = [Vec6::zeros(); 3];
         let mut desired_accel = [Accel::default(); 3];
@@ -412,7 +433,7 @@ pub fn simulate_machine(
             let (e, _) = tracking_error(&d, &pose, &twist);
             let diag = controllers[k].diagnostics();
             let (kal_md, kal_cd, kal_kd) = kalman[k].estimate();
-            samples[k] = Some(Sample {
+            tick_samples[k] = Some(Sample {
                 t,
                 chi_d: d.chi,
                 chi: pose.to_xyz_angles(),
@@ -486,15 +507,19 @@ pub fn simulate_machine(
                 tau[k][i] = applied;
             }
         }
-        let mut sgp_samples = samples.map(|s| s.expect("every SGP sampled"));
+        let mut sgp_samples = tick_samples.map(|s| s.expect("every SGP sampled"));
         for k in 0..3 {
             sgp_samples[k].tau = tau[k];
         }
-        out.samples.push(MachineRunSample {
+        let sample = MachineRunSample {
             t,
             sgp: sgp_samples,
             pads,
-        });
+        };
+        match &mut samples {
+            Samples::Keep => out.samples.push(sample),
+            Samples::Observe(f) => f(&sample),
+        }
         let peak_pad = pads.iter().flatten().fold(0.0_f64, |m, f| m.max(f.abs()));
         if peak_pad > limit_n {
             out.contact_limit_ticks += 1;

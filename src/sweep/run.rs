@@ -531,10 +531,12 @@ fn machine_row(sweep: &Sweep, p: &PointSettings, row: &mut Vec<Cell>) -> Result<
         )?,
         Base::Paper { .. } => unreachable!("a machine row of a single-SGP base"),
     };
-    let r = crate::sim::machine_loop::simulate_machine(&scenario, &mut controllers);
+    // Each tick's metrics taken as it is made, no sample kept.
     let mut m = [SgpMetrics::new(), SgpMetrics::new(), SgpMetrics::new()];
     let mut peak = (0.0f64, None);
-    for s in &r.samples {
+    let mut ticks = 0usize;
+    let mut observe = |s: &crate::sim::machine_loop::MachineRunSample| {
+        ticks += 1;
         for (k, mk) in m.iter_mut().enumerate() {
             mk.add(&s.sgp[k], &scenario.machine.sgps[k]);
         }
@@ -548,7 +550,12 @@ fn machine_row(sweep: &Sweep, p: &PointSettings, row: &mut Vec<Cell>) -> Result<
                 }
             }
         }
-    }
+    };
+    let r = crate::sim::machine_loop::simulate_machine_to(
+        &scenario,
+        &mut controllers,
+        crate::sim::machine_loop::Samples::Observe(&mut observe),
+    );
     for x in &m {
         x.cells(row);
     }
@@ -570,6 +577,6 @@ fn machine_row(sweep: &Sweep, p: &PointSettings, row: &mut Vec<Cell>) -> Result<
             },
         )
     });
-    stop_cells(r.samples.len(), reason, row);
+    stop_cells(ticks, reason, row);
     Ok(())
 }
