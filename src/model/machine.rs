@@ -311,11 +311,6 @@ pub fn motion_pass(
 }
 
 impl MotionPass {
-    /// The chain's motion this pass was made at.
-    pub fn chain(&self) -> &ChainMotion {
-        &self.chain
-    }
-
     /// The 18 forces of this motion while ring k exerts `torso[k]` on the torso: the inward
     /// recursion, ring T4, then T7, then T11, each ring's Newton-Euler equations solved for
     /// what its SGP's limbs supply.

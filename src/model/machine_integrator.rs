@@ -177,17 +177,7 @@ pub fn torso_step_within(
     let start = torso.at_pads(&ring_motion(ex, &machine_at(0.0)));
     let end = torso.at_pads(&ring_motion(ex, &machine_at(dt)));
     let start_u_dd = torso.forces_at(&start, state).u_dd;
-    torso_step_between(
-        ex,
-        torso,
-        state,
-        &start,
-        &start_u_dd,
-        &end,
-        machine_at,
-        dt,
-        substep,
-    )
+    torso_step_between(ex, torso, state, &start_u_dd, &end, machine_at, dt, substep)
 }
 
 /// The rings' absolute motion (T11, T7, T4: pose and twist, no acceleration) at a machine
@@ -197,18 +187,16 @@ pub fn ring_motion(ex: &Exoskeleton, state: &MachineState) -> [RingMotion; 3] {
     [chain.rings[1], chain.rings[2], chain.rings[3]]
 }
 
-/// [`torso_step_within`] for a caller that already has the rings' part of the pads at the
-/// step's start and end (`start`, `end`: [`CoupledTorso::at_pads`] of [`ring_motion`] at
-/// `machine_at(0)` and `machine_at(dt)`) and the levels' accelerations at the start
-/// (`start_u_dd`: RK4's first stage), as an analysis along a trajectory does at each sample.
-/// The same RK4: each sub-step's two midpoint stages share the rings at its middle, and the
-/// end of one sub-step starts the next.
+/// [`torso_step_within`] for a caller that already has the levels' accelerations at the step's
+/// start (`start_u_dd`: RK4's first stage) and the rings' part of the pads at its end (`end`:
+/// [`CoupledTorso::at_pads`] of [`ring_motion`] at `machine_at(dt)`), as an analysis along a
+/// trajectory does at each sample. The same RK4: each sub-step's two midpoint stages share the
+/// rings at its middle, and the rings at a sub-step's end give the next one's first stage.
 #[allow(clippy::too_many_arguments)]
 pub fn torso_step_between(
     ex: &Exoskeleton,
     torso: &CoupledTorso,
     state: &TorsoState,
-    start: &RingsAtPads,
     start_u_dd: &[Vec6; 3],
     end: &RingsAtPads,
     machine_at: impl Fn(f64) -> MachineState,
@@ -218,22 +206,16 @@ pub fn torso_step_between(
     let n = (dt / substep).ceil().max(1.0) as usize;
     let h = dt / n as f64;
     let at = |t: f64| torso.at_pads(&ring_motion(ex, &machine_at(t)));
-    let mut s = *state;
-    if n == 1 {
-        return torso_rk4(torso, &s, start_u_dd, &at(0.5 * dt), end, dt);
-    }
-    let mut from = *start;
+    let (mut s, mut k1) = (*state, *start_u_dd);
     for j in 0..n {
         let t0 = j as f64 * h;
         let mid = at(t0 + 0.5 * h);
-        let to = if j + 1 == n { *end } else { at(t0 + h) };
-        let k1 = if j == 0 {
-            *start_u_dd
-        } else {
-            torso.forces_at(&from, &s).u_dd
-        };
-        s = torso_rk4(torso, &s, &k1, &mid, &to, h);
-        from = to;
+        let inner = (j + 1 < n).then(|| at(t0 + h));
+        let to = inner.as_ref().unwrap_or(end);
+        s = torso_rk4(torso, &s, &k1, &mid, to, h);
+        if inner.is_some() {
+            k1 = torso.forces_at(to, &s).u_dd;
+        }
     }
     s
 }

@@ -204,40 +204,33 @@ pub fn inverse_dynamics_peaks_within(
     let mut peaks = limit_peaks(&plan.limits);
     let n = (trajectory.duration() / ANALYSIS_DT).round() as usize + 1;
     let mut levels = Default::default();
-    let (mut last_poses, mut cond) = (None, [0.0; 3]);
     // Each sample's rings and levels' forces serve three things: the torso's wrench in the
     // inverse dynamics, the pad forces observed, and the first stage of the levels' RK4 step;
-    // the next sample's rings end that step.
-    // The motion's part of the inverse dynamics is made again only where the motion changed:
-    // through a hold only the torso's wrench does.
+    // the next sample's rings end that step. The motion's part of the inverse dynamics and the
+    // Jacobians' condition are made again only where the motion changed: through a hold (about
+    // half of a session) only the torso's wrench does.
     let mut p = trajectory.sample(ex, 0.0);
     let mut rings = torso.at_pads(&ring_motion(ex, &p.state));
-    let mut pass: Option<((MachineState, MachineAccel), MotionPass)> = None;
+    type Kept = ((MachineState, MachineAccel), MotionPass, [f64; 3]);
+    let mut kept: Option<Kept> = None;
     for k in 0..n {
         let t = k as f64 * ANALYSIS_DT;
         let at = |e| format!("inverse dynamics at t = {t:.3} s: {e}");
         let motion = (p.state, p.accel);
-        let pass = match &mut pass {
-            Some((m, pass)) if *m == motion => pass,
+        let (_, pass, cond) = match &mut kept {
+            Some(x) if x.0 == motion => x,
             slot => {
-                &slot
-                    .insert((motion, motion_pass(ex, &p.state, &p.accel).map_err(at)?))
-                    .1
+                let pass = motion_pass(ex, &p.state, &p.accel).map_err(at)?;
+                let cond = std::array::from_fn(|j| condition_number(&jacobian(&pass.limbs()[j])));
+                slot.insert((motion, pass, cond))
             }
         };
         let f = torso.forces_at(&rings, &levels);
         let (tau, _) = pass.forces(ex, &f.on_torso).map_err(at)?;
-        let limbs = pass.limbs();
         let [stroke, force, pad, condition] = &mut peaks;
-        observe_lengths(plan, stroke, &limbs.each_ref().map(|l| l.length), t);
+        observe_lengths(plan, stroke, &pass.limbs().each_ref().map(|l| l.length), t);
         observe_forces(force, &tau, t);
         observe_pads(pad, &f.pads, t);
-        // The Jacobians' condition depends on the poses alone: computed again only where they
-        // moved (a hold keeps them, about half of a session).
-        if last_poses != Some(p.state.pose) {
-            cond = std::array::from_fn(|j| condition_number(&jacobian(&limbs[j])));
-            last_poses = Some(p.state.pose);
-        }
         for (j, c) in cond.iter().enumerate() {
             condition.observe(*c, || format!("SGP{}", j + 1), t);
         }
@@ -250,7 +243,6 @@ pub fn inverse_dynamics_peaks_within(
             ex,
             torso,
             &levels,
-            &rings,
             &f.u_dd,
             &next_rings,
             |h| trajectory.sample(ex, t + h).state,
@@ -615,10 +607,18 @@ pub fn check_with(
     let allowed = limit_peaks(&plan.limits).map(|p| p.allowed);
     let kept: &CheckCache = cache;
     type Analysis = (SessionKey, Result<[LimitPeak; 4], String>);
+    let loop_key = |i: usize| {
+        (
+            (moves, plan.sessions[i]),
+            i,
+            plan.name.clone(),
+            plan.control,
+        )
+    };
     let one = |i: usize| -> Result<(SessionCheck, Analysis, bool, bool), String> {
         let session = plan.sessions[i];
         let key = (moves, session);
-        let loop_key = (key, i, plan.name.clone(), plan.control);
+        let loop_key = loop_key(i);
         let analysis = kept.analyses.iter().find(|(k, _)| *k == key).map(|x| &x.1);
         let kept_loop = kept.closed_loops.iter().find(|(k, _)| *k == loop_key);
         let run_loop = depth == Depth::Full && kept_loop.is_none() && wanted();
@@ -700,13 +700,7 @@ pub fn check_with(
         cache.computed.analyses += usize::from(analysed);
         cache.computed.closed_loops += usize::from(looped);
         if let Some(c) = &s.closed_loop {
-            let key = (
-                (moves, plan.sessions[i]),
-                i,
-                plan.name.clone(),
-                plan.control,
-            );
-            closed_loops.push((key, c.clone()));
+            closed_loops.push((loop_key(i), c.clone()));
         }
         analyses.push(analysis);
         sessions.push(s);

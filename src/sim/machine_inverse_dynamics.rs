@@ -112,13 +112,11 @@ pub fn run_machine_inverse_dynamics(
         }
         let next = trajectory.sample(ex, (k + 1) as f64 * dt);
         let next_rings = at_pads(&next.state);
-        if let (Some(torso), Some(f), Some(from), Some(to)) = (torso, &forces, &rings, &next_rings)
-        {
+        if let (Some(torso), Some(f), Some(to)) = (torso, &forces, &next_rings) {
             torso_state = torso_step_between(
                 ex,
                 torso,
                 &torso_state,
-                from,
                 &f.u_dd,
                 to,
                 |h| trajectory.sample(ex, t + h).state,
