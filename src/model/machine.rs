@@ -34,9 +34,10 @@
 // equations do.
 #![allow(clippy::needless_range_loop)]
 
+use super::block_solve::BlockTridiagonalCholesky;
 use super::dynamics::DynamicsError;
 use super::kinematics::{Limbs, inverse_kinematics, jacobian};
-use super::pose::{Accel, Mat6, Pose, Twist, Vec3, Vec6, skew};
+use super::pose::{Accel, Mat6, Pose, Twist, Vec3, Vec6, all_finite, skew};
 use super::sgp::{ModelError, Sgp};
 use nalgebra::{SMatrix, SVector};
 
@@ -294,7 +295,10 @@ pub fn motion_pass(
     state: &MachineState,
     accel: &MachineAccel,
 ) -> Result<MotionPass, DynamicsError> {
-    let LimbPass { chain, limbs } = limb_pass(ex, state, accel, None)?;
+    check_motion(state, accel)?;
+    let chain = chain_motion(ex, state, accel);
+    let mut limbs = [[LimbForces::default(); 6]; 3];
+    limb_pass(ex, &chain, &mut limbs)?;
     let jt = std::array::from_fn(|k| {
         let mut jt = Mat6::zeros();
         for (i, lf) in limbs[k].iter().enumerate() {
@@ -362,14 +366,8 @@ impl MotionPass {
     }
 }
 
-/// The chain and every limb solved body by body (the outward recursion and the limbs).
-struct LimbPass {
-    chain: ChainMotion,
-    limbs: [[LimbForces; 6]; 3],
-}
-
 fn check_torso(torso: &[Vec6; 3]) -> Result<(), DynamicsError> {
-    if torso.iter().all(|w| w.iter().all(|c| c.is_finite())) {
+    if torso.iter().all(|w| all_finite(w.as_slice())) {
         Ok(())
     } else {
         Err(DynamicsError::NonFinite {
@@ -378,29 +376,32 @@ fn check_torso(torso: &[Vec6; 3]) -> Result<(), DynamicsError> {
     }
 }
 
-fn limb_pass(
-    ex: &Exoskeleton,
-    state: &MachineState,
-    accel: &MachineAccel,
-    chain: Option<&ChainMotion>,
-) -> Result<LimbPass, DynamicsError> {
+/// The state and acceleration are finite (what every pass over the chain checks first).
+fn check_motion(state: &MachineState, accel: &MachineAccel) -> Result<(), DynamicsError> {
     for k in 0..3 {
         if !state.pose[k].is_finite() {
             return Err(DynamicsError::NonFinite { what: "pose" });
         }
-        let v = [state.twist[k].to_vector(), accel[k].to_vector()];
-        for (x, what) in v.iter().zip(["twist", "acceleration"]) {
-            if !x.iter().all(|c| c.is_finite()) {
-                return Err(DynamicsError::NonFinite { what });
-            }
+        if !state.twist[k].is_finite() {
+            return Err(DynamicsError::NonFinite { what: "twist" });
+        }
+        if !accel[k].is_finite() {
+            return Err(DynamicsError::NonFinite {
+                what: "acceleration",
+            });
         }
     }
-    let chain = match chain {
-        Some(c) => *c,
-        None => chain_motion(ex, state, accel),
-    };
+    Ok(())
+}
+
+/// Every limb solved body by body along the chain's motion, into `limbs` (the caller's, so the
+/// pass is not copied out).
+fn limb_pass(
+    ex: &Exoskeleton,
+    chain: &ChainMotion,
+    limbs: &mut [[LimbForces; 6]; 3],
+) -> Result<(), DynamicsError> {
     let g = ex.gravity;
-    let mut limbs = [[LimbForces::default(); 6]; 3];
     for k in 0..3 {
         let sgp = &ex.sgps[k];
         let (lower, upper) = (&chain.rings[k], &chain.rings[k + 1]);
@@ -423,7 +424,7 @@ fn limb_pass(
             };
         }
     }
-    Ok(LimbPass { chain, limbs })
+    Ok(())
 }
 
 /// Ring k's Newton-Euler equations solved for what SGP k's limbs must supply:
@@ -546,19 +547,14 @@ fn absolute_mass_blocks(
     chain: &ChainMotion,
     limbs: &[[LimbForces; 6]; 3],
 ) -> ([Mat6; 3], [Mat6; 3]) {
-    let mut diag: [BlockSum; 3] = Default::default();
-    let mut off: [BlockSum; 3] = Default::default();
-    let mut own = [Mat6::zeros(); 3];
+    // The limbs' -mu w_a w_b^T terms go straight into the blocks (the diagonal blocks' lower
+    // triangles only: they are symmetric); the terms linear in c are summed and added once.
+    let mut diag = [Mat6::zeros(); 3];
+    let mut off = [Mat6::zeros(); 3];
+    let mut diag_c: [CSum; 3] = Default::default();
+    let mut off_c: [CSum; 3] = Default::default();
     for k in 0..3 {
         let sgp = &ex.sgps[k];
-        let ring = &chain.rings[k + 1];
-        let r = ring.pose.rotation_matrix();
-        let d = &mut own[k];
-        for i in 0..3 {
-            d[(i, i)] = sgp.platform_mass;
-        }
-        let inertia = r * sgp.platform_inertia * r.transpose();
-        d.fixed_view_mut::<3, 3>(3, 3).copy_from(&inertia);
         let lb = &sgp.limb;
         let (it1, it2) = sgp.body_transverse_inertia();
         let (m1, m2) = (lb.cylinder_mass, lb.piston_mass);
@@ -569,65 +565,90 @@ fn absolute_mass_blocks(
             let wb = wrench(&s, &arm_b);
             // Each block is alpha I + mu P = (alpha + mu) I - mu s s^T (P = I - s s^T).
             let mu_bb = m1 * b1 * b1 + m2 * (b2 * b2 - 2.0 * b2) + rot;
-            diag[k].add(m2 + mu_bb, mu_bb, &arm_b, &arm_b, &wb, &wb);
+            diag_c[k].add(m2 + mu_bb, &arm_b, &arm_b);
+            sub_outer_lower(&mut diag[k], mu_bb, &wb);
             if k > 0 {
                 let wa = wrench(&s, &arm_a);
                 let mu_aa = m1 * (b1 * b1 - 2.0 * b1) + m2 * b2 * b2 + rot;
-                diag[k - 1].add(m1 + mu_aa, mu_aa, &arm_a, &arm_a, &wa, &wa);
+                diag_c[k - 1].add(m1 + mu_aa, &arm_a, &arm_a);
+                sub_outer_lower(&mut diag[k - 1], mu_aa, &wa);
                 let mu_ab = m1 * (b1 - b1 * b1) + m2 * (b2 - b2 * b2) - rot;
-                off[k].add(mu_ab, mu_ab, &arm_a, &arm_b, &wa, &wb);
+                off_c[k].add(mu_ab, &arm_a, &arm_b);
+                let mwa = wa * mu_ab;
+                for j in 0..6 {
+                    for i in 0..6 {
+                        off[k][(i, j)] -= mwa[i] * wb[j];
+                    }
+                }
             }
         }
     }
-    (
-        std::array::from_fn(|k| diag[k].block() + own[k]),
-        std::array::from_fn(|k| off[k].block()),
-    )
+    for k in 0..3 {
+        let sgp = &ex.sgps[k];
+        let d = &mut diag[k];
+        d.fill_upper_triangle_with_lower_triangle();
+        diag_c[k].add_to(d);
+        // Ring k+1's own spatial inertia at its centre of mass.
+        let r = chain.rings[k + 1].pose.rotation_matrix();
+        let inertia = r * sgp.platform_inertia * r.transpose();
+        for i in 0..3 {
+            d[(i, i)] += sgp.platform_mass;
+            for j in 0..3 {
+                d[(i + 3, j + 3)] += inertia[(i, j)];
+            }
+        }
+        if k > 0 {
+            off_c[k].add_to(&mut off[k]);
+        }
+    }
+    (diag, off)
 }
 
-/// The limbs' terms of one 6 x 6 block of M_V, summed limb by limb: each adds
-/// c G_a^T G_b - mu w_a w_b^T with G = [I, -(r)x], that is
-/// c [I, -(r_b)x; (r_a)x, (r_a . r_b) I - r_b r_a^T] - mu w_a w_b^T, where w = G^T s = [s; r x s].
-/// The parts linear in c are kept as sums (the skew matrices of sums are the sums of the skew
-/// matrices) and the block is formed once.
+/// -mu w w^T added to the lower triangle of `m`.
+#[inline(always)]
+fn sub_outer_lower(m: &mut Mat6, mu: f64, w: &Vec6) {
+    let mw = w * mu;
+    for j in 0..6 {
+        for i in j..6 {
+            m[(i, j)] -= mw[i] * w[j];
+        }
+    }
+}
+
+/// The limbs' terms of one 6 x 6 block of M_V that are linear in c, summed limb by limb: each
+/// limb's block is c G_a^T G_b - mu w_a w_b^T with G = [I, -(r)x], and
+/// c G_a^T G_b = c [I, -(r_b)x; (r_a)x, (r_a . r_b) I - r_b r_a^T], where w = G^T s = [s; r x s].
+/// The skew matrices of sums are the sums of the skew matrices, so the block is formed once.
 #[derive(Default)]
-struct BlockSum {
+struct CSum {
     c: f64,
     c_ra: Vec3,
     c_rb: Vec3,
     c_dot: f64,
     /// -sum c r_b r_a^T.
     c_outer: nalgebra::Matrix3<f64>,
-    /// sum mu w_a w_b^T.
-    mu_ww: Mat6,
 }
 
-impl BlockSum {
+impl CSum {
     #[inline(always)]
-    fn add(&mut self, c: f64, mu: f64, ra: &Vec3, rb: &Vec3, wa: &Vec6, wb: &Vec6) {
+    fn add(&mut self, c: f64, ra: &Vec3, rb: &Vec3) {
         self.c += c;
         self.c_ra += ra * c;
         self.c_rb += rb * c;
         self.c_dot += c * ra.dot(rb);
-        // The two outer products written out: nalgebra's ger goes column by column through a
-        // general axpy, several times slower at these sizes.
+        // Written out: nalgebra's ger goes column by column through a general axpy, several
+        // times slower at this size.
         let crb = rb * c;
         for j in 0..3 {
             for i in 0..3 {
                 self.c_outer[(i, j)] -= crb[i] * ra[j];
             }
         }
-        let mwa = wa * mu;
-        for j in 0..6 {
-            for i in 0..6 {
-                self.mu_ww[(i, j)] += mwa[i] * wb[j];
-            }
-        }
     }
 
+    /// The summed terms added to the block `b`.
     #[inline(always)]
-    fn block(&self) -> Mat6 {
-        let mut b = -self.mu_ww;
+    fn add_to(&self, b: &mut Mat6) {
         let (xa, xb) = (skew(&self.c_ra), skew(&self.c_rb));
         for i in 0..3 {
             b[(i, i)] += self.c;
@@ -638,33 +659,7 @@ impl BlockSum {
                 b[(i + 3, j + 3)] += self.c_outer[(i, j)];
             }
         }
-        b
     }
-}
-
-/// Solve M_V y = q for M_V block tridiagonal (`diag`, `off` as [`absolute_mass_blocks`] gives
-/// them) by block elimination down the chain with each pivot block's Cholesky factor:
-/// S_0 = D_0, S_k = D_k - O_k^T S_(k-1)^-1 O_k, z_k = q_k - O_k^T S_(k-1)^-1 z_(k-1), then
-/// y_2 = S_2^-1 z_2, y_k = S_k^-1 (z_k - O_(k+1) y_(k+1)). M_V is positive definite exactly
-/// when every S_k is; otherwise None.
-fn solve_block_tridiagonal(diag: &[Mat6; 3], off: &[Mat6; 3], q: &Vec18) -> Option<Vec18> {
-    let block = |k: usize| -> Vec6 { q.fixed_rows::<6>(6 * k).into_owned() };
-    let f0 = diag[0].cholesky()?;
-    let x1 = f0.solve(&off[1]);
-    let f1 = (diag[1] - off[1].transpose() * x1).cholesky()?;
-    let x2 = f1.solve(&off[2]);
-    let f2 = (diag[2] - off[2].transpose() * x2).cholesky()?;
-    let z0 = block(0);
-    let z1 = block(1) - off[1].transpose() * f0.solve(&z0);
-    let z2 = block(2) - off[2].transpose() * f1.solve(&z1);
-    let y2 = f2.solve(&z2);
-    let y1 = f1.solve(&(z1 - off[2] * y2));
-    let y0 = f0.solve(&(z0 - off[1] * y1));
-    let mut y = Vec18::zeros();
-    for (k, v) in [y0, y1, y2].iter().enumerate() {
-        y.fixed_rows_mut::<6>(6 * k).copy_from(v);
-    }
-    Some(y)
 }
 
 /// Phi_kj nu: SGP j's relative twist nu (in {A_j}) as the twist it gives ring k at o_k in {H}.
@@ -679,19 +674,17 @@ fn phi_apply(chain: &ChainMotion, k: usize, j: usize, nu: &Vec6) -> Vec6 {
 
 /// nu_dot = Phi^-1 y by forward substitution (Phi is block lower triangular, rotations on its
 /// diagonal): y = Phi nu_dot, the rings' absolute accelerations less the velocity terms.
-fn relative_from_absolute(chain: &ChainMotion, y: &Vec18) -> Vec18 {
-    let block = |v: &Vec18, k: usize| -> Vec6 { v.fixed_rows::<6>(6 * k).into_owned() };
-    let mut nu = Vec18::zeros();
+fn relative_from_absolute(chain: &ChainMotion, y: &[Vec6; 3]) -> [Vec6; 3] {
+    let mut nu = [Vec6::zeros(); 3];
     for k in 0..3 {
-        let mut rhs = block(y, k);
+        let mut rhs = y[k];
         for j in 0..k {
-            rhs -= phi_apply(chain, k, j, &block(&nu, j));
+            rhs -= phi_apply(chain, k, j, &nu[j]);
         }
         let rt = chain.base[k].rotation.inverse();
         let v = rt * Vec3::new(rhs[0], rhs[1], rhs[2]);
         let w = rt * Vec3::new(rhs[3], rhs[4], rhs[5]);
-        nu.fixed_rows_mut::<6>(6 * k)
-            .copy_from(&Vec6::new(v.x, v.y, v.z, w.x, w.y, w.z));
+        nu[k] = Vec6::new(v.x, v.y, v.z, w.x, w.y, w.z);
     }
     nu
 }
@@ -726,7 +719,7 @@ fn forward_dynamics_on(
     tau: &[[f64; 6]; 3],
     torso: &[Vec6; 3],
 ) -> Result<MachineAccel, DynamicsError> {
-    if !tau.iter().flatten().all(|t| t.is_finite()) {
+    if !all_finite(tau.as_flattened()) {
         return Err(DynamicsError::NonFinite {
             what: "actuator force",
         });
@@ -737,31 +730,39 @@ fn forward_dynamics_on(
     // torso, the limbs' own dynamics). No 6 x 6 solve: the forces are given.
     let zero = [Accel::default(); 3];
     check_torso(torso)?;
-    let bias = limb_pass(ex, state, &zero, chain)?;
-    let mut q = Vec18::zeros();
-    for k in 0..3 {
+    check_motion(state, &zero)?;
+    let own;
+    let chain = match chain {
+        Some(c) => c,
+        None => {
+            own = chain_motion(ex, state, &zero);
+            &own
+        }
+    };
+    let mut limbs = [[LimbForces::default(); 6]; 3];
+    limb_pass(ex, chain, &mut limbs)?;
+    let q: [Vec6; 3] = std::array::from_fn(|k| {
         let above = if k < 2 { tau[k + 1] } else { [0.0; 6] };
         // The demand is what SGP k's limbs would have to supply to balance the ring (the SGP
         // above pushing with its forces `above`); the residual accelerates it.
-        let (demand, _) = ring_demand(ex, &bias.chain, &bias.limbs, torso, k, &above);
+        let (demand, _) = ring_demand(ex, chain, &limbs, torso, k, &above);
         let mut applied = Vec6::zeros();
-        for (i, lf) in bias.limbs[k].iter().enumerate() {
+        for (i, lf) in limbs[k].iter().enumerate() {
             applied += wrench(&(lf.s * tau[k][i]), &lf.arm_b);
         }
-        q.fixed_rows_mut::<6>(6 * k).copy_from(&(applied - demand));
-    }
-    let (diag, off) = absolute_mass_blocks(ex, &bias.chain, &bias.limbs);
-    let y =
-        solve_block_tridiagonal(&diag, &off, &q).ok_or(DynamicsError::MassNotPositiveDefinite)?;
-    let acc = relative_from_absolute(&bias.chain, &y);
-    if !acc.iter().all(|x| x.is_finite()) {
+        applied - demand
+    });
+    let (diag, off) = absolute_mass_blocks(ex, chain, &limbs);
+    let y = BlockTridiagonalCholesky::new(&diag, &off)
+        .ok_or(DynamicsError::MassNotPositiveDefinite)?
+        .solve(&q);
+    let acc = relative_from_absolute(chain, &y);
+    if !acc.iter().all(|a| all_finite(a.as_slice())) {
         return Err(DynamicsError::NonFinite {
             what: "acceleration",
         });
     }
-    Ok(std::array::from_fn(|k| {
-        Accel::from_vector(&acc.fixed_rows::<6>(6 * k).into_owned())
-    }))
+    Ok(acc.map(|a| Accel::from_vector(&a)))
 }
 
 /// The desired motion of the machine: one single-SGP trajectory per SGP (relative pose of {B_k}

@@ -1,6 +1,7 @@
 //! The engine core: one SGP's immutable model and the algorithms over it, each a free function
 //! named after the paper's concept. No GUI, file or network dependency (nalgebra and std only).
 
+pub mod block_solve;
 pub mod bodies;
 pub mod coupled_torso;
 pub mod dynamics;

@@ -88,12 +88,26 @@ impl Pose {
     }
 
     pub fn is_finite(&self) -> bool {
-        self.position.iter().all(|v| v.is_finite())
-            && self.rotation.coords.iter().all(|v| v.is_finite())
+        all_finite(self.position.as_slice()) && all_finite(self.rotation.coords.as_slice())
     }
 }
 
+/// Whether every number is finite: x * 0 is 0 for a finite x and NaN for an infinite or NaN
+/// one, and one NaN makes the sum NaN. A plain fold over a slice, which the compiler turns into
+/// a few vector instructions; nalgebra's element iterators cost several times more in the
+/// machine's step, which checks its state, forces and accelerations every time.
+#[inline]
+pub fn all_finite(xs: &[f64]) -> bool {
+    xs.iter().fold(0.0, |s, &x| s + x * 0.0) == 0.0
+}
+
 impl Twist {
+    /// Whether all six components are finite.
+    #[inline]
+    pub fn is_finite(&self) -> bool {
+        all_finite(self.linear.as_slice()) && all_finite(self.angular.as_slice())
+    }
+
     pub fn new(linear: Vec3, angular: Vec3) -> Self {
         Self { linear, angular }
     }
