@@ -736,3 +736,34 @@ fn the_torsos_static_equilibrium_is_where_a_damped_run_settles() {
         assert!(eq.u[k].norm() > 1e-4, "level {k} moved {}", eq.u[k].norm());
     }
 }
+
+/// The rings' motion the torso takes (`ring_motion`, the outward pass without accelerations)
+/// is the chain's (`chain_motion`, which also carries the accelerations), pose and twist, on
+/// random moving states.
+#[test]
+fn the_rings_motion_for_the_torso_is_the_chains() {
+    use scolio_studio::model::machine_integrator::ring_motion;
+    let (ex, _) = shipped();
+    for seed in 0..6 {
+        let (s, a) = random_state(&ex, seed);
+        let chain = chain_motion(&ex, &s, &a);
+        let rings = ring_motion(&ex, &s);
+        for k in 0..3 {
+            let (c, r) = (&chain.rings[k + 1], &rings[k]);
+            assert!(
+                (c.pose.position - r.pose.position).norm() < 1e-15,
+                "seed {seed} ring {k}"
+            );
+            assert!(
+                c.pose.rotation.angle_to(&r.pose.rotation) < 1e-12,
+                "seed {seed} ring {k}"
+            );
+            assert!(
+                (c.twist.to_vector() - r.twist.to_vector()).norm() < 1e-13,
+                "seed {seed} ring {k}: {:?} vs {:?}",
+                c.twist,
+                r.twist
+            );
+        }
+    }
+}

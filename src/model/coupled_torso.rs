@@ -83,9 +83,24 @@ pub struct CoupledTorso {
 /// an integrator that evaluates one ring motion at several level states makes this once.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RingsAtPads {
+    pads: PadMotion,
+    on_torso_unit: [[Vec6; 6]; 3],
+}
+
+impl RingsAtPads {
+    /// The deflections' part alone: all the levels' motion takes ([`CoupledTorso::levels_accel`]).
+    pub fn pad_motion(&self) -> &PadMotion {
+        &self.pads
+    }
+}
+
+/// The rings' part of each pad's deflection and its rate (levels at rest), pad by pad: what
+/// the levels' accelerations take from the rings ([`CoupledTorso::pad_motion`]); the wrench on
+/// the rings also needs [`RingsAtPads`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PadMotion {
     delta: [[f64; 6]; 3],
     rate: [[f64; 6]; 3],
-    on_torso_unit: [[Vec6; 6]; 3],
 }
 
 /// The torso's state: each level's displacement from rest and its rate (see the module).
@@ -169,11 +184,33 @@ impl CoupledTorso {
     /// moves the rest pose): for pad j of ring k with push direction n, rest point r and point
     /// p = o + R p_j on the ring, delta = n . (p - r - b) and rate = n . (v + omega x R p_j - b_dot).
     pub fn at_pads(&self, rings: &[RingMotion; 3]) -> RingsAtPads {
+        let mut on_torso_unit = [[Vec6::zeros(); 6]; 3];
+        let pads = self.pads_with(rings, |k, j, n, arm| {
+            let m = arm.cross(n);
+            on_torso_unit[k][j] = Vec6::new(n.x, n.y, n.z, m.x, m.y, m.z);
+        });
+        RingsAtPads {
+            pads,
+            on_torso_unit,
+        }
+    }
+
+    /// [`CoupledTorso::at_pads`]'s deflections alone, for the levels' motion.
+    pub fn pad_motion(&self, rings: &[RingMotion; 3]) -> PadMotion {
+        self.pads_with(rings, |_, _, _, _| {})
+    }
+
+    /// The deflections, each pad's direction n and arm R p_j handed to `each` (ring k, pad j).
+    #[inline(always)]
+    fn pads_with(
+        &self,
+        rings: &[RingMotion; 3],
+        mut each: impl FnMut(usize, usize, &Vec3, &Vec3),
+    ) -> PadMotion {
         let (b, b_dot) = self.variation.rest_motion(self.time);
-        let mut out = RingsAtPads {
+        let mut out = PadMotion {
             delta: [[0.0; 6]; 3],
             rate: [[0.0; 6]; 3],
-            on_torso_unit: [[Vec6::zeros(); 6]; 3],
         };
         for (k, ring) in rings.iter().enumerate() {
             let rot = ring.pose.rotation_matrix();
@@ -183,8 +220,7 @@ impl CoupledTorso {
                 let arm = rot * pad.point;
                 out.delta[k][j] = n.dot(&(o + arm - rest_point - b));
                 out.rate[k][j] = n.dot(&(v + w.cross(&arm) - b_dot));
-                let m = arm.cross(&n);
-                out.on_torso_unit[k][j] = Vec6::new(n.x, n.y, n.z, m.x, m.y, m.z);
+                each(k, j, &n, &arm);
             }
         }
         out
@@ -192,7 +228,7 @@ impl CoupledTorso {
 
     /// Each pad's deflection (m, positive pressing) and its rate at the levels' state.
     #[inline]
-    fn pad_deflection(&self, at: &RingsAtPads, k: usize, j: usize, s: &TorsoState) -> (f64, f64) {
+    fn pad_deflection(&self, at: &PadMotion, k: usize, j: usize, s: &TorsoState) -> (f64, f64) {
         let w = &self.on_level_unit[k][j];
         (
             at.delta[k][j] - w.dot(&s.u[k]),
@@ -215,7 +251,7 @@ impl CoupledTorso {
         let factor = self.pad_factor();
         for k in 0..3 {
             for (j, pad) in self.levels[k].pads.iter().take(6).enumerate() {
-                let (delta, rate) = self.pad_deflection(at, k, j, s);
+                let (delta, rate) = self.pad_deflection(&at.pads, k, j, s);
                 let f = factor * pad.stiffness * delta + pad.damping * rate;
                 pads[k][j] = f;
                 dissipation += pad.damping * rate * rate;
@@ -223,6 +259,36 @@ impl CoupledTorso {
                 on_level[k] += self.on_level_unit[k][j] * f;
             }
         }
+        dissipation += self.spine_on_levels(s, &mut on_level);
+        TorsoForces {
+            on_torso,
+            u_dd: self.accelerations(&on_level),
+            dissipation,
+            pads,
+        }
+    }
+
+    /// [`CoupledTorso::forces_at`]'s level accelerations u_dd alone (what an integrator's
+    /// stages need), from the deflections' part of the rings' motion.
+    pub fn levels_accel(&self, at: &PadMotion, s: &TorsoState) -> [Vec6; 3] {
+        let mut on_level = [Vec6::zeros(); 3];
+        let factor = self.pad_factor();
+        for (k, net) in on_level.iter_mut().enumerate() {
+            for (j, pad) in self.levels[k].pads.iter().take(6).enumerate() {
+                let (delta, rate) = self.pad_deflection(at, k, j, s);
+                let f = factor * pad.stiffness * delta + pad.damping * rate;
+                *net += self.on_level_unit[k][j] * f;
+            }
+        }
+        self.spine_on_levels(s, &mut on_level);
+        self.accelerations(&on_level)
+    }
+
+    /// The spine's segments' wrenches added to the levels' (segment j joins level j-1, or the
+    /// hip, to level j); returns the power they dissipate.
+    #[inline(always)]
+    fn spine_on_levels(&self, s: &TorsoState, on_level: &mut [Vec6; 3]) -> f64 {
+        let mut dissipation = 0.0;
         for (j, seg) in self.segments.iter().enumerate() {
             let (lo, lo_d) = if j == 0 {
                 (Vec6::zeros(), Vec6::zeros())
@@ -237,13 +303,13 @@ impl CoupledTorso {
                 on_level[j - 1] += w;
             }
         }
-        let u_dd = std::array::from_fn(|k| on_level[k].component_div(&self.levels[k].inertia6()));
-        TorsoForces {
-            on_torso,
-            u_dd,
-            dissipation,
-            pads,
-        }
+        dissipation
+    }
+
+    /// u_dd from the net wrench on each level.
+    #[inline(always)]
+    fn accelerations(&self, on_level: &[Vec6; 3]) -> [Vec6; 3] {
+        std::array::from_fn(|k| on_level[k].component_div(&self.levels[k].inertia6()))
     }
 
     /// The wrench ring k exerts on the torso (at O_Bk, in {H}, as [`TorsoForces::on_torso`]) from
@@ -398,7 +464,7 @@ impl CoupledTorso {
     pub fn energy(&self, rings: &[RingMotion; 3], s: &TorsoState) -> f64 {
         let mut e = 0.0;
         let factor = self.pad_factor();
-        let at = self.at_pads(rings);
+        let at = self.pad_motion(rings);
         for (k, level) in self.levels.iter().enumerate() {
             for (j, pad) in level.pads.iter().take(6).enumerate() {
                 let (delta, _) = self.pad_deflection(&at, k, j, s);

@@ -2,7 +2,7 @@
 //! coupled torso's levels. Each relative orientation is a unit quaternion, q_dot = 1/2 [0; omega] q
 //! with omega in {A_k}, renormalised after the step. No heap allocation.
 
-use super::coupled_torso::{CoupledTorso, RingsAtPads, TorsoState};
+use super::coupled_torso::{CoupledTorso, PadMotion, TorsoState};
 use super::dynamics::DynamicsError;
 use super::machine::{
     Exoskeleton, MachineAccel, MachineState, RingMotion, chain_motion, forward_dynamics_with_chain,
@@ -174,50 +174,87 @@ pub fn torso_step_within(
     dt: f64,
     substep: f64,
 ) -> TorsoState {
-    let start = torso.at_pads(&ring_motion(ex, &machine_at(0.0)));
-    let end = torso.at_pads(&ring_motion(ex, &machine_at(dt)));
-    let start_u_dd = torso.forces_at(&start, state).u_dd;
-    torso_step_between(ex, torso, state, &start_u_dd, &end, machine_at, dt, substep)
+    let pads_at = |t: f64| torso.pad_motion(&ring_motion(ex, &machine_at(t)));
+    let end = pads_at(dt);
+    let start_u_dd = torso.levels_accel(&pads_at(0.0), state);
+    torso_step_between(torso, state, &start_u_dd, &end, pads_at, dt, substep)
 }
 
-/// The rings' absolute motion (T11, T7, T4: pose and twist, no acceleration) at a machine
-/// state: what the torso's forces take.
+/// The rings' absolute motion (T11, T7, T4: pose and twist; the acceleration is left zero) at a
+/// machine state: what the torso's forces take.
 pub fn ring_motion(ex: &Exoskeleton, state: &MachineState) -> [RingMotion; 3] {
-    let chain = chain_motion(ex, state, &[Accel::default(); 3]);
-    [chain.rings[1], chain.rings[2], chain.rings[3]]
+    let mut out = [RingMotion {
+        pose: Pose::identity(),
+        twist: Twist::default(),
+        accel: Accel::default(),
+    }; 3];
+    // chain_motion's outward pass without its accelerations.
+    let (mut below, mut v0, mut w0) = (Pose::identity(), Vec3::zeros(), Vec3::zeros());
+    for (k, ring) in out.iter_mut().enumerate() {
+        let frame_a = below.compose(&ex.mounts[k]);
+        let pose = frame_a.compose(&state.pose[k]);
+        let r = pose.position - below.position;
+        let rot = frame_a.rotation;
+        let v = v0 + w0.cross(&r) + rot * state.twist[k].linear;
+        let w = w0 + rot * state.twist[k].angular;
+        ring.pose = pose;
+        ring.twist = Twist::new(v, w);
+        (below, v0, w0) = (pose, v, w);
+    }
+    out
 }
 
 /// [`torso_step_within`] for a caller that already has the levels' accelerations at the step's
-/// start (`start_u_dd`: RK4's first stage) and the rings' part of the pads at its end (`end`:
-/// [`CoupledTorso::at_pads`] of [`ring_motion`] at `machine_at(dt)`), as an analysis along a
-/// trajectory does at each sample. The same RK4: each sub-step's two midpoint stages share the
-/// rings at its middle, and the rings at a sub-step's end give the next one's first stage.
-#[allow(clippy::too_many_arguments)]
+/// start (`start_u_dd`: RK4's first stage) and the rings' part of the pads' deflections at its
+/// end (`end`), and gives them at any time within the step (`pads_at(t)`, t in [0, dt]:
+/// [`CoupledTorso::pad_motion`] of [`ring_motion`], or the same pads throughout while the rings
+/// hold still), as an analysis along a trajectory does at each sample. The same RK4: each
+/// sub-step's two midpoint stages share the rings at its middle, and the rings at a sub-step's
+/// end give the next one's first stage.
 pub fn torso_step_between(
-    ex: &Exoskeleton,
     torso: &CoupledTorso,
     state: &TorsoState,
     start_u_dd: &[Vec6; 3],
-    end: &RingsAtPads,
-    machine_at: impl Fn(f64) -> MachineState,
+    end: &PadMotion,
+    pads_at: impl Fn(f64) -> PadMotion,
     dt: f64,
     substep: f64,
 ) -> TorsoState {
     let n = (dt / substep).ceil().max(1.0) as usize;
     let h = dt / n as f64;
-    let at = |t: f64| torso.at_pads(&ring_motion(ex, &machine_at(t)));
     let (mut s, mut k1) = (*state, *start_u_dd);
     for j in 0..n {
         let t0 = j as f64 * h;
-        let mid = at(t0 + 0.5 * h);
-        let inner = (j + 1 < n).then(|| at(t0 + h));
+        let mid = pads_at(t0 + 0.5 * h);
+        let inner = (j + 1 < n).then(|| pads_at(t0 + h));
         let to = inner.as_ref().unwrap_or(end);
         s = torso_rk4(torso, &s, &k1, &mid, to, h);
         if inner.is_some() {
-            k1 = torso.forces_at(to, &s).u_dd;
+            k1 = torso.levels_accel(to, &s);
         }
     }
     s
+}
+
+/// The `pads_at` of [`torso_step_between`] along a motion (`machine_at(t)`, t within the step)
+/// that starts at `start` with the pads `start_pads`: the rings' pads made again only where the
+/// machine's state differs from the start's, so a hold (still rings) makes none. Exact: equal
+/// states give equal pads.
+pub fn pads_along<'a>(
+    ex: &'a Exoskeleton,
+    torso: &'a CoupledTorso,
+    start: &'a MachineState,
+    start_pads: &'a PadMotion,
+    machine_at: impl Fn(f64) -> MachineState + 'a,
+) -> impl Fn(f64) -> PadMotion + 'a {
+    move |t| {
+        let st = machine_at(t);
+        if st == *start {
+            *start_pads
+        } else {
+            torso.pad_motion(&ring_motion(ex, &st))
+        }
+    }
 }
 
 /// One RK4 step of the levels (u_dot, u_dd) from `state`, whose accelerations are `k1`, with
@@ -226,11 +263,11 @@ fn torso_rk4(
     torso: &CoupledTorso,
     state: &TorsoState,
     k1: &[Vec6; 3],
-    mid: &RingsAtPads,
-    end: &RingsAtPads,
+    mid: &PadMotion,
+    end: &PadMotion,
     dt: f64,
 ) -> TorsoState {
-    let rate = |at: &RingsAtPads, s: &TorsoState| (s.u_dot, torso.forces_at(at, s).u_dd);
+    let rate = |at: &PadMotion, s: &TorsoState| (s.u_dot, torso.levels_accel(at, s));
     let step = |s: &TorsoState, d: &([Vec6; 3], [Vec6; 3]), h: f64| TorsoState {
         u: std::array::from_fn(|k| s.u[k] + d.0[k] * h),
         u_dot: std::array::from_fn(|k| s.u_dot[k] + d.1[k] * h),

@@ -15,7 +15,7 @@ use crate::model::kinematics::{condition_number, jacobian};
 use crate::model::machine::{
     Exoskeleton, MachineAccel, MachineState, MachineTrajectory, MotionPass, motion_pass,
 };
-use crate::model::machine_integrator::{ring_motion, torso_step_between};
+use crate::model::machine_integrator::{pads_along, ring_motion, torso_step_between};
 use crate::model::pose::Pose;
 use crate::sim::machine_runs::{MachineRun, MachineRunRequest, prepare_machine_on};
 
@@ -240,12 +240,13 @@ pub fn inverse_dynamics_peaks_within(
         let next = trajectory.sample(ex, (k + 1) as f64 * ANALYSIS_DT);
         let next_rings = torso.at_pads(&ring_motion(ex, &next.state));
         levels = torso_step_between(
-            ex,
             torso,
             &levels,
             &f.u_dd,
-            &next_rings,
-            |h| trajectory.sample(ex, t + h).state,
+            next_rings.pad_motion(),
+            pads_along(ex, torso, &p.state, rings.pad_motion(), |h| {
+                trajectory.sample(ex, t + h).state
+            }),
             ANALYSIS_DT,
             torso_substep,
         );

@@ -7,7 +7,9 @@ use super::inverse_dynamics_run::{AnalysisError, AnalysisOptions, sample_count};
 use crate::model::coupled_torso::{CoupledTorso, TorsoState};
 use crate::model::kinematics::{condition_number, jacobian};
 use crate::model::machine::{Exoskeleton, MachineState, MachineTrajectory, inverse_dynamics};
-use crate::model::machine_integrator::{TORSO_SUBSTEP, ring_motion, torso_step_between};
+use crate::model::machine_integrator::{
+    TORSO_SUBSTEP, pads_along, ring_motion, torso_step_between,
+};
 use crate::model::pose::{Twist, Vec6};
 use std::fmt;
 
@@ -113,13 +115,15 @@ pub fn run_machine_inverse_dynamics(
         let next = trajectory.sample(ex, (k + 1) as f64 * dt);
         let next_rings = at_pads(&next.state);
         if let (Some(torso), Some(f), Some(to)) = (torso, &forces, &next_rings) {
+            let here = rings.as_ref().expect("a torso's pads").pad_motion();
             torso_state = torso_step_between(
-                ex,
                 torso,
                 &torso_state,
                 &f.u_dd,
-                to,
-                |h| trajectory.sample(ex, t + h).state,
+                to.pad_motion(),
+                pads_along(ex, torso, &p.state, here, |h| {
+                    trajectory.sample(ex, t + h).state
+                }),
                 dt,
                 TORSO_SUBSTEP,
             );
