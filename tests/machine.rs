@@ -767,3 +767,55 @@ fn the_rings_motion_for_the_torso_is_the_chains() {
         }
     }
 }
+
+/// The integrator's one pass over the pads (`wrench_and_accel`) gives the torso's forces'
+/// wrench on the rings and the levels' accelerations (`forces`, pad by pad with every force
+/// kept), and the stages' accelerations from the deflections alone (`levels_accel`) the same,
+/// on moving rings and levels, with the pads stiffening over time.
+#[test]
+fn the_torsos_one_pass_forces_are_its_forces() {
+    use scolio_studio::model::machine_integrator::ring_motion;
+    let (ex, mut torso) = shipped();
+    torso.variation.step = Some(scolio_studio::model::torso::StiffnessStep {
+        at_s: 0.1,
+        fraction: 0.5,
+        rise_s: 0.2,
+    });
+    torso.variation.breathing = Some(scolio_studio::model::torso::Breathing {
+        amplitude_m: 2e-3,
+        frequency_hz: 0.25,
+        direction: Vec3::x(),
+    });
+    for seed in 0..6 {
+        let (s, _) = random_state(&ex, seed);
+        torso.time = 0.05 * seed as f64;
+        let levels = TorsoState {
+            u: std::array::from_fn(|k| {
+                Vec6::from_fn(|i, _| 1e-3 * ((k + i + seed as usize) % 5) as f64 - 2e-3)
+            }),
+            u_dot: std::array::from_fn(|k| {
+                Vec6::from_fn(|i, _| 1e-2 * ((2 * k + i) % 3) as f64 - 1e-2)
+            }),
+        };
+        let rings = ring_motion(&ex, &s);
+        let full = torso.forces(&rings, &levels);
+        let (wrench, accel) = torso.wrench_and_accel(&rings, &levels);
+        let stages = torso.levels_accel(&torso.pad_motion(&rings), &levels);
+        for k in 0..3 {
+            let scale = full.on_torso[k].norm().max(1.0);
+            assert!(
+                (wrench[k] - full.on_torso[k]).norm() < 1e-12 * scale,
+                "seed {seed} ring {k}"
+            );
+            let scale = full.u_dd[k].norm().max(1.0);
+            assert!(
+                (accel[k] - full.u_dd[k]).norm() < 1e-12 * scale,
+                "seed {seed} level {k}"
+            );
+            assert!(
+                (stages[k] - full.u_dd[k]).norm() < 1e-12 * scale,
+                "seed {seed} level {k}"
+            );
+        }
+    }
+}

@@ -207,23 +207,39 @@ impl CoupledTorso {
         rings: &[RingMotion; 3],
         mut each: impl FnMut(usize, usize, &Vec3, &Vec3),
     ) -> PadMotion {
-        let (b, b_dot) = self.variation.rest_motion(self.time);
         let mut out = PadMotion {
             delta: [[0.0; 6]; 3],
             rate: [[0.0; 6]; 3],
         };
+        self.pads_each(rings, &mut |k, j, delta, rate, n, arm| {
+            out.delta[k][j] = delta;
+            out.rate[k][j] = rate;
+            each(k, j, n, arm);
+        });
+        out
+    }
+
+    /// Each pad's deflection and rate with the levels at rest, its direction n and its arm
+    /// R p_j, handed to `each` (ring k, pad j, delta, rate, n, arm) at the torso's time (the
+    /// breathing moves the rest pose).
+    #[inline(always)]
+    fn pads_each(
+        &self,
+        rings: &[RingMotion; 3],
+        each: &mut impl FnMut(usize, usize, f64, f64, &Vec3, &Vec3),
+    ) {
+        let (b, b_dot) = self.variation.rest_motion(self.time);
         for (k, ring) in rings.iter().enumerate() {
             let rot = ring.pose.rotation_matrix();
             let (o, v, w) = (ring.pose.position, ring.twist.linear, ring.twist.angular);
             for (j, pad) in self.levels[k].pads.iter().take(6).enumerate() {
                 let (n, rest_point, _) = self.at_rest[k][j];
                 let arm = rot * pad.point;
-                out.delta[k][j] = n.dot(&(o + arm - rest_point - b));
-                out.rate[k][j] = n.dot(&(v + w.cross(&arm) - b_dot));
-                each(k, j, &n, &arm);
+                let delta = n.dot(&(o + arm - rest_point - b));
+                let rate = n.dot(&(v + w.cross(&arm) - b_dot));
+                each(k, j, delta, rate, &n, &arm);
             }
         }
-        out
     }
 
     /// Each pad's deflection (m, positive pressing) and its rate at the levels' state.
@@ -266,6 +282,33 @@ impl CoupledTorso {
             dissipation,
             pads,
         }
+    }
+
+    /// The wrench each ring exerts on the torso and the levels' accelerations (what an
+    /// integrator of the machine with the torso takes at each stage), [`CoupledTorso::forces`]'s
+    /// `on_torso` and `u_dd` in one pass over the pads, nothing kept between.
+    pub fn wrench_and_accel(
+        &self,
+        rings: &[RingMotion; 3],
+        s: &TorsoState,
+    ) -> ([Vec6; 3], [Vec6; 3]) {
+        let mut on_torso = [Vec6::zeros(); 3];
+        let mut on_level = [Vec6::zeros(); 3];
+        let factor = self.pad_factor();
+        let levels = &self.levels;
+        let mut each = |k: usize, j: usize, delta: f64, rate: f64, n: &Vec3, arm: &Vec3| {
+            let pad = &levels[k].pads[j];
+            let w = &self.on_level_unit[k][j];
+            let delta = delta - w.dot(&s.u[k]);
+            let rate = rate - w.dot(&s.u_dot[k]);
+            let f = factor * pad.stiffness * delta + pad.damping * rate;
+            let m = arm.cross(n) * f;
+            on_torso[k] += Vec6::new(n.x * f, n.y * f, n.z * f, m.x, m.y, m.z);
+            on_level[k] += w * f;
+        };
+        self.pads_each(rings, &mut each);
+        self.spine_on_levels(s, &mut on_level);
+        (on_torso, self.accelerations(&on_level))
     }
 
     /// [`CoupledTorso::forces_at`]'s level accelerations u_dd alone (what an integrator's

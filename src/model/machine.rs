@@ -225,12 +225,13 @@ fn limb_forces(
     if !(l.is_finite() && l > 1e-9) {
         return Err(l);
     }
-    let s = d / l;
+    let inv_l = 1.0 / l;
+    let s = d * inv_l;
     let (u, w) = (x_d - a_d, x_dd - a_dd);
     let l_d = s.dot(&u);
-    let s_d = (u - s * l_d) / l;
+    let s_d = (u - s * l_d) * inv_l;
     let l_dd = s.dot(&w) + l * s_d.norm_squared();
-    let s_dd = (w - s * l_dd - s_d * (2.0 * l_d)) / l;
+    let s_dd = (w - s * l_dd - s_d * (2.0 * l_d)) * inv_l;
     let alpha_limb = s.cross(&s_dd);
     let a1 = a_dd + s_dd * lb.cylinder_com;
     let a2 = x_dd - s_dd * lb.piston_com;
@@ -238,7 +239,7 @@ fn limb_forces(
     let h = (s * lb.cylinder_com).cross(&(lb.cylinder_mass * (a1 - g)))
         + (s * (l - lb.piston_com)).cross(&(lb.piston_mass * (a2 - g)))
         + alpha_limb * (it1 + it2);
-    let f_perp = -s.cross(&h) / l;
+    let f_perp = -s.cross(&h) * inv_l;
     // Piston along s: f_B . s + tau = m2 (a2 - g) . s.
     let f0_b = f_perp + s * (lb.piston_mass * (a2 - g).dot(&s));
     // Whole limb: f_A + f_B = m1 (a1 - g) + m2 (a2 - g).
@@ -405,9 +406,14 @@ fn limb_pass(
     for k in 0..3 {
         let sgp = &ex.sgps[k];
         let (lower, upper) = (&chain.rings[k], &chain.rings[k + 1]);
+        // The two frames' rotations as matrices, once for the six limbs.
+        let (base_rot, upper_rot) = (
+            chain.base[k].rotation_matrix(),
+            upper.pose.rotation_matrix(),
+        );
         for (i, (aj, bj)) in sgp.base_joints.iter().zip(&sgp.platform_joints).enumerate() {
-            let a = chain.base[k].transform_point(aj);
-            let x = upper.pose.transform_point(bj);
+            let a = chain.base[k].position + base_rot * aj;
+            let x = upper.pose.position + upper_rot * bj;
             let arm_a = a - lower.pose.position;
             let arm_b = x - upper.pose.position;
             let (a_d, a_dd) = point_motion(lower, &arm_a);
@@ -560,8 +566,9 @@ fn absolute_mass_blocks(
         let (m1, m2) = (lb.cylinder_mass, lb.piston_mass);
         for lf in &limbs[k] {
             let (s, l, arm_a, arm_b) = (lf.s, lf.l, lf.arm_a, lf.arm_b);
-            let (b1, b2) = (lb.cylinder_com / l, lb.piston_com / l);
-            let rot = (it1 + it2) / (l * l);
+            let inv_l = 1.0 / l;
+            let (b1, b2) = (lb.cylinder_com * inv_l, lb.piston_com * inv_l);
+            let rot = (it1 + it2) * inv_l * inv_l;
             let wb = wrench(&s, &arm_b);
             // Each block is alpha I + mu P = (alpha + mu) I - mu s s^T (P = I - s s^T).
             let mu_bb = m1 * b1 * b1 + m2 * (b2 * b2 - 2.0 * b2) + rot;

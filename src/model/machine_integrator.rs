@@ -57,7 +57,10 @@ fn derivative(
     tau: &[[f64; 6]; 3],
 ) -> Result<Derivative, DynamicsError> {
     let chain = chain_motion(ex, &s.machine, &[Accel::default(); 3]);
-    let (on_torso, u_dd, _) = torso_terms(torso, &chain, s);
+    let (on_torso, u_dd) = match torso {
+        Some(t) => t.wrench_and_accel(&[chain.rings[1], chain.rings[2], chain.rings[3]], &s.torso),
+        None => ([Vec6::zeros(); 3], [Vec6::zeros(); 3]),
+    };
     let accel = forward_dynamics_with_chain(ex, &s.machine, &chain, tau, &on_torso)?;
     let m = &s.machine;
     Ok(Derivative {
