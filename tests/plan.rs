@@ -329,9 +329,11 @@ fn the_checks_coarser_torso_steps_give_the_simulations_peaks() {
 /// everything afresh at every sample (`inverse_dynamics`, `CoupledTorso::forces`,
 /// `torso_step_within` at the same sub-step) gives the same peaks to 1e-9. Checked once: with
 /// the pass never made again after the first sample, the actuator force's peak is 0.15 % off
-/// (34.609 against 34.559 N) and this fails.
+/// (34.609 against 34.559 N) and this fails; with the pass made again in place but its limbs'
+/// kinematics left from the first sample, the stroke's peak is wrong and this fails.
 #[test]
 fn the_checks_reused_inverse_dynamics_is_the_plain_analysis() {
+    use scolio_studio::model::kinematics::{condition_number, inverse_kinematics, jacobian};
     use scolio_studio::model::machine::inverse_dynamics;
     use scolio_studio::model::machine_integrator::{ring_motion, torso_step_within};
     use scolio_studio::plan::check::{
@@ -347,11 +349,21 @@ fn the_checks_reused_inverse_dynamics_is_the_plain_analysis() {
     let (ex, torso) = (&p.machine, &p.torso);
     let n = (t.duration() / ANALYSIS_DT).round() as usize + 1;
     let (mut levels, mut tau_peak, mut pad_peak) = (Default::default(), 0.0_f64, 0.0_f64);
+    let (mut stroke_peak, mut condition_peak) = (0.0_f64, 0.0_f64);
     for k in 0..n {
         let at = k as f64 * ANALYSIS_DT;
         let s = t.sample(ex, at);
         let f = torso.forces(&ring_motion(ex, &s.state), &levels);
         let id = inverse_dynamics(ex, &s.state, &s.accel, &f.on_torso).unwrap();
+        // Stroke: twice the travel from mid-stroke (mm), from each SGP's own inverse kinematics.
+        for (sgp, pose) in ex.sgps.iter().zip(&s.state.pose) {
+            let limbs = inverse_kinematics(sgp, pose);
+            let a = &sgp.actuator;
+            for (l, r) in limbs.length.iter().zip(&a.retracted_length) {
+                stroke_peak = stroke_peak.max(2.0 * (l - r - 0.5 * a.stroke).abs() * 1e3);
+            }
+            condition_peak = condition_peak.max(condition_number(&jacobian(&limbs)));
+        }
         tau_peak = id
             .tau
             .iter()
@@ -371,11 +383,20 @@ fn the_checks_reused_inverse_dynamics_is_the_plain_analysis() {
             h,
         );
     }
-    let [_, force, pad, _] = &peaks;
+    let [stroke, force, pad, condition] = &peaks;
     eprintln!(
-        "actuator {:.6} vs {tau_peak:.6} N, pad {:.6} vs {pad_peak:.6} N",
-        force.peak, pad.peak
+        "actuator {:.6} vs {tau_peak:.6} N, pad {:.6} vs {pad_peak:.6} N, stroke {:.6} vs {stroke_peak:.6} mm, condition {:.6} vs {condition_peak:.6}",
+        force.peak, pad.peak, stroke.peak, condition.peak
     );
+    assert!(
+        (stroke.peak - stroke_peak).abs() <= 1e-9 * stroke_peak,
+        "stroke"
+    );
+    assert!(
+        (condition.peak - condition_peak).abs() <= 1e-9 * condition_peak,
+        "condition"
+    );
+    assert!(stroke_peak > 1.0 && condition_peak > 1.0);
     assert!(
         (force.peak - tau_peak).abs() <= 1e-9 * tau_peak,
         "actuator force"

@@ -297,22 +297,46 @@ pub fn motion_pass(
     accel: &MachineAccel,
 ) -> Result<MotionPass, DynamicsError> {
     check_motion(state, accel)?;
-    let chain = chain_motion(ex, state, accel);
-    let mut limbs = [[LimbForces::default(); 6]; 3];
-    limb_pass(ex, &chain, &mut limbs)?;
-    let jt = std::array::from_fn(|k| {
-        let mut jt = Mat6::zeros();
-        for (i, lf) in limbs[k].iter().enumerate() {
-            jt.set_column(i, &wrench(&lf.s, &lf.arm_b));
-        }
-        jt.lu()
-    });
-    Ok(MotionPass {
-        chain,
-        limbs,
-        jt,
+    let mut pass = MotionPass {
+        chain: chain_motion(ex, state, accel),
+        limbs: [[LimbForces::default(); 6]; 3],
+        jt: std::array::from_fn(|_| Mat6::identity().lu()),
         kinematics: std::array::from_fn(|k| inverse_kinematics(&ex.sgps[k], &state.pose[k])),
-    })
+    };
+    pass.limbs_and_jt(ex)?;
+    Ok(pass)
+}
+
+impl MotionPass {
+    /// This pass made again, in place, for another state and acceleration: what
+    /// [`motion_pass`] gives, without moving a new pass (a few kB) into the caller's. On an
+    /// error the pass is left part made and must not be used.
+    pub fn remake(
+        &mut self,
+        ex: &Exoskeleton,
+        state: &MachineState,
+        accel: &MachineAccel,
+    ) -> Result<(), DynamicsError> {
+        check_motion(state, accel)?;
+        self.chain = chain_motion(ex, state, accel);
+        for k in 0..3 {
+            self.kinematics[k] = inverse_kinematics(&ex.sgps[k], &state.pose[k]);
+        }
+        self.limbs_and_jt(ex)
+    }
+
+    /// The limbs along the pass's chain and each SGP's J^T factorised.
+    fn limbs_and_jt(&mut self, ex: &Exoskeleton) -> Result<(), DynamicsError> {
+        limb_pass(ex, &self.chain, &mut self.limbs)?;
+        for k in 0..3 {
+            let mut jt = Mat6::zeros();
+            for (i, lf) in self.limbs[k].iter().enumerate() {
+                jt.set_column(i, &wrench(&lf.s, &lf.arm_b));
+            }
+            self.jt[k] = jt.lu();
+        }
+        Ok(())
+    }
 }
 
 impl MotionPass {
@@ -801,17 +825,22 @@ impl MachineTrajectory {
     /// The desired state at time t; an SGP without a trajectory stays at `ex.rest`.
     pub fn sample(&self, ex: &Exoskeleton, t: f64) -> MachinePoint {
         let mut out = MachinePoint {
-            chi: ex.rest.map(|p| p.to_xyz_angles()),
+            chi: [[0.0; 6]; 3],
             state: ex.rest_state(),
             accel: [Accel::default(); 3],
         };
         for (k, traj) in self.sgp.iter().enumerate() {
-            if let Some(traj) = traj {
-                let p = traj.sample(t);
-                out.chi[k] = p.chi;
-                out.state.pose[k] = p.pose;
-                out.state.twist[k] = p.twist;
-                out.accel[k] = p.accel;
+            match traj {
+                Some(traj) => {
+                    let p = traj.sample(t);
+                    out.chi[k] = p.chi;
+                    out.state.pose[k] = p.pose;
+                    out.state.twist[k] = p.twist;
+                    out.accel[k] = p.accel;
+                }
+                // The rest's angles only where they are used (an analysis samples its
+                // trajectory twice per step).
+                None => out.chi[k] = ex.rest[k].to_xyz_angles(),
             }
         }
         out
