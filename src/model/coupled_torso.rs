@@ -124,6 +124,13 @@ pub struct TorsoForces {
     pub pads: [[f64; 6]; 3],
 }
 
+/// A pad's force along its push direction (N, positive pushing): its spring, with the torso's
+/// stiffness factor now, on the deflection (m) and its damper on the rate (m/s).
+#[inline(always)]
+fn pad_force(pad: &Pad, factor: f64, delta: f64, rate: f64) -> f64 {
+    factor * pad.stiffness * delta + pad.damping * rate
+}
+
 #[inline]
 fn lin(v: &Vec6) -> Vec3 {
     Vec3::new(v[0], v[1], v[2])
@@ -268,7 +275,7 @@ impl CoupledTorso {
         for k in 0..3 {
             for (j, pad) in self.levels[k].pads.iter().take(6).enumerate() {
                 let (delta, rate) = self.pad_deflection(&at.pads, k, j, s);
-                let f = factor * pad.stiffness * delta + pad.damping * rate;
+                let f = pad_force(pad, factor, delta, rate);
                 pads[k][j] = f;
                 dissipation += pad.damping * rate * rate;
                 on_torso[k] += at.on_torso_unit[k][j] * f;
@@ -301,7 +308,7 @@ impl CoupledTorso {
             let w = &self.on_level_unit[k][j];
             let delta = delta - w.dot(&s.u[k]);
             let rate = rate - w.dot(&s.u_dot[k]);
-            let f = factor * pad.stiffness * delta + pad.damping * rate;
+            let f = pad_force(pad, factor, delta, rate);
             let m = arm.cross(n) * f;
             on_torso[k] += Vec6::new(n.x * f, n.y * f, n.z * f, m.x, m.y, m.z);
             on_level[k] += w * f;
@@ -319,7 +326,7 @@ impl CoupledTorso {
         for (k, net) in on_level.iter_mut().enumerate() {
             for (j, pad) in self.levels[k].pads.iter().take(6).enumerate() {
                 let (delta, rate) = self.pad_deflection(at, k, j, s);
-                let f = factor * pad.stiffness * delta + pad.damping * rate;
+                let f = pad_force(pad, factor, delta, rate);
                 *net += self.on_level_unit[k][j] * f;
             }
         }

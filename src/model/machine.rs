@@ -146,6 +146,18 @@ impl Exoskeleton {
 /// alpha_k = alpha_(k-1) + omega_(k-1) x R omega_r + R omega_r_dot,
 /// a_k = a_(k-1) + alpha_(k-1) x r + omega_(k-1) x (omega_(k-1) x r) + 2 omega_(k-1) x R v_r + R v_r_dot.
 pub fn chain_motion(ex: &Exoskeleton, state: &MachineState, accel: &MachineAccel) -> ChainMotion {
+    outward(ex, state, Some(accel))
+}
+
+/// [`chain_motion`]'s poses and twists alone, the accelerations left zero (what the torso's
+/// pads take).
+pub fn chain_velocities(ex: &Exoskeleton, state: &MachineState) -> ChainMotion {
+    outward(ex, state, None)
+}
+
+/// The outward recursion, with the accelerations where `accel` is given.
+#[inline(always)]
+fn outward(ex: &Exoskeleton, state: &MachineState, accel: Option<&MachineAccel>) -> ChainMotion {
     let still = RingMotion {
         pose: Pose::identity(),
         twist: Twist::default(),
@@ -164,13 +176,16 @@ pub fn chain_motion(ex: &Exoskeleton, state: &MachineState, accel: &MachineAccel
         let w_rel = rot * state.twist[k].angular;
         let v_rel = rot * state.twist[k].linear;
         let twist = Twist::new(v0 + w0.cross(&r) + v_rel, w0 + w_rel);
-        let acc = Accel::new(
-            a0 + al0.cross(&r)
-                + w0.cross(&w0.cross(&r))
-                + w0.cross(&v_rel) * 2.0
-                + rot * accel[k].linear,
-            al0 + w0.cross(&w_rel) + rot * accel[k].angular,
-        );
+        let acc = match accel {
+            Some(accel) => Accel::new(
+                a0 + al0.cross(&r)
+                    + w0.cross(&w0.cross(&r))
+                    + w0.cross(&v_rel) * 2.0
+                    + rot * accel[k].linear,
+                al0 + w0.cross(&w_rel) + rot * accel[k].angular,
+            ),
+            None => Accel::default(),
+        };
         base[k] = frame_a;
         rings[k + 1] = RingMotion {
             pose,

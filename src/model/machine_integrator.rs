@@ -5,9 +5,10 @@
 use super::coupled_torso::{CoupledTorso, PadMotion, TorsoState};
 use super::dynamics::DynamicsError;
 use super::machine::{
-    Exoskeleton, MachineAccel, MachineState, RingMotion, chain_motion, forward_dynamics_with_chain,
+    Exoskeleton, MachineAccel, MachineState, RingMotion, chain_motion, chain_velocities,
+    forward_dynamics_with_chain,
 };
-use super::pose::{Accel, Pose, Twist, Vec3, Vec6};
+use super::pose::{Accel, Pose, Twist, Vec3, Vec6, all_finite};
 use nalgebra::{Quaternion, UnitQuaternion};
 
 /// Everything that is integrated: the machine and (when there is one) the torso.
@@ -131,17 +132,13 @@ pub fn rk4_step(
     let k4 = derivative(ex, torso, &advance(s, &k3, dt), tau)?;
     let next = advance(s, &combine(&k1, &k2, &k3, &k4), dt);
     let finite = next.machine.pose.iter().all(Pose::is_finite)
-        && next
-            .machine
-            .twist
-            .iter()
-            .all(|t| t.to_vector().iter().all(|x| x.is_finite()))
+        && next.machine.twist.iter().all(Twist::is_finite)
         && next
             .torso
             .u
             .iter()
-            .chain(next.torso.u_dot.iter())
-            .all(|v| v.iter().all(|x| x.is_finite()));
+            .chain(&next.torso.u_dot)
+            .all(|v| all_finite(v.as_slice()));
     if !finite {
         return Err(DynamicsError::NonFinite {
             what: "integrated state",
@@ -186,25 +183,8 @@ pub fn torso_step_within(
 /// The rings' absolute motion (T11, T7, T4: pose and twist; the acceleration is left zero) at a
 /// machine state: what the torso's forces take.
 pub fn ring_motion(ex: &Exoskeleton, state: &MachineState) -> [RingMotion; 3] {
-    let mut out = [RingMotion {
-        pose: Pose::identity(),
-        twist: Twist::default(),
-        accel: Accel::default(),
-    }; 3];
-    // chain_motion's outward pass without its accelerations.
-    let (mut below, mut v0, mut w0) = (Pose::identity(), Vec3::zeros(), Vec3::zeros());
-    for (k, ring) in out.iter_mut().enumerate() {
-        let frame_a = below.compose(&ex.mounts[k]);
-        let pose = frame_a.compose(&state.pose[k]);
-        let r = pose.position - below.position;
-        let rot = frame_a.rotation;
-        let v = v0 + w0.cross(&r) + rot * state.twist[k].linear;
-        let w = w0 + rot * state.twist[k].angular;
-        ring.pose = pose;
-        ring.twist = Twist::new(v, w);
-        (below, v0, w0) = (pose, v, w);
-    }
-    out
+    let chain = chain_velocities(ex, state);
+    [chain.rings[1], chain.rings[2], chain.rings[3]]
 }
 
 /// [`torso_step_within`] for a caller that already has the levels' accelerations at the step's

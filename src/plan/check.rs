@@ -217,18 +217,21 @@ pub fn inverse_dynamics_peaks_within(
         let t = k as f64 * ANALYSIS_DT;
         let at = |e| format!("inverse dynamics at t = {t:.3} s: {e}");
         let motion = (p.state, p.accel);
+        let condition_of = |pass: &MotionPass| {
+            std::array::from_fn(|j| condition_number(&jacobian(&pass.limbs()[j])))
+        };
         let (_, pass, cond) = match &mut kept {
             Some(x) if x.0 == motion => x,
             // Made again in place: the pass is a few kB, and a ramp makes one per sample.
             Some(x) => {
                 x.1.remake(ex, &p.state, &p.accel).map_err(at)?;
                 x.0 = motion;
-                x.2 = std::array::from_fn(|j| condition_number(&jacobian(&x.1.limbs()[j])));
+                x.2 = condition_of(&x.1);
                 x
             }
             slot => {
                 let pass = motion_pass(ex, &p.state, &p.accel).map_err(at)?;
-                let cond = std::array::from_fn(|j| condition_number(&jacobian(&pass.limbs()[j])));
+                let cond = condition_of(&pass);
                 slot.insert((motion, pass, cond))
             }
         };

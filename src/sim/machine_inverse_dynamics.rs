@@ -114,14 +114,14 @@ pub fn run_machine_inverse_dynamics(
         }
         let next = trajectory.sample(ex, (k + 1) as f64 * dt);
         let next_rings = at_pads(&next.state);
-        if let (Some(torso), Some(f), Some(to)) = (torso, &forces, &next_rings) {
-            let here = rings.as_ref().expect("a torso's pads").pad_motion();
+        if let (Some(torso), Some(f), Some(here), Some(to)) = (torso, &forces, &rings, &next_rings)
+        {
             torso_state = torso_step_between(
                 torso,
                 &torso_state,
                 &f.u_dd,
                 to.pad_motion(),
-                pads_along(ex, torso, &p.state, here, |h| {
+                pads_along(ex, torso, &p.state, here.pad_motion(), |h| {
                     trajectory.sample(ex, t + h).state
                 }),
                 dt,
