@@ -693,8 +693,19 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
             s.at(s.duration()).rings[2].position.y - t7_start.y
         }
     );
-    // Planned beside measured in the plan panel.
-    h.get_by_label("planned (last session, inverse dynamics) | measured (live)");
+    // Planned beside measured in the plan panel: the session sent, as its check planned it, and
+    // what the rig measured since.
+    h.get_by_label("session 12 on the rig: planned beside measured");
+    {
+        let sent = h.state().plan_editor.sent.as_ref().expect("a session sent");
+        assert_eq!(sent.session, 12);
+        assert_eq!(
+            sent.planned.inverse_dynamics[0].peak,
+            c.sessions[11].inverse_dynamics[0].peak
+        );
+        // The rig moved toward the plan: its measured stroke is more than nothing.
+        assert!(sent.measured[0].peak > 0.0, "{:?}", sent.measured);
+    }
     // The release is timed: due at the end of the session's ramp and hold (2 + 5 s)...
     let pending = h
         .state()
@@ -726,6 +737,24 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
         "{}",
         live.control.message
     );
+    // Another session sent: its own planned peaks (session 3, not the last), and the measured
+    // ones start again from nothing.
+    h.state_mut().send_session_to_rig(2).unwrap();
+    {
+        let sent = h.state().plan_editor.sent.as_ref().expect("a session sent");
+        assert_eq!(sent.session, 3);
+        assert_eq!(
+            sent.planned.inverse_dynamics[1].peak,
+            c.sessions[2].inverse_dynamics[1].peak
+        );
+        assert!(
+            sent.measured.iter().all(|m| m.peak == 0.0),
+            "{:?}",
+            sent.measured
+        );
+    }
+    h.step();
+    h.get_by_label("session 3 on the rig: planned beside measured");
     // An emergency stop cancels a pending release: nothing scheduled re-enables a stopped rig.
     h.get_by_label("to rig 12").click();
     h.step();

@@ -346,6 +346,9 @@ impl StudioApp {
             // T7's identification, SGP2's ring (the plots show SGP2), with the samples.
             outcome.result.identified.push(f.identified[1]);
             live_limits_update(limits, f);
+            if let Some(sent) = &mut self.plan_editor.sent {
+                live_limits_update(&mut sent.measured, f);
+            }
             match &mut self.scene {
                 Some(scene) => {
                     if f.t >= scene.duration() + SCENE_FRAME_S {

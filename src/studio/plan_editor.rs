@@ -56,6 +56,21 @@ pub struct PlanEditor {
     latest: u64,
     /// The newest edit's number, shared with the checker (which drops a superseded check).
     newest: Arc<AtomicU64>,
+    /// The session last sent to the live rig: what its check planned, kept as it was when it
+    /// was sent (a later edit does not change it), beside what the rig has measured since.
+    pub sent: Option<SentSession>,
+}
+
+/// A plan session on the live rig: its planned peaks beside the measured ones.
+#[derive(Clone, Debug)]
+pub struct SentSession {
+    /// 1-based, as the panel lists it.
+    pub session: usize,
+    /// The session's check when it was sent: what the motion needs (inverse dynamics) and
+    /// what the closed loop would do.
+    pub planned: crate::plan::check::SessionCheck,
+    /// Stroke, actuator force and pad force measured since it was sent (the rig's frames).
+    pub measured: [super::state::Limit; 3],
 }
 
 impl PlanEditor {
@@ -124,6 +139,7 @@ impl PlanEditor {
             done,
             latest: 0,
             newest,
+            sent: None,
         };
         editor.apply_schedule();
         editor
@@ -317,8 +333,14 @@ impl StudioApp {
             .sessions
             .get(k)
             .ok_or(format!("the plan has no session {}", k + 1))?;
+        let planned = check
+            .sessions
+            .get(k)
+            .cloned()
+            .ok_or(format!("the check has no session {}", k + 1))?;
         let live = self.live.as_mut().ok_or("connect to the rig first")?;
         let m = &live.machine;
+        let measured = super::state::live_limits_start(&m.exoskeleton);
         let targets =
             crate::plan::sgp_targets(&m.exoskeleton, &m.torso, &check.moves, session.fraction);
         let c = &mut live.control;
@@ -334,6 +356,11 @@ impl StudioApp {
             c.controller = crate::rig::protocol::ControllerId::Ic;
         }
         self.live_set_point(true)?;
+        self.plan_editor.sent = Some(SentSession {
+            session: k + 1,
+            planned,
+            measured,
+        });
         if let Some(l) = &mut self.live {
             // Timed: the release follows the hold by itself (any other command cancels it).
             l.release = Some(super::live::PendingRelease {
@@ -362,9 +389,6 @@ impl StudioApp {
             .live
             .as_ref()
             .is_some_and(super::live::LiveView::connected);
-        // Planned against measured: the last session's inverse-dynamics peaks beside the live
-        // session's measured peaks.
-        let measured = if live { self.limits.clone() } else { None };
         let mut edited = false;
         let e = &mut self.plan_editor;
         ui.horizontal(|ui| {
@@ -558,20 +582,8 @@ impl StudioApp {
                     }
                 });
         }
-        if let (Some(c), Some(m)) = (&e.check, &measured) {
-            let planned = c.sessions.last().map(|s| s.inverse_dynamics.clone());
-            ui.label("planned (last session, inverse dynamics) | measured (live)");
-            egui::Grid::new("planned measured")
-                .striped(true)
-                .show(ui, |ui| {
-                    for (j, lim) in m.iter().enumerate() {
-                        let p = planned.as_ref().and_then(|p| p.get(j));
-                        ui.label(lim.name);
-                        ui.label(p.map_or("n/a".into(), |p| format!("{:.1} {}", p.peak, p.unit)));
-                        ui.label(format!("{:.1} {}", lim.peak, lim.unit));
-                        ui.end_row();
-                    }
-                });
+        if let (true, Some(sent)) = (live, &e.sent) {
+            planned_beside_measured(ui, sent);
         }
         if let Some(k) = play {
             self.play_session(k);
@@ -582,4 +594,44 @@ impl StudioApp {
             self.message = err;
         }
     }
+}
+
+/// The session sent to the rig, limit by limit: what the plan needs of the machine (inverse
+/// dynamics), what its closed loop would do, and what the rig has measured since it was sent.
+fn planned_beside_measured(ui: &mut egui::Ui, sent: &SentSession) {
+    ui.label(format!(
+        "session {} on the rig: planned beside measured",
+        sent.session
+    ));
+    egui::Grid::new("planned measured")
+        .striped(true)
+        .show(ui, |ui| {
+            for h in ["limit", "needs", "closed loop", "measured", "allowed"] {
+                ui.label(h);
+            }
+            ui.end_row();
+            let peak = |p: Option<&crate::plan::check::LimitPeak>| {
+                p.map_or("n/a".into(), |p| format!("{:.1} {}", p.peak, p.unit))
+            };
+            // The plan's peaks and the rig's limits in the same order: stroke, actuator force,
+            // pad force.
+            for (j, m) in sent.measured.iter().enumerate() {
+                ui.label(m.name);
+                ui.label(peak(sent.planned.inverse_dynamics.get(j)));
+                ui.label(peak(
+                    sent.planned
+                        .closed_loop
+                        .as_ref()
+                        .and_then(|c| c.limits.get(j)),
+                ));
+                let text = format!("{:.1} {}", m.peak, m.unit);
+                if m.reached_at.is_some() {
+                    ui.colored_label(egui::Color32::LIGHT_RED, text);
+                } else {
+                    ui.label(text);
+                }
+                ui.label(format!("{:.0} {}", m.limit, m.unit));
+                ui.end_row();
+            }
+        });
 }
