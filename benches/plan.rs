@@ -6,6 +6,8 @@
 //!   in the background):                                                                < 300 ms
 //! - the studio's re-check after an edit of one session's times (the checker keeps the rest
 //!   from the check before: `CheckCache`), its first answer:                          < 300 ms
+//! - the full check with classical RK4 in the closed loops (the mass matrix at every stage, the
+//!   plan file's `mass_matrix = "every-stage"`): reported, beside the first.
 //! - the planner alone (least torso load for 25 deg): reported.
 //!
 //! Run: `cargo bench --no-default-features --bench plan`.
@@ -40,6 +42,14 @@ fn bench(c: &mut Criterion) {
     group.bench_function("check a 12-session plan (target 25 deg)", |b| {
         b.iter(|| black_box(scolio_studio::plan::check::check(&plan).unwrap()))
     });
+    // The same check with classical RK4 in the closed loops' plant (the mass matrix made at
+    // every stage, not once per step): what the plan's default `mass_matrix` saves. Reported.
+    let mut classical = plan.clone();
+    classical.control.mass_update = scolio_studio::plan::MassMatrixUpdate::EveryStage;
+    group.bench_function(
+        "check a 12-session plan, mass matrix at every RK4 stage",
+        |b| b.iter(|| black_box(scolio_studio::plan::check::check(&classical).unwrap())),
+    );
     group.bench_function("studio re-check preview of the 12-session plan", |b| {
         b.iter(|| {
             black_box(

@@ -819,3 +819,60 @@ fn the_torsos_one_pass_forces_are_its_forces() {
         }
     }
 }
+
+/// The mass matrix held over an RK4 step (`MassMatrixUpdate::OncePerStep`) is classical RK4 with
+/// M_V frozen at the step's start: its one-step difference from every stage's M_V is O(h^2) (the
+/// configuration moves O(h) within the step, and the accelerations' error acts for a time h), so
+/// halving h divides it by about 4; every stage's M_V is `rk4_step` itself, bit for bit. Checked
+/// once: with the held factor made at a configuration 1 mm away from the step's start
+/// whatever h (a stale factor), the difference falls only in proportion to h (ratio 2) and this
+/// fails.
+#[test]
+fn the_mass_matrix_held_over_a_step_is_a_second_order_local_change() {
+    use scolio_studio::model::machine_integrator::{MassMatrixUpdate, rk4_step_with};
+    let (ex, torso) = shipped();
+    let rest = ex.rest_state();
+    let hold = inverse_dynamics(&ex, &rest, &[Accel::default(); 3], &[Vec6::zeros(); 3]).unwrap();
+    for seed in 1..=5 {
+        let (state, _) = random_state(&ex, seed);
+        let s = MachineSimState {
+            machine: state,
+            torso: TorsoState::default(),
+        };
+        let tau: [[f64; 6]; 3] =
+            std::array::from_fn(|k| std::array::from_fn(|i| hold.tau[k][i] + (i as f64 - 2.5)));
+        let every = rk4_step_with(
+            &ex,
+            Some(&torso),
+            &s,
+            &tau,
+            1e-3,
+            MassMatrixUpdate::EveryStage,
+        )
+        .unwrap();
+        assert_eq!(every, rk4_step(&ex, Some(&torso), &s, &tau, 1e-3).unwrap());
+        let diff = |h: f64| {
+            let a = rk4_step_with(&ex, Some(&torso), &s, &tau, h, MassMatrixUpdate::EveryStage)
+                .unwrap();
+            let b = rk4_step_with(
+                &ex,
+                Some(&torso),
+                &s,
+                &tau,
+                h,
+                MassMatrixUpdate::OncePerStep,
+            )
+            .unwrap();
+            (0..3)
+                .map(|k| (a.machine.twist[k].to_vector() - b.machine.twist[k].to_vector()).norm())
+                .sum::<f64>()
+        };
+        let (d1, d2, d3) = (diff(1e-3), diff(5e-4), diff(2.5e-4));
+        let (r1, r2) = (d1 / d2, d2 / d3);
+        eprintln!("seed {seed}: {d1:.3e} {d2:.3e} {d3:.3e}, ratios {r1:.2} {r2:.2}");
+        assert!(d3 > 0.0, "the held mass matrix changes nothing");
+        for r in [r1, r2] {
+            assert!((3.2..4.8).contains(&r), "ratio {r}: not second order");
+        }
+    }
+}

@@ -428,6 +428,12 @@ fn bad_plan_files_are_refused_with_the_line_and_key() {
             "control.controller",
             "pid",
         ),
+        (
+            "[target]\ncobb_deg = 20.0",
+            "[control]\nmass_matrix = \"sometimes\"",
+            "control.mass_matrix",
+            "once-per-step",
+        ),
     ];
     for (target, extra, key, words) in cases {
         let p = shipped_plan(&dir, target, extra);
@@ -777,4 +783,53 @@ fn a_check_reusing_the_last_one_is_the_plain_check_and_runs_only_what_changed() 
     plan.target = scolio_studio::plan::Target::Cobb(27.0);
     let (c, _) = step(&plan, "the target");
     assert_eq!((c.planner, c.analyses, c.closed_loops), (true, 3, 3));
+}
+
+/// A plan's closed loops hold the plant's mass matrix over each 1 ms RK4 step (the default,
+/// `control.mass_matrix = "once-per-step"`: a quarter less work per tick). Against the classical
+/// RK4 that makes it at every stage, on the shipped patient's first and last sessions, every
+/// closed-loop peak agrees to 1e-5 of its limit (0.9 mN of 90 N, 0.7 mN of 70 N, 0.5 um of
+/// 50 mm: under a hundredth of the 0.1 N or 0.1 mm the report prints; seen: 4e-5 N, 1e-5 mm)
+/// and the tracking error to 1e-5 mm. It is not the same run: some peak differs, so the setting
+/// reaches the plant. Checked once each: with the setting not passed to the plan's run request,
+/// the runs are the same and this fails; with the held factor made 1 mm away from the step's
+/// start (a stale one), the actuator force is 2.2 mN off and this fails.
+#[test]
+fn the_checks_held_mass_matrix_gives_the_classical_closed_loops_peaks() {
+    use scolio_studio::plan::MassMatrixUpdate;
+    use scolio_studio::plan::check::{closed_loop, resolve_moves, trajectory_of};
+    let dir = scratch("mass");
+    let (_, p) = load_plan(&shipped_plan(&dir, "[target]\ncobb_deg = 25.0", "")).unwrap();
+    assert_eq!(p.control.mass_update, MassMatrixUpdate::OncePerStep);
+    let m = resolve_moves(&p).unwrap();
+    let mut classical = p.clone();
+    classical.control.mass_update = MassMatrixUpdate::EveryStage;
+    let mut differs = false;
+    for i in [0, p.sessions.len() - 1] {
+        let t = trajectory_of(&p, &m, &p.sessions[i]).unwrap();
+        let (held, every) = (closed_loop(&p, &t, i), closed_loop(&classical, &t, i));
+        assert!(held.stopped.is_none() && every.stopped.is_none());
+        for (a, b) in held.limits.iter().zip(&every.limits) {
+            eprintln!(
+                "session {}: {} {:.6} vs {:.6} {}",
+                i + 1,
+                a.limit,
+                a.peak,
+                b.peak,
+                a.unit
+            );
+            assert!(b.peak > 0.0);
+            assert!(
+                (a.peak - b.peak).abs() <= 1e-5 * b.allowed,
+                "session {}: {}",
+                i + 1,
+                a.limit
+            );
+            differs |= a.peak != b.peak;
+        }
+        for (a, b) in held.rms_error_mm.iter().zip(&every.rms_error_mm) {
+            assert!((a - b).abs() <= 1e-5, "tracking {a} vs {b} mm");
+        }
+    }
+    assert!(differs, "the held mass matrix gave the same run");
 }

@@ -221,7 +221,7 @@ fn plan_new(a: &PlanNewArgs) -> Result<(), String> {
         control: PlanControl {
             controller: kind,
             coupled,
-            seed: 1,
+            ..PlanControl::default()
         },
     };
     // Refuse now what the check would: a sessions' time out of range, a patient that cannot be

@@ -743,7 +743,7 @@ pub fn forward_dynamics(
     tau: &[[f64; 6]; 3],
     torso: &[Vec6; 3],
 ) -> Result<MachineAccel, DynamicsError> {
-    forward_dynamics_on(ex, state, None, tau, torso)
+    forward_dynamics_on(ex, state, None, tau, torso, &mut None)
 }
 
 /// [`forward_dynamics`] with the chain's motion at this state already known
@@ -755,7 +755,21 @@ pub fn forward_dynamics_with_chain(
     tau: &[[f64; 6]; 3],
     torso: &[Vec6; 3],
 ) -> Result<MachineAccel, DynamicsError> {
-    forward_dynamics_on(ex, state, Some(chain), tau, torso)
+    forward_dynamics_on(ex, state, Some(chain), tau, torso, &mut None)
+}
+
+/// [`forward_dynamics_with_chain`] solving with `mass`, M_V's factor, where it holds one (made at
+/// another configuration: the integrator's choice, [`super::machine_integrator::MassMatrixUpdate`]),
+/// else with M_V's factor at this state, left in `mass` for the next call.
+pub fn forward_dynamics_with_mass(
+    ex: &Exoskeleton,
+    state: &MachineState,
+    chain: &ChainMotion,
+    tau: &[[f64; 6]; 3],
+    torso: &[Vec6; 3],
+    mass: &mut Option<BlockTridiagonalCholesky>,
+) -> Result<MachineAccel, DynamicsError> {
+    forward_dynamics_on(ex, state, Some(chain), tau, torso, mass)
 }
 
 fn forward_dynamics_on(
@@ -764,6 +778,7 @@ fn forward_dynamics_on(
     chain: Option<&ChainMotion>,
     tau: &[[f64; 6]; 3],
     torso: &[Vec6; 3],
+    mass: &mut Option<BlockTridiagonalCholesky>,
 ) -> Result<MachineAccel, DynamicsError> {
     if !all_finite(tau.as_flattened()) {
         return Err(DynamicsError::NonFinite {
@@ -798,10 +813,17 @@ fn forward_dynamics_on(
         }
         applied - demand
     });
-    let (diag, off) = absolute_mass_blocks(ex, chain, &limbs);
-    let y = BlockTridiagonalCholesky::new(&diag, &off)
-        .ok_or(DynamicsError::MassNotPositiveDefinite)?
-        .solve(&q);
+    let factor = match mass {
+        Some(f) => f,
+        None => {
+            let (diag, off) = absolute_mass_blocks(ex, chain, &limbs);
+            mass.insert(
+                BlockTridiagonalCholesky::new(&diag, &off)
+                    .ok_or(DynamicsError::MassNotPositiveDefinite)?,
+            )
+        }
+    };
+    let y = factor.solve(&q);
     let acc = relative_from_absolute(chain, &y);
     if !acc.iter().all(|a| all_finite(a.as_slice())) {
         return Err(DynamicsError::NonFinite {

@@ -2,11 +2,12 @@
 //! coupled torso's levels. Each relative orientation is a unit quaternion, q_dot = 1/2 [0; omega] q
 //! with omega in {A_k}, renormalised after the step. No heap allocation.
 
+use super::block_solve::BlockTridiagonalCholesky;
 use super::coupled_torso::{CoupledTorso, PadMotion, TorsoState};
 use super::dynamics::DynamicsError;
 use super::machine::{
     Exoskeleton, MachineAccel, MachineState, RingMotion, chain_motion, chain_velocities,
-    forward_dynamics_with_chain,
+    forward_dynamics_with_mass,
 };
 use super::pose::{Accel, Pose, Twist, Vec3, Vec6, all_finite};
 use nalgebra::{Quaternion, UnitQuaternion};
@@ -51,18 +52,21 @@ struct Derivative {
     u_dd: [Vec6; 3],
 }
 
+/// The state's rates; the forward dynamics solves with `mass` where it holds M_V's factor, else
+/// leaves the factor at this state there.
 fn derivative(
     ex: &Exoskeleton,
     torso: Option<&CoupledTorso>,
     s: &MachineSimState,
     tau: &[[f64; 6]; 3],
+    mass: &mut Option<BlockTridiagonalCholesky>,
 ) -> Result<Derivative, DynamicsError> {
     let chain = chain_motion(ex, &s.machine, &[Accel::default(); 3]);
     let (on_torso, u_dd) = match torso {
         Some(t) => t.wrench_and_accel(&[chain.rings[1], chain.rings[2], chain.rings[3]], &s.torso),
         None => ([Vec6::zeros(); 3], [Vec6::zeros(); 3]),
     };
-    let accel = forward_dynamics_with_chain(ex, &s.machine, &chain, tau, &on_torso)?;
+    let accel = forward_dynamics_with_mass(ex, &s.machine, &chain, tau, &on_torso, mass)?;
     let m = &s.machine;
     Ok(Derivative {
         v: std::array::from_fn(|k| m.twist[k].linear),
@@ -118,6 +122,20 @@ fn combine(k1: &Derivative, k2: &Derivative, k3: &Derivative, k4: &Derivative) -
     out
 }
 
+/// Where the machine's RK4 makes the mass matrix M_V and its factor (docs/model.md, "The mass
+/// matrix in a step").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum MassMatrixUpdate {
+    /// At each of the four stages' configurations: classical RK4, fourth order throughout.
+    #[default]
+    EveryStage,
+    /// Once, at the step's start, for all four stages (the forces, the torso and the chain's
+    /// kinematics still at each stage). A quarter of the forward dynamics' cost per stage less;
+    /// the mass matrix is then held over the step, an O(h) error in it (the configuration
+    /// moves micrometres in a 1 ms step).
+    OncePerStep,
+}
+
 /// One classical RK4 step of length `dt` with the 18 forces held over the step.
 pub fn rk4_step(
     ex: &Exoskeleton,
@@ -126,10 +144,29 @@ pub fn rk4_step(
     tau: &[[f64; 6]; 3],
     dt: f64,
 ) -> Result<MachineSimState, DynamicsError> {
-    let k1 = derivative(ex, torso, s, tau)?;
-    let k2 = derivative(ex, torso, &advance(s, &k1, 0.5 * dt), tau)?;
-    let k3 = derivative(ex, torso, &advance(s, &k2, 0.5 * dt), tau)?;
-    let k4 = derivative(ex, torso, &advance(s, &k3, dt), tau)?;
+    rk4_step_with(ex, torso, s, tau, dt, MassMatrixUpdate::EveryStage)
+}
+
+/// [`rk4_step`] with the mass matrix made where `mass` says.
+pub fn rk4_step_with(
+    ex: &Exoskeleton,
+    torso: Option<&CoupledTorso>,
+    s: &MachineSimState,
+    tau: &[[f64; 6]; 3],
+    dt: f64,
+    mass: MassMatrixUpdate,
+) -> Result<MachineSimState, DynamicsError> {
+    let mut factor = None;
+    let mut stage = |state: &MachineSimState| {
+        if mass == MassMatrixUpdate::EveryStage {
+            factor = None;
+        }
+        derivative(ex, torso, state, tau, &mut factor)
+    };
+    let k1 = stage(s)?;
+    let k2 = stage(&advance(s, &k1, 0.5 * dt))?;
+    let k3 = stage(&advance(s, &k2, 0.5 * dt))?;
+    let k4 = stage(&advance(s, &k3, dt))?;
     let next = advance(s, &combine(&k1, &k2, &k3, &k4), dt);
     let finite = next.machine.pose.iter().all(Pose::is_finite)
         && next.machine.twist.iter().all(Twist::is_finite)

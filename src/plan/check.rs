@@ -284,6 +284,7 @@ pub fn session_request(plan: &Plan) -> MachineRunRequest {
     let mut req = MachineRunRequest::new(MachineRun::M, plan.control.controller);
     req.seed = plan.control.seed;
     req.coupled = plan.control.coupled;
+    req.mass_update = plan.control.mass_update;
     req.stop_at_contact_limit = false;
     req
 }
@@ -389,6 +390,9 @@ pub struct Violation {
 pub struct PlanCheck {
     pub name: String,
     pub controller: String,
+    /// The closed loops' plant: where its RK4 made the mass matrix (`once-per-step` or
+    /// `every-stage`, the plan file's `control.mass_matrix`).
+    pub mass_matrix: &'static str,
     pub cobb_before_deg: f64,
     /// The target as asked: a Cobb angle, or none for explicit moves.
     pub target_cobb_deg: Option<f64>,
@@ -768,6 +772,7 @@ pub fn check_with(
     Ok(PlanCheck {
         name: plan.name.clone(),
         controller: plan.control.name(),
+        mass_matrix: plan.control.mass_matrix_name(),
         cobb_before_deg: cobb_before,
         target_cobb_deg: match plan.target {
             super::Target::Cobb(c) => Some(c),

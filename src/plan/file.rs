@@ -82,6 +82,7 @@ struct LimitsToml {
 struct ControlToml {
     controller: Option<Spanned<String>>,
     seed: Option<u64>,
+    mass_matrix: Option<Spanned<String>>,
 }
 
 /// A plan file as read: the patient's files (resolved against the plan's folder) and the rest.
@@ -233,6 +234,14 @@ pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
         if let Some(seed) = c.seed {
             control.seed = seed;
         }
+        if let Some(m) = &c.mass_matrix {
+            control.mass_update = src.choice(
+                m,
+                "control.mass_matrix",
+                "mass-matrix update",
+                &super::MASS_MATRIX_UPDATES,
+            )?;
+        }
     }
     Ok(PlanFile {
         name: f.name,
@@ -339,9 +348,10 @@ pub fn plan_toml(f: &PlanFile, dir: &Path) -> String {
         l.contact_n, l.actuator_n, l.stroke_mm, l.condition
     );
     t += &format!(
-        "\n[control]   # the closed loop of the check: ic, mraic, ic-coupled, mraic-coupled\ncontroller = \"{}\"\nseed = {}\n",
+        "\n[control]   # the closed loop of the check: ic, mraic, ic-coupled, mraic-coupled\ncontroller = \"{}\"\nseed = {}\nmass_matrix = \"{}\"   # the plant's, in an RK4 step: once-per-step or every-stage\n",
         f.control.name(),
-        f.control.seed
+        f.control.seed,
+        f.control.mass_matrix_name()
     );
     for s in &f.sessions {
         t += &format!(
@@ -354,4 +364,35 @@ pub fn plan_toml(f: &PlanFile, dir: &Path) -> String {
 
 fn toml_string(s: &str) -> String {
     toml::Value::String(s.to_string()).to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A plan written and read back is the same plan, whichever mass-matrix update it names
+    /// (the file has no other way to carry it: dropped from `plan_toml`, the every-stage plan
+    /// reads back as once-per-step and this fails).
+    #[test]
+    fn a_written_plan_reads_back_the_same() {
+        let dir = Path::new("/plans");
+        for (_, mass) in super::super::MASS_MATRIX_UPDATES {
+            let f = PlanFile {
+                name: "round trip".into(),
+                landmarks: dir.join("p.landmarks.json"),
+                machine: dir.join("m/machine.toml"),
+                scan: Some(dir.join("p.ply")),
+                target: Target::Cobb(22.5),
+                sessions: super::super::rising_sessions(3, 0.3, 1.0, 2.0, 5.0, 2.0),
+                limits: Limits::default(),
+                control: PlanControl {
+                    mass_update: mass,
+                    ..PlanControl::default()
+                },
+            };
+            let text = plan_toml(&f, dir);
+            let back = parse_plan(&text, &dir.join("plan.toml")).unwrap();
+            assert_eq!(back, f, "{text}");
+        }
+    }
 }

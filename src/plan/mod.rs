@@ -13,6 +13,7 @@ pub mod report;
 
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::machine::{Exoskeleton, MachineTrajectory};
+pub use crate::model::machine_integrator::MassMatrixUpdate;
 use crate::model::pose::{Pose, Vec3};
 use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
 use crate::patient::spine::Spine;
@@ -135,6 +136,10 @@ pub struct PlanControl {
     pub controller: ControllerKind,
     pub coupled: bool,
     pub seed: u64,
+    /// Where the closed loop's plant makes its mass matrix in an RK4 step: once per step by
+    /// default (docs/plans.md, "The check"; its peaks agree with every stage's to about 1e-5
+    /// of each limit, tests/plan.rs).
+    pub mass_update: MassMatrixUpdate,
 }
 
 impl Default for PlanControl {
@@ -143,11 +148,26 @@ impl Default for PlanControl {
             controller: ControllerKind::Mraic,
             coupled: false,
             seed: 1,
+            mass_update: MassMatrixUpdate::OncePerStep,
         }
     }
 }
 
+/// The names a plan file gives [`MassMatrixUpdate`] (`control.mass_matrix`).
+pub const MASS_MATRIX_UPDATES: [(&str, MassMatrixUpdate); 2] = [
+    ("once-per-step", MassMatrixUpdate::OncePerStep),
+    ("every-stage", MassMatrixUpdate::EveryStage),
+];
+
 impl PlanControl {
+    /// The mass-matrix update as a plan file names it.
+    pub fn mass_matrix_name(&self) -> &'static str {
+        MASS_MATRIX_UPDATES
+            .iter()
+            .find(|(_, m)| *m == self.mass_update)
+            .map_or("once-per-step", |(n, _)| n)
+    }
+
     /// The controller's name as the CLI spells it.
     pub fn name(&self) -> String {
         let base = match self.controller {

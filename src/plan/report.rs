@@ -98,7 +98,7 @@ td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right}} .ok{{color:#186a
 </style></head><body><h1>{name}</h1>{verdict}
 <p>Major curve: {before:.1} deg before; {after:.1} deg with all of the correction{target}. Largest
 fraction of the correction within every limit: {frac:.1} % (Cobb angle {cobb_f:.1} deg). Controllers
-of the closed loop: {ctrl}. Static torso load at the full correction: peak pad {pad:.1} N.</p>",
+of the closed loop: {ctrl} (its plant's mass matrix: {mass}). Static torso load at the full correction: peak pad {pad:.1} N.</p>",
         name = esc(&c.name),
         before = c.cobb_before_deg,
         after = c.cobb_after_deg,
@@ -108,6 +108,7 @@ of the closed loop: {ctrl}. Static torso load at the full correction: peak pad {
         frac = c.feasible_fraction * 100.0,
         cobb_f = c.cobb_at_feasible_fraction_deg,
         ctrl = esc(&c.controller),
+        mass = c.mass_matrix,
         pad = c.peak_static_pad_n,
     );
     h += "<h2>Moves (patient frame)</h2><table><tr><th>vertebra</th><th>coronal (mm, + left)</th><th>sagittal (mm, + anterior)</th><th>axial (mm, + cranial)</th><th>derotation (deg)</th></tr>";

@@ -18,7 +18,7 @@ use crate::control::{ControlInput, Controller, tracking_error};
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::kinematics::inverse_kinematics;
 use crate::model::machine::{Exoskeleton, MachineTrajectory, chain_motion};
-use crate::model::machine_integrator::{MachineSimState, rk4_step};
+use crate::model::machine_integrator::{MachineSimState, MassMatrixUpdate, rk4_step_with};
 use crate::model::pose::{Accel, Pose, Twist, Vec3, Vec6};
 use crate::model::trajectory::{Segment, SegmentKind, Trajectory, TrajectoryPoint};
 
@@ -36,6 +36,8 @@ pub struct MachineScenario {
     /// Control period (s) and plant RK4 substeps per period.
     pub dt: f64,
     pub substeps: usize,
+    /// Where the plant's RK4 makes the mass matrix (every stage: classical RK4).
+    pub mass_update: MassMatrixUpdate,
     pub duration: f64,
     pub kalman: KalmanSettings,
     /// The limit on every pad's force (70 N).
@@ -544,7 +546,14 @@ pub fn simulate_machine_to(
             if let Some(tr) = torso_now.as_mut() {
                 tr.time = t + i as f64 * h;
             }
-            match rk4_step(ex, torso_now.as_ref(), &state, &tau, h) {
+            match rk4_step_with(
+                ex,
+                torso_now.as_ref(),
+                &state,
+                &tau,
+                h,
+                scenario.mass_update,
+            ) {
                 Ok(s) => state = s,
                 Err(e) => {
                     out.error = Some((

@@ -139,6 +139,9 @@ pub struct MachineRunRequest {
     pub seed: u64,
     pub dt: f64,
     pub substeps: usize,
+    /// Where the plant's RK4 makes the mass matrix (every stage unless a plan's check asks for
+    /// once per step).
+    pub mass_update: crate::model::machine_integrator::MassMatrixUpdate,
     /// Relative perturbation of each controller's kinematic model, and of its inertial model
     /// unless `inertial_perturbation` is set.
     pub perturbation: f64,
@@ -173,6 +176,7 @@ impl MachineRunRequest {
             seed: 1,
             dt: 1e-3,
             substeps: 1,
+            mass_update: Default::default(),
             perturbation: 0.3,
             inertial_perturbation: None,
             perturbation_form: PerturbationForm::Symmetric,
@@ -266,6 +270,7 @@ pub fn prepare_machine_on(
         noise,
         dt: req.dt,
         substeps: req.substeps.max(1),
+        mass_update: req.mass_update,
         kalman: KalmanSettings {
             form: req.kalman,
             ..KalmanSettings::default()
