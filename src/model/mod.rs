@@ -10,6 +10,7 @@ pub mod kinematics;
 pub mod machine;
 pub mod machine_bodies;
 pub mod machine_integrator;
+pub mod machine_trajectory;
 pub mod pose;
 pub mod sgp;
 pub mod torso;
