@@ -122,17 +122,18 @@ fn combine(k1: &Derivative, k2: &Derivative, k3: &Derivative, k4: &Derivative) -
     out
 }
 
-/// Where the machine's RK4 makes the mass matrix M_V and its factor (docs/model.md, "The mass
-/// matrix in a step").
+/// Where the machine's RK4 makes the mass matrix M_V and its factor (docs/model.md, "Choice: the
+/// mass matrix in a step").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum MassMatrixUpdate {
     /// At each of the four stages' configurations: classical RK4, fourth order throughout.
     #[default]
     EveryStage,
     /// Once, at the step's start, for all four stages (the forces, the torso and the chain's
-    /// kinematics still at each stage). A quarter of the forward dynamics' cost per stage less;
-    /// the mass matrix is then held over the step, an O(h) error in it (the configuration
-    /// moves micrometres in a 1 ms step).
+    /// kinematics still at each stage): stages 2 to 4 skip M_V's blocks and factor, about a
+    /// fifth of a closed-loop tick at 1 kHz. The mass matrix is then held over the step: the
+    /// step differs from classical RK4's by O(h^2), a first-order error over a run (the
+    /// configuration moves micrometres in a 1 ms step).
     OncePerStep,
 }
 

@@ -49,7 +49,7 @@ pub struct Actuator {
     /// Stroke (m).
     pub stroke: f64,
     /// Joint-to-joint length of each limb when fully retracted (m); limb i spans
-    /// [retracted_length[i], retracted_length[i] + stroke]. Per limb, because the mounts of a
+    /// `[retracted_length[i], retracted_length[i] + stroke]`. Per limb, because the mounts of a
     /// ring fitted to a patient differ (docs/model.md, "Actuator stroke").
     pub retracted_length: [f64; 6],
 }

@@ -137,8 +137,8 @@ pub struct PlanControl {
     pub coupled: bool,
     pub seed: u64,
     /// Where the closed loop's plant makes its mass matrix in an RK4 step: once per step by
-    /// default (docs/plans.md, "The check"; its peaks agree with every stage's to about 1e-5
-    /// of each limit, tests/plan.rs).
+    /// default (docs/plans.md, "The check"; its peaks agree with every stage's within 1e-5 of
+    /// each limit, tests/plan.rs).
     pub mass_update: MassMatrixUpdate,
 }
 

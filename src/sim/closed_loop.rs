@@ -64,7 +64,7 @@ pub struct Scenario {
     pub probe: Option<Probe>,
 }
 
-/// A small probing motion on the translations: amplitude_m[j] sin(2 pi frequency_hz[j] t), its
+/// A small probing motion on the translations: `amplitude_m[j] sin(2 pi frequency_hz[j] t)`, its
 /// amplitude ramped in over `ramp_s` (smoothstep). Bounded by construction ([`Probe::check`]):
 /// at most 2 mm and 5 Hz on an axis, so it stays well inside the stroke and the force limits.
 #[derive(Clone, Copy, Debug, PartialEq)]
