@@ -160,12 +160,13 @@ pub const MASS_MATRIX_UPDATES: [(&str, MassMatrixUpdate); 2] = [
 ];
 
 impl PlanControl {
-    /// The mass-matrix update as a plan file names it.
+    /// The mass-matrix update as a plan file names it ([`MASS_MATRIX_UPDATES`]; the round trip
+    /// in plan::file's tests holds the two together).
     pub fn mass_matrix_name(&self) -> &'static str {
-        MASS_MATRIX_UPDATES
-            .iter()
-            .find(|(_, m)| *m == self.mass_update)
-            .map_or("once-per-step", |(n, _)| n)
+        match self.mass_update {
+            MassMatrixUpdate::OncePerStep => "once-per-step",
+            MassMatrixUpdate::EveryStage => "every-stage",
+        }
     }
 
     /// The controller's name as the CLI spells it.
