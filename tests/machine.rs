@@ -14,7 +14,7 @@ use scolio_studio::model::dynamics::inverse_dynamics as single_inverse_dynamics;
 use scolio_studio::model::kinematics::{inverse_kinematics, jacobian, limb_rates};
 use scolio_studio::model::machine::{
     Exoskeleton, MachineAccel, MachineState, Mat18, Vec18, chain_motion, forward_dynamics,
-    generalised_force, inverse_dynamics, mass_matrix,
+    generalised_force, inverse_dynamics, mass_matrix, relative_accels,
 };
 use scolio_studio::model::machine_bodies::machine_energy;
 use scolio_studio::model::machine_integrator::{MachineSimState, rk4_step, torso_wrenches};
@@ -873,6 +873,34 @@ fn the_mass_matrix_held_over_a_step_is_a_second_order_local_change() {
         assert!(d3 > 0.0, "the held mass matrix changes nothing");
         for r in [r1, r2] {
             assert!((3.2..4.8).contains(&r), "ratio {r}: not second order");
+        }
+    }
+}
+
+/// `relative_accels` inverts the outward recursion: the relative accelerations it gives for the
+/// rings' accelerations of `chain_motion` at random moving states are the ones chain_motion was
+/// given (chain_motion itself is held to finite differences of the ring poses above). Checked
+/// once: dropping the Coriolis term 2 omega x R v_r from its inversion fails it by 0.2 m/s^2.
+#[test]
+fn relative_accelerations_of_the_rings_motion_are_the_chains_own() {
+    let (ex, _) = shipped();
+    for seed in 1..20 {
+        let (s, a) = random_state(&ex, seed);
+        let chain = chain_motion(&ex, &s, &a);
+        let rings = [
+            chain.rings[1].accel,
+            chain.rings[2].accel,
+            chain.rings[3].accel,
+        ];
+        let back = relative_accels(&ex, &s, &rings);
+        for k in 0..3 {
+            let d = back[k].to_vector() - a[k].to_vector();
+            assert!(
+                d.norm() < 1e-9,
+                "seed {seed} SGP{}: off by {}",
+                k + 1,
+                d.norm()
+            );
         }
     }
 }

@@ -176,7 +176,7 @@ fn a_machine_tick_allocates_nothing() {
         req.coupled = coupled;
         let (mut sc, mut controllers) = prepare_machine(&ex, Some(&torso), &req).unwrap();
         let count = |sc: &scolio_studio::sim::machine_loop::MachineScenario,
-                     c: &mut [Box<dyn Controller>; 3]| {
+                     c: &mut scolio_studio::sim::machine_loop::MachineControl| {
             let before = allocations();
             let r = simulate_machine(sc, c);
             assert!(r.error.is_none(), "{:?}", r.error);

@@ -48,8 +48,12 @@ pub enum ControllerChoice {
     IcCoupled,
     /// With --machine: MRAIC with the machine model's computed torque.
     MraicCoupled,
-    /// Variable impedance from the identified torso, with an energy tank (a single SGP; its
-    /// stiffness adapts only where the motion excites the torso: give --probe).
+    /// With --machine: each ring's own impedance in {H} (T11, T7, T4), one controller of the
+    /// whole machine through its model's inverse dynamics.
+    IcRings,
+    /// Variable impedance from the identified torso, with an energy tank; its stiffness adapts
+    /// only where the motion excites the torso: give --probe. With --machine it is the rings'
+    /// impedance in {H}, each ring's stiffness following the torso identified at it.
     Vic,
 }
 
@@ -62,12 +66,21 @@ impl ControllerChoice {
             Self::Mraic => (ControllerKind::Mraic, false),
             Self::IcCoupled => (ControllerKind::Ic, true),
             Self::MraicCoupled => (ControllerKind::Mraic, true),
+            Self::IcRings => (ControllerKind::Ic, false),
             Self::Vic => (ControllerKind::Vic, false),
         }
     }
 
+    /// Whether it is the rings' impedance in {H} (a machine controller).
+    pub fn rings(self) -> bool {
+        matches!(self, Self::IcRings)
+    }
+
     /// The law of a single-SGP run (a coupled computed torque needs the machine).
     pub fn single(self) -> Result<crate::sim::request::ControllerKind, String> {
+        if self.rings() {
+            return Err("ic-rings is the machine's rings' impedance: give --machine FILE".into());
+        }
         match self.kind() {
             (k, false) => Ok(k),
             (_, true) => {
@@ -663,9 +676,11 @@ pub(super) fn machine_outcome(
                 ClosedLoopRun::C => MachineRun::Paper(PaperRun::C),
                 ClosedLoopRun::D => MachineRun::Paper(PaperRun::D),
             };
-            let (controller, coupled) = spec.required_controller()?.kind();
+            let choice = spec.required_controller()?;
+            let (controller, coupled) = choice.kind();
             let mut req = MachineRunRequest::new(run, controller);
             req.coupled = coupled;
+            req.rings = choice.rings();
             req.seed = spec.seed;
             req.perturbation = spec.perturbation;
             req

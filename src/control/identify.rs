@@ -19,7 +19,7 @@
 //! model leaves out the cross-axis stiffness, which the pads of a ring in its plane do not have.
 //! Nothing allocates: six 3 x 3 problems on the stack.
 
-use crate::model::pose::Vec6;
+use crate::model::pose::{Pose, Vec6};
 use nalgebra::{SMatrix, SVector};
 
 /// How the identification runs.
@@ -79,6 +79,14 @@ impl IdentifySettings {
         }
         Ok(())
     }
+}
+
+/// Ring k's pose as the identification takes it: its position in {H} and its rotation from
+/// rest as a rotation vector in {H} (small for a ring).
+pub fn ring_chi(ring: &Pose, rest: &Pose) -> [f64; 6] {
+    let r = (ring.rotation * rest.rotation.inverse()).scaled_axis();
+    let p = ring.position;
+    [p.x, p.y, p.z, r.x, r.y, r.z]
 }
 
 /// The estimate per axis (x y z alpha beta gamma).

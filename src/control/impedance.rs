@@ -38,6 +38,59 @@ impl ImpedanceGains {
     }
 }
 
+impl ImpedanceGains {
+    /// The gains as named, bounded parameters: md_x .. md_gamma, cd_.., kd_...
+    pub fn specs(&self) -> Vec<ParamSpec> {
+        let mut out = Vec::new();
+        diag_specs(
+            &mut out,
+            "md",
+            "kg | kg m^2",
+            &self.md,
+            MD_RANGE.0,
+            MD_RANGE.1,
+        );
+        diag_specs(
+            &mut out,
+            "cd",
+            "N s/m | N m s/rad",
+            &self.cd,
+            CD_RANGE.0,
+            CD_RANGE.1,
+        );
+        diag_specs(
+            &mut out,
+            "kd",
+            "N/m | N m/rad",
+            &self.kd,
+            KD_RANGE.0,
+            KD_RANGE.1,
+        );
+        out
+    }
+
+    /// Set one gain by its name (`md_x`, `kd_gamma`, ..); `owner` names the controller in the
+    /// error for a name it does not have. Out-of-range and non-finite values are refused.
+    pub fn set(&mut self, name: &str, value: f64, owner: &str) -> Result<(), ControlError> {
+        let (target, range) = if let Some(k) = axis_of(name, "md") {
+            (&mut self.md[k], MD_RANGE)
+        } else if let Some(k) = axis_of(name, "cd") {
+            (&mut self.cd[k], CD_RANGE)
+        } else if let Some(k) = axis_of(name, "kd") {
+            (&mut self.kd[k], KD_RANGE)
+        } else {
+            return Err(ControlError::BadParameter {
+                name: name.into(),
+                value,
+                why: format!("unknown parameter of {owner}"),
+            });
+        };
+        check_range(name, value, range.0, range.1)?;
+        *target = value;
+        Ok(())
+    }
+}
+
 pub(crate) const MD_RANGE: (f64, f64) = (1e-3, 1e3);
 pub(crate) const CD_RANGE: (f64, f64) = (0.0, 1e6);
 pub(crate) const KD_RANGE: (f64, f64) = (0.0, 1e8);
@@ -80,50 +133,10 @@ impl Controller for ImpedanceController {
     }
 
     fn parameters(&self) -> Vec<ParamSpec> {
-        let mut out = Vec::new();
-        diag_specs(
-            &mut out,
-            "md",
-            "kg | kg m^2",
-            &self.gains.md,
-            MD_RANGE.0,
-            MD_RANGE.1,
-        );
-        diag_specs(
-            &mut out,
-            "cd",
-            "N s/m | N m s/rad",
-            &self.gains.cd,
-            CD_RANGE.0,
-            CD_RANGE.1,
-        );
-        diag_specs(
-            &mut out,
-            "kd",
-            "N/m | N m/rad",
-            &self.gains.kd,
-            KD_RANGE.0,
-            KD_RANGE.1,
-        );
-        out
+        self.gains.specs()
     }
 
     fn set_parameter(&mut self, name: &str, value: f64) -> Result<(), ControlError> {
-        let (target, range) = if let Some(k) = axis_of(name, "md") {
-            (&mut self.gains.md[k], MD_RANGE)
-        } else if let Some(k) = axis_of(name, "cd") {
-            (&mut self.gains.cd[k], CD_RANGE)
-        } else if let Some(k) = axis_of(name, "kd") {
-            (&mut self.gains.kd[k], KD_RANGE)
-        } else {
-            return Err(ControlError::BadParameter {
-                name: name.into(),
-                value,
-                why: "unknown parameter of ic".into(),
-            });
-        };
-        check_range(name, value, range.0, range.1)?;
-        *target = value;
-        Ok(())
+        self.gains.set(name, value, "ic")
     }
 }

@@ -8,6 +8,7 @@ pub mod impedance;
 pub mod kalman;
 pub mod lyapunov;
 pub mod mraic;
+pub mod ring_impedance;
 pub mod variable_impedance;
 
 use crate::model::dynamics::{DynamicsError, inverse_dynamics};

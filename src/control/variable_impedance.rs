@@ -58,6 +58,47 @@ impl VariableImpedanceGains {
         }
     }
 
+    /// The band's, the stiffness range's and the tank's parameters (the starting impedance's
+    /// are [`ImpedanceGains::specs`]).
+    pub fn band_specs(&self) -> Vec<ParamSpec> {
+        [
+            ("band_lo_n", "N", self.band_lo_n, 0.0, 70.0),
+            ("band_hi_n", "N", self.band_hi_n, 0.0, 70.0),
+            ("kd_min", "N/m", self.kd_min, 1.0, 1e6),
+            ("kd_max", "N/m", self.kd_max, 1.0, 1e6),
+            ("zeta", "", self.zeta, 0.0, 10.0),
+            ("tank_max_j", "J", self.tank_max_j, 0.0, 10.0),
+        ]
+        .into_iter()
+        .map(|(name, unit, value, min, max)| ParamSpec {
+            name: name.into(),
+            unit,
+            value,
+            min,
+            max,
+        })
+        .collect()
+    }
+
+    /// Set one of [`Self::band_specs`] by name, the whole checked (the tank's start and floor
+    /// kept under its cap); None where the name is not one of them.
+    pub fn set_band(&mut self, name: &str, value: f64) -> Option<Result<(), ControlError>> {
+        let mut g = *self;
+        let slot = match name {
+            "band_lo_n" => &mut g.band_lo_n,
+            "band_hi_n" => &mut g.band_hi_n,
+            "kd_min" => &mut g.kd_min,
+            "kd_max" => &mut g.kd_max,
+            "zeta" => &mut g.zeta,
+            "tank_max_j" => &mut g.tank_max_j,
+            _ => return None,
+        };
+        *slot = value;
+        g.tank_initial_j = g.tank_initial_j.min(g.tank_max_j);
+        g.tank_min_j = g.tank_min_j.min(g.tank_initial_j);
+        Some(g.validate().map(|()| *self = g))
+    }
+
     pub fn validate(&self) -> Result<(), ControlError> {
         self.base.validate()?;
         let bad = |name: &'static str, value: f64, why: &'static str| ControlError::BadParameter {
@@ -114,12 +155,101 @@ pub struct TankLedger {
     pub refusals: u64,
 }
 
+/// The energy tank (Ferraguti, Secchi and Fantuzzi 2013): its level and its ledger.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Tank {
+    pub level_j: f64,
+    pub ledger: TankLedger,
+}
+
+impl Tank {
+    pub fn new(gains: &VariableImpedanceGains) -> Self {
+        Self {
+            level_j: gains.tank_initial_j,
+            ledger: TankLedger::default(),
+        }
+    }
+
+    /// The damping's dissipation (J) into the tank, up to its cap.
+    pub fn refill(&mut self, dissipated_j: f64, gains: &VariableImpedanceGains) {
+        let room = (gains.tank_max_j - self.level_j).max(0.0);
+        self.level_j += dissipated_j.min(room);
+        self.ledger.recovered_j += dissipated_j.min(room);
+        self.ledger.spilled_j += (dissipated_j - room).max(0.0);
+    }
+
+    /// Pay for a change of one axis's stiffness from `kd` to `want` with tracking error `e`
+    /// (the virtual spring's energy changes by (want - kd) e^2 / 2): a rise is drawn from the
+    /// tank, or refused (false) where the tank would fall below its floor; a fall gives the
+    /// energy back (what the cap cannot hold is spilled).
+    pub fn pay(&mut self, kd: f64, want: f64, e: f64, gains: &VariableImpedanceGains) -> bool {
+        let cost = 0.5 * (want - kd) * e * e;
+        if cost > 0.0 {
+            if self.level_j - cost < gains.tank_min_j {
+                self.ledger.refusals += 1;
+                return false;
+            }
+            self.level_j -= cost;
+            self.ledger.injected_j += cost;
+        } else {
+            let back = (-cost).min((gains.tank_max_j - self.level_j).max(0.0));
+            self.level_j += back;
+            self.ledger.returned_j += back;
+            self.ledger.spilled_j += -cost - back;
+        }
+        true
+    }
+}
+
+/// The band's stiffness on each translational axis (None: keep it): with the ring's Kd in
+/// series with the torso's k^, a desired penetration D = desired - rest carries
+/// F = Kd k^ / (Kd + k^) D at rest, so the band's middle F* (shared among the pressing axes by
+/// |D_j| / |D|) asks for Kd = F* k^ / (k^ |D_j| - F*), clamped to [kd_min, kd_max]. An axis
+/// shares the band where |D_j| > 1 mm and its k^ reaches `min_axis_stiffness` (where that is
+/// above 0: an axis along which the torso gives next to nothing, as the spine's on
+/// a machine ring, would take the band's whole share); it gets a stiffness where its
+/// excitation also reaches `min_excitation` and k^ > 0.
+pub fn band_stiffness(
+    gains: &VariableImpedanceGains,
+    estimate: &TorsoEstimate,
+    desired: &[f64; 3],
+    min_excitation: f64,
+    min_axis_stiffness: f64,
+) -> [Option<f64>; 3] {
+    let e = estimate;
+    let d: [f64; 3] = std::array::from_fn(|j| desired[j] - e.rest[j]);
+    // The axes that share the band: they press, and (where a floor is given) the torso is
+    // stiff enough along them to count.
+    let pressing: [bool; 3] = std::array::from_fn(|j| {
+        d[j].abs() > 1e-3 && (min_axis_stiffness <= 0.0 || e.stiffness[j] >= min_axis_stiffness)
+    });
+    let norm = (0..3)
+        .filter(|&j| pressing[j])
+        .map(|j| d[j] * d[j])
+        .sum::<f64>()
+        .sqrt();
+    let target = 0.5 * (gains.band_lo_n + gains.band_hi_n);
+    std::array::from_fn(|j| {
+        let k = e.stiffness[j];
+        if !pressing[j] || e.excitation[j] < min_excitation || k <= 0.0 || norm <= 0.0 {
+            return None;
+        }
+        let f = target * d[j].abs() / norm;
+        let need = k * d[j].abs() - f;
+        let kd = if need > 0.0 {
+            f * k / need
+        } else {
+            gains.kd_max
+        };
+        Some(kd.clamp(gains.kd_min, gains.kd_max))
+    })
+}
+
 pub struct VariableImpedanceController {
     inner: ImpedanceController,
     pub gains: VariableImpedanceGains,
     identifier: TorsoIdentifier,
-    tank: f64,
-    ledger: TankLedger,
+    tank: Tank,
     estimate: TorsoEstimate,
 }
 
@@ -140,19 +270,18 @@ impl VariableImpedanceController {
             inner: ImpedanceController::new(model, gains.base)?,
             gains,
             identifier,
-            tank: gains.tank_initial_j,
-            ledger: TankLedger::default(),
+            tank: Tank::new(&gains),
             estimate: TorsoEstimate::default(),
         })
     }
 
     /// The tank's level (J).
     pub fn tank_energy(&self) -> f64 {
-        self.tank
+        self.tank.level_j
     }
 
     pub fn ledger(&self) -> TankLedger {
-        self.ledger
+        self.tank.ledger
     }
 
     /// The stiffness and damping in use.
@@ -166,27 +295,15 @@ impl VariableImpedanceController {
 
     /// The stiffness the band asks for on each translational axis (None: keep it).
     fn wanted(&self, input: &ControlInput) -> [Option<f64>; 3] {
-        let g = &self.gains;
-        let e = &self.estimate;
+        let chi = &input.desired.chi;
         let min_ex = self.identifier.settings.min_excitation;
-        let d: [f64; 3] = std::array::from_fn(|j| input.desired.chi[j] - e.rest[j]);
-        let pressing: [bool; 3] = std::array::from_fn(|j| d[j].abs() > 1e-3);
-        let norm = (0..3)
-            .filter(|&j| pressing[j])
-            .map(|j| d[j] * d[j])
-            .sum::<f64>()
-            .sqrt();
-        let target = 0.5 * (g.band_lo_n + g.band_hi_n);
-        std::array::from_fn(|j| {
-            let k = e.stiffness[j];
-            if !pressing[j] || e.excitation[j] < min_ex || k <= 0.0 || norm <= 0.0 {
-                return None;
-            }
-            let f = target * d[j].abs() / norm;
-            let need = k * d[j].abs() - f;
-            let kd = if need > 0.0 { f * k / need } else { g.kd_max };
-            Some(kd.clamp(g.kd_min, g.kd_max))
-        })
+        band_stiffness(
+            &self.gains,
+            &self.estimate,
+            &[chi[0], chi[1], chi[2]],
+            min_ex,
+            0.0,
+        )
     }
 }
 
@@ -198,8 +315,7 @@ impl Controller for VariableImpedanceController {
     fn reset(&mut self) {
         self.inner.gains = self.gains.base;
         self.identifier.reset();
-        self.tank = self.gains.tank_initial_j;
-        self.ledger = TankLedger::default();
+        self.tank = Tank::new(&self.gains);
         self.estimate = TorsoEstimate::default();
         self.inner.reset();
     }
@@ -218,25 +334,11 @@ impl Controller for VariableImpedanceController {
         for (j, want) in wanted.iter().enumerate() {
             let kd = &mut self.inner.gains.kd[j];
             // The damping's dissipation refills the tank, up to its cap.
-            let dissipated = self.inner.gains.cd[j] * e_d[j] * e_d[j] * input.dt;
-            let room = (g.tank_max_j - self.tank).max(0.0);
-            self.tank += dissipated.min(room);
-            self.ledger.recovered_j += dissipated.min(room);
-            self.ledger.spilled_j += (dissipated - room).max(0.0);
+            self.tank
+                .refill(self.inner.gains.cd[j] * e_d[j] * e_d[j] * input.dt, &g);
             let Some(want) = *want else { continue };
-            let cost = 0.5 * (want - *kd) * e[j] * e[j];
-            if cost > 0.0 {
-                if self.tank - cost < g.tank_min_j {
-                    self.ledger.refusals += 1;
-                    continue;
-                }
-                self.tank -= cost;
-                self.ledger.injected_j += cost;
-            } else {
-                let back = (-cost).min((g.tank_max_j - self.tank).max(0.0));
-                self.tank += back;
-                self.ledger.returned_j += back;
-                self.ledger.spilled_j += -cost - back;
+            if !self.tank.pay(*kd, want, e[j], &g) {
+                continue;
             }
             *kd = want;
             let md = self.inner.gains.md[j];
@@ -247,53 +349,20 @@ impl Controller for VariableImpedanceController {
 
     fn diagnostics(&self) -> Diagnostics {
         Diagnostics {
-            tank_j: self.tank,
+            tank_j: self.tank.level_j,
             ..self.inner.diagnostics()
         }
     }
 
     fn parameters(&self) -> Vec<ParamSpec> {
-        let g = &self.gains;
         let mut out = self.inner.parameters();
-        for (name, unit, value, min, max) in [
-            ("band_lo_n", "N", g.band_lo_n, 0.0, 70.0),
-            ("band_hi_n", "N", g.band_hi_n, 0.0, 70.0),
-            ("kd_min", "N/m", g.kd_min, 1.0, 1e6),
-            ("kd_max", "N/m", g.kd_max, 1.0, 1e6),
-            ("zeta", "", g.zeta, 0.0, 10.0),
-            ("tank_max_j", "J", g.tank_max_j, 0.0, 10.0),
-        ] {
-            out.push(ParamSpec {
-                name: name.into(),
-                unit,
-                value,
-                min,
-                max,
-            });
-        }
+        out.extend(self.gains.band_specs());
         out
     }
 
     fn set_parameter(&mut self, name: &str, value: f64) -> Result<(), ControlError> {
-        let mut g = self.gains;
-        let slot = match name {
-            "band_lo_n" => Some(&mut g.band_lo_n),
-            "band_hi_n" => Some(&mut g.band_hi_n),
-            "kd_min" => Some(&mut g.kd_min),
-            "kd_max" => Some(&mut g.kd_max),
-            "zeta" => Some(&mut g.zeta),
-            "tank_max_j" => Some(&mut g.tank_max_j),
-            _ => None,
-        };
-        match slot {
-            Some(s) => {
-                *s = value;
-                g.tank_initial_j = g.tank_initial_j.min(g.tank_max_j);
-                g.tank_min_j = g.tank_min_j.min(g.tank_initial_j);
-                g.validate()?;
-                self.gains = g;
-                Ok(())
-            }
+        match self.gains.set_band(name, value) {
+            Some(r) => r,
             None => {
                 // md, cd, kd: the starting impedance.
                 self.inner.set_parameter(name, value)?;

@@ -198,6 +198,44 @@ fn outward(ex: &Exoskeleton, state: &MachineState, accel: Option<&MachineAccel>)
     ChainMotion { rings, base }
 }
 
+/// The outward recursion inverted for the accelerations: the relative accelerations that give
+/// the three moving rings (T11, T7, T4) the absolute accelerations `rings` (in {H}, at their
+/// origins) at `state`. Ring k's acceleration is affine in SGP k's: what the rings below and
+/// the velocities give, plus R_(A_k) nu_dot_k on both parts, so nu_dot_k = R^T (alpha_k - that),
+/// outward one SGP at a time (what a task-space impedance of the rings asks of the chain).
+pub fn relative_accels(ex: &Exoskeleton, state: &MachineState, rings: &[Accel; 3]) -> MachineAccel {
+    let mut out = [Accel::default(); 3];
+    let mut below = RingMotion {
+        pose: Pose::identity(),
+        twist: Twist::default(),
+        accel: Accel::default(),
+    };
+    for k in 0..3 {
+        let frame_a = below.pose.compose(&ex.mounts[k]);
+        let pose = frame_a.compose(&state.pose[k]);
+        let rot = frame_a.rotation;
+        let r = pose.position - below.pose.position;
+        let (w0, v0) = (below.twist.angular, below.twist.linear);
+        let (al0, a0) = (below.accel.angular, below.accel.linear);
+        let w_rel = rot * state.twist[k].angular;
+        let v_rel = rot * state.twist[k].linear;
+        // The outward recursion's acceleration with nu_dot_k = 0.
+        let lin = a0 + al0.cross(&r) + w0.cross(&w0.cross(&r)) + w0.cross(&v_rel) * 2.0;
+        let ang = al0 + w0.cross(&w_rel);
+        let inv = rot.inverse();
+        out[k] = Accel::new(
+            inv * (rings[k].linear - lin),
+            inv * (rings[k].angular - ang),
+        );
+        below = RingMotion {
+            pose,
+            twist: Twist::new(v0 + w0.cross(&r) + v_rel, w0 + w_rel),
+            accel: rings[k],
+        };
+    }
+    out
+}
+
 /// Velocity and acceleration of a point fixed to a ring, at arm r from its origin, in {H}.
 #[inline]
 fn point_motion(m: &RingMotion, r: &Vec3) -> (Vec3, Vec3) {

@@ -12,9 +12,11 @@ use super::closed_loop::{
 };
 use super::noise::SplitMix64;
 use super::plant::PlantError;
+pub use crate::control::identify::ring_chi;
 use crate::control::identify::{IdentifySettings, RingsIdentifier, TorsoEstimate};
 use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
-use crate::control::{ControlInput, Controller, tracking_error};
+use crate::control::ring_impedance::{MachineControlInput, MachineController};
+use crate::control::{ControlInput, Controller, Diagnostics, tracking_error};
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::kinematics::inverse_kinematics;
 use crate::model::machine::{Exoskeleton, MachineTrajectory, chain_motion};
@@ -160,14 +162,6 @@ pub fn base_rest(ex: &Exoskeleton) -> [Pose; 3] {
     std::array::from_fn(|k| rings[k].compose(&ex.mounts[k]))
 }
 
-/// Ring k's pose as the identification takes it: its position in {H} and its rotation from
-/// rest as a rotation vector in {H} (small for a ring).
-pub fn ring_chi(ring: &Pose, rest: &Pose) -> [f64; 6] {
-    let r = (ring.rotation * rest.rotation.inverse()).scaled_axis();
-    let p = ring.position;
-    [p.x, p.y, p.z, r.x, r.y, r.z]
-}
-
 /// The controllers' model for the coupled computed torque: each SGP's (perturbed) model, the
 /// same the controller holds (with gravity in its {A_k} at rest), and the machine of the three.
 #[derive(Clone, Debug)]
@@ -285,10 +279,11 @@ pub enum Samples<'a> {
     Observe(&'a mut dyn FnMut(&MachineRunSample)),
 }
 
-/// Run the three `controllers` (SGP1, SGP2, SGP3) on `scenario` from rest, keeping every sample.
+/// Run `controllers` (the three per-SGP controllers, or a [`MachineControl`]) on `scenario`
+/// from rest, keeping every sample.
 pub fn simulate_machine(
     scenario: &MachineScenario,
-    controllers: &mut [Box<dyn Controller>; 3],
+    controllers: &mut dyn Controls,
 ) -> MachineRunResult {
     simulate_machine_to(scenario, controllers, Samples::Keep)
 }
@@ -296,7 +291,101 @@ pub fn simulate_machine(
 /// [`simulate_machine`] with its samples sent where `samples` says.
 pub fn simulate_machine_to(
     scenario: &MachineScenario,
-    controllers: &mut [Box<dyn Controller>; 3],
+    controllers: &mut dyn Controls,
+    samples: Samples<'_>,
+) -> MachineRunResult {
+    simulate_machine_with(scenario, controllers.controls(), samples)
+}
+
+/// What a machine run's controllers lend the loop.
+pub trait Controls {
+    fn controls(&mut self) -> MachineControllers<'_>;
+}
+
+impl Controls for [Box<dyn Controller>; 3] {
+    fn controls(&mut self) -> MachineControllers<'_> {
+        MachineControllers::PerSgp(self)
+    }
+}
+
+/// The controllers of a machine run, owned: one per SGP, or one of the whole machine.
+pub enum MachineControl {
+    PerSgp([Box<dyn Controller>; 3]),
+    Rings(Box<dyn MachineController>),
+}
+
+impl Controls for MachineControl {
+    fn controls(&mut self) -> MachineControllers<'_> {
+        match self {
+            Self::PerSgp(c) => MachineControllers::PerSgp(c),
+            Self::Rings(c) => MachineControllers::Rings(c.as_mut()),
+        }
+    }
+}
+
+impl MachineControl {
+    /// The controllers' law (`ic`, `mraic`, `ic-rings`, `vic-rings`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::PerSgp(c) => c[0].name(),
+            Self::Rings(c) => c.name(),
+        }
+    }
+
+    /// SGP k's controller's parameters, or ring k's (the ring SGP k carries).
+    pub fn parameters(&self, k: usize) -> Vec<crate::control::ParamSpec> {
+        match self {
+            Self::PerSgp(c) => c.get(k).map_or_else(Vec::new, |c| c.parameters()),
+            Self::Rings(c) => c.parameters(k),
+        }
+    }
+
+    /// Set one of SGP k's (or ring k's) parameters.
+    pub fn set_parameter(
+        &mut self,
+        k: usize,
+        name: &str,
+        value: f64,
+    ) -> Result<(), crate::control::ControlError> {
+        match self {
+            Self::PerSgp(c) => match c.get_mut(k) {
+                Some(c) => c.set_parameter(name, value),
+                None => Err(crate::control::ControlError::BadParameter {
+                    name: name.into(),
+                    value,
+                    why: format!("SGP{}: the machine has SGP1 to SGP3", k + 1),
+                }),
+            },
+            Self::Rings(c) => c.set_parameter(k, name, value),
+        }
+    }
+}
+
+/// What controls the machine: one controller per SGP (the decentralised design, with the
+/// scenario's coupled computed torque where it has one), or one controller of the whole machine
+/// (the rings' impedance in {H}: `control::ring_impedance`).
+pub enum MachineControllers<'a> {
+    PerSgp(&'a mut [Box<dyn Controller>; 3]),
+    Rings(&'a mut dyn MachineController),
+}
+
+/// SGP k's base frame {A_k} in {H} at the measured relative poses (the rings below it).
+fn measured_base(
+    ex: &Exoskeleton,
+    measured: &crate::model::machine::MachineState,
+    k: usize,
+) -> Pose {
+    let mut ring = Pose::identity();
+    for j in 0..k {
+        ring = ring.compose(&ex.mounts[j]).compose(&measured.pose[j]);
+    }
+    ring.compose(&ex.mounts[k])
+}
+
+/// The machine's closed loop under `control`, its samples sent where `samples` says.
+pub fn simulate_machine_with(
+    scenario: &MachineScenario,
+    mut control: MachineControllers<'_>,
     mut samples: Samples<'_>,
 ) -> MachineRunResult {
     let started = std::time::Instant::now();
@@ -362,8 +451,9 @@ pub fn simulate_machine_to(
     };
     let mut kalman: [ImpedanceEstimator; 3] =
         std::array::from_fn(|_| ImpedanceEstimator::new(scenario.kalman));
-    for c in controllers.iter_mut() {
-        c.reset();
+    match &mut control {
+        MachineControllers::PerSgp(controllers) => controllers.iter_mut().for_each(|c| c.reset()),
+        MachineControllers::Rings(c) => c.reset(),
     }
     let mut rng = SplitMix64::new(scenario.noise.seed);
     let noise = &scenario.noise;
@@ -389,16 +479,19 @@ pub fn simulate_machine_to(
         let on_torso = forces.map_or([Vec6::zeros(); 3], |f| f.on_torso);
         let pads = forces.map_or([[0.0; 6]; 3], |f| f.pads);
         let mut command = [[0.0; 6]; 3];
-        let mut tick_samples = [None; 3];
         let mut measured = state.machine;
         let mut measured_wrench = [Vec6::zeros(); 3];
         let mut desired_accel = [Accel::default(); 3];
-        for k in 0..3 {
+        let points: [TrajectoryPoint; 3] = std::array::from_fn(|k| {
             let mut d = desired(scenario, k, t);
             if let Some(q) = &probe {
                 add_ring_probe(&mut d, k, q, &base_rest[k]);
             }
-            desired_accel[k] = d.accel;
+            d
+        });
+        let mut em = [Vec6::zeros(); 3];
+        for k in 0..3 {
+            desired_accel[k] = points[k].accel;
             let (pose, twist) = (state.machine.pose[k], state.machine.twist[k]);
             // The wrench ring k exerts on the torso, at O_Bk, in {A_k} (what SGP k's controller
             // and its Kalman estimate take as F_e).
@@ -414,26 +507,69 @@ pub fn simulate_machine_to(
             measured.pose[k] = pose_m;
             measured.twist[k] = twist_m;
             measured_wrench[k] = fm;
-            let em = controllers[k].diagnostics().em;
-            let input = ControlInput {
-                t,
-                dt,
-                desired: &d,
-                pose: &pose_m,
-                twist: &twist_m,
-                wrench: &fm,
-            };
-            match controllers[k].step(&input) {
-                Ok(c) => command[k] = c,
-                Err(source) => {
-                    out.error = Some((Some(k), RunError::Control { t, source }));
-                    break;
+            if let MachineControllers::PerSgp(controllers) = &mut control {
+                em[k] = controllers[k].diagnostics().em;
+                let input = ControlInput {
+                    t,
+                    dt,
+                    desired: &points[k],
+                    pose: &pose_m,
+                    twist: &twist_m,
+                    wrench: &fm,
+                };
+                match controllers[k].step(&input) {
+                    Ok(c) => command[k] = c,
+                    Err(source) => {
+                        out.error = Some((Some(k), RunError::Control { t, source }));
+                        break;
+                    }
                 }
             }
-            let (e_m, e_d_m) = tracking_error(&d, &pose_m, &twist_m);
+        }
+        if out.error.is_some() {
+            break;
+        }
+        let mut diag = [Diagnostics::default(); 3];
+        match &mut control {
+            MachineControllers::PerSgp(controllers) => {
+                for k in 0..3 {
+                    diag[k] = controllers[k].diagnostics();
+                }
+            }
+            MachineControllers::Rings(c) => {
+                // The measured wrenches turned from {A_k} (as measured) into {H}, where the
+                // rings' controller takes them.
+                let in_h: [Vec6; 3] = std::array::from_fn(|k| {
+                    let base = measured_base(ex, &measured, k);
+                    rotate_wrench(&base.rotation, &measured_wrench[k])
+                });
+                let input = MachineControlInput {
+                    t,
+                    dt,
+                    desired: &points,
+                    measured: &measured,
+                    wrench: &in_h,
+                };
+                match c.step(&input) {
+                    Ok(f) => command = f,
+                    Err(source) => {
+                        out.error = Some((None, RunError::Control { t, source }));
+                        break;
+                    }
+                }
+                diag = c.diagnostics();
+            }
+        }
+        let mut tick_samples = [None; 3];
+        for k in 0..3 {
+            let d = &points[k];
+            let (pose, twist) = (state.machine.pose[k], state.machine.twist[k]);
+            let (pose_m, twist_m, fm) = (measured.pose[k], measured.twist[k], measured_wrench[k]);
+            let fe = rotate_wrench(&chain.base[k].rotation.inverse(), &on_torso[k]);
+            let (e_m, e_d_m) = tracking_error(d, &pose_m, &twist_m);
             kalman[k].update(&e_m, &e_d_m, &fm, dt);
-            let (e, _) = tracking_error(&d, &pose, &twist);
-            let diag = controllers[k].diagnostics();
+            let (e, _) = tracking_error(d, &pose, &twist);
+            let diag = diag[k];
             let (kal_md, kal_cd, kal_kd) = kalman[k].estimate();
             tick_samples[k] = Some(Sample {
                 t,
@@ -441,7 +577,7 @@ pub fn simulate_machine_to(
                 chi: pose.to_xyz_angles(),
                 twist,
                 e,
-                em,
+                em: em[k],
                 fe,
                 tau: [0.0; 6],
                 a_hat: diag.a_hat,
@@ -456,9 +592,6 @@ pub fn simulate_machine_to(
                 tank_j: diag.tank_j,
             });
         }
-        if out.error.is_some() {
-            break;
-        }
         if let Some(id) = identifier.as_mut() {
             // Each ring's motion in {H} from the measured poses of the SGPs below it, and its
             // measured wrench turned from {A_k} into {H}.
@@ -470,7 +603,7 @@ pub fn simulate_machine_to(
             id.update(&chi, &rate, &w, dt);
             out.identified.push(id.estimate());
         }
-        if let Some(model) = &scenario.coupled {
+        if let (Some(model), MachineControllers::PerSgp(_)) = (&scenario.coupled, &control) {
             match coupled_torque(
                 model,
                 &measured,

@@ -5,7 +5,7 @@
 //! estimate, on the coupled plant and torso.
 
 use super::closed_loop::ContactLimit;
-use super::machine_loop::{MachineRunResult, MachineScenario, simulate_machine};
+use super::machine_loop::{MachineControl, MachineRunResult, MachineScenario, simulate_machine};
 use super::perturb::{Perturbation, PerturbationForm, perturb_model};
 use super::plant::EnvironmentChange;
 use super::request::ControllerKind;
@@ -159,6 +159,10 @@ pub struct MachineRunRequest {
     /// The coupled computed torque (`ic-coupled`, `mraic-coupled`): the controllers' machine
     /// model feeds each SGP's base motion and the reaction of the SGP above forward.
     pub coupled: bool,
+    /// The rings' impedance in {H} (`control::ring_impedance`; `ic-rings`, and `vic` on the
+    /// machine, which is always this design): one controller of the whole machine in place of
+    /// one per SGP.
+    pub rings: bool,
     /// Identify the torso online at each ring (`control::identify`).
     pub identify: Option<crate::control::identify::IdentifySettings>,
     /// A small probing motion of each ring in {H} ([`super::machine_loop::machine_default_probe`]).
@@ -187,6 +191,7 @@ impl MachineRunRequest {
             correction: 1.0,
             parameters: Default::default(),
             coupled: false,
+            rings: false,
             identify: None,
             probe: None,
             variation: None,
@@ -199,7 +204,8 @@ impl MachineRunRequest {
 pub struct MachineRunOutcome {
     pub scenario: MachineScenario,
     pub result: MachineRunResult,
-    /// The controllers' name (`ic`, `mraic`, `ic-coupled`, `mraic-coupled`) and law.
+    /// The controllers' name (`ic`, `mraic`, `ic-coupled`, `mraic-coupled`, `ic-rings`,
+    /// `vic-rings`) and law.
     pub controller: String,
     pub kind: ControllerKind,
 }
@@ -209,7 +215,7 @@ pub fn prepare_machine(
     ex: &Exoskeleton,
     torso: Option<&CoupledTorso>,
     req: &MachineRunRequest,
-) -> Result<(MachineScenario, [Box<dyn Controller>; 3]), String> {
+) -> Result<(MachineScenario, MachineControl), String> {
     let (name, trajectory) = match req.run {
         MachineRun::M => {
             let t = torso.ok_or("run M presses on the coupled torso: the machine needs one")?;
@@ -234,7 +240,7 @@ pub fn prepare_machine_on(
     req: &MachineRunRequest,
     name: String,
     trajectory: MachineTrajectory,
-) -> Result<(MachineScenario, [Box<dyn Controller>; 3]), String> {
+) -> Result<(MachineScenario, MachineControl), String> {
     if !(req.dt.is_finite() && req.dt > 0.0) {
         return Err(format!("control period dt = {} s must be positive", req.dt));
     }
@@ -284,12 +290,17 @@ pub fn prepare_machine_on(
         probe: req.probe,
     };
     let mut scenario = scenario;
-    // The paper's run-B gains on every SGP (the decentralised design: the same controller law,
-    // each on its own SGP).
-    let mut controllers = Vec::with_capacity(3);
+    let rings = req.rings || req.controller == ControllerKind::Vic;
+    if rings && req.coupled {
+        return Err(
+            "the rings' impedance is already the machine's computed torque: no -coupled with it"
+                .into(),
+        );
+    }
+    // Each SGP's (perturbed) model, the controllers' own.
     let mut models = Vec::with_capacity(3);
     for (k, sgp) in ex.sgps.iter().enumerate() {
-        let model = perturb_model(
+        models.push(perturb_model(
             sgp,
             &Perturbation {
                 kinematic: req.perturbation,
@@ -297,8 +308,27 @@ pub fn prepare_machine_on(
                 seed: req.seed.wrapping_add(k as u64 * 0x9E37),
                 form: req.perturbation_form,
             },
-        )?;
-        models.push(model.clone());
+        )?);
+    }
+    let sgps: [crate::model::sgp::Sgp; 3] = match models.try_into() {
+        Ok(m) => m,
+        Err(_) => unreachable!("three models"),
+    };
+    let model_machine = || Exoskeleton {
+        name: format!("{} (the controllers' model)", ex.name),
+        sgps: sgps.clone(),
+        ..ex.clone()
+    };
+    if rings {
+        let control = rings_controller(req, model_machine(), ex)?;
+        scenario.name += " (the rings' impedance in {H})";
+        return Ok((scenario, MachineControl::Rings(control)));
+    }
+    // The paper's run-B gains on every SGP (the decentralised design: the same controller law,
+    // each on its own SGP).
+    let mut controllers = Vec::with_capacity(3);
+    for (k, model) in sgps.iter().enumerate() {
+        let model = model.clone();
         let mut c: Box<dyn Controller> = match req.controller {
             ControllerKind::Ic => Box::new(
                 ImpedanceController::new(model, ic_gains(PaperRun::B))
@@ -308,12 +338,7 @@ pub fn prepare_machine_on(
                 MraicController::new(model, mraic_gains(PaperRun::B, RunDReference::Paper))
                     .map_err(|e| e.to_string())?,
             ),
-            ControllerKind::Vic => {
-                return Err(
-                    "vic runs on a single SGP: the machine's per-ring identification is not built yet"
-                        .into(),
-                );
-            }
+            ControllerKind::Vic => unreachable!("vic on the machine is the rings' design"),
         };
         for (name, value) in &req.parameters[k] {
             c.set_parameter(name, *value)
@@ -326,18 +351,69 @@ pub fn prepare_machine_on(
         Err(_) => unreachable!("three controllers"),
     };
     if req.coupled {
-        let sgps: [crate::model::sgp::Sgp; 3] = models.try_into().expect("three models");
         scenario.coupled = Some(super::machine_loop::CoupledModel {
-            machine: Exoskeleton {
-                name: format!("{} (the controllers' model)", ex.name),
-                sgps: sgps.clone(),
-                ..ex.clone()
-            },
+            machine: model_machine(),
             sgps,
         });
         scenario.name += " (coupled computed torque)";
     }
-    Ok((scenario, controllers))
+    Ok((scenario, MachineControl::PerSgp(controllers)))
+}
+
+/// How far each limb of the machine `ex` may shorten and lengthen from its length at rest (m):
+/// what the rig's calibration reads (the potentiometers at rest), which the rings' variable
+/// impedance keeps its yield within.
+pub fn stroke_at_rest(ex: &Exoskeleton) -> [[(f64, f64); 6]; 3] {
+    std::array::from_fn(|k| {
+        let sgp = &ex.sgps[k];
+        let l = crate::model::kinematics::inverse_kinematics(sgp, &ex.rest[k]);
+        std::array::from_fn(|i| {
+            let (min, max) = sgp.length_range(i);
+            ((l.length[i] - min).max(0.0), (max - l.length[i]).max(0.0))
+        })
+    })
+}
+
+/// The rings' impedance in {H} of `req` on the controllers' machine `model`: run B's IC gains on
+/// every ring, variable (the band, the identification at each ring, the tanks, the stroke
+/// floor) for `vic`; each ring's parameters from `req.parameters[k]`.
+fn rings_controller(
+    req: &MachineRunRequest,
+    model: Exoskeleton,
+    truth: &Exoskeleton,
+) -> Result<Box<dyn crate::control::ring_impedance::MachineController>, String> {
+    use crate::control::ring_impedance::{
+        MachineController, RingImpedanceController, RingVariable,
+    };
+    let base = ic_gains(PaperRun::B);
+    let variable = match req.controller {
+        ControllerKind::Ic => None,
+        ControllerKind::Vic => Some(
+            RingVariable::new(
+                base,
+                req.identify.unwrap_or_default(),
+                stroke_at_rest(truth),
+            )
+            .map_err(|e| e.to_string())?,
+        ),
+        ControllerKind::Mraic => {
+            return Err("mraic has no rings' form: the rings' impedance is ic-rings or vic".into());
+        }
+    };
+    let mut c =
+        RingImpedanceController::new(model, [base; 3], variable).map_err(|e| e.to_string())?;
+    for k in 0..3 {
+        for (name, value) in &req.parameters[k] {
+            c.set_parameter(k, name, *value).map_err(|e| {
+                format!(
+                    "{} ring {}: {e}",
+                    c.name(),
+                    crate::model::machine::RING_NAMES[k + 1]
+                )
+            })?;
+        }
+    }
+    Ok(Box::new(c))
 }
 
 /// Build and run a machine request.
@@ -364,13 +440,13 @@ pub fn run_machine_on(
 
 fn finish_machine(
     req: &MachineRunRequest,
-    (scenario, mut controllers): (MachineScenario, [Box<dyn Controller>; 3]),
+    (scenario, mut controllers): (MachineScenario, MachineControl),
 ) -> MachineRunOutcome {
     let result = simulate_machine(&scenario, &mut controllers);
     let suffix = if req.coupled { "-coupled" } else { "" };
     MachineRunOutcome {
         kind: req.controller,
-        controller: format!("{}{suffix}", controllers[0].name()),
+        controller: format!("{}{suffix}", controllers.name()),
         scenario,
         result,
     }

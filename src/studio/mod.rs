@@ -317,7 +317,7 @@ impl StudioApp {
         };
         match crate::sim::machine_runs::prepare_machine(&ex, torso.as_ref(), &req) {
             Ok((_, controllers)) => {
-                self.machine_specs = std::array::from_fn(|k| controllers[k].parameters());
+                self.machine_specs = std::array::from_fn(|k| controllers.parameters(k));
                 self.specs = self.machine_specs[self.sgp].clone();
             }
             Err(e) => {

@@ -1,0 +1,167 @@
+//! The corrective force's band on the machine: one closed-loop run judged by how long each
+//! ring's force stays in the band, the peak pad force and each ring's tracking error in {H}
+//! (docs/results.md, "The variable impedance on the machine"). The set-up: a fraction of run M's
+//! correction (a quintic over 2 s) then held, the rings' probe, the paper's noise and 30 % model
+//! error, the torso changing as `variation` says; judged from 2.5 s on.
+
+use super::machine_loop::{machine_default_probe, simulate_machine};
+use super::machine_runs::{
+    LevelMove, MachineRun, MachineRunRequest, prepare_machine_on, targets_of_level_moves,
+};
+use super::request::ControllerKind;
+use crate::model::coupled_torso::CoupledTorso;
+use crate::model::machine::{Exoskeleton, MachineTrajectory};
+use crate::model::pose::{Pose, Vec3};
+use crate::model::torso::TorsoVariation;
+use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
+
+/// The controllers compared.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BandController {
+    /// IC on each SGP (run B's gains), decentralised.
+    Ic,
+    /// MRAIC on each SGP (run B's), decentralised.
+    Mraic,
+    /// The rings' impedance in {H}, run B's IC gains on each ring, fixed.
+    IcRings,
+    /// The rings' variable impedance (`control::ring_impedance::RingVariable`).
+    Vic,
+}
+
+impl BandController {
+    pub const ALL: [Self; 4] = [Self::Ic, Self::Mraic, Self::IcRings, Self::Vic];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ic => "ic",
+            Self::Mraic => "mraic",
+            Self::IcRings => "ic-rings",
+            Self::Vic => "vic",
+        }
+    }
+}
+
+/// One run of the band study.
+#[derive(Clone, Copy, Debug)]
+pub struct BandStudy {
+    /// How far toward the straight spine (run M's 1 = all the way).
+    pub fraction: f64,
+    /// The hold after the 2 s quintic (s).
+    pub hold_s: f64,
+    pub variation: TorsoVariation,
+    /// The band (N) on every ring's force.
+    pub band: (f64, f64),
+    /// Judged from this time on (s).
+    pub from_s: f64,
+}
+
+/// What a run is judged by, per ring (T11, T7, T4).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BandMetrics {
+    /// Share of ticks with the ring's force (the size of its force on the torso) in the band.
+    pub in_band: [f64; 3],
+    /// The largest pad force of the run (N).
+    pub peak_pad_n: f64,
+    /// Root mean square of the ring's position error in {H} (mm).
+    pub rms_error_mm: [f64; 3],
+    /// The run's stop, if it stopped.
+    pub stopped: Option<String>,
+}
+
+/// The band study's trajectory: `fraction` of run M's correction over 2 s, then held.
+pub fn band_trajectory(
+    ex: &Exoskeleton,
+    torso: &CoupledTorso,
+    fraction: f64,
+    hold_s: f64,
+) -> Result<MachineTrajectory, String> {
+    let moves = std::array::from_fn(|k| LevelMove {
+        shift: Vec3::new(0.0, -fraction * torso.levels[k].centre.y, 0.0),
+        turn_rad: 0.0,
+    });
+    let targets = targets_of_level_moves(ex, torso, &moves);
+    let mut sgp = [None, None, None];
+    for k in 0..3 {
+        let seg = |kind, duration| Segment { kind, duration };
+        sgp[k] = Some(
+            Trajectory::new(
+                ex.rest[k].to_xyz_angles(),
+                vec![
+                    seg(
+                        SegmentKind::Quintic {
+                            to: targets[k].to_xyz_angles(),
+                        },
+                        2.0,
+                    ),
+                    seg(SegmentKind::Hold, hold_s),
+                ],
+            )
+            .map_err(|e| e.to_string())?,
+        );
+    }
+    Ok(MachineTrajectory { sgp })
+}
+
+/// One run of `controller` on seed `seed`.
+pub fn band_run(
+    ex: &Exoskeleton,
+    torso: &CoupledTorso,
+    study: &BandStudy,
+    controller: BandController,
+    seed: u64,
+) -> Result<BandMetrics, String> {
+    let kind = match controller {
+        BandController::Ic | BandController::IcRings => ControllerKind::Ic,
+        BandController::Mraic => ControllerKind::Mraic,
+        BandController::Vic => ControllerKind::Vic,
+    };
+    let mut req = MachineRunRequest::new(MachineRun::M, kind);
+    req.rings = controller == BandController::IcRings;
+    req.seed = seed;
+    req.probe = Some(machine_default_probe());
+    req.variation = Some(study.variation);
+    req.stop_at_contact_limit = false;
+    let band_names = [("band_lo_n", study.band.0), ("band_hi_n", study.band.1)];
+    if controller == BandController::Vic {
+        for k in 0..3 {
+            req.parameters[k] = band_names
+                .iter()
+                .map(|(n, v)| (n.to_string(), *v))
+                .collect();
+        }
+    }
+    let trajectory = band_trajectory(ex, torso, study.fraction, study.hold_s)?;
+    let (sc, mut control) = prepare_machine_on(ex, Some(torso), &req, "band".into(), trajectory)?;
+    let r = simulate_machine(&sc, &mut control);
+    let mut in_band = [0usize; 3];
+    let mut sq = [0.0; 3];
+    let mut n = 0usize;
+    let mut peak = 0.0f64;
+    for s in &r.samples {
+        peak = s.pads.iter().flatten().fold(peak, |m, f| m.max(f.abs()));
+        if s.t < study.from_s {
+            continue;
+        }
+        n += 1;
+        let at = |chi: fn(&super::closed_loop::Sample) -> [f64; 6]| {
+            ex.ring_poses(&std::array::from_fn(|k| {
+                Pose::from_xyz_angles(&chi(&s.sgp[k]))
+            }))
+        };
+        let (rings, wanted) = (at(|x| x.chi), at(|x| x.chi_d));
+        for k in 0..3 {
+            let f = s.sgp[k].fe.fixed_rows::<3>(0).norm();
+            if (study.band.0..=study.band.1).contains(&f) {
+                in_band[k] += 1;
+            }
+            sq[k] += (rings[k + 1].position - wanted[k + 1].position).norm_squared();
+        }
+    }
+    let n = n.max(1) as f64;
+    Ok(BandMetrics {
+        in_band: in_band.map(|i| i as f64 / n),
+        peak_pad_n: peak,
+        rms_error_mm: sq.map(|x| (x / n).sqrt() * 1e3),
+        stopped: r.error.map(|(_, e)| e.to_string()),
+    })
+}

@@ -1,0 +1,262 @@
+//! The rings' impedance in {H} and the machine's variable impedance (control::ring_impedance):
+//! the law held against the machine's forward dynamics (a second formulation: the mass matrix
+//! of the 39 bodies, not the Newton-Euler pass the controller inverts), and the band's claims
+//! over seeds on the band study (sim::machine_band; docs/results.md, "The variable impedance on
+//! the machine").
+#![allow(clippy::needless_range_loop)] // index loops over rings and axes, as the equations read
+
+use scolio_studio::control::identify::IdentifySettings;
+use scolio_studio::control::impedance::ImpedanceGains;
+use scolio_studio::control::ring_impedance::{
+    MachineControlInput, MachineController, RingImpedanceController, RingVariable,
+};
+use scolio_studio::io::machine_toml::{SHIPPED_MACHINE, load_machine_and_torso};
+use scolio_studio::model::coupled_torso::CoupledTorso;
+use scolio_studio::model::machine::{
+    Exoskeleton, MachineState, chain_motion, chain_velocities, forward_dynamics,
+};
+use scolio_studio::model::pose::{Accel, Pose, Twist, Vec3, Vec6};
+use scolio_studio::model::torso::{StiffnessStep, TorsoVariation};
+use scolio_studio::model::trajectory::TrajectoryPoint;
+use scolio_studio::sim::machine_band::{BandController, BandStudy, band_run};
+use scolio_studio::sim::machine_loop::{MachineControllers, Samples, simulate_machine_with};
+use scolio_studio::sim::machine_runs::{
+    MachineRun, MachineRunRequest, prepare_machine_on, stroke_at_rest,
+};
+use scolio_studio::sim::request::ControllerKind;
+use std::path::Path;
+
+fn shipped() -> (Exoskeleton, CoupledTorso) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let (ex, torso) = load_machine_and_torso(&root.join(SHIPPED_MACHINE)).unwrap();
+    (ex, torso.unwrap())
+}
+
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    fn v(&mut self, m: f64) -> Vec3 {
+        Vec3::new(self.next() * m, self.next() * m, self.next() * m)
+    }
+}
+
+fn point(pose: Pose, twist: Twist, accel: Accel) -> TrajectoryPoint {
+    TrajectoryPoint {
+        t: 0.0,
+        chi: pose.to_xyz_angles(),
+        chi_d: [0.0; 6],
+        chi_dd: [0.0; 6],
+        pose,
+        twist,
+        accel,
+    }
+}
+
+/// With the exact model, the 18 forces the rings' impedance computes make every ring's
+/// acceleration in {H} the one its own impedance asks for, alpha_k = a_d,k + Md^-1 (Cd e_d,k +
+/// Kd e_k - F_k), at random moving states, desired motions and torso wrenches: checked through
+/// the machine's forward dynamics (the mass matrix of the 39 bodies) and the chain's outward
+/// kinematics, not through the Newton-Euler pass the controller inverts. Each ring's gains
+/// differ, so a ring answering with a neighbour's would fail. Checked once: feeding the rings'
+/// accelerations to the inverse dynamics as if they were the relative ones (no
+/// `relative_accels`) fails it by about 10 m/s^2.
+#[test]
+fn the_rings_impedance_gives_each_ring_its_own_impedance_in_h() {
+    let (ex, _) = shipped();
+    let gains = [
+        ImpedanceGains::uniform(2.0, 400.0, 40000.0),
+        ImpedanceGains::uniform(1.5, 300.0, 20000.0),
+        ImpedanceGains::uniform(3.0, 600.0, 60000.0),
+    ];
+    let mut c = RingImpedanceController::new(ex.clone(), gains, None).unwrap();
+    let mut rng = Rng(7);
+    for trial in 0..10 {
+        let mut measured = ex.rest_state();
+        let mut desired = [point(Pose::identity(), Twist::default(), Accel::default()); 3];
+        for k in 0..3 {
+            measured.pose[k] = ex.rest[k].retract(&rng.v(0.004), &rng.v(0.03));
+            measured.twist[k] = Twist::new(rng.v(0.03), rng.v(0.3));
+            desired[k] = point(
+                ex.rest[k].retract(&rng.v(0.004), &rng.v(0.03)),
+                Twist::new(rng.v(0.03), rng.v(0.3)),
+                Accel::new(rng.v(0.5), rng.v(5.0)),
+            );
+        }
+        let wrench: [Vec6; 3] = std::array::from_fn(|_| {
+            let (f, m) = (rng.v(30.0), rng.v(1.0));
+            Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z)
+        });
+        let input = MachineControlInput {
+            t: 0.0,
+            dt: 1e-3,
+            desired: &desired,
+            measured: &measured,
+            wrench: &wrench,
+        };
+        let tau = c.step(&input).unwrap();
+        let accel = forward_dynamics(&ex, &measured, &tau, &wrench).unwrap();
+        let got = chain_motion(&ex, &measured, &accel);
+        let wanted_state = MachineState {
+            pose: desired.map(|d| d.pose),
+            twist: desired.map(|d| d.twist),
+        };
+        let wanted = chain_motion(&ex, &wanted_state, &desired.map(|d| d.accel));
+        let now = chain_velocities(&ex, &measured);
+        for k in 0..3 {
+            let (r, w) = (&now.rings[k + 1], &wanted.rings[k + 1]);
+            let dp = w.pose.position - r.pose.position;
+            let dr = (w.pose.rotation * r.pose.rotation.inverse()).scaled_axis();
+            let e = Vec6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z);
+            let e_d = w.twist.to_vector() - r.twist.to_vector();
+            let g = &gains[k];
+            let alpha = w.accel.to_vector()
+                + (g.cd.component_mul(&e_d) + g.kd.component_mul(&e) - wrench[k])
+                    .component_div(&g.md);
+            let off = (got.rings[k + 1].accel.to_vector() - alpha).norm();
+            assert!(
+                off < 1e-6 * (1.0 + alpha.norm()),
+                "trial {trial} ring {}: off by {off} (|alpha| {})",
+                k + 1,
+                alpha.norm()
+            );
+        }
+    }
+}
+
+fn step_study() -> BandStudy {
+    BandStudy {
+        fraction: 0.8,
+        hold_s: 5.0,
+        variation: TorsoVariation {
+            step: Some(StiffnessStep {
+                at_s: 3.0,
+                fraction: 0.5,
+                rise_s: 0.2,
+            }),
+            ..Default::default()
+        },
+        band: (20.0, 40.0),
+        from_s: 2.5,
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// When the patient tenses (+50 % in 0.2 s at 3 s) under 80 % of run M's correction, the rings'
+/// variable impedance keeps T7's force (the ring the correction loads) in the 20-40 N band
+/// far longer than the same impedance held fixed (ic-rings) and than IC on each SGP: the
+/// medians over 9 seeds, with the 100-seed table in docs/results.md (VIC's median 0.8 or more
+/// there, the fixed controllers' 0.2 or less; the bound 0.5 sits between). None of these runs
+/// stops (the stroke floor keeps the yield inside the strokes; one seed of the 100, 92, does
+/// stop at a stroke end: docs/results.md), no pad reaches 70 N, and the tanks' ledgers balance. The mechanism is the stiffness following the identified torso: pinned at
+/// the fixed impedance's 40,000 N/m (kd_min = kd_max) it is ic-rings again (asserted).
+#[test]
+fn the_rings_variable_impedance_keeps_t7_in_its_band_when_the_patient_tenses() {
+    let (ex, torso) = shipped();
+    let study = step_study();
+    let share = |c: BandController, seed: u64| {
+        let m = band_run(&ex, &torso, &study, c, seed).unwrap();
+        assert!(
+            m.stopped.is_none(),
+            "{} seed {seed}: {:?}",
+            c.name(),
+            m.stopped
+        );
+        assert!(
+            m.peak_pad_n < 70.0,
+            "{} seed {seed}: {}",
+            c.name(),
+            m.peak_pad_n
+        );
+        m.in_band[1]
+    };
+    let seeds = 1..=9u64;
+    let vic = median(
+        seeds
+            .clone()
+            .map(|s| share(BandController::Vic, s))
+            .collect(),
+    );
+    let fixed = median(
+        seeds
+            .clone()
+            .map(|s| share(BandController::IcRings, s))
+            .collect(),
+    );
+    let ic = median(
+        seeds
+            .clone()
+            .map(|s| share(BandController::Ic, s))
+            .collect(),
+    );
+    eprintln!("T7 in band, median of 9 seeds: vic {vic:.2}, ic-rings {fixed:.2}, ic {ic:.2}");
+    assert!(vic >= 0.5, "vic {vic}");
+    assert!(
+        vic > fixed + 0.3 && vic > ic + 0.3,
+        "vic {vic} ic-rings {fixed} ic {ic}"
+    );
+
+    // Pinned: the variable part on, its stiffness held at the fixed impedance's.
+    let trajectory =
+        scolio_studio::sim::machine_band::band_trajectory(&ex, &torso, 0.8, 5.0).unwrap();
+    for seed in 1..=3u64 {
+        let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
+        req.seed = seed;
+        req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
+        req.variation = Some(study.variation);
+        req.stop_at_contact_limit = false;
+        let (sc, _) =
+            prepare_machine_on(&ex, Some(&torso), &req, "pinned".into(), trajectory.clone())
+                .unwrap();
+        let model = sc.machine.clone();
+        let base = ImpedanceGains::uniform(2.0, 400.0, 40000.0);
+        let run = |pinned: bool| {
+            let mut v =
+                RingVariable::new(base, IdentifySettings::default(), stroke_at_rest(&ex)).unwrap();
+            if pinned {
+                for g in &mut v.gains {
+                    g.kd_min = 39999.0;
+                    g.kd_max = 40000.0;
+                }
+            }
+            let mut c = RingImpedanceController::new(model.clone(), [base; 3], Some(v)).unwrap();
+            let r = simulate_machine_with(&sc, MachineControllers::Rings(&mut c), Samples::Keep);
+            assert!(r.error.is_none(), "seed {seed}: {:?}", r.error);
+            let v = c.variable.as_ref().unwrap();
+            for (k, t) in v.tanks().iter().enumerate() {
+                let l = t.ledger;
+                let level = v.gains[k].tank_initial_j + l.recovered_j - l.injected_j + l.returned_j;
+                assert!(
+                    (t.level_j - level).abs() < 1e-12,
+                    "seed {seed} ring {k}: {l:?}"
+                );
+                assert!(t.level_j >= v.gains[k].tank_min_j);
+            }
+            let (mut inb, mut n) = (0, 0);
+            for s in r.samples.iter().filter(|s| s.t >= 2.5) {
+                n += 1;
+                let f = s.sgp[1].fe.fixed_rows::<3>(0).norm();
+                inb += usize::from((20.0..=40.0).contains(&f));
+            }
+            inb as f64 / n as f64
+        };
+        let (free, pinned) = (run(false), run(true));
+        let fixed = share(BandController::IcRings, seed);
+        eprintln!("seed {seed}: T7 in band free {free:.2} pinned {pinned:.2} ic-rings {fixed:.2}");
+        assert!(
+            (pinned - fixed).abs() < 0.15 && pinned < 0.4,
+            "seed {seed}: pinned {pinned} ic-rings {fixed}"
+        );
+    }
+}
