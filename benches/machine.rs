@@ -6,6 +6,10 @@
 //! - one machine closed-loop tick (three MRAIC controllers, the coupled RK4 plant and torso,
 //!   three Kalman updates, 18 limits, strokes and pads), as run M's time over its 3001 ticks: < 20 us
 //! - run M re-simulated (what a studio slider triggers), 3 s at 1 kHz, MRAIC: < 100 ms
+//! - one tick of the rings' variable impedance (the identification at three rings, the band,
+//!   the stroke floor, the tanks, the rings' law through the machine model's inverse dynamics),
+//!   the controller alone: reported; and run M under it, whose tick has the same target as
+//!   MRAIC's above (< 20 us a tick, < 100 ms the run)
 //!
 //! Run: `cargo bench --no-default-features --bench machine`.
 
@@ -75,7 +79,57 @@ fn machine(c: &mut Criterion) {
             r.samples.len()
         })
     });
+    // The same run under the rings' variable impedance (with the probe it needs), beside it.
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
+    req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
+    let (sc_vic, mut vic) = prepare_machine(&ex, Some(&torso), &req).unwrap();
+    group.bench_function("run M, 3001 ticks, the rings' VIC", |b| {
+        b.iter(|| {
+            let r = simulate_machine(&sc_vic, &mut vic);
+            assert!(r.error.is_none());
+            r.samples.len()
+        })
+    });
     group.finish();
+    rings_tick(c, &ex, &torso);
+}
+
+/// One tick of the rings' variable impedance, the controller alone, at a moving state past its
+/// start (the identification running, the stiffness varying).
+fn rings_tick(c: &mut Criterion, ex: &Exoskeleton, torso: &CoupledTorso) {
+    use scolio_studio::control::ring_impedance::MachineControlInput;
+    use scolio_studio::sim::machine_loop::{MachineControl, machine_default_probe};
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
+    req.probe = Some(machine_default_probe());
+    let (sc, control) = prepare_machine(ex, Some(torso), &req).unwrap();
+    let MachineControl::Rings(mut ring) = control else {
+        panic!("vic on the machine is the rings' controller");
+    };
+    let desired: [_; 3] =
+        std::array::from_fn(|k| sc.trajectory.sgp[k].as_ref().unwrap().sample(1.5));
+    let mut state = ex.rest_state();
+    for (k, d) in desired.iter().enumerate() {
+        state.pose[k] = d.pose;
+        state.twist[k] = Twist::new(
+            Vec3::new(0.001, -0.002, 0.0005),
+            Vec3::new(0.01, 0.0, -0.01),
+        );
+    }
+    let wrench = [Vec6::new(2.0, 30.0, 0.5, 0.1, 0.0, 0.05); 3];
+    let mut t = 1.5;
+    c.bench_function("rings' variable impedance tick", |b| {
+        b.iter(|| {
+            t += 1e-3;
+            let input = MachineControlInput {
+                t,
+                dt: 1e-3,
+                desired: &desired,
+                measured: black_box(&state),
+                wrench: &wrench,
+            };
+            ring.step(&input).unwrap()
+        })
+    });
 }
 
 criterion_group!(benches, machine);

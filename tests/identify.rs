@@ -277,7 +277,7 @@ fn simulate_identify_writes_the_estimate_and_the_truth() {
         );
         assert!((k - truth).abs() < 0.1 * truth, "axis {j}: {k} vs {truth}");
     }
-    // The variable-impedance controller from the command line; refused on the machine.
+    // The variable-impedance controller from the command line, on SGP2 and on the machine.
     let vic = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
         .args([
             "simulate",
@@ -301,15 +301,29 @@ fn simulate_identify_writes_the_estimate_and_the_truth() {
         String::from_utf8_lossy(&vic.stderr)
     );
     let machine = std::path::absolute("assets/exoskeleton/machine.toml").unwrap();
-    let refused = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
-        .args(["simulate", "--run", "M", "--controller", "vic", "--machine"])
+    let on_machine = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args([
+            "simulate",
+            "--run",
+            "M",
+            "--controller",
+            "vic",
+            "--probe",
+            "--machine",
+        ])
         .arg(&machine)
         .args(["--out", "m.csv", "--summary", "m.json"])
         .current_dir(&dir)
         .output()
         .unwrap();
-    assert_eq!(refused.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&refused.stderr).contains("single SGP"));
+    // On the machine it is the rings' variable impedance in {H} (tests/machine_vic.rs).
+    assert!(
+        on_machine.status.success(),
+        "{}",
+        String::from_utf8_lossy(&on_machine.stderr)
+    );
+    let summary = std::fs::read_to_string(dir.join("m.json")).unwrap();
+    assert!(summary.contains("vic-rings"), "{summary}");
     // Without --identify neither the columns nor the field.
     let plain = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
         .args([
@@ -468,7 +482,7 @@ fn vic_keeps_the_force_in_its_band_when_the_patient_tenses() {
 
 /// The energy tank is what keeps the varying stiffness passive: with a tank too small to pay
 /// for any increase (floor at its start), every increase the identification asks for is
-/// refused and the stiffness only comes down (from IC's 40,000 N/m), never up; the ledger
+/// on_machine and the stiffness only comes down (from IC's 40,000 N/m), never up; the ledger
 /// still balances.
 #[test]
 fn the_tank_refuses_the_stiffness_increases_it_cannot_pay_for() {

@@ -156,10 +156,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// When the patient tenses (+50 % in 0.2 s at 3 s) under 80 % of run M's correction, the rings'
 /// variable impedance keeps T7's force (the ring the correction loads) in the 20-40 N band
 /// far longer than the same impedance held fixed (ic-rings) and than IC on each SGP: the
-/// medians over 9 seeds, with the 100-seed table in docs/results.md (VIC's median 0.8 or more
-/// there, the fixed controllers' 0.2 or less; the bound 0.5 sits between). None of these runs
-/// stops (the stroke floor keeps the yield inside the strokes; one seed of the 100, 92, does
-/// stop at a stroke end: docs/results.md), no pad reaches 70 N, and the tanks' ledgers balance. The mechanism is the stiffness following the identified torso: pinned at
+/// medians over 9 seeds, with the 100-seed table in docs/results.md (VIC's median 0.74 there,
+/// the fixed controllers' 0.23 or less; the bound 0.5 sits between). No run stops (the stroke
+/// floor keeps the yield inside the strokes), no pad reaches 70 N, and the tanks' ledgers
+/// balance, with the energy the stroke floor forced past the tank small. The mechanism is the stiffness following the identified torso: pinned at
 /// the fixed impedance's 40,000 N/m (kd_min = kd_max) it is ic-rings again (asserted).
 #[test]
 fn the_rings_variable_impedance_keeps_t7_in_its_band_when_the_patient_tenses() {
@@ -236,12 +236,20 @@ fn the_rings_variable_impedance_keeps_t7_in_its_band_when_the_patient_tenses() {
             let v = c.variable.as_ref().unwrap();
             for (k, t) in v.tanks().iter().enumerate() {
                 let l = t.ledger;
+                eprintln!(
+                    "seed {seed} ring {k}: {} rises forced by the stroke floor, {:.4} J",
+                    l.forced, l.forced_j
+                );
                 let level = v.gains[k].tank_initial_j + l.recovered_j - l.injected_j + l.returned_j;
                 assert!(
                     (t.level_j - level).abs() < 1e-12,
                     "seed {seed} ring {k}: {l:?}"
                 );
                 assert!(t.level_j >= v.gains[k].tank_min_j);
+                // Passive but for the stroke floor's forced rises, which stay small: 0.19 J on
+                // T7 on seeds 1-3 (the bound 0.5 J, about two and a half times that), none at
+                // T11 and T4.
+                assert!(l.forced_j < 0.5, "seed {seed} ring {k}: {l:?}");
             }
             let (mut inb, mut n) = (0, 0);
             for s in r.samples.iter().filter(|s| s.t >= 2.5) {
@@ -259,4 +267,62 @@ fn the_rings_variable_impedance_keeps_t7_in_its_band_when_the_patient_tenses() {
             "seed {seed}: pinned {pinned} ic-rings {fixed}"
         );
     }
+}
+
+/// The stroke floor is what keeps the yield inside the strokes. Seed 92 is the one seed of the
+/// 100 of docs/results.md whose model error (30 %) pushes T7 past its desired pose at the soft
+/// stiffness the band asks for: with the floor (including its rises the tank cannot pay) it
+/// runs to the end, and with the floor taken away (a calibration that says every limb has a
+/// metre of stroke, so the floor is next to nothing) SGP2 runs a limb into its stroke end.
+#[test]
+fn the_stroke_floor_keeps_the_yield_inside_the_strokes() {
+    let (ex, torso) = shipped();
+    let study = step_study();
+    let trajectory =
+        scolio_studio::sim::machine_band::band_trajectory(&ex, &torso, 0.8, 2.5).unwrap();
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
+    req.seed = 92;
+    req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
+    req.variation = Some(study.variation);
+    req.stop_at_contact_limit = false;
+    let (sc, _) = prepare_machine_on(&ex, Some(&torso), &req, "floor".into(), trajectory).unwrap();
+    // The controllers' model as prepare_machine_on makes it (the perturbed SGPs of seed 92).
+    let model = match prepare_machine_on(
+        &ex,
+        Some(&torso),
+        &{
+            let mut r = req.clone();
+            r.coupled = true;
+            r.controller = ControllerKind::Ic;
+            r
+        },
+        "model".into(),
+        sc.trajectory.clone(),
+    )
+    .unwrap()
+    .0
+    .coupled
+    {
+        Some(m) => m.machine,
+        None => unreachable!("a coupled request has its model"),
+    };
+    let base = ImpedanceGains::uniform(2.0, 400.0, 40000.0);
+    let run = |calibration: [[(f64, f64); 6]; 3]| {
+        let v = RingVariable::new(base, IdentifySettings::default(), calibration).unwrap();
+        let mut c = RingImpedanceController::new(model.clone(), [base; 3], Some(v)).unwrap();
+        simulate_machine_with(&sc, MachineControllers::Rings(&mut c), Samples::Keep).error
+    };
+    let with_floor = run(stroke_at_rest(&ex));
+    assert!(with_floor.is_none(), "with the floor: {with_floor:?}");
+    let without = run([[(1.0, 1.0); 6]; 3]);
+    assert!(
+        matches!(
+            &without,
+            Some((
+                Some(1),
+                scolio_studio::sim::closed_loop::RunError::Plant { .. }
+            ))
+        ),
+        "without the floor: {without:?}"
+    );
 }

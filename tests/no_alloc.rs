@@ -154,7 +154,7 @@ fn decoding_and_accounting_the_fuzz_corpus_allocates_nothing() {
 
 /// A machine tick allocates nothing: three controllers, three Kalman estimates, the coupled
 /// RK4 plant with the coupled torso, 18 limits, strokes and pads (and the coupled computed
-/// torque). The whole run's allocations
+/// torque; and the rings' impedance, fixed and variable, in place of the three). The whole run's allocations
 /// do not depend on its length (the samples are reserved once), so 200 more ticks add none.
 #[test]
 fn a_machine_tick_allocates_nothing() {
@@ -167,13 +167,21 @@ fn a_machine_tick_allocates_nothing() {
     let ex = m.exoskeleton;
     let poses = ex.ring_poses(&ex.rest);
     let torso = load_coupled_torso(&m.torso_file.unwrap(), [poses[1], poses[2], poses[3]]).unwrap();
-    for (kind, coupled) in [
-        (ControllerKind::Ic, false),
-        (ControllerKind::Mraic, false),
-        (ControllerKind::Mraic, true),
+    // The rings' impedance too, fixed and variable (the variable part acts from 1 s on, with
+    // the probe exciting the identification: the runs are 1.2 and 1.4 s).
+    for (kind, coupled, rings, start) in [
+        (ControllerKind::Ic, false, false, 0.0),
+        (ControllerKind::Mraic, false, false, 0.0),
+        (ControllerKind::Mraic, true, false, 0.0),
+        (ControllerKind::Ic, false, true, 0.0),
+        (ControllerKind::Vic, false, true, 1.0),
     ] {
         let mut req = MachineRunRequest::new(MachineRun::M, kind);
         req.coupled = coupled;
+        req.rings = rings;
+        if kind == ControllerKind::Vic {
+            req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
+        }
         let (mut sc, mut controllers) = prepare_machine(&ex, Some(&torso), &req).unwrap();
         let count = |sc: &scolio_studio::sim::machine_loop::MachineScenario,
                      c: &mut scolio_studio::sim::machine_loop::MachineControl| {
@@ -182,12 +190,17 @@ fn a_machine_tick_allocates_nothing() {
             assert!(r.error.is_none(), "{:?}", r.error);
             (allocations() - before, r.samples.len())
         };
-        sc.duration = 0.2;
+        sc.duration = start + 0.2;
         let (short, n1) = count(&sc, &mut controllers);
-        sc.duration = 0.4;
+        sc.duration = start + 0.4;
         let (long, n2) = count(&sc, &mut controllers);
         assert_eq!(n2 - n1, 200);
-        assert_eq!(long, short, "{kind:?}: allocations grow with the ticks");
+        assert_eq!(
+            long,
+            short,
+            "{kind:?} ({}): allocations grow with the ticks",
+            controllers.name()
+        );
     }
 }
 

@@ -80,6 +80,10 @@ pub struct RingVariable {
     /// per SGP and limb): the rig's calibration (the potentiometers read the rest lengths), not
     /// the controller's perturbed model, whose limb lengths at a pose are off by its error.
     pub stroke_at_rest: [[(f64, f64); 6]; 3],
+    /// The fraction by which the model's change of a limb's length from rest may be wrong (its
+    /// kinematic error; the paper's runs perturb the model by 30 %): that much of each change is
+    /// kept in reserve too.
+    pub length_error: f64,
     /// The stiffness starts to vary this long after the start (s): before, the identification
     /// has under two memories of data and its estimates can be far off (four of 200 runs ran a
     /// limb into its stroke end in the first half second without it).
@@ -124,6 +128,7 @@ impl RingVariable {
             min_axis_stiffness: 500.0,
             max_rest_offset_m: 0.05,
             stroke_at_rest,
+            length_error: 0.3,
             start_after_s: 2.0 * identify.memory_s,
             identifier,
             tanks: [Tank::new(&gains); 3],
@@ -180,7 +185,8 @@ impl RingImpedanceController {
 
     /// The stroke each SGP has left at its desired pose, less the reserve (m; 0 where none is
     /// left): the most its limbs may lengthen or shorten from there. Each limb's change from rest
-    /// is the model's (l(desired) - l(rest)); its stroke from rest the calibration's.
+    /// is the model's (l(desired) - l(rest)), trusted to within `length_error` of itself; its
+    /// stroke from rest the calibration's.
     fn stroke_left(&self, desired: &[TrajectoryPoint; 3], v: &RingVariable) -> [f64; 3] {
         std::array::from_fn(|k| {
             let sgp = &self.model.sgps[k];
@@ -190,7 +196,8 @@ impl RingImpedanceController {
             for i in 0..6 {
                 let change = at.length[i] - rest.length[i];
                 let (lo, hi) = v.stroke_at_rest[k][i];
-                left = left.min(lo + change).min(hi - change);
+                let doubt = v.length_error * change.abs();
+                left = left.min(lo + change - doubt).min(hi - change - doubt);
             }
             (left - v.stroke_reserve_m).max(0.0)
         })
@@ -281,7 +288,18 @@ impl RingImpedanceController {
                     None if gk.kd[j] < floor => floor,
                     None => continue,
                 };
-                if want == gk.kd[j] || !v.tanks[k].pay(gk.kd[j], want, e[j], &g) {
+                if want == gk.kd[j] {
+                    continue;
+                }
+                if !v.tanks[k].pay(gk.kd[j], want, e[j], &g) {
+                    // A rise the tank cannot pay: refused, but never below the stroke floor
+                    // (safety over passivity; the ledger books the energy forced).
+                    if gk.kd[j] >= floor {
+                        continue;
+                    }
+                    v.tanks[k].force(gk.kd[j], floor, e[j], &g);
+                    gk.kd[j] = floor;
+                    gk.cd[j] = 2.0 * g.zeta * (floor * gk.md[j]).sqrt();
                     continue;
                 }
                 gk.kd[j] = want;

@@ -153,6 +153,12 @@ pub struct TankLedger {
     pub spilled_j: f64,
     /// Stiffness increases refused for want of energy.
     pub refusals: u64,
+    /// Energy a safety floor's rise put into the virtual spring beyond what the tank could pay
+    /// (J; the machine's stroke floor, `Tank::force`): where this is above 0 the controller was
+    /// not passive, and by this much. 0 on SGP2's controller, which has no such floor.
+    pub forced_j: f64,
+    /// Rises forced so.
+    pub forced: u64,
 }
 
 /// The energy tank (Ferraguti, Secchi and Fantuzzi 2013): its level and its ledger.
@@ -198,6 +204,20 @@ impl Tank {
             self.ledger.spilled_j += -cost - back;
         }
         true
+    }
+}
+
+impl Tank {
+    /// A rise of one axis's stiffness from `kd` to `want` that safety requires (it is not
+    /// refused): paid from the tank down to its floor, and what the tank could not pay booked
+    /// as forced.
+    pub fn force(&mut self, kd: f64, want: f64, e: f64, gains: &VariableImpedanceGains) {
+        let cost = (0.5 * (want - kd) * e * e).max(0.0);
+        let paid = cost.min((self.level_j - gains.tank_min_j).max(0.0));
+        self.level_j -= paid;
+        self.ledger.injected_j += paid;
+        self.ledger.forced_j += cost - paid;
+        self.ledger.forced += u64::from(cost > paid);
     }
 }
 
