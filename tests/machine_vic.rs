@@ -326,3 +326,50 @@ fn the_stroke_floor_keeps_the_yield_inside_the_strokes() {
         "without the floor: {without:?}"
     );
 }
+
+/// `vic` on the machine is the rings' variable impedance from every front end's request: its
+/// outcome is named `vic-rings`, carries each ring's band for the studio's plots (each ring's
+/// own: T7's set apart here) and reports each ring's stiffness in {H} in SGP k's samples, which
+/// falls from run B's 40,000 N/m where the band asks; IC on each SGP has no band.
+#[test]
+fn a_machine_vic_request_runs_the_rings_variable_impedance_with_its_bands() {
+    use scolio_studio::sim::machine_runs::run_machine;
+    let (ex, torso) = shipped();
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
+    req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
+    req.correction = 0.8;
+    req.parameters[1] = vec![("band_lo_n".into(), 25.0), ("band_hi_n".into(), 45.0)];
+    let out = run_machine(&ex, Some(&torso), &req).unwrap();
+    assert!(out.result.error.is_none(), "{:?}", out.result.error);
+    assert_eq!(out.controller, "vic-rings");
+    assert_eq!(
+        out.force_band,
+        [Some((20.0, 40.0)), Some((25.0, 45.0)), Some((20.0, 40.0))]
+    );
+    assert_eq!(out.sgp_outcome(1).force_band, Some((25.0, 45.0)));
+    let last = out.result.samples.last().unwrap();
+    assert!(
+        last.sgp[1].kd[1] < 40000.0,
+        "T7's kd_y {}",
+        last.sgp[1].kd[1]
+    );
+    assert!(last.sgp[1].tank_j > 0.0);
+    let ic = run_machine(
+        &ex,
+        Some(&torso),
+        &MachineRunRequest::new(MachineRun::M, ControllerKind::Ic),
+    )
+    .unwrap();
+    assert_eq!(ic.controller, "ic");
+    assert_eq!(ic.force_band, [None; 3]);
+    // The rings' fixed impedance is asked for by `rings`, and MRAIC has no rings' form.
+    let mut rings = MachineRunRequest::new(MachineRun::M, ControllerKind::Ic);
+    rings.rings = true;
+    assert_eq!(
+        run_machine(&ex, Some(&torso), &rings).unwrap().controller,
+        "ic-rings"
+    );
+    rings.controller = ControllerKind::Mraic;
+    let err = run_machine(&ex, Some(&torso), &rings).err().unwrap();
+    assert!(err.contains("no rings' form"), "{err}");
+}

@@ -833,3 +833,39 @@ fn the_checks_held_mass_matrix_gives_the_classical_closed_loops_peaks() {
     }
     assert!(differs, "the held mass matrix gave the same run");
 }
+
+/// A plan's check can run its closed loops under the rings' variable impedance (`vic`): the
+/// plan file names it, the check runs both sessions to their end (the stroke floor keeps the
+/// yield inside the strokes, the probe is part of the session) and the report names it. (On
+/// this plan every pad stays under the band's 20 N, so the band cannot be reached and VIC holds
+/// the pose at its stiffest: its peaks are above MRAIC's, 9.5 and 14.8 N on the pads against
+/// 6.6 and 12.7; docs/plans.md.)
+#[test]
+fn a_plans_closed_loop_runs_under_the_rings_variable_impedance() {
+    use scolio_studio::plan::check::{closed_loop, resolve_moves, trajectory_of};
+    let dir = scratch("vic");
+    let (_, p) = load_plan(&shipped_plan(
+        &dir,
+        "[target]\ncobb_deg = 25.0",
+        "[control]\ncontroller = \"vic\"",
+    ))
+    .unwrap();
+    assert_eq!(p.control.name(), "vic");
+    let m = resolve_moves(&p).unwrap();
+    let mut mraic = p.clone();
+    mraic.control.controller = scolio_studio::sim::request::ControllerKind::Mraic;
+    for i in 0..p.sessions.len() {
+        let t = trajectory_of(&p, &m, &p.sessions[i]).unwrap();
+        let (v, a) = (closed_loop(&p, &t, i), closed_loop(&mraic, &t, i));
+        eprintln!(
+            "session {}: vic {:?} rms {:?} | mraic {:?} rms {:?}",
+            i + 1,
+            v.limits.each_ref().map(|l| l.peak),
+            v.rms_error_mm,
+            a.limits.each_ref().map(|l| l.peak),
+            a.rms_error_mm
+        );
+        assert!(v.stopped.is_none(), "session {}: {:?}", i + 1, v.stopped);
+        assert!(v.limits.iter().all(|l| l.peak > 0.0 && l.peak < l.allowed));
+    }
+}

@@ -149,6 +149,14 @@ fn a_study_saves_and_opens_to_the_same_run_and_bad_files_name_the_problem() {
         err.contains("[live]") && err.contains("rig \"udp://rig.local\""),
         "{err}"
     );
+    // The rings' fixed impedance is a machine controller: run M asks for it, a run of one SGP
+    // is refused naming it.
+    let mut rings = study.clone();
+    rings.run.controller = "ic-rings".into();
+    let err = rings.request().unwrap_err();
+    assert!(err.contains("ic-rings") && err.contains("run M"), "{err}");
+    rings.run.run = "M".into();
+    assert!(rings.machine_request().unwrap().0.rings);
     std::fs::remove_dir_all(&dir).ok();
 }
 

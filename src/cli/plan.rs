@@ -55,7 +55,7 @@ pub struct PlanNewArgs {
     pub hold: f64,
     #[arg(long, default_value_t = 2.0)]
     pub release: f64,
-    /// The closed loop's controllers: ic, mraic, ic-coupled, mraic-coupled.
+    /// The closed loop's controllers: ic, mraic, ic-coupled, mraic-coupled, vic.
     #[arg(long, default_value = "mraic")]
     pub controller: String,
     /// The plan's name [default: the scan's name].

@@ -278,14 +278,20 @@ pub struct ClosedLoopCheck {
     pub stopped: Option<String>,
 }
 
-/// The machine run request of a plan's closed loop: its controllers and seed; a pad over the
-/// contact limit is reported, not a stop (the check wants every peak).
+/// The machine run request of a plan's closed loop: its controllers and seed (and, for `vic`,
+/// the rings' probe); a pad over the contact limit is reported, not a stop (the check wants
+/// every peak).
 pub fn session_request(plan: &Plan) -> MachineRunRequest {
     let mut req = MachineRunRequest::new(MachineRun::M, plan.control.controller);
     req.seed = plan.control.seed;
     req.coupled = plan.control.coupled;
     req.mass_update = plan.control.mass_update;
     req.stop_at_contact_limit = false;
+    // The rings' variable impedance follows the torso it identifies, on the rings' probe (part
+    // of the session then, as on the rig).
+    if plan.control.controller == crate::sim::request::ControllerKind::Vic {
+        req.probe = Some(crate::sim::machine_loop::machine_default_probe());
+    }
     req
 }
 

@@ -99,11 +99,13 @@ pub struct PlanFile {
 }
 
 /// The controllers a plan may name.
-pub const CONTROLLERS: [(&str, (ControllerKind, bool)); 4] = [
+pub const CONTROLLERS: [(&str, (ControllerKind, bool)); 5] = [
     ("ic", (ControllerKind::Ic, false)),
     ("mraic", (ControllerKind::Mraic, false)),
     ("ic-coupled", (ControllerKind::Ic, true)),
     ("mraic-coupled", (ControllerKind::Mraic, true)),
+    // The rings' variable impedance in {H}, with the rings' probe it identifies the torso by.
+    ("vic", (ControllerKind::Vic, false)),
 ];
 
 /// Parse a plan; its paths are relative to `path`'s folder.

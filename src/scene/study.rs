@@ -234,13 +234,18 @@ pub fn machine_gain_key(k: usize, name: &str) -> String {
     format!("sgp{}/{name}", k + 1)
 }
 
+/// The study's name of the rings' fixed impedance in {H} (run M only).
+pub const RINGS_CONTROLLER: &str = "ic-rings";
+
 pub fn controller_kind(name: &str) -> Result<ControllerKind, String> {
     match name {
         "ic" | "IC" => Ok(ControllerKind::Ic),
         "mraic" | "MRAIC" => Ok(ControllerKind::Mraic),
         "vic" | "VIC" => Ok(ControllerKind::Vic),
+        // The rings' impedance in {H} (run M): IC's law per ring, through the machine model.
+        RINGS_CONTROLLER => Ok(ControllerKind::Ic),
         other => Err(format!(
-            "controller \"{other}\" is not one of ic, mraic, vic"
+            "controller \"{other}\" is not one of ic, mraic, vic, {RINGS_CONTROLLER}"
         )),
     }
 }
@@ -353,6 +358,7 @@ impl Study {
             .unwrap_or_else(|| crate::io::shipped(SHIPPED_MACHINE));
         let (ex, torso) = load_machine_and_torso(&path).map_err(|e| e.to_string())?;
         let mut req = MachineRunRequest::new(MachineRun::M, controller_kind(&self.run.controller)?);
+        req.rings = self.run.controller == RINGS_CONTROLLER;
         req.seed = self.run.seed;
         req.perturbation = self.run.perturbation;
         req.inertial_perturbation = self.run.inertial_perturbation;
@@ -396,6 +402,11 @@ impl Study {
 
     /// The run this study asks for (the trajectory file is read here).
     pub fn request(&self) -> Result<RunRequest, String> {
+        if self.run.controller == RINGS_CONTROLLER {
+            return Err(format!(
+                "controller {RINGS_CONTROLLER} is the whole machine's: it needs run M"
+            ));
+        }
         let mut req = RunRequest::new(
             paper_run(&self.run.run)?,
             controller_kind(&self.run.controller)?,

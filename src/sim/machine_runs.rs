@@ -208,6 +208,9 @@ pub struct MachineRunOutcome {
     /// `vic-rings`) and law.
     pub controller: String,
     pub kind: ControllerKind,
+    /// The band each ring's force is kept in (N), where the controller has one (the rings'
+    /// variable impedance), for the plots.
+    pub force_band: [Option<(f64, f64)>; 3],
 }
 
 /// The scenario and the three controllers of a request.
@@ -444,7 +447,13 @@ fn finish_machine(
 ) -> MachineRunOutcome {
     let result = simulate_machine(&scenario, &mut controllers);
     let suffix = if req.coupled { "-coupled" } else { "" };
+    let band = |k: usize| {
+        let p = controllers.parameters(k);
+        let get = |n: &str| p.iter().find(|s| s.name == n).map(|s| s.value);
+        Some((get("band_lo_n")?, get("band_hi_n")?))
+    };
     MachineRunOutcome {
+        force_band: std::array::from_fn(band),
         kind: req.controller,
         controller: format!("{}{suffix}", controllers.name()),
         scenario,
@@ -499,7 +508,7 @@ impl MachineRunOutcome {
             },
             controller: format!("{} (SGP{})", self.controller, k + 1),
             reference,
-            force_band: None,
+            force_band: self.force_band[k],
             desired: ic_gains(PaperRun::B),
         }
     }

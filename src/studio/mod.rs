@@ -697,6 +697,14 @@ impl StudioApp {
                     .selectable_value(&mut self.study.run.controller, c.to_string(), label)
                     .changed();
             }
+            // Run M: the rings' fixed impedance in {H} too (VIC is the rings' variable one).
+            if self.study.is_machine() {
+                let c = crate::scene::study::RINGS_CONTROLLER;
+                changed |= ui
+                    .selectable_value(&mut self.study.run.controller, c.to_string(), "IC rings")
+                    .on_hover_text("each ring's impedance in {H}, through the machine model")
+                    .changed();
+            }
         });
         changed |= optional_path_field(ui, "trajectory", &mut self.study.run.trajectory);
         changed |= ui
