@@ -373,3 +373,36 @@ fn a_machine_vic_request_runs_the_rings_variable_impedance_with_its_bands() {
     let err = run_machine(&ex, Some(&torso), &rings).err().unwrap();
     assert!(err.contains("no rings' form"), "{err}");
 }
+
+/// A measurement that is not a number (a broken sensor reading) gives the rings' variable
+/// impedance an error naming it, never a panic and never forces: in the pose, the twist or the
+/// wrench, past the variable part's start (its identification and band running).
+#[test]
+fn a_non_finite_measurement_is_an_error_of_the_rings_controller() {
+    let (ex, _) = shipped();
+    let base = ImpedanceGains::uniform(2.0, 400.0, 40000.0);
+    let v = RingVariable::new(base, IdentifySettings::default(), stroke_at_rest(&ex)).unwrap();
+    let mut c = RingImpedanceController::new(ex.clone(), [base; 3], Some(v)).unwrap();
+    let desired = ex
+        .rest
+        .map(|p| point(p, Twist::default(), Accel::default()));
+    for bad in 0..3 {
+        let mut measured = ex.rest_state();
+        let mut wrench = [Vec6::new(1.0, 20.0, 0.0, 0.0, 0.0, 0.0); 3];
+        match bad {
+            0 => measured.pose[1].position.x = f64::NAN,
+            1 => measured.twist[2].linear.y = f64::NAN,
+            _ => wrench[0][1] = f64::NAN,
+        }
+        let input = MachineControlInput {
+            t: 1.5,
+            dt: 1e-3,
+            desired: &desired,
+            measured: &measured,
+            wrench: &wrench,
+        };
+        let r = c.step(&input);
+        assert!(r.is_err(), "case {bad}: {r:?}");
+        eprintln!("case {bad}: {}", r.unwrap_err());
+    }
+}

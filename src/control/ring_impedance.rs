@@ -234,7 +234,11 @@ impl RingImpedanceController {
             let g = v.gains[k];
             let mut est = v.estimate[k];
             for (j, &x) in chi[k].iter().take(3).enumerate() {
-                est.rest[j] = est.rest[j].clamp(x - v.max_rest_offset_m, x + v.max_rest_offset_m);
+                // max/min, not clamp: a non-finite measurement must not panic here (the law's
+                // non-finite forces report it as a divergence).
+                est.rest[j] = est.rest[j]
+                    .max(x - v.max_rest_offset_m)
+                    .min(x + v.max_rest_offset_m);
             }
             let p = desired_rings[k].position;
             wanted[k] = band_stiffness(&g, &est, &[p.x, p.y, p.z], min_ex, v.min_axis_stiffness);
