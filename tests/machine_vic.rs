@@ -131,6 +131,14 @@ fn the_rings_impedance_gives_each_ring_its_own_impedance_in_h() {
     }
 }
 
+/// The controllers' own machine for `req` (its perturbed SGPs), as `prepare_machine_on` makes it.
+fn controllers_machine(ex: &Exoskeleton, req: &MachineRunRequest) -> Exoskeleton {
+    Exoskeleton {
+        sgps: scolio_studio::sim::machine_runs::controllers_models(ex, req).unwrap(),
+        ..ex.clone()
+    }
+}
+
 fn step_study() -> BandStudy {
     BandStudy {
         fraction: 0.8,
@@ -219,7 +227,7 @@ fn the_rings_variable_impedance_keeps_t7_in_its_band_when_the_patient_tenses() {
         let (sc, _) =
             prepare_machine_on(&ex, Some(&torso), &req, "pinned".into(), trajectory.clone())
                 .unwrap();
-        let model = sc.machine.clone();
+        let model = controllers_machine(&ex, &req);
         let base = ImpedanceGains::uniform(2.0, 400.0, 40000.0);
         let run = |pinned: bool| {
             let mut v =
@@ -246,9 +254,9 @@ fn the_rings_variable_impedance_keeps_t7_in_its_band_when_the_patient_tenses() {
                     "seed {seed} ring {k}: {l:?}"
                 );
                 assert!(t.level_j >= v.gains[k].tank_min_j);
-                // Passive but for the stroke floor's forced rises, which stay small: 0.19 J on
-                // T7 on seeds 1-3 (the bound 0.5 J, about two and a half times that), none at
-                // T11 and T4.
+                // Passive but for the stroke floor's forced rises, which stay small: 0.16, 0.03
+                // and 0 J on T7 on seeds 1-3 (the bound 0.5 J, three times the largest), none
+                // at T11 and T4.
                 assert!(l.forced_j < 0.5, "seed {seed} ring {k}: {l:?}");
             }
             let (mut inb, mut n) = (0, 0);
@@ -287,25 +295,7 @@ fn the_stroke_floor_keeps_the_yield_inside_the_strokes() {
     req.stop_at_contact_limit = false;
     let (sc, _) = prepare_machine_on(&ex, Some(&torso), &req, "floor".into(), trajectory).unwrap();
     // The controllers' model as prepare_machine_on makes it (the perturbed SGPs of seed 92).
-    let model = match prepare_machine_on(
-        &ex,
-        Some(&torso),
-        &{
-            let mut r = req.clone();
-            r.coupled = true;
-            r.controller = ControllerKind::Ic;
-            r
-        },
-        "model".into(),
-        sc.trajectory.clone(),
-    )
-    .unwrap()
-    .0
-    .coupled
-    {
-        Some(m) => m.machine,
-        None => unreachable!("a coupled request has its model"),
-    };
+    let model = controllers_machine(&ex, &req);
     let base = ImpedanceGains::uniform(2.0, 400.0, 40000.0);
     let run = |calibration: [[(f64, f64); 6]; 3]| {
         let v = RingVariable::new(base, IdentifySettings::default(), calibration).unwrap();

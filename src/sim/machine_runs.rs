@@ -301,22 +301,7 @@ pub fn prepare_machine_on(
         );
     }
     // Each SGP's (perturbed) model, the controllers' own.
-    let mut models = Vec::with_capacity(3);
-    for (k, sgp) in ex.sgps.iter().enumerate() {
-        models.push(perturb_model(
-            sgp,
-            &Perturbation {
-                kinematic: req.perturbation,
-                inertial: req.inertial_perturbation.unwrap_or(req.perturbation),
-                seed: req.seed.wrapping_add(k as u64 * 0x9E37),
-                form: req.perturbation_form,
-            },
-        )?);
-    }
-    let sgps: [crate::model::sgp::Sgp; 3] = match models.try_into() {
-        Ok(m) => m,
-        Err(_) => unreachable!("three models"),
-    };
+    let sgps = controllers_models(ex, req)?;
     let model_machine = || Exoskeleton {
         name: format!("{} (the controllers' model)", ex.name),
         sgps: sgps.clone(),
@@ -361,6 +346,30 @@ pub fn prepare_machine_on(
         scenario.name += " (coupled computed torque)";
     }
     Ok((scenario, MachineControl::PerSgp(controllers)))
+}
+
+/// The controllers' own models of the three SGPs for `req`: each perturbed by its fraction, in
+/// its form, with its seed (seed, seed + 0x9E37, seed + 2 x 0x9E37).
+pub fn controllers_models(
+    ex: &Exoskeleton,
+    req: &MachineRunRequest,
+) -> Result<[crate::model::sgp::Sgp; 3], String> {
+    let mut models = Vec::with_capacity(3);
+    for (k, sgp) in ex.sgps.iter().enumerate() {
+        models.push(perturb_model(
+            sgp,
+            &Perturbation {
+                kinematic: req.perturbation,
+                inertial: req.inertial_perturbation.unwrap_or(req.perturbation),
+                seed: req.seed.wrapping_add(k as u64 * 0x9E37),
+                form: req.perturbation_form,
+            },
+        )?);
+    }
+    match models.try_into() {
+        Ok(m) => Ok(m),
+        Err(_) => unreachable!("three models"),
+    }
 }
 
 /// How far each limb of the machine `ex` may shorten and lengthen from its length at rest (m):
