@@ -526,4 +526,16 @@ values = [0.7, 1.3]
     let t = read_table(&run_to(&m, "m.parquet", Shard::ALL, 1)).unwrap();
     assert_eq!(t.rows(), 1);
     assert!(t.column("sgp2_rms_after_x").unwrap().number(0).is_some());
+    // The rings' variable impedance on the machine, its T7 band swept (a ring's parameter by
+    // its SGP's prefix): both rows run to the end.
+    let v = parse_sweep(
+        "format = 1\nname = \"v\"\n[base]\nmachine = \"M\"\ncorrection = 0.8\ncontroller = \"vic\"\n[[vary]]\nparameter = \"sgp2/band_lo_n\"\nvalues = [15.0, 25.0]\n",
+        Path::new("v.toml"),
+    )
+    .unwrap();
+    let t = read_table(&run_to(&v, "v.parquet", Shard::ALL, 2)).unwrap();
+    assert_eq!(t.rows(), 2);
+    for i in 0..2 {
+        assert_eq!(t.column("stopped").unwrap().number(i), Some(0.0));
+    }
 }

@@ -117,6 +117,10 @@ fn single_request(sweep: &Sweep, p: &PointSettings) -> Result<RunRequest, String
     req.stop_at_contact_limit = sweep.settings.stop_at_contact_limit;
     req.parameters = p.gains.clone();
     req.noise_scale = p.noise_scale;
+    // The variable impedance follows the torso it identifies, on the probing motion.
+    if req.controller == crate::sim::request::ControllerKind::Vic {
+        req.probe = Some(crate::sim::closed_loop::Probe::default_probe());
+    }
     Ok(req)
 }
 
@@ -129,6 +133,10 @@ fn machine_request(sweep: &Sweep, p: &PointSettings) -> Result<MachineRunRequest
     let mut req = MachineRunRequest::new(run, p.controller.0);
     req.coupled = p.controller.1;
     req.seed = p.seed;
+    // The rings' variable impedance follows the torso it identifies, on the rings' probe.
+    if req.controller == crate::sim::request::ControllerKind::Vic {
+        req.probe = Some(crate::sim::machine_loop::machine_default_probe());
+    }
     if let Some(dt) = sweep.settings.dt {
         req.dt = dt;
     }
