@@ -996,4 +996,29 @@ fn the_studio_shows_the_vics_band_and_tank_and_run_ms_identification() {
     assert_eq!(s.len(), 2, "stiffness and damping, no truth");
     let k = s[0].1.last().unwrap()[1];
     assert!(k > 1000.0 && k < 10000.0, "T7's x stiffness {k}");
+    // Run M under VIC: the rings' variable impedance. The plots of SGP2 show ring T7's band on
+    // its contact wrench, and its Kd (in {H}) varies.
+    let mut study = Study::default();
+    study.run.controller = "vic".into();
+    study.run.probe = true;
+    let mut v = StudioApp::new(study, egui::Context::default());
+    assert!(
+        v.wait_for_run(Duration::from_secs(180)),
+        "{:?}",
+        v.run_error
+    );
+    let o = v.outcome.as_ref().expect("run M under vic arrives");
+    assert!(o.controller.contains("vic-rings"), "{}", o.controller);
+    assert_eq!(o.force_band, Some((20.0, 40.0)));
+    let names: Vec<String> = plot_series(o, PlotKind::Wrench, 0)
+        .into_iter()
+        .map(|s| s.0)
+        .collect();
+    assert!(names.iter().any(|n| n == "band 40 N"), "{names:?}");
+    let kd = plot_series(o, PlotKind::Channels("kd"), 0);
+    let ky: Vec<f64> = kd[1].1.iter().map(|p| p[1]).collect();
+    assert!(
+        ky.iter().any(|x| (x - ky[0]).abs() > 1.0),
+        "T7's Kd varies"
+    );
 }
