@@ -1017,8 +1017,5 @@ fn the_studio_shows_the_vics_band_and_tank_and_run_ms_identification() {
     assert!(names.iter().any(|n| n == "band 40 N"), "{names:?}");
     let kd = plot_series(o, PlotKind::Channels("kd"), 0);
     let ky: Vec<f64> = kd[1].1.iter().map(|p| p[1]).collect();
-    assert!(
-        ky.iter().any(|x| (x - ky[0]).abs() > 1.0),
-        "T7's Kd varies"
-    );
+    assert!(ky.iter().any(|x| (x - ky[0]).abs() > 1.0), "T7's Kd varies");
 }
