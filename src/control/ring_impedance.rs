@@ -161,6 +161,8 @@ pub struct RingImpedanceController {
     pub base: [ImpedanceGains; 3],
     pub variable: Option<RingVariable>,
     ring_rest: [Pose; 3],
+    /// Each limb's length at the machine's rest in the model (the stroke floor's origin).
+    rest_lengths: [[f64; 6]; 3],
 }
 
 impl RingImpedanceController {
@@ -174,8 +176,11 @@ impl RingImpedanceController {
             g.validate()?;
         }
         let rings = model.ring_poses(&model.rest);
+        let rest_lengths =
+            std::array::from_fn(|k| inverse_kinematics(&model.sgps[k], &model.rest[k]).length);
         Ok(Self {
             ring_rest: [rings[1], rings[2], rings[3]],
+            rest_lengths,
             model,
             gains,
             base: gains,
@@ -191,10 +196,9 @@ impl RingImpedanceController {
         std::array::from_fn(|k| {
             let sgp = &self.model.sgps[k];
             let at = inverse_kinematics(sgp, &desired[k].pose);
-            let rest = inverse_kinematics(sgp, &self.model.rest[k]);
             let mut left = f64::INFINITY;
             for i in 0..6 {
-                let change = at.length[i] - rest.length[i];
+                let change = at.length[i] - self.rest_lengths[k][i];
                 let (lo, hi) = v.stroke_at_rest[k][i];
                 let doubt = v.length_error * change.abs();
                 left = left.min(lo + change - doubt).min(hi - change - doubt);
@@ -211,8 +215,10 @@ impl RingImpedanceController {
         rings: &[(Pose, Twist); 3],
         errors: &[(Vec6, Vec6); 3],
     ) {
+        // The stroke left is needed once the stiffness varies.
         let stroke = match &self.variable {
-            Some(v) => self.stroke_left(input.desired, v),
+            Some(v) if input.t >= v.start_after_s => self.stroke_left(input.desired, v),
+            Some(_) => [0.0; 3],
             None => return,
         };
         let Some(v) = self.variable.as_mut() else {
