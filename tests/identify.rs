@@ -324,6 +324,20 @@ fn simulate_identify_writes_the_estimate_and_the_truth() {
     );
     let summary = std::fs::read_to_string(dir.join("m.json")).unwrap();
     assert!(summary.contains("vic-rings"), "{summary}");
+    // Without the probe it runs, and says the stiffness cannot follow the torso.
+    let unprobed = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(["simulate", "--run", "M", "--controller", "vic", "--machine"])
+        .arg(&machine)
+        .args(["--out", "m.csv", "--summary", "m.json"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(unprobed.status.success());
+    let said = String::from_utf8_lossy(&unprobed.stderr);
+    assert!(
+        said.contains("warning") && said.contains("--probe"),
+        "{said}"
+    );
     // Without --identify neither the columns nor the field.
     let plain = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))
         .args([

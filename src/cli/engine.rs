@@ -475,6 +475,9 @@ pub(super) fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
     if args.probe {
         req.probe = Some(crate::sim::closed_loop::Probe::default_probe());
     }
+    if req.controller == crate::sim::request::ControllerKind::Vic && req.probe.is_none() {
+        eprintln!("{VIC_WITHOUT_PROBE}");
+    }
     if let Some(path) = &args.torso_file {
         let run = crate::sim::runs::trajectory(req.run);
         let start = req.trajectory.as_ref().unwrap_or(&run).sample(0.0).pose;
@@ -620,6 +623,9 @@ fn machine_inverse_dynamics_command(
     Ok(())
 }
 
+/// Said when vic runs without the probing motion its identification needs.
+const VIC_WITHOUT_PROBE: &str = "warning: vic follows the torso it identifies on the probing motion; without it (--probe, or probe = true in the study) the torso is not excited and the stiffness does not follow it";
+
 /// What `simulate` adds to a machine run: the identification at each ring, the rings' probing
 /// motion, a coupled-torso file in place of the one the machine file names.
 #[derive(Default)]
@@ -702,6 +708,9 @@ pub(super) fn machine_outcome(
     }
     if torso_options.probe {
         req.probe = Some(crate::sim::machine_loop::machine_default_probe());
+    }
+    if req.controller == crate::sim::request::ControllerKind::Vic && req.probe.is_none() {
+        eprintln!("{VIC_WITHOUT_PROBE}");
     }
     let outcome = run_machine(&ex, torso.as_ref(), &req)?;
     Ok((ex, outcome))
