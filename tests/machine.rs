@@ -880,7 +880,8 @@ fn the_mass_matrix_held_over_a_step_is_a_second_order_local_change() {
 /// `relative_accels` inverts the outward recursion: the relative accelerations it gives for the
 /// rings' accelerations of `chain_motion` at random moving states are the ones chain_motion was
 /// given (chain_motion itself is held to finite differences of the ring poses above). Checked
-/// once: dropping the Coriolis term 2 omega x R v_r from its inversion fails it by 0.2 m/s^2.
+/// once: dropping the Coriolis term 2 omega x R v_r from its inversion fails it (0.04 m/s^2 off
+/// on its first seed, against the bound of 1e-9).
 #[test]
 fn relative_accelerations_of_the_rings_motion_are_the_chains_own() {
     let (ex, _) = shipped();
