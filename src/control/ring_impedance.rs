@@ -22,7 +22,9 @@
 
 use super::identify::{IdentifySettings, RingsIdentifier, TorsoEstimate, ring_chi};
 use super::impedance::ImpedanceGains;
-use super::variable_impedance::{Tank, VariableImpedanceGains, band_stiffness};
+use super::variable_impedance::{
+    Tank, VariableImpedanceGains, band_stiffness, identification_error,
+};
 use super::{ControlError, Diagnostics, ParamSpec, axis_of};
 use crate::model::dynamics::DynamicsError;
 use crate::model::kinematics::inverse_kinematics;
@@ -91,8 +93,6 @@ pub struct RingVariable {
     identifier: RingsIdentifier,
     tanks: [Tank; 3],
     estimate: [TorsoEstimate; 3],
-    /// The stroke floor of each ring at the last tick (N/m).
-    floor: [f64; 3],
 }
 
 impl RingVariable {
@@ -116,12 +116,7 @@ impl RingVariable {
         }
         let gains = VariableImpedanceGains::default_for(base);
         gains.validate()?;
-        let identifier =
-            RingsIdentifier::new(identify).map_err(|why| ControlError::BadParameter {
-                name: "identification".into(),
-                value: f64::NAN,
-                why,
-            })?;
+        let identifier = RingsIdentifier::new(identify).map_err(identification_error)?;
         Ok(Self {
             gains: [gains; 3],
             stroke_reserve_m: 3e-3,
@@ -133,7 +128,6 @@ impl RingVariable {
             identifier,
             tanks: [Tank::new(&gains); 3],
             estimate: [TorsoEstimate::default(); 3],
-            floor: [0.0; 3],
         })
     }
 
@@ -144,11 +138,6 @@ impl RingVariable {
 
     pub fn tanks(&self) -> [Tank; 3] {
         self.tanks
-    }
-
-    /// The stroke floor of each ring at the last tick (N/m).
-    pub fn floor(&self) -> [f64; 3] {
-        self.floor
     }
 }
 
@@ -286,7 +275,6 @@ impl RingImpedanceController {
             } else {
                 g.kd_max
             };
-            v.floor[k] = floor;
             let wanted = wanted[k];
             let (e, e_d) = &errors[k];
             for j in 0..3 {
@@ -345,7 +333,6 @@ impl MachineController for RingImpedanceController {
                 .expect("settings checked when it was made");
             v.tanks = v.gains.map(|g| Tank::new(&g));
             v.estimate = [TorsoEstimate::default(); 3];
-            v.floor = [0.0; 3];
         }
     }
 

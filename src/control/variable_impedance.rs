@@ -142,6 +142,15 @@ impl VariableImpedanceGains {
     }
 }
 
+/// The identification's settings refused, as a controller's parameter error.
+pub(crate) fn identification_error(why: String) -> ControlError {
+    ControlError::BadParameter {
+        name: "identification".into(),
+        value: f64::NAN,
+        why,
+    }
+}
+
 /// The tank's ledger, for the passivity check.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TankLedger {
@@ -280,12 +289,7 @@ impl VariableImpedanceController {
         identify: IdentifySettings,
     ) -> Result<Self, ControlError> {
         gains.validate()?;
-        let identifier =
-            TorsoIdentifier::new(identify).map_err(|why| ControlError::BadParameter {
-                name: "identification".into(),
-                value: f64::NAN,
-                why,
-            })?;
+        let identifier = TorsoIdentifier::new(identify).map_err(identification_error)?;
         Ok(Self {
             inner: ImpedanceController::new(model, gains.base)?,
             gains,

@@ -157,6 +157,50 @@ pub fn chain_velocities(ex: &Exoskeleton, state: &MachineState) -> ChainMotion {
     outward(ex, state, None)
 }
 
+/// One SGP's step of the outward recursion, from the motion of the ring below it: {A_k} in {H},
+/// ring k+1's pose and twist, and what its acceleration needs besides nu_dot_k.
+struct OutwardLink {
+    frame_a: Pose,
+    pose: Pose,
+    twist: Twist,
+    r: Vec3,
+    w_rel: Vec3,
+    v_rel: Vec3,
+}
+
+impl OutwardLink {
+    #[inline(always)]
+    fn new(ex: &Exoskeleton, state: &MachineState, k: usize, below: &RingMotion) -> Self {
+        let frame_a = below.pose.compose(&ex.mounts[k]);
+        let pose = frame_a.compose(&state.pose[k]);
+        let rot = frame_a.rotation;
+        let r = pose.position - below.pose.position;
+        let (w0, v0) = (below.twist.angular, below.twist.linear);
+        let w_rel = rot * state.twist[k].angular;
+        let v_rel = rot * state.twist[k].linear;
+        Self {
+            frame_a,
+            pose,
+            twist: Twist::new(v0 + w0.cross(&r) + v_rel, w0 + w_rel),
+            r,
+            w_rel,
+            v_rel,
+        }
+    }
+
+    /// Ring k+1's acceleration with nu_dot_k = 0 (the rings below and the velocities); nu_dot_k
+    /// adds R_(A_k) nu_dot_k to both parts.
+    #[inline(always)]
+    fn bias(&self, below: &RingMotion) -> Accel {
+        let (w0, r) = (below.twist.angular, &self.r);
+        let (al0, a0) = (below.accel.angular, below.accel.linear);
+        Accel::new(
+            a0 + al0.cross(r) + w0.cross(&w0.cross(r)) + w0.cross(&self.v_rel) * 2.0,
+            al0 + w0.cross(&self.w_rel),
+        )
+    }
+}
+
 /// The outward recursion, with the accelerations where `accel` is given.
 #[inline(always)]
 fn outward(ex: &Exoskeleton, state: &MachineState, accel: Option<&MachineAccel>) -> ChainMotion {
@@ -169,29 +213,22 @@ fn outward(ex: &Exoskeleton, state: &MachineState, accel: Option<&MachineAccel>)
     let mut base = [Pose::identity(); 3];
     for k in 0..3 {
         let below = rings[k];
-        let frame_a = below.pose.compose(&ex.mounts[k]);
-        let pose = frame_a.compose(&state.pose[k]);
-        let rot = frame_a.rotation;
-        let r = pose.position - below.pose.position;
-        let (w0, v0) = (below.twist.angular, below.twist.linear);
-        let (al0, a0) = (below.accel.angular, below.accel.linear);
-        let w_rel = rot * state.twist[k].angular;
-        let v_rel = rot * state.twist[k].linear;
-        let twist = Twist::new(v0 + w0.cross(&r) + v_rel, w0 + w_rel);
+        let link = OutwardLink::new(ex, state, k, &below);
+        let rot = link.frame_a.rotation;
         let acc = match accel {
-            Some(accel) => Accel::new(
-                a0 + al0.cross(&r)
-                    + w0.cross(&w0.cross(&r))
-                    + w0.cross(&v_rel) * 2.0
-                    + rot * accel[k].linear,
-                al0 + w0.cross(&w_rel) + rot * accel[k].angular,
-            ),
+            Some(accel) => {
+                let b = link.bias(&below);
+                Accel::new(
+                    b.linear + rot * accel[k].linear,
+                    b.angular + rot * accel[k].angular,
+                )
+            }
             None => Accel::default(),
         };
-        base[k] = frame_a;
+        base[k] = link.frame_a;
         rings[k + 1] = RingMotion {
-            pose,
-            twist,
+            pose: link.pose,
+            twist: link.twist,
             accel: acc,
         };
     }
@@ -211,25 +248,16 @@ pub fn relative_accels(ex: &Exoskeleton, state: &MachineState, rings: &[Accel; 3
         accel: Accel::default(),
     };
     for k in 0..3 {
-        let frame_a = below.pose.compose(&ex.mounts[k]);
-        let pose = frame_a.compose(&state.pose[k]);
-        let rot = frame_a.rotation;
-        let r = pose.position - below.pose.position;
-        let (w0, v0) = (below.twist.angular, below.twist.linear);
-        let (al0, a0) = (below.accel.angular, below.accel.linear);
-        let w_rel = rot * state.twist[k].angular;
-        let v_rel = rot * state.twist[k].linear;
-        // The outward recursion's acceleration with nu_dot_k = 0.
-        let lin = a0 + al0.cross(&r) + w0.cross(&w0.cross(&r)) + w0.cross(&v_rel) * 2.0;
-        let ang = al0 + w0.cross(&w_rel);
-        let inv = rot.inverse();
+        let link = OutwardLink::new(ex, state, k, &below);
+        let b = link.bias(&below);
+        let inv = link.frame_a.rotation.inverse();
         out[k] = Accel::new(
-            inv * (rings[k].linear - lin),
-            inv * (rings[k].angular - ang),
+            inv * (rings[k].linear - b.linear),
+            inv * (rings[k].angular - b.angular),
         );
         below = RingMotion {
-            pose,
-            twist: Twist::new(v0 + w0.cross(&r) + v_rel, w0 + w_rel),
+            pose: link.pose,
+            twist: link.twist,
             accel: rings[k],
         };
     }

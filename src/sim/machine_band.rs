@@ -6,14 +6,13 @@
 
 use super::machine_loop::{machine_default_probe, simulate_machine};
 use super::machine_runs::{
-    LevelMove, MachineRun, MachineRunRequest, prepare_machine_on, targets_of_level_moves,
+    MachineRun, MachineRunRequest, prepare_machine_on, run_m_trajectory_held,
 };
 use super::request::ControllerKind;
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::machine::{Exoskeleton, MachineTrajectory};
-use crate::model::pose::{Pose, Vec3};
+use crate::model::pose::Pose;
 use crate::model::torso::TorsoVariation;
-use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
 
 /// The controllers compared.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -68,38 +67,14 @@ pub struct BandMetrics {
     pub stopped: Option<String>,
 }
 
-/// The band study's trajectory: `fraction` of run M's correction over 2 s, then held.
+/// The band study's trajectory: `fraction` of run M's correction over 2 s, then held `hold_s`.
 pub fn band_trajectory(
     ex: &Exoskeleton,
     torso: &CoupledTorso,
     fraction: f64,
     hold_s: f64,
 ) -> Result<MachineTrajectory, String> {
-    let moves = std::array::from_fn(|k| LevelMove {
-        shift: Vec3::new(0.0, -fraction * torso.levels[k].centre.y, 0.0),
-        turn_rad: 0.0,
-    });
-    let targets = targets_of_level_moves(ex, torso, &moves);
-    let mut sgp = [None, None, None];
-    for k in 0..3 {
-        let seg = |kind, duration| Segment { kind, duration };
-        sgp[k] = Some(
-            Trajectory::new(
-                ex.rest[k].to_xyz_angles(),
-                vec![
-                    seg(
-                        SegmentKind::Quintic {
-                            to: targets[k].to_xyz_angles(),
-                        },
-                        2.0,
-                    ),
-                    seg(SegmentKind::Hold, hold_s),
-                ],
-            )
-            .map_err(|e| e.to_string())?,
-        );
-    }
-    Ok(MachineTrajectory { sgp })
+    run_m_trajectory_held(ex, torso, fraction, [0.0; 3], hold_s)
 }
 
 /// One run of `controller` on seed `seed`.

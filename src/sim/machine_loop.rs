@@ -19,7 +19,7 @@ use crate::control::ring_impedance::{MachineControlInput, MachineController};
 use crate::control::{ControlInput, Controller, Diagnostics, tracking_error};
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::kinematics::inverse_kinematics;
-use crate::model::machine::{Exoskeleton, MachineTrajectory, chain_motion};
+use crate::model::machine::{Exoskeleton, MachineTrajectory, chain_motion, chain_velocities};
 use crate::model::machine_integrator::{MachineSimState, MassMatrixUpdate, rk4_step_with};
 use crate::model::pose::{Accel, Pose, Twist, Vec3, Vec6};
 use crate::model::trajectory::{Segment, SegmentKind, Trajectory, TrajectoryPoint};
@@ -369,19 +369,6 @@ pub enum MachineControllers<'a> {
     Rings(&'a mut dyn MachineController),
 }
 
-/// SGP k's base frame {A_k} in {H} at the measured relative poses (the rings below it).
-fn measured_base(
-    ex: &Exoskeleton,
-    measured: &crate::model::machine::MachineState,
-    k: usize,
-) -> Pose {
-    let mut ring = Pose::identity();
-    for j in 0..k {
-        ring = ring.compose(&ex.mounts[j]).compose(&measured.pose[j]);
-    }
-    ring.compose(&ex.mounts[k])
-}
-
 /// The machine's closed loop under `control`, its samples sent where `samples` says.
 pub fn simulate_machine_with(
     scenario: &MachineScenario,
@@ -529,6 +516,14 @@ pub fn simulate_machine_with(
         if out.error.is_some() {
             break;
         }
+        // The rings in {H} at the measured poses, and the measured wrenches turned from {A_k}
+        // (as measured) into {H}: what the rings' controller and the identification take.
+        let measured_chain = (matches!(control, MachineControllers::Rings(_))
+            || identifier.is_some())
+        .then(|| chain_velocities(ex, &measured));
+        let wrench_h: Option<[Vec6; 3]> = measured_chain.as_ref().map(|m| {
+            std::array::from_fn(|k| rotate_wrench(&m.base[k].rotation, &measured_wrench[k]))
+        });
         let mut diag = [Diagnostics::default(); 3];
         match &mut control {
             MachineControllers::PerSgp(controllers) => {
@@ -537,12 +532,7 @@ pub fn simulate_machine_with(
                 }
             }
             MachineControllers::Rings(c) => {
-                // The measured wrenches turned from {A_k} (as measured) into {H}, where the
-                // rings' controller takes them.
-                let in_h: [Vec6; 3] = std::array::from_fn(|k| {
-                    let base = measured_base(ex, &measured, k);
-                    rotate_wrench(&base.rotation, &measured_wrench[k])
-                });
+                let in_h = wrench_h.expect("made for the rings' controller");
                 let input = MachineControlInput {
                     t,
                     dt,
@@ -592,15 +582,12 @@ pub fn simulate_machine_with(
                 tank_j: diag.tank_j,
             });
         }
-        if let Some(id) = identifier.as_mut() {
+        if let (Some(id), Some(m), Some(w)) = (identifier.as_mut(), &measured_chain, &wrench_h) {
             // Each ring's motion in {H} from the measured poses of the SGPs below it, and its
-            // measured wrench turned from {A_k} into {H}.
-            let m = chain_motion(ex, &measured, &[Accel::default(); 3]);
+            // measured wrench in {H}.
             let chi = std::array::from_fn(|k| ring_chi(&m.rings[k + 1].pose, &ring_rest[k + 1]));
             let rate = std::array::from_fn(|k| m.rings[k + 1].twist.to_vector());
-            let w =
-                std::array::from_fn(|k| rotate_wrench(&m.base[k].rotation, &measured_wrench[k]));
-            id.update(&chi, &rate, &w, dt);
+            id.update(&chi, &rate, w, dt);
             out.identified.push(id.estimate());
         }
         if let (Some(model), MachineControllers::PerSgp(_)) = (&scenario.coupled, &control) {

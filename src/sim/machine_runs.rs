@@ -77,6 +77,17 @@ pub fn run_m_trajectory(
     fraction: f64,
     derotation_rad: [f64; 3],
 ) -> Result<MachineTrajectory, String> {
+    run_m_trajectory_held(ex, torso, fraction, derotation_rad, 1.0)
+}
+
+/// [`run_m_trajectory`] with its hold `hold_s` long in place of 1 s.
+pub fn run_m_trajectory_held(
+    ex: &Exoskeleton,
+    torso: &CoupledTorso,
+    fraction: f64,
+    derotation_rad: [f64; 3],
+    hold_s: f64,
+) -> Result<MachineTrajectory, String> {
     if !(fraction.is_finite() && (0.0..=1.5).contains(&fraction)) {
         return Err(format!(
             "run M's correction fraction must be within [0, 1.5], got {fraction}"
@@ -87,7 +98,7 @@ pub fn run_m_trajectory(
         turn_rad: derotation_rad[k],
     });
     let targets = targets_of_level_moves(ex, torso, &moves);
-    let sgp = std::array::from_fn(|k| {
+    let sgp: [_; 3] = std::array::from_fn(|k| {
         let seg = |kind, duration| Segment { kind, duration };
         Trajectory::new(
             ex.rest[k].to_xyz_angles(),
@@ -98,15 +109,15 @@ pub fn run_m_trajectory(
                     },
                     2.0,
                 ),
-                seg(SegmentKind::Hold, 1.0),
+                seg(SegmentKind::Hold, hold_s),
             ],
         )
-        .ok()
     });
-    if sgp.iter().any(Option::is_none) {
-        return Err("run M's targets are not finite".into());
+    let mut out = [None, None, None];
+    for (k, t) in sgp.into_iter().enumerate() {
+        out[k] = Some(t.map_err(|e| format!("run M's trajectory of SGP{}: {e}", k + 1))?);
     }
-    Ok(MachineTrajectory { sgp })
+    Ok(MachineTrajectory { sgp: out })
 }
 
 /// Machine parameters from `NAME=VALUE` pairs: `sgpK/NAME` for SGP K, `NAME` for all three.
