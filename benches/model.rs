@@ -295,6 +295,7 @@ fn rig_tick(c: &mut Criterion) {
         payload: Payload::SetPoint(SetPoint {
             enable: true,
             probe: false,
+            coupled: false,
             controller: ControllerId::Mraic,
             targets: [
                 target([0.0; 6]),

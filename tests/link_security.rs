@@ -82,6 +82,7 @@ fn forged_setpoint() -> Payload {
         enable: true,
         controller: ControllerId::Ic,
         probe: false,
+        coupled: false,
         targets: [
             rest,
             Target {

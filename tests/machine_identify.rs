@@ -416,6 +416,7 @@ fn rig_identification(seed: u64, probe: bool) -> (f64, f64) {
         controller: ControllerId::Ic,
         targets: [rest; 3],
         probe,
+        coupled: false,
     };
     let message = |sequence, payload| Message {
         sequence,

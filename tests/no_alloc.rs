@@ -207,47 +207,52 @@ fn a_machine_tick_allocates_nothing() {
 
 /// The software rig's tick (three controllers on the coupled machine and torso, sensors, the
 /// telemetry) and the host's update of a telemetry message (FK of three SGPs, the pads' wrench,
-/// three Kalman estimates) allocate nothing, enabled and moving or held unpowered.
+/// three Kalman estimates) allocate nothing, enabled and moving or held unpowered, with the
+/// coupled computed torque (set-point byte 3) off and on.
 #[test]
 fn a_rig_tick_and_a_host_update_allocate_nothing() {
     use scolio_studio::rig::emulator::RigSim;
     use scolio_studio::rig::live_state::LiveState;
     use scolio_studio::rig::protocol::{ControllerId, Message, Payload, SetPoint, Target};
-    let mut rig = RigSim::new(1);
-    let mut host = LiveState::default();
-    let target = |p: [f32; 6]| Target {
-        pose: p,
-        duration_s: 0.2,
-    };
-    let sp = Message {
-        sequence: 1,
-        timestamp_us: 0,
-        payload: Payload::SetPoint(SetPoint {
-            enable: true,
-            probe: false,
-            controller: ControllerId::Mraic,
-            targets: [
-                target([0.0; 6]),
-                target([-0.005, -0.01, 0.0, 0.0, 0.0, 0.0]),
-                target([0.0, 0.0, 0.0, 0.0, 0.0, 0.05]),
-            ],
-        }),
-    };
-    rig.apply(&sp).unwrap();
-    // The set-point's plan is made (and allocates) once; the ticks after it allocate nothing,
-    // through the watchdog's trip at 50 ms and the unpowered hold after it.
-    for _ in 0..3 {
-        let t = rig.tick();
-        host.update(rig.now_us, &t);
+    for coupled in [false, true] {
+        let mut rig = RigSim::new(1);
+        let mut host = LiveState::default();
+        let target = |p: [f32; 6]| Target {
+            pose: p,
+            duration_s: 0.2,
+        };
+        let sp = Message {
+            sequence: 1,
+            timestamp_us: 0,
+            payload: Payload::SetPoint(SetPoint {
+                enable: true,
+                probe: false,
+                coupled,
+                controller: ControllerId::Mraic,
+                targets: [
+                    target([0.0; 6]),
+                    target([-0.005, -0.01, 0.0, 0.0, 0.0, 0.0]),
+                    target([0.0, 0.0, 0.0, 0.0, 0.0, 0.05]),
+                ],
+            }),
+        };
+        rig.apply(&sp).unwrap();
+        assert_eq!(rig.coupled, coupled);
+        // The set-point's plan is made (and allocates) once; the ticks after it allocate
+        // nothing, through the watchdog's trip at 50 ms and the unpowered hold after it.
+        for _ in 0..3 {
+            let t = rig.tick();
+            host.update(rig.now_us, &t);
+        }
+        let before = allocations();
+        let mut frames = 0;
+        for _ in 0..120 {
+            let t = rig.tick();
+            frames += host.update(rig.now_us, &t).is_some() as usize;
+        }
+        assert_eq!(allocations() - before, 0, "coupled: {coupled}");
+        assert_eq!(frames, 120);
     }
-    let before = allocations();
-    let mut frames = 0;
-    for _ in 0..120 {
-        let t = rig.tick();
-        frames += host.update(rig.now_us, &t).is_some() as usize;
-    }
-    assert_eq!(allocations() - before, 0);
-    assert_eq!(frames, 120);
 }
 
 /// The torso's online identification (issue: torso identification) allocates nothing per tick,

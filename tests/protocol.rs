@@ -41,6 +41,7 @@ fn setpoint_example() -> Message {
         payload: Payload::SetPoint(SetPoint {
             enable: true,
             probe: false,
+            coupled: false,
             controller: ControllerId::Mraic,
             targets: [
                 rest,
@@ -223,6 +224,26 @@ fn every_malformed_datagram_is_refused_with_its_reason() {
     assert_eq!(
         decode(&reseal(b)),
         Err(DecodeError::Field { name: "probe" })
+    );
+    // The coupling byte (set-point byte 3, reserved in version 1's first release): 1 is the
+    // coupled computed torque, written by the encoder where it is on; 2 is refused.
+    let mut b = bytes_of(&setpoint_example());
+    b[HEADER_LEN + 3] = 1;
+    match decode(&reseal(b.clone())).unwrap().payload {
+        Payload::SetPoint(sp) => {
+            assert!(sp.coupled && !sp.probe);
+            let mut again = setpoint_example();
+            if let Payload::SetPoint(s) = &mut again.payload {
+                s.coupled = true;
+            }
+            assert_eq!(bytes_of(&again), reseal(b.clone()));
+        }
+        other => panic!("{other:?}"),
+    }
+    b[HEADER_LEN + 3] = 2;
+    assert_eq!(
+        decode(&reseal(b)),
+        Err(DecodeError::Field { name: "coupling" })
     );
     let mut b = good.clone();
     b[6] = 0;

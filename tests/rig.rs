@@ -29,6 +29,7 @@ fn setpoint(seq: u32, controller: ControllerId, sgp2: [f32; 6]) -> Message {
         payload: Payload::SetPoint(SetPoint {
             enable: true,
             probe: false,
+            coupled: false,
             controller,
             targets: [
                 rest,

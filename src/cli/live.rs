@@ -543,7 +543,7 @@ fn record_live(
         options: args.options(),
     };
     let rig = args.rig.to_string();
-    let mut recorder = LiveRecorder::create(&what, patient, &machine.exoskeleton, &rig)?;
+    let mut recorder = LiveRecorder::create(&what, patient, &machine, &rig)?;
     eprintln!(
         "live: {} s from the rig at {rig} (host {bind}), to {} and {}",
         args.duration,

@@ -17,6 +17,37 @@ pub enum PlanCommand {
     /// Check a plan: every session through the machine against every limit; report.json,
     /// report.html, each session's machine trajectory. Exit 0 feasible, 3 not, 1 bad input.
     Check(PlanCheckArgs),
+    /// Run one session of a plan on the rig: send it, follow its ramp, hold and release, and
+    /// print planned against achieved at the end of the hold (each ring, the pads, the
+    /// vertebrae's Cobb angle as the model estimates it from the measured rings). Exit 0
+    /// delivered (every ring within 1 mm), 4 not, 1 an error (the link, a stop, bad input).
+    Run(PlanRunArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct PlanRunArgs {
+    pub plan: PathBuf,
+    /// The session to run, 1-based (as `plan check` numbers them).
+    #[arg(long)]
+    pub session: usize,
+    /// The rig, udp://ADDRESS:PORT (the rig must be the plan's machine: `scolio rig-emulator
+    /// --machine` with the plan's machine file, or the real rig fitted to this patient).
+    #[arg(long, value_name = "udp://ADDRESS:PORT")]
+    pub rig: String,
+    /// The host's address (where the rig sends its telemetry).
+    #[arg(long, default_value = "127.0.0.1:9871")]
+    pub bind: std::net::SocketAddr,
+    /// Where the session's log goes (telemetry.csv, commands.csv, written as the session goes,
+    /// and delivery.json at its end) [default: plan-runs/PLAN_STEM-session_NN-MILLIS/].
+    #[arg(long)]
+    pub log_dir: Option<PathBuf>,
+    /// The rig's controllers without the coupled computed torque (set-point byte 3): each SGP
+    /// on its own model, as the paper's design has it (the rings then sag under the machine's
+    /// own weight and yield to the torso by about 1 to 2 mm).
+    #[arg(long)]
+    pub uncoupled: bool,
+    #[command(flatten)]
+    pub link: super::live::LinkArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -118,7 +149,158 @@ pub(super) fn plan_command(args: &PlanArgs) -> Result<u8, String> {
     match &args.command {
         PlanCommand::New(a) => plan_new(a).map(|()| 0),
         PlanCommand::Check(a) => plan_check(a),
+        PlanCommand::Run(a) => plan_run(a),
     }
+}
+
+/// The exit code of a session that ran but left a ring further than the tolerance from its plan.
+pub const NOT_DELIVERED: u8 = 4;
+
+/// `scolio plan run PLAN --session N --rig udp://..`.
+fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
+    use crate::rig::protocol::ControllerId;
+    use crate::rig::session_run::{SessionTimes, run_session};
+    use crate::sim::request::ControllerKind;
+    let rig: std::net::SocketAddr = a
+        .rig
+        .strip_prefix("udp://")
+        .ok_or(format!("--rig {}: expected udp://ADDRESS:PORT", a.rig))?
+        .parse()
+        .map_err(|e| format!("--rig {}: {e}", a.rig))?;
+    let (_, plan) = load_plan(&a.plan).map_err(|e| e.to_string())?;
+    let index = a
+        .session
+        .checked_sub(1)
+        .filter(|i| *i < plan.sessions.len())
+        .ok_or(format!(
+            "--session {}: the plan has sessions 1 to {}",
+            a.session,
+            plan.sessions.len()
+        ))?;
+    let controller = match plan.control.controller {
+        ControllerKind::Ic => ControllerId::Ic,
+        ControllerKind::Mraic => ControllerId::Mraic,
+        ControllerKind::Vic => {
+            return Err(
+                "the plan's controller is vic, a simulation's: the rig runs ic or mraic".into(),
+            );
+        }
+    };
+    let session = plan.sessions[index];
+    let moves = crate::plan::check::resolve_moves(&plan)?;
+    let ex = &plan.machine;
+    let targets = crate::plan::sgp_targets(ex, &plan.torso, &moves, session.fraction);
+    let machine = crate::rig::envelope::RigMachine {
+        exoskeleton: ex.clone(),
+        torso: plan.torso.clone(),
+    };
+    let offsets = crate::rig::session_run::targets_to(&machine, &targets, session.ramp_s);
+    let log_dir = a.log_dir.clone().unwrap_or_else(|| {
+        let stem = a
+            .plan
+            .file_stem()
+            .map_or("plan".into(), |s| s.to_string_lossy());
+        let stamp = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis());
+        PathBuf::from("plan-runs").join(format!("{stem}-session_{:02}-{stamp}", a.session))
+    });
+    let security = a.link.security()?;
+    let live = crate::rig::host::LiveSession::connect_logged(
+        a.bind,
+        rig,
+        security,
+        machine,
+        || {},
+        &log_dir,
+    )?;
+    live.wait_paired(crate::rig::host::PAIRING_TIMEOUT)?;
+    let coupled = !a.uncoupled;
+    live.set_coupling(coupled);
+    eprintln!(
+        "plan run: session {} of {} ({:.0} %: {} s ramp, {} s hold, {} s release) on the rig at {rig} with {controller:?}{}; log in {}",
+        a.session,
+        plan.sessions.len(),
+        session.fraction * 100.0,
+        session.ramp_s,
+        session.hold_s,
+        session.release_s,
+        if coupled {
+            ", coupled computed torque"
+        } else {
+            ", uncoupled"
+        },
+        log_dir.display()
+    );
+    let times = SessionTimes {
+        ramp_s: session.ramp_s,
+        hold_s: session.hold_s,
+        release_s: session.release_s,
+    };
+    let outcome = run_session(&live, controller, &offsets, times, |_| Ok(()));
+    let log_error = live.log_error();
+    let run = live.finish();
+    let outcome = outcome.map_err(|e| {
+        format!(
+            "{e} (the log in {} holds it up to there)",
+            log_dir.display()
+        )
+    })?;
+    if let Some(e) = log_error.or(run.error) {
+        return Err(format!(
+            "{e} (the log in {} holds it up to there)",
+            log_dir.display()
+        ));
+    }
+    let delivery = crate::plan::delivery::delivery(
+        &plan,
+        &moves,
+        index,
+        &outcome.hold.poses,
+        &outcome.hold.pad_n,
+    )?;
+    print!("{}", delivery.table());
+    println!(
+        "  over the session: largest pad {:.1} N (limit {:.0}), largest actuator {:.1} N (limit {:.0}); {} telemetry messages with a limit reached{}",
+        outcome.peak_pad_n,
+        plan.limits.contact_n,
+        outcome.peak_actuator_n,
+        plan.limits.actuator_n,
+        outcome.limit_frames,
+        if outcome.clamped {
+            "; the envelope clamped the targets"
+        } else {
+            ""
+        }
+    );
+    let json = serde_json::json!({
+        "plan": a.plan,
+        "rig": a.rig,
+        "controller": format!("{controller:?}"),
+        "coupled": coupled,
+        "hold_reading": {
+            "rig_time_us": outcome.hold.rig_time_us,
+            "frames": outcome.hold.frames,
+            "window_s": crate::rig::session_run::HOLD_WINDOW_S,
+        },
+        "peak_pad_n": outcome.peak_pad_n,
+        "peak_actuator_n": outcome.peak_actuator_n,
+        "limit_frames": outcome.limit_frames,
+        "clamped": outcome.clamped,
+        "delivery": delivery,
+    });
+    let path = log_dir.join("delivery.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| format!("{}: {e}", path.display()))?;
+    eprintln!("plan run: {} written", path.display());
+    Ok(if delivery.rings_within_tolerance {
+        0
+    } else {
+        NOT_DELIVERED
+    })
 }
 
 /// A `--move` value.

@@ -54,6 +54,27 @@ pub struct Actuator {
     pub retracted_length: [f64; 6],
 }
 
+impl Actuator {
+    /// The forces the actuators can apply for a command: each clamped to +-max_force (a
+    /// non-finite command gives 0), and which of them were limited. The one clamp of every
+    /// commanded force (the single-SGP plant, the machine loop, the software rig).
+    pub fn limit(&self, command: &[f64; 6]) -> ([f64; 6], [bool; 6]) {
+        let max = self.max_force;
+        let mut tau = [0.0; 6];
+        let mut limited = [false; 6];
+        for i in 0..6 {
+            let c = if command[i].is_finite() {
+                command[i]
+            } else {
+                0.0
+            };
+            tau[i] = c.clamp(-max, max);
+            limited[i] = c != tau[i] || !command[i].is_finite();
+        }
+        (tau, limited)
+    }
+}
+
 /// Where the geometry comes from: measured (paper's Table 1) or derived from a patient scan.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Provenance {

@@ -7,6 +7,7 @@
 //! closed loop, against every limit. No I/O here but in `file` (the plan file) and `report`.
 
 pub mod check;
+pub mod delivery;
 pub mod file;
 pub mod planner;
 pub mod report;
@@ -298,12 +299,23 @@ pub fn vertebrae_at(
     let targets = sgp_targets(ex, torso, moves, fraction);
     let rings = ex.ring_poses(&targets);
     let held = [rings[1], rings[2], rings[3]];
+    let (spine, eq) = vertebrae_held(torso, &held)?;
+    Ok((spine, eq, held))
+}
+
+/// The vertebrae where the torso puts them with its rings (T11, T7, T4) held at `held` (in
+/// {H}): the chain's static equilibrium. On the rig, with the rings measured, this is the
+/// model's estimate of the vertebrae (a rig measures none).
+pub fn vertebrae_held(
+    torso: &CoupledTorso,
+    held: &[Pose; 3],
+) -> Result<(Spine, crate::model::coupled_torso::ChainEquilibrium), String> {
     let eq = torso
-        .chain_equilibrium(&held)
+        .chain_equilibrium(held)
         .ok_or("the torso has no static equilibrium with the rings there")?;
     let centres = torso.chain().centres(&eq.nodes).to_vec();
     let spine = Spine::new(centres).map_err(|e| e.to_string())?;
-    Ok((spine, eq, held))
+    Ok((spine, eq))
 }
 
 /// The major Cobb angle of the vertebrae with the rings at `fraction` of `moves` (deg).

@@ -15,8 +15,8 @@ use super::{
     APP_ID, PlotSet, RecordOptions, TIMELINE, err, log_plots, log_scene_frames, log_static,
     send_blueprint,
 };
-use crate::model::machine::Exoskeleton;
 use crate::render::draw;
+use crate::rig::envelope::RigMachine;
 use crate::rig::host::LiveFrame;
 use crate::scene::{PatientModel, Scene, SceneStatic, live_frame};
 use crate::sim::closed_loop::Sample;
@@ -86,7 +86,7 @@ pub struct LiveRecordReport {
 pub struct LiveRecorder {
     rec: RecordingStream,
     patient: PatientModel,
-    machine: Exoskeleton,
+    machine: RigMachine,
     statics: SceneStatic,
     /// The kept frames not yet written (at most [`FLUSH_S`] of them).
     pending: Vec<LiveFrame>,
@@ -111,7 +111,7 @@ impl LiveRecorder {
     pub fn create(
         what: &LiveRecording,
         patient: &PatientModel,
-        machine: &Exoskeleton,
+        machine: &RigMachine,
         rig: &str,
     ) -> Result<Self, String> {
         if !(what.every_s.is_finite() && what.every_s > 0.0) {
@@ -131,7 +131,7 @@ impl LiveRecorder {
             .set_sinks((sink,))
             .map_err(|e| format!("{}: cannot write the recording: {e}", what.rrd.display()))?;
         send_blueprint(&rec, &[1, 2, 3])?;
-        let statics = crate::scene::live_statics(patient, machine, rig);
+        let statics = crate::scene::live_statics(patient, &machine.exoskeleton, rig);
         log_static(&rec, &statics)?;
         let mut report = LiveRecordReport::default();
         let render = match what.render {
@@ -203,7 +203,12 @@ impl LiveRecorder {
         for f in kept {
             if f.t + 1e-4 >= self.next_scene_t {
                 self.next_scene_t = f.t + self.scene_every_s;
-                scene_frames.push(live_frame(&self.patient, &self.machine, f));
+                scene_frames.push(live_frame(
+                    &self.patient,
+                    &self.machine.exoskeleton,
+                    Some(&self.machine.torso),
+                    f,
+                ));
             }
         }
         let scene = Scene::new(self.statics.clone(), scene_frames);
@@ -344,7 +349,12 @@ impl LiveRecorder {
         if let Some(last) = self.last_frame
             && self.render.as_ref().is_some_and(|r| r.left > 0)
         {
-            let frame = live_frame(&self.patient, &self.machine, &last);
+            let frame = live_frame(
+                &self.patient,
+                &self.machine.exoskeleton,
+                Some(&self.machine.torso),
+                &last,
+            );
             self.render_frame(&frame)?;
         }
         self.flush()?;

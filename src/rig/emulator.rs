@@ -89,11 +89,17 @@ pub struct RigSim {
     /// The rings' probing motion (set-point byte 2), switched on and off by set-points; the
     /// probes it runs and each SGP's base at rest (built once).
     pub probe: crate::sim::machine_loop::ProbeSwitch,
+    /// The coupled computed torque on (the last set-point's byte 3) and its model: the rig's
+    /// own machine, each SGP's true model.
+    pub coupled: bool,
+    coupled_model: crate::sim::machine_loop::CoupledModel,
     probes: [crate::sim::closed_loop::Probe; 3],
     base_rest: [Pose; 3],
     /// The rig's own log of the three true platform poses at each telemetry timestamp (us), kept
     /// while it has room: reserve capacity to use it (the tick never grows it).
     pub log: Vec<(u64, [Pose; 3])>,
+    /// The same for the torso's true state (where the vertebrae are), kept while it has room.
+    pub torso_log: Vec<(u64, crate::model::coupled_torso::TorsoState)>,
 }
 
 impl RigSim {
@@ -106,6 +112,10 @@ impl RigSim {
     pub fn with_machine(seed: u64, machine: RigMachine) -> Self {
         let ex = &machine.exoskeleton;
         let base_rest = crate::sim::machine_loop::base_rest(ex);
+        let coupled_model = crate::sim::machine_loop::CoupledModel {
+            sgps: ex.sgps.clone(),
+            machine: ex.clone(),
+        };
         let units = std::array::from_fn(|k| {
             let (ic, mraic) = preset_controllers(&ex.sgps[k]);
             Unit {
@@ -143,15 +153,24 @@ impl RigSim {
             true_stroke_mm: [0.0; CHANNELS],
             true_pad_n: [0.0; CHANNELS],
             probe: Default::default(),
+            coupled: false,
+            coupled_model,
             probes: crate::sim::machine_loop::machine_default_probe(),
             base_rest,
             log: Vec::new(),
+            torso_log: Vec::new(),
         }
     }
 
     /// The machine this rig is.
     pub fn machine(&self) -> &RigMachine {
         &self.machine
+    }
+
+    /// The torso's true state (the software rig knows where its vertebrae are; a real rig
+    /// measures none of it).
+    pub fn torso_state(&self) -> &crate::model::coupled_torso::TorsoState {
+        &self.state.torso
     }
 
     /// Apply a command from the host (already validated by the link). Returns an error message
@@ -168,6 +187,7 @@ impl RigSim {
                 self.controller = s.controller;
                 let t = self.now_us as f64 * 1e-6;
                 self.probe.set(s.probe, t);
+                self.coupled = s.coupled;
                 self.target_clamped = false;
                 for (k, sent) in s.targets.iter().enumerate() {
                     let rest = self.machine.rest_chi(k);
@@ -276,12 +296,14 @@ impl RigSim {
         let sensed = self
             .machine
             .pads_wrench(&self.state.machine.pose, &self.pad_reading);
-        let mut tau = [[0.0; 6]; 3];
+        let mut command = [[0.0; 6]; 3];
+        let mut desired_accel = [Accel::default(); 3];
         for (k, u) in self.units.iter_mut().enumerate() {
             let mut desired = u.trajectory.sample(t - u.since);
             if let Some(q) = &probe {
                 crate::sim::machine_loop::add_ring_probe(&mut desired, k, q, &base_rest[k]);
             }
+            desired_accel[k] = desired.accel;
             let input = ControlInput {
                 t,
                 dt,
@@ -291,22 +313,33 @@ impl RigSim {
                 wrench: &sensed[k],
                 planned_wrench: Vec6::zeros(),
             };
-            let command = match self.controller {
+            command[k] = match self.controller {
                 ControllerId::Ic if active => u.ic.step(&input).unwrap_or([0.0; 6]),
                 ControllerId::Mraic if active => u.mraic.step(&input).unwrap_or([0.0; 6]),
                 _ => [0.0; 6],
             };
-            let max = self.machine.exoskeleton.sgps[k].actuator.max_force;
-            for i in 0..6 {
-                let c = command[i] * self.ramp;
-                let applied = if c.is_finite() {
-                    c.clamp(-max, max)
-                } else {
-                    0.0
-                };
-                limit |= applied != c;
-                tau[k][i] = applied;
-            }
+        }
+        // The coupled computed torque (set-point byte 3): what the machine's model says each
+        // SGP's own model leaves out (the SGPs above it and their pads' reaction).
+        if self.coupled && active {
+            let ex = &self.machine.exoskeleton;
+            let base = chain_motion(ex, &self.state.machine, &[Accel::default(); 3]).base;
+            command = crate::sim::machine_loop::coupled_torque(
+                &self.coupled_model,
+                &self.state.machine,
+                &desired_accel,
+                &sensed,
+                &base,
+                &command,
+            )
+            .unwrap_or([[0.0; 6]; 3]);
+        }
+        let mut tau = [[0.0; 6]; 3];
+        for k in 0..3 {
+            let scaled = command[k].map(|c| c * self.ramp);
+            let (applied, limited) = self.machine.exoskeleton.sgps[k].actuator.limit(&scaled);
+            tau[k] = applied;
+            limit |= limited.iter().any(|l| *l);
         }
         if self.ramp == 0.0 {
             self.hold_machine(dt);
@@ -399,6 +432,9 @@ impl RigSim {
         self.now_us += TICK_US;
         if self.log.len() < self.log.capacity() {
             self.log.push((self.now_us, self.truth));
+        }
+        if self.torso_log.len() < self.torso_log.capacity() {
+            self.torso_log.push((self.now_us, self.state.torso));
         }
         telemetry
     }

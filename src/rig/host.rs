@@ -406,6 +406,7 @@ impl LiveSession {
                 controller: ControllerId::None,
                 targets: [rest; 3],
                 probe: false,
+                coupled: false,
             },
             setpoints: 0,
             rearms: 0,
@@ -506,15 +507,18 @@ impl LiveSession {
 
     /// Enable or disable the rig with `controller` and `targets`, each clamped to the envelope
     /// (+-50 mm, +-20 deg, every limb inside its stroke) before it is sent. Returns what was sent.
-    /// Enabling clears an emergency stop (on the rig as well). The probing motion stays as it
-    /// was ([`LiveSession::set_probe`]).
+    /// Enabling clears an emergency stop (on the rig as well). The probing motion and the
+    /// coupling stay as they were ([`LiveSession::set_probe`], [`LiveSession::set_coupling`]).
     pub fn set_point(
         &self,
         enable: bool,
         controller: ControllerId,
         targets: &[Target; 3],
     ) -> Result<SetPoint, String> {
-        let probe = lock(&self.shared).wanted.probe;
+        let (probe, coupled) = {
+            let w = lock(&self.shared).wanted;
+            (w.probe, w.coupled)
+        };
         self.send_set_point(SetPoint {
             enable,
             controller,
@@ -523,7 +527,15 @@ impl LiveSession {
                 clamp_target_to_stroke(sgp, &self.machine.rest_chi(k), &targets[k])
             }),
             probe,
+            coupled,
         })
+    }
+
+    /// The coupled computed torque (docs/protocol.md "Set-point", byte 3) on or off from the
+    /// next set-point on: nothing is sent now (a set-point restarts the rig's plan). Every
+    /// set-point after carries it, the session's retreat and its end included.
+    pub fn set_coupling(&self, on: bool) {
+        lock(&self.shared).wanted.coupled = on;
     }
 
     /// Switch the rings' probing motion on or off (docs/protocol.md "Set-point": 1 mm per ring

@@ -11,3 +11,4 @@ pub mod link;
 pub mod live_state;
 pub mod protocol;
 pub mod session_log;
+pub mod session_run;

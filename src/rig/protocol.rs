@@ -187,6 +187,11 @@ pub struct SetPoint {
     /// The rings' probing motion on (byte 2; docs/protocol.md "Set-point"): the rig adds it to
     /// every SGP's motion, ramped in and out, for the torso's identification.
     pub probe: bool,
+    /// The coupled computed torque on (byte 3; docs/protocol.md "Set-point"): each SGP's
+    /// controller is given what the machine's model says its own model leaves out (the SGPs
+    /// above it, their weight, inertia and pads' reaction), so the rings reach their targets
+    /// under the torso's load.
+    pub coupled: bool,
 }
 
 /// Host to rig: the parameters of one SGP's controller, in the documented order (IC: Md, Cd, Kd;
@@ -497,7 +502,7 @@ fn write_payload(w: &mut W, payload: &Payload) {
             w.u8(s.enable as u8);
             w.u8(s.controller as u8);
             w.u8(s.probe as u8);
-            w.u8(0);
+            w.u8(s.coupled as u8);
             for t in &s.targets {
                 t.pose.iter().for_each(|v| w.f32(*v));
                 w.f32(t.duration_s);
@@ -620,7 +625,11 @@ fn read_payload(r: &mut R, kind: Kind) -> Result<Payload, DecodeError> {
                 1 => true,
                 _ => return Err(DecodeError::Field { name: "probe" }),
             };
-            let _ = r.u8();
+            let coupled = match r.u8() {
+                0 => false,
+                1 => true,
+                _ => return Err(DecodeError::Field { name: "coupling" }),
+            };
             let mut targets = [Target {
                 pose: [0.0; 6],
                 duration_s: 0.0,
@@ -639,6 +648,7 @@ fn read_payload(r: &mut R, kind: Kind) -> Result<Payload, DecodeError> {
                 controller: c,
                 targets,
                 probe,
+                coupled,
             })
         }
         Kind::Gains => {

@@ -88,6 +88,10 @@ pub enum SpineSource {
     /// No torso in the source: T11, T7 and T4 carried rigidly by their rings, the others
     /// interpolated (the rings' curve, not the spine's).
     RingsCurve,
+    /// A live rig (which measures no vertebrae): the model's estimate, the chain's static
+    /// equilibrium with the rings where the measured strokes put them. An estimate, not a
+    /// measurement.
+    Estimate,
 }
 
 /// A time-indexed scene.
@@ -279,8 +283,9 @@ struct FrameInput {
     pad_force: Option<[[f64; 6]; 3]>,
     /// Contact wrench of each moving ring in its SGP's base.
     wrench: [Option<Vec6>; 3],
-    /// The vertebrae's displacements from their rest (m, in {P}), where the source has a torso.
-    vertebrae: Option<[Vec3; 19]>,
+    /// The vertebrae's displacements from their rest (m, in {P}), where the source has a torso,
+    /// and what they are (the torso's state, or the model's estimate on a live rig).
+    vertebrae: Option<([Vec3; 19], SpineSource)>,
 }
 
 /// The motion `pose` makes from `rest` (both in the same base): rest^-1 * pose.
@@ -344,7 +349,7 @@ fn build_frame(patient: &PatientModel, input: &FrameInput) -> SceneFrame {
         })
     });
     let (spine, spine_is) = match &input.vertebrae {
-        Some(d) => (
+        Some((d, source)) => (
             patient
                 .spine
                 .centres
@@ -352,7 +357,7 @@ fn build_frame(patient: &PatientModel, input: &FrameInput) -> SceneFrame {
                 .zip(d)
                 .map(|(c, d)| c + d)
                 .collect(),
-            SpineSource::Vertebrae,
+            *source,
         ),
         None => (
             follow(&patient.spine, rings, &ring_poses),
@@ -454,7 +459,10 @@ pub fn scene_of_machine_run(
         .map(|s| {
             let vertebrae = torso.map(|t| {
                 let (now, rest) = (t.vertebrae(&s.torso), t.chain().rest());
-                std::array::from_fn(|i| now[i] - rest[i])
+                (
+                    std::array::from_fn(|i| now[i] - rest[i]),
+                    SpineSource::Vertebrae,
+                )
             });
             build_frame(
                 patient,
@@ -514,7 +522,7 @@ pub fn live_statics(
     let mut labels = vec![
         format!("live telemetry from the rig at {rig} ({}): all three SGPs move by forward kinematics of their measured strokes", machine.name),
         "actuator forces from the duty cycles; pad forces from the force sensors (pad i of a ring is the rig's channel i of that ring); each ring's wrench from its six pads".into(),
-        "a rig measures no vertebrae: the spine's driven vertebrae follow their rings (the rings' curve, not the spine's)".into(),
+        "a rig measures no vertebrae: the spine drawn is the model's estimate (the chain's static equilibrium with the rings where the measured strokes put them), not a measurement".into(),
     ];
     if !same_rest(patient, machine) {
         labels.push("the rig's SGPs are not this patient's: each SGP's motion from its rest on the rig is drawn on the patient's SGP at its rest".into());
@@ -522,14 +530,26 @@ pub fn live_statics(
     statics(patient, labels)
 }
 
-/// One live frame of the rig (which is `machine`) on `patient`: every SGP's motion from its rest
-/// on the rig, every limb's force and every pad's force as measured.
+/// One live frame of the rig (which is `machine`, pressing on `torso`) on `patient`: every
+/// SGP's motion from its rest on the rig, every limb's force and every pad's force as measured;
+/// the spine the model's estimate from the measured rings ([`SpineSource::Estimate`]), or, with
+/// no torso model or no equilibrium there, the rings' curve.
 pub fn live_frame(
     patient: &PatientModel,
     machine: &crate::model::machine::Exoskeleton,
+    torso: Option<&crate::model::coupled_torso::CoupledTorso>,
     f: &crate::rig::host::LiveFrame,
 ) -> SceneFrame {
     let rest = &machine.rest;
+    let vertebrae = torso.and_then(|t| {
+        let rings = machine.ring_poses(&f.poses);
+        let eq = t.chain_equilibrium(&[rings[1], rings[2], rings[3]])?;
+        let (now, rest) = (t.chain().centres(&eq.nodes), t.chain().rest());
+        Some((
+            std::array::from_fn(|i| now[i] - rest[i]),
+            SpineSource::Estimate,
+        ))
+    });
     build_frame(
         patient,
         &FrameInput {
@@ -543,7 +563,7 @@ pub fn live_frame(
                 std::array::from_fn(|i| f.pad_n[6 * k + i])
             })),
             wrench: f.wrench.map(Some),
-            vertebrae: None,
+            vertebrae,
         },
     )
 }
@@ -552,6 +572,7 @@ pub fn live_frame(
 pub fn scene_of_live(
     patient: &PatientModel,
     machine: &crate::model::machine::Exoskeleton,
+    torso: Option<&crate::model::coupled_torso::CoupledTorso>,
     frames: &[crate::rig::host::LiveFrame],
     rig: &str,
 ) -> Scene {
@@ -559,7 +580,7 @@ pub fn scene_of_live(
         statics: live_statics(patient, machine, rig),
         frames: frames
             .iter()
-            .map(|f| live_frame(patient, machine, f))
+            .map(|f| live_frame(patient, machine, torso, f))
             .collect(),
     }
 }

@@ -243,7 +243,7 @@ pub struct CoupledModel {
 /// coupling: SGP k's base motion and the reaction of the SGPs above (their weight, inertia and
 /// torso loads). It is evaluated at the desired accelerations, not at the other controllers'
 /// commands, so one SGP's corrections are not fed to its neighbours as if they were achieved.
-fn coupled_torque(
+pub(crate) fn coupled_torque(
     model: &CoupledModel,
     measured: &crate::model::machine::MachineState,
     desired_accel: &[Accel; 3],
@@ -690,18 +690,10 @@ pub fn simulate_machine_with(
         // The actuators: each force clamped to +-max_force (a non-finite command gives 0).
         let mut tau = [[0.0; 6]; 3];
         for k in 0..3 {
-            let max = ex.sgps[k].actuator.max_force;
-            for i in 0..6 {
-                let c = command[k][i];
-                let applied = if c.is_finite() {
-                    c.clamp(-max, max)
-                } else {
-                    0.0
-                };
-                if applied != c {
-                    out.saturations[k][i] += 1;
-                }
-                tau[k][i] = applied;
+            let (applied, limited) = ex.sgps[k].actuator.limit(&command[k]);
+            tau[k] = applied;
+            for (count, l) in out.saturations[k].iter_mut().zip(limited) {
+                *count += u64::from(l);
             }
         }
         let mut sgp_samples = tick_samples.map(|s| s.expect("every SGP sampled"));

@@ -258,19 +258,7 @@ impl Plant {
     /// The forces the actuators can apply for a command: each clamped to +-max_force (a
     /// non-finite command gives 0), and which of them were limited.
     pub fn limit(&self, command: &[f64; 6]) -> ([f64; 6], [bool; 6]) {
-        let max = self.sgp.actuator.max_force;
-        let mut tau = [0.0; 6];
-        let mut limited = [false; 6];
-        for i in 0..6 {
-            let c = if command[i].is_finite() {
-                command[i]
-            } else {
-                0.0
-            };
-            tau[i] = c.clamp(-max, max);
-            limited[i] = c != tau[i] || !command[i].is_finite();
-        }
-        (tau, limited)
+        self.sgp.actuator.limit(command)
     }
 
     /// Apply the limited forces (counting saturations) and advance by dt.

@@ -21,6 +21,9 @@ pub const PLOT_WINDOW_S: f64 = 10.0;
 #[derive(Clone, Debug)]
 pub struct ControlState {
     pub controller: ControllerId,
+    /// The coupled computed torque on the rig (set-point byte 3): the rings reach their
+    /// targets under the machine's own weight and the torso's load.
+    pub coupled: bool,
     /// Target of each SGP as an offset from rest: x, y, z (mm), alpha, beta, gamma (deg).
     pub targets: [[f64; 6]; 3],
     /// Time to reach the targets (s).
@@ -40,6 +43,7 @@ impl Default for ControlState {
     fn default() -> Self {
         Self {
             controller: ControllerId::Ic,
+            coupled: true,
             targets: [[0.0; 6]; 3],
             duration_s: 1.0,
             gains_sgp: 2,
@@ -342,6 +346,7 @@ impl StudioApp {
             o
         });
         let ex = &live.machine.exoskeleton;
+        let torso = Some(&live.machine.torso);
         let limits = self.limits.get_or_insert_with(|| live_limits_start(ex));
         let mut new_scene = false;
         for f in &frames {
@@ -355,13 +360,13 @@ impl StudioApp {
             match &mut self.scene {
                 Some(scene) => {
                     if f.t >= scene.duration() + SCENE_FRAME_S {
-                        scene.push(live_frame(&patient, ex, f));
+                        scene.push(live_frame(&patient, ex, torso, f));
                     }
                 }
                 None => {
                     self.scene = Scene::new(
                         live_statics(&patient, ex, &live.rig),
-                        vec![live_frame(&patient, ex, f)],
+                        vec![live_frame(&patient, ex, torso, f)],
                     );
                     new_scene = true;
                 }
@@ -421,6 +426,7 @@ impl StudioApp {
         let session = live.session.as_ref().ok_or("the live session ended")?;
         let c = &mut live.control;
         let asked = c.protocol_targets();
+        session.set_coupling(c.coupled);
         let sent = session.set_point(enable, c.controller, &asked)?;
         let changed: Vec<String> = (0..3)
             .filter(|&k| (0..6).any(|i| (sent.targets[k].pose[i] - asked[k].pose[i]).abs() > 1e-7))
@@ -762,6 +768,8 @@ impl StudioApp {
                 controller_changed |= ui.selectable_value(&mut c.controller, id, label).changed();
             }
         });
+        ui.checkbox(&mut c.coupled, "coupled computed torque")
+            .on_hover_text("sent with the next set-point: each SGP's controller is given what the machine's model says its own model leaves out (the SGPs above it, the pads' reaction), so the rings reach their targets under the load; off, each SGP is on its own model, as in the paper");
         ui.label("targets from rest (mm, deg)");
         egui::Grid::new("targets").show(ui, |ui| {
             ui.label("");

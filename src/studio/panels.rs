@@ -27,6 +27,18 @@ impl StudioApp {
                             f(plan.rings_cobb_deg)
                         ));
                     }
+                    crate::scene::SpineSource::Estimate => {
+                        ui.label(format!(
+                            "Cobb angle of the vertebrae at t = {:.3} s, estimated: {}",
+                            self.transport.t,
+                            f(plan.cobb_after_deg)
+                        ));
+                        ui.label("an estimate: the model's vertebrae at the measured rings (a rig measures none)");
+                        ui.label(format!(
+                            "the rings' curve (not the spine's): {}",
+                            f(plan.rings_cobb_deg)
+                        ));
+                    }
                     crate::scene::SpineSource::RingsCurve => {
                         ui.label(format!(
                             "the rings' curve at t = {:.3} s: {}",
@@ -54,6 +66,7 @@ impl StudioApp {
                 });
                 ui.small(match plan.spine_is {
                     crate::scene::SpineSource::Vertebrae => "the driven vertebrae where the torso puts them; coronal + to the patient's left, sagittal + anterior, axial + cranial; rotations are the rings'",
+                    crate::scene::SpineSource::Estimate => "the driven vertebrae where the model puts them at the measured rings (an estimate); coronal + to the patient's left, sagittal + anterior, axial + cranial; rotations are the rings'",
                     crate::scene::SpineSource::RingsCurve => "the driven vertebrae following their rings; coronal + to the patient's left, sagittal + anterior, axial + cranial",
                 });
             }

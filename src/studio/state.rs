@@ -119,7 +119,7 @@ pub fn plan_at(patient: &PatientModel, rest: &SceneFrame, frame: &SceneFrame) ->
     // A frame without a torso is drawn at the rings' curve already.
     let rings_cobb_deg = match frame.spine_is {
         crate::scene::SpineSource::RingsCurve => cobb_after_deg,
-        crate::scene::SpineSource::Vertebrae => {
+        crate::scene::SpineSource::Vertebrae | crate::scene::SpineSource::Estimate => {
             Spine::new(crate::scene::rings_curve(patient, frame))
                 .ok()
                 .as_ref()
