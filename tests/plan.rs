@@ -1097,3 +1097,75 @@ fn ic_with_the_planned_wrench_yields_by_the_departure_from_the_plan_only() {
         "the T7 ring pushes coronally: {planned:?}"
     );
 }
+
+/// A patient who starts decompensated (the double-curve synthetic patient: C7 30.0 mm from
+/// S1's line before any correction) is held to their own C7 offset, not refused for where they
+/// start: the plan to 25 deg improves the balance to 19.5 mm and is feasible. The mechanism is
+/// the allowed offset, the larger of the limit and the patient's own: with the plain 20 mm the
+/// same plan is not feasible at session 1 (26.9 mm against 20, checked once).
+#[test]
+fn a_decompensated_patient_is_held_to_their_own_c7_offset_not_refused_for_it() {
+    let dir = scratch("c7-decompensated");
+    let scans = Path::new(env!("CARGO_MANIFEST_DIR")).join("scans");
+    let plan = dir.join("double.toml");
+    let out = scolio(
+        &[
+            "plan",
+            "new",
+            "--scan",
+            scans.join("synthetic_double_curve.ply").to_str().unwrap(),
+            "--landmarks",
+            scans
+                .join("synthetic_double_curve.landmarks.json")
+                .to_str()
+                .unwrap(),
+            "--target-cobb",
+            "25",
+            "--out",
+            plan.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let check = dir.join("check");
+    let out = scolio(
+        &[
+            "plan",
+            "check",
+            plan.to_str().unwrap(),
+            "--out-dir",
+            check.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(check.join("report.json")).unwrap()).unwrap();
+    let before = scolio_studio::io::landmarks::load_landmarks(
+        &scans.join("synthetic_double_curve.landmarks.json"),
+    )
+    .unwrap()
+    .spine
+    .c7_offset()
+        * 1e3;
+    assert!(before.abs() > 25.0, "the patient starts at {before} mm");
+    let sessions = report["sessions"].as_array().unwrap();
+    for s in sessions {
+        let c7 = &s["hold_limits"][2];
+        assert_eq!(c7["limit"], "C7 offset");
+        assert!((c7["allowed"].as_f64().unwrap() - before.abs()).abs() < 1e-9);
+        assert!(c7["peak"].as_f64().unwrap() < before.abs());
+    }
+    let last = sessions.last().unwrap()["spine_at_hold"]["c7_offset_mm"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        last.abs() < 20.0,
+        "the correction rebalances C7 to {last} mm"
+    );
+}

@@ -902,10 +902,22 @@ fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> Vec<LimitPea
         || format!("T4-T12 {before:.1} -> {:.1} deg", hold.kyphosis_t4_t12_deg),
         t_s,
     );
-    let mut c7 = LimitPeak::new(HOLD_LIMIT_NAMES[2], "mm", l.c7_offset_mm);
+    // A patient who starts decompensated (C7 beyond the limit before any correction) may not
+    // be made worse: the allowed offset is the limit or the patient's own, the larger.
+    let c7_before = plan.spine.c7_offset() * 1e3;
+    let mut c7 = LimitPeak::new(
+        HOLD_LIMIT_NAMES[2],
+        "mm",
+        l.c7_offset_mm.max(c7_before.abs()),
+    );
     c7.observe(
         hold.c7_offset_mm.abs(),
-        || format!("C7 {:+.1} mm from S1's line", hold.c7_offset_mm),
+        || {
+            format!(
+                "C7 {:+.1} mm from S1's line ({c7_before:+.1} before)",
+                hold.c7_offset_mm
+            )
+        },
         t_s,
     );
     vec![pressure, kyphosis, c7]
