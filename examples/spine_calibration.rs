@@ -1,7 +1,9 @@
 //! The spine chain's calibration figures on the shipped patient (docs/model.md "The spine
 //! chain", "Calibration"): the ring-level stiffness at the thoracic ring (T7) beside the paper's
 //! Ke, and the in-brace correction at a Boston brace's total pad force (Chase et al. 1989: 58 N,
-//! 37 %) beside the published one. `cargo run --release --example spine_calibration`.
+//! 37 %) beside the published one. `cargo run --release --example spine_calibration [MACHINE]`:
+//! the shipped patient's, or the machine file given (a synthesized patient's, from `scolio
+//! rings` or `scolio plan new`).
 
 use scolio_studio::io::machine_toml::shipped_machine;
 use scolio_studio::model::coupled_torso::CoupledTorso;
@@ -29,7 +31,22 @@ fn cobb(torso: &CoupledTorso, rings: &[Pose; 3]) -> (f64, f64) {
 }
 
 fn main() {
-    let (ex, mut torso) = shipped_machine();
+    let (ex, mut torso) = match std::env::args().nth(1) {
+        None => shipped_machine(),
+        Some(path) => {
+            match scolio_studio::io::machine_toml::load_machine_and_torso(path.as_ref()) {
+                Ok((ex, Some(torso))) => (ex, torso),
+                Ok((_, None)) => {
+                    eprintln!("{path}: the machine names no coupled torso");
+                    std::process::exit(1)
+                }
+                Err(e) => {
+                    eprintln!("{e}");
+                    std::process::exit(1)
+                }
+            }
+        }
+    };
     // Trial values (the fit): SCALE_AP and SCALE_LAT on the pads facing mostly front/back and
     // sideways, IN_VIVO the chain's factor, PRELOAD the straps'.
     let env = |n: &str| std::env::var(n).ok().and_then(|v| v.parse::<f64>().ok());
