@@ -10,7 +10,8 @@
 //! - rig link, version 2: seal (HMAC-SHA256 tag) and open (frame, key id, tag, fields, session,
 //!   order) one telemetry datagram, together: < 2 us (issue "Nobody else at the controls").
 //! - software rig tick (three MRAIC controllers on the coupled machine and torso, RK4, sensors,
-//!   telemetry), enabled and moving: < 100 us (a tenth of its 1 ms real-time period).
+//!   telemetry), enabled and moving: < 100 us (a tenth of its 1 ms real-time period); the same
+//!   with the coupled computed torque (the machine's inverse dynamics added): < 100 us too.
 //! - rig host: decode + forward kinematics (warm, all three SGPs) + pad forces + Kalman estimate
 //!   per telemetry message: < 10 us (issue "The live rig").
 //! - rig loopback at 1 kHz (the software rig on its real-time loop, the host's LiveSession on
@@ -284,30 +285,38 @@ fn rig_host(c: &mut Criterion) {
 fn rig_tick(c: &mut Criterion) {
     use scolio_studio::rig::emulator::RigSim;
     use scolio_studio::rig::protocol::{ControllerId, Message, Payload, SetPoint, Target};
-    let mut rig = RigSim::new(1);
-    let target = |p: [f32; 6]| Target {
-        pose: p,
-        duration_s: 1.0,
-    };
-    let command = |sequence: u32| Message {
-        sequence,
-        timestamp_us: 0,
-        payload: Payload::SetPoint(SetPoint {
-            enable: true,
-            probe: false,
-            coupled: false,
-            controller: ControllerId::Mraic,
-            targets: [
-                target([0.0; 6]),
-                target([-0.01, -0.02, 0.01, 0.0, 0.0, 0.0]),
-                target([0.0, 0.0, 0.0, 0.0, 0.0, 0.05]),
-            ],
-        }),
-    };
-    let mut k = 0u32;
-    c.bench_function(
-        "software rig tick: three controllers on the coupled machine and torso",
-        |b| {
+    for (coupled, name) in [
+        (
+            false,
+            "software rig tick: three controllers on the coupled machine and torso",
+        ),
+        (
+            true,
+            "software rig tick, coupled computed torque (set-point byte 3)",
+        ),
+    ] {
+        let mut rig = RigSim::new(1);
+        let target = |p: [f32; 6]| Target {
+            pose: p,
+            duration_s: 1.0,
+        };
+        let command = |sequence: u32| Message {
+            sequence,
+            timestamp_us: 0,
+            payload: Payload::SetPoint(SetPoint {
+                enable: true,
+                probe: false,
+                coupled,
+                controller: ControllerId::Mraic,
+                targets: [
+                    target([0.0; 6]),
+                    target([-0.01, -0.02, 0.01, 0.0, 0.0, 0.0]),
+                    target([0.0, 0.0, 0.0, 0.0, 0.0, 0.05]),
+                ],
+            }),
+        };
+        let mut k = 0u32;
+        c.bench_function(name, |b| {
             b.iter(|| {
                 // A new set-point every 500 ticks keeps it moving and its watchdog quiet.
                 if k.is_multiple_of(500) {
@@ -316,8 +325,8 @@ fn rig_tick(c: &mut Criterion) {
                 k += 1;
                 black_box(rig.tick())
             })
-        },
-    );
+        });
+    }
 }
 
 /// The p99 of arrival-to-frame latency over `messages` telemetry messages of the software rig

@@ -273,3 +273,51 @@ fn plan_run_refuses_a_session_the_plan_lacks_and_a_bad_rig_address() {
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("expected udp://ADDRESS:PORT"), "{err}");
 }
+
+/// A session the host's contact guard interrupts (here a guard at 5 N, where the shipped plan's
+/// last session presses up to 10 N) ends with an error naming the guard, not with a "delivery"
+/// read off a rig that was sent back to rest. The mechanism is `run_session`'s check of
+/// `LiveShared::contact_limit_at`: without it the session ran on and reported the retreat's
+/// rings as achieved (checked once).
+#[test]
+fn a_session_the_contact_guard_interrupts_is_an_error_not_a_delivery() {
+    use scolio_studio::rig::host::{ContactAction, LiveOptions};
+    let (_, plan) = load_plan(std::path::Path::new("assets/plans/shipped_25deg.toml")).unwrap();
+    let moves = scolio_studio::plan::check::resolve_moves(&plan).unwrap();
+    let ex = &plan.machine;
+    let targets = scolio_studio::plan::sgp_targets(ex, &plan.torso, &moves, 1.0);
+    let machine = RigMachine {
+        exoskeleton: ex.clone(),
+        torso: plan.torso.clone(),
+    };
+    let times = SessionTimes {
+        ramp_s: 1.0,
+        hold_s: 1.0,
+        release_s: 1.0,
+    };
+    let rig_socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let host = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
+    let security = common::test_security();
+    let emulator = spawn(
+        rig_socket,
+        host_addr,
+        security.clone(),
+        RigSim::with_machine(1, machine.clone()),
+        LinkFaults::default(),
+        4.0,
+    );
+    let live = LiveSession::start(host, rig_addr, security, machine.clone(), || {}).unwrap();
+    live.wait_paired(Duration::from_secs(2)).unwrap();
+    live.set_options(LiveOptions {
+        contact_limit_n: 5.0,
+        on_contact_limit: ContactAction::Retreat,
+    })
+    .unwrap();
+    live.set_coupling(true);
+    let offsets = targets_to(&machine, &targets, times.ramp_s);
+    let err = run_session(&live, ControllerId::Mraic, &offsets, times, |_| Ok(())).unwrap_err();
+    drop(live);
+    let _ = emulator.join();
+    assert!(err.contains("contact guard"), "{err}");
+}

@@ -130,8 +130,17 @@ pub fn run_session(
     loop {
         std::thread::sleep(Duration::from_millis(5));
         let frames = session.drain_frames();
-        if let Some(e) = session.with(|s| s.error.clone()) {
+        let (error, guard) = session.with(|s| (s.error.clone(), s.contact_limit_at));
+        if let Some(e) = error {
             return Err(format!("the link to the rig failed: {e}"));
+        }
+        // The host's contact guard acted (a pad at its limit): the rig was sent back to rest or
+        // stopped, and what it holds now is not the session's.
+        if let Some(t) = guard {
+            return Err(format!(
+                "a pad reached the contact limit at {t:.2} s of the link: the host's contact \
+                 guard took the rig off the session (docs/protocol.md \"The host's duties\")"
+            ));
         }
         if frames.is_empty() {
             if heard.elapsed() > SILENCE_LIMIT {
