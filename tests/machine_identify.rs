@@ -261,7 +261,7 @@ fn tensing() -> TorsoVariation {
 /// `RingsIdentifier`) fails it on every seed tried (worst 60 to 78 %, mean +19 %), and so does
 /// the probe with its nine sinusoids in phase at the start (13 to 17 % at 2 s on 2 of 8).
 #[test]
-#[ignore = "issue 28's calibrated torso: T4's ring 25-34 % low on y at 2-5 s (seed 1); on the soft top of the chain T4's ring (quasi-static y stiffness about 1100 N/m) is near its level's 0.54 kg at the probe's 1.9-4.6 Hz (resonance about 7 Hz), so the fit reads K - m w^2; T11's and T7's rings stay within 5 %; the identifier needs the level's inertia (or T4 a lower band)"]
+#[ignore = "issue 28's calibrated torso: T4's ring 25-34 % low on y at 2-5 s (seed 1); on the soft top of the chain T4's ring (quasi-static y stiffness about 1100 N/m) is near its level's 0.54 kg at the probe's 1.9-4.6 Hz (resonance about 7 Hz), so the fit reads K - m w^2; T11's and T7's rings stay within 5 %; neither a lower band for T4 (T11 then reads 21 % low at 3.7-4.6 Hz) nor an inertial regressor (34 -> 19 %) is enough, measured 2026-12-22: the level's dynamics must be identified"]
 fn every_rings_stiffness_is_identified_within_10_percent_within_2_s_of_contact() {
     let mut worst = 0.0f64;
     for seed in SEEDS {
@@ -302,7 +302,7 @@ fn every_rings_stiffness_is_identified_within_10_percent_within_2_s_of_contact()
 /// 10 % of its new impedance 2 s after the step, on every seed. The mechanism is the
 /// forgetting: with a memory of 1000 s the bound fails (asserted on 3 seeds).
 #[test]
-#[ignore = "issue 28's calibrated torso: 28 % off after the step (seed 1, T4's ring); on the soft top of the chain T4's ring (quasi-static y stiffness about 1100 N/m) is near its level's 0.54 kg at the probe's 1.9-4.6 Hz (resonance about 7 Hz), so the fit reads K - m w^2; T11's and T7's rings stay within 5 %; the identifier needs the level's inertia (or T4 a lower band)"]
+#[ignore = "issue 28's calibrated torso: 28 % off after the step (seed 1, T4's ring); on the soft top of the chain T4's ring (quasi-static y stiffness about 1100 N/m) is near its level's 0.54 kg at the probe's 1.9-4.6 Hz (resonance about 7 Hz), so the fit reads K - m w^2; T11's and T7's rings stay within 5 %; neither a lower band for T4 (T11 then reads 21 % low at 3.7-4.6 Hz) nor an inertial regressor (34 -> 19 %) is enough, measured 2026-12-22: the level's dynamics must be identified"]
 fn a_stiffness_step_is_followed_at_every_ring_within_2_s() {
     let mut worst = 0.0f64;
     for seed in SEEDS {
@@ -468,7 +468,7 @@ fn rig_identification(seed: u64, probe: bool) -> (f64, f64) {
 /// torso. The mechanism is the probe the set-point's byte switches on: without it the bound
 /// fails (asserted).
 #[test]
-#[ignore = "issue 28's calibrated torso: the host's estimate 29 % off (T4's ring); on the soft top of the chain T4's ring (quasi-static y stiffness about 1100 N/m) is near its level's 0.54 kg at the probe's 1.9-4.6 Hz (resonance about 7 Hz), so the fit reads K - m w^2; T11's and T7's rings stay within 5 %; the identifier needs the level's inertia (or T4 a lower band)"]
+#[ignore = "issue 28's calibrated torso: the host's estimate 29 % off (T4's ring); on the soft top of the chain T4's ring (quasi-static y stiffness about 1100 N/m) is near its level's 0.54 kg at the probe's 1.9-4.6 Hz (resonance about 7 Hz), so the fit reads K - m w^2; T11's and T7's rings stay within 5 %; neither a lower band for T4 (T11 then reads 21 % low at 3.7-4.6 Hz) nor an inertial regressor (34 -> 19 %) is enough, measured 2026-12-22: the level's dynamics must be identified"]
 fn the_host_identifies_the_rigs_torso_from_telemetry() {
     let (before, after) = rig_identification(1, true);
     eprintln!(
@@ -529,7 +529,7 @@ fn the_shipped_varying_torsos_are_the_shipped_torso_with_a_variation() {
 /// each SGP summary's `torso_identified` beside the torso's impedance at its ring (within 10 %
 /// on x and y).
 #[test]
-#[ignore = "issue 28's calibrated torso: T4's ring y identified 645 N/m against 1005; on the soft top of the chain T4's ring (quasi-static y stiffness about 1100 N/m) is near its level's 0.54 kg at the probe's 1.9-4.6 Hz (resonance about 7 Hz), so the fit reads K - m w^2; T11's and T7's rings stay within 5 %; the identifier needs the level's inertia (or T4 a lower band)"]
+#[ignore = "issue 28's calibrated torso: T4's ring y identified 645 N/m against 1005; on the soft top of the chain T4's ring (quasi-static y stiffness about 1100 N/m) is near its level's 0.54 kg at the probe's 1.9-4.6 Hz (resonance about 7 Hz), so the fit reads K - m w^2; T11's and T7's rings stay within 5 %; neither a lower band for T4 (T11 then reads 21 % low at 3.7-4.6 Hz) nor an inertial regressor (34 -> 19 %) is enough, measured 2026-12-22: the level's dynamics must be identified"]
 fn simulate_machine_identify_writes_each_rings_estimate_and_truth() {
     let dir = std::env::temp_dir().join(format!("scolio-machine-identify-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

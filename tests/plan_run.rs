@@ -230,6 +230,27 @@ fn plan_run_sends_a_session_to_the_rig_and_prints_planned_against_achieved() {
     );
 }
 
+/// `scolio plan run PLAN --session N --rig RIG --insecure-v1` in `dir`, expected to be refused
+/// (exit 1): its standard error.
+fn refused_run(dir: &std::path::Path, plan: &str, session: &str, rig: &str) -> String {
+    let out = common::scolio_in(
+        &[
+            "plan",
+            "run",
+            plan,
+            "--session",
+            session,
+            "--rig",
+            rig,
+            "--insecure-v1",
+        ],
+        dir,
+    );
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    err
+}
+
 /// Bad input is refused before anything is sent: a session the plan does not have, a rig
 /// address that is not one.
 #[test]
@@ -237,41 +258,44 @@ fn plan_run_refuses_a_session_the_plan_lacks_and_a_bad_rig_address() {
     let dir = std::env::temp_dir();
     let plan = std::fs::canonicalize("assets/plans/shipped_25deg.toml").unwrap();
     let p = plan.to_str().unwrap();
-    let out = common::scolio_in(
-        &[
-            "plan",
-            "run",
-            p,
-            "--session",
-            "13",
-            "--rig",
-            "udp://127.0.0.1:9",
-            "--insecure-v1",
-        ],
-        &dir,
-    );
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let err = refused_run(&dir, p, "13", "udp://127.0.0.1:9");
     assert!(
         err.contains("--session 13: the plan has sessions 1 to 12"),
         "{err}"
     );
-    let out = common::scolio_in(
-        &[
-            "plan",
-            "run",
-            p,
-            "--session",
-            "1",
-            "--rig",
-            "127.0.0.1:9",
-            "--insecure-v1",
-        ],
-        &dir,
-    );
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let err = refused_run(&dir, p, "1", "127.0.0.1:9");
     assert!(err.contains("expected udp://ADDRESS:PORT"), "{err}");
+}
+
+/// Nothing goes to the rig that the plan's check finds beyond a limit: the shipped plan with a
+/// 5 N pad limit (its last session presses about 10 N on T7's pads) is refused before any
+/// datagram, naming the limit, the pad and the time. The mechanism is `plan run`'s
+/// check (`refuse_beyond_limits`): without it the command goes on to the (absent) rig and
+/// fails on its silence instead (checked once).
+#[test]
+fn plan_run_refuses_a_session_beyond_the_plans_limits_before_sending_anything() {
+    let dir = std::env::temp_dir().join(format!("scolio-plan-run-limits-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("assets/plans/shipped_25deg.toml"))
+        .unwrap()
+        .replace("../../scans", &root.join("scans").display().to_string())
+        .replace(
+            "../exoskeleton",
+            &root.join("assets/exoskeleton").display().to_string(),
+        );
+    let plan = dir.join("strict.toml");
+    std::fs::write(&plan, format!("{text}\n[limits]\ncontact_n = 5.0\n")).unwrap();
+    let err = refused_run(&dir, plan.to_str().unwrap(), "12", "udp://127.0.0.1:9");
+    assert!(
+        err.contains("session 12: pad force passed at T") && err.contains("not sent to the rig"),
+        "{err}"
+    );
+    assert!(
+        !err.contains("plan run: session"),
+        "nothing was started: {err}"
+    );
 }
 
 /// A session the host's contact guard interrupts (here a guard at 5 N, where the shipped plan's

@@ -153,6 +153,35 @@ pub(super) fn plan_command(args: &PlanArgs) -> Result<u8, String> {
     }
 }
 
+/// Nothing goes to the rig that the plan's check finds beyond a limit: the session's inverse
+/// dynamics (stroke, actuator force, pad force, condition) and its hold (pad pressure, the
+/// kyphosis' change, C7's offset), as `plan check` judges them.
+fn refuse_beyond_limits(
+    plan: &crate::plan::Plan,
+    moves: &[VertebraMove; 3],
+    index: usize,
+) -> Result<(), String> {
+    use crate::plan::check::{hold_limits, inverse_dynamics_peaks, trajectory_of};
+    let session = plan.sessions[index];
+    let trajectory = trajectory_of(plan, moves, &session)?;
+    let hold = crate::plan::spine_at_hold(plan, moves, session.fraction)?;
+    let peaks = inverse_dynamics_peaks(plan, &trajectory)?;
+    let at_hold = hold_limits(plan, &hold, session.ramp_s);
+    match peaks.iter().chain(&at_hold).find(|p| p.passed()) {
+        None => Ok(()),
+        Some(p) => Err(format!(
+            "session {}: {} passed at {} at t = {:.2} s ({:.1} against {:.1} {}), as `scolio plan check` finds it: not sent to the rig",
+            index + 1,
+            p.limit,
+            p.at,
+            p.t_s,
+            p.peak,
+            p.allowed,
+            p.unit
+        )),
+    }
+}
+
 /// The exit code of a session that ran but left a ring further than the tolerance from its plan.
 pub const NOT_DELIVERED: u8 = 4;
 
@@ -188,6 +217,7 @@ fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
     };
     let session = plan.sessions[index];
     let moves = crate::plan::check::resolve_moves(&plan)?;
+    refuse_beyond_limits(&plan, &moves, index)?;
     let ex = &plan.machine;
     let targets = crate::plan::sgp_targets(ex, &plan.torso, &moves, session.fraction);
     let machine = crate::rig::envelope::RigMachine {

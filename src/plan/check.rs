@@ -886,7 +886,7 @@ pub const HOLD_LIMIT_NAMES: [&str; 3] = ["pad pressure", "kyphosis change", "C7 
 /// The limits on the spine and the skin at a hold (`t_s` its start): each pad's pressure
 /// against `pressure_kpa`, the kyphosis T4-T12's change from the patient's, C7's offset from the
 /// line through S1.
-fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> Vec<LimitPeak> {
+pub(crate) fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> Vec<LimitPeak> {
     let l = &plan.limits;
     let mut pressure = LimitPeak::new(HOLD_LIMIT_NAMES[0], "kPa", l.pressure_kpa);
     for (i, p) in hold.pad_pressure_kpa.iter().enumerate() {
