@@ -404,7 +404,9 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     // The rig emulator on loopback, started once the studio is ready (its clock runs from
     // here: on a loaded machine the first simulation alone can take seconds); the studio
     // binds the port the rig sends to.
-    let (host_addr, rig_addr, emulator) = software_rig(5, 8.0);
+    // 15 s: the steps below take up to 11 s where 17 other studio tests share two cores, and a
+    // rig that has ended refuses the set-point (8 s failed there once).
+    let (host_addr, rig_addr, emulator) = software_rig(5, 15.0);
     app.study.live.bind = host_addr.to_string();
     app.study.live.rig = rig_addr.to_string();
     app.study.live.key = Some(live_key());
@@ -439,7 +441,10 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     h.state_mut().live.as_mut().unwrap().control.targets[2] = [0.0, 0.0, 0.0, 0.0, 0.0, 35.0];
     h.get_by_label("Enable and send").click();
     h.step();
-    let sent = h.state().live.as_ref().unwrap().control.sent.unwrap();
+    let control = &h.state().live.as_ref().unwrap().control;
+    let sent = control
+        .sent
+        .unwrap_or_else(|| panic!("nothing sent: {}", control.message));
     assert!(sent.enable);
     assert!(sent.targets[2].pose[5] <= 20f32.to_radians() + 1e-6);
     assert!(
@@ -705,7 +710,10 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
     // "to rig 12": the last session, all of the correction, in its 2 s ramp.
     h.get_by_label("to rig 12").click();
     h.step();
-    let sent = h.state().live.as_ref().unwrap().control.sent.unwrap();
+    let control = &h.state().live.as_ref().unwrap().control;
+    let sent = control
+        .sent
+        .unwrap_or_else(|| panic!("nothing sent: {}", control.message));
     assert!(sent.enable);
     assert!((sent.targets[1].duration_s - 2.0).abs() < 1e-6);
     let planned = c.moves[1].coronal_mm * 1e-3;
