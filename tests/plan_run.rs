@@ -6,12 +6,39 @@
 mod common;
 
 use scolio_studio::plan::file::load_plan;
-use scolio_studio::rig::emulator::{LinkFaults, RigMachine, RigSim, spawn};
+use scolio_studio::rig::emulator::{EmulatorReport, LinkFaults, RigMachine, RigSim, spawn};
 use scolio_studio::rig::host::LiveSession;
 use scolio_studio::rig::protocol::ControllerId;
 use scolio_studio::rig::session_run::{SessionTimes, run_session, targets_to};
 use std::net::UdpSocket;
 use std::time::Duration;
+
+/// `rig` on its real-time loop over loopback for `seconds`, and a host paired with it (the tests'
+/// pairing key) that takes it to be `machine`.
+fn paired(
+    rig: RigSim,
+    machine: RigMachine,
+    seconds: f64,
+) -> (
+    LiveSession,
+    std::thread::JoinHandle<std::io::Result<(EmulatorReport, RigSim)>>,
+) {
+    let rig_socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let host = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
+    let security = common::test_security();
+    let emulator = spawn(
+        rig_socket,
+        host_addr,
+        security.clone(),
+        rig,
+        LinkFaults::default(),
+        seconds,
+    );
+    let live = LiveSession::start(host, rig_addr, security, machine, || {}).unwrap();
+    live.wait_paired(Duration::from_secs(2)).unwrap();
+    (live, emulator)
+}
 
 /// Session 12 of the shipped plan (the whole correction, 2 s ramp, 5 s hold, 2 s release) on
 /// the software rig with MRAIC and the coupled computed torque, followed from a host.
@@ -40,23 +67,10 @@ fn a_session_of_the_shipped_plan_reaches_its_rings_within_1_mm_and_its_vertebrae
         release_s: session.release_s,
     };
     let seconds = times.ramp_s + times.hold_s + times.release_s + 1.5;
-    let rig_socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let host = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
     let mut rig = RigSim::with_machine(1, machine.clone());
     rig.log.reserve((seconds * 1000.0) as usize + 10);
     rig.torso_log.reserve((seconds * 1000.0) as usize + 10);
-    let security = common::test_security();
-    let emulator = spawn(
-        rig_socket,
-        host_addr,
-        security.clone(),
-        rig,
-        LinkFaults::default(),
-        seconds,
-    );
-    let live = LiveSession::start(host, rig_addr, security, machine, || {}).unwrap();
-    live.wait_paired(Duration::from_secs(2)).unwrap();
+    let (live, emulator) = paired(rig, machine, seconds);
     live.set_coupling(true);
     let mut frames = 0usize;
     let mut kept = Vec::new();
@@ -319,20 +333,11 @@ fn a_session_the_contact_guard_interrupts_is_an_error_not_a_delivery() {
         hold_s: 1.0,
         release_s: 1.0,
     };
-    let rig_socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let host = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
-    let security = common::test_security();
-    let emulator = spawn(
-        rig_socket,
-        host_addr,
-        security.clone(),
+    let (live, emulator) = paired(
         RigSim::with_machine(1, machine.clone()),
-        LinkFaults::default(),
+        machine.clone(),
         4.0,
     );
-    let live = LiveSession::start(host, rig_addr, security, machine.clone(), || {}).unwrap();
-    live.wait_paired(Duration::from_secs(2)).unwrap();
     live.set_options(LiveOptions {
         contact_limit_n: 5.0,
         on_contact_limit: ContactAction::Retreat,

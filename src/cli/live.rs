@@ -118,6 +118,15 @@ pub struct RigEmulatorArgs {
     pub link: LinkArgs,
 }
 
+/// A front end's `udp://ADDRESS:PORT` argument (`flag` names it in the error).
+pub(super) fn udp_address(flag: &str, value: &str) -> Result<std::net::SocketAddr, String> {
+    value
+        .strip_prefix("udp://")
+        .ok_or(format!("{flag} {value}: expected udp://ADDRESS:PORT"))?
+        .parse()
+        .map_err(|e| format!("{flag} {value}: {e}"))
+}
+
 /// The rig's machine: `path`, or the shipped patient's.
 pub(super) fn rig_machine(
     path: Option<&std::path::Path>,
@@ -484,11 +493,7 @@ fn record_live(
     use crate::rig::host::LiveSession;
     use crate::rig::protocol::{ControllerId, Target};
     use std::time::{Duration, Instant};
-    let bind: std::net::SocketAddr = source
-        .strip_prefix("udp://")
-        .ok_or(format!("--source {source}: expected udp://ADDRESS:PORT"))?
-        .parse()
-        .map_err(|e| format!("--source {source}: {e}"))?;
+    let bind = udp_address("--source", source)?;
     if !(args.duration.is_finite() && args.duration > 0.0) {
         return Err(format!("--duration {} must be positive", args.duration));
     }
@@ -501,13 +506,7 @@ fn record_live(
     // The controller given (or the study's); without one, the rig's own.
     let chosen = match args.spec.controller_choice()? {
         None => None,
-        Some(c) => Some(match c.single()? {
-            crate::sim::request::ControllerKind::Ic => ControllerId::Ic,
-            crate::sim::request::ControllerKind::Mraic => ControllerId::Mraic,
-            crate::sim::request::ControllerKind::Vic => {
-                return Err("the rig runs ic or mraic; vic is a simulation's".into());
-            }
-        }),
+        Some(c) => Some(crate::rig::envelope::rig_controller(c.single()?)?),
     };
     let mut gains: [Vec<(String, f64)>; 3] = Default::default();
     if let Some(study) = args.spec.study()? {

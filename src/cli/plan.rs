@@ -153,49 +153,13 @@ pub(super) fn plan_command(args: &PlanArgs) -> Result<u8, String> {
     }
 }
 
-/// Nothing goes to the rig that the plan's check finds beyond a limit: the session's inverse
-/// dynamics (stroke, actuator force, pad force, condition) and its hold (pad pressure, the
-/// kyphosis' change, C7's offset), as `plan check` judges them.
-fn refuse_beyond_limits(
-    plan: &crate::plan::Plan,
-    moves: &[VertebraMove; 3],
-    index: usize,
-) -> Result<(), String> {
-    use crate::plan::check::{hold_limits, inverse_dynamics_peaks, trajectory_of};
-    let session = plan.sessions[index];
-    let trajectory = trajectory_of(plan, moves, &session)?;
-    let hold = crate::plan::spine_at_hold(plan, moves, session.fraction)?;
-    let peaks = inverse_dynamics_peaks(plan, &trajectory)?;
-    let at_hold = hold_limits(plan, &hold, session.ramp_s);
-    match peaks.iter().chain(&at_hold).find(|p| p.passed()) {
-        None => Ok(()),
-        Some(p) => Err(format!(
-            "session {}: {} passed at {} at t = {:.2} s ({:.1} against {:.1} {}), as `scolio plan check` finds it: not sent to the rig",
-            index + 1,
-            p.limit,
-            p.at,
-            p.t_s,
-            p.peak,
-            p.allowed,
-            p.unit
-        )),
-    }
-}
-
 /// The exit code of a session that ran but left a ring further than the tolerance from its plan.
 pub const NOT_DELIVERED: u8 = 4;
 
 /// `scolio plan run PLAN --session N --rig udp://..`.
 fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
-    use crate::rig::protocol::ControllerId;
     use crate::rig::session_run::{SessionTimes, run_session};
-    use crate::sim::request::ControllerKind;
-    let rig: std::net::SocketAddr = a
-        .rig
-        .strip_prefix("udp://")
-        .ok_or(format!("--rig {}: expected udp://ADDRESS:PORT", a.rig))?
-        .parse()
-        .map_err(|e| format!("--rig {}: {e}", a.rig))?;
+    let rig = super::live::udp_address("--rig", &a.rig)?;
     let (_, plan) = load_plan(&a.plan).map_err(|e| e.to_string())?;
     let index = a
         .session
@@ -206,18 +170,19 @@ fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
             a.session,
             plan.sessions.len()
         ))?;
-    let controller = match plan.control.controller {
-        ControllerKind::Ic => ControllerId::Ic,
-        ControllerKind::Mraic => ControllerId::Mraic,
-        ControllerKind::Vic => {
-            return Err(
-                "the plan's controller is vic, a simulation's: the rig runs ic or mraic".into(),
-            );
-        }
-    };
+    let controller = crate::rig::envelope::rig_controller(plan.control.controller)
+        .map_err(|e| format!("the plan's controller: {e}"))?;
     let session = plan.sessions[index];
-    let moves = crate::plan::check::resolve_moves(&plan)?;
-    refuse_beyond_limits(&plan, &moves, index)?;
+    // Nothing goes to the rig that the plan's check finds beyond a limit (its inverse dynamics
+    // and its hold, as `plan check` judges them; the closed loop is the rig's own here).
+    let check = crate::plan::check::check_at(&plan, crate::plan::check::Depth::Preview, &|| true)?;
+    let moves = check.moves;
+    if let Some(v) = check.sessions[index].first_violation() {
+        return Err(format!(
+            "session {}: {} passed at {} at t = {:.2} s ({}: {:.1} against {:.1}), as `scolio plan check` finds it: not sent to the rig",
+            v.session, v.limit, v.at, v.t_s, v.by, v.value, v.allowed
+        ));
+    }
     let ex = &plan.machine;
     let targets = crate::plan::sgp_targets(ex, &plan.torso, &moves, session.fraction);
     let machine = crate::rig::envelope::RigMachine {

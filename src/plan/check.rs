@@ -828,7 +828,8 @@ pub fn check_with(
         }),
         _ => None,
     };
-    let first_violation = unreachable.or_else(|| sessions.iter().find_map(first_in));
+    let first_violation =
+        unreachable.or_else(|| sessions.iter().find_map(SessionCheck::first_violation));
     let last = *plan.sessions.last().expect("at least one session");
     // A last session at the full correction already had the analysis the bisection starts
     // with: within every limit there, the fraction is 1 without running it again.
@@ -886,7 +887,7 @@ pub const HOLD_LIMIT_NAMES: [&str; 3] = ["pad pressure", "kyphosis change", "C7 
 /// The limits on the spine and the skin at a hold (`t_s` its start): each pad's pressure
 /// against `pressure_kpa`, the kyphosis T4-T12's change from the patient's, C7's offset from the
 /// line through S1.
-pub(crate) fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> Vec<LimitPeak> {
+fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> Vec<LimitPeak> {
     let l = &plan.limits;
     let mut pressure = LimitPeak::new(HOLD_LIMIT_NAMES[0], "kPa", l.pressure_kpa);
     for (i, p) in hold.pad_pressure_kpa.iter().enumerate() {
@@ -923,56 +924,60 @@ pub(crate) fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> V
     vec![pressure, kyphosis, c7]
 }
 
-/// The earliest limit passed in a session: the inverse dynamics' or the closed loop's, or the
-/// closed loop's stop.
-fn first_in(s: &SessionCheck) -> Option<Violation> {
-    let mut found: Option<Violation> = None;
-    let mut consider = |by: &'static str, p: &LimitPeak| {
-        if p.passed() && found.as_ref().is_none_or(|f| p.t_s < f.t_s) {
-            found = Some(Violation {
-                session: s.session,
-                by,
-                limit: p.limit.to_string(),
-                at: p.at.clone(),
-                t_s: p.t_s,
-                value: p.peak,
-                allowed: p.allowed,
-            });
+impl SessionCheck {
+    /// The earliest limit passed in the session: the inverse dynamics', the closed loop's or
+    /// the hold's, or the analysis' failure or the closed loop's stop (what `plan check` and
+    /// `plan run` refuse a session for).
+    pub fn first_violation(&self) -> Option<Violation> {
+        let s = self;
+        let mut found: Option<Violation> = None;
+        let mut consider = |by: &'static str, p: &LimitPeak| {
+            if p.passed() && found.as_ref().is_none_or(|f| p.t_s < f.t_s) {
+                found = Some(Violation {
+                    session: s.session,
+                    by,
+                    limit: p.limit.to_string(),
+                    at: p.at.clone(),
+                    t_s: p.t_s,
+                    value: p.peak,
+                    allowed: p.allowed,
+                });
+            }
+        };
+        for p in &s.inverse_dynamics {
+            consider("inverse dynamics", p);
         }
-    };
-    for p in &s.inverse_dynamics {
-        consider("inverse dynamics", p);
-    }
-    for p in s.closed_loop.iter().flat_map(|c| &c.limits) {
-        consider("closed loop", p);
-    }
-    for p in &s.hold_limits {
-        consider("at the hold", p);
-    }
-    if found.is_none() {
-        if let Some(e) = &s.inverse_dynamics_error {
-            found = Some(Violation {
-                session: s.session,
-                by: "inverse dynamics",
-                limit: "analysis".into(),
-                at: e.clone(),
-                t_s: 0.0,
-                value: f64::NAN,
-                allowed: f64::NAN,
-            });
-        } else if let Some(cl) = &s.closed_loop
-            && let Some(e) = &cl.stopped
-        {
-            found = Some(Violation {
-                session: s.session,
-                by: "closed loop",
-                limit: "run stopped".into(),
-                at: e.clone(),
-                t_s: cl.limits[0].t_s,
-                value: f64::NAN,
-                allowed: f64::NAN,
-            });
+        for p in s.closed_loop.iter().flat_map(|c| &c.limits) {
+            consider("closed loop", p);
         }
+        for p in &s.hold_limits {
+            consider("at the hold", p);
+        }
+        if found.is_none() {
+            if let Some(e) = &s.inverse_dynamics_error {
+                found = Some(Violation {
+                    session: s.session,
+                    by: "inverse dynamics",
+                    limit: "analysis".into(),
+                    at: e.clone(),
+                    t_s: 0.0,
+                    value: f64::NAN,
+                    allowed: f64::NAN,
+                });
+            } else if let Some(cl) = &s.closed_loop
+                && let Some(e) = &cl.stopped
+            {
+                found = Some(Violation {
+                    session: s.session,
+                    by: "closed loop",
+                    limit: "run stopped".into(),
+                    at: e.clone(),
+                    t_s: cl.limits[0].t_s,
+                    value: f64::NAN,
+                    allowed: f64::NAN,
+                });
+            }
+        }
+        found
     }
-    found
 }

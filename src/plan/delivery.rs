@@ -157,7 +157,7 @@ impl Delivery {
             out,
             "  pads (N, as the sensors read them, + pushing): planned / measured / the model at the measured rings"
         );
-        for (k, name) in ["T11", "T7", "T4"].iter().enumerate() {
+        for (k, name) in RING_NAMES[1..].iter().enumerate() {
             let row = |v: &[f64]| {
                 v[6 * k..6 * k + 6]
                     .iter()

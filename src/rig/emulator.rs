@@ -167,12 +167,6 @@ impl RigSim {
         &self.machine
     }
 
-    /// The torso's true state (the software rig knows where its vertebrae are; a real rig
-    /// measures none of it).
-    pub fn torso_state(&self) -> &crate::model::coupled_torso::TorsoState {
-        &self.state.torso
-    }
-
     /// Apply a command from the host (already validated by the link). Returns an error message
     /// for a command the rig refuses (gains out of range): it is not applied.
     pub fn apply(&mut self, msg: &Message) -> Result<(), String> {

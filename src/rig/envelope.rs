@@ -213,6 +213,17 @@ pub fn preset_controllers(sgp: &crate::model::sgp::Sgp) -> (ImpedanceController,
     )
 }
 
+/// The rig's controller for a run's: IC or MRAIC (the rings' variable impedance is a
+/// simulation's, which the rig does not run).
+pub fn rig_controller(kind: crate::sim::request::ControllerKind) -> Result<ControllerId, String> {
+    use crate::sim::request::ControllerKind;
+    match kind {
+        ControllerKind::Ic => Ok(ControllerId::Ic),
+        ControllerKind::Mraic => Ok(ControllerId::Mraic),
+        ControllerKind::Vic => Err("the rig runs ic or mraic; vic is a simulation's".into()),
+    }
+}
+
 /// The parameter names of a gains message's slots, in the documented order.
 pub fn gain_names(controller: ControllerId) -> Vec<String> {
     let groups: &[&str] = match controller {
