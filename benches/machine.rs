@@ -68,12 +68,18 @@ fn machine(c: &mut Criterion) {
         b.iter(|| rk4_step(&ex, Some(&torso), black_box(&state), &tau, 1e-3).unwrap())
     });
     // Target < 50 us (issue 28): the whole chain's static equilibrium (102 dof, the pads'
-    // contact set by Newton), at a three-point push where some pads leave the skin.
+    // contact set by Newton, each solve through the condensed spine), at a three-point push
+    // where some pads leave the skin. Beside it, reported: the same through the banded solve
+    // of the whole chain (the tests' second formulation).
     let mut pushed = torso.ring_rest;
     pushed[1].position.y -= torso.levels[1].centre.y * 0.8;
     c.bench_function("spine chain equilibrium (102 dof, pads on and off)", |b| {
         b.iter(|| torso.chain_equilibrium(black_box(&pushed)).unwrap())
     });
+    c.bench_function(
+        "spine chain equilibrium, banded solve of the whole chain",
+        |b| b.iter(|| torso.banded_equilibrium(black_box(&pushed)).unwrap()),
+    );
     // Target: < 100 ms for the run, < 20 us per tick (3001 ticks).
     let req = MachineRunRequest::new(MachineRun::M, ControllerKind::Mraic);
     let (sc, mut controllers) = prepare_machine(&ex, Some(&torso), &req).unwrap();

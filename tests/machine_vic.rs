@@ -170,7 +170,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// balance, with the energy the stroke floor forced past the tank small. The mechanism is the stiffness following the identified torso: pinned at
 /// the fixed impedance's 40,000 N/m (kd_min = kd_max) it is ic-rings again (asserted).
 #[test]
-#[ignore = "issue 28's calibrated torso: VIC's peak pad reaches 88.3 N on seed 8 (over the 70 N limit; the run does not stop there by design of the study), following T4's biased estimate; not to be claimed until the identification at T4 is fixed"]
+#[ignore = "issue 28's calibrated torso: the identification at T4 now holds (the levels' inertia corrected, 4.6 % worst over 20 seeds), but this study's baseline does not: ic-rings on seed 8 runs limb 4 into its stroke end at 3.185 s (80.35 mm against 80.37), measured 2026-12-22; the band study is to be re-derived on the chain"]
 fn the_rings_variable_impedance_keeps_t7_in_its_band_when_the_patient_tenses() {
     let (ex, torso) = shipped();
     let study = step_study();

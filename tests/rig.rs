@@ -586,7 +586,7 @@ fn live_session(
 }
 
 #[test]
-#[ignore = "issue 28's calibrated torso: the counts are exact, but the realised impedance leaves the 0.2-0.9 Kd range this asserts of the estimate; to be re-derived with the identification at T4"]
+#[ignore = "issue 28's calibrated torso: the counts are exact, but the realised impedance (the paper's Kalman estimate of what the loop realises, not the torso's identification) leaves the 0.2-0.9 Kd range this asserts of it; to be re-derived on the chain"]
 fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_estimate_stays_sane()
 {
     let seconds = 3.0;

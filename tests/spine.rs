@@ -63,8 +63,9 @@ fn uncalibrated(torso: &CoupledTorso) -> CoupledTorso {
     torso.with_chain(chain)
 }
 
-/// The static stiffness at ring k along axis j by the equilibrium (the levels and every
-/// vertebra re-solved at each side of a 1 um move), against `ring_impedance`'s linearisation.
+/// The static stiffness at ring k along axis j by the equilibrium of the whole chain (the banded
+/// solve: the levels and every vertebra re-solved at each side of a 1 um move), against
+/// `ring_impedance`'s linearisation of the condensed spine.
 #[test]
 fn the_ring_impedance_is_the_equilibriums_stiffness() {
     let (_, torso) = shipped_machine();
@@ -76,7 +77,7 @@ fn the_ring_impedance_is_the_equilibriums_stiffness() {
             let force = |sign: f64| {
                 let mut rings = rest;
                 rings[k].position[j] += sign * h;
-                let e = torso.chain_equilibrium(&rings).unwrap();
+                let e = torso.banded_equilibrium(&rings).unwrap();
                 torso.wrench_of_pads(k, &rings[k], &e.pads[k])[j]
             };
             let fd = (force(1.0) - force(-1.0)) / (2.0 * h);
@@ -124,8 +125,8 @@ fn the_condensed_spine_is_the_whole_chain_in_statics() {
     let (_, torso) = shipped_machine();
     for s in [0.2, 0.6, 1.0] {
         let rings = three_point(&torso, s);
-        let full = torso.chain_equilibrium(&rings).unwrap();
-        let cond = torso.condensed_equilibrium(&rings).unwrap();
+        let full = torso.banded_equilibrium(&rings).unwrap();
+        let cond = torso.chain_equilibrium(&rings).unwrap();
         let lifted = full
             .pads
             .iter()
@@ -141,7 +142,7 @@ fn the_condensed_spine_is_the_whole_chain_in_statics() {
         eprintln!("push {s}: {lifted} pads off the skin");
     }
     // At the full push some pad has left the skin: the contact set was exercised.
-    let full = torso.chain_equilibrium(&three_point(&torso, 1.0)).unwrap();
+    let full = torso.banded_equilibrium(&three_point(&torso, 1.0)).unwrap();
     assert!(
         full.pads
             .iter()

@@ -705,7 +705,7 @@ pub(super) fn machine_outcome(
     };
     req.stop_at_contact_limit = spec.contact_limit == ContactLimitChoice::Stop;
     if torso_options.identify {
-        req.identify = Some(Default::default());
+        req.identify = Some(crate::control::identify::IdentifySettings::rings());
     }
     if torso_options.probe {
         req.probe = Some(crate::sim::machine_loop::machine_default_probe());

@@ -48,6 +48,9 @@ pub struct IdentifySettings {
     /// have reached it for a whole memory, before an estimate is given (before contact there is
     /// nothing to identify, and the first memory in contact still holds samples from before).
     pub contact_force_n: f64,
+    /// The rings' fits corrected for the levels' inertia at the probe's frequencies
+    /// ([`LevelInertia`]), where the identifier is given the torso's model and the probe.
+    pub level_inertia: bool,
 }
 
 impl Default for IdentifySettings {
@@ -62,11 +65,25 @@ impl Default for IdentifySettings {
             highpass_hz: 0.8,
             rest_memory_s: 0.1,
             contact_force_n: 0.5,
+            level_inertia: true,
         }
     }
 }
 
 impl IdentifySettings {
+    /// The machine's rings' identification ([`RingsIdentifier`]): the defaults with a 1 s
+    /// memory. The rings' probe starts at 0.9 Hz and its nine frequencies, 0.5 Hz apart, are
+    /// told apart over about 2 s (`sim::machine_loop::machine_default_probe`): a 0.5 s memory
+    /// holds under half a period of the lowest, and the worst ring's estimate over 20 seeds was
+    /// 5.6 % at 0.75 s and 4.6 % at 1 s (docs/results.md). The single SGP's probe is faster and
+    /// keeps 0.5 s.
+    pub fn rings() -> Self {
+        Self {
+            memory_s: 1.0,
+            ..Self::default()
+        }
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         for (name, v) in [
             ("memory_s", self.memory_s),
@@ -644,6 +661,69 @@ pub struct RingsIdentifier {
     rings: [TorsoIdentifier; 3],
     /// Ring k's F_x, F_y, F_z on [d_k, v_k, d_others, v_others] (scaled), one covariance.
     translation: [MultiRls<18, 3>; 3],
+    /// What the levels' inertia takes off each ring's fit at the probe's frequencies (zero
+    /// unless given: [`RingsIdentifier::with_level_inertia`]).
+    inertia: LevelInertia,
+}
+
+/// What the torso's levels' inertia takes off the impedance a ring's fit reads at the probe's
+/// frequencies, per ring (T11, T7, T4) and axis: the static impedance (`ring_impedance`, the
+/// truth an estimate is of) less the dynamic one at the axis's frequency
+/// (`ring_dynamic_impedance`), from the host's model of the torso. A ring moving at f drags its
+/// level's mass through the pads, and the force it reads is about K - m (2 pi f)^2 (on the
+/// calibrated torso T4's y stiffness reads 28 % low at 3.25 Hz): the fit's coefficient of its
+/// own motion, with the others held, is Re Z(i 2 pi f), which the model gives exactly. The
+/// correction is the model's, so it is exact where the patient's levels are the model's, and
+/// first order where the tissue's stiffness differs (the mass term it removes does not depend on
+/// it); docs/model.md, "Torso identification".
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LevelInertia {
+    /// Added to each ring's fitted stiffness on x, y, z (N/m); rotations 0.
+    pub stiffness: [Vec6; 3],
+    /// Added to each ring's fitted damping (N s/m).
+    pub damping: [Vec6; 3],
+}
+
+impl LevelInertia {
+    /// The correction for a probe moving ring k's axis j (x, y, z of {H}) at `frequency_hz[k][j]`
+    /// (0: not probed, no correction), from `torso` (the host's model: its variation is left
+    /// out) with the rings at rest. An error where the model has no impedance there.
+    pub fn of_torso(
+        torso: &crate::model::coupled_torso::CoupledTorso,
+        frequency_hz: &[[f64; 3]; 3],
+    ) -> Result<Self, String> {
+        Self::of_torso_at(torso, &torso.ring_rest, frequency_hz)
+    }
+
+    /// [`LevelInertia::of_torso`] with the rings at `rings` (poses in {H}): the operating point
+    /// the estimates are of (a hold's targets), where the pads in contact may not be the rest's.
+    pub fn of_torso_at(
+        torso: &crate::model::coupled_torso::CoupledTorso,
+        rings: &[crate::model::pose::Pose; 3],
+        frequency_hz: &[[f64; 3]; 3],
+    ) -> Result<Self, String> {
+        let mut nominal = torso.clone();
+        nominal.variation = Default::default();
+        nominal.time = 0.0;
+        let rest = *rings;
+        let mut out = Self::default();
+        for (k, f) in frequency_hz.iter().enumerate() {
+            let none =
+                || format!("the torso has no impedance at ring {k}: its levels are not held there");
+            let (ks, cs) = nominal.ring_impedance(k, &rest).ok_or_else(none)?;
+            for (j, &hz) in f.iter().enumerate() {
+                if hz == 0.0 {
+                    continue;
+                }
+                let (kd, cd) = nominal
+                    .ring_dynamic_impedance(k, &rest, hz)
+                    .ok_or_else(|| format!("probe frequency {hz} Hz must be finite and > 0"))?;
+                out.stiffness[k][j] = ks[(j, j)] - kd[(j, j)];
+                out.damping[k][j] = cs[(j, j)] - cd[(j, j)];
+            }
+        }
+        Ok(out)
+    }
 }
 
 impl RingsIdentifier {
@@ -651,11 +731,34 @@ impl RingsIdentifier {
         Ok(Self {
             rings: [TorsoIdentifier::new(settings)?; 3],
             translation: [MultiRls::new(settings.p0); 3],
+            inertia: LevelInertia::default(),
         })
+    }
+
+    /// This identifier with each ring's fit corrected by `inertia` (where the settings'
+    /// `level_inertia` is on; otherwise unchanged).
+    pub fn with_level_inertia(mut self, inertia: LevelInertia) -> Self {
+        if self.settings().level_inertia {
+            self.inertia = inertia;
+        }
+        self
     }
 
     pub fn settings(&self) -> IdentifySettings {
         self.rings[0].settings
+    }
+
+    /// Change the correction for the levels' inertia (where the settings' `level_inertia` is
+    /// on): the rings' operating point moved. The fits are kept.
+    pub fn set_level_inertia(&mut self, inertia: LevelInertia) {
+        if self.settings().level_inertia {
+            self.inertia = inertia;
+        }
+    }
+
+    /// The correction for the levels' inertia this identifier applies (zero where none).
+    pub fn level_inertia(&self) -> LevelInertia {
+        self.inertia
     }
 
     /// One tick of the three rings (each ring's pose, rate and wrench as
@@ -715,8 +818,8 @@ impl RingsIdentifier {
         let (mut kk, mut cc) = (Vec6::zeros(), Vec6::zeros());
         let theta = &self.translation[k].theta;
         for j in 0..3 {
-            kk[j] = theta[(j, j)] / s.length_scale;
-            cc[j] = theta[(j + 3, j)] / s.rate_scale;
+            kk[j] = theta[(j, j)] / s.length_scale + self.inertia.stiffness[k][j];
+            cc[j] = theta[(j + 3, j)] / s.rate_scale + self.inertia.damping[k][j];
         }
         self.rings[k].rotation_impedance(&mut kk, &mut cc);
         (kk, cc)

@@ -20,7 +20,7 @@
 //! ([`band_stiffness`]), paid for by the ring's energy tank ([`Tank`]), and never below the
 //! stiffness that keeps the ring's yield inside the strokes (the stroke floor, below).
 
-use super::identify::{IdentifySettings, RingsIdentifier, TorsoEstimate, ring_chi};
+use super::identify::{IdentifySettings, LevelInertia, RingsIdentifier, TorsoEstimate, ring_chi};
 use super::impedance::ImpedanceGains;
 use super::variable_impedance::{
     Tank, VariableImpedanceGains, band_stiffness, identification_error,
@@ -129,6 +129,13 @@ impl RingVariable {
             tanks: [Tank::new(&gains); 3],
             estimate: [TorsoEstimate::default(); 3],
         })
+    }
+
+    /// This controller with its identification corrected for the levels' inertia
+    /// ([`RingsIdentifier::with_level_inertia`]), kept across resets.
+    pub fn with_level_inertia(mut self, inertia: LevelInertia) -> Self {
+        self.identifier = self.identifier.with_level_inertia(inertia);
+        self
     }
 
     /// The torso identified at each ring, as the controller last saw it.
@@ -328,8 +335,10 @@ impl MachineController for RingImpedanceController {
     fn reset(&mut self) {
         self.gains = self.base;
         if let Some(v) = self.variable.as_mut() {
+            let inertia = v.identifier.level_inertia();
             v.identifier = RingsIdentifier::new(v.identifier.settings())
-                .expect("settings checked when it was made");
+                .expect("settings checked when it was made")
+                .with_level_inertia(inertia);
             v.tanks = v.gains.map(|g| Tank::new(&g));
             v.estimate = [TorsoEstimate::default(); 3];
         }

@@ -450,20 +450,14 @@ impl CoupledTorso {
     /// {H}): every vertebra, the levels and the pads, each pad on the skin or not (it pushes and
     /// never pulls: module). The energy (the chain's strain and each pad's potential) is convex
     /// and piecewise quadratic in the nodes; Newton's method on it fixes the pads in contact,
-    /// solves the chain with those pads (one banded solve of the 102 dof, block tridiagonal),
-    /// and stops when the pads in contact at the solution are the ones it assumed: that
-    /// solution is then exact. A step that would change the contact set is cut back until the
-    /// energy falls (so it converges).
+    /// solves the chain with those pads, and stops when the pads in contact at the solution are
+    /// the ones it assumed: that solution is then exact. A step that would change the contact
+    /// set is cut back until the energy falls (so it converges). Each solve is the condensed
+    /// spine's: an 18 x 18 dense solve on the levels, every other vertebra recovered from them
+    /// (exact in statics, where the loads are on the levels: Guyan's condensation, docs/model.md;
+    /// a third of the banded solve's time). [`CoupledTorso::banded_equilibrium`] is the same
+    /// iteration through the banded solve of the whole chain (the tests' second formulation).
     pub fn chain_equilibrium(&self, rings: &[Pose; 3]) -> Option<ChainEquilibrium> {
-        self.equilibrium_with(rings, |extra, load| {
-            self.chain.solve_loaded(self.spine_scale, extra, load)
-        })
-    }
-
-    /// [`CoupledTorso::chain_equilibrium`] through the condensed spine instead of the whole
-    /// chain: an 18 x 18 dense solve on the levels, every other vertebra recovered from them
-    /// (the tests' second formulation; equal in statics, where the loads are on the levels).
-    pub fn condensed_equilibrium(&self, rings: &[Pose; 3]) -> Option<ChainEquilibrium> {
         self.equilibrium_with(rings, |extra, load| {
             let mut a = self.chain.condensed_stiffness() * self.spine_scale;
             for (k, e) in extra.iter().enumerate() {
@@ -474,6 +468,14 @@ impl CoupledTorso {
             let u = a.cholesky()?.solve(&q);
             let levels = std::array::from_fn(|k| Vec6::from_fn(|i, _| u[6 * k + i]));
             Some(self.chain.recover(&levels))
+        })
+    }
+
+    /// [`CoupledTorso::chain_equilibrium`] through the banded solve of the whole chain (the 102
+    /// dof, block tridiagonal) instead of the condensed spine: the tests' second formulation.
+    pub fn banded_equilibrium(&self, rings: &[Pose; 3]) -> Option<ChainEquilibrium> {
+        self.equilibrium_with(rings, |extra, load| {
+            self.chain.solve_loaded(self.spine_scale, extra, load)
         })
     }
 
@@ -582,6 +584,64 @@ impl CoupledTorso {
     /// K = W_r - W_u A and C = W_rd - W_ud A - W_u L_u^-1 (L_rd - L_ud A).
     /// `None` when the levels are not held (see [`CoupledTorso::equilibrium`]).
     pub fn ring_impedance(&self, k: usize, rings: &[Pose; 3]) -> Option<(Mat6, Mat6)> {
+        let m = self.ring_linearisation(k, rings)?;
+        let lu = m.l_u.lu();
+        let a = lu.solve(&m.l_r)?;
+        let stiffness = m.w_r - m.w_u * a;
+        let damping = m.w_rd - m.w_ud * a - m.w_u * lu.solve(&(m.l_rd - m.l_ud * a))?;
+        finite_impedance(stiffness, damping)
+    }
+
+    /// The torso's impedance at ring k at frequency `hz`, the other rings held at `rings`: the
+    /// transfer from the ring's motion x to its wrench W at s = i w, w = 2 pi hz, with the
+    /// levels' inertia M (what a ring's force reads when it moves at that frequency):
+    ///
+    ///   Z(s) = W_r + s W_rd + (W_u + s W_ud) (M s^2 - L_u - s L_ud)^-1 (L_r + s L_rd),
+    ///
+    /// with the Jacobians of [`CoupledTorso::ring_impedance`]. Returned as the dynamic stiffness
+    /// Re Z and damping Im Z / w: what a fit of W = K x + C x_dot on a sinusoid of that
+    /// frequency gives. At low frequency it is `ring_impedance`'s. `None` when the levels are
+    /// not held or `hz` is not > 0.
+    pub fn ring_dynamic_impedance(
+        &self,
+        k: usize,
+        rings: &[Pose; 3],
+        hz: f64,
+    ) -> Option<(Mat6, Mat6)> {
+        use nalgebra::{Complex, SMatrix};
+        if !(hz.is_finite() && hz > 0.0) {
+            return None;
+        }
+        let m = self.ring_linearisation(k, rings)?;
+        let w = std::f64::consts::TAU * hz;
+        let s = Complex::new(0.0, w);
+        let c = |x: f64| Complex::new(x, 0.0);
+        let levels = SMatrix::<Complex<f64>, 18, 18>::from_fn(|r, col| {
+            let mass = if r == col {
+                c(m.inertia[r]) * s * s
+            } else {
+                c(0.0)
+            };
+            mass - c(m.l_u[(r, col)]) - s * c(m.l_ud[(r, col)])
+        });
+        let drive = SMatrix::<Complex<f64>, 18, 6>::from_fn(|r, col| {
+            c(m.l_r[(r, col)]) + s * c(m.l_rd[(r, col)])
+        });
+        let g = levels.lu().solve(&drive)?;
+        let on_ring = SMatrix::<Complex<f64>, 6, 18>::from_fn(|r, col| {
+            c(m.w_u[(r, col)]) + s * c(m.w_ud[(r, col)])
+        });
+        let z = SMatrix::<Complex<f64>, 6, 6>::from_fn(|r, col| {
+            c(m.w_r[(r, col)]) + s * c(m.w_rd[(r, col)])
+        }) + on_ring * g;
+        finite_impedance(z.map(|x| x.re), z.map(|x| x.im / w))
+    }
+
+    /// The torso linearised at ring k about the levels' equilibrium with the rings held at
+    /// `rings`: the Jacobians of the levels' net forces (M u_dd) and of the ring's wrench on
+    /// the levels' state and on the ring's motion, by central differences of
+    /// [`CoupledTorso::forces`].
+    fn ring_linearisation(&self, k: usize, rings: &[Pose; 3]) -> Option<RingLinearisation> {
         use nalgebra::SMatrix;
         let base = self.equilibrium(rings)?;
         let still = |p: &Pose| RingMotion {
@@ -658,15 +718,18 @@ impl CoupledTorso {
             l_rd.set_column(j, &((lp - lm) / (2.0 * d)));
             w_rd.set_column(j, &((wp - wm) / (2.0 * d)));
         }
-        let lu = l_u.lu();
-        let a = lu.solve(&l_r)?;
-        let stiffness = w_r - w_u * a;
-        let damping = w_rd - w_ud * a - w_u * lu.solve(&(l_rd - l_ud * a))?;
-        (stiffness
-            .iter()
-            .chain(damping.iter())
-            .all(|x| x.is_finite()))
-        .then_some((stiffness, damping))
+        let inertia = std::array::from_fn(|i| self.levels[i / 6].inertia6()[i % 6]);
+        Some(RingLinearisation {
+            l_u,
+            l_ud,
+            l_r,
+            l_rd,
+            w_u,
+            w_ud,
+            w_r,
+            w_rd,
+            inertia,
+        })
     }
 
     /// Energy stored in the torso: the pads' and the spine's springs and the levels' motion (J).
@@ -727,6 +790,30 @@ impl CoupledTorso {
         }
         Ok(())
     }
+}
+
+/// A stiffness and damping where every entry is finite; `None` otherwise.
+fn finite_impedance(stiffness: Mat6, damping: Mat6) -> Option<(Mat6, Mat6)> {
+    (stiffness
+        .iter()
+        .chain(damping.iter())
+        .all(|x| x.is_finite()))
+    .then_some((stiffness, damping))
+}
+
+/// [`CoupledTorso::ring_linearisation`]: the levels' net forces L_u u + L_ud u_dot + L_r x +
+/// L_rd x_dot and the ring's wrench W_u u + W_ud u_dot + W_r x + W_rd x_dot, and each level
+/// dof's inertia (the diagonal of M).
+struct RingLinearisation {
+    l_u: nalgebra::SMatrix<f64, 18, 18>,
+    l_ud: nalgebra::SMatrix<f64, 18, 18>,
+    l_r: nalgebra::SMatrix<f64, 18, 6>,
+    l_rd: nalgebra::SMatrix<f64, 18, 6>,
+    w_u: nalgebra::SMatrix<f64, 6, 18>,
+    w_ud: nalgebra::SMatrix<f64, 6, 18>,
+    w_r: Mat6,
+    w_rd: Mat6,
+    inertia: [f64; 18],
 }
 
 /// The contact-set iterations [`CoupledTorso::chain_equilibrium`] allows (it takes 1 to 4).

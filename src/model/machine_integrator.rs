@@ -66,7 +66,44 @@ fn derivative(
         Some(t) => t.wrench_and_accel(&[chain.rings[1], chain.rings[2], chain.rings[3]], &s.torso),
         None => ([Vec6::zeros(); 3], [Vec6::zeros(); 3]),
     };
-    let accel = forward_dynamics_with_mass(ex, &s.machine, &chain, tau, &on_torso, mass)?;
+    derivative_at(
+        ex,
+        s,
+        &StageStart {
+            chain,
+            on_torso,
+            u_dd,
+        },
+        tau,
+        mass,
+    )
+}
+
+/// What a stage's rates take besides the forces: the chain's motion at the stage's state (zero
+/// relative acceleration), the wrench each ring exerts on the torso there and the levels'
+/// accelerations (zero without a torso).
+#[derive(Clone, Copy, Debug)]
+pub struct StageStart {
+    pub chain: super::machine::ChainMotion,
+    pub on_torso: [Vec6; 3],
+    pub u_dd: [Vec6; 3],
+}
+
+/// [`derivative`] from the stage's chain and torso terms, already made.
+fn derivative_at(
+    ex: &Exoskeleton,
+    s: &MachineSimState,
+    start: &StageStart,
+    tau: &[[f64; 6]; 3],
+    mass: &mut Option<BlockTridiagonalCholesky<3>>,
+) -> Result<Derivative, DynamicsError> {
+    let StageStart {
+        chain,
+        on_torso,
+        u_dd,
+    } = start;
+    let (on_torso, u_dd) = (*on_torso, *u_dd);
+    let accel = forward_dynamics_with_mass(ex, &s.machine, chain, tau, &on_torso, mass)?;
     let m = &s.machine;
     Ok(Derivative {
         v: std::array::from_fn(|k| m.twist[k].linear),
@@ -157,14 +194,32 @@ pub fn rk4_step_with(
     dt: f64,
     mass: MassMatrixUpdate,
 ) -> Result<MachineSimState, DynamicsError> {
+    rk4_step_from(ex, torso, s, None, tau, dt, mass)
+}
+
+/// [`rk4_step_with`] whose first stage takes the chain's motion and the torso's terms at `s`
+/// where the caller has them already (`first`, as a closed loop's tick does to sense and
+/// control): the same step, without making them twice.
+pub fn rk4_step_from(
+    ex: &Exoskeleton,
+    torso: Option<&CoupledTorso>,
+    s: &MachineSimState,
+    first: Option<&StageStart>,
+    tau: &[[f64; 6]; 3],
+    dt: f64,
+    mass: MassMatrixUpdate,
+) -> Result<MachineSimState, DynamicsError> {
     let mut factor = None;
+    let k1 = match first {
+        Some(start) => derivative_at(ex, s, start, tau, &mut factor)?,
+        None => derivative(ex, torso, s, tau, &mut factor)?,
+    };
     let mut stage = |state: &MachineSimState| {
         if mass == MassMatrixUpdate::EveryStage {
             factor = None;
         }
         derivative(ex, torso, state, tau, &mut factor)
     };
-    let k1 = stage(s)?;
     let k2 = stage(&advance(s, &k1, 0.5 * dt))?;
     let k3 = stage(&advance(s, &k2, 0.5 * dt))?;
     let k4 = stage(&advance(s, &k3, dt))?;

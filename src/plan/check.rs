@@ -148,15 +148,8 @@ fn limit_peaks(limits: &Limits) -> [LimitPeak; 4] {
 
 const RINGS: [&str; 3] = ["T11", "T7", "T4"];
 
-/// Observe the strokes (twice the travel from mid-stroke, mm) of the three SGPs at `pose`.
-fn observe_strokes(plan: &Plan, peak: &mut LimitPeak, pose: &[Pose; 3], t: f64) {
-    let lengths = std::array::from_fn(|k| {
-        crate::model::kinematics::inverse_kinematics(&plan.machine.sgps[k], &pose[k]).length
-    });
-    observe_lengths(plan, peak, &lengths, t);
-}
-
-/// [`observe_strokes`] from the limbs' lengths (m).
+/// Observe the strokes (twice the travel from mid-stroke, mm) of the three SGPs at their limbs'
+/// lengths (m).
 fn observe_lengths(plan: &Plan, peak: &mut LimitPeak, lengths: &[[f64; 6]; 3], t: f64) {
     for (k, (sgp, l)) in plan.machine.sgps.iter().zip(lengths).enumerate() {
         let a = &sgp.actuator;
@@ -351,12 +344,12 @@ pub fn closed_loop(
     let hold_end = session.ramp_s + session.hold_s;
     let mut at_hold: Option<crate::sim::machine_loop::MachineRunSample> = None;
     let mut observe = |s: &crate::sim::machine_loop::MachineRunSample| {
-        if s.t <= hold_end + 1e-9 {
+        // The hold's last tick (a run that stops earlier does not reach the hold's end: below).
+        if s.t <= hold_end + 1e-9 && s.t >= hold_end - HOLD_END_S {
             at_hold = Some(*s);
         }
-        let pose: [Pose; 3] = std::array::from_fn(|k| Pose::from_xyz_angles(&s.sgp[k].chi));
         let [stroke, force, pad] = &mut out.limits;
-        observe_strokes(plan, stroke, &pose, s.t);
+        observe_lengths(plan, stroke, &s.lengths, s.t);
         observe_forces(force, &s.sgp.map(|x| x.tau), s.t);
         observe_pads(pad, &s.pads, s.t);
         for (q, x) in sq.iter_mut().zip(&s.sgp) {
@@ -371,7 +364,7 @@ pub fn closed_loop(
     );
     let n = ticks.max(1) as f64;
     out.rms_error_mm = sq.map(|x| (x / n).sqrt() * 1e3);
-    let reached = r.error.is_none() || at_hold.is_some_and(|s| s.t >= hold_end - 1e-3);
+    let reached = r.error.is_none() || at_hold.is_some();
     out.at_hold = at_hold
         .filter(|_| reached)
         .and_then(|s| closed_loop_hold(plan, &s));
@@ -382,6 +375,9 @@ pub fn closed_loop(
     });
     out
 }
+
+/// How close to the hold's end a closed loop's sample must be to be its hold (s): a tick.
+const HOLD_END_S: f64 = 1e-3;
 
 /// [`ClosedLoopHold`] of one sample of a session's closed loop.
 fn closed_loop_hold(

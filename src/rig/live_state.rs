@@ -97,8 +97,17 @@ impl LiveState {
             since: 0.0,
             pending: None,
             fk_failures: 0,
-            identifier: RingsIdentifier::new(IdentifySettings::default())
-                .expect("the default identification settings are valid"),
+            // Each ring's fit corrected for its level's inertia at the probe's frequencies, from
+            // the machine's torso (a torso with no impedance at rest, whose levels are not held,
+            // has no correction to give: its fits are left as they read).
+            identifier: crate::sim::machine_loop::rings_identifier(
+                IdentifySettings::rings(),
+                Some(&machine.torso),
+                Some(&crate::sim::machine_loop::machine_default_probe()),
+                &machine.torso.ring_rest,
+            )
+            .or_else(|_| RingsIdentifier::new(IdentifySettings::rings()))
+            .expect("the default identification settings are valid"),
             prev_rings: None,
             probe: Default::default(),
             probe_pending: None,
@@ -136,6 +145,22 @@ impl LiveState {
                 .unwrap_or_else(|_| hold_at(from));
         }
         self.since = t;
+        // The identification's correction for the levels' inertia, at where the rings will hold
+        // (the pads in contact there may not be the rest's); kept as it was where the machine's
+        // torso has no impedance there.
+        let end: [Pose; 3] = std::array::from_fn(|k| {
+            Pose::from_xyz_angles(&self.plans[k].sample(self.plans[k].duration()).chi)
+        });
+        let rings = self.machine.exoskeleton.ring_poses(&end);
+        if self.identifier.settings().level_inertia
+            && let Ok(inertia) = crate::sim::machine_loop::probe_level_inertia(
+                &self.machine.torso,
+                &self.probes,
+                &[rings[1], rings[2], rings[3]],
+            )
+        {
+            self.identifier.set_level_inertia(inertia);
+        }
     }
 
     /// One telemetry message to one live frame; `None` (and counted) when a pose cannot be

@@ -402,7 +402,7 @@ impl Study {
             req.parameters[k].push((name.to_string(), *v));
         }
         if self.run.identify {
-            req.identify = Some(Default::default());
+            req.identify = Some(crate::control::identify::IdentifySettings::rings());
         }
         if self.run.probe {
             req.probe = Some(crate::sim::machine_loop::machine_default_probe());

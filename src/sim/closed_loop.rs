@@ -213,7 +213,7 @@ impl Default for ContactLimit {
 }
 
 /// One control tick, at time t (state at t, forces applied over [t, t + dt]).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Sample {
     pub t: f64,
     pub chi_d: [f64; 6],

@@ -13,14 +13,16 @@ use super::closed_loop::{
 use super::noise::SplitMix64;
 use super::plant::PlantError;
 pub use crate::control::identify::ring_chi;
-use crate::control::identify::{IdentifySettings, RingsIdentifier, TorsoEstimate};
+use crate::control::identify::{IdentifySettings, LevelInertia, RingsIdentifier, TorsoEstimate};
 use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
 use crate::control::ring_impedance::{MachineControlInput, MachineController};
 use crate::control::{ControlInput, Controller, Diagnostics, tracking_error};
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::kinematics::inverse_kinematics;
 use crate::model::machine::{Exoskeleton, MachineTrajectory, chain_motion, chain_velocities};
-use crate::model::machine_integrator::{MachineSimState, MassMatrixUpdate, rk4_step_with};
+use crate::model::machine_integrator::{
+    MachineSimState, MassMatrixUpdate, StageStart, rk4_step_from,
+};
 use crate::model::pose::{Accel, Pose, Twist, Vec3, Vec6};
 use crate::model::trajectory::{Segment, SegmentKind, Trajectory, TrajectoryPoint};
 
@@ -125,29 +127,112 @@ impl PlannedWrench {
     }
 }
 
+/// The rings T11, T7 and T4 (poses in {H}) where a scenario's trajectory holds them at its end:
+/// the operating point its identification is of.
+pub fn held_rings(scenario: &MachineScenario) -> [Pose; 3] {
+    let end: [Pose; 3] = std::array::from_fn(|k| {
+        Pose::from_xyz_angles(&desired(scenario, k, scenario.duration).chi)
+    });
+    let r = scenario.machine.ring_poses(&end);
+    [r[1], r[2], r[3]]
+}
+
+/// The identifier of the rings' torso in a run with `probe` on `torso` (the host's model of
+/// it), the rings held at `rings` (poses in {H}: the operating point, a hold's targets): each
+/// ring's fit corrected for its level's inertia at the probe's frequencies there
+/// ([`LevelInertia`], where `settings.level_inertia` is on; an axis the probe does not move is
+/// not corrected).
+pub fn rings_identifier(
+    settings: IdentifySettings,
+    torso: Option<&crate::model::coupled_torso::CoupledTorso>,
+    probe: Option<&[Probe; 3]>,
+    rings: &[Pose; 3],
+) -> Result<RingsIdentifier, String> {
+    let id = RingsIdentifier::new(settings)?;
+    match (torso, probe) {
+        (Some(torso), Some(probe)) if settings.level_inertia => {
+            Ok(id.with_level_inertia(probe_level_inertia(torso, probe, rings)?))
+        }
+        _ => Ok(id),
+    }
+}
+
+/// [`LevelInertia`] of `torso` (the host's model) at `probe`'s frequencies with the rings at
+/// `rings`; an axis the probe does not move is not corrected.
+pub fn probe_level_inertia(
+    torso: &crate::model::coupled_torso::CoupledTorso,
+    probe: &[Probe; 3],
+    rings: &[Pose; 3],
+) -> Result<LevelInertia, String> {
+    let hz = probe.map(|p| {
+        std::array::from_fn(|j| {
+            if p.amplitude_m[j] > 0.0 {
+                p.frequency_hz[j]
+            } else {
+                0.0
+            }
+        })
+    });
+    LevelInertia::of_torso_at(torso, rings, &hz)
+}
+
 /// The machine's default probe: 2 mm on x, y, z of each ring (the bound: the T4 ring, at the
-/// top of three yielding SGPs, moves about half of it), nine frequencies 0.45 Hz apart from
-/// 1 Hz (T11 at 1.0, 2.35, 3.7 Hz; T7 at 1.45, 2.8, 4.15; T4 at 1.9, 3.25, 4.6) so that each
-/// ring's axes differ from every other's within the identification's memory, and phases by the
-/// golden angle (2.4 rad apart in that order) so they do not all start together: started in
-/// phase, the nine sinusoids are nearly collinear for the first second and the T4 ring's
-/// estimate was 13 to 17 % off at 2 s on 2 of 8 seeds (docs/model.md).
+/// top of three yielding SGPs, moves about half of it), nine frequencies f_i = 0.9 + 0.5 i Hz
+/// ([`PROBE_LOWEST_HZ`], [`PROBE_SPACING_HZ`]) so that each ring's axes differ from every
+/// other's within the identification's memory, and phases by the golden angle (2.4 i rad) so
+/// they do not all start together: started in phase, the nine sinusoids are nearly collinear
+/// for the first second and the T4 ring's estimate was 13 to 17 % off at 2 s on 2 of 8 seeds
+/// (docs/model.md). The pairs (ring, axis) take i in [`PROBE_ORDER`].
 pub fn machine_default_probe() -> [Probe; 3] {
     const GOLDEN_ANGLE: f64 = 2.399_963_229_728_653;
-    let f = |i: f64| 1.0 + 0.45 * i;
+    let f = |i: f64| PROBE_LOWEST_HZ + PROBE_SPACING_HZ * i;
     let p = |i: f64| (i * GOLDEN_ANGLE) % std::f64::consts::TAU;
-    let at = |i: [f64; 3]| Probe {
-        amplitude_m: [PROBE_MAX_AMPLITUDE_M; 3],
-        frequency_hz: i.map(f),
-        phase_rad: i.map(p),
-        ..Probe::default_probe()
+    let index = |ring: usize, axis: usize| {
+        PROBE_ORDER
+            .iter()
+            .position(|&x| x == (ring, axis))
+            .expect("every ring's axis is in the order") as f64
     };
-    [
-        at([0.0, 3.0, 6.0]),
-        at([1.0, 4.0, 7.0]),
-        at([2.0, 5.0, 8.0]),
-    ]
+    std::array::from_fn(|ring| {
+        let i: [f64; 3] = std::array::from_fn(|axis| index(ring, axis));
+        Probe {
+            amplitude_m: [PROBE_MAX_AMPLITUDE_M; 3],
+            frequency_hz: i.map(f),
+            phase_rad: i.map(p),
+            ..Probe::default_probe()
+        }
+    })
 }
+
+/// The default probe's (ring, axis) pairs (ring 0..2: T11, T7, T4; axis 0..2: x, y, z of {H})
+/// in the order of their frequency index i ([`machine_default_probe`]): T11 y 0.9 Hz, T11 x 1.4,
+/// T4 y 1.9, T4 x 2.4, T7 y 2.9, T7 x 3.4, then z, which the pads do not hold (no stiffness to
+/// identify): T11 3.9, T7 4.4, T4 4.9. The pads' plane comes first because a ring moving at f
+/// drags its level's mass through the pads: its force reads about K - m (2 pi f)^2, which the
+/// identification corrects from the torso's model ([`crate::control::identify::LevelInertia`]);
+/// the lower f, the smaller that correction. T7's axes, the stiffest (`ring_impedance` at rest:
+/// T7 5678 / 3106 N/m on x / y, T11 2665 / 1792, T4 1831 / 1122), read least of their mass and
+/// take the highest; T11's the lowest, T4's between (at 0.9 and 1.4 Hz its slow start left T4's
+/// estimate 27 % off at 2 s on seed 1). Uncorrected, each reads 1 to 9 % low at its frequency
+/// (docs/model.md, "The probe is made for it").
+/// The default probe's lowest frequency and the spacing of its nine (Hz): 0.9 to 4.9 Hz, above
+/// the identification's high-pass (0.8 Hz, above the breathing) and under the probe's 5 Hz
+/// bound. 0.5 Hz apart the nine are told apart within about 2 s of the probe's start (0.45 Hz
+/// apart, 2.2 s: the T4 ring's estimate was then 27 % off at 2.0 s on seed 1, 5 % at 2.15 s).
+pub const PROBE_LOWEST_HZ: f64 = 0.9;
+pub const PROBE_SPACING_HZ: f64 = 0.5;
+
+pub const PROBE_ORDER: [(usize, usize); 9] = [
+    (0, 1),
+    (0, 0),
+    (2, 1),
+    (2, 0),
+    (1, 1),
+    (1, 0),
+    (0, 2),
+    (1, 2),
+    (2, 2),
+];
 
 /// The rings' probing motion switched on and off over a session (the rig's, and the host's
 /// copy of it): on at a time, ramped in from then; off at a time, ramped out from then
@@ -283,6 +368,8 @@ pub struct MachineRunSample {
     pub t: f64,
     pub sgp: [Sample; 3],
     pub pads: [[f64; 6]; 3],
+    /// Each SGP's limbs' lengths at the tick (m): what the stroke check measured.
+    pub lengths: [[f64; 6]; 3],
     /// The torso's levels at the tick (the true plant's: where its vertebrae are;
     /// `CoupledTorso::vertebrae` recovers every other one). At rest without a torso.
     pub torso: crate::model::coupled_torso::TorsoState,
@@ -489,7 +576,12 @@ pub fn simulate_machine_with(
         bad(&mut out, e);
         return out;
     }
-    let mut identifier = match scenario.identify.map(RingsIdentifier::new).transpose() {
+    let held = held_rings(scenario);
+    let mut identifier = match scenario
+        .identify
+        .map(|s| rings_identifier(s, scenario.torso.as_ref(), scenario.probe.as_ref(), &held))
+        .transpose()
+    {
         Ok(i) => i,
         Err(e) => {
             bad(&mut out, e);
@@ -523,6 +615,9 @@ pub fn simulate_machine_with(
     }
     let dt = scenario.dt;
     let substeps = scenario.substeps.max(1);
+    // The limbs' lengths at the tick's state: the stroke check's after each step.
+    let mut lengths: [[f64; 6]; 3] =
+        std::array::from_fn(|k| inverse_kinematics(&ex.sgps[k], &state.machine.pose[k]).length);
     for tick in 0..n {
         let t = tick as f64 * dt;
         if let Some(tr) = torso_now.as_mut() {
@@ -625,7 +720,7 @@ pub fn simulate_machine_with(
                 diag = c.diagnostics();
             }
         }
-        let mut tick_samples = [None; 3];
+        let mut tick_samples = [Sample::default(); 3];
         for k in 0..3 {
             let d = &points[k];
             let (pose, twist) = (state.machine.pose[k], state.machine.twist[k]);
@@ -636,7 +731,7 @@ pub fn simulate_machine_with(
             let (e, _) = tracking_error(d, &pose, &twist);
             let diag = diag[k];
             let (kal_md, kal_cd, kal_kd) = kalman[k].estimate();
-            tick_samples[k] = Some(Sample {
+            tick_samples[k] = Sample {
                 t,
                 chi_d: d.chi,
                 chi: pose.to_xyz_angles(),
@@ -655,7 +750,7 @@ pub fn simulate_machine_with(
                 fm,
                 kd: diag.kd,
                 tank_j: diag.tank_j,
-            });
+            };
         }
         if let (Some(id), Some(m), Some(w)) = (identifier.as_mut(), &measured_chain, &wrench_h) {
             // Each ring's motion in {H} from the measured poses of the SGPs below it, and its
@@ -696,14 +791,14 @@ pub fn simulate_machine_with(
                 *count += u64::from(l);
             }
         }
-        let mut sgp_samples = tick_samples.map(|s| s.expect("every SGP sampled"));
-        for k in 0..3 {
-            sgp_samples[k].tau = tau[k];
+        for (s, tau) in tick_samples.iter_mut().zip(tau) {
+            s.tau = tau;
         }
         let sample = MachineRunSample {
             t,
-            sgp: sgp_samples,
+            sgp: tick_samples,
             pads,
+            lengths,
             torso: state.torso,
         };
         match &mut samples {
@@ -730,14 +825,21 @@ pub fn simulate_machine_with(
             break; // the last tick records the state at the end
         }
         let h = dt / substeps as f64;
+        // The first stage at the tick's state: the chain and the torso's terms sensed above.
+        let first = StageStart {
+            chain,
+            on_torso,
+            u_dd: forces.map_or([Vec6::zeros(); 3], |f| f.u_dd),
+        };
         for i in 0..substeps {
             if let Some(tr) = torso_now.as_mut() {
                 tr.time = t + i as f64 * h;
             }
-            match rk4_step_with(
+            match rk4_step_from(
                 ex,
                 torso_now.as_ref(),
                 &state,
+                (i == 0).then_some(&first),
                 &tau,
                 h,
                 scenario.mass_update,
@@ -759,8 +861,8 @@ pub fn simulate_machine_with(
             break;
         }
         for (k, sgp) in ex.sgps.iter().enumerate() {
-            let limbs = inverse_kinematics(sgp, &state.machine.pose[k]);
-            for (i, &l) in limbs.length.iter().enumerate() {
+            lengths[k] = inverse_kinematics(sgp, &state.machine.pose[k]).length;
+            for (i, &l) in lengths[k].iter().enumerate() {
                 let (min, max) = sgp.length_range(i);
                 if l < min || l > max {
                     out.error = Some((

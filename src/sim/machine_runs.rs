@@ -335,7 +335,8 @@ pub fn prepare_machine_on(
         ..ex.clone()
     };
     if rings {
-        let control = rings_controller(req, model_machine(), ex)?;
+        let held = super::machine_loop::held_rings(&scenario);
+        let control = rings_controller(req, model_machine(), ex, torso, &held)?;
         scenario.name += " (the rings' impedance in {H})";
         return Ok((scenario, MachineControl::Rings(control)));
     }
@@ -420,6 +421,8 @@ fn rings_controller(
     req: &MachineRunRequest,
     model: Exoskeleton,
     truth: &Exoskeleton,
+    torso: Option<&CoupledTorso>,
+    held: &[crate::model::pose::Pose; 3],
 ) -> Result<Box<dyn crate::control::ring_impedance::MachineController>, String> {
     use crate::control::ring_impedance::{
         MachineController, RingImpedanceController, RingVariable,
@@ -427,14 +430,22 @@ fn rings_controller(
     let base = ic_gains(PaperRun::B);
     let variable = match req.controller {
         ControllerKind::Ic => None,
-        ControllerKind::Vic => Some(
-            RingVariable::new(
-                base,
-                req.identify.unwrap_or_default(),
-                stroke_at_rest(truth),
-            )
-            .map_err(|e| e.to_string())?,
-        ),
+        ControllerKind::Vic => {
+            let identify = req
+                .identify
+                .unwrap_or_else(crate::control::identify::IdentifySettings::rings);
+            let v = RingVariable::new(base, identify, stroke_at_rest(truth))
+                .map_err(|e| e.to_string())?;
+            // The identification at each ring corrected for its level's inertia at the probe's
+            // frequencies, from the torso given (the model's, as the host has it), the rings
+            // where the trajectory holds them.
+            Some(match (torso, &req.probe) {
+                (Some(t), Some(p)) if identify.level_inertia => {
+                    v.with_level_inertia(super::machine_loop::probe_level_inertia(t, p, held)?)
+                }
+                _ => v,
+            })
+        }
         ControllerKind::Mraic => {
             return Err("mraic has no rings' form: the rings' impedance is ic-rings or vic".into());
         }

@@ -108,7 +108,11 @@ impl TorsoIdentified {
     /// Each ring's (T11, T7, T4) last estimate beside the coupled torso's own impedance at that
     /// ring then ([`CoupledTorso::ring_impedance`]'s diagonals, in {H}: the ring's pads in series
     /// with the levels and the spine, the other rings held where they were), for the `sgpk`
-    /// summaries of a machine run; none where the run did not identify or has no torso.
+    /// summaries of a machine run; none where the run did not identify or has no torso. The
+    /// impedance is the one at the rings' operating point: each ring's position the mean over
+    /// the run's last second ([`OPERATING_POINT_S`], the probe's slowest period), not the last
+    /// tick's, which the probe has moved by up to its amplitude (where a pad leaves the skin at
+    /// the probe's extreme, the tick's tangent stiffness is not what the fit is of).
     ///
     /// [`CoupledTorso::ring_impedance`]: crate::model::coupled_torso::CoupledTorso::ring_impedance
     pub fn of_machine(
@@ -123,10 +127,23 @@ impl TorsoIdentified {
             return [None, None, None];
         };
         let ex = &scenario.machine;
-        let poses = last
-            .sgp
-            .map(|s| crate::model::pose::Pose::from_xyz_angles(&s.chi));
-        let rings = ex.ring_poses(&poses);
+        let rings_of = |s: &super::machine_loop::MachineRunSample| {
+            ex.ring_poses(
+                &s.sgp
+                    .map(|s| crate::model::pose::Pose::from_xyz_angles(&s.chi)),
+            )
+        };
+        let mut rings = rings_of(last);
+        let n = ((OPERATING_POINT_S / scenario.dt).round() as usize).clamp(1, run.samples.len());
+        let mut mean = [crate::model::pose::Vec3::zeros(); 4];
+        for s in &run.samples[run.samples.len() - n..] {
+            for (m, r) in mean.iter_mut().zip(rings_of(s)) {
+                *m += r.position / n as f64;
+            }
+        }
+        for (r, m) in rings.iter_mut().zip(mean) {
+            r.position = m;
+        }
         let mut at = torso.clone();
         at.time = last.t;
         let rings = [rings[1], rings[2], rings[3]];
@@ -141,6 +158,10 @@ impl TorsoIdentified {
         })
     }
 }
+
+/// How long before a machine run's end the rings' operating point is averaged over (s): the
+/// default probe's slowest period, rounded up ([`super::machine_loop::PROBE_LOWEST_HZ`]).
+pub const OPERATING_POINT_S: f64 = 1.2;
 
 fn stats<'a>(it: impl Iterator<Item = &'a super::closed_loop::Sample>) -> ErrorStats {
     let mut sq = [0.0; 6];
