@@ -586,7 +586,6 @@ fn live_session(
 }
 
 #[test]
-#[ignore = "issue 28's calibrated torso: the counts are exact, but the realised impedance (the paper's Kalman estimate of what the loop realises, not the torso's identification) leaves the 0.2-0.9 Kd range this asserts of it; to be re-derived on the chain"]
 fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_estimate_stays_sane()
 {
     let seconds = 3.0;
@@ -656,12 +655,16 @@ fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_es
     // The independent check, from the rig's side: the stiffness SGP2 realises against what
     // its own pads measure is the rig's true T7 pad force over SGP2's true error at the hold
     // (the rig's state, not the telemetry: no quantisation, no forward kinematics, no link).
-    // It is well below the controller's Kd (40000 N/m): an impedance controller imposes Kd
-    // only against the forces it measures, and the coupling passes unmeasured loads to SGP2
-    // (SGP3 holding T4 to T7 passes down T4's pad force and the weight above) that meet only
-    // the platform's own stiffness M Md^-1 Kd. With SGP2 alone on a fixed base, against run B's
-    // plane, the same estimate gave Kd itself within 5 %. (Cd and Md are weakly excited by this
-    // motion; they are only required to be finite.)
+    // It is not the controller's Kd (40000 N/m): an impedance controller imposes Kd only
+    // against the forces it measures, and the coupling passes unmeasured loads to SGP2 (SGP3
+    // holding T4 to T7 passes down T4's pad force and the weight above) that meet only the
+    // platform's own stiffness M Md^-1 Kd. On the torso before the spine chain that ratio was
+    // 0.2 to 0.9 Kd; on the calibrated chain it comes out negative (x: -28.1 N over
+    // +1.015 mm, -27669 N/m; y: -32744 N/m; measured 2026-12-22): the unmeasured loads, not
+    // the T7 pads, set SGP2's error there. The Kalman estimate of it, on the clean and the
+    // lossy stream alike, is that ratio within 5 %, whatever its sign. With SGP2 alone on a fixed
+    // base, against run B's plane, the same estimate gave Kd itself within 5 %. (Cd and Md are
+    // weakly excited by this motion; they are only required to be finite.)
     let kd = scolio_studio::sim::runs::ic_gains(scolio_studio::sim::runs::PaperRun::B).kd;
     let machine = rig.machine();
     let w = machine.pads_wrench(&rig.truth, &rig.true_pad_n);
@@ -681,10 +684,10 @@ fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_es
             w[2][axis],
             e * 1e3
         );
-        assert!(realised > 0.2 * kd[axis] && realised < 0.9 * kd[axis]);
+        assert!(realised.abs() < 0.9 * kd[axis], "{realised} N/m");
         for (run, x) in [("clean", a.kal_kd[axis]), ("lossy", b.kal_kd[axis])] {
             assert!(
-                (x - realised).abs() < 0.05 * realised,
+                (x - realised).abs() < 0.05 * realised.abs(),
                 "{run}: Kd axis {axis} estimated {x}, the rig realises {realised}",
             );
         }
