@@ -708,16 +708,20 @@ impl LevelInertia {
         let rest = *rings;
         let mut out = Self::default();
         for (k, f) in frequency_hz.iter().enumerate() {
-            let none =
-                || format!("the torso has no impedance at ring {k}: its levels are not held there");
-            let (ks, cs) = nominal.ring_impedance(k, &rest).ok_or_else(none)?;
-            for (j, &hz) in f.iter().enumerate() {
-                if hz == 0.0 {
+            if let Some(hz) = f.iter().find(|hz| !(hz.is_finite() && **hz >= 0.0)) {
+                return Err(format!("probe frequency {hz} Hz must be finite and > 0"));
+            }
+            // One linearisation of the ring for its static and its three dynamic impedances.
+            let ((ks, cs), at) = nominal.ring_impedances(k, &rest, f).ok_or_else(|| {
+                format!("the torso has no impedance at ring {k}: its levels are not held there")
+            })?;
+            for (j, z) in at.iter().enumerate() {
+                if f[j] == 0.0 {
                     continue;
                 }
-                let (kd, cd) = nominal
-                    .ring_dynamic_impedance(k, &rest, hz)
-                    .ok_or_else(|| format!("probe frequency {hz} Hz must be finite and > 0"))?;
+                let (kd, cd) = z.ok_or_else(|| {
+                    format!("the torso has no impedance at ring {k} at {} Hz", f[j])
+                })?;
                 out.stiffness[k][j] = ks[(j, j)] - kd[(j, j)];
                 out.damping[k][j] = cs[(j, j)] - cd[(j, j)];
             }

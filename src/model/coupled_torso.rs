@@ -584,12 +584,21 @@ impl CoupledTorso {
     /// K = W_r - W_u A and C = W_rd - W_ud A - W_u L_u^-1 (L_rd - L_ud A).
     /// `None` when the levels are not held (see [`CoupledTorso::equilibrium`]).
     pub fn ring_impedance(&self, k: usize, rings: &[Pose; 3]) -> Option<(Mat6, Mat6)> {
+        self.ring_linearisation(k, rings)?.static_impedance()
+    }
+
+    /// [`CoupledTorso::ring_impedance`] and [`CoupledTorso::ring_dynamic_impedance`] at each of
+    /// `hz` (0: not wanted, `None` there) from one linearisation of the torso at ring k.
+    #[allow(clippy::type_complexity)]
+    pub fn ring_impedances<const N: usize>(
+        &self,
+        k: usize,
+        rings: &[Pose; 3],
+        hz: &[f64; N],
+    ) -> Option<((Mat6, Mat6), [Option<(Mat6, Mat6)>; N])> {
         let m = self.ring_linearisation(k, rings)?;
-        let lu = m.l_u.lu();
-        let a = lu.solve(&m.l_r)?;
-        let stiffness = m.w_r - m.w_u * a;
-        let damping = m.w_rd - m.w_ud * a - m.w_u * lu.solve(&(m.l_rd - m.l_ud * a))?;
-        finite_impedance(stiffness, damping)
+        let at = hz.map(|f| (f != 0.0).then(|| m.dynamic_impedance(f)).flatten());
+        Some((m.static_impedance()?, at))
     }
 
     /// The torso's impedance at ring k at frequency `hz`, the other rings held at `rings`: the
@@ -608,33 +617,7 @@ impl CoupledTorso {
         rings: &[Pose; 3],
         hz: f64,
     ) -> Option<(Mat6, Mat6)> {
-        use nalgebra::{Complex, SMatrix};
-        if !(hz.is_finite() && hz > 0.0) {
-            return None;
-        }
-        let m = self.ring_linearisation(k, rings)?;
-        let w = std::f64::consts::TAU * hz;
-        let s = Complex::new(0.0, w);
-        let c = |x: f64| Complex::new(x, 0.0);
-        let levels = SMatrix::<Complex<f64>, 18, 18>::from_fn(|r, col| {
-            let mass = if r == col {
-                c(m.inertia[r]) * s * s
-            } else {
-                c(0.0)
-            };
-            mass - c(m.l_u[(r, col)]) - s * c(m.l_ud[(r, col)])
-        });
-        let drive = SMatrix::<Complex<f64>, 18, 6>::from_fn(|r, col| {
-            c(m.l_r[(r, col)]) + s * c(m.l_rd[(r, col)])
-        });
-        let g = levels.lu().solve(&drive)?;
-        let on_ring = SMatrix::<Complex<f64>, 6, 18>::from_fn(|r, col| {
-            c(m.w_u[(r, col)]) + s * c(m.w_ud[(r, col)])
-        });
-        let z = SMatrix::<Complex<f64>, 6, 6>::from_fn(|r, col| {
-            c(m.w_r[(r, col)]) + s * c(m.w_rd[(r, col)])
-        }) + on_ring * g;
-        finite_impedance(z.map(|x| x.re), z.map(|x| x.im / w))
+        self.ring_linearisation(k, rings)?.dynamic_impedance(hz)
     }
 
     /// The torso linearised at ring k about the levels' equilibrium with the rings held at
@@ -789,6 +772,49 @@ impl CoupledTorso {
             }
         }
         Ok(())
+    }
+}
+
+impl RingLinearisation {
+    /// [`CoupledTorso::ring_impedance`] of this linearisation.
+    fn static_impedance(&self) -> Option<(Mat6, Mat6)> {
+        let m = self;
+        let lu = m.l_u.lu();
+        let a = lu.solve(&m.l_r)?;
+        let stiffness = m.w_r - m.w_u * a;
+        let damping = m.w_rd - m.w_ud * a - m.w_u * lu.solve(&(m.l_rd - m.l_ud * a))?;
+        finite_impedance(stiffness, damping)
+    }
+
+    /// [`CoupledTorso::ring_dynamic_impedance`] of this linearisation at `hz`.
+    fn dynamic_impedance(&self, hz: f64) -> Option<(Mat6, Mat6)> {
+        use nalgebra::{Complex, SMatrix};
+        if !(hz.is_finite() && hz > 0.0) {
+            return None;
+        }
+        let m = self;
+        let w = std::f64::consts::TAU * hz;
+        let s = Complex::new(0.0, w);
+        let c = |x: f64| Complex::new(x, 0.0);
+        let levels = SMatrix::<Complex<f64>, 18, 18>::from_fn(|r, col| {
+            let mass = if r == col {
+                c(m.inertia[r]) * s * s
+            } else {
+                c(0.0)
+            };
+            mass - c(m.l_u[(r, col)]) - s * c(m.l_ud[(r, col)])
+        });
+        let drive = SMatrix::<Complex<f64>, 18, 6>::from_fn(|r, col| {
+            c(m.l_r[(r, col)]) + s * c(m.l_rd[(r, col)])
+        });
+        let g = levels.lu().solve(&drive)?;
+        let on_ring = SMatrix::<Complex<f64>, 6, 18>::from_fn(|r, col| {
+            c(m.w_u[(r, col)]) + s * c(m.w_ud[(r, col)])
+        });
+        let z = SMatrix::<Complex<f64>, 6, 6>::from_fn(|r, col| {
+            c(m.w_r[(r, col)]) + s * c(m.w_rd[(r, col)])
+        }) + on_ring * g;
+        finite_impedance(z.map(|x| x.re), z.map(|x| x.im / w))
     }
 }
 
