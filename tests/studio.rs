@@ -459,7 +459,9 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
         h.state().live.as_ref().unwrap().control.message
     );
     let t7_start = frame.rings[2].position;
-    assert!(step_until(&mut h, Duration::from_secs(3), |a| {
+    // The rig runs in real time beside the other studio tests (17 on two cores under
+    // scripts/test): 3 s once did not see the 1 s move through; the rig runs 15 s.
+    assert!(step_until(&mut h, Duration::from_secs(8), |a| {
         let s = a.scene.as_ref().unwrap();
         (s.at(s.duration()).rings[2].position - t7_start).norm() > 0.012
     }));
