@@ -576,10 +576,12 @@ pub fn simulate_machine_with(
         bad(&mut out, e);
         return out;
     }
-    let held = held_rings(scenario);
     let mut identifier = match scenario
         .identify
-        .map(|s| rings_identifier(s, scenario.torso.as_ref(), scenario.probe.as_ref(), &held))
+        .map(|s| {
+            let held = held_rings(scenario);
+            rings_identifier(s, scenario.torso.as_ref(), scenario.probe.as_ref(), &held)
+        })
         .transpose()
     {
         Ok(i) => i,
