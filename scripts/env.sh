@@ -50,3 +50,18 @@ if [ -z "${XDG_RUNTIME_DIR:-}" ]; then
   chmod 700 "$XDG_RUNTIME_DIR"
   export XDG_RUNTIME_DIR
 fi
+
+# The shared target directory keeps test binaries that name their checkout (env!("CARGO_MANIFEST_DIR"))
+# and cargo does not rebuild them when the same sources are built from another path, so a test
+# would read the other checkout's files (or fail where it is gone). When this checkout is not the
+# one that built the crate last, its own artifacts are cleaned (the dependencies are kept).
+forget_other_checkout() {
+  local stamp="$CARGO_TARGET_DIR/.scolio-checkout" here
+  here="$(pwd -P)"
+  if [ -f "$stamp" ] && [ "$(cat "$stamp")" != "$here" ]; then
+    echo "the target directory was last built from $(cat "$stamp"): cleaning scolio-studio's own artifacts" >&2
+    cargo clean -p scolio-studio >/dev/null 2>&1 || true
+  fi
+  echo "$here" > "$stamp"
+}
+forget_other_checkout
