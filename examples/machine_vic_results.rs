@@ -3,12 +3,17 @@
 //! table (median [5 % .. 95 %] over the seeds).
 //!
 //! cargo run --release --no-default-features --example machine_vic_results -- [SEEDS]
+//!
+//! With `floor` first (`-- floor [SEEDS]`), the stroke floor's scan instead: for each seed, VIC
+//! under the step with the floor and with it taken away (a calibration that gives every limb a
+//! metre of stroke), and the seeds where only the run without the floor stops (the stroke floor's
+//! test, tests/machine_vic.rs, takes one of them).
 
 use rayon::prelude::*;
 use scolio_studio::io::machine_toml::{SHIPPED_MACHINE, load_machine_and_torso};
 use scolio_studio::model::pose::Vec3;
 use scolio_studio::model::torso::{Breathing, StiffnessStep, TorsoVariation};
-use scolio_studio::sim::machine_band::{BandController, BandStudy, band_run};
+use scolio_studio::sim::machine_band::{BandController, BandStudy, band_run, band_run_with};
 
 fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -16,7 +21,12 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
 }
 
 fn main() -> Result<(), String> {
-    let seeds: u64 = match std::env::args().nth(1) {
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let floor = args.first().is_some_and(|a| a == "floor");
+    if floor {
+        args.remove(0);
+    }
+    let seeds: u64 = match args.first() {
         Some(s) => s.parse().map_err(|e| format!("SEEDS {s:?}: {e}"))?,
         None => 100,
     };
@@ -39,6 +49,39 @@ fn main() -> Result<(), String> {
         }),
         ..Default::default()
     };
+    if floor {
+        let study = BandStudy {
+            fraction: 0.8,
+            hold_s: 5.0,
+            variation: step,
+            band: (20.0, 40.0),
+            from_s: 2.5,
+        };
+        let stops: Vec<_> = (1..=seeds)
+            .into_par_iter()
+            .map(|seed| {
+                let with = band_run(&ex, &torso, &study, BandController::Vic, seed)?;
+                let without = band_run_with(&ex, &torso, &study, BandController::Vic, seed, |r| {
+                    r.stroke_calibration = Some([[(1.0, 1.0); 6]; 3])
+                })?;
+                Ok((seed, with.stopped, without.stopped))
+            })
+            .collect::<Result<_, String>>()?;
+        let mut only_without = Vec::new();
+        for (seed, with, without) in &stops {
+            if with.is_some() || without.is_some() {
+                println!("seed {seed}: with the floor {with:?}; without {without:?}");
+            }
+            if with.is_none() && without.is_some() {
+                only_without.push(*seed);
+            }
+        }
+        println!(
+            "stopped without the floor only: {} of {seeds}: {only_without:?}",
+            only_without.len()
+        );
+        return Ok(());
+    }
     println!(
         "| torso | controller | T7 share in band | T11 / T4 share | peak pad (N) | T7 rms error (mm) | stopped |"
     );
@@ -76,6 +119,14 @@ fn main() -> Result<(), String> {
             for (i, m) in runs.iter().enumerate() {
                 if let Some(why) = &m.stopped {
                     eprintln!("{label} {} seed {}: stopped: {why}", c.name(), i + 1);
+                }
+                if m.peak_pad_n >= 70.0 {
+                    eprintln!(
+                        "{label} {} seed {}: a pad at {:.1} N, past the 70 N limit",
+                        c.name(),
+                        i + 1,
+                        m.peak_pad_n
+                    );
                 }
             }
             println!(

@@ -18,7 +18,7 @@ use scolio_studio::model::machine::{
 use scolio_studio::model::pose::{Accel, Pose, Twist, Vec3, Vec6};
 use scolio_studio::model::torso::{StiffnessStep, TorsoVariation};
 use scolio_studio::model::trajectory::TrajectoryPoint;
-use scolio_studio::sim::machine_band::{BandController, BandStudy, band_run};
+use scolio_studio::sim::machine_band::{BandController, BandStudy, band_run, band_run_with};
 use scolio_studio::sim::machine_loop::{MachineControllers, Samples, simulate_machine_with};
 use scolio_studio::sim::machine_runs::{
     MachineRun, MachineRunRequest, prepare_machine_on, stroke_at_rest,
@@ -164,51 +164,38 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// When the patient tenses (+50 % in 0.2 s at 3 s) under 80 % of run M's correction, the rings'
 /// variable impedance keeps T7's force (the ring the correction loads) in the 20-40 N band
 /// far longer than the same impedance held fixed (ic-rings) and than IC on each SGP: the
-/// medians over 9 seeds, with the 100-seed table in docs/results.md (VIC's median 0.74 there,
-/// the fixed controllers' 0.23 or less; the bound 0.5 sits between). No run stops (the stroke
-/// floor keeps the yield inside the strokes), no pad reaches 70 N, and the tanks' ledgers
-/// balance, with the energy the stroke floor forced past the tank small. The mechanism is the stiffness following the identified torso: pinned at
-/// the fixed impedance's 40,000 N/m (kd_min = kd_max) it is ic-rings again (asserted).
+/// medians over 9 seeds, with the 100-seed table in docs/results.md (VIC's median 0.82
+/// there, the fixed controllers' 0.46 or less; the bound 0.5 sits between). VIC's runs
+/// never stop (the stroke floor keeps the yield inside the strokes) and no pad reaches 70 N. A
+/// fixed controller's run may reach a stroke end (ic-rings on seed 8 does, at 3.19 s, on the
+/// calibrated torso, after a pad at 94 N): its ticks not reached count as out of the band. The mechanism is the
+/// stiffness following the identified torso: pinned at the fixed impedance's 40,000 N/m
+/// (kd_min 39,999, kd_max 40,000, through the front ends' parameters) it is ic-rings again: its
+/// median is under the bound and within 0.15 of ic-rings' (asserted on the same seeds).
 #[test]
-#[ignore = "issue 28's calibrated torso: the identification at T4 now holds (the levels' inertia corrected, 4.6 % worst over 20 seeds), but this study's baseline does not: ic-rings on seed 8 runs limb 4 into its stroke end at 3.185 s (80.35 mm against 80.37), measured 2026-12-22; the band study is to be re-derived on the chain"]
 fn the_rings_variable_impedance_keeps_t7_in_its_band_when_the_patient_tenses() {
     let (ex, torso) = shipped();
     let study = step_study();
     let share = |c: BandController, seed: u64| {
         let m = band_run(&ex, &torso, &study, c, seed).unwrap();
-        assert!(
-            m.stopped.is_none(),
-            "{} seed {seed}: {:?}",
-            c.name(),
-            m.stopped
-        );
-        assert!(
-            m.peak_pad_n < 70.0,
-            "{} seed {seed}: {}",
-            c.name(),
-            m.peak_pad_n
-        );
+        if c == BandController::Vic {
+            assert!(m.stopped.is_none(), "vic seed {seed}: {:?}", m.stopped);
+            assert!(m.peak_pad_n < 70.0, "vic seed {seed}: {}", m.peak_pad_n);
+        } else if m.stopped.is_some() || m.peak_pad_n >= 70.0 {
+            eprintln!(
+                "{} seed {seed}: stopped {:?}, peak pad {:.1} N",
+                c.name(),
+                m.stopped,
+                m.peak_pad_n
+            );
+        }
         m.in_band[1]
     };
     let seeds = 1..=9u64;
-    let vic = median(
-        seeds
-            .clone()
-            .map(|s| share(BandController::Vic, s))
-            .collect(),
-    );
-    let fixed = median(
-        seeds
-            .clone()
-            .map(|s| share(BandController::IcRings, s))
-            .collect(),
-    );
-    let ic = median(
-        seeds
-            .clone()
-            .map(|s| share(BandController::Ic, s))
-            .collect(),
-    );
+    let median_of = |c: BandController| median(seeds.clone().map(|s| share(c, s)).collect());
+    let vic = median_of(BandController::Vic);
+    let fixed = median_of(BandController::IcRings);
+    let ic = median_of(BandController::Ic);
     eprintln!("T7 in band, median of 9 seeds: vic {vic:.2}, ic-rings {fixed:.2}, ic {ic:.2}");
     assert!(vic >= 0.5, "vic {vic}");
     assert!(
@@ -216,7 +203,37 @@ fn the_rings_variable_impedance_keeps_t7_in_its_band_when_the_patient_tenses() {
         "vic {vic} ic-rings {fixed} ic {ic}"
     );
 
-    // Pinned: the variable part on, its stiffness held at the fixed impedance's.
+    // Pinned: the variable part on, its stiffness held at the fixed impedance's, on the same
+    // seeds: the claim above fails, and the share is the fixed impedance's again.
+    let pinned = median(
+        seeds
+            .clone()
+            .map(|seed| {
+                let m = band_run_with(&ex, &torso, &study, BandController::Vic, seed, |r| {
+                    for p in &mut r.parameters {
+                        p.push(("kd_min".into(), 39999.0));
+                        p.push(("kd_max".into(), 40000.0));
+                    }
+                })
+                .unwrap();
+                m.in_band[1]
+            })
+            .collect(),
+    );
+    eprintln!("pinned: median {pinned:.2}");
+    assert!(
+        pinned < 0.5 && (pinned - fixed).abs() < 0.15,
+        "pinned {pinned} ic-rings {fixed}"
+    );
+}
+
+/// The tanks' ledgers balance on the band study's VIC (seeds 1 to 3): each ring's tank level is
+/// its start plus what it recovered and was returned less what it injected, to 1e-12 J, never
+/// under its floor; and the energy the stroke floor forced past an empty tank stays small.
+#[test]
+fn the_rings_tanks_balance_their_ledgers_on_the_band_study() {
+    let (ex, torso) = shipped();
+    let study = step_study();
     let trajectory =
         scolio_studio::sim::machine_band::band_trajectory(&ex, &torso, 0.8, 5.0).unwrap();
     for seed in 1..=3u64 {
@@ -226,98 +243,141 @@ fn the_rings_variable_impedance_keeps_t7_in_its_band_when_the_patient_tenses() {
         req.variation = Some(study.variation);
         req.stop_at_contact_limit = false;
         let (sc, _) =
-            prepare_machine_on(&ex, Some(&torso), &req, "pinned".into(), trajectory.clone())
+            prepare_machine_on(&ex, Some(&torso), &req, "ledger".into(), trajectory.clone())
                 .unwrap();
         let model = controllers_machine(&ex, &req);
         let base = ImpedanceGains::uniform(2.0, 400.0, 40000.0);
-        let run = |pinned: bool| {
-            let mut v =
-                RingVariable::new(base, IdentifySettings::default(), stroke_at_rest(&ex)).unwrap();
-            if pinned {
-                for g in &mut v.gains {
-                    g.kd_min = 39999.0;
-                    g.kd_max = 40000.0;
-                }
-            }
-            let mut c = RingImpedanceController::new(model.clone(), [base; 3], Some(v)).unwrap();
-            let r = simulate_machine_with(&sc, MachineControllers::Rings(&mut c), Samples::Keep);
-            assert!(r.error.is_none(), "seed {seed}: {:?}", r.error);
-            let v = c.variable.as_ref().unwrap();
-            for (k, t) in v.tanks().iter().enumerate() {
-                let l = t.ledger;
-                eprintln!(
-                    "seed {seed} ring {k}: {} rises forced by the stroke floor, {:.4} J",
-                    l.forced, l.forced_j
-                );
-                let level = v.gains[k].tank_initial_j + l.recovered_j - l.injected_j + l.returned_j;
-                assert!(
-                    (t.level_j - level).abs() < 1e-12,
-                    "seed {seed} ring {k}: {l:?}"
-                );
-                assert!(t.level_j >= v.gains[k].tank_min_j);
-                // Passive but for the stroke floor's forced rises, which stay small: 0.16, 0.03
-                // and 0 J on T7 on seeds 1-3 (the bound 0.5 J, three times the largest), none
-                // at T11 and T4.
-                assert!(l.forced_j < 0.5, "seed {seed} ring {k}: {l:?}");
-            }
-            let (mut inb, mut n) = (0, 0);
-            for s in r.samples.iter().filter(|s| s.t >= 2.5) {
-                n += 1;
-                let f = s.sgp[1].fe.fixed_rows::<3>(0).norm();
-                inb += usize::from((20.0..=40.0).contains(&f));
-            }
-            inb as f64 / n as f64
-        };
-        let (free, pinned) = (run(false), run(true));
-        let fixed = share(BandController::IcRings, seed);
-        eprintln!("seed {seed}: T7 in band free {free:.2} pinned {pinned:.2} ic-rings {fixed:.2}");
-        assert!(
-            (pinned - fixed).abs() < 0.15 && pinned < 0.4,
-            "seed {seed}: pinned {pinned} ic-rings {fixed}"
+        let v = RingVariable::new(base, IdentifySettings::rings(), stroke_at_rest(&ex)).unwrap();
+        let mut c = RingImpedanceController::new(model.clone(), [base; 3], Some(v)).unwrap();
+        let mut ignore = |_: &scolio_studio::sim::machine_loop::MachineRunSample| {};
+        let r = simulate_machine_with(
+            &sc,
+            MachineControllers::Rings(&mut c),
+            Samples::Observe(&mut ignore),
         );
+        assert!(r.error.is_none(), "seed {seed}: {:?}", r.error);
+        let v = c.variable.as_ref().unwrap();
+        for (k, t) in v.tanks().iter().enumerate() {
+            let l = t.ledger;
+            eprintln!(
+                "seed {seed} ring {k}: {} rises forced by the stroke floor, {:.4} J",
+                l.forced, l.forced_j
+            );
+            let level = v.gains[k].tank_initial_j + l.recovered_j - l.injected_j + l.returned_j;
+            assert!(
+                (t.level_j - level).abs() < 1e-12,
+                "seed {seed} ring {k}: {l:?}"
+            );
+            assert!(t.level_j >= v.gains[k].tank_min_j);
+            // Passive but for the stroke floor's forced rises, which stay small: 0.19 J at T4
+            // and 0.12 J at T7 on seed 1, 0.03 J on seed 2, none on seed 3 (the bound 0.5 J,
+            // two and a half times the largest), none at T11.
+            assert!(l.forced_j < 0.5, "seed {seed} ring {k}: {l:?}");
+        }
     }
 }
 
-/// The stroke floor is what keeps the yield inside the strokes. Seed 92 is the one seed of the
-/// 100 of docs/results.md whose model error (30 %) pushes T7 past its desired pose at the soft
-/// stiffness the band asks for: with the floor (including its rises the tank cannot pay) it
-/// runs to the end, and with the floor taken away (a calibration that says every limb has a
-/// metre of stroke, so the floor is next to nothing) an SGP runs a limb into its stroke end
-/// (SGP3's limb 5 at 3.4 s since the estimate is withheld until it is one; SGP2's before).
+/// The stroke floor is what keeps the yield inside the strokes. Seed 1 is one of the three seeds
+/// of the band study's 100 whose model error (30 %) pushes a ring past its desired pose at the
+/// soft stiffness the band asks for (`cargo run --release --no-default-features --example
+/// machine_vic_results -- floor 100` lists them: 1, 18 and 54): with the floor (including its
+/// rises the tank cannot pay) the front ends' VIC runs to the end, and with the floor taken away
+/// (a calibration that says every limb has a metre of stroke, so the floor, and the guard with
+/// it, are next to nothing) an SGP runs a limb into its stroke end (SGP3's limb 2 at 2.1 s).
 #[test]
-#[ignore = "issue 28's calibrated torso: seed 92 without the floor no longer reaches a stroke end, so this scenario no longer exercises the floor; to be re-derived on the chain"]
 fn the_stroke_floor_keeps_the_yield_inside_the_strokes() {
     let (ex, torso) = shipped();
     let study = step_study();
+    let seed = 1;
+    let with_floor = band_run(&ex, &torso, &study, BandController::Vic, seed).unwrap();
+    assert!(
+        with_floor.stopped.is_none(),
+        "with the floor: {:?}",
+        with_floor.stopped
+    );
+    let without = band_run_with(&ex, &torso, &study, BandController::Vic, seed, |r| {
+        r.stroke_calibration = Some([[(1.0, 1.0); 6]; 3])
+    })
+    .unwrap();
+    assert!(
+        without
+            .stopped
+            .as_ref()
+            .is_some_and(|why| why.contains("end of its stroke")),
+        "without the floor: {:?}",
+        without.stopped
+    );
+}
+
+/// The band's stiffness smoothed and the stroke guard are what keep the band study's worst seed
+/// inside the strokes. On seed 54 of the 100 (`machine_vic_results -- floor 100`) the band's
+/// Kd = F* k^ / (k^ |D| - F*) swung T7 between 5,000 and 80,000 N/m within 0.1 s as the probe
+/// moved D; against the 30 % wrong model T7's force reached 112 N and SGP2 ran limb 5 into its
+/// stroke end. With both (the defaults) the run goes to the end; with the stiffness followed
+/// unfiltered (kd_smoothing_s = 0), or with the guard off, SGP2's limb 5 reaches its stroke end.
+/// The controller is built here as the front ends build it (`band_run` gives the same share).
+#[test]
+fn the_smoothed_band_stiffness_and_the_stroke_guard_keep_seed_54_inside_the_strokes() {
+    use scolio_studio::sim::machine_loop::{
+        held_rings, machine_default_probe, probe_level_inertia,
+    };
+    let (ex, torso) = shipped();
+    let study = step_study();
+    let seed = 54;
     let trajectory =
-        scolio_studio::sim::machine_band::band_trajectory(&ex, &torso, 0.8, 2.5).unwrap();
+        scolio_studio::sim::machine_band::band_trajectory(&ex, &torso, 0.8, study.hold_s).unwrap();
     let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
-    req.seed = 92;
-    req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
+    req.seed = seed;
+    req.probe = Some(machine_default_probe());
     req.variation = Some(study.variation);
     req.stop_at_contact_limit = false;
-    let (sc, _) = prepare_machine_on(&ex, Some(&torso), &req, "floor".into(), trajectory).unwrap();
-    // The controllers' model as prepare_machine_on makes it (the perturbed SGPs of seed 92).
+    let (sc, _) =
+        prepare_machine_on(&ex, Some(&torso), &req, "seed 54".into(), trajectory).unwrap();
     let model = controllers_machine(&ex, &req);
-    let base = ImpedanceGains::uniform(2.0, 400.0, 40000.0);
-    let run = |calibration: [[(f64, f64); 6]; 3]| {
-        let v = RingVariable::new(base, IdentifySettings::default(), calibration).unwrap();
+    let base = ImpedanceGains::uniform(2.0, 400.0, 40000.0); // run B's, the machine's preset
+    let inertia =
+        probe_level_inertia(&torso, req.probe.as_ref().unwrap(), &held_rings(&sc)).unwrap();
+    let run = |smoothing: f64, guard: bool| {
+        let mut v = RingVariable::new(base, IdentifySettings::rings(), stroke_at_rest(&ex))
+            .unwrap()
+            .with_level_inertia(inertia);
+        v.kd_smoothing_s = smoothing;
+        v.stroke_guard = guard;
         let mut c = RingImpedanceController::new(model.clone(), [base; 3], Some(v)).unwrap();
-        simulate_machine_with(&sc, MachineControllers::Rings(&mut c), Samples::Keep).error
+        for k in 0..3 {
+            c.set_parameter(k, "band_lo_n", study.band.0).unwrap();
+            c.set_parameter(k, "band_hi_n", study.band.1).unwrap();
+        }
+        let r = simulate_machine_with(&sc, MachineControllers::Rings(&mut c), Samples::Keep);
+        let judged: Vec<_> = r.samples.iter().filter(|s| s.t >= study.from_s).collect();
+        let inb = judged
+            .iter()
+            .filter(|s| (20.0..=40.0).contains(&s.sgp[1].fe.fixed_rows::<3>(0).norm()))
+            .count();
+        (
+            r.error.map(|(_, e)| e.to_string()),
+            inb as f64 / judged.len().max(1) as f64,
+        )
     };
-    let with_floor = run(stroke_at_rest(&ex));
-    assert!(with_floor.is_none(), "with the floor: {with_floor:?}");
-    let without = run([[(1.0, 1.0); 6]; 3]);
+    let (stop, share) = run(0.25, true);
+    assert!(stop.is_none(), "with both: {stop:?}");
+    let front = band_run(&ex, &torso, &study, BandController::Vic, seed).unwrap();
     assert!(
-        matches!(
-            &without,
-            Some((
-                Some(_),
-                scolio_studio::sim::closed_loop::RunError::Plant { .. }
-            ))
-        ),
-        "without the floor: {without:?}"
+        (front.in_band[1] - share).abs() < 1e-12,
+        "the front ends' vic {} against this one {share}",
+        front.in_band[1]
     );
+    for (what, smoothing, guard) in [
+        ("unfiltered", 0.0, true),
+        ("without the guard", 0.25, false),
+    ] {
+        let (stop, _) = run(smoothing, guard);
+        assert!(
+            stop.as_ref()
+                .is_some_and(|why| why.contains("end of its stroke")),
+            "{what}: {stop:?}"
+        );
+    }
 }
 
 /// `vic` on the machine is the rings' variable impedance from every front end's request: its

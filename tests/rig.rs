@@ -589,7 +589,7 @@ fn live_session(
 fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_estimate_stays_sane()
 {
     let seconds = 3.0;
-    let (clean, _, _) = live_session(LinkFaults::default(), seconds);
+    let (clean, _, clean_rig) = live_session(LinkFaults::default(), seconds);
     let faults = LinkFaults {
         loss: 0.1,
         reorder: 0.03,
@@ -666,26 +666,36 @@ fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_es
     // base, against run B's plane, the same estimate gave Kd itself within 5 %. (Cd and Md are
     // weakly excited by this motion; they are only required to be finite.)
     let kd = scolio_studio::sim::runs::ic_gains(scolio_studio::sim::runs::PaperRun::B).kd;
-    let machine = rig.machine();
-    let w = machine.pads_wrench(&rig.truth, &rig.true_pad_n);
-    let rest = machine.rest_chi(1);
-    let sent = scolio_studio::rig::host::clamp_target_to_stroke(
-        &machine.exoskeleton.sgps[1],
-        &rest,
-        &sgp2_target(),
-    );
-    let chi = rig.truth[1].to_xyz_angles();
-    for axis in 0..2 {
+    // Each stream's estimate against its own rig's ratio: the two sessions run in real time, and
+    // on a loaded machine their holds settle differently (the clean one's ratio came out at
+    // -25796 N/m once beside the lossy one's -27669, with every test of this file running).
+    let realised = |rig: &RigSim, axis: usize| {
+        let machine = rig.machine();
+        let w = machine.pads_wrench(&rig.truth, &rig.true_pad_n);
+        let rest = machine.rest_chi(1);
+        let sent = scolio_studio::rig::host::clamp_target_to_stroke(
+            &machine.exoskeleton.sgps[1],
+            &rest,
+            &sgp2_target(),
+        );
+        let chi = rig.truth[1].to_xyz_angles();
         let e = rest[axis] + sent.pose[axis] as f64 - chi[axis];
-        let realised = w[1][axis] / e;
         eprintln!(
-            "axis {axis}: T7 pads {:.1} N, T4 pads {:.1} N, SGP2 error {:.3} mm: realised stiffness {realised:.0} N/m",
+            "axis {axis}: T7 pads {:.1} N, T4 pads {:.1} N, SGP2 error {:.3} mm: realised stiffness {:.0} N/m",
             w[1][axis],
             w[2][axis],
-            e * 1e3
+            e * 1e3,
+            w[1][axis] / e
         );
-        assert!(realised.abs() < 0.9 * kd[axis], "{realised} N/m");
-        for (run, x) in [("clean", a.kal_kd[axis]), ("lossy", b.kal_kd[axis])] {
+        w[1][axis] / e
+    };
+    for axis in 0..2 {
+        for (run, x, rig) in [
+            ("clean", a.kal_kd[axis], &clean_rig),
+            ("lossy", b.kal_kd[axis], &rig),
+        ] {
+            let realised = realised(rig, axis);
+            assert!(realised.abs() < 0.9 * kd[axis], "{run}: {realised} N/m");
             assert!(
                 (x - realised).abs() < 0.05 * realised.abs(),
                 "{run}: Kd axis {axis} estimated {x}, the rig realises {realised}",

@@ -442,9 +442,13 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     h.get_by_label("Enable and send").click();
     h.step();
     let control = &h.state().live.as_ref().unwrap().control;
-    let sent = control
-        .sent
-        .unwrap_or_else(|| panic!("nothing sent: {}", control.message));
+    let sent = control.sent.unwrap_or_else(|| {
+        panic!(
+            "nothing sent: {} (the studio: {})",
+            control.message,
+            h.state().message
+        )
+    });
     assert!(sent.enable);
     assert!(sent.targets[2].pose[5] <= 20f32.to_radians() + 1e-6);
     assert!(

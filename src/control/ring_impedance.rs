@@ -90,7 +90,20 @@ pub struct RingVariable {
     /// has under two memories of data and its estimates can be far off (four of 200 runs ran a
     /// limb into its stroke end in the first half second without it).
     pub start_after_s: f64,
+    /// The band's stiffness is followed through a first-order filter of this time constant (s),
+    /// in log space (a ratio per second, the same up and down): the band's
+    /// Kd = F* k^ / (k^ |D| - F*) swings by factors of ten within 0.1 s as the probe moves D and
+    /// the estimate moves k^, and a stiffness switching that fast against a 30 % wrong model went unstable on the
+    /// calibrated torso (seed 54 of the band study: T7's force to 112 N, then a stroke end).
+    /// 0 follows it unfiltered.
+    pub kd_smoothing_s: f64,
+    /// The stroke guard: an SGP within the reserve of a stroke end at its measured pose stiffens
+    /// both its rings to kd_max (the floor foresees the yield from the desired pose; the guard
+    /// sees where the limbs are). Without it, seed 54 of the band study ran SGP2's limb 5 into
+    /// its stroke end at 3.5 s, the stiffness smoothed or not.
+    pub stroke_guard: bool,
     identifier: RingsIdentifier,
+    smoothed: [[Option<f64>; 3]; 3],
     tanks: [Tank; 3],
     estimate: [TorsoEstimate; 3],
 }
@@ -125,7 +138,10 @@ impl RingVariable {
             stroke_at_rest,
             length_error: 0.3,
             start_after_s: 2.0 * identify.memory_s,
+            kd_smoothing_s: 0.25,
+            stroke_guard: true,
             identifier,
+            smoothed: [[None; 3]; 3],
             tanks: [Tank::new(&gains); 3],
             estimate: [TorsoEstimate::default(); 3],
         })
@@ -171,6 +187,15 @@ impl RingImpedanceController {
         for g in &gains {
             g.validate()?;
         }
+        if let Some(v) = &variable
+            && !(v.kd_smoothing_s.is_finite() && v.kd_smoothing_s >= 0.0)
+        {
+            return Err(ControlError::BadParameter {
+                name: "kd_smoothing_s".into(),
+                value: v.kd_smoothing_s,
+                why: "the band stiffness's time constant must be finite and >= 0 s".into(),
+            });
+        }
         let rings = model.ring_poses(&model.rest);
         let rest_lengths =
             std::array::from_fn(|k| inverse_kinematics(&model.sgps[k], &model.rest[k]).length);
@@ -184,14 +209,14 @@ impl RingImpedanceController {
         })
     }
 
-    /// The stroke each SGP has left at its desired pose, less the reserve (m; 0 where none is
-    /// left): the most its limbs may lengthen or shorten from there. Each limb's change from rest
-    /// is the model's (l(desired) - l(rest)), trusted to within `length_error` of itself; its
-    /// stroke from rest the calibration's.
-    fn stroke_left(&self, desired: &[TrajectoryPoint; 3], v: &RingVariable) -> [f64; 3] {
+    /// The stroke each SGP has left at its pose in `poses` (the desired, or the measured),
+    /// less the reserve (m; 0 where none is left): the most its limbs may lengthen or shorten
+    /// from there. Each limb's change from rest is the model's (l(pose) - l(rest)), trusted to
+    /// within `length_error` of itself; its stroke from rest the calibration's.
+    fn stroke_left(&self, poses: [&Pose; 3], v: &RingVariable) -> [f64; 3] {
         std::array::from_fn(|k| {
             let sgp = &self.model.sgps[k];
-            let at = inverse_kinematics(sgp, &desired[k].pose);
+            let at = inverse_kinematics(sgp, poses[k]);
             let mut left = f64::INFINITY;
             for i in 0..6 {
                 let change = at.length[i] - self.rest_lengths[k][i];
@@ -212,9 +237,12 @@ impl RingImpedanceController {
         errors: &[(Vec6, Vec6); 3],
     ) {
         // The stroke left is needed once the stiffness varies.
-        let stroke = match &self.variable {
-            Some(v) if input.t >= v.start_after_s => self.stroke_left(input.desired, v),
-            Some(_) => [0.0; 3],
+        let (stroke, stroke_now) = match &self.variable {
+            Some(v) if input.t >= v.start_after_s => (
+                self.stroke_left(input.desired.each_ref().map(|d| &d.pose), v),
+                self.stroke_left(input.measured.pose.each_ref(), v),
+            ),
+            Some(_) => ([0.0; 3], [0.0; 3]),
             None => return,
         };
         let Some(v) = self.variable.as_mut() else {
@@ -243,6 +271,14 @@ impl RingImpedanceController {
             }
             let p = desired_rings[k].position;
             wanted[k] = band_stiffness(&g, &est, &[p.x, p.y, p.z], v.min_axis_stiffness);
+            let a = input.dt / (v.kd_smoothing_s + input.dt);
+            for (w, s) in wanted[k].iter_mut().zip(&mut v.smoothed[k]) {
+                *s = match (*w, *s) {
+                    (Some(w), Some(s)) => Some(s * (w / s).powf(a)),
+                    (w, _) => w,
+                };
+                *w = *s;
+            }
             force[k] = input.wrench[k].fixed_rows::<3>(0).norm().max(g.band_hi_n);
         }
         // The yield each ring may take. A translation of ring k by y moves the platform points of
@@ -272,11 +308,17 @@ impl RingImpedanceController {
             share(1, 1).min(share(2, 1)),
             share(2, 2),
         ];
+        // The guard on what is measured: an SGP already within the reserve of a stroke end at
+        // its measured pose (the yield larger than the floor foresaw: the model's error, the
+        // torso's own motion) stiffens both its rings to kd_max, whatever the floor says.
+        let guarded: [bool; 3] = std::array::from_fn(|k| {
+            v.stroke_guard && (stroke_now[k] <= 0.0 || (k + 1 < 3 && stroke_now[k + 1] <= 0.0))
+        });
         for k in 0..3 {
             let g = v.gains[k];
             // The floor: Kd_j >= |F| / y_k on every axis keeps the yield's size
             // sqrt(sum (F_j / Kd_j)^2) within y_k.
-            let floor = if yield_max[k] > 0.0 {
+            let floor = if yield_max[k] > 0.0 && !guarded[k] {
                 (force[k] / yield_max[k]).min(g.kd_max)
             } else {
                 g.kd_max
@@ -340,6 +382,7 @@ impl MachineController for RingImpedanceController {
                 .expect("settings checked when it was made")
                 .with_level_inertia(inertia);
             v.tanks = v.gains.map(|g| Tank::new(&g));
+            v.smoothed = [[None; 3]; 3];
             v.estimate = [TorsoEstimate::default(); 3];
         }
     }

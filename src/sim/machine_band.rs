@@ -57,7 +57,8 @@ pub struct BandStudy {
 /// What a run is judged by, per ring (T11, T7, T4).
 #[derive(Clone, Debug, PartialEq)]
 pub struct BandMetrics {
-    /// Share of ticks with the ring's force (the size of its force on the torso) in the band.
+    /// Share of the judged ticks with the ring's force (the size of its force on the torso) in
+    /// the band; a run that stopped counts the ticks it did not reach as out of it.
     pub in_band: [f64; 3],
     /// The largest pad force of the run (N).
     pub peak_pad_n: f64,
@@ -85,6 +86,19 @@ pub fn band_run(
     controller: BandController,
     seed: u64,
 ) -> Result<BandMetrics, String> {
+    band_run_with(ex, torso, study, controller, seed, |_| {})
+}
+
+/// [`band_run`] with the request changed by `adjust` after the study has made it (an
+/// ablation: the stroke floor's calibration, a gain).
+pub fn band_run_with(
+    ex: &Exoskeleton,
+    torso: &CoupledTorso,
+    study: &BandStudy,
+    controller: BandController,
+    seed: u64,
+    adjust: impl FnOnce(&mut MachineRunRequest),
+) -> Result<BandMetrics, String> {
     let kind = match controller {
         BandController::Ic | BandController::IcRings => ControllerKind::Ic,
         BandController::Mraic => ControllerKind::Mraic,
@@ -105,6 +119,7 @@ pub fn band_run(
                 .collect();
         }
     }
+    adjust(&mut req);
     let trajectory = band_trajectory(ex, torso, study.fraction, study.hold_s)?;
     let (sc, mut control) = prepare_machine_on(ex, Some(torso), &req, "band".into(), trajectory)?;
     let r = simulate_machine(&sc, &mut control);
@@ -132,11 +147,20 @@ pub fn band_run(
             sq[k] += (rings[k + 1].position - wanted[k + 1].position).norm_squared();
         }
     }
+    // A run that stopped (a stroke end: the machine holds, the session is over) is out of the
+    // band for the judged ticks it did not reach.
+    let judged = (0..super::machine_loop::machine_tick_count(&sc))
+        .filter(|i| *i as f64 * sc.dt >= study.from_s)
+        .count();
+    let share_of = n.max(judged).max(1) as f64;
     let n = n.max(1) as f64;
     Ok(BandMetrics {
-        in_band: in_band.map(|i| i as f64 / n),
+        in_band: in_band.map(|i| i as f64 / share_of),
         peak_pad_n: peak,
         rms_error_mm: sq.map(|x| (x / n).sqrt() * 1e3),
-        stopped: r.error.map(|(_, e)| e.to_string()),
+        stopped: r.error.map(|(k, e)| match k {
+            Some(k) => format!("SGP{}: {e}", k + 1),
+            None => e.to_string(),
+        }),
     })
 }

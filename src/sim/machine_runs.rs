@@ -185,6 +185,10 @@ pub struct MachineRunRequest {
     /// trajectory puts the rings as its planned wrench (`machine_loop::PlannedWrench`). Needs
     /// the torso; used by IC's law alone.
     pub yield_compensation: bool,
+    /// The strokes the rings' variable impedance keeps its yield within (its stroke floor), per
+    /// SGP and limb: how far each may shorten and lengthen (m), as the rig's calibration reads
+    /// them. `None`: each limb's travel from its length at rest ([`stroke_at_rest`]).
+    pub stroke_calibration: Option<[[(f64, f64); 6]; 3]>,
 }
 
 impl MachineRunRequest {
@@ -211,6 +215,7 @@ impl MachineRunRequest {
             probe: None,
             yield_compensation: false,
             variation: None,
+            stroke_calibration: None,
         }
     }
 }
@@ -434,8 +439,10 @@ fn rings_controller(
             let identify = req
                 .identify
                 .unwrap_or_else(crate::control::identify::IdentifySettings::rings);
-            let v = RingVariable::new(base, identify, stroke_at_rest(truth))
-                .map_err(|e| e.to_string())?;
+            let stroke = req
+                .stroke_calibration
+                .unwrap_or_else(|| stroke_at_rest(truth));
+            let v = RingVariable::new(base, identify, stroke).map_err(|e| e.to_string())?;
             // The identification at each ring corrected for its level's inertia at the probe's
             // frequencies, from the torso given (the model's, as the host has it), the rings
             // where the trajectory holds them.
