@@ -10,9 +10,10 @@
 //! loaded once outside. Run: `cargo bench --bench record`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use scolio_studio::io::{DEFAULT_LANDMARKS, DEFAULT_SCAN};
 use scolio_studio::record::{RecordOptions, record};
 use scolio_studio::render::{Gpu, Offscreen, draw};
-use scolio_studio::scene::{DEFAULT_LANDMARKS, DEFAULT_SCAN, load_patient, scene_of_run};
+use scolio_studio::scene::{load_patient, scene_of_run};
 use scolio_studio::sim::request::{ControllerKind, RunRequest, run_request};
 use scolio_studio::sim::runs::PaperRun;
 use std::path::Path;

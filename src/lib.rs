@@ -24,5 +24,6 @@ pub mod serve;
 pub mod sim;
 #[cfg(feature = "studio")]
 pub mod studio;
+pub mod study;
 pub mod sweep;
 pub mod tables;

@@ -436,7 +436,7 @@ fn simulate_takes_the_studios_gains_and_study_files() {
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let study = tmp("soft.study.toml");
-    let mut s = scolio_studio::scene::study::Study::default();
+    let mut s = scolio_studio::study::Study::default();
     s.run.run = "B".into();
     s.run.controller = "ic".into();
     s.gains.insert("kd_x".into(), 10000.0);

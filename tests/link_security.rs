@@ -121,23 +121,10 @@ fn attacked(
     u8,
     Option<scolio_studio::rig::protocol::RigLinkReport>,
 ) {
-    let rig_socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let host = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
-    let spoofer = Spoofer::of(&host);
     let mut rig = RigSim::new(3);
     rig.log.reserve(2000);
-    let emulator = spawn(
-        rig_socket,
-        host_addr,
-        security.clone(),
-        rig,
-        LinkFaults::default(),
-        1.4,
-    );
-    let session =
-        LiveSession::start(host, rig_addr, security, RigMachine::shipped(), || {}).unwrap();
-    session.wait_paired(Duration::from_secs(2)).unwrap();
+    let (session, emulator, rig_addr, spoofer) =
+        common::software_rig_session(security, rig, RigMachine::shipped(), 1.4, Spoofer::of);
     session
         .set_point(true, ControllerId::Ic, &[Target::rest(1.0); 3])
         .unwrap();

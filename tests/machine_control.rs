@@ -198,7 +198,7 @@ fn simulate_machine_command_writes_the_sgpk_table_and_summary() {
     assert_eq!(csv.lines().count(), 1 + 3001);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("m.json")).unwrap()).unwrap();
-    assert!(json["sgp2"]["peak_actuator_force_n"].as_f64().unwrap() > 0.0);
+    assert!(json["sgp"][1]["peak_actuator_force_n"].as_f64().unwrap() > 0.0);
     assert!(json["error"].is_null());
     // Run M without --machine is refused with a message naming the flag.
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_scolio"))

@@ -677,8 +677,8 @@ fn simulate_machine_identify_writes_each_rings_estimate_and_truth() {
     }
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("m.json")).unwrap()).unwrap();
-    for sgp in ["sgp1", "sgp2", "sgp3"] {
-        let t = &json[sgp]["torso_identified"];
+    for sgp in 0..3 {
+        let t = &json["sgp"][sgp]["torso_identified"];
         for j in 0..2 {
             let (k, truth) = (
                 t["stiffness"][j].as_f64().unwrap(),

@@ -334,7 +334,7 @@ fn the_smoothed_band_stiffness_and_the_stroke_guard_keep_seed_54_inside_the_stro
     let (sc, _) =
         prepare_machine_on(&ex, Some(&torso), &req, "seed 54".into(), trajectory).unwrap();
     let model = controllers_machine(&ex, &req);
-    let base = ImpedanceGains::uniform(2.0, 400.0, 40000.0); // run B's, the machine's preset
+    let base = scolio_studio::sim::runs::machine_ic_gains();
     let inertia =
         probe_level_inertia(&torso, req.probe.as_ref().unwrap(), &held_rings(&sc)).unwrap();
     let run = |smoothing: f64, guard: bool| {

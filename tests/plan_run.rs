@@ -6,37 +6,17 @@
 mod common;
 
 use scolio_studio::plan::file::load_plan;
-use scolio_studio::rig::emulator::{EmulatorReport, LinkFaults, RigMachine, RigSim, spawn};
+use scolio_studio::rig::emulator::{RigMachine, RigSim};
 use scolio_studio::rig::host::LiveSession;
 use scolio_studio::rig::protocol::ControllerId;
 use scolio_studio::rig::session_run::{SessionTimes, run_session, targets_to};
 use std::net::UdpSocket;
-use std::time::Duration;
 
 /// `rig` on its real-time loop over loopback for `seconds`, and a host paired with it (the tests'
 /// pairing key) that takes it to be `machine`.
-fn paired(
-    rig: RigSim,
-    machine: RigMachine,
-    seconds: f64,
-) -> (
-    LiveSession,
-    std::thread::JoinHandle<std::io::Result<(EmulatorReport, RigSim)>>,
-) {
-    let rig_socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let host = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
-    let security = common::test_security();
-    let emulator = spawn(
-        rig_socket,
-        host_addr,
-        security.clone(),
-        rig,
-        LinkFaults::default(),
-        seconds,
-    );
-    let live = LiveSession::start(host, rig_addr, security, machine, || {}).unwrap();
-    live.wait_paired(Duration::from_secs(2)).unwrap();
+fn paired(rig: RigSim, machine: RigMachine, seconds: f64) -> (LiveSession, common::RigThread) {
+    let (live, emulator, _, ()) =
+        common::software_rig_session(common::test_security(), rig, machine, seconds, |_| {});
     (live, emulator)
 }
 

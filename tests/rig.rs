@@ -665,7 +665,7 @@ fn ten_percent_loss_with_reordering_and_duplicates_is_counted_exactly_and_the_es
     // lossy stream alike, is that ratio within 5 %, whatever its sign. With SGP2 alone on a fixed
     // base, against run B's plane, the same estimate gave Kd itself within 5 %. (Cd and Md are
     // weakly excited by this motion; they are only required to be finite.)
-    let kd = scolio_studio::sim::runs::ic_gains(scolio_studio::sim::runs::PaperRun::B).kd;
+    let kd = scolio_studio::sim::runs::machine_ic_gains().kd;
     // Each stream's estimate against its own rig's ratio: the two sessions run in real time, and
     // on a loaded machine their holds settle differently (the clean one's ratio came out at
     // -25796 N/m once beside the lossy one's -27669, with every test of this file running).

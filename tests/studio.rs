@@ -486,6 +486,22 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
         h.state().live.as_ref().unwrap().control.gains[1][0].get("kd_x"),
         Some(&30_000.0)
     );
+    // The plots follow the chosen SGP (issue 30): SGP3's own history, as long as SGP2's (kept
+    // beside it all along), then SGP2's again, whole.
+    let sgp2 = h.state().outcome.as_ref().unwrap().result.samples.clone();
+    h.state_mut().show_sgp(2);
+    let o = h.state().outcome.as_ref().unwrap();
+    assert!(o.scenario.name.contains("SGP3"), "{}", o.scenario.name);
+    assert_eq!(o.result.samples.len(), sgp2.len());
+    assert_ne!(
+        o.result.samples.last().unwrap().chi,
+        sgp2.last().unwrap().chi
+    );
+    h.step();
+    h.state_mut().show_sgp(1);
+    let o = h.state().outcome.as_ref().unwrap();
+    assert!(o.scenario.name.contains("SGP2"), "{}", o.scenario.name);
+    assert!(o.result.samples.len() > sgp2.len() && o.result.samples[..sgp2.len()] == sgp2[..]);
     // The emergency-stop key: the rig reports it and every actuator is at zero force.
     h.key_press(egui::Key::Escape);
     assert!(step_until(&mut h, Duration::from_secs(1), |a| {

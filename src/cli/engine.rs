@@ -137,7 +137,7 @@ pub struct RunArgs {
     pub study: Option<PathBuf>,
     /// The study file as read, once per command (`RunArgs::study`).
     #[arg(skip)]
-    loaded_study: std::sync::OnceLock<Result<Option<crate::scene::study::Study>, String>>,
+    loaded_study: std::sync::OnceLock<Result<Option<crate::study::Study>, String>>,
     /// Seed of the measurement noise and of the controller's model perturbation.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -168,7 +168,7 @@ impl RunArgs {
         }
         Ok(match self.study()? {
             Some(study) => Some(
-                match crate::scene::study::controller_kind(&study.run.controller)? {
+                match crate::study::controller_kind(&study.run.controller)? {
                     crate::sim::request::ControllerKind::Ic => ControllerChoice::Ic,
                     crate::sim::request::ControllerKind::Mraic => ControllerChoice::Mraic,
                     crate::sim::request::ControllerKind::Vic => ControllerChoice::Vic,
@@ -184,12 +184,12 @@ impl RunArgs {
     }
 
     /// The study file, read and checked (once), when --study is given.
-    pub fn study(&self) -> Result<Option<crate::scene::study::Study>, String> {
+    pub fn study(&self) -> Result<Option<crate::study::Study>, String> {
         self.loaded_study
             .get_or_init(|| {
                 self.study
                     .as_deref()
-                    .map(crate::scene::study::Study::load)
+                    .map(crate::study::Study::load)
                     .transpose()
             })
             .clone()
@@ -233,7 +233,7 @@ impl RunArgs {
     pub fn paper_run(&self) -> Result<crate::sim::runs::PaperRun, String> {
         use crate::sim::runs::PaperRun;
         if let Some(study) = self.study()? {
-            return crate::scene::study::paper_run(&study.run.run);
+            return crate::study::paper_run(&study.run.run);
         }
         Ok(match self.run {
             ClosedLoopRun::B => PaperRun::B,
@@ -738,14 +738,19 @@ fn machine_simulate_command(args: &SimulateArgs, machine: &std::path::Path) -> R
         &outcome.controller,
         spec.seed,
     );
-    let [i1, i2, i3] = TorsoIdentified::of_machine(result, &outcome.scenario);
-    summary.sgp1.torso_identified = i1;
-    summary.sgp2.torso_identified = i2;
-    summary.sgp3.torso_identified = i3;
+    for (s, i) in summary
+        .sgp
+        .iter_mut()
+        .zip(TorsoIdentified::of_machine(result, &outcome.scenario))
+    {
+        s.torso_identified = i;
+    }
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(&args.summary, json + "\n")
         .map_err(|e| format!("{}: cannot write: {e}", args.summary.display()))?;
-    let peak_tau = [&summary.sgp1, &summary.sgp2, &summary.sgp3]
+    let peak_tau = summary
+        .sgp
+        .each_ref()
         .map(|s| format!("{:.2}", s.peak_actuator_force_n))
         .join(" / ");
     eprintln!(

@@ -246,8 +246,9 @@ impl RecordArgs {
 
 #[cfg(feature = "record")]
 pub(super) fn record_command(args: &RecordArgs) -> Result<(), String> {
+    use crate::io::{DEFAULT_LANDMARKS, DEFAULT_SCAN};
     use crate::record::record;
-    use crate::scene::{DEFAULT_LANDMARKS, DEFAULT_SCAN, load_patient, scene_of_run};
+    use crate::scene::{load_patient, scene_of_run};
     let t0 = std::time::Instant::now();
     let (scan, landmarks) = match (&args.scan, &args.landmarks) {
         (Some(s), Some(l)) => (s.clone(), l.clone()),

@@ -1,5 +1,6 @@
 //! `scolio synthesize`, `scolio cobb` and `scolio rings`.
 
+use crate::model::machine::DRIVEN_RING_NAMES;
 use clap::ValueEnum;
 use std::path::PathBuf;
 
@@ -188,7 +189,7 @@ pub(super) fn cobb_command(args: &CobbArgs) -> Result<(), String> {
                 )
                 .to_string());
         };
-        if !["T11", "T7", "T4"].contains(&name.as_str()) {
+        if !DRIVEN_RING_NAMES.contains(&name.as_str()) {
             return Err(src
                 .error(
                     Some(m.translation.span()),
@@ -222,7 +223,7 @@ pub(super) fn cobb_command(args: &CobbArgs) -> Result<(), String> {
         driven.push((VERTEBRAE[i], c + t + ring.rotation * (vertebra - c)));
     }
     // Vertebrae not in the file stay where they are.
-    for name in ["T11", "T7", "T4"] {
+    for name in DRIVEN_RING_NAMES {
         if !driven.iter().any(|(n, _)| *n == name) {
             let i = VERTEBRAE.iter().position(|v| *v == name).unwrap();
             driven.push((VERTEBRAE[i], lm.spine.centres[i]));

@@ -1,7 +1,7 @@
 //! `scolio plan new` and `scolio plan check` (docs/plans.md).
 
 use crate::plan::file::{PlanFile, load_plan, open_plan, plan_toml};
-use crate::plan::{DRIVEN, Limits, PlanControl, Target, VertebraMove, rising_sessions};
+use crate::plan::{DRIVEN_RING_NAMES, Limits, PlanControl, Target, VertebraMove, rising_sessions};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
@@ -306,7 +306,7 @@ fn parse_move(s: &str) -> Result<(usize, VertebraMove), String> {
         )
     };
     let (v, rest) = s.split_once(':').ok_or_else(|| bad("no ':'"))?;
-    let k = DRIVEN
+    let k = DRIVEN_RING_NAMES
         .iter()
         .position(|d| d.eq_ignore_ascii_case(v.trim()))
         .ok_or_else(|| bad(&format!("{v} is not a driven vertebra (T11, T7, T4)")))?;
@@ -338,7 +338,10 @@ fn plan_new(a: &PlanNewArgs) -> Result<(), String> {
             for m in &a.moves {
                 let (k, mv) = parse_move(m)?;
                 if std::mem::replace(&mut seen[k], true) {
-                    return Err(format!("--move {m}: {} is moved twice", DRIVEN[k]));
+                    return Err(format!(
+                        "--move {m}: {} is moved twice",
+                        DRIVEN_RING_NAMES[k]
+                    ));
                 }
                 moves[k] = mv;
             }
@@ -441,7 +444,7 @@ fn plan_check(a: &PlanCheckArgs) -> Result<u8, String> {
         check.controller
     );
     println!("moves (mm, deg: coronal, sagittal, axial, derotation):");
-    for (v, m) in DRIVEN.iter().zip(&check.moves) {
+    for (v, m) in DRIVEN_RING_NAMES.iter().zip(&check.moves) {
         println!(
             "  {v:<4} {:>7.2} {:>7.2} {:>7.2} {:>6.2}",
             m.coronal_mm, m.sagittal_mm, m.axial_mm, m.derotation_deg

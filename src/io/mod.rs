@@ -180,6 +180,11 @@ pub(crate) fn write_error(path: &Path, e: impl fmt::Display) -> FileError {
     }
 }
 
+/// The shipped default patient: a synthetic 35 deg right thoracic curve (scans/), its scan and
+/// its landmarks, relative to the repository (open them through [`shipped`]).
+pub const DEFAULT_SCAN: &str = "scans/synthetic_right_thoracic_35deg.ply";
+pub const DEFAULT_LANDMARKS: &str = "scans/synthetic_right_thoracic_35deg.landmarks.json";
+
 /// The shipped file `rel` (a path relative to the repository, e.g. `scans/...`): found from the
 /// working directory, then under `$SCOLIO_HOME`, then beside the executable and its parent
 /// folders (an installed `bin/scolio` next to `scans/`, or `target/debug/scolio` in a checkout).

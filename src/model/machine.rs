@@ -50,6 +50,10 @@ pub type Vec18 = SVector<f64, 18>;
 /// Names of the four rings, hip first.
 pub const RING_NAMES: [&str; 4] = ["hip", "T11", "T7", "T4"];
 
+/// Names of the three driven rings (each SGP's upper ring, SGP1 first): the vertebrae their pads
+/// carry.
+pub const DRIVEN_RING_NAMES: [&str; 3] = [RING_NAMES[1], RING_NAMES[2], RING_NAMES[3]];
+
 /// The immutable model of the exoskeleton.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Exoskeleton {

@@ -75,6 +75,15 @@ impl Actuator {
     }
 }
 
+/// A limb outside its actuator's stroke: which (0-based), its length and the stroke's range (m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StrokeExceeded {
+    pub limb: usize,
+    pub length: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
 /// Where the geometry comes from: measured (paper's Table 1) or derived from a patient scan.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Provenance {
@@ -212,5 +221,21 @@ impl Sgp {
     pub fn length_range(&self, i: usize) -> (f64, f64) {
         let r = self.actuator.retracted_length[i];
         (r, r + self.actuator.stroke)
+    }
+
+    /// The first limb of `lengths` (m) outside its stroke by more than `tolerance` (m), if any:
+    /// the one stroke check (the plants, the machine loop, the software rig, the analyses). A
+    /// non-finite length is outside.
+    pub fn outside_stroke(&self, lengths: &[f64; 6], tolerance: f64) -> Option<StrokeExceeded> {
+        (0..6).find_map(|limb| {
+            let (min, max) = self.length_range(limb);
+            let length = lengths[limb];
+            (!(min - tolerance..=max + tolerance).contains(&length)).then_some(StrokeExceeded {
+                limb,
+                length,
+                min,
+                max,
+            })
+        })
     }
 }

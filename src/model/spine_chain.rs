@@ -411,7 +411,7 @@ pub const PER_DEG: f64 = 180.0 / std::f64::consts::PI;
 
 /// The published motion-segment stiffnesses and the factors on them (docs/model.md, "The spine
 /// chain", gives each value's source); every value is a field of the torso file.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SpineProperties {
     /// A thoracic motion segment's diagonal stiffness (T1-T2 .. T11-T12), without the rib cage:
     /// [AP shear, lateral shear, axial (N/m); lateral bending, flexion-extension, axial

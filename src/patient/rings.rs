@@ -9,15 +9,13 @@
 
 use super::mesh::TriMesh;
 use super::spine::{Spine, vertebra_index};
+use crate::model::machine::RING_NAMES;
 use crate::model::pose::{Mat3, Vec3};
 use parry3d::math::Vector as PVec;
 use parry3d::query::{IntersectResult, PointQuery};
 use parry3d::shape::TriMesh as ParryMesh;
 use std::f64::consts::{PI, TAU};
 use std::fmt;
-
-/// The four rings, bottom to top.
-pub const LEVELS: [&str; 4] = ["hip", "T11", "T7", "T4"];
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct RingSettings {
@@ -208,7 +206,7 @@ pub fn build_rings(
     }
     let parry = parry_mesh(scan).map_err(RingError::BadSettings)?;
     let heights = ring_heights(spine);
-    LEVELS
+    RING_NAMES
         .iter()
         .zip(heights)
         .map(|(level, z)| build_ring(&parry, level, z, s))

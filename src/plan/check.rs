@@ -13,7 +13,8 @@ use super::{Limits, Plan, Session, VertebraMove, major_cobb, session_trajectory}
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::kinematics::{condition_number, jacobian};
 use crate::model::machine::{
-    Exoskeleton, MachineAccel, MachineState, MachineTrajectory, MotionPass, motion_pass,
+    DRIVEN_RING_NAMES, Exoskeleton, MachineAccel, MachineState, MachineTrajectory, MotionPass,
+    motion_pass,
 };
 use crate::model::machine_integrator::{pads_along, ring_motion, torso_step_between};
 use crate::model::pose::{Pose, Vec3};
@@ -146,8 +147,6 @@ fn limit_peaks(limits: &Limits) -> [LimitPeak; 4] {
     ]
 }
 
-const RINGS: [&str; 3] = ["T11", "T7", "T4"];
-
 /// Observe the strokes (twice the travel from mid-stroke, mm) of the three SGPs at their limbs'
 /// lengths (m).
 fn observe_lengths(plan: &Plan, peak: &mut LimitPeak, lengths: &[[f64; 6]; 3], t: f64) {
@@ -163,7 +162,11 @@ fn observe_lengths(plan: &Plan, peak: &mut LimitPeak, lengths: &[[f64; 6]; 3], t
 fn observe_pads(peak: &mut LimitPeak, pads: &[[f64; 6]; 3], t: f64) {
     for (k, ring) in pads.iter().enumerate() {
         for (j, f) in ring.iter().enumerate() {
-            peak.observe(f.abs(), || format!("{} pad {}", RINGS[k], j + 1), t);
+            peak.observe(
+                f.abs(),
+                || format!("{} pad {}", DRIVEN_RING_NAMES[k], j + 1),
+                t,
+            );
         }
     }
 }
@@ -759,39 +762,12 @@ pub fn check_with(
         })
         .map(|s| (s, (key, analysis), analyse, run_loop))
     };
-    // The sessions on the machine's cores, each core taking the next session not yet taken.
+    // The sessions on the machine's cores (rayon's pool), in the plan's order.
     let n = plan.sessions.len();
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |p| p.get())
-        .clamp(1, n);
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let mut results: Vec<Option<_>> = (0..n).map(|_| None).collect();
-    std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..threads)
-            .map(|_| {
-                let (one, next) = (&one, &next);
-                scope.spawn(move || {
-                    let mut done = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        if i >= n {
-                            break done;
-                        }
-                        done.push((i, one(i)));
-                    }
-                })
-            })
-            .collect();
-        for w in workers {
-            for (i, r) in w.join().expect("a session's check does not panic") {
-                results[i] = Some(r);
-            }
-        }
-    });
-    let results: Vec<_> = results
-        .into_iter()
-        .map(|r| r.expect("every session checked"))
-        .collect::<Result<_, _>>()?;
+    let results: Vec<_> = {
+        use rayon::prelude::*;
+        (0..n).into_par_iter().map(one).collect::<Result<_, _>>()?
+    };
     let mut sessions = Vec::with_capacity(n);
     let (mut analyses, mut closed_loops) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for (i, (s, analysis, analysed, looped)) in results.into_iter().enumerate() {
@@ -887,7 +863,11 @@ fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> Vec<LimitPea
     let l = &plan.limits;
     let mut pressure = LimitPeak::new(HOLD_LIMIT_NAMES[0], "kPa", l.pressure_kpa);
     for (i, p) in hold.pad_pressure_kpa.iter().enumerate() {
-        pressure.observe(*p, || format!("{} pad {}", RINGS[i / 6], i % 6 + 1), t_s);
+        pressure.observe(
+            *p,
+            || format!("{} pad {}", DRIVEN_RING_NAMES[i / 6], i % 6 + 1),
+            t_s,
+        );
     }
     let before = plan
         .spine

@@ -2,7 +2,7 @@
 //! sessions, the limits (only stricter than the exoskeleton's) and the controllers. A bad file
 //! is refused with its file, line and key.
 
-use super::{DRIVEN, Limits, Plan, PlanControl, Session, Target, VertebraMove};
+use super::{DRIVEN_RING_NAMES, Limits, Plan, PlanControl, Session, Target, VertebraMove};
 use crate::io::{FileError, Source, read_text};
 use crate::sim::request::ControllerKind;
 use serde::Deserialize;
@@ -148,7 +148,7 @@ pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
             for (j, m) in f.target.moves.iter().enumerate() {
                 let key = |n: &str| format!("target.move[{j}].{n}");
                 let name = m.vertebra.get_ref().as_str();
-                let Some(k) = DRIVEN.iter().position(|v| *v == name) else {
+                let Some(k) = DRIVEN_RING_NAMES.iter().position(|v| *v == name) else {
                     return Err(src.error(
                         Some(m.vertebra.span()),
                         &key("vertebra"),
@@ -347,7 +347,7 @@ pub fn plan_toml(f: &PlanFile, dir: &Path) -> String {
             t += &format!("cobb_deg = {c}   # the major curve's Cobb angle to reach\n")
         }
         Target::Moves(moves) => {
-            for (v, m) in DRIVEN.iter().zip(moves) {
+            for (v, m) in DRIVEN_RING_NAMES.iter().zip(moves) {
                 if *m == VertebraMove::default() {
                     continue;
                 }

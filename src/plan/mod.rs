@@ -22,7 +22,7 @@ use crate::sim::machine_runs::{LevelMove, targets_of_level_moves};
 use crate::sim::request::ControllerKind;
 
 /// The vertebrae the rings drive, in the order of the moving rings and of a plan's moves.
-pub const DRIVEN: [&str; 3] = ["T11", "T7", "T4"];
+pub use crate::model::machine::DRIVEN_RING_NAMES;
 
 /// A driven vertebra's move in anatomical terms, in the patient frame {P} (x anterior, y to the
 /// patient's left, z cranial): coronal = lateral translation (+ to the left), sagittal =
@@ -62,7 +62,7 @@ impl VertebraMove {
 pub enum Target {
     /// The Cobb angle of the major curve (deg): the planner finds the moves.
     Cobb(f64),
-    /// The moves of T11, T7 and T4 (in [`DRIVEN`]'s order; a vertebra not named stays).
+    /// The moves of T11, T7 and T4 (in [`DRIVEN_RING_NAMES`]'s order; a vertebra not named stays).
     Moves([VertebraMove; 3]),
 }
 
@@ -243,7 +243,7 @@ pub fn corrected_spine(
     moves: &[VertebraMove; 3],
     fraction: f64,
 ) -> Result<Spine, String> {
-    let moved: Vec<(&str, Vec3)> = DRIVEN
+    let moved: Vec<(&str, Vec3)> = DRIVEN_RING_NAMES
         .iter()
         .zip(moves)
         .map(|(v, m)| {
@@ -363,7 +363,7 @@ pub fn rings_for_vertebrae(
     if let Some(k) = (0..3).find(|k| targets[*k].axial_mm != 0.0) {
         return Err(format!(
             "{}'s axial move: the pads push in the ring's plane, so no ring move carries a vertebra along the spine",
-            DRIVEN[k]
+            DRIVEN_RING_NAMES[k]
         ));
     }
     let with = |c: &Vector3<f64>| -> [VertebraMove; 3] {

@@ -17,7 +17,9 @@
 //! straightening direction (each ring toward the body axis in proportion to its vertebra's
 //! offset, as run M).
 
-use super::{DRIVEN, VertebraMove, major_cobb, sgp_targets, vertebrae_at, vertebrae_cobb};
+use super::{
+    DRIVEN_RING_NAMES, VertebraMove, major_cobb, sgp_targets, vertebrae_at, vertebrae_cobb,
+};
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::machine::Exoskeleton;
 use crate::patient::spine::Spine;
@@ -206,7 +208,8 @@ impl LoadOfDirection<'_> {
         let (spine, _, _) = vertebrae_at(self.ex, self.torso, &moves, 1.0).ok()?;
         (0..3)
             .all(|k| {
-                let i = crate::patient::spine::vertebra_index(DRIVEN[k]).expect("driven");
+                let i =
+                    crate::patient::spine::vertebra_index(DRIVEN_RING_NAMES[k]).expect("driven");
                 let y = spine.centres[i].y;
                 y * self.offset[k] >= -1e-9 && y.abs() <= self.offset[k].abs() + 1e-9
             })
@@ -239,7 +242,8 @@ pub fn plan_for_cobb(
     }
     let before = major_cobb(spine);
     let offset: [f64; 3] = std::array::from_fn(|k| {
-        let i = crate::patient::spine::vertebra_index(DRIVEN[k]).expect("driven vertebrae exist");
+        let i = crate::patient::spine::vertebra_index(DRIVEN_RING_NAMES[k])
+            .expect("driven vertebrae exist");
         spine.centres[i].y
     });
     let along = AlongDirection {

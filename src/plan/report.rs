@@ -5,7 +5,7 @@
 //! format, ready for the rig) and the corrected landmarks (`corrected.landmarks.json`).
 
 use super::check::{LIMIT_NAMES, PlanCheck};
-use super::{DRIVEN, Plan};
+use super::{DRIVEN_RING_NAMES, Plan};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -136,7 +136,7 @@ of 207). The model's calibration reproduces a Boston brace's 37 % at 58 N (Chase
         pad = c.peak_static_pad_n,
     );
     h += "<h2>The rings' moves (patient frame)</h2><table><tr><th>ring at</th><th>coronal (mm, + left)</th><th>sagittal (mm, + anterior)</th><th>axial (mm, + cranial)</th><th>derotation (deg)</th></tr>";
-    for (v, m) in DRIVEN.iter().zip(&c.moves) {
+    for (v, m) in DRIVEN_RING_NAMES.iter().zip(&c.moves) {
         let _ = write!(
             h,
             "<tr><td>{v}</td><td>{:.2}</td><td>{:.2}</td><td>{:.2}</td><td>{:.2}</td></tr>",

@@ -215,7 +215,7 @@ impl LiveRecorder {
         if let Some(scene) = &scene {
             log_scene_frames(&self.rec, scene)?;
         }
-        let desired = crate::sim::runs::ic_gains(crate::sim::runs::PaperRun::B);
+        let desired = crate::sim::runs::machine_ic_gains();
         for k in 0..3 {
             let samples: Vec<Sample> = kept.iter().map(|f| f.samples[k]).collect();
             let pads = kept

@@ -2,8 +2,8 @@
 //! with rendered frames from the project's renderer and a default blueprint. The entity paths
 //! follow docs/recording.md; the tests decode the file with Rerun's own reader.
 
+use crate::model::machine::RING_NAMES;
 use crate::model::pose::{Pose, Vec6};
-use crate::patient::rings::LEVELS;
 use crate::render::draw::{self, ArrowScale, Layers, palette, utilisation_color};
 use crate::render::{Gpu, Offscreen};
 use crate::scene::{Scene, SceneFrame};
@@ -352,7 +352,7 @@ fn log_static(rec: &RecordingStream, s: &crate::scene::SceneStatic) -> Result<()
         .map_err(err("view coordinates"))?;
     rec.log_static("/patient/scan", &mesh3d(&s.scan, rgba(palette::SKIN, 0.45)))
         .map_err(err("/patient/scan"))?;
-    for (k, level) in LEVELS.iter().enumerate() {
+    for (k, level) in RING_NAMES.iter().enumerate() {
         let ring = format!("/exo/ring/{level}/mesh");
         rec.log_static(
             ring.as_str(),
@@ -391,7 +391,7 @@ fn log_scene_frames(rec: &RecordingStream, scene: &Scene) -> Result<(), String> 
             times.iter().copied(),
         )]
     };
-    for (k, level) in LEVELS.iter().enumerate() {
+    for (k, level) in RING_NAMES.iter().enumerate() {
         let ring: Vec<Pose> = frames.iter().map(|f| f.rings[k]).collect();
         let path = format!("/exo/ring/{level}");
         rec.send_columns(path.as_str(), time(), transform_columns(&ring)?)
@@ -424,7 +424,7 @@ fn log_scene_frames(rec: &RecordingStream, scene: &Scene) -> Result<(), String> 
             rec.send_columns(path.as_str(), time(), cols)
                 .map_err(err(&path))?;
         }
-        let level = LEVELS[k + 1];
+        let level = RING_NAMES[k + 1];
         let path = format!("/exo/pads/{level}");
         let cols = rerun::Points3D::update_fields()
             .with_positions(
@@ -455,7 +455,7 @@ fn log_scene_frames(rec: &RecordingStream, scene: &Scene) -> Result<(), String> 
         .map_err(ser("/patient/spine"))?;
     rec.send_columns("/patient/spine", time(), cols)
         .map_err(err("/patient/spine"))?;
-    let driven: Vec<usize> = LEVELS[1..]
+    let driven: Vec<usize> = RING_NAMES[1..]
         .iter()
         .filter_map(|l| crate::patient::spine::vertebra_index(l))
         .collect();
@@ -476,7 +476,7 @@ fn log_scene_frames(rec: &RecordingStream, scene: &Scene) -> Result<(), String> 
         .map_err(err("/patient/spine/driven"))?;
     rec.log_static(
         "/patient/spine/driven",
-        &rerun::Points3D::update_fields().with_labels(LEVELS[1..].iter().copied()),
+        &rerun::Points3D::update_fields().with_labels(RING_NAMES[1..].iter().copied()),
     )
     .map_err(err("/patient/spine/driven"))?;
     Ok(())

@@ -323,7 +323,7 @@ pub fn build(
         }
     }
     if layers.spine {
-        let driven: Vec<usize> = crate::patient::rings::LEVELS[1..]
+        let driven: Vec<usize> = crate::model::machine::RING_NAMES[1..]
             .iter()
             .filter_map(|l| crate::patient::spine::vertebra_index(l))
             .collect();

@@ -348,10 +348,7 @@ impl RigSim {
                     // where it was, with no force.
                     for (k, sgp) in ex.sgps.iter().enumerate() {
                         let l = inverse_kinematics(sgp, &self.state.machine.pose[k]).length;
-                        if (0..6).any(|i| {
-                            let (min, max) = sgp.length_range(i);
-                            !(min..=max).contains(&l[i])
-                        }) {
+                        if sgp.outside_stroke(&l, 0.0).is_some() {
                             limit = true;
                             self.state.machine.pose[k] = before.machine.pose[k];
                             self.state.machine.twist[k] = Twist::default();

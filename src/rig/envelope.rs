@@ -14,7 +14,7 @@ use crate::model::pose::Pose;
 use crate::model::pose::Vec6;
 use crate::model::sgp::Sgp;
 use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
-use crate::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains};
+use crate::sim::runs::{machine_ic_gains, machine_mraic_gains};
 
 /// The machine a rig is: the exoskeleton (each SGP's own geometry, mount and rest pose) and the
 /// coupled torso its 18 pads press on (their points and push directions; the software rig also
@@ -169,8 +169,7 @@ pub fn clamp_target(t: &Target) -> Target {
 fn within_stroke(sgp: &Sgp, rest: &[f64; 6], offset: &[f32; 6], scale: f32) -> bool {
     let chi: [f64; 6] = std::array::from_fn(|i| rest[i] + (scale * offset[i]) as f64);
     let l = inverse_kinematics(sgp, &Pose::from_xyz_angles(&chi)).length;
-    let a = &sgp.actuator;
-    (0..6).all(|i| l[i] >= a.retracted_length[i] && l[i] <= a.retracted_length[i] + a.stroke)
+    sgp.outside_stroke(&l, 0.0).is_none()
 }
 
 /// The whole envelope: [`clamp_target`], then the offset from `rest` (the SGP's rest pose as
@@ -203,12 +202,12 @@ pub fn clamp_target_to_stroke(sgp: &Sgp, rest: &[f64; 6], t: &Target) -> Target 
 }
 
 /// The controllers the rig starts with on each SGP: the presets of the paper's run B
-/// ([`ic_gains`], [`mraic_gains`]).
+/// ([`machine_ic_gains`], [`machine_mraic_gains`]).
 pub fn preset_controllers(sgp: &crate::model::sgp::Sgp) -> (ImpedanceController, MraicController) {
     (
-        ImpedanceController::new(sgp.clone(), ic_gains(PaperRun::B))
+        ImpedanceController::new(sgp.clone(), machine_ic_gains())
             .expect("the paper's IC gains are valid"),
-        MraicController::new(sgp.clone(), mraic_gains(PaperRun::B, RunDReference::Paper))
+        MraicController::new(sgp.clone(), machine_mraic_gains())
             .expect("the paper's MRAIC gains are valid"),
     )
 }

@@ -972,7 +972,7 @@ pub fn outcome_of_live(
         scenario,
         reference: None,
         force_band: None,
-        desired: crate::sim::runs::ic_gains(PaperRun::B),
+        desired: crate::sim::runs::machine_ic_gains(),
     }
 }
 

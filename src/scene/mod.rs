@@ -3,16 +3,15 @@
 //! ring fixed), the 18 limbs with their forces against the 90 N limit, the pads, the contact
 //! wrench of each moving ring, the spine (where the run's torso puts the vertebrae, or else the
 //! rings' curve, labelled as such), and a ghost of the desired
-//! ring poses. Built once from a source, then sampled at any time. Nothing here draws. `study`:
-//! the study file a scene is made from (patient, run, gains, live rig).
-
-pub mod study;
+//! ring poses. Built once from a source, then sampled at any time. Nothing here draws. The study
+//! file a scene is made from (patient, run, gains, live rig) is `crate::study`.
 
 use crate::model::kinematics::inverse_kinematics;
+use crate::model::machine::RING_NAMES;
 use crate::model::pose::{Pose, Vec3, Vec6};
 use crate::model::sgp::Sgp;
 use crate::patient::mesh::TriMesh;
-use crate::patient::rings::{LEVELS, Ring};
+use crate::patient::rings::Ring;
 use crate::patient::spine::Spine;
 use crate::sim::closed_loop::{CONTACT_FORCE_LIMIT_N, RunResult};
 use std::sync::Arc;
@@ -230,10 +229,6 @@ impl PatientModel {
         })
     }
 }
-
-/// The shipped default patient: a synthetic 35 deg right thoracic curve (scans/).
-pub const DEFAULT_SCAN: &str = "scans/synthetic_right_thoracic_35deg.ply";
-pub const DEFAULT_LANDMARKS: &str = "scans/synthetic_right_thoracic_35deg.landmarks.json";
 
 /// Load a patient (scan + landmarks, already in the patient frame) and fit its rings and SGPs.
 pub fn load_patient(
@@ -593,7 +588,7 @@ pub fn rings_curve(patient: &PatientModel, frame: &SceneFrame) -> Vec<Vec3> {
 
 /// The spine with T11, T7 and T4 carried by their rings (rigidly about each ring's origin).
 fn follow(spine: &Spine, rings: &[Ring], poses: &[Pose; 4]) -> Vec<Vec3> {
-    let moves: Vec<(&str, Vec3)> = LEVELS[1..]
+    let moves: Vec<(&str, Vec3)> = RING_NAMES[1..]
         .iter()
         .enumerate()
         .map(|(k, level)| {

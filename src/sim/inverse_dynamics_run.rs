@@ -5,7 +5,7 @@
 use crate::model::dynamics::{DynamicsError, inverse_dynamics};
 use crate::model::kinematics::{DEFAULT_MAX_CONDITION, condition_number, jacobian};
 use crate::model::pose::{Twist, Vec6};
-use crate::model::sgp::Sgp;
+use crate::model::sgp::{Sgp, StrokeExceeded};
 use crate::model::torso::Torso;
 use crate::model::trajectory::Trajectory;
 use std::fmt;
@@ -65,6 +65,19 @@ pub enum AnalysisError {
         t: f64,
         source: DynamicsError,
     },
+}
+
+impl AnalysisError {
+    /// The pose at `t` needs a limb outside its stroke, as `Sgp::outside_stroke` found it.
+    pub fn out_of_reach(t: f64, e: StrokeExceeded) -> Self {
+        Self::OutOfReach {
+            t,
+            limb: e.limb,
+            length: e.length,
+            min: e.min,
+            max: e.max,
+        }
+    }
 }
 
 impl fmt::Display for AnalysisError {
@@ -127,19 +140,10 @@ pub fn run_inverse_dynamics(
         let fe = torso.wrench(&p.pose, &p.twist, &p.accel);
         let id = inverse_dynamics(sgp, &p.pose, &p.twist, &p.accel, &fe)
             .map_err(|source| AnalysisError::Dynamics { t, source })?;
-        if options.check_stroke {
-            for (i, &l) in id.limbs.length.iter().enumerate() {
-                let (min, max) = sgp.length_range(i);
-                if l < min - 1e-12 || l > max + 1e-12 {
-                    return Err(AnalysisError::OutOfReach {
-                        t,
-                        limb: i,
-                        length: l,
-                        min,
-                        max,
-                    });
-                }
-            }
+        if options.check_stroke
+            && let Some(e) = sgp.outside_stroke(&id.limbs.length, 1e-12)
+        {
+            return Err(AnalysisError::out_of_reach(t, e));
         }
         let condition = condition_number(&jacobian(&id.limbs));
         if condition > options.max_condition {

@@ -78,19 +78,10 @@ pub fn run_machine_inverse_dynamics(
                 sgp: Some(j),
                 error,
             };
-            if options.check_stroke {
-                for (i, &l) in id.limbs[j].length.iter().enumerate() {
-                    let (min, max) = sgp.length_range(i);
-                    if l < min - 1e-12 || l > max + 1e-12 {
-                        return Err(at(AnalysisError::OutOfReach {
-                            t,
-                            limb: i,
-                            length: l,
-                            min,
-                            max,
-                        }));
-                    }
-                }
+            if options.check_stroke
+                && let Some(e) = sgp.outside_stroke(&id.limbs[j].length, 1e-12)
+            {
+                return Err(at(AnalysisError::out_of_reach(t, e)));
             }
             let condition = condition_number(&jacobian(&id.limbs[j]));
             if condition > options.max_condition {

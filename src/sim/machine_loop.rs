@@ -864,22 +864,14 @@ pub fn simulate_machine_with(
         }
         for (k, sgp) in ex.sgps.iter().enumerate() {
             lengths[k] = inverse_kinematics(sgp, &state.machine.pose[k]).length;
-            for (i, &l) in lengths[k].iter().enumerate() {
-                let (min, max) = sgp.length_range(i);
-                if l < min || l > max {
-                    out.error = Some((
-                        Some(k),
-                        RunError::Plant {
-                            t: t + dt,
-                            source: PlantError::StrokeEnd {
-                                limb: i,
-                                length: l,
-                                min,
-                                max,
-                            },
-                        },
-                    ));
-                }
+            if let (None, Some(e)) = (&out.error, sgp.outside_stroke(&lengths[k], 0.0)) {
+                out.error = Some((
+                    Some(k),
+                    RunError::Plant {
+                        t: t + dt,
+                        source: PlantError::stroke_end(e),
+                    },
+                ));
             }
         }
         if out.error.is_some() {

@@ -9,7 +9,7 @@ use super::machine_loop::{MachineControl, MachineRunResult, MachineScenario, sim
 use super::perturb::{Perturbation, PerturbationForm, perturb_model};
 use super::plant::EnvironmentChange;
 use super::request::ControllerKind;
-use super::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, paper_noise, trajectory};
+use super::runs::{PaperRun, machine_ic_gains, machine_mraic_gains, paper_noise, trajectory};
 use crate::control::Controller;
 use crate::control::impedance::ImpedanceController;
 use crate::control::kalman::{KalmanForm, KalmanSettings};
@@ -352,12 +352,10 @@ pub fn prepare_machine_on(
         let model = model.clone();
         let mut c: Box<dyn Controller> = match req.controller {
             ControllerKind::Ic => Box::new(
-                ImpedanceController::new(model, ic_gains(PaperRun::B))
-                    .map_err(|e| e.to_string())?,
+                ImpedanceController::new(model, machine_ic_gains()).map_err(|e| e.to_string())?,
             ),
             ControllerKind::Mraic => Box::new(
-                MraicController::new(model, mraic_gains(PaperRun::B, RunDReference::Paper))
-                    .map_err(|e| e.to_string())?,
+                MraicController::new(model, machine_mraic_gains()).map_err(|e| e.to_string())?,
             ),
             ControllerKind::Vic => unreachable!("vic on the machine is the rings' design"),
         };
@@ -432,7 +430,7 @@ fn rings_controller(
     use crate::control::ring_impedance::{
         MachineController, RingImpedanceController, RingVariable,
     };
-    let base = ic_gains(PaperRun::B);
+    let base = machine_ic_gains();
     let variable = match req.controller {
         ControllerKind::Ic => None,
         ControllerKind::Vic => {
@@ -528,7 +526,7 @@ impl MachineRunOutcome {
         let ex = &sc.machine;
         let trajectories = super::machine_loop::hold_others(ex, &sc.trajectory);
         let reference = (self.kind == ControllerKind::Mraic).then(|| {
-            let g = mraic_gains(PaperRun::B, RunDReference::Paper);
+            let g = machine_mraic_gains();
             (g.am, g.bm)
         });
         super::request::RunOutcome {
@@ -563,7 +561,7 @@ impl MachineRunOutcome {
             controller: format!("{} (SGP{})", self.controller, k + 1),
             reference,
             force_band: self.force_band[k],
-            desired: ic_gains(PaperRun::B),
+            desired: machine_ic_gains(),
         }
     }
 }

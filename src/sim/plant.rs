@@ -6,7 +6,7 @@ use crate::model::dynamics::DynamicsError;
 use crate::model::integrator::{PlatformState, acceleration, rk4_step};
 use crate::model::kinematics::inverse_kinematics;
 use crate::model::pose::{Pose, Twist, Vec6};
-use crate::model::sgp::Sgp;
+use crate::model::sgp::{Sgp, StrokeExceeded};
 use crate::model::torso::{Environment, EnvironmentTerms, Torso};
 use std::fmt;
 
@@ -158,6 +158,18 @@ pub enum PlantError {
     },
 }
 
+impl PlantError {
+    /// A limb left its stroke, as `Sgp::outside_stroke` found it.
+    pub fn stroke_end(e: StrokeExceeded) -> Self {
+        Self::StrokeEnd {
+            limb: e.limb,
+            length: e.length,
+            min: e.min,
+            max: e.max,
+        }
+    }
+}
+
 impl fmt::Display for PlantError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -286,16 +298,8 @@ impl Plant {
         self.environment.set_time(self.time);
         self.contact = self.environment.update(&self.state.pose);
         let limbs = inverse_kinematics(&self.sgp, &self.state.pose);
-        for (i, &l) in limbs.length.iter().enumerate() {
-            let (min, max) = self.sgp.length_range(i);
-            if l < min || l > max {
-                return Err(PlantError::StrokeEnd {
-                    limb: i,
-                    length: l,
-                    min,
-                    max,
-                });
-            }
+        if let Some(e) = self.sgp.outside_stroke(&limbs.length, 0.0) {
+            return Err(PlantError::stroke_end(e));
         }
         Ok(PlantStep { tau, saturated })
     }

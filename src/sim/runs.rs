@@ -117,6 +117,20 @@ pub fn scenario(run: PaperRun, seed: u64) -> Scenario {
     }
 }
 
+/// The paper's run whose gains are the machine's and the live rig's defaults: run B's (a ring
+/// pressing on the torso, Table 3), on every SGP and every ring.
+pub const MACHINE_PRESET_RUN: PaperRun = PaperRun::B;
+
+/// The machine's and the live rig's default IC gains: [`MACHINE_PRESET_RUN`]'s.
+pub fn machine_ic_gains() -> ImpedanceGains {
+    ic_gains(MACHINE_PRESET_RUN)
+}
+
+/// The machine's and the live rig's default MRAIC gains: [`MACHINE_PRESET_RUN`]'s.
+pub fn machine_mraic_gains() -> MraicGains {
+    mraic_gains(MACHINE_PRESET_RUN, RunDReference::Paper)
+}
+
 pub fn ic_gains(run: PaperRun) -> ImpedanceGains {
     match run {
         PaperRun::B | PaperRun::C => ImpedanceGains::uniform(2.0, 400.0, 40000.0),

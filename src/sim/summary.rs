@@ -236,9 +236,8 @@ pub struct MachineSummary {
     pub scenario: String,
     pub controller: String,
     pub seed: u64,
-    pub sgp1: Summary,
-    pub sgp2: Summary,
-    pub sgp3: Summary,
+    /// Each SGP's summary, SGP1 (T11) first.
+    pub sgp: [Summary; 3],
     /// Largest |pad force| of the 18 (N), and where: ring (T11, T7, T4) and pad (1-6).
     pub peak_pad_force_n: f64,
     pub peak_pad: Option<(String, usize)>,
@@ -282,7 +281,13 @@ impl MachineSummary {
             for (k, ring) in s.pads.iter().enumerate() {
                 for (j, f) in ring.iter().enumerate() {
                     if f.abs() > peak.0 {
-                        peak = (f.abs(), Some((["T11", "T7", "T4"][k].to_string(), j + 1)));
+                        peak = (
+                            f.abs(),
+                            Some((
+                                crate::model::machine::DRIVEN_RING_NAMES[k].to_string(),
+                                j + 1,
+                            )),
+                        );
                     }
                 }
             }
@@ -291,9 +296,7 @@ impl MachineSummary {
             scenario: scenario.to_string(),
             controller: controller.to_string(),
             seed,
-            sgp1: per(0),
-            sgp2: per(1),
-            sgp3: per(2),
+            sgp: std::array::from_fn(per),
             peak_pad_force_n: peak.0,
             peak_pad: peak.1,
             pad_force_limit_n: run.contact_force_limit,

@@ -109,13 +109,16 @@ pub struct LiveView {
     /// A plan session sent to the rig: when its hold ends, and its release (s) and number. Any
     /// other command (a set-point, the emergency stop, disconnecting) cancels it.
     pub release: Option<PendingRelease>,
+    /// The live histories of the SGPs the plots do not show (the shown one is the app's
+    /// outcome): `show_sgp` swaps them.
+    pub others: [Option<crate::sim::request::RunOutcome>; 3],
 }
 
 /// The shown run keeps the last this many seconds of samples at full rate by default...
-pub const FULL_RATE_S: f64 = crate::scene::study::DEFAULT_HISTORY_S;
+pub const FULL_RATE_S: f64 = crate::study::DEFAULT_HISTORY_S;
 /// ...and at most this many older samples, thinned evenly (the whole session is on disk); the
 /// study's `[live] history_s` and `history_older` set both.
-pub const OLDER_SAMPLES: usize = crate::scene::study::DEFAULT_HISTORY_OLDER;
+pub const OLDER_SAMPLES: usize = crate::study::DEFAULT_HISTORY_OLDER;
 
 /// Keep `samples` bounded with the default sizes ([`crate::scene::bound_history`]).
 pub fn bound_history(samples: &mut Vec<crate::sim::closed_loop::Sample>) {
@@ -199,6 +202,7 @@ impl StudioApp {
         self.live = Some(LiveView {
             log_dir,
             release: None,
+            others: [None, None, None],
             session: Some(session),
             rig: rig.to_string(),
             machine,
@@ -332,27 +336,30 @@ impl StudioApp {
             return;
         }
         let (recent_s, older) = (self.study.live.history_s, self.study.live.history_older);
-        let outcome = self.outcome.get_or_insert_with(|| {
-            // The whole bounded history at once (1 kHz): no doubling of a large buffer later.
-            let bound = (recent_s * 1000.0 * 1.05) as usize + older + 4096;
-            let mut o = outcome_of_live(
-                Vec::with_capacity(bound),
-                &live.rig,
-                &live.machine,
-                1,
-                frames[0].controller,
-            );
+        // The plots follow the chosen SGP; the other two SGPs' histories are kept beside it
+        // (`LiveView::others`), so `show_sgp` swaps them in whole.
+        let k = self.sgp;
+        // The whole bounded history at once (1 kHz): no doubling of a large buffer later.
+        let bound = (recent_s * 1000.0 * 1.05) as usize + older + 4096;
+        let (rig, machine, controller) = (&live.rig, &live.machine, frames[0].controller);
+        let new_outcome = |j: usize| {
+            let mut o = outcome_of_live(Vec::with_capacity(bound), rig, machine, j, controller);
             o.result.identified.reserve_exact(bound);
             o
-        });
+        };
+        if self.outcome.is_none() {
+            self.outcome = Some(new_outcome(k));
+        }
+        for j in (0..3).filter(|&j| j != k) {
+            if live.others[j].is_none() {
+                live.others[j] = Some(new_outcome(j));
+            }
+        }
         let ex = &live.machine.exoskeleton;
         let torso = Some(&live.machine.torso);
         let limits = self.limits.get_or_insert_with(|| live_limits_start(ex));
         let mut new_scene = false;
         for f in &frames {
-            outcome.result.samples.push(f.samples[1]);
-            // T7's identification, SGP2's ring (the plots show SGP2), with the samples.
-            outcome.result.identified.push(f.identified[1]);
             live_limits_update(limits, f);
             if let Some(sent) = &mut self.plan_editor.sent {
                 live_limits_update(&mut sent.measured, f);
@@ -372,23 +379,14 @@ impl StudioApp {
                 }
             }
         }
-        let r = &mut outcome.result;
-        crate::scene::bound_history_with(
-            &mut r.samples,
-            |s| s.t,
-            recent_s,
-            older,
-            &mut r.identified,
-        );
         if let Some(scene) = &mut self.scene {
             scene.bound_history(recent_s, older / 10);
         }
-        let last_t = frames.last().map_or(0.0, |f| f.t);
-        outcome.scenario.duration = last_t;
-        outcome.result.wall_time_s = last_t;
-        let first_over = outcome.result.contact_limit_first_s;
-        if first_over.is_none() {
-            outcome.result.contact_limit_first_s = limits[2].reached_at;
+        let first_over = limits[2].reached_at;
+        let shown = self.outcome.iter_mut().map(|o| (k, o));
+        let others = live.others.iter_mut().enumerate();
+        for (j, o) in shown.chain(others.filter_map(|(j, o)| o.as_mut().map(|o| (j, o)))) {
+            push_live_frames(o, &frames, j, recent_s, older, first_over);
         }
         if let Some(scene) = &self.scene {
             if new_scene {
@@ -512,7 +510,8 @@ impl StudioApp {
         let live = self.live.as_mut().ok_or("no live session")?;
         let c = &mut live.control;
         c.targets = [[0.0; 6]; 3];
-        c.targets[1] = std::array::from_fn(|i| {
+        // The plan's single-SGP motion on the SGP the plots show.
+        c.targets[self.sgp] = std::array::from_fn(|i| {
             let d = end[i] - start[i];
             if i < 3 { d * 1e3 } else { d.to_degrees() }
         });
@@ -867,5 +866,29 @@ impl StudioApp {
                 }
             }
         }
+    }
+}
+
+/// Add SGP `k`'s part of `frames` to a live outcome (its samples and its ring's identification),
+/// its history kept bounded (`recent_s` whole, `older` thinned), its time the last frame's.
+fn push_live_frames(
+    o: &mut crate::sim::request::RunOutcome,
+    frames: &[crate::rig::host::LiveFrame],
+    k: usize,
+    recent_s: f64,
+    older: usize,
+    first_over: Option<f64>,
+) {
+    for f in frames {
+        o.result.samples.push(f.samples[k]);
+        o.result.identified.push(f.identified[k]);
+    }
+    let r = &mut o.result;
+    crate::scene::bound_history_with(&mut r.samples, |s| s.t, recent_s, older, &mut r.identified);
+    let last_t = frames.last().map_or(0.0, |f| f.t);
+    o.scenario.duration = last_t;
+    o.result.wall_time_s = last_t;
+    if o.result.contact_limit_first_s.is_none() {
+        o.result.contact_limit_first_s = first_over;
     }
 }

@@ -348,9 +348,16 @@ impl StudioApp {
 
     /// Show SGP `k` (0-based) of a machine run in the plots and the gains panel (no re-run).
     pub fn show_sgp(&mut self, k: usize) {
+        let old = self.sgp;
         self.sgp = k.min(2);
         if let Some(m) = &self.machine {
             self.outcome = Some(m.sgp_outcome(self.sgp));
+        } else if let Some(live) = self.live.as_mut()
+            && old != self.sgp
+        {
+            // The live plots: the new SGP's history in, the old one's kept beside the others.
+            live.others[old] = self.outcome.take();
+            self.outcome = live.others[self.sgp].take();
         }
         if self.study.is_machine() {
             self.specs = self.machine_specs[self.sgp].clone();
@@ -526,11 +533,9 @@ impl StudioApp {
             return;
         };
         let study = match &self.sweeps.sweep {
-            Some(Ok(sweep)) => crate::scene::study::Study::of_sweep_run(
-                sweep,
-                i as u64,
-                self.study.patient.clone(),
-            ),
+            Some(Ok(sweep)) => {
+                crate::study::Study::of_sweep_run(sweep, i as u64, self.study.patient.clone())
+            }
             Some(Err(e)) => Err(e.clone()),
             None => Err("no sweep open".into()),
         };
@@ -710,7 +715,7 @@ impl StudioApp {
             }
             // Run M: the rings' fixed impedance in {H} too (VIC is the rings' variable one).
             if self.study.is_machine() {
-                let c = crate::scene::study::RINGS_CONTROLLER;
+                let c = crate::study::RINGS_CONTROLLER;
                 changed |= ui
                     .selectable_value(&mut self.study.run.controller, c.to_string(), "IC rings")
                     .on_hover_text("each ring's impedance in {H}, through the machine model")

@@ -135,7 +135,7 @@ impl StudioApp {
         match p {
             Picked::Ring(k) => {
                 let [x, y, z, a, b, g] = f.rings[k].to_xyz_angles();
-                ui.label(format!("ring {}", crate::patient::rings::LEVELS[k]));
+                ui.label(format!("ring {}", crate::model::machine::RING_NAMES[k]));
                 ui.label(format!(
                     "position {:.1}, {:.1}, {:.1} mm",
                     x * 1e3,
@@ -170,7 +170,7 @@ impl StudioApp {
                 ui.label(format!(
                     "pad {} of ring {}",
                     i + 1,
-                    crate::patient::rings::LEVELS[k + 1]
+                    crate::model::machine::RING_NAMES[k + 1]
                 ));
                 match pad.force {
                     Some(force) => ui.label(format!("contact force {force:.2} N")),

@@ -7,7 +7,9 @@
 use super::StudioApp;
 use crate::plan::check::{CheckCache, Depth, PlanCheck, check_with};
 use crate::plan::file::{PlanFile, open_plan, parse_plan, plan_toml};
-use crate::plan::{DRIVEN, Limits, Plan, PlanControl, Target, VertebraMove, rising_sessions};
+use crate::plan::{
+    DRIVEN_RING_NAMES, Limits, Plan, PlanControl, Target, VertebraMove, rising_sessions,
+};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -253,7 +255,7 @@ pub fn limiting_part(at: &str) -> Option<super::viewport::Picked> {
             Some(Picked::Limb(k, number(i)?))
         }
         [ring, "pad", i] => {
-            let k = DRIVEN.iter().position(|v| v == ring)?;
+            let k = DRIVEN_RING_NAMES.iter().position(|v| v == ring)?;
             Some(Picked::Pad(k, number(i)?))
         }
         [sgp] => Some(Picked::Ring(number(sgp.strip_prefix("SGP")?)? + 1)),
@@ -427,7 +429,7 @@ impl StudioApp {
                         ui.label(h);
                     }
                     ui.end_row();
-                    for (v, m) in DRIVEN.iter().zip(moves.iter_mut()) {
+                    for (v, m) in DRIVEN_RING_NAMES.iter().zip(moves.iter_mut()) {
                         let row = ui.label(*v);
                         let VertebraMove {
                             coronal_mm,

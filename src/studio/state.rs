@@ -3,13 +3,13 @@
 //! No egui here, so the tests can hold it to the model.
 
 use crate::model::kinematics::inverse_kinematics;
+use crate::model::machine::RING_NAMES;
 use crate::model::pose::Pose;
-use crate::patient::rings::LEVELS;
 use crate::patient::spine::{Spine, vertebra_index};
 use crate::scene::{PatientModel, SceneFrame};
 use crate::sim::request::RunOutcome;
 
-pub use crate::scene::study::*;
+pub use crate::study::*;
 
 /// Play, pause, speed and loop over a run of `duration` seconds.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -95,7 +95,7 @@ pub fn major_cobb(spine: &Spine) -> Option<f64> {
 
 pub fn plan_at(patient: &PatientModel, rest: &SceneFrame, frame: &SceneFrame) -> Plan {
     let after = Spine::new(frame.spine.clone()).ok();
-    let moves = LEVELS[1..]
+    let moves = RING_NAMES[1..]
         .iter()
         .enumerate()
         .filter_map(|(k, level)| {

@@ -44,7 +44,7 @@ impl StudioApp {
                 ui.label(format!("last run {ms:.0} ms"));
             }
         });
-        if self.machine.is_some() {
+        if self.machine.is_some() || self.live.is_some() {
             self.sgp_selector(ui, "plots of");
         }
         ui.horizontal(|ui| {

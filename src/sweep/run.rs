@@ -553,7 +553,11 @@ fn machine_row(sweep: &Sweep, p: &PointSettings, row: &mut Vec<Cell>) -> Result<
                 if f.abs() > peak.0 {
                     peak = (
                         f.abs(),
-                        Some(format!("{} pad {}", ["T11", "T7", "T4"][k], j + 1)),
+                        Some(format!(
+                            "{} pad {}",
+                            crate::model::machine::DRIVEN_RING_NAMES[k],
+                            j + 1
+                        )),
                     );
                 }
             }

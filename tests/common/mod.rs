@@ -124,8 +124,8 @@ pub fn recorded_scene() -> (
     use scolio_studio::sim::runs::PaperRun;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let patient = scolio_studio::scene::load_patient(
-        &dir.join(scolio_studio::scene::DEFAULT_SCAN),
-        &dir.join(scolio_studio::scene::DEFAULT_LANDMARKS),
+        &dir.join(scolio_studio::io::DEFAULT_SCAN),
+        &dir.join(scolio_studio::io::DEFAULT_LANDMARKS),
     )
     .unwrap();
     let outcome = run_request(&RunRequest::new(PaperRun::B, ControllerKind::Mraic)).unwrap();
@@ -152,4 +152,48 @@ pub fn test_key_file(dir: &std::path::Path) -> std::path::PathBuf {
         .write_new(&path)
         .unwrap();
     path
+}
+
+/// The software rig's thread: its report and its final state when it ends.
+pub type RigThread = std::thread::JoinHandle<
+    std::io::Result<(
+        scolio_studio::rig::emulator::EmulatorReport,
+        scolio_studio::rig::emulator::RigSim,
+    )>,
+>;
+
+/// A software rig (`rig`) on its real-time loop over loopback for `seconds`, and a host paired
+/// with it under `security` that takes it to be `machine`, waited for until paired (2 s).
+/// `before_start` sees the host's socket before the session takes it (an attacker's spoofer is
+/// made from it) and its value is returned. Also the rig's address.
+pub fn software_rig_session<R>(
+    security: scolio_studio::rig::auth::Security,
+    rig: scolio_studio::rig::emulator::RigSim,
+    machine: scolio_studio::rig::envelope::RigMachine,
+    seconds: f64,
+    before_start: impl FnOnce(&std::net::UdpSocket) -> R,
+) -> (
+    scolio_studio::rig::host::LiveSession,
+    RigThread,
+    std::net::SocketAddr,
+    R,
+) {
+    use std::net::UdpSocket;
+    let rig_socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let host = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (rig_addr, host_addr) = (rig_socket.local_addr().unwrap(), host.local_addr().unwrap());
+    let extra = before_start(&host);
+    let emulator = scolio_studio::rig::emulator::spawn(
+        rig_socket,
+        host_addr,
+        security.clone(),
+        rig,
+        scolio_studio::rig::emulator::LinkFaults::default(),
+        seconds,
+    );
+    let live =
+        scolio_studio::rig::host::LiveSession::start(host, rig_addr, security, machine, || {})
+            .unwrap();
+    live.wait_paired(std::time::Duration::from_secs(2)).unwrap();
+    (live, emulator, rig_addr, extra)
 }

@@ -209,8 +209,8 @@ impl Default for Study {
     fn default() -> Self {
         Self {
             patient: PatientFiles {
-                scan: crate::io::shipped(crate::scene::DEFAULT_SCAN),
-                landmarks: crate::io::shipped(crate::scene::DEFAULT_LANDMARKS),
+                scan: crate::io::shipped(crate::io::DEFAULT_SCAN),
+                landmarks: crate::io::shipped(crate::io::DEFAULT_LANDMARKS),
             },
             run: RunSettings {
                 run: "M".into(),
@@ -356,7 +356,7 @@ impl Study {
     }
 
     /// The machine run this study asks for, with the machine and its coupled torso (files read
-    /// here); gains `sgpK/name` go to SGP K's controller.
+    /// here); gains `sgpK/name` go to SGP K's controller, a bare name to all three.
     pub fn machine_request(
         &self,
     ) -> Result<
@@ -387,20 +387,8 @@ impl Study {
         if let Some(dt) = self.run.dt {
             req.dt = dt;
         }
-        for (key, v) in &self.gains {
-            let Some((sgp, name)) = key.split_once('/') else {
-                return Err(format!(
-                    "gain {key}: a machine study's gains are sgp1/NAME, sgp2/NAME or sgp3/NAME"
-                ));
-            };
-            let k = match sgp {
-                "sgp1" => 0,
-                "sgp2" => 1,
-                "sgp3" => 2,
-                _ => return Err(format!("gain {key}: {sgp} is not sgp1, sgp2 or sgp3")),
-            };
-            req.parameters[k].push((name.to_string(), *v));
-        }
+        let gains: Vec<(String, f64)> = self.gains.iter().map(|(k, v)| (k.clone(), *v)).collect();
+        crate::sim::machine_runs::split_machine_parameters(&gains, &mut req.parameters)?;
         if self.run.identify {
             req.identify = Some(crate::control::identify::IdentifySettings::rings());
         }
