@@ -246,7 +246,7 @@ fn rig_auth(c: &mut Criterion) {
 
 fn rig_host(c: &mut Criterion) {
     use scolio_studio::rig::emulator::RigSim;
-    use scolio_studio::rig::host::LiveState;
+    use scolio_studio::rig::live_state::LiveState;
     use scolio_studio::rig::protocol::{MAX_DATAGRAM, Message, Payload, decode, encode};
     // Telemetry of the software rig moving SGP2, encoded as datagrams.
     let mut rig = RigSim::new(1);

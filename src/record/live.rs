@@ -17,7 +17,7 @@ use super::{
 };
 use crate::render::draw;
 use crate::rig::envelope::RigMachine;
-use crate::rig::host::LiveFrame;
+use crate::rig::live_state::LiveFrame;
 use crate::scene::{PatientModel, Scene, SceneStatic, live_frame};
 use crate::sim::closed_loop::Sample;
 use rerun::RecordingStream;

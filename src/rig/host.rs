@@ -11,7 +11,7 @@ pub use super::auth::Security;
 use super::auth::{Direction, SealError, Sealer};
 use super::envelope::{RigMachine, gain_names, parameter_geometry, preset_controllers};
 use super::link::{LinkStats, Opener, Role};
-pub use super::live_state::{LiveFrame, LiveState};
+use super::live_state::{LiveFrame, LiveState};
 use super::protocol::{
     ControllerId, GAIN_SLOTS, Gains, MAX_DATAGRAM, Payload, RigLinkReport, SetPoint, Target, status,
 };
@@ -939,15 +939,8 @@ pub fn outcome_of_live(
     controller: ControllerId,
 ) -> crate::sim::request::RunOutcome {
     use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
-    use crate::sim::runs::PaperRun;
     let duration = samples.last().map_or(0.0, |s| s.t).max(1e-3);
-    let mut scenario = crate::sim::runs::scenario(PaperRun::B, 1);
-    scenario.name = format!("live rig at {rig}: SGP{}", k + 1);
-    scenario.sgp = machine.exoskeleton.sgps[k].clone();
-    scenario.environment = crate::sim::plant::EnvironmentModel::Torso(
-        crate::model::torso::Torso::none(machine.exoskeleton.rest[k]),
-    );
-    scenario.trajectory = Trajectory::new(
+    let trajectory = Trajectory::new(
         machine.rest_chi(k),
         vec![Segment {
             kind: SegmentKind::Hold,
@@ -955,7 +948,12 @@ pub fn outcome_of_live(
         }],
     )
     .expect("a hold is a valid trajectory");
-    scenario.duration = duration;
+    let scenario = crate::sim::closed_loop::Scenario::bare(
+        format!("live rig at {rig}: SGP{}", k + 1),
+        machine.exoskeleton.sgps[k].clone(),
+        trajectory,
+        machine.exoskeleton.rest[k],
+    );
     let limit = scenario.contact_limit.max_force;
     crate::sim::request::RunOutcome {
         controller: format!("{controller:?} on the rig (SGP{})", k + 1),

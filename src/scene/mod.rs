@@ -533,7 +533,7 @@ pub fn live_frame(
     patient: &PatientModel,
     machine: &crate::model::machine::Exoskeleton,
     torso: Option<&crate::model::coupled_torso::CoupledTorso>,
-    f: &crate::rig::host::LiveFrame,
+    f: &crate::rig::live_state::LiveFrame,
 ) -> SceneFrame {
     let rest = &machine.rest;
     let vertebrae = torso.and_then(|t| {
@@ -568,7 +568,7 @@ pub fn scene_of_live(
     patient: &PatientModel,
     machine: &crate::model::machine::Exoskeleton,
     torso: Option<&crate::model::coupled_torso::CoupledTorso>,
-    frames: &[crate::rig::host::LiveFrame],
+    frames: &[crate::rig::live_state::LiveFrame],
     rig: &str,
 ) -> Scene {
     Scene {

@@ -64,6 +64,31 @@ pub struct Scenario {
     pub probe: Option<Probe>,
 }
 
+impl Scenario {
+    /// One SGP on `trajectory` and nothing else: no torso (a `Torso::none` at `rest`), no noise,
+    /// the 1 kHz period, the default limits. Each source changes what it has: the paper's runs
+    /// their plane or torso and noise (`sim::runs::scenario`); one SGP's view of a machine run
+    /// (its ring presses outside: its `fe` is what the ring exerts there) or of the live rig its
+    /// period and limits.
+    pub fn bare(name: String, sgp: Sgp, trajectory: Trajectory, rest: Pose) -> Self {
+        Self {
+            name,
+            sgp,
+            duration: trajectory.duration(),
+            trajectory,
+            environment: EnvironmentModel::Torso(crate::model::torso::Torso::none(rest)),
+            noise: NoiseModel::none(),
+            dt: 1e-3,
+            substeps: 1,
+            disturbance: Vec6::zeros(),
+            kalman: KalmanSettings::default(),
+            contact_limit: ContactLimit::default(),
+            identify: None,
+            probe: None,
+        }
+    }
+}
+
 /// A small probing motion on the translations: `amplitude_m[j] sin(2 pi frequency_hz[j] t)`, its
 /// amplitude ramped in over `ramp_s` (smoothstep). Bounded by construction ([`Probe::check`]):
 /// at most 2 mm and 5 Hz on an axis, so it stays well inside the stroke and the force limits.

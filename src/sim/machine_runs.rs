@@ -531,21 +531,18 @@ impl MachineRunOutcome {
         });
         super::request::RunOutcome {
             scenario: Scenario {
-                name: format!("{}: SGP{}", sc.name, k + 1),
-                sgp: ex.sgps[k].clone(),
-                trajectory: trajectories[k].clone(),
-                environment: super::plant::EnvironmentModel::Torso(
-                    crate::model::torso::Torso::none(ex.rest[k]),
-                ),
                 noise: sc.noise,
                 dt: sc.dt,
                 substeps: sc.substeps,
                 duration: sc.duration,
-                disturbance: crate::model::pose::Vec6::zeros(),
                 kalman: sc.kalman,
                 contact_limit: sc.contact_limit,
-                identify: None,
-                probe: None,
+                ..Scenario::bare(
+                    format!("{}: SGP{}", sc.name, k + 1),
+                    ex.sgps[k].clone(),
+                    trajectories[k].clone(),
+                    ex.rest[k],
+                )
             },
             result: RunResult {
                 samples: r.samples.iter().map(|s| s.sgp[k]).collect(),

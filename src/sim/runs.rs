@@ -1,11 +1,10 @@
 //! The paper's closed-loop runs B, C and D (MODEL.md section 5) as presets: scenario, IC gains
 //! and MRAIC gains. The controller's model is the true SGP2 perturbed by 30 % (seeded).
 
-use super::closed_loop::{ContactLimit, NoiseModel, Scenario};
+use super::closed_loop::{NoiseModel, Scenario};
 use super::contact::PlaneContact;
 use super::plant::EnvironmentModel;
 use crate::control::impedance::ImpedanceGains;
-use crate::control::kalman::KalmanSettings;
 use crate::control::mraic::{AdaptationWeights, MraicGains};
 use crate::io::sgp_toml::paper_sgp2;
 use crate::io::torso_toml::shipped_torso;
@@ -100,20 +99,16 @@ pub fn scenario(run: PaperRun, seed: u64) -> Scenario {
         ),
     };
     Scenario {
-        name: format!("run {run:?}"),
-        sgp: paper_sgp2(),
-        duration: trajectory.duration(),
-        trajectory,
         environment,
         noise: paper_noise(seed),
         // Run D's A^(0) = 9000 1/s needs A^ dt < 2: at 1 kHz the loop is unstable (docs/results.md).
         dt: if run == PaperRun::D { 1e-4 } else { 1e-3 },
-        substeps: 1,
-        disturbance: Vec6::zeros(),
-        kalman: KalmanSettings::default(),
-        contact_limit: ContactLimit::default(),
-        identify: None,
-        probe: None,
+        ..Scenario::bare(
+            format!("run {run:?}"),
+            paper_sgp2(),
+            trajectory,
+            Pose::from_xyz_angles(&PAPER_Q0),
+        )
     }
 }
 

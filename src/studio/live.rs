@@ -325,7 +325,7 @@ impl StudioApp {
     }
 
     /// Append live frames to the shown run (every sample) and scene (a frame per 10 ms).
-    fn append_live(&mut self, frames: Vec<crate::rig::host::LiveFrame>) {
+    fn append_live(&mut self, frames: Vec<crate::rig::live_state::LiveFrame>) {
         let Some(patient) = self.patient.clone() else {
             return;
         };
@@ -873,7 +873,7 @@ impl StudioApp {
 /// its history kept bounded (`recent_s` whole, `older` thinned), its time the last frame's.
 fn push_live_frames(
     o: &mut crate::sim::request::RunOutcome,
-    frames: &[crate::rig::host::LiveFrame],
+    frames: &[crate::rig::live_state::LiveFrame],
     k: usize,
     recent_s: f64,
     older: usize,

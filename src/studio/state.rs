@@ -247,7 +247,7 @@ fn machine_limits(a: &crate::model::sgp::Actuator, contact_limit: f64) -> [Limit
     ]
 }
 
-pub fn live_limits_update(limits: &mut [Limit; 3], f: &crate::rig::host::LiveFrame) {
+pub fn live_limits_update(limits: &mut [Limit; 3], f: &crate::rig::live_state::LiveFrame) {
     let [stroke, force, contact] = limits;
     for mm in f.stroke_mm {
         stroke.observe(stroke.stroke_used(mm), f.t);
