@@ -376,7 +376,9 @@ impl Study {
             .unwrap_or_else(|| crate::io::shipped(SHIPPED_MACHINE));
         let (ex, torso) = load_machine_and_torso(&path).map_err(|e| e.to_string())?;
         let mut req = MachineRunRequest::new(MachineRun::M, controller_kind(&self.run.controller)?);
-        req.rings = self.run.controller == RINGS_CONTROLLER;
+        if self.run.controller == RINGS_CONTROLLER {
+            req.design = crate::sim::machine_runs::MachineDesign::Rings;
+        }
         req.seed = self.run.seed;
         req.perturbation = self.run.perturbation;
         req.inertial_perturbation = self.run.inertial_perturbation;

@@ -255,7 +255,7 @@ fn the_coupled_computed_torque_removes_sgp1_s_yield_to_the_load_above() {
         let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Ic);
         req.seed = seed;
         let alone = run_machine(&ex, Some(&torso), &req).unwrap();
-        req.coupled = true;
+        req.design = scolio_studio::sim::machine_runs::MachineDesign::PerSgpCoupled;
         let coupled = run_machine(&ex, Some(&torso), &req).unwrap();
         assert!(
             alone.result.error.is_none() && coupled.result.error.is_none(),

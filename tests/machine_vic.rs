@@ -417,9 +417,9 @@ fn a_machine_vic_request_runs_the_rings_variable_impedance_with_its_bands() {
     .unwrap();
     assert_eq!(ic.controller, "ic");
     assert_eq!(ic.force_band, [None; 3]);
-    // The rings' fixed impedance is asked for by `rings`, and MRAIC has no rings' form.
+    // The rings' fixed impedance is asked for by its design, and MRAIC has no rings' form.
     let mut rings = MachineRunRequest::new(MachineRun::M, ControllerKind::Ic);
-    rings.rings = true;
+    rings.design = scolio_studio::sim::machine_runs::MachineDesign::Rings;
     assert_eq!(
         run_machine(&ex, Some(&torso), &rings).unwrap().controller,
         "ic-rings"

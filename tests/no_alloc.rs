@@ -170,16 +170,16 @@ fn a_machine_tick_allocates_nothing() {
     let torso = load_coupled_torso(&m.torso_file.unwrap(), [poses[1], poses[2], poses[3]]).unwrap();
     // The rings' impedance too, fixed and variable (the variable part acts from 1 s on, with
     // the probe exciting the identification: the runs are 1.2 and 1.4 s).
-    for (kind, coupled, rings, start) in [
-        (ControllerKind::Ic, false, false, 0.0),
-        (ControllerKind::Mraic, false, false, 0.0),
-        (ControllerKind::Mraic, true, false, 0.0),
-        (ControllerKind::Ic, false, true, 0.0),
-        (ControllerKind::Vic, false, true, 1.0),
+    use scolio_studio::sim::machine_runs::MachineDesign;
+    for (kind, design, start) in [
+        (ControllerKind::Ic, MachineDesign::PerSgp, 0.0),
+        (ControllerKind::Mraic, MachineDesign::PerSgp, 0.0),
+        (ControllerKind::Mraic, MachineDesign::PerSgpCoupled, 0.0),
+        (ControllerKind::Ic, MachineDesign::Rings, 0.0),
+        (ControllerKind::Vic, MachineDesign::Rings, 1.0),
     ] {
         let mut req = MachineRunRequest::new(MachineRun::M, kind);
-        req.coupled = coupled;
-        req.rings = rings;
+        req.design = design;
         if kind == ControllerKind::Vic {
             req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
         }

@@ -169,7 +169,10 @@ fn a_study_saves_and_opens_to_the_same_run_and_bad_files_name_the_problem() {
     assert!(err.contains("ic-rings") && err.contains("run M"), "{err}");
     rings.run.run = "M".into();
     rings.gains.clear();
-    assert!(rings.machine_request().unwrap().0.rings);
+    assert_eq!(
+        rings.machine_request().unwrap().0.design,
+        scolio_studio::sim::machine_runs::MachineDesign::Rings
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

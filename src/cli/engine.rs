@@ -76,6 +76,16 @@ impl ControllerChoice {
         matches!(self, Self::IcRings)
     }
 
+    /// How it is laid over the machine (`vic` on the machine is the rings').
+    pub fn design(self) -> crate::sim::machine_runs::MachineDesign {
+        use crate::sim::machine_runs::MachineDesign;
+        match self {
+            Self::IcCoupled | Self::MraicCoupled => MachineDesign::PerSgpCoupled,
+            Self::IcRings | Self::Vic => MachineDesign::Rings,
+            Self::Ic | Self::Mraic => MachineDesign::PerSgp,
+        }
+    }
+
     /// The law of a single-SGP run (a coupled computed torque needs the machine).
     pub fn single(self) -> Result<crate::sim::request::ControllerKind, String> {
         if self.rings() {
@@ -684,10 +694,8 @@ pub(super) fn machine_outcome(
                 ClosedLoopRun::D => MachineRun::Paper(PaperRun::D),
             };
             let choice = spec.required_controller()?;
-            let (controller, coupled) = choice.kind();
-            let mut req = MachineRunRequest::new(run, controller);
-            req.coupled = coupled;
-            req.rings = choice.rings();
+            let mut req = MachineRunRequest::new(run, choice.kind().0);
+            req.design = choice.design();
             req.seed = spec.seed;
             req.perturbation = spec.perturbation;
             req

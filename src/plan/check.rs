@@ -300,7 +300,7 @@ pub struct ClosedLoopHold {
 pub fn session_request(plan: &Plan) -> MachineRunRequest {
     let mut req = MachineRunRequest::new(MachineRun::M, plan.control.controller);
     req.seed = plan.control.seed;
-    req.coupled = plan.control.coupled;
+    req.design = crate::sim::machine_runs::MachineDesign::per_sgp(plan.control.coupled);
     req.mass_update = plan.control.mass_update;
     req.stop_at_contact_limit = false;
     req.yield_compensation = plan.control.yield_compensation;

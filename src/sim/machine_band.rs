@@ -105,7 +105,9 @@ pub fn band_run_with(
         BandController::Vic => ControllerKind::Vic,
     };
     let mut req = MachineRunRequest::new(MachineRun::M, kind);
-    req.rings = controller == BandController::IcRings;
+    if controller == BandController::IcRings {
+        req.design = super::machine_runs::MachineDesign::Rings;
+    }
     req.seed = seed;
     req.probe = Some(machine_default_probe());
     req.variation = Some(study.variation);

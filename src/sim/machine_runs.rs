@@ -167,13 +167,9 @@ pub struct MachineRunRequest {
     pub correction: f64,
     /// Controller parameters per SGP (names of `Controller::parameters`), set after the presets.
     pub parameters: [Vec<(String, f64)>; 3],
-    /// The coupled computed torque (`ic-coupled`, `mraic-coupled`): the controllers' machine
-    /// model feeds each SGP's base motion and the reaction of the SGP above forward.
-    pub coupled: bool,
-    /// The rings' impedance in {H} (`control::ring_impedance`; `ic-rings`, and `vic` on the
-    /// machine, which is always this design): one controller of the whole machine in place of
-    /// one per SGP.
-    pub rings: bool,
+    /// How the controller law is laid over the machine: one per SGP, alone or with the coupled
+    /// computed torque, or one of the rings in {H}. `vic` on the machine is always the rings'.
+    pub design: MachineDesign,
     /// Identify the torso online at each ring (`control::identify`).
     pub identify: Option<crate::control::identify::IdentifySettings>,
     /// A small probing motion of each ring in {H} ([`super::machine_loop::machine_default_probe`]).
@@ -209,13 +205,38 @@ impl MachineRunRequest {
             stop_at_contact_limit: true,
             correction: 1.0,
             parameters: Default::default(),
-            coupled: false,
-            rings: false,
+            design: MachineDesign::PerSgp,
             identify: None,
             probe: None,
             yield_compensation: false,
             variation: None,
             stroke_calibration: None,
+        }
+    }
+}
+
+/// How a machine run's controller law is laid over the machine.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum MachineDesign {
+    /// One controller per SGP, each on its own SGP's model (the paper's design, decentralised).
+    #[default]
+    PerSgp,
+    /// One per SGP with the coupled computed torque (`ic-coupled`, `mraic-coupled`): the
+    /// controllers' machine model feeds each SGP's base motion and the reaction of the SGP above
+    /// forward.
+    PerSgpCoupled,
+    /// The rings' impedance in {H} (`control::ring_impedance`; `ic-rings`, and `vic`): one
+    /// controller of the whole machine.
+    Rings,
+}
+
+impl MachineDesign {
+    /// One per SGP, coupled or not.
+    pub fn per_sgp(coupled: bool) -> Self {
+        if coupled {
+            Self::PerSgpCoupled
+        } else {
+            Self::PerSgp
         }
     }
 }
@@ -325,8 +346,8 @@ pub fn prepare_machine_on(
             scenario.duration,
         )?);
     }
-    let rings = req.rings || req.controller == ControllerKind::Vic;
-    if rings && req.coupled {
+    let rings = req.design == MachineDesign::Rings || req.controller == ControllerKind::Vic;
+    if rings && req.design == MachineDesign::PerSgpCoupled {
         return Err(
             "the rings' impedance is already the machine's computed torque: no -coupled with it"
                 .into(),
@@ -369,7 +390,7 @@ pub fn prepare_machine_on(
         Ok(c) => c,
         Err(_) => unreachable!("three controllers"),
     };
-    if req.coupled {
+    if req.design == MachineDesign::PerSgpCoupled {
         scenario.coupled = Some(super::machine_loop::CoupledModel {
             machine: model_machine(),
             sgps,
@@ -498,7 +519,11 @@ fn finish_machine(
     (scenario, mut controllers): (MachineScenario, MachineControl),
 ) -> MachineRunOutcome {
     let result = simulate_machine(&scenario, &mut controllers);
-    let suffix = if req.coupled { "-coupled" } else { "" };
+    let suffix = if req.design == MachineDesign::PerSgpCoupled {
+        "-coupled"
+    } else {
+        ""
+    };
     let band = |k: usize| {
         let p = controllers.parameters(k);
         let get = |n: &str| p.iter().find(|s| s.name == n).map(|s| s.value);

@@ -131,7 +131,7 @@ fn machine_request(sweep: &Sweep, p: &PointSettings) -> Result<MachineRunRequest
         Base::Paper { .. } => unreachable!("machine request of a single-SGP base"),
     };
     let mut req = MachineRunRequest::new(run, p.controller.0);
-    req.coupled = p.controller.1;
+    req.design = crate::sim::machine_runs::MachineDesign::per_sgp(p.controller.1);
     req.seed = p.seed;
     // The rings' variable impedance follows the torso it identifies, on the rings' probe.
     if req.controller == crate::sim::request::ControllerKind::Vic {
