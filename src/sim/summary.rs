@@ -229,6 +229,39 @@ impl Summary {
     }
 }
 
+/// The largest |pad force| of a machine run's 18 pads seen so far, and where: the one peak-pad
+/// rule of the machine summary and the sweep's rows (each tick observed as it is made).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PeakPad {
+    /// N.
+    pub force_n: f64,
+    /// The ring (0 = T11, 1 = T7, 2 = T4) and the pad (0-based) where it was; `None` before a
+    /// pad pressed.
+    pub at: Option<(usize, usize)>,
+}
+
+impl PeakPad {
+    /// Take one tick's 18 pad forces (N, per ring).
+    pub fn observe(&mut self, pads: &[[f64; 6]; 3]) {
+        for (k, ring) in pads.iter().enumerate() {
+            for (j, f) in ring.iter().enumerate() {
+                if f.abs() > self.force_n {
+                    *self = Self {
+                        force_n: f.abs(),
+                        at: Some((k, j)),
+                    };
+                }
+            }
+        }
+    }
+
+    /// Where, as the reports name it: the ring's name and the pad (1-6).
+    pub fn named(&self) -> Option<(&'static str, usize)> {
+        self.at
+            .map(|(k, j)| (crate::model::machine::DRIVEN_RING_NAMES[k], j + 1))
+    }
+}
+
 /// The numbers a machine run is judged by: each SGP's summary (as a single-SGP run's; its
 /// contact is its ring pressing on the torso from the start) and the 18 pads.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -276,29 +309,17 @@ impl MachineSummary {
             s.error = error.clone();
             s
         };
-        let mut peak = (0.0_f64, None);
+        let mut peak = PeakPad::default();
         for s in &run.samples {
-            for (k, ring) in s.pads.iter().enumerate() {
-                for (j, f) in ring.iter().enumerate() {
-                    if f.abs() > peak.0 {
-                        peak = (
-                            f.abs(),
-                            Some((
-                                crate::model::machine::DRIVEN_RING_NAMES[k].to_string(),
-                                j + 1,
-                            )),
-                        );
-                    }
-                }
-            }
+            peak.observe(&s.pads);
         }
         Self {
             scenario: scenario.to_string(),
             controller: controller.to_string(),
             seed,
             sgp: std::array::from_fn(per),
-            peak_pad_force_n: peak.0,
-            peak_pad: peak.1,
+            peak_pad_force_n: peak.force_n,
+            peak_pad: peak.named().map(|(ring, pad)| (ring.to_string(), pad)),
             pad_force_limit_n: run.contact_force_limit,
             pad_limit_ticks: run.contact_limit_ticks,
             pad_limit_exceeded_at_s: run.contact_limit_first_s,
@@ -306,5 +327,38 @@ impl MachineSummary {
             wall_time_s: run.wall_time_s,
             error,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::PeakPad;
+
+    /// The peak over ticks is the largest magnitude of all 54 forces (a pulling, negative one
+    /// included), found by a flat search here, and where it was; a later equal force does not
+    /// move it.
+    #[test]
+    fn the_peak_pad_is_the_largest_magnitude_and_where_it_was() {
+        let mut ticks = [[[0.0; 6]; 3]; 3];
+        let mut x = 0.37_f64;
+        for f in ticks.iter_mut().flatten().flatten() {
+            x = (x * 7.31 + 0.13).fract();
+            *f = 60.0 * x - 20.0;
+        }
+        ticks[1][2][4] = -75.0;
+        ticks[2][0][0] = 75.0;
+        let mut peak = PeakPad::default();
+        assert_eq!(peak.named(), None);
+        for t in &ticks {
+            peak.observe(t);
+        }
+        let flat = ticks
+            .iter()
+            .flatten()
+            .flatten()
+            .fold(0.0_f64, |m, f| m.max(f.abs()));
+        assert_eq!(peak.force_n, flat);
+        assert_eq!(peak.at, Some((2, 4)));
+        assert_eq!(peak.named(), Some(("T4", 5)));
     }
 }

@@ -541,27 +541,14 @@ fn machine_row(sweep: &Sweep, p: &PointSettings, row: &mut Vec<Cell>) -> Result<
     };
     // Each tick's metrics taken as it is made, no sample kept.
     let mut m = [SgpMetrics::new(), SgpMetrics::new(), SgpMetrics::new()];
-    let mut peak = (0.0f64, None);
+    let mut peak = crate::sim::summary::PeakPad::default();
     let mut ticks = 0usize;
     let mut observe = |s: &crate::sim::machine_loop::MachineRunSample| {
         ticks += 1;
         for (k, mk) in m.iter_mut().enumerate() {
             mk.add(&s.sgp[k], &scenario.machine.sgps[k]);
         }
-        for (k, ring) in s.pads.iter().enumerate() {
-            for (j, f) in ring.iter().enumerate() {
-                if f.abs() > peak.0 {
-                    peak = (
-                        f.abs(),
-                        Some(format!(
-                            "{} pad {}",
-                            crate::model::machine::DRIVEN_RING_NAMES[k],
-                            j + 1
-                        )),
-                    );
-                }
-            }
-        }
+        peak.observe(&s.pads);
     };
     let r = crate::sim::machine_loop::simulate_machine_to(
         &scenario,
@@ -576,8 +563,10 @@ fn machine_row(sweep: &Sweep, p: &PointSettings, row: &mut Vec<Cell>) -> Result<
     )));
     let margin = m.iter().map(|x| x.margin).fold(f64::INFINITY, f64::min);
     row.push(Cell::F64(margin.is_finite().then_some(margin * 1e3)));
-    row.push(Cell::F64(Some(peak.0)));
-    row.push(Cell::Str(peak.1));
+    row.push(Cell::F64(Some(peak.force_n)));
+    row.push(Cell::Str(
+        peak.named().map(|(ring, pad)| format!("{ring} pad {pad}")),
+    ));
     row.push(Cell::U64(r.contact_limit_ticks));
     row.push(Cell::F64(r.contact_limit_first_s));
     let reason = r.error.as_ref().map(|(k, e)| {
