@@ -49,14 +49,17 @@ fn main() -> Result<(), String> {
         }),
         ..Default::default()
     };
+    // The study's set-up (docs/results.md): 80 % of run M's correction held 5 s, the band 20 to
+    // 40 N judged from 2.5 s, under the torso's `variation`.
+    let study_of = |variation| BandStudy {
+        fraction: 0.8,
+        hold_s: 5.0,
+        variation,
+        band: (20.0, 40.0),
+        from_s: 2.5,
+    };
     if floor {
-        let study = BandStudy {
-            fraction: 0.8,
-            hold_s: 5.0,
-            variation: step,
-            band: (20.0, 40.0),
-            from_s: 2.5,
-        };
+        let study = study_of(step);
         let stops: Vec<_> = (1..=seeds)
             .into_par_iter()
             .map(|seed| {
@@ -90,13 +93,7 @@ fn main() -> Result<(), String> {
         ("+50 % step at 3 s", step),
         ("breathing 3 mm, 0.25 Hz", breathing),
     ] {
-        let study = BandStudy {
-            fraction: 0.8,
-            hold_s: 5.0,
-            variation,
-            band: (20.0, 40.0),
-            from_s: 2.5,
-        };
+        let study = study_of(variation);
         for c in BandController::ALL {
             let runs: Vec<_> = (1..=seeds)
                 .into_par_iter()

@@ -240,7 +240,12 @@ impl RingImpedanceController {
         let (stroke, stroke_now) = match &self.variable {
             Some(v) if input.t >= v.start_after_s => (
                 self.stroke_left(input.desired.each_ref().map(|d| &d.pose), v),
-                self.stroke_left(input.measured.pose.each_ref(), v),
+                // The guard's margins, only where the guard is on (three inverse kinematics).
+                if v.stroke_guard {
+                    self.stroke_left(input.measured.pose.each_ref(), v)
+                } else {
+                    [f64::INFINITY; 3]
+                },
             ),
             Some(_) => ([0.0; 3], [0.0; 3]),
             None => return,
