@@ -81,7 +81,7 @@ fn machine(c: &mut Criterion) {
         |b| b.iter(|| torso.banded_equilibrium(black_box(&pushed)).unwrap()),
     );
     // Target: < 100 ms for the run, < 20 us per tick (3001 ticks).
-    let req = MachineRunRequest::new(MachineRun::M, ControllerKind::Mraic);
+    let req = MachineRunRequest::new(MachineRun::M, ControllerKind::MRAIC);
     let (sc, mut controllers) = prepare_machine(&ex, Some(&torso), &req).unwrap();
     let mut group = c.benchmark_group("machine closed loop");
     group.sample_size(10);
@@ -93,7 +93,7 @@ fn machine(c: &mut Criterion) {
         })
     });
     // The same run under the rings' variable impedance (with the probe it needs), beside it.
-    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::VIC);
     req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
     let (sc_vic, mut vic) = prepare_machine(&ex, Some(&torso), &req).unwrap();
     group.bench_function("run M, 3001 ticks, the rings' VIC", |b| {
@@ -112,7 +112,7 @@ fn machine(c: &mut Criterion) {
 fn rings_tick(c: &mut Criterion, ex: &Exoskeleton, torso: &CoupledTorso) {
     use scolio_studio::control::ring_impedance::MachineControlInput;
     use scolio_studio::sim::machine_loop::{MachineControl, machine_default_probe};
-    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::VIC);
     req.probe = Some(machine_default_probe());
     let (sc, control) = prepare_machine(ex, Some(torso), &req).unwrap();
     let MachineControl::Rings(mut ring) = control else {

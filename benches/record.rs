@@ -23,7 +23,7 @@ fn bench(c: &mut Criterion) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let patient = load_patient(&root.join(DEFAULT_SCAN), &root.join(DEFAULT_LANDMARKS)).unwrap();
     let rrd = std::env::temp_dir().join(format!("scolio-bench-{}.rrd", std::process::id()));
-    let request = RunRequest::new(PaperRun::B, ControllerKind::Mraic);
+    let request = RunRequest::new(PaperRun::B, ControllerKind::MRAIC);
     let record_run = |frames: usize| {
         let outcome = run_request(&request).unwrap();
         let scene = scene_of_run(&patient, &outcome);

@@ -256,16 +256,20 @@ pub fn machine_gain_key(k: usize, name: &str) -> String {
 pub const RINGS_CONTROLLER: &str = "ic-rings";
 
 pub fn controller_kind(name: &str) -> Result<ControllerKind, String> {
-    match name {
-        "ic" | "IC" => Ok(ControllerKind::Ic),
-        "mraic" | "MRAIC" => Ok(ControllerKind::Mraic),
-        "vic" | "VIC" => Ok(ControllerKind::Vic),
-        // The rings' impedance in {H} (run M): IC's law per ring, through the machine model.
-        RINGS_CONTROLLER => Ok(ControllerKind::Ic),
-        other => Err(format!(
-            "controller \"{other}\" is not one of ic, mraic, vic, {RINGS_CONTROLLER}"
-        )),
-    }
+    crate::control::registry::choice(name)
+        .ok()
+        .filter(|c| !c.machine_only() || c.name == RINGS_CONTROLLER)
+        .map(|c| c.kind)
+        .ok_or_else(|| {
+            format!(
+                "controller \"{name}\" is not one of {}, {RINGS_CONTROLLER}",
+                crate::control::registry::CONTROLLERS
+                    .iter()
+                    .map(|k| k.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })
 }
 
 impl Study {

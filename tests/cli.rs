@@ -479,3 +479,98 @@ fn simulate_takes_the_studios_gains_and_study_files() {
     );
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// A control law added to the registry (`control::registry::CONTROLLERS`) is named by every
+/// front end through that one line: `pd`, the joint-space PD, runs from the command line on one
+/// SGP and on the machine, from a study file, varied in a sweep and in a plan's check; its
+/// machine-only forms do not exist and the error lists the names there are. Checked once: with
+/// its line removed from CONTROLLERS the command line refuses `pd` and this fails.
+#[test]
+fn a_controller_registered_once_is_named_by_every_front_end() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let machine = root.join("assets/exoskeleton/machine.toml");
+    let ok = |args: &[&str]| {
+        let o = scolio(args);
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    let out = tmp("pd.csv");
+    let summary = tmp("pd.json");
+    let (out_s, summary_s) = (out.to_str().unwrap(), summary.to_str().unwrap());
+    let with_outputs = |extra: &[&'static str]| -> Vec<&str> {
+        let mut a = vec!["simulate"];
+        a.extend_from_slice(extra);
+        a.extend_from_slice(&["--out", out_s, "--summary", summary_s]);
+        a
+    };
+    ok(&with_outputs(&["--run", "B", "--controller", "pd"]));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(v["controller"], "pd", "{v}");
+    let mut m = with_outputs(&["--run", "M", "--correction", "0.3", "--controller", "pd"]);
+    m.splice(1..1, ["--machine", machine.to_str().unwrap()]);
+    ok(&m);
+    let study = tmp("pd.study.toml");
+    let mut s = scolio_studio::study::Study::default();
+    s.run.run = "B".into();
+    s.run.controller = "pd".into();
+    s.gains.insert("kp".into(), 30000.0);
+    s.save(&study).unwrap();
+    let mut st = with_outputs(&[]);
+    st.splice(1..1, ["--study", study.to_str().unwrap()]);
+    ok(&st);
+    // A sweep over the controller.
+    let spec = tmp("pd_sweep.toml");
+    std::fs::write(
+        &spec,
+        "format = 1\nname = \"pd\"\n[base]\nrun = \"B\"\n[[vary]]\nparameter = \"controller\"\nvalues = [\"ic\", \"pd\"]\n",
+    )
+    .unwrap();
+    let rows = tmp("pd_sweep.parquet");
+    ok(&[
+        "sweep",
+        spec.to_str().unwrap(),
+        "--out",
+        rows.to_str().unwrap(),
+        "--quiet",
+    ]);
+    let t = scolio_studio::sweep::table::read_table(&rows).unwrap();
+    let c = t.column("controller").unwrap();
+    assert_eq!((c.text(0), c.text(1)), (Some("ic"), Some("pd")));
+    assert_eq!(t.column("stopped").unwrap().number(1), Some(0.0));
+    // A plan checked with it (one short session of the shipped patient).
+    let plan = tmp("pd_plan.toml");
+    std::fs::write(
+        &plan,
+        format!(
+            "format = 1\nname = \"pd\"\n[patient]\nlandmarks = \"{}\"\nmachine = \"{}\"\n[target]\ncobb_deg = 30.0\n[control]\ncontroller = \"pd\"\n[[session]]\nfraction = 0.3\nramp_s = 1.0\nhold_s = 1.0\nrelease_s = 1.0\n",
+            root.join("scans/synthetic_right_thoracic_35deg.landmarks.json")
+                .display(),
+            machine.display()
+        ),
+    )
+    .unwrap();
+    let report = tmp("pd_plan_out");
+    let o = scolio(&[
+        "plan",
+        "check",
+        plan.to_str().unwrap(),
+        "--out-dir",
+        report.to_str().unwrap(),
+    ]);
+    assert!(
+        matches!(o.status.code(), Some(0 | 3)),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let r = std::fs::read_to_string(report.join("report.json")).unwrap();
+    assert!(r.contains("\"pd\""), "the report names its controller");
+    // No coupled form: refused with the names there are.
+    let o = scolio(&with_outputs(&["--run", "B", "--controller", "pd-coupled"]));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("pd") && err.contains("mraic-coupled"), "{err}");
+}

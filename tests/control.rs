@@ -701,7 +701,7 @@ fn run_c_exceeds_the_contact_force_limit() {
 #[test]
 fn a_run_request_sets_controller_parameters_refuses_bad_ones_and_scales_the_noise() {
     use scolio_studio::sim::request::{ControllerKind, RunRequest, run_request};
-    let mut req = RunRequest::new(PaperRun::B, ControllerKind::Ic);
+    let mut req = RunRequest::new(PaperRun::B, ControllerKind::IC);
     req.parameters = vec![("kd_x".into(), -1.0)];
     let err = run_request(&req).expect_err("a negative stiffness is refused");
     assert!(err.contains("kd_x") && err.contains("-1"), "{err}");

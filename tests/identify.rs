@@ -669,7 +669,7 @@ fn run_b_with_the_probe_identifies_the_plane_within_10_percent_on_40_seeds() {
     use scolio_studio::sim::request::{ControllerKind, RunRequest, run_request};
     let mut worst = 0.0f64;
     for seed in 1..=40u64 {
-        let mut req = RunRequest::new(PaperRun::B, ControllerKind::Mraic);
+        let mut req = RunRequest::new(PaperRun::B, ControllerKind::MRAIC);
         req.seed = seed;
         req.identify = Some(IdentifySettings::default());
         req.probe = Some(scolio_studio::sim::closed_loop::Probe::default_probe());

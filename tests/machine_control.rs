@@ -27,7 +27,7 @@ fn shipped() -> (Exoskeleton, CoupledTorso) {
 #[test]
 fn run_m_moves_the_three_vertebrae_together_within_the_limits() {
     let (ex, torso) = shipped();
-    for kind in [ControllerKind::Ic, ControllerKind::Mraic] {
+    for kind in [ControllerKind::IC, ControllerKind::MRAIC] {
         let out = run_machine(
             &ex,
             Some(&torso),
@@ -80,7 +80,7 @@ fn run_b_on_the_machine_moves_sgp2_with_its_neighbours_held() {
     let out = run_machine(
         &ex,
         Some(&torso),
-        &MachineRunRequest::new(MachineRun::Paper(PaperRun::B), ControllerKind::Mraic),
+        &MachineRunRequest::new(MachineRun::Paper(PaperRun::B), ControllerKind::MRAIC),
     )
     .unwrap();
     let r = &out.result;
@@ -120,7 +120,7 @@ fn run_b_on_the_machine_moves_sgp2_with_its_neighbours_held() {
 #[test]
 fn every_actuator_force_is_clamped_to_90_n_and_counted() {
     let (ex, torso) = shipped();
-    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Ic);
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::IC);
     req.correction = 1.4;
     req.stop_at_contact_limit = false;
     for axis in ["x", "y", "z"] {
@@ -154,7 +154,7 @@ fn a_pad_over_70_n_stops_the_run_with_its_time() {
             p.stiffness *= 6.0; // a stiff torso: the same correction now needs far more force
         }
     }
-    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Ic);
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::IC);
     req.correction = 1.5;
     let out = run_machine(&ex, Some(&torso), &req).unwrap();
     let r = &out.result;
@@ -252,7 +252,7 @@ fn the_coupled_computed_torque_removes_sgp1_s_yield_to_the_load_above() {
     };
     let mut ratios = Vec::new();
     for seed in 1..=8 {
-        let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Ic);
+        let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::IC);
         req.seed = seed;
         let alone = run_machine(&ex, Some(&torso), &req).unwrap();
         req.design = scolio_studio::sim::machine_runs::MachineDesign::PerSgpCoupled;
@@ -287,7 +287,7 @@ fn an_observed_machine_run_sees_every_sample_a_kept_run_keeps() {
     };
     use scolio_studio::sim::machine_runs::prepare_machine;
     let (ex, torso) = shipped();
-    let req = MachineRunRequest::new(MachineRun::M, ControllerKind::Mraic);
+    let req = MachineRunRequest::new(MachineRun::M, ControllerKind::MRAIC);
     let (mut scenario, mut controllers) = prepare_machine(&ex, Some(&torso), &req).unwrap();
     scenario.duration = 1.0;
     let kept = simulate_machine(&scenario, &mut controllers);

@@ -266,7 +266,7 @@ fn machine_scenario(
             )
         }),
     };
-    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Ic);
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::IC);
     req.seed = seed;
     req.identify = Some(identify);
     req.probe = probe;

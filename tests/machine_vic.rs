@@ -237,7 +237,7 @@ fn the_rings_tanks_balance_their_ledgers_on_the_band_study() {
     let trajectory =
         scolio_studio::sim::machine_band::band_trajectory(&ex, &torso, 0.8, 5.0).unwrap();
     for seed in 1..=3u64 {
-        let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
+        let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::VIC);
         req.seed = seed;
         req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
         req.variation = Some(study.variation);
@@ -326,7 +326,7 @@ fn the_smoothed_band_stiffness_and_the_stroke_guard_keep_seed_54_inside_the_stro
     let seed = 54;
     let trajectory =
         scolio_studio::sim::machine_band::band_trajectory(&ex, &torso, 0.8, study.hold_s).unwrap();
-    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::VIC);
     req.seed = seed;
     req.probe = Some(machine_default_probe());
     req.variation = Some(study.variation);
@@ -388,7 +388,7 @@ fn the_smoothed_band_stiffness_and_the_stroke_guard_keep_seed_54_inside_the_stro
 fn a_machine_vic_request_runs_the_rings_variable_impedance_with_its_bands() {
     use scolio_studio::sim::machine_runs::run_machine;
     let (ex, torso) = shipped();
-    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::Vic);
+    let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::VIC);
     req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
     // All of the correction: T7's force (46 N at rest on the chain's calibrated torso) above
     // its band, so the band asks the stiffness down.
@@ -412,19 +412,19 @@ fn a_machine_vic_request_runs_the_rings_variable_impedance_with_its_bands() {
     let ic = run_machine(
         &ex,
         Some(&torso),
-        &MachineRunRequest::new(MachineRun::M, ControllerKind::Ic),
+        &MachineRunRequest::new(MachineRun::M, ControllerKind::IC),
     )
     .unwrap();
     assert_eq!(ic.controller, "ic");
     assert_eq!(ic.force_band, [None; 3]);
     // The rings' fixed impedance is asked for by its design, and MRAIC has no rings' form.
-    let mut rings = MachineRunRequest::new(MachineRun::M, ControllerKind::Ic);
+    let mut rings = MachineRunRequest::new(MachineRun::M, ControllerKind::IC);
     rings.design = scolio_studio::sim::machine_runs::MachineDesign::Rings;
     assert_eq!(
         run_machine(&ex, Some(&torso), &rings).unwrap().controller,
         "ic-rings"
     );
-    rings.controller = ControllerKind::Mraic;
+    rings.controller = ControllerKind::MRAIC;
     let err = run_machine(&ex, Some(&torso), &rings).err().unwrap();
     assert!(err.contains("no rings' form"), "{err}");
 }

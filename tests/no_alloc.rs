@@ -70,6 +70,11 @@ fn a_step_allocates_nothing() {
     )
     .unwrap();
     let mut ic = ImpedanceController::new(sc.sgp.clone(), ic_gains(PaperRun::B)).unwrap();
+    let mut pd = scolio_studio::control::joint_pd::JointPdController::new(
+        sc.sgp.clone(),
+        Default::default(),
+    )
+    .unwrap();
     let mut plant = Plant::new(
         sc.sgp.clone(),
         sc.environment.clone(),
@@ -119,11 +124,12 @@ fn a_step_allocates_nothing() {
         };
         let tau = mraic.step(&input).unwrap();
         let tau_ic = ic.step(&input).unwrap();
+        let tau_pd = pd.step(&input).unwrap();
         let (e, e_d) = tracking_error(&d, &plant.state.pose, &plant.state.twist);
         kalman.update(&e, &e_d, &fm, 1e-3);
         shared.update(&e, &e_d, &fm, 1e-3);
         plant.step(&tau, 1e-3).unwrap();
-        checksum += tau_ic[0] + kalman.estimate().0[0] + shared.estimate().0[0];
+        checksum += tau_ic[0] + tau_pd[0] + kalman.estimate().0[0] + shared.estimate().0[0];
     }
     let after = allocations();
     assert!(checksum.is_finite());
@@ -172,15 +178,15 @@ fn a_machine_tick_allocates_nothing() {
     // the probe exciting the identification: the runs are 1.2 and 1.4 s).
     use scolio_studio::sim::machine_runs::MachineDesign;
     for (kind, design, start) in [
-        (ControllerKind::Ic, MachineDesign::PerSgp, 0.0),
-        (ControllerKind::Mraic, MachineDesign::PerSgp, 0.0),
-        (ControllerKind::Mraic, MachineDesign::PerSgpCoupled, 0.0),
-        (ControllerKind::Ic, MachineDesign::Rings, 0.0),
-        (ControllerKind::Vic, MachineDesign::Rings, 1.0),
+        (ControllerKind::IC, MachineDesign::PerSgp, 0.0),
+        (ControllerKind::MRAIC, MachineDesign::PerSgp, 0.0),
+        (ControllerKind::MRAIC, MachineDesign::PerSgpCoupled, 0.0),
+        (ControllerKind::IC, MachineDesign::Rings, 0.0),
+        (ControllerKind::VIC, MachineDesign::Rings, 1.0),
     ] {
         let mut req = MachineRunRequest::new(MachineRun::M, kind);
         req.design = design;
-        if kind == ControllerKind::Vic {
+        if kind == ControllerKind::VIC {
             req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
         }
         let (mut sc, mut controllers) = prepare_machine(&ex, Some(&torso), &req).unwrap();

@@ -289,8 +289,8 @@ fn the_checks_coarser_torso_steps_give_the_simulations_peaks() {
         let fine = inverse_dynamics_peaks_within(p, &t, 2.5e-4).unwrap();
         let coarse = inverse_dynamics_peaks(p, &t).unwrap();
         for (a, b) in fine.iter().zip(&coarse) {
-            eprintln!("{}: {:.4} vs {:.4} {}", a.limit, a.peak, b.peak, a.unit);
-            assert!((a.peak - b.peak).abs() <= 0.01 * a.peak, "{}", a.limit);
+            eprintln!("{}: {:.4} vs {:.4} {}", a.name, a.peak, b.peak, a.unit);
+            assert!((a.peak - b.peak).abs() <= 0.01 * a.peak, "{}", a.name);
         }
         (t, fine)
     };
@@ -816,7 +816,7 @@ fn the_checks_held_mass_matrix_gives_the_classical_closed_loops_peaks() {
             eprintln!(
                 "session {}: {} {:.6} vs {:.6} {}",
                 i + 1,
-                a.limit,
+                a.name,
                 a.peak,
                 b.peak,
                 a.unit
@@ -826,7 +826,7 @@ fn the_checks_held_mass_matrix_gives_the_classical_closed_loops_peaks() {
                 (a.peak - b.peak).abs() <= 1e-5 * b.allowed,
                 "session {}: {}",
                 i + 1,
-                a.limit
+                a.name
             );
             differs |= a.peak != b.peak;
         }
@@ -856,7 +856,7 @@ fn a_plans_closed_loop_runs_under_the_rings_variable_impedance() {
     assert_eq!(p.control.name(), "vic");
     let m = resolve_moves(&p).unwrap();
     let mut mraic = p.clone();
-    mraic.control.controller = scolio_studio::sim::request::ControllerKind::Mraic;
+    mraic.control.controller = scolio_studio::sim::request::ControllerKind::MRAIC;
     for i in 0..p.sessions.len() {
         let t = trajectory_of(&p, &m, &p.sessions[i]).unwrap();
         let s = &p.sessions[i];

@@ -134,7 +134,7 @@ fn a_machine_run_moves_all_three_rings_in_the_scene() {
     let out = run_machine(
         &ex,
         Some(&torso),
-        &MachineRunRequest::new(MachineRun::M, ControllerKind::Ic),
+        &MachineRunRequest::new(MachineRun::M, ControllerKind::IC),
     )
     .unwrap();
     let scene = scene_of_machine_run(&p, &ex, Some(&torso), &out.result);

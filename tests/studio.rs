@@ -198,7 +198,7 @@ fn safety_indicators_agree_with_the_run() {
         .flat_map(|s| s.tau)
         .fold(0.0f64, |m, f| m.max(f.abs()));
     assert_eq!(force.peak, peak_tau);
-    assert!(stroke.peak < stroke.limit && stroke.reached_at.is_none());
+    assert!(stroke.peak < stroke.allowed && stroke.reached_at.is_none());
 }
 
 #[test]

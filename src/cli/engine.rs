@@ -37,66 +37,61 @@ pub enum ClosedLoopRun {
     M,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ControllerChoice {
-    /// Impedance control, eq 24.
-    Ic,
-    /// Model reference adaptive impedance control, eqs 31-46.
-    Mraic,
-    /// With --machine: IC whose computed torque uses the machine model (each SGP's base motion
-    /// and the reaction of the SGP above fed forward).
-    IcCoupled,
-    /// With --machine: MRAIC with the machine model's computed torque.
-    MraicCoupled,
-    /// With --machine: each ring's own impedance in {H} (T11, T7, T4), one controller of the
-    /// whole machine through its model's inverse dynamics.
-    IcRings,
-    /// Variable impedance from the identified torso, with an energy tank; its stiffness adapts
-    /// only where the motion excites the torso: give --probe. With --machine it is the rings'
-    /// impedance in {H}, each ring's stiffness following the torso identified at it.
-    Vic,
+/// A controller as the command line names it: a law of the registry
+/// (`control::registry`) and how it is laid over the machine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ControllerChoice(pub crate::control::registry::Choice);
+
+/// `--controller`'s values, each with its help: the registry's choices.
+fn controller_parser() -> impl clap::builder::TypedValueParser<Value = ControllerChoice> {
+    use crate::control::registry::{MachineDesign, choice, choices};
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new(choices().into_iter().map(|c| {
+        let e = c.kind.entry();
+        let help = match c.design {
+            MachineDesign::PerSgpCoupled => format!(
+                "with --machine: {} whose computed torque uses the machine model (each SGP's base motion and the reaction of the SGP above fed forward)",
+                e.label
+            ),
+            MachineDesign::Rings if !e.machine_rings_only => format!(
+                "with --machine: each ring's own {} in {{H}} (T11, T7, T4), one controller of the whole machine through its model's inverse dynamics",
+                e.about
+            ),
+            MachineDesign::Rings => format!(
+                "{}; with --machine it is the rings' form in {{H}}, each ring's stiffness following the torso identified at it",
+                e.about
+            ),
+            MachineDesign::PerSgp => e.about.to_string(),
+        };
+        PossibleValue::new(c.name).help(help)
+    }))
+    .map(|name| ControllerChoice(choice(&name).expect("a name the registry lists")))
 }
 
 impl ControllerChoice {
     /// The control law, and whether its computed torque is the machine's.
     pub fn kind(self) -> (crate::sim::request::ControllerKind, bool) {
-        use crate::sim::request::ControllerKind;
-        match self {
-            Self::Ic => (ControllerKind::Ic, false),
-            Self::Mraic => (ControllerKind::Mraic, false),
-            Self::IcCoupled => (ControllerKind::Ic, true),
-            Self::MraicCoupled => (ControllerKind::Mraic, true),
-            Self::IcRings => (ControllerKind::Ic, false),
-            Self::Vic => (ControllerKind::Vic, false),
-        }
-    }
-
-    /// Whether it is the rings' impedance in {H} (a machine controller).
-    pub fn rings(self) -> bool {
-        matches!(self, Self::IcRings)
+        (
+            self.0.kind,
+            self.0.design == crate::sim::machine_runs::MachineDesign::PerSgpCoupled,
+        )
     }
 
     /// How it is laid over the machine (`vic` on the machine is the rings').
     pub fn design(self) -> crate::sim::machine_runs::MachineDesign {
-        use crate::sim::machine_runs::MachineDesign;
-        match self {
-            Self::IcCoupled | Self::MraicCoupled => MachineDesign::PerSgpCoupled,
-            Self::IcRings | Self::Vic => MachineDesign::Rings,
-            Self::Ic | Self::Mraic => MachineDesign::PerSgp,
-        }
+        self.0.design
     }
 
-    /// The law of a single-SGP run (a coupled computed torque needs the machine).
+    /// The law of a single-SGP run (a coupled computed torque or the rings' impedance needs
+    /// the machine).
     pub fn single(self) -> Result<crate::sim::request::ControllerKind, String> {
-        if self.rings() {
-            return Err("ic-rings is the machine's rings' impedance: give --machine FILE".into());
+        if self.0.machine_only() {
+            return Err(format!(
+                "{} is a form of the whole machine: give --machine FILE",
+                self.0.name
+            ));
         }
-        match self.kind() {
-            (k, false) => Ok(k),
-            (_, true) => {
-                Err("a coupled controller uses the machine model: give --machine FILE".into())
-            }
-        }
+        Ok(self.0.kind)
     }
 }
 
@@ -133,7 +128,7 @@ pub struct RunArgs {
     pub trajectory: Option<PathBuf>,
     /// The controller [required unless --study names one; with `record --source`, the rig's
     /// own unless given].
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = controller_parser())]
     pub controller: Option<ControllerChoice>,
     /// A controller parameter set after the run's presets, NAME=VALUE (repeatable), by the
     /// names of the studio's gains panel (e.g. kd_x, am_z, p1_alpha); each is checked by the
@@ -177,20 +172,17 @@ impl RunArgs {
             return Ok(self.controller);
         }
         Ok(match self.study()? {
-            Some(study) => Some(
-                match crate::study::controller_kind(&study.run.controller)? {
-                    crate::sim::request::ControllerKind::Ic => ControllerChoice::Ic,
-                    crate::sim::request::ControllerKind::Mraic => ControllerChoice::Mraic,
-                    crate::sim::request::ControllerKind::Vic => ControllerChoice::Vic,
-                },
-            ),
+            Some(study) => Some(ControllerChoice(crate::control::registry::choice(
+                &study.run.controller,
+            )?)),
             None => None,
         })
     }
 
     fn required_controller(&self) -> Result<ControllerChoice, String> {
-        self.controller_choice()?
-            .ok_or_else(|| "give --controller ic|mraic (or --study FILE that names one)".into())
+        self.controller_choice()?.ok_or_else(|| {
+            "give --controller NAME (ic, mraic, pd, ...; or --study FILE that names one)".into()
+        })
     }
 
     /// The study file, read and checked (once), when --study is given.
@@ -485,7 +477,7 @@ pub(super) fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
     if args.probe {
         req.probe = Some(crate::sim::closed_loop::Probe::default_probe());
     }
-    if req.controller == crate::sim::request::ControllerKind::Vic && req.probe.is_none() {
+    if req.controller.entry().identifies && req.probe.is_none() {
         eprintln!("{VIC_WITHOUT_PROBE}");
     }
     if let Some(path) = &args.torso_file {
@@ -718,7 +710,7 @@ pub(super) fn machine_outcome(
     if torso_options.probe {
         req.probe = Some(crate::sim::machine_loop::machine_default_probe());
     }
-    if req.controller == crate::sim::request::ControllerKind::Vic && req.probe.is_none() {
+    if req.controller.entry().identifies && req.probe.is_none() {
         eprintln!("{VIC_WITHOUT_PROBE}");
     }
     let outcome = run_machine(&ex, torso.as_ref(), &req)?;

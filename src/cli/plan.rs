@@ -357,13 +357,15 @@ fn plan_new(a: &PlanNewArgs) -> Result<(), String> {
             return Err(format!("--{name} {v} is not a fraction in [0, 1]"));
         }
     }
-    let (kind, coupled) = crate::plan::file::CONTROLLERS
+    let table = crate::control::registry::per_sgp_table();
+    let (kind, coupled) = table
         .iter()
         .find(|(n, _)| *n == a.controller)
         .map(|(_, c)| *c)
         .ok_or(format!(
-            "--controller {}: expected ic, mraic, ic-coupled or mraic-coupled",
-            a.controller
+            "--controller {}: expected one of {}",
+            a.controller,
+            table.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
         ))?;
     let dir = a.out.parent().unwrap_or(Path::new("")).to_path_buf();
     std::fs::create_dir_all(if dir.as_os_str().is_empty() {

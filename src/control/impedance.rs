@@ -110,6 +110,23 @@ impl ImpedanceController {
     }
 }
 
+/// IC in the registry: the run's desired impedance.
+pub const ENTRY: super::registry::ControllerEntry = super::registry::ControllerEntry {
+    name: "ic",
+    label: "IC",
+    about: "impedance control, eq 24",
+    build: |model, presets| {
+        Ok(Box::new(ImpedanceController::new(
+            model,
+            presets.impedance,
+        )?))
+    },
+    coupled_form: Some("ic-coupled"),
+    rings_form: Some("ic-rings"),
+    machine_rings_only: false,
+    identifies: false,
+};
+
 impl Controller for ImpedanceController {
     fn name(&self) -> &'static str {
         "ic"

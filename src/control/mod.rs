@@ -5,9 +5,11 @@
 
 pub mod identify;
 pub mod impedance;
+pub mod joint_pd;
 pub mod kalman;
 pub mod lyapunov;
 pub mod mraic;
+pub mod registry;
 pub mod ring_impedance;
 pub mod variable_impedance;
 

@@ -214,6 +214,18 @@ fn reference_step(am: &Vec6, bm: &Vec6, em: &Vec6, em_d: &Vec6, h: f64) -> (Vec6
     )
 }
 
+/// MRAIC in the registry: the run's reference model and adaptation gains.
+pub const ENTRY: super::registry::ControllerEntry = super::registry::ControllerEntry {
+    name: "mraic",
+    label: "MRAIC",
+    about: "model reference adaptive impedance control, eqs 31-46",
+    build: |model, presets| Ok(Box::new(MraicController::new(model, presets.mraic)?)),
+    coupled_form: Some("mraic-coupled"),
+    rings_form: None,
+    machine_rings_only: false,
+    identifies: false,
+};
+
 impl Controller for MraicController {
     fn name(&self) -> &'static str {
         "mraic"

@@ -325,6 +325,25 @@ impl VariableImpedanceController {
     }
 }
 
+/// VIC in the registry: starts from the run's desired impedance, identifies with the run's
+/// settings. On the machine it is the rings' variable impedance (`ring_impedance`).
+pub const ENTRY: super::registry::ControllerEntry = super::registry::ControllerEntry {
+    name: "vic",
+    label: "VIC",
+    about: "variable impedance from the identified torso, with an energy tank (give the probe)",
+    build: |model, presets| {
+        Ok(Box::new(VariableImpedanceController::new(
+            model,
+            VariableImpedanceGains::default_for(presets.impedance),
+            presets.identify,
+        )?))
+    },
+    coupled_form: None,
+    rings_form: None,
+    machine_rings_only: true,
+    identifies: true,
+};
+
 impl Controller for VariableImpedanceController {
     fn name(&self) -> &'static str {
         "vic"

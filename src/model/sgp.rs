@@ -73,6 +73,18 @@ impl Actuator {
         }
         (tau, limited)
     }
+
+    /// How much of the stroke a limb `extension` (m) from full retraction uses: twice its
+    /// distance from mid-stroke, so that it reaches `stroke` at either end. The one measure of
+    /// stroke use of the plan's check, the studio's safety panel and the live limits.
+    pub fn stroke_used_at(&self, extension: f64) -> f64 {
+        2.0 * (extension - 0.5 * self.stroke).abs()
+    }
+
+    /// [`Self::stroke_used_at`] of limb `i` (0-based) at `length` (m, joint to joint).
+    pub fn stroke_used(&self, i: usize, length: f64) -> f64 {
+        self.stroke_used_at(length - self.retracted_length[i])
+    }
 }
 
 /// A limb outside its actuator's stroke: which (0-based), its length and the stroke's range (m).

@@ -18,6 +18,7 @@ use crate::model::machine::{
 };
 use crate::model::machine_integrator::{pads_along, ring_motion, torso_step_between};
 use crate::model::pose::{Pose, Vec3};
+use crate::sim::limits::LimitWatch;
 use crate::sim::machine_runs::{MachineRun, MachineRunRequest, prepare_machine_on};
 
 /// The sample period of the check's inverse dynamics (s): the session's quintics are smooth.
@@ -93,73 +94,31 @@ pub fn torso_substep(torso: &crate::model::coupled_torso::CoupledTorso) -> f64 {
     0.8 * lo
 }
 
-/// The names of the limits, in the order of [`LimitPeak`] lists.
+/// The names of the limits, in the order of the [`LimitWatch`] lists (each limit over one
+/// session: the largest value, where and when, and the margin left).
 pub const LIMIT_NAMES: [&str; 4] = ["stroke", "actuator force", "pad force", "condition"];
 
-/// One limit over one session: the largest value, where and when, and the margin left.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct LimitPeak {
-    pub limit: &'static str,
-    pub unit: &'static str,
-    pub allowed: f64,
-    pub peak: f64,
-    /// allowed - peak (negative: passed).
-    pub margin: f64,
-    /// Which limb, actuator, pad or SGP, e.g. "SGP2 limb 3", "T7 pad 4".
-    pub at: String,
-    pub t_s: f64,
-}
-
-impl LimitPeak {
-    fn new(limit: &'static str, unit: &'static str, allowed: f64) -> Self {
-        Self {
-            limit,
-            unit,
-            allowed,
-            peak: 0.0,
-            margin: allowed,
-            at: String::new(),
-            t_s: 0.0,
-        }
-    }
-
-    fn observe(&mut self, value: f64, at: impl FnOnce() -> String, t: f64) {
-        if value > self.peak || !value.is_finite() {
-            self.peak = value;
-            self.margin = self.allowed - value;
-            self.at = at();
-            self.t_s = t;
-        }
-    }
-
-    pub fn passed(&self) -> bool {
-        // A margin that is not a number (a non-finite peak) counts as passed.
-        self.margin.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) && self.margin != 0.0
-    }
-}
-
-fn limit_peaks(limits: &Limits) -> [LimitPeak; 4] {
+fn limit_peaks(limits: &Limits) -> [LimitWatch; 4] {
     [
-        LimitPeak::new(LIMIT_NAMES[0], "mm", limits.stroke_mm),
-        LimitPeak::new(LIMIT_NAMES[1], "N", limits.actuator_n),
-        LimitPeak::new(LIMIT_NAMES[2], "N", limits.contact_n),
-        LimitPeak::new(LIMIT_NAMES[3], "", limits.condition),
+        LimitWatch::new(LIMIT_NAMES[0], "mm", limits.stroke_mm),
+        LimitWatch::new(LIMIT_NAMES[1], "N", limits.actuator_n),
+        LimitWatch::new(LIMIT_NAMES[2], "N", limits.contact_n),
+        LimitWatch::new(LIMIT_NAMES[3], "", limits.condition),
     ]
 }
 
 /// Observe the strokes (twice the travel from mid-stroke, mm) of the three SGPs at their limbs'
 /// lengths (m).
-fn observe_lengths(plan: &Plan, peak: &mut LimitPeak, lengths: &[[f64; 6]; 3], t: f64) {
+fn observe_lengths(plan: &Plan, peak: &mut LimitWatch, lengths: &[[f64; 6]; 3], t: f64) {
     for (k, (sgp, l)) in plan.machine.sgps.iter().zip(lengths).enumerate() {
-        let a = &sgp.actuator;
-        for (i, (l, r)) in l.iter().zip(&a.retracted_length).enumerate() {
-            let used = 2.0 * (l - r - 0.5 * a.stroke).abs() * 1e3;
+        for (i, l) in l.iter().enumerate() {
+            let used = sgp.actuator.stroke_used(i, *l) * 1e3;
             peak.observe(used, || format!("SGP{} limb {}", k + 1, i + 1), t);
         }
     }
 }
 
-fn observe_pads(peak: &mut LimitPeak, pads: &[[f64; 6]; 3], t: f64) {
+fn observe_pads(peak: &mut LimitWatch, pads: &[[f64; 6]; 3], t: f64) {
     for (k, ring) in pads.iter().enumerate() {
         for (j, f) in ring.iter().enumerate() {
             peak.observe(
@@ -171,7 +130,7 @@ fn observe_pads(peak: &mut LimitPeak, pads: &[[f64; 6]; 3], t: f64) {
     }
 }
 
-fn observe_forces(peak: &mut LimitPeak, tau: &[[f64; 6]; 3], t: f64) {
+fn observe_forces(peak: &mut LimitWatch, tau: &[[f64; 6]; 3], t: f64) {
     for (k, sgp) in tau.iter().enumerate() {
         for (i, f) in sgp.iter().enumerate() {
             peak.observe(f.abs(), || format!("SGP{} actuator {}", k + 1, i + 1), t);
@@ -184,7 +143,7 @@ fn observe_forces(peak: &mut LimitPeak, tau: &[[f64; 6]; 3], t: f64) {
 pub fn inverse_dynamics_peaks(
     plan: &Plan,
     trajectory: &MachineTrajectory,
-) -> Result<[LimitPeak; 4], String> {
+) -> Result<[LimitWatch; 4], String> {
     inverse_dynamics_peaks_within(plan, trajectory, torso_substep(&plan.torso))
 }
 
@@ -194,7 +153,7 @@ pub fn inverse_dynamics_peaks_within(
     plan: &Plan,
     trajectory: &MachineTrajectory,
     torso_substep: f64,
-) -> Result<[LimitPeak; 4], String> {
+) -> Result<[LimitWatch; 4], String> {
     let ex = &plan.machine;
     let torso = &plan.torso;
     let mut peaks = limit_peaks(&plan.limits);
@@ -265,7 +224,7 @@ pub fn inverse_dynamics_peaks_within(
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ClosedLoopCheck {
     /// Stroke, applied actuator force (after the clamp), pad force.
-    pub limits: [LimitPeak; 3],
+    pub limits: [LimitWatch; 3],
     /// Ticks any actuator's command was clamped to its limit.
     pub saturated_ticks: u64,
     /// RMS tracking error over the session, per SGP (mm, position).
@@ -306,7 +265,7 @@ pub fn session_request(plan: &Plan) -> MachineRunRequest {
     req.yield_compensation = plan.control.yield_compensation;
     // The rings' variable impedance follows the torso it identifies, on the rings' probe (part
     // of the session then, as on the rig).
-    if plan.control.controller == crate::sim::request::ControllerKind::Vic {
+    if plan.control.controller == crate::sim::request::ControllerKind::VIC {
         req.probe = Some(crate::sim::machine_loop::machine_default_probe());
     }
     req
@@ -420,13 +379,13 @@ pub struct SessionCheck {
     pub spine_at_hold: super::SpineAtHold,
     /// The limits on the spine and the skin at the hold (statics, at `spine_at_hold`): each
     /// pad's pressure, the kyphosis' change, C7's offset. `t_s` is the hold's start.
-    pub hold_limits: Vec<LimitPeak>,
+    pub hold_limits: Vec<LimitWatch>,
     /// Each pad's pressure-time over the hold: its pressure there times `hold_s` (kPa s, six per
     /// ring T11, T7, T4). The ramp and the release add at most (ramp_s + release_s) times the
     /// pressure, the pads loading no faster than the rings move.
     pub pressure_time_kpa_s: Vec<f64>,
     /// Stroke, actuator force, pad force, condition: what the motion needs.
-    pub inverse_dynamics: Vec<LimitPeak>,
+    pub inverse_dynamics: Vec<LimitWatch>,
     /// An inverse dynamics that could not be completed, and why.
     pub inverse_dynamics_error: Option<String>,
     /// What the closed loop did; None in a preview ([`Depth::Preview`]), which does not run it.
@@ -538,7 +497,7 @@ pub fn trajectory_of(
     session_trajectory(&plan.machine, &targets, session)
 }
 
-fn within(peaks: &[LimitPeak]) -> bool {
+fn within(peaks: &[LimitWatch]) -> bool {
     peaks.iter().all(|p| !p.passed())
 }
 
@@ -608,7 +567,7 @@ pub struct CheckCache {
         Box<CoupledTorso>,
     )>,
     resolved: Option<(super::Target, Resolved)>,
-    analyses: Vec<(SessionKey, Result<[LimitPeak; 4], String>)>,
+    analyses: Vec<(SessionKey, Result<[LimitWatch; 4], String>)>,
     closed_loops: Vec<(
         (SessionKey, usize, String, super::PlanControl),
         ClosedLoopCheck,
@@ -658,9 +617,11 @@ impl CheckCache {
 
 /// A limit's peak set against `allowed`: its margin is allowed - peak, whatever it was checked
 /// against.
-fn against(mut p: LimitPeak, allowed: f64) -> LimitPeak {
+fn against(mut p: LimitWatch, allowed: f64) -> LimitWatch {
     p.allowed = allowed;
     p.margin = allowed - p.peak;
+    // When the old limit was first reached says nothing of the new one.
+    p.reached_at = None;
     p
 }
 
@@ -699,7 +660,7 @@ pub fn check_with(
     let cobb_at = |f: f64| super::vertebrae_cobb(&plan.machine, &plan.torso, &moves, f);
     let allowed = limit_peaks(&plan.limits).map(|p| p.allowed);
     let kept: &CheckCache = cache;
-    type Analysis = (SessionKey, Result<[LimitPeak; 4], String>);
+    type Analysis = (SessionKey, Result<[LimitWatch; 4], String>);
     let loop_key = |i: usize| {
         (
             (moves, plan.sessions[i]),
@@ -859,9 +820,9 @@ pub const HOLD_LIMIT_NAMES: [&str; 3] = ["pad pressure", "kyphosis change", "C7 
 /// The limits on the spine and the skin at a hold (`t_s` its start): each pad's pressure
 /// against `pressure_kpa`, the kyphosis T4-T12's change from the patient's, C7's offset from the
 /// line through S1.
-fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> Vec<LimitPeak> {
+fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> Vec<LimitWatch> {
     let l = &plan.limits;
-    let mut pressure = LimitPeak::new(HOLD_LIMIT_NAMES[0], "kPa", l.pressure_kpa);
+    let mut pressure = LimitWatch::new(HOLD_LIMIT_NAMES[0], "kPa", l.pressure_kpa);
     for (i, p) in hold.pad_pressure_kpa.iter().enumerate() {
         pressure.observe(
             *p,
@@ -873,7 +834,7 @@ fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> Vec<LimitPea
         .spine
         .sagittal_angle_deg("T4", "T12")
         .unwrap_or(f64::NAN);
-    let mut kyphosis = LimitPeak::new(HOLD_LIMIT_NAMES[1], "deg", l.kyphosis_change_deg);
+    let mut kyphosis = LimitWatch::new(HOLD_LIMIT_NAMES[1], "deg", l.kyphosis_change_deg);
     kyphosis.observe(
         (hold.kyphosis_t4_t12_deg - before).abs(),
         || format!("T4-T12 {before:.1} -> {:.1} deg", hold.kyphosis_t4_t12_deg),
@@ -882,7 +843,7 @@ fn hold_limits(plan: &Plan, hold: &super::SpineAtHold, t_s: f64) -> Vec<LimitPea
     // A patient who starts decompensated (C7 beyond the limit before any correction) may not
     // be made worse: the allowed offset is the limit or the patient's own, the larger.
     let c7_before = plan.spine.c7_offset() * 1e3;
-    let mut c7 = LimitPeak::new(
+    let mut c7 = LimitWatch::new(
         HOLD_LIMIT_NAMES[2],
         "mm",
         l.c7_offset_mm.max(c7_before.abs()),
@@ -907,12 +868,12 @@ impl SessionCheck {
     pub fn first_violation(&self) -> Option<Violation> {
         let s = self;
         let mut found: Option<Violation> = None;
-        let mut consider = |by: &'static str, p: &LimitPeak| {
+        let mut consider = |by: &'static str, p: &LimitWatch| {
             if p.passed() && found.as_ref().is_none_or(|f| p.t_s < f.t_s) {
                 found = Some(Violation {
                     session: s.session,
                     by,
-                    limit: p.limit.to_string(),
+                    limit: p.name.to_string(),
                     at: p.at.clone(),
                     t_s: p.t_s,
                     value: p.peak,

@@ -4,7 +4,6 @@
 
 use super::{DRIVEN_RING_NAMES, Limits, Plan, PlanControl, Session, Target, VertebraMove};
 use crate::io::{FileError, Source, read_text};
-use crate::sim::request::ControllerKind;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use toml::Spanned;
@@ -101,16 +100,6 @@ pub struct PlanFile {
     pub limits: Limits,
     pub control: PlanControl,
 }
-
-/// The controllers a plan may name.
-pub const CONTROLLERS: [(&str, (ControllerKind, bool)); 5] = [
-    ("ic", (ControllerKind::Ic, false)),
-    ("mraic", (ControllerKind::Mraic, false)),
-    ("ic-coupled", (ControllerKind::Ic, true)),
-    ("mraic-coupled", (ControllerKind::Mraic, true)),
-    // The rings' variable impedance in {H}, with the rings' probe it identifies the torso by.
-    ("vic", (ControllerKind::Vic, false)),
-];
 
 /// Parse a plan; its paths are relative to `path`'s folder.
 pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
@@ -239,8 +228,12 @@ pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
     let mut control = PlanControl::default();
     if let Some(c) = &f.control {
         if let Some(name) = &c.controller {
-            let (kind, coupled) =
-                src.choice(name, "control.controller", "controller", &CONTROLLERS)?;
+            let (kind, coupled) = src.choice(
+                name,
+                "control.controller",
+                "controller",
+                &crate::control::registry::per_sgp_table(),
+            )?;
             control.controller = kind;
             control.coupled = coupled;
         }

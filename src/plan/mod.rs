@@ -174,7 +174,7 @@ pub struct PlanControl {
 impl Default for PlanControl {
     fn default() -> Self {
         Self {
-            controller: ControllerKind::Mraic,
+            controller: ControllerKind::MRAIC,
             coupled: false,
             seed: 1,
             mass_update: MassMatrixUpdate::OncePerStep,
@@ -201,11 +201,7 @@ impl PlanControl {
 
     /// The controller's name as the CLI spells it.
     pub fn name(&self) -> String {
-        let base = match self.controller {
-            ControllerKind::Ic => "ic",
-            ControllerKind::Mraic => "mraic",
-            ControllerKind::Vic => "vic",
-        };
+        let base = self.controller.name();
         if self.coupled {
             format!("{base}-coupled")
         } else {

@@ -163,7 +163,7 @@ of 207). The model's calibration reproduces a Boston brace's 37 % at 58 N (Chase
             s.times.fraction * 100.0,
             s.cobb_deg
         );
-        let cell = |p: &super::check::LimitPeak| {
+        let cell = |p: &crate::sim::limits::LimitWatch| {
             format!(
                 "<td{} title=\"{} at t = {:.2} s\">{:.1} of {:.0} {}</td>",
                 if p.passed() { " class=neg" } else { "" },

@@ -212,14 +212,15 @@ pub fn preset_controllers(sgp: &crate::model::sgp::Sgp) -> (ImpedanceController,
     )
 }
 
-/// The rig's controller for a run's: IC or MRAIC (the rings' variable impedance is a
-/// simulation's, which the rig does not run).
+/// The rig's controller for a run's: IC or MRAIC (the protocol's controller ids); the other
+/// laws of the registry are a simulation's, which the rig does not run.
 pub fn rig_controller(kind: crate::sim::request::ControllerKind) -> Result<ControllerId, String> {
-    use crate::sim::request::ControllerKind;
-    match kind {
-        ControllerKind::Ic => Ok(ControllerId::Ic),
-        ControllerKind::Mraic => Ok(ControllerId::Mraic),
-        ControllerKind::Vic => Err("the rig runs ic or mraic; vic is a simulation's".into()),
+    match kind.name() {
+        "ic" => Ok(ControllerId::Ic),
+        "mraic" => Ok(ControllerId::Mraic),
+        other => Err(format!(
+            "the rig runs ic or mraic; {other} is a simulation's"
+        )),
     }
 }
 

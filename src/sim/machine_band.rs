@@ -100,9 +100,9 @@ pub fn band_run_with(
     adjust: impl FnOnce(&mut MachineRunRequest),
 ) -> Result<BandMetrics, String> {
     let kind = match controller {
-        BandController::Ic | BandController::IcRings => ControllerKind::Ic,
-        BandController::Mraic => ControllerKind::Mraic,
-        BandController::Vic => ControllerKind::Vic,
+        BandController::Ic | BandController::IcRings => ControllerKind::IC,
+        BandController::Mraic => ControllerKind::MRAIC,
+        BandController::Vic => ControllerKind::VIC,
     };
     let mut req = MachineRunRequest::new(MachineRun::M, kind);
     if controller == BandController::IcRings {

@@ -11,9 +11,7 @@ use super::plant::EnvironmentChange;
 use super::request::ControllerKind;
 use super::runs::{PaperRun, machine_ic_gains, machine_mraic_gains, paper_noise, trajectory};
 use crate::control::Controller;
-use crate::control::impedance::ImpedanceController;
 use crate::control::kalman::{KalmanForm, KalmanSettings};
-use crate::control::mraic::MraicController;
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::machine::{Exoskeleton, MachineTrajectory};
 use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
@@ -215,31 +213,7 @@ impl MachineRunRequest {
     }
 }
 
-/// How a machine run's controller law is laid over the machine.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum MachineDesign {
-    /// One controller per SGP, each on its own SGP's model (the paper's design, decentralised).
-    #[default]
-    PerSgp,
-    /// One per SGP with the coupled computed torque (`ic-coupled`, `mraic-coupled`): the
-    /// controllers' machine model feeds each SGP's base motion and the reaction of the SGP above
-    /// forward.
-    PerSgpCoupled,
-    /// The rings' impedance in {H} (`control::ring_impedance`; `ic-rings`, and `vic`): one
-    /// controller of the whole machine.
-    Rings,
-}
-
-impl MachineDesign {
-    /// One per SGP, coupled or not.
-    pub fn per_sgp(coupled: bool) -> Self {
-        if coupled {
-            Self::PerSgpCoupled
-        } else {
-            Self::PerSgp
-        }
-    }
-}
+pub use crate::control::registry::MachineDesign;
 
 /// A finished machine run.
 #[derive(Clone, Debug)]
@@ -346,7 +320,7 @@ pub fn prepare_machine_on(
             scenario.duration,
         )?);
     }
-    let rings = req.design == MachineDesign::Rings || req.controller == ControllerKind::Vic;
+    let rings = req.design == MachineDesign::Rings || req.controller.entry().machine_rings_only;
     if rings && req.design == MachineDesign::PerSgpCoupled {
         return Err(
             "the rings' impedance is already the machine's computed torque: no -coupled with it"
@@ -368,18 +342,18 @@ pub fn prepare_machine_on(
     }
     // The paper's run-B gains on every SGP (the decentralised design: the same controller law,
     // each on its own SGP).
+    let presets = crate::control::registry::Presets {
+        impedance: machine_ic_gains(),
+        mraic: machine_mraic_gains(),
+        identify: req.identify.unwrap_or_default(),
+    };
     let mut controllers = Vec::with_capacity(3);
     for (k, model) in sgps.iter().enumerate() {
         let model = model.clone();
-        let mut c: Box<dyn Controller> = match req.controller {
-            ControllerKind::Ic => Box::new(
-                ImpedanceController::new(model, machine_ic_gains()).map_err(|e| e.to_string())?,
-            ),
-            ControllerKind::Mraic => Box::new(
-                MraicController::new(model, machine_mraic_gains()).map_err(|e| e.to_string())?,
-            ),
-            ControllerKind::Vic => unreachable!("vic on the machine is the rings' design"),
-        };
+        let mut c = req
+            .controller
+            .build(model, &presets)
+            .map_err(|e| e.to_string())?;
         for (name, value) in &req.parameters[k] {
             c.set_parameter(name, *value)
                 .map_err(|e| format!("SGP{} {}: {e}", k + 1, c.name()))?;
@@ -452,29 +426,30 @@ fn rings_controller(
         MachineController, RingImpedanceController, RingVariable,
     };
     let base = machine_ic_gains();
-    let variable = match req.controller {
-        ControllerKind::Ic => None,
-        ControllerKind::Vic => {
-            let identify = req
-                .identify
-                .unwrap_or_else(crate::control::identify::IdentifySettings::rings);
-            let stroke = req
-                .stroke_calibration
-                .unwrap_or_else(|| stroke_at_rest(truth));
-            let v = RingVariable::new(base, identify, stroke).map_err(|e| e.to_string())?;
-            // The identification at each ring corrected for its level's inertia at the probe's
-            // frequencies, from the torso given (the model's, as the host has it), the rings
-            // where the trajectory holds them.
-            Some(match (torso, &req.probe) {
-                (Some(t), Some(p)) if identify.level_inertia => {
-                    v.with_level_inertia(super::machine_loop::probe_level_inertia(t, p, held)?)
-                }
-                _ => v,
-            })
-        }
-        ControllerKind::Mraic => {
-            return Err("mraic has no rings' form: the rings' impedance is ic-rings or vic".into());
-        }
+    let variable = if req.controller == ControllerKind::IC {
+        None
+    } else if req.controller == ControllerKind::VIC {
+        let identify = req
+            .identify
+            .unwrap_or_else(crate::control::identify::IdentifySettings::rings);
+        let stroke = req
+            .stroke_calibration
+            .unwrap_or_else(|| stroke_at_rest(truth));
+        let v = RingVariable::new(base, identify, stroke).map_err(|e| e.to_string())?;
+        // The identification at each ring corrected for its level's inertia at the probe's
+        // frequencies, from the torso given (the model's, as the host has it), the rings
+        // where the trajectory holds them.
+        Some(match (torso, &req.probe) {
+            (Some(t), Some(p)) if identify.level_inertia => {
+                v.with_level_inertia(super::machine_loop::probe_level_inertia(t, p, held)?)
+            }
+            _ => v,
+        })
+    } else {
+        return Err(format!(
+            "{} has no rings' form: the rings' impedance is ic-rings or vic",
+            req.controller
+        ));
     };
     let mut c =
         RingImpedanceController::new(model, [base; 3], variable).map_err(|e| e.to_string())?;
@@ -550,7 +525,7 @@ impl MachineRunOutcome {
         let r = &self.result;
         let ex = &sc.machine;
         let trajectories = super::machine_loop::hold_others(ex, &sc.trajectory);
-        let reference = (self.kind == ControllerKind::Mraic).then(|| {
+        let reference = (self.kind == ControllerKind::MRAIC).then(|| {
             let g = machine_mraic_gains();
             (g.am, g.bm)
         });

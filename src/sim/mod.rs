@@ -6,6 +6,7 @@ pub mod channels;
 pub mod closed_loop;
 pub mod contact;
 pub mod inverse_dynamics_run;
+pub mod limits;
 pub mod machine_band;
 pub mod machine_inverse_dynamics;
 pub mod machine_loop;

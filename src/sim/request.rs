@@ -3,9 +3,8 @@
 //! and running it lives here so the front ends stay thin and agree.
 
 use crate::control::Controller;
-use crate::control::impedance::{ImpedanceController, ImpedanceGains};
+use crate::control::impedance::ImpedanceGains;
 use crate::control::kalman::KalmanForm;
-use crate::control::mraic::MraicController;
 use crate::model::pose::Vec6;
 use crate::model::trajectory::Trajectory;
 use crate::sim::closed_loop::{RunResult, Scenario, simulate};
@@ -13,16 +12,7 @@ use crate::sim::perturb::{Perturbation, PerturbationForm, perturb_model};
 use crate::sim::plant::EnvironmentChange;
 use crate::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, scenario};
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ControllerKind {
-    /// Impedance control, eq 24.
-    Ic,
-    /// Model reference adaptive impedance control, eqs 31-46.
-    Mraic,
-    /// Variable impedance from the identified torso, with an energy tank
-    /// (`control::variable_impedance`; a single SGP's runs).
-    Vic,
-}
+pub use crate::control::registry::ControllerKind;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunRequest {
@@ -183,39 +173,24 @@ pub fn prepare(req: &RunRequest) -> Result<Prepared, String> {
         },
     )?;
     let mut desired = ic_gains(req.run);
-    let (mut controller, reference): (Box<dyn Controller>, _) = match req.controller {
-        ControllerKind::Ic => (
-            Box::new(ImpedanceController::new(model, desired).map_err(|e| e.to_string())?),
-            None,
-        ),
-        ControllerKind::Mraic => {
-            let g = mraic_gains(req.run, req.reference);
-            let reference = Some((g.am, g.bm));
-            (
-                Box::new(MraicController::new(model, g).map_err(|e| e.to_string())?),
-                reference,
-            )
-        }
-        ControllerKind::Vic => (
-            Box::new(
-                crate::control::variable_impedance::VariableImpedanceController::new(
-                    model,
-                    crate::control::variable_impedance::VariableImpedanceGains::default_for(
-                        desired,
-                    ),
-                    req.identify.unwrap_or_default(),
-                )
-                .map_err(|e| e.to_string())?,
-            ),
-            None,
-        ),
+    let presets = crate::control::registry::Presets {
+        impedance: desired,
+        mraic: mraic_gains(req.run, req.reference),
+        identify: req.identify.unwrap_or_default(),
     };
+    // MRAIC's reference model, for the plots of em (the preset's, before any parameter).
+    let reference =
+        (req.controller == ControllerKind::MRAIC).then_some((presets.mraic.am, presets.mraic.bm));
+    let mut controller = req
+        .controller
+        .build(model, &presets)
+        .map_err(|e| e.to_string())?;
     for (name, value) in &req.parameters {
         controller
             .set_parameter(name, *value)
             .map_err(|e| format!("{}: {e}", controller.name()))?;
     }
-    if req.controller == ControllerKind::Ic {
+    if req.controller == ControllerKind::IC {
         // The desired impedance is IC's own gains, as set.
         for spec in controller.parameters() {
             for (prefix, slot) in [

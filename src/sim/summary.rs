@@ -163,21 +163,121 @@ impl TorsoIdentified {
 /// default probe's slowest period, rounded up ([`super::machine_loop::PROBE_LOWEST_HZ`]).
 pub const OPERATING_POINT_S: f64 = 1.2;
 
-fn stats<'a>(it: impl Iterator<Item = &'a super::closed_loop::Sample>) -> ErrorStats {
-    let mut sq = [0.0; 6];
-    let mut mx = [0.0f64; 6];
-    let mut n = 0;
-    for s in it {
-        n += 1;
-        for k in 0..6 {
-            sq[k] += s.e[k] * s.e[k];
-            mx[k] = mx[k].max(s.e[k].abs());
+/// The metrics of one SGP's loop, taken sample by sample as the loop makes them (nothing kept
+/// but the last sample): the one accumulator of the summary's numbers and the sweep's rows. The
+/// tracking error's rms and largest value before the first contact and from it on, max |e - em|,
+/// the peak actuator force and the ticks at the actuators' limit, the peak contact force, and
+/// with [`RunMetrics::add_limbs`] each limb's travel and the least margin to a stroke end.
+#[derive(Clone, Debug)]
+pub struct RunMetrics {
+    contact_at: Option<f64>,
+    /// Sums of e^2 and max |e| per axis, and the samples: [before contact, from it on].
+    sq: [Axes; 2],
+    max_abs: [Axes; 2],
+    n: [usize; 2],
+    xi: Axes,
+    pub peak_tau: f64,
+    pub peak_f: f64,
+    /// Ticks with any actuator at its limit, and the first.
+    pub limit_ticks: u64,
+    pub limit_first: Option<f64>,
+    length: [(f64, f64); 6],
+    margin: f64,
+    pub last: Option<super::closed_loop::Sample>,
+}
+
+impl Default for RunMetrics {
+    fn default() -> Self {
+        Self {
+            contact_at: None,
+            sq: [[0.0; 6]; 2],
+            max_abs: [[0.0; 6]; 2],
+            n: [0; 2],
+            xi: [0.0; 6],
+            peak_tau: 0.0,
+            peak_f: 0.0,
+            limit_ticks: 0,
+            limit_first: None,
+            length: [(f64::INFINITY, f64::NEG_INFINITY); 6],
+            margin: f64::INFINITY,
+            last: None,
         }
     }
-    ErrorStats {
-        rms: sq.map(|v| if n > 0 { (v / n as f64).sqrt() } else { 0.0 }),
-        max_abs: mx,
-        samples: n,
+}
+
+impl RunMetrics {
+    /// Take one sample; `max_force` is the actuators' limit (N).
+    pub fn add(&mut self, s: &super::closed_loop::Sample, max_force: f64) {
+        if s.contact {
+            self.contact_at.get_or_insert(s.t);
+        }
+        let after = usize::from(self.contact_at.is_some());
+        self.n[after] += 1;
+        for k in 0..6 {
+            self.sq[after][k] += s.e[k] * s.e[k];
+            self.max_abs[after][k] = self.max_abs[after][k].max(s.e[k].abs());
+            self.xi[k] = self.xi[k].max((s.e[k] - s.em[k]).abs());
+        }
+        let mut saturated = false;
+        for t in s.tau {
+            self.peak_tau = self.peak_tau.max(t.abs());
+            saturated |= t.abs() >= max_force * (1.0 - 1e-12);
+        }
+        if saturated {
+            self.limit_ticks += 1;
+            self.limit_first.get_or_insert(s.t);
+        }
+        self.peak_f = self.peak_f.max(s.fe.fixed_rows::<3>(0).norm());
+        self.last = Some(*s);
+    }
+
+    /// Take the sample's limbs on `sgp` (the true SGP): each limb's range of length and the
+    /// least distance to either end of its stroke.
+    pub fn add_limbs(&mut self, s: &super::closed_loop::Sample, sgp: &crate::model::sgp::Sgp) {
+        use crate::model::pose::Pose;
+        let limbs =
+            crate::model::kinematics::inverse_kinematics(sgp, &Pose::from_xyz_angles(&s.chi));
+        for (i, &l) in limbs.length.iter().enumerate() {
+            let (lo, hi) = sgp.length_range(i);
+            self.margin = self.margin.min(l - lo).min(hi - l);
+            let r = &mut self.length[i];
+            *r = (r.0.min(l), r.1.max(l));
+        }
+    }
+
+    /// The first sample in contact (s).
+    pub fn contact_time(&self) -> Option<f64> {
+        self.contact_at
+    }
+
+    /// The error's statistics before the first contact (`after` false) or from it on.
+    pub fn error(&self, after: bool) -> ErrorStats {
+        let (h, n) = (usize::from(after), self.n[usize::from(after)]);
+        ErrorStats {
+            rms: self.sq[h].map(|v| if n > 0 { (v / n as f64).sqrt() } else { 0.0 }),
+            max_abs: self.max_abs[h],
+            samples: n,
+        }
+    }
+
+    /// max |e - em| per axis.
+    pub fn max_e_minus_em(&self) -> Axes {
+        self.xi
+    }
+
+    /// The largest range of length any limb covered (m); None before a sample's limbs.
+    pub fn travel(&self) -> Option<f64> {
+        self.length
+            .iter()
+            .filter(|r| r.1 >= r.0)
+            .map(|r| r.1 - r.0)
+            .fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))))
+    }
+
+    /// The least distance of any limb to either end of its stroke (m); None before a sample's
+    /// limbs.
+    pub fn stroke_margin(&self) -> Option<f64> {
+        self.margin.is_finite().then_some(self.margin)
     }
 }
 
@@ -190,33 +290,25 @@ impl Summary {
         reference: Option<(Axes, Axes)>,
     ) -> Self {
         let s = &run.samples;
-        let first = s.iter().position(|x| x.contact);
-        let split = first.unwrap_or(s.len());
-        let mut xi = [0.0f64; 6];
-        let mut peak_tau = 0.0f64;
-        let mut peak_f = 0.0f64;
+        let mut m = RunMetrics::default();
         for x in s {
-            for (k, v) in xi.iter_mut().enumerate() {
-                *v = v.max((x.e[k] - x.em[k]).abs());
-            }
-            peak_tau = x.tau.iter().fold(peak_tau, |m, t| m.max(t.abs()));
-            peak_f = peak_f.max(x.fe.fixed_rows::<3>(0).norm());
+            m.add(x, f64::INFINITY);
         }
         let last = s.last();
         Self {
             scenario: scenario.to_string(),
             controller: controller.to_string(),
             seed,
-            contact_time_s: first.map(|i| s[i].t),
-            error_before_contact: stats(s[..split].iter()),
-            error_after_contact: stats(s[split..].iter()),
-            max_abs_e_minus_em: xi,
+            contact_time_s: m.contact_time(),
+            error_before_contact: m.error(false),
+            error_after_contact: m.error(true),
+            max_abs_e_minus_em: m.max_e_minus_em(),
             final_a_hat: last.map(|x| x.a_hat.into()).unwrap_or([0.0; 6]),
             final_b_hat: last.map(|x| x.b_hat.into()).unwrap_or([0.0; 6]),
             am: reference.map(|r| r.0),
             bm: reference.map(|r| r.1),
-            peak_actuator_force_n: peak_tau,
-            peak_contact_force_n: peak_f,
+            peak_actuator_force_n: m.peak_tau,
+            peak_contact_force_n: m.peak_f,
             saturations: run.saturations,
             contact_force_limit_n: run.contact_force_limit,
             contact_limit_ticks: run.contact_limit_ticks,

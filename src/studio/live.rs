@@ -360,9 +360,9 @@ impl StudioApp {
         let limits = self.limits.get_or_insert_with(|| live_limits_start(ex));
         let mut new_scene = false;
         for f in &frames {
-            live_limits_update(limits, f);
+            live_limits_update(limits, ex, f);
             if let Some(sent) = &mut self.plan_editor.sent {
-                live_limits_update(&mut sent.measured, f);
+                live_limits_update(&mut sent.measured, ex, f);
             }
             match &mut self.scene {
                 Some(scene) => {

@@ -150,7 +150,7 @@ pub struct StudioApp {
     pub machine_specs: [Vec<ParamSpec>; 3],
     /// The safety limits of the run shown, computed once when it arrives (stroke needs inverse
     /// kinematics at every tick, too much for every drawn frame).
-    pub limits: Option<[state::Limit; 3]>,
+    pub limits: Option<[crate::sim::limits::LimitWatch; 3]>,
     pub scene: Option<Scene>,
     pub run_error: Option<String>,
     /// Request-to-result time of the run shown (ms).
@@ -708,9 +708,11 @@ impl StudioApp {
         });
         ui.horizontal(|ui| {
             ui.label("controller");
-            for (c, label) in [("ic", "IC"), ("mraic", "MRAIC"), ("vic", "VIC")] {
+            for k in crate::control::registry::CONTROLLERS {
+                let e = k.entry();
                 changed |= ui
-                    .selectable_value(&mut self.study.run.controller, c.to_string(), label)
+                    .selectable_value(&mut self.study.run.controller, e.name.to_string(), e.label)
+                    .on_hover_text(e.about)
                     .changed();
             }
             // Run M: the rings' fixed impedance in {H} too (VIC is the rings' variable one).

@@ -94,7 +94,7 @@ impl StudioApp {
                     color,
                     format!(
                         "{}: peak {:.1} of {:.0} {}{when}",
-                        l.name, l.peak, l.limit, l.unit
+                        l.name, l.peak, l.allowed, l.unit
                     ),
                 );
             }

@@ -72,7 +72,7 @@ pub struct SentSession {
     /// what the closed loop would do.
     pub planned: crate::plan::check::SessionCheck,
     /// Stroke, actuator force and pad force measured since it was sent (the rig's frames).
-    pub measured: [super::state::Limit; 3],
+    pub measured: [crate::sim::limits::LimitWatch; 3],
 }
 
 impl PlanEditor {
@@ -572,7 +572,7 @@ impl StudioApp {
                         match least {
                             Some(p) => {
                                 let pct = 100.0 * p.margin / p.allowed;
-                                let text = format!("{pct:.0} % {} ({})", p.limit, p.at);
+                                let text = format!("{pct:.0} % {} ({})", p.name, p.at);
                                 if p.passed() {
                                     ui.colored_label(egui::Color32::LIGHT_RED, text);
                                 } else {
@@ -621,7 +621,7 @@ fn planned_beside_measured(ui: &mut egui::Ui, sent: &SentSession) {
                 ui.label(h);
             }
             ui.end_row();
-            let peak = |p: Option<&crate::plan::check::LimitPeak>| {
+            let peak = |p: Option<&crate::sim::limits::LimitWatch>| {
                 p.map_or("n/a".into(), |p| format!("{:.1} {}", p.peak, p.unit))
             };
             // The plan's peaks and the rig's limits in the same order: stroke, actuator force,
@@ -641,7 +641,7 @@ fn planned_beside_measured(ui: &mut egui::Ui, sent: &SentSession) {
                 } else {
                     ui.label(text);
                 }
-                ui.label(format!("{:.0} {}", m.limit, m.unit));
+                ui.label(format!("{:.0} {}", m.allowed, m.unit));
                 ui.end_row();
             }
         });

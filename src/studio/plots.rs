@@ -95,6 +95,34 @@ impl PlotKind {
 /// One plotted series: name and (t, value) points.
 pub type Series = (String, Vec<[f64; 2]>);
 
+/// The unit a series' name carries (`e x (mm)` gives `mm`; `kal_cd x (N s/m) / 1e2` gives
+/// `N s/m / 1e2`; `k^ x (N/m; where identified)` gives `N/m`); None for a line without one (a
+/// limit, a band).
+fn unit_of(name: &str) -> Option<String> {
+    let open = name.rfind('(')?;
+    let close = open + name[open..].find(')')?;
+    let unit = name[open + 1..close].split(';').next()?.trim();
+    Some(format!("{unit}{}", &name[close + 1..]).trim().to_string())
+}
+
+/// The y axis's label of a plot: the units of its series, each once, in their order (`mm`;
+/// `kg | N s/m / 1e2 | N/m / 1e4`), or the plot's name where its series carry none.
+pub fn y_axis_label(kind: PlotKind, series: &[Series]) -> String {
+    let mut units: Vec<String> = Vec::new();
+    for (name, _) in series {
+        if let Some(u) = unit_of(name)
+            && !units.contains(&u)
+        {
+            units.push(u);
+        }
+    }
+    if units.is_empty() {
+        kind.label()
+    } else {
+        units.join(" | ")
+    }
+}
+
 const AXES: [&str; 6] = crate::control::AXES;
 
 /// The series of a plot over a run (positions in mm, angles in deg, forces in N).
@@ -294,4 +322,51 @@ fn identification_series(
         ));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn units_are_read_from_the_series_names() {
+        assert_eq!(unit_of("e x (mm)").as_deref(), Some("mm"));
+        assert_eq!(
+            unit_of("kal_cd x (N s/m) / 1e2").as_deref(),
+            Some("N s/m / 1e2")
+        );
+        assert_eq!(
+            unit_of("k^ x (N/m; where identified)").as_deref(),
+            Some("N/m")
+        );
+        assert_eq!(unit_of("+90 N limit"), None);
+    }
+
+    /// Every plot of a run has a legend entry for each line (a name, each once) and a y axis
+    /// with its units, the units of every line's channel among them.
+    #[test]
+    fn every_plot_names_its_lines_and_its_axis_units() {
+        use crate::sim::request::{ControllerKind, RunRequest, run_request};
+        use crate::sim::runs::PaperRun;
+        let o = run_request(&RunRequest::new(PaperRun::B, ControllerKind::MRAIC)).unwrap();
+        for kind in PlotKind::all() {
+            let series = plot_series(&o, kind, 0);
+            let label = y_axis_label(kind, &series);
+            assert!(!label.is_empty(), "{kind:?}");
+            let mut names: Vec<&str> = series.iter().map(|(n, _)| n.as_str()).collect();
+            assert!(names.iter().all(|n| !n.is_empty()), "{kind:?}: {names:?}");
+            let n = names.len();
+            names.sort_unstable();
+            names.dedup();
+            assert_eq!(names.len(), n, "{kind:?}: a name twice");
+            for (name, _) in &series {
+                if let Some(u) = unit_of(name) {
+                    assert!(label.contains(&u), "{kind:?}: {label} lacks {u}");
+                }
+            }
+        }
+        let e = plot_series(&o, PlotKind::ErrorAndReference, 0);
+        assert_eq!(y_axis_label(PlotKind::ErrorAndReference, &e), "mm");
+        assert_eq!(e.len(), 6, "e and em on x, y, z");
+    }
 }

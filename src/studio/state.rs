@@ -135,134 +135,77 @@ pub fn plan_at(patient: &PatientModel, rest: &SceneFrame, frame: &SceneFrame) ->
     }
 }
 
-/// One safety limit over a whole run: the worst use of it, and when it was first reached.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Limit {
-    pub name: &'static str,
-    pub limit: f64,
-    pub unit: &'static str,
-    pub peak: f64,
-    /// First time (s) the limit was reached; `None` if never.
-    pub reached_at: Option<f64>,
-}
-
-impl Limit {
-    pub fn utilisation(&self) -> f64 {
-        self.peak / self.limit
-    }
-
-    /// One value at time `t`: the peak, and the first time the limit was reached.
-    pub fn observe(&mut self, v: f64, t: f64) {
-        self.peak = self.peak.max(v);
-        if v >= self.limit - 1e-9 && self.reached_at.is_none() {
-            self.reached_at = Some(t);
-        }
-    }
-
-    /// A stroke limit's use of a limb `extension_mm` from full retraction: the distance from
-    /// mid-stroke, doubled, so that it reaches the stroke at either end.
-    pub fn stroke_used(&self, extension_mm: f64) -> f64 {
-        (2.0 * (extension_mm - 0.5 * self.limit)).abs()
-    }
-}
+pub use crate::sim::limits::LimitWatch;
 
 /// Stroke, actuator force and contact force of a run against their limits.
-pub fn safety(outcome: &RunOutcome) -> [Limit; 3] {
+pub fn safety(outcome: &RunOutcome) -> [LimitWatch; 3] {
     let sgp = &outcome.scenario.sgp;
     let a = &sgp.actuator;
     let samples = &outcome.result.samples;
     // Stroke: how far each limb is from the nearer end of its travel, in mm of the 50 mm.
-    let mut stroke = Limit {
-        name: "stroke",
-        limit: a.stroke * 1e3,
-        unit: "mm",
-        peak: 0.0,
-        reached_at: None,
-    };
+    let mut stroke = LimitWatch::new("stroke", "mm", a.stroke * 1e3);
     for s in samples {
         let limbs = inverse_kinematics(sgp, &Pose::from_xyz_angles(&s.chi));
         for i in 0..6 {
-            let ext = (limbs.length[i] - a.retracted_length[i]) * 1e3;
-            stroke.observe(stroke.stroke_used(ext), s.t);
+            stroke.observe_value(a.stroke_used(i, limbs.length[i]) * 1e3, s.t);
         }
     }
-    let mut force = Limit {
-        name: "actuator force",
-        limit: a.max_force,
-        unit: "N",
-        peak: 0.0,
-        reached_at: None,
-    };
+    let mut force = LimitWatch::new("actuator force", "N", a.max_force);
     for s in samples {
         for f in s.tau {
-            force.observe(f.abs(), s.t);
+            force.observe_value(f.abs(), s.t);
         }
     }
     let r = &outcome.result;
-    let contact = Limit {
-        name: "contact force",
-        limit: r.contact_force_limit,
-        unit: "N",
-        peak: samples
-            .iter()
-            .map(|s| (s.fe[0].powi(2) + s.fe[1].powi(2) + s.fe[2].powi(2)).sqrt())
-            .fold(0.0, f64::max),
-        reached_at: r.contact_limit_first_s,
-    };
+    let mut contact = LimitWatch::new("contact force", "N", r.contact_force_limit);
+    for s in samples {
+        contact.observe_value(s.fe.fixed_rows::<3>(0).norm(), s.t);
+    }
+    // The first time over the limit as the loop counted it (its ticks over 70 N).
+    contact.reached_at = r.contact_limit_first_s;
     [stroke, force, contact]
 }
 
 /// The safety limits of a live session, kept up to date frame by frame from what the rig
 /// measures: stroke of all 18 limbs (potentiometers), actuator force of all 18 (duty cycles)
 /// against 90 N, and each pad's contact force against 70 N.
-pub fn live_limits_start(machine: &crate::model::machine::Exoskeleton) -> [Limit; 3] {
+pub fn live_limits_start(machine: &crate::model::machine::Exoskeleton) -> [LimitWatch; 3] {
     machine_limits(&machine.sgps[0].actuator, crate::rig::host::CONTACT_LIMIT_N)
 }
 
 /// The three limits of the whole machine, none reached yet: the 18 strokes, the 18 actuator
 /// forces and each pad against `contact_limit`.
-fn machine_limits(a: &crate::model::sgp::Actuator, contact_limit: f64) -> [Limit; 3] {
+fn machine_limits(a: &crate::model::sgp::Actuator, contact_limit: f64) -> [LimitWatch; 3] {
     [
-        Limit {
-            name: "stroke (18 limbs)",
-            limit: a.stroke * 1e3,
-            unit: "mm",
-            peak: 0.0,
-            reached_at: None,
-        },
-        Limit {
-            name: "actuator force (18)",
-            limit: a.max_force,
-            unit: "N",
-            peak: 0.0,
-            reached_at: None,
-        },
-        Limit {
-            name: "contact force (per pad)",
-            limit: contact_limit,
-            unit: "N",
-            peak: 0.0,
-            reached_at: None,
-        },
+        LimitWatch::new("stroke (18 limbs)", "mm", a.stroke * 1e3),
+        LimitWatch::new("actuator force (18)", "N", a.max_force),
+        LimitWatch::new("contact force (per pad)", "N", contact_limit),
     ]
 }
 
-pub fn live_limits_update(limits: &mut [Limit; 3], f: &crate::rig::live_state::LiveFrame) {
+/// Take one live frame into the limits: each limb's extension (mm, the potentiometers) by the
+/// actuator's stroke use, each duty cycle's force, each pad.
+pub fn live_limits_update(
+    limits: &mut [LimitWatch; 3],
+    machine: &crate::model::machine::Exoskeleton,
+    f: &crate::rig::live_state::LiveFrame,
+) {
     let [stroke, force, contact] = limits;
-    for mm in f.stroke_mm {
-        stroke.observe(stroke.stroke_used(mm), f.t);
+    for (i, mm) in f.stroke_mm.iter().enumerate() {
+        let a = &machine.sgps[i / 6].actuator;
+        stroke.observe_value(a.stroke_used_at(mm * 1e-3) * 1e3, f.t);
     }
     for n in f.actuator_n {
-        force.observe(n.abs(), f.t);
+        force.observe_value(n.abs(), f.t);
     }
     for n in f.pad_n {
-        contact.observe(n.abs(), f.t);
+        contact.observe_value(n.abs(), f.t);
     }
 }
 
 /// Stroke, actuator force and pad force of a machine run against their limits: all 18 limbs
 /// (each SGP's own geometry), all 18 actuators, each of the 18 pads.
-pub fn machine_safety(m: &crate::sim::machine_runs::MachineRunOutcome) -> [Limit; 3] {
+pub fn machine_safety(m: &crate::sim::machine_runs::MachineRunOutcome) -> [LimitWatch; 3] {
     let ex = &m.scenario.machine;
     let [mut stroke, mut force, mut pads] =
         machine_limits(&ex.sgps[0].actuator, m.result.contact_force_limit);
@@ -270,14 +213,13 @@ pub fn machine_safety(m: &crate::sim::machine_runs::MachineRunOutcome) -> [Limit
         for (k, sgp) in ex.sgps.iter().enumerate() {
             let limbs = inverse_kinematics(sgp, &Pose::from_xyz_angles(&s.sgp[k].chi));
             for i in 0..6 {
-                let ext = (limbs.length[i] - sgp.actuator.retracted_length[i]) * 1e3;
-                stroke.observe(stroke.stroke_used(ext), s.t);
+                stroke.observe_value(sgp.actuator.stroke_used(i, limbs.length[i]) * 1e3, s.t);
             }
             for f in s.sgp[k].tau {
-                force.observe(f.abs(), s.t);
+                force.observe_value(f.abs(), s.t);
             }
             for f in s.pads[k] {
-                pads.observe(f.abs(), s.t);
+                pads.observe_value(f.abs(), s.t);
             }
         }
     }

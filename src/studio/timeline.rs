@@ -1,7 +1,7 @@
 //! The bottom panel of the studio: the transport (play, speed, the time slider) and the plot of
 //! the run shown (the SGP chosen, the plot chosen), drawn with egui_plot from `plots`.
 
-use super::plots::{PlotKind, plot_series_in};
+use super::plots::{PlotKind, plot_series_in, y_axis_label};
 use super::{AXES, StudioApp, live};
 
 impl StudioApp {
@@ -67,11 +67,13 @@ impl StudioApp {
             .filter(|l| l.connected() && l.follow)
             .map(|_| (self.transport.t - live::PLOT_WINDOW_S, self.transport.t));
         let series = plot_series_in(outcome, self.plot, self.plot_axis, window);
+        let y_label = y_axis_label(self.plot, &series);
         let t = self.transport.t;
         let response = egui_plot::Plot::new("plot")
             .height(ui.available_height().max(140.0))
             .legend(egui_plot::Legend::default())
             .x_axis_label("t (s)")
+            .y_axis_label(y_label)
             .show(ui, |p| {
                 for (name, points) in series {
                     p.line(egui_plot::Line::new(name, points));

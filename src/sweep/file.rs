@@ -79,15 +79,6 @@ const MACHINE_RUNS: [(&str, MachineRun); 4] = [
     ("D", MachineRun::Paper(PaperRun::D)),
 ];
 
-/// The controllers a sweep may name (the coupled ones on the machine only).
-pub const CONTROLLERS: [(&str, (ControllerKind, bool)); 5] = [
-    ("ic", (ControllerKind::Ic, false)),
-    ("mraic", (ControllerKind::Mraic, false)),
-    ("ic-coupled", (ControllerKind::Ic, true)),
-    ("mraic-coupled", (ControllerKind::Mraic, true)),
-    ("vic", (ControllerKind::Vic, false)),
-];
-
 /// Read a sweep file; its paths are relative to its folder.
 pub fn load_sweep(path: &Path) -> Result<Sweep, FileError> {
     parse_sweep(&read_text(path)?, path)
@@ -223,8 +214,13 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
         ));
     }
     let (controller, coupled) = match &b.controller {
-        Some(c) => src.choice(c, "base.controller", "controller", &CONTROLLERS)?,
-        None => (ControllerKind::Mraic, false),
+        Some(c) => src.choice(
+            c,
+            "base.controller",
+            "controller",
+            &crate::control::registry::per_sgp_table(),
+        )?,
+        None => (ControllerKind::MRAIC, false),
     };
     if coupled && !base.is_machine() {
         return Err(src.error(
@@ -438,11 +434,21 @@ fn dimension_values(
                         "a controller is named by a string (\"ic\", \"mraic\", ...)",
                     ));
                 };
-                if !CONTROLLERS.iter().any(|(n, _)| *n == s) {
+                if !crate::control::registry::per_sgp_table()
+                    .iter()
+                    .any(|(n, _)| *n == s)
+                {
                     return Err(src.error(
                         Some(values.span()),
                         &format!("vary[{j}].values[{i}]"),
-                        format!("unknown controller \"{s}\", expected ic, mraic, ic-coupled, mraic-coupled or vic"),
+                        format!(
+                            "unknown controller \"{s}\", expected one of {}",
+                            crate::control::registry::per_sgp_table()
+                                .iter()
+                                .map(|(n, _)| *n)
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
                     ));
                 }
                 names.push(s.to_string());

@@ -5,8 +5,6 @@
 
 use super::table::{Cell, Column, Kind};
 use super::{Base, Parameter, Sweep, Value, Values};
-use crate::model::kinematics::inverse_kinematics;
-use crate::model::pose::Pose;
 use crate::model::sgp::Sgp;
 use crate::sim::closed_loop::{RunError, Sample, simulate};
 use crate::sim::machine_runs::{MachineRunRequest, prepare_machine, prepare_machine_on};
@@ -40,7 +38,7 @@ pub fn point_settings(sweep: &Sweep, i: u64) -> PointSettings {
 fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
     let s = &sweep.settings;
     let name_of = |kind, coupled| {
-        super::file::CONTROLLERS
+        crate::control::registry::per_sgp_table()
             .iter()
             .find(|(_, c)| *c == (kind, coupled))
             .map(|(n, _)| n.to_string())
@@ -81,7 +79,9 @@ fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
             Parameter::Controller => {
                 if let (Value::Label(i), Values::Labels(names)) = (v, &d.values) {
                     let name = &names[i];
-                    if let Some((_, c)) = super::file::CONTROLLERS.iter().find(|(n, _)| *n == name)
+                    if let Some((_, c)) = crate::control::registry::per_sgp_table()
+                        .iter()
+                        .find(|(n, _)| *n == name)
                     {
                         p.controller = *c;
                         p.controller_name = name.clone();
@@ -118,7 +118,7 @@ fn single_request(sweep: &Sweep, p: &PointSettings) -> Result<RunRequest, String
     req.parameters = p.gains.clone();
     req.noise_scale = p.noise_scale;
     // The variable impedance follows the torso it identifies, on the probing motion.
-    if req.controller == crate::sim::request::ControllerKind::Vic {
+    if req.controller.entry().identifies {
         req.probe = Some(crate::sim::closed_loop::Probe::default_probe());
     }
     Ok(req)
@@ -134,7 +134,7 @@ fn machine_request(sweep: &Sweep, p: &PointSettings) -> Result<MachineRunRequest
     req.design = crate::sim::machine_runs::MachineDesign::per_sgp(p.controller.1);
     req.seed = p.seed;
     // The rings' variable impedance follows the torso it identifies, on the rings' probe.
-    if req.controller == crate::sim::request::ControllerKind::Vic {
+    if req.controller.entry().identifies {
         req.probe = Some(crate::sim::machine_loop::machine_default_probe());
     }
     if let Some(dt) = sweep.settings.dt {
@@ -316,97 +316,38 @@ pub fn columns(sweep: &Sweep) -> Vec<Column> {
     c
 }
 
-/// The metrics of one SGP's loop, accumulated sample by sample.
-struct SgpMetrics {
-    contact_at: Option<f64>,
-    sq: [[f64; 6]; 2],
-    n: [usize; 2],
-    xi: [f64; 6],
-    peak_tau: f64,
-    peak_f: f64,
-    limit_ticks: u64,
-    limit_first: Option<f64>,
-    length: [(f64, f64); 6],
-    margin: f64,
-    last: Option<Sample>,
-}
+/// One SGP's metrics as the row's cells.
+struct SgpMetrics(crate::sim::summary::RunMetrics);
 
 impl SgpMetrics {
     fn new() -> Self {
-        Self {
-            contact_at: None,
-            sq: [[0.0; 6]; 2],
-            n: [0; 2],
-            xi: [0.0; 6],
-            peak_tau: 0.0,
-            peak_f: 0.0,
-            limit_ticks: 0,
-            limit_first: None,
-            length: [(f64::INFINITY, f64::NEG_INFINITY); 6],
-            margin: f64::INFINITY,
-            last: None,
-        }
+        Self(Default::default())
     }
 
     fn add(&mut self, s: &Sample, sgp: &Sgp) {
-        if s.contact {
-            self.contact_at.get_or_insert(s.t);
-        }
-        let after = usize::from(self.contact_at.is_some());
-        self.n[after] += 1;
-        for k in 0..6 {
-            self.sq[after][k] += s.e[k] * s.e[k];
-            self.xi[k] = self.xi[k].max((s.e[k] - s.em[k]).abs());
-        }
-        let max = sgp.actuator.max_force;
-        let mut saturated = false;
-        for t in s.tau {
-            self.peak_tau = self.peak_tau.max(t.abs());
-            saturated |= t.abs() >= max * (1.0 - 1e-12);
-        }
-        if saturated {
-            self.limit_ticks += 1;
-            self.limit_first.get_or_insert(s.t);
-        }
-        self.peak_f = self.peak_f.max(s.fe.fixed_rows::<3>(0).norm());
-        let limbs = inverse_kinematics(sgp, &Pose::from_xyz_angles(&s.chi));
-        for (i, &l) in limbs.length.iter().enumerate() {
-            let (lo, hi) = sgp.length_range(i);
-            self.margin = self.margin.min(l - lo).min(hi - l);
-            let r = &mut self.length[i];
-            *r = (r.0.min(l), r.1.max(l));
-        }
-        self.last = Some(*s);
+        self.0.add(s, sgp.actuator.max_force);
+        self.0.add_limbs(s, sgp);
     }
 
     fn cells(&self, out: &mut Vec<Cell>) {
-        out.push(Cell::F64(self.contact_at));
-        for half in 0..2 {
+        let m = &self.0;
+        out.push(Cell::F64(m.contact_time()));
+        for after in [false, true] {
+            let e = m.error(after);
             for k in 0..6 {
-                let n = self.n[half];
-                out.push(Cell::F64(
-                    (n > 0).then(|| (self.sq[half][k] / n as f64).sqrt()),
-                ));
+                out.push(Cell::F64((e.samples > 0).then_some(e.rms[k])));
             }
         }
-        for k in 0..6 {
-            out.push(Cell::F64(Some(self.xi[k])));
+        for x in m.max_e_minus_em() {
+            out.push(Cell::F64(Some(x)));
         }
-        out.push(Cell::F64(Some(self.peak_tau)));
-        out.push(Cell::F64(Some(self.peak_f)));
-        out.push(Cell::U64(self.limit_ticks));
-        out.push(Cell::F64(self.limit_first));
-        let travel = self
-            .length
-            .iter()
-            .filter(|r| r.1 >= r.0)
-            .map(|r| r.1 - r.0)
-            .fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))));
-        out.push(Cell::F64(travel.map(|x| x * 1e3)));
-        out.push(Cell::F64(
-            self.margin.is_finite().then_some(self.margin * 1e3),
-        ));
-        let last = self.last.as_ref();
+        out.push(Cell::F64(Some(m.peak_tau)));
+        out.push(Cell::F64(Some(m.peak_f)));
+        out.push(Cell::U64(m.limit_ticks));
+        out.push(Cell::F64(m.limit_first));
+        out.push(Cell::F64(m.travel().map(|x| x * 1e3)));
+        out.push(Cell::F64(m.stroke_margin().map(|x| x * 1e3)));
+        let last = m.last.as_ref();
         for v in [
             last.map(|s| s.a_hat),
             last.map(|s| s.b_hat),
@@ -559,9 +500,12 @@ fn machine_row(sweep: &Sweep, p: &PointSettings, row: &mut Vec<Cell>) -> Result<
         x.cells(row);
     }
     row.push(Cell::F64(Some(
-        m.iter().map(|x| x.peak_tau).fold(0.0, f64::max),
+        m.iter().map(|x| x.0.peak_tau).fold(0.0, f64::max),
     )));
-    let margin = m.iter().map(|x| x.margin).fold(f64::INFINITY, f64::min);
+    let margin = m
+        .iter()
+        .filter_map(|x| x.0.stroke_margin())
+        .fold(f64::INFINITY, f64::min);
     row.push(Cell::F64(margin.is_finite().then_some(margin * 1e3)));
     row.push(Cell::F64(Some(peak.force_n)));
     row.push(Cell::Str(

@@ -128,7 +128,7 @@ pub fn recorded_scene() -> (
         &dir.join(scolio_studio::io::DEFAULT_LANDMARKS),
     )
     .unwrap();
-    let outcome = run_request(&RunRequest::new(PaperRun::B, ControllerKind::Mraic)).unwrap();
+    let outcome = run_request(&RunRequest::new(PaperRun::B, ControllerKind::MRAIC)).unwrap();
     (
         scolio_studio::scene::scene_of_run(&patient, &outcome),
         outcome,
