@@ -47,7 +47,9 @@ impl StudioApp {
         if self.machine.is_some() || self.live.is_some() {
             self.sgp_selector(ui, "plots of");
         }
-        ui.horizontal(|ui| {
+        // Wrapped: the plots' names are wider than the panel, and an unwrapped row would widen
+        // the plot under the right panel, its legend with it.
+        ui.horizontal_wrapped(|ui| {
             for k in PlotKind::all() {
                 ui.selectable_value(&mut self.plot, k, k.label());
             }
@@ -71,7 +73,7 @@ impl StudioApp {
         let t = self.transport.t;
         let response = egui_plot::Plot::new("plot")
             .height(ui.available_height().max(140.0))
-            .legend(egui_plot::Legend::default())
+            .legend(egui_plot::Legend::default().position(egui_plot::Corner::LeftTop))
             .x_axis_label("t (s)")
             .y_axis_label(y_label)
             .show(ui, |p| {
