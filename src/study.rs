@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 #[serde(deny_unknown_fields)]
 pub struct Study {
     pub patient: PatientFiles,
-    pub run: RunSettings,
+    pub run: StudyRun,
     /// Controller parameters by name (e.g. `kd_x`, `am_z`); absent ones keep the run's preset.
     #[serde(default)]
     pub gains: BTreeMap<String, f64>,
@@ -103,7 +103,7 @@ pub struct PatientFiles {
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RunSettings {
+pub struct StudyRun {
     /// "M" (the whole machine's correction), "B", "C" or "D".
     pub run: String,
     /// The machine file of run M [default: the shipped patient's, assets/exoskeleton/machine.toml].
@@ -172,7 +172,25 @@ fn is_true(b: &bool) -> bool {
     *b
 }
 
-impl RunSettings {
+impl StudyRun {
+    /// The engine's settings of this `[run]`: its controller (the rings' design for
+    /// `ic-rings`), seed, model error, noise, environment, period and limit.
+    pub fn settings(&self) -> Result<crate::sim::settings::RunSettings, String> {
+        let mut s = crate::sim::settings::RunSettings::new(controller_kind(&self.controller)?);
+        if self.controller == RINGS_CONTROLLER {
+            s.design = crate::sim::machine_runs::MachineDesign::Rings;
+        }
+        s.seed = self.seed;
+        s.perturbation = self.perturbation;
+        s.inertial_perturbation = self.inertial_perturbation;
+        s.perturbation_form = self.perturbation_form()?;
+        s.environment = self.environment();
+        s.noise_scale = self.noise_scale;
+        s.stop_at_contact_limit = self.stop_at_contact_limit;
+        s.dt = self.dt;
+        Ok(s)
+    }
+
     fn perturbation_form(&self) -> Result<crate::sim::perturb::PerturbationForm, String> {
         crate::sim::perturb::PERTURBATION_FORMS
             .iter()
@@ -212,7 +230,7 @@ impl Default for Study {
                 scan: crate::io::shipped(crate::io::DEFAULT_SCAN),
                 landmarks: crate::io::shipped(crate::io::DEFAULT_LANDMARKS),
             },
-            run: RunSettings {
+            run: StudyRun {
                 run: "M".into(),
                 machine: None,
                 controller: "mraic".into(),
@@ -296,7 +314,8 @@ impl Study {
                 "run {i} ({what}) does not open in the studio: `scolio simulate` runs it (its parameters are in the table's row)"
             )
         };
-        if p.controller.1 {
+        let set = &p.settings;
+        if set.design == crate::sim::machine_runs::MachineDesign::PerSgpCoupled {
             return Err(elsewhere("a coupled controller"));
         }
         let (run, machine, trajectory) = match &sweep.base {
@@ -325,26 +344,27 @@ impl Study {
         }
         let form = crate::sim::perturb::PERTURBATION_FORMS
             .iter()
-            .find(|(_, f)| *f == sweep.settings.perturbation_form)
+            .find(|(_, f)| *f == set.perturbation_form)
             .map(|(n, _)| n.to_string())
             .unwrap_or_else(symmetric);
         Ok(Self {
             patient,
-            run: RunSettings {
+            run: StudyRun {
                 run,
                 machine,
                 controller: p.controller_name.clone(),
                 trajectory,
-                seed: p.seed,
-                perturbation: p.kinematic,
-                noise_scale: p.noise_scale,
-                inertial_perturbation: (p.inertial != p.kinematic).then_some(p.inertial),
+                seed: set.seed,
+                perturbation: set.perturbation,
+                noise_scale: set.noise_scale,
+                inertial_perturbation: (set.inertial() != set.perturbation)
+                    .then_some(set.inertial()),
                 perturbation_form: form,
-                torso_stiffness_scale: p.environment.stiffness_scale,
-                torso_damping_scale: p.environment.damping_scale,
-                contact_offset_mm: p.environment.plane_offset_m * 1e3,
-                dt: sweep.settings.dt,
-                stop_at_contact_limit: sweep.settings.stop_at_contact_limit,
+                torso_stiffness_scale: set.environment.stiffness_scale,
+                torso_damping_scale: set.environment.damping_scale,
+                contact_offset_mm: set.environment.plane_offset_m * 1e3,
+                dt: set.dt,
+                stop_at_contact_limit: set.stop_at_contact_limit,
                 identify: false,
                 probe: false,
                 torso_file: None,
@@ -380,23 +400,11 @@ impl Study {
             .unwrap_or_else(|| crate::io::shipped(SHIPPED_MACHINE));
         let (ex, torso) = load_machine_and_torso(&path).map_err(|e| e.to_string())?;
         let mut req = MachineRunRequest::new(MachineRun::M, controller_kind(&self.run.controller)?);
-        if self.run.controller == RINGS_CONTROLLER {
-            req.design = crate::sim::machine_runs::MachineDesign::Rings;
-        }
-        req.seed = self.run.seed;
-        req.perturbation = self.run.perturbation;
-        req.inertial_perturbation = self.run.inertial_perturbation;
-        req.perturbation_form = self.run.perturbation_form()?;
-        req.torso = self.run.environment();
-        req.noise_scale = self.run.noise_scale;
-        req.stop_at_contact_limit = self.run.stop_at_contact_limit;
-        if let Some(dt) = self.run.dt {
-            req.dt = dt;
-        }
+        req.settings = self.run.settings()?;
         let gains: Vec<(String, f64)> = self.gains.iter().map(|(k, v)| (k.clone(), *v)).collect();
         crate::sim::machine_runs::split_machine_parameters(&gains, &mut req.parameters)?;
         if self.run.identify {
-            req.identify = Some(crate::control::identify::IdentifySettings::rings());
+            req.settings.identify = Some(crate::control::identify::IdentifySettings::rings());
         }
         if self.run.probe {
             req.probe = Some(crate::sim::machine_loop::machine_default_probe());
@@ -427,16 +435,9 @@ impl Study {
             req.trajectory =
                 Some(crate::io::trajectory_toml::load_trajectory(path).map_err(|e| e.to_string())?);
         }
-        req.seed = self.run.seed;
-        req.perturbation = self.run.perturbation;
-        req.inertial_perturbation = self.run.inertial_perturbation;
-        req.perturbation_form = self.run.perturbation_form()?;
-        req.environment = self.run.environment();
-        req.noise_scale = self.run.noise_scale;
-        req.stop_at_contact_limit = self.run.stop_at_contact_limit;
-        req.dt = self.run.dt;
+        req.settings = self.run.settings()?;
         if self.run.identify {
-            req.identify = Some(Default::default());
+            req.settings.identify = Some(Default::default());
         }
         if self.run.probe {
             req.probe = Some(crate::sim::closed_loop::Probe::default_probe());

@@ -711,14 +711,14 @@ fn a_run_request_sets_controller_parameters_refuses_bad_ones_and_scales_the_nois
     // Without noise and without model perturbation the seed changes nothing; with the paper's
     // noise it does.
     req.parameters.clear();
-    req.noise_scale = 0.0;
-    req.perturbation = 0.0;
+    req.settings.noise_scale = 0.0;
+    req.settings.perturbation = 0.0;
     let last = |r: &RunRequest| run_request(r).unwrap().result.samples.last().unwrap().e;
     let a = last(&req);
-    req.seed = 7;
+    req.settings.seed = 7;
     assert_eq!(a, last(&req));
-    req.noise_scale = 1.0;
+    req.settings.noise_scale = 1.0;
     assert_ne!(a, last(&req));
-    req.noise_scale = -1.0;
+    req.settings.noise_scale = -1.0;
     assert!(run_request(&req).is_err());
 }

@@ -670,8 +670,8 @@ fn run_b_with_the_probe_identifies_the_plane_within_10_percent_on_40_seeds() {
     let mut worst = 0.0f64;
     for seed in 1..=40u64 {
         let mut req = RunRequest::new(PaperRun::B, ControllerKind::MRAIC);
-        req.seed = seed;
-        req.identify = Some(IdentifySettings::default());
+        req.settings.seed = seed;
+        req.settings.identify = Some(IdentifySettings::default());
         req.probe = Some(scolio_studio::sim::closed_loop::Probe::default_probe());
         let o = run_request(&req).unwrap();
         let e = o.result.identified.last().unwrap();

@@ -122,7 +122,7 @@ fn every_actuator_force_is_clamped_to_90_n_and_counted() {
     let (ex, torso) = shipped();
     let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::IC);
     req.correction = 1.4;
-    req.stop_at_contact_limit = false;
+    req.settings.stop_at_contact_limit = false;
     for axis in ["x", "y", "z"] {
         req.parameters[1].push((format!("md_{axis}"), 0.1));
     }
@@ -167,7 +167,7 @@ fn a_pad_over_70_n_stops_the_run_with_its_time() {
         }
         other => panic!("expected the pad limit, got {other:?}"),
     }
-    req.stop_at_contact_limit = false;
+    req.settings.stop_at_contact_limit = false;
     let out = run_machine(&ex, Some(&torso), &req).unwrap();
     assert!(out.result.contact_limit_ticks > 0);
 }
@@ -253,9 +253,9 @@ fn the_coupled_computed_torque_removes_sgp1_s_yield_to_the_load_above() {
     let mut ratios = Vec::new();
     for seed in 1..=8 {
         let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::IC);
-        req.seed = seed;
+        req.settings.seed = seed;
         let alone = run_machine(&ex, Some(&torso), &req).unwrap();
-        req.design = scolio_studio::sim::machine_runs::MachineDesign::PerSgpCoupled;
+        req.settings.design = scolio_studio::sim::machine_runs::MachineDesign::PerSgpCoupled;
         let coupled = run_machine(&ex, Some(&torso), &req).unwrap();
         assert!(
             alone.result.error.is_none() && coupled.result.error.is_none(),

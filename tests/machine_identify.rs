@@ -267,8 +267,8 @@ fn machine_scenario(
         }),
     };
     let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::IC);
-    req.seed = seed;
-    req.identify = Some(identify);
+    req.settings.seed = seed;
+    req.settings.identify = Some(identify);
     req.probe = probe;
     let (sc, mut controllers) =
         prepare_machine_on(&ex, Some(&torso), &req, "identify".into(), trajectory).unwrap();

@@ -238,10 +238,10 @@ fn the_rings_tanks_balance_their_ledgers_on_the_band_study() {
         scolio_studio::sim::machine_band::band_trajectory(&ex, &torso, 0.8, 5.0).unwrap();
     for seed in 1..=3u64 {
         let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::VIC);
-        req.seed = seed;
+        req.settings.seed = seed;
         req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
         req.variation = Some(study.variation);
-        req.stop_at_contact_limit = false;
+        req.settings.stop_at_contact_limit = false;
         let (sc, _) =
             prepare_machine_on(&ex, Some(&torso), &req, "ledger".into(), trajectory.clone())
                 .unwrap();
@@ -327,10 +327,10 @@ fn the_smoothed_band_stiffness_and_the_stroke_guard_keep_seed_54_inside_the_stro
     let trajectory =
         scolio_studio::sim::machine_band::band_trajectory(&ex, &torso, 0.8, study.hold_s).unwrap();
     let mut req = MachineRunRequest::new(MachineRun::M, ControllerKind::VIC);
-    req.seed = seed;
+    req.settings.seed = seed;
     req.probe = Some(machine_default_probe());
     req.variation = Some(study.variation);
-    req.stop_at_contact_limit = false;
+    req.settings.stop_at_contact_limit = false;
     let (sc, _) =
         prepare_machine_on(&ex, Some(&torso), &req, "seed 54".into(), trajectory).unwrap();
     let model = controllers_machine(&ex, &req);
@@ -419,12 +419,12 @@ fn a_machine_vic_request_runs_the_rings_variable_impedance_with_its_bands() {
     assert_eq!(ic.force_band, [None; 3]);
     // The rings' fixed impedance is asked for by its design, and MRAIC has no rings' form.
     let mut rings = MachineRunRequest::new(MachineRun::M, ControllerKind::IC);
-    rings.design = scolio_studio::sim::machine_runs::MachineDesign::Rings;
+    rings.settings.design = scolio_studio::sim::machine_runs::MachineDesign::Rings;
     assert_eq!(
         run_machine(&ex, Some(&torso), &rings).unwrap().controller,
         "ic-rings"
     );
-    rings.controller = ControllerKind::MRAIC;
+    rings.settings.controller = ControllerKind::MRAIC;
     let err = run_machine(&ex, Some(&torso), &rings).err().unwrap();
     assert!(err.contains("no rings' form"), "{err}");
 }

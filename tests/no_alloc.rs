@@ -185,7 +185,7 @@ fn a_machine_tick_allocates_nothing() {
         (ControllerKind::VIC, MachineDesign::Rings, 1.0),
     ] {
         let mut req = MachineRunRequest::new(MachineRun::M, kind);
-        req.design = design;
+        req.settings.design = design;
         if kind == ControllerKind::VIC {
             req.probe = Some(scolio_studio::sim::machine_loop::machine_default_probe());
         }

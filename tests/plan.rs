@@ -779,7 +779,7 @@ fn a_check_reusing_the_last_one_is_the_plain_check_and_runs_only_what_changed() 
             .iter()
             .all(|s| s.inverse_dynamics[2].allowed == 40.0)
     );
-    plan.control.seed += 1;
+    plan.control.run.seed += 1;
     let (c, _) = step(&plan, "the seed");
     assert_eq!((c.planner, c.analyses, c.closed_loops), (false, 0, 3));
     plan.target = scolio_studio::plan::Target::Cobb(27.0);
@@ -856,7 +856,7 @@ fn a_plans_closed_loop_runs_under_the_rings_variable_impedance() {
     assert_eq!(p.control.name(), "vic");
     let m = resolve_moves(&p).unwrap();
     let mut mraic = p.clone();
-    mraic.control.controller = scolio_studio::sim::request::ControllerKind::MRAIC;
+    mraic.control.run.controller = scolio_studio::sim::request::ControllerKind::MRAIC;
     for i in 0..p.sessions.len() {
         let t = trajectory_of(&p, &m, &p.sessions[i]).unwrap();
         let s = &p.sessions[i];

@@ -170,7 +170,7 @@ fn a_study_saves_and_opens_to_the_same_run_and_bad_files_name_the_problem() {
     rings.run.run = "M".into();
     rings.gains.clear();
     assert_eq!(
-        rings.machine_request().unwrap().0.design,
+        rings.machine_request().unwrap().0.settings.design,
         scolio_studio::sim::machine_runs::MachineDesign::Rings
     );
     std::fs::remove_dir_all(&dir).ok();

@@ -202,8 +202,20 @@ impl RunArgs {
         parse_gains(&self.gains)
     }
 
-    pub fn request(&self) -> Result<crate::sim::request::RunRequest, String> {
+    /// What the command line sets on any run's settings, the study's or its own: the period
+    /// (where given), the substeps, the Kalman form, what the contact limit does.
+    pub fn apply_to(&self, s: &mut crate::sim::settings::RunSettings) {
         use crate::control::kalman::KalmanForm;
+        s.dt = self.dt.or(s.dt);
+        s.substeps = self.substeps;
+        s.kalman = match self.kalman {
+            KalmanChoice::Shared => KalmanForm::Shared,
+            KalmanChoice::PerAxis => KalmanForm::PerAxis,
+        };
+        s.stop_at_contact_limit = self.contact_limit == ContactLimitChoice::Stop;
+    }
+
+    pub fn request(&self) -> Result<crate::sim::request::RunRequest, String> {
         use crate::sim::runs::RunDReference;
         let mut req = match self.study()? {
             Some(study) if study.is_machine() => {
@@ -215,17 +227,11 @@ impl RunArgs {
             Some(study) => study.request()?,
             None => self.paper_request()?,
         };
-        req.dt = self.dt.or(req.dt);
-        req.substeps = self.substeps;
-        req.kalman = match self.kalman {
-            KalmanChoice::Shared => KalmanForm::Shared,
-            KalmanChoice::PerAxis => KalmanForm::PerAxis,
-        };
+        self.apply_to(&mut req.settings);
         req.reference = match self.reference {
             ReferenceChoice::Paper => RunDReference::Paper,
             ReferenceChoice::Eq34 => RunDReference::Eq34,
         };
-        req.stop_at_contact_limit = self.contact_limit == ContactLimitChoice::Stop;
         // Checked by the controller, with its own message, when the run is prepared.
         req.parameters.extend(self.gain_values()?);
         Ok(req)
@@ -260,8 +266,8 @@ impl RunArgs {
         if let Some(path) = &self.trajectory {
             req.trajectory = Some(load_trajectory(path).map_err(|e| e.to_string())?);
         }
-        req.seed = self.seed;
-        req.perturbation = self.perturbation;
+        req.settings.seed = self.seed;
+        req.settings.perturbation = self.perturbation;
         Ok(req)
     }
 }
@@ -472,12 +478,12 @@ pub(super) fn simulate_command(args: &SimulateArgs) -> Result<(), String> {
 
     let mut req = args.spec.request()?;
     if args.identify {
-        req.identify = Some(Default::default());
+        req.settings.identify = Some(Default::default());
     }
     if args.probe {
         req.probe = Some(crate::sim::closed_loop::Probe::default_probe());
     }
-    if req.controller.entry().identifies && req.probe.is_none() {
+    if req.settings.controller.entry().identifies && req.probe.is_none() {
         eprintln!("{VIC_WITHOUT_PROBE}");
     }
     if let Some(path) = &args.torso_file {
@@ -671,10 +677,11 @@ pub(super) fn machine_outcome(
             // A single-SGP study on the machine: its run as SGP2's motion, its gains on all
             // three SGPs.
             let single = study.request()?;
-            let mut req = MachineRunRequest::new(MachineRun::Paper(single.run), single.controller);
-            req.seed = single.seed;
-            req.perturbation = single.perturbation;
-            req.noise_scale = single.noise_scale;
+            let mut req =
+                MachineRunRequest::new(MachineRun::Paper(single.run), single.settings.controller);
+            req.settings.seed = single.settings.seed;
+            req.settings.perturbation = single.settings.perturbation;
+            req.settings.noise_scale = single.settings.noise_scale;
             split_machine_parameters(&single.parameters, &mut req.parameters)?;
             req
         }
@@ -687,30 +694,22 @@ pub(super) fn machine_outcome(
             };
             let choice = spec.required_controller()?;
             let mut req = MachineRunRequest::new(run, choice.kind().0);
-            req.design = choice.design();
-            req.seed = spec.seed;
-            req.perturbation = spec.perturbation;
+            req.settings.design = choice.design();
+            req.settings.seed = spec.seed;
+            req.settings.perturbation = spec.perturbation;
             req
         }
     };
     split_machine_parameters(&spec.gain_values()?, &mut req.parameters)?;
-    if let Some(dt) = spec.dt {
-        req.dt = dt;
-    }
-    req.substeps = spec.substeps;
+    spec.apply_to(&mut req.settings);
     req.correction = correction;
-    req.kalman = match spec.kalman {
-        KalmanChoice::Shared => crate::control::kalman::KalmanForm::Shared,
-        KalmanChoice::PerAxis => crate::control::kalman::KalmanForm::PerAxis,
-    };
-    req.stop_at_contact_limit = spec.contact_limit == ContactLimitChoice::Stop;
     if torso_options.identify {
-        req.identify = Some(crate::control::identify::IdentifySettings::rings());
+        req.settings.identify = Some(crate::control::identify::IdentifySettings::rings());
     }
     if torso_options.probe {
         req.probe = Some(crate::sim::machine_loop::machine_default_probe());
     }
-    if req.controller.entry().identifies && req.probe.is_none() {
+    if req.settings.controller.entry().identifies && req.probe.is_none() {
         eprintln!("{VIC_WITHOUT_PROBE}");
     }
     let outcome = run_machine(&ex, torso.as_ref(), &req)?;

@@ -170,7 +170,7 @@ fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
             a.session,
             plan.sessions.len()
         ))?;
-    let controller = crate::rig::envelope::rig_controller(plan.control.controller)
+    let controller = crate::rig::envelope::rig_controller(plan.control.run.controller)
         .map_err(|e| format!("the plan's controller: {e}"))?;
     let session = plan.sessions[index];
     // Nothing goes to the rig that the plan's check finds beyond a limit (its inverse dynamics
@@ -400,10 +400,11 @@ fn plan_new(a: &PlanNewArgs) -> Result<(), String> {
         target,
         sessions: rising_sessions(a.sessions, a.from, a.to, a.ramp, a.hold, a.release),
         limits: Limits::default(),
-        control: PlanControl {
-            controller: kind,
-            coupled,
-            ..PlanControl::default()
+        control: {
+            let mut c = PlanControl::default();
+            c.run.controller = kind;
+            c.run.design = crate::sim::machine_runs::MachineDesign::per_sgp(coupled);
+            c
         },
     };
     // Refuse now what the check would: a sessions' time out of range, a patient that cannot be

@@ -257,15 +257,14 @@ pub struct ClosedLoopHold {
 /// the rings' probe); a pad over the contact limit is reported, not a stop (the check wants
 /// every peak).
 pub fn session_request(plan: &Plan) -> MachineRunRequest {
-    let mut req = MachineRunRequest::new(MachineRun::M, plan.control.controller);
-    req.seed = plan.control.seed;
-    req.design = crate::sim::machine_runs::MachineDesign::per_sgp(plan.control.coupled);
+    let mut req = MachineRunRequest::new(MachineRun::M, plan.control.run.controller);
+    req.settings = plan.control.run;
     req.mass_update = plan.control.mass_update;
-    req.stop_at_contact_limit = false;
+    req.settings.stop_at_contact_limit = false;
     req.yield_compensation = plan.control.yield_compensation;
     // The rings' variable impedance follows the torso it identifies, on the rings' probe (part
     // of the session then, as on the rig).
-    if plan.control.controller == crate::sim::request::ControllerKind::VIC {
+    if plan.control.run.controller == crate::sim::request::ControllerKind::VIC {
         req.probe = Some(crate::sim::machine_loop::machine_default_probe());
     }
     req

@@ -234,11 +234,11 @@ pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
                 "controller",
                 &crate::control::registry::per_sgp_table(),
             )?;
-            control.controller = kind;
-            control.coupled = coupled;
+            control.run.controller = kind;
+            control.run.design = crate::sim::machine_runs::MachineDesign::per_sgp(coupled);
         }
         if let Some(seed) = c.seed {
-            control.seed = seed;
+            control.run.seed = seed;
         }
         if let Some(m) = &c.mass_matrix {
             control.mass_update = src.choice(
@@ -365,7 +365,7 @@ pub fn plan_toml(f: &PlanFile, dir: &Path) -> String {
     t += &format!(
         "\n[control]   # the closed loop of the check: ic, mraic, ic-coupled, mraic-coupled\ncontroller = \"{}\"\nseed = {}\nmass_matrix = \"{}\"   # the plant's, in an RK4 step: once-per-step or every-stage\nyield_compensation = {}   # IC yields by the torso's departure from its planned wrench only\n",
         f.control.name(),
-        f.control.seed,
+        f.control.run.seed,
         f.control.mass_matrix_name(),
         f.control.yield_compensation
     );

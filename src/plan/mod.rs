@@ -20,6 +20,7 @@ use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
 use crate::patient::spine::Spine;
 use crate::sim::machine_runs::{LevelMove, targets_of_level_moves};
 use crate::sim::request::ControllerKind;
+use crate::sim::settings::RunSettings;
 
 /// The vertebrae the rings drive, in the order of the moving rings and of a plan's moves.
 pub use crate::model::machine::DRIVEN_RING_NAMES;
@@ -157,9 +158,9 @@ impl Default for Limits {
 /// coupled computed torque) and the seed of their perturbed models and the noise.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlanControl {
-    pub controller: ControllerKind,
-    pub coupled: bool,
-    pub seed: u64,
+    /// The controller and its design (one per SGP, or with the coupled computed torque), the
+    /// seed; the check reports a pad over the limit rather than stopping (it wants every peak).
+    pub run: RunSettings,
     /// Where the closed loop's plant makes its mass matrix in an RK4 step: once per step by
     /// default (docs/plans.md, "The check"; its peaks agree with every stage's within 1e-5 of
     /// each limit, tests/plan.rs).
@@ -173,10 +174,10 @@ pub struct PlanControl {
 
 impl Default for PlanControl {
     fn default() -> Self {
+        let mut run = RunSettings::new(ControllerKind::MRAIC);
+        run.stop_at_contact_limit = false;
         Self {
-            controller: ControllerKind::MRAIC,
-            coupled: false,
-            seed: 1,
+            run,
             mass_update: MassMatrixUpdate::OncePerStep,
             yield_compensation: false,
         }
@@ -201,8 +202,8 @@ impl PlanControl {
 
     /// The controller's name as the CLI spells it.
     pub fn name(&self) -> String {
-        let base = self.controller.name();
-        if self.coupled {
+        let base = self.run.controller.name();
+        if self.run.design == crate::sim::machine_runs::MachineDesign::PerSgpCoupled {
             format!("{base}-coupled")
         } else {
             base.to_string()

@@ -106,12 +106,12 @@ pub fn band_run_with(
     };
     let mut req = MachineRunRequest::new(MachineRun::M, kind);
     if controller == BandController::IcRings {
-        req.design = super::machine_runs::MachineDesign::Rings;
+        req.settings.design = super::machine_runs::MachineDesign::Rings;
     }
-    req.seed = seed;
+    req.settings.seed = seed;
     req.probe = Some(machine_default_probe());
     req.variation = Some(study.variation);
-    req.stop_at_contact_limit = false;
+    req.settings.stop_at_contact_limit = false;
     let band_names = [("band_lo_n", study.band.0), ("band_hi_n", study.band.1)];
     if controller == BandController::Vic {
         for k in 0..3 {

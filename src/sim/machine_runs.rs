@@ -6,12 +6,13 @@
 
 use super::closed_loop::ContactLimit;
 use super::machine_loop::{MachineControl, MachineRunResult, MachineScenario, simulate_machine};
-use super::perturb::{Perturbation, PerturbationForm, perturb_model};
+use super::perturb::{Perturbation, perturb_model};
 use super::plant::EnvironmentChange;
 use super::request::ControllerKind;
 use super::runs::{PaperRun, machine_ic_gains, machine_mraic_gains, paper_noise, trajectory};
+use super::settings::RunSettings;
 use crate::control::Controller;
-use crate::control::kalman::{KalmanForm, KalmanSettings};
+use crate::control::kalman::KalmanSettings;
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::machine::{Exoskeleton, MachineTrajectory};
 use crate::model::trajectory::{Segment, SegmentKind, Trajectory};
@@ -140,36 +141,25 @@ pub fn split_machine_parameters(
     Ok(())
 }
 
+/// The machine's control period unless a run gives one (s): the rig's 1 kHz.
+pub const MACHINE_DT: f64 = 1e-3;
+
 /// One machine run as the front ends ask for it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MachineRunRequest {
     pub run: MachineRun,
-    pub controller: ControllerKind,
-    pub seed: u64,
-    pub dt: f64,
-    pub substeps: usize,
+    /// The controller and its design over the machine (one per SGP, alone or with the coupled
+    /// computed torque, or the rings' in {H}; `vic` on the machine is always the rings'), seed,
+    /// period ([`MACHINE_DT`] unless given), model error, noise, the coupled torso's change
+    /// (pads and spine segments), limits, the identification at each ring.
+    pub settings: RunSettings,
     /// Where the plant's RK4 makes the mass matrix (every stage unless a plan's check asks for
     /// once per step).
     pub mass_update: crate::model::machine_integrator::MassMatrixUpdate,
-    /// Relative perturbation of each controller's kinematic model, and of its inertial model
-    /// unless `inertial_perturbation` is set.
-    pub perturbation: f64,
-    pub inertial_perturbation: Option<f64>,
-    pub perturbation_form: PerturbationForm,
-    /// The coupled torso's stiffness and damping scaled (pads and spine segments).
-    pub torso: EnvironmentChange,
-    pub noise_scale: f64,
-    pub kalman: KalmanForm,
-    pub stop_at_contact_limit: bool,
     /// Run M: how far toward the straight spine (1 = all the way).
     pub correction: f64,
     /// Controller parameters per SGP (names of `Controller::parameters`), set after the presets.
     pub parameters: [Vec<(String, f64)>; 3],
-    /// How the controller law is laid over the machine: one per SGP, alone or with the coupled
-    /// computed torque, or one of the rings in {H}. `vic` on the machine is always the rings'.
-    pub design: MachineDesign,
-    /// Identify the torso online at each ring (`control::identify`).
-    pub identify: Option<crate::control::identify::IdentifySettings>,
     /// A small probing motion of each ring in {H} ([`super::machine_loop::machine_default_probe`]).
     pub probe: Option<[super::closed_loop::Probe; 3]>,
     /// The coupled torso changes over the run (a stiffness step, a drift, breathing), in
@@ -189,22 +179,10 @@ impl MachineRunRequest {
     pub fn new(run: MachineRun, controller: ControllerKind) -> Self {
         Self {
             run,
-            controller,
-            seed: 1,
-            dt: 1e-3,
-            substeps: 1,
+            settings: RunSettings::new(controller),
             mass_update: Default::default(),
-            perturbation: 0.3,
-            inertial_perturbation: None,
-            perturbation_form: PerturbationForm::Symmetric,
-            torso: EnvironmentChange::NONE,
-            noise_scale: 1.0,
-            kalman: KalmanForm::PerAxis,
-            stop_at_contact_limit: true,
             correction: 1.0,
             parameters: Default::default(),
-            design: MachineDesign::PerSgp,
-            identify: None,
             probe: None,
             yield_compensation: false,
             variation: None,
@@ -260,32 +238,25 @@ pub fn prepare_machine_on(
     name: String,
     trajectory: MachineTrajectory,
 ) -> Result<(MachineScenario, MachineControl), String> {
-    if !(req.dt.is_finite() && req.dt > 0.0) {
-        return Err(format!("control period dt = {} s must be positive", req.dt));
-    }
-    if !(req.noise_scale.is_finite() && req.noise_scale >= 0.0) {
-        return Err(format!(
-            "noise scale {} must be finite and >= 0",
-            req.noise_scale
-        ));
-    }
-    let mut noise = paper_noise(req.seed);
-    noise.pose *= req.noise_scale;
-    noise.twist *= req.noise_scale;
-    noise.wrench *= req.noise_scale;
+    let set = &req.settings;
+    set.check()?;
+    let mut noise = paper_noise(set.seed);
+    noise.pose *= set.noise_scale;
+    noise.twist *= set.noise_scale;
+    noise.wrench *= set.noise_scale;
     let scenario = MachineScenario {
         name,
         machine: ex.clone(),
         torso: match torso {
             Some(t) => {
                 let mut t = t.clone();
-                req.torso.apply_torso(&mut t)?;
+                set.environment.apply_torso(&mut t)?;
                 if let Some(v) = req.variation {
                     t.variation = v;
                 }
                 Some(t)
             }
-            None if req.torso != EnvironmentChange::NONE || req.variation.is_some() => {
+            None if set.environment != EnvironmentChange::NONE || req.variation.is_some() => {
                 return Err("a torso change needs a machine with its coupled torso".into());
             }
             None => None,
@@ -293,19 +264,19 @@ pub fn prepare_machine_on(
         duration: trajectory.duration(),
         trajectory,
         noise,
-        dt: req.dt,
-        substeps: req.substeps.max(1),
+        dt: set.dt_or(MACHINE_DT),
+        substeps: set.substeps,
         mass_update: req.mass_update,
         kalman: KalmanSettings {
-            form: req.kalman,
+            form: set.kalman,
             ..KalmanSettings::default()
         },
         contact_limit: ContactLimit {
-            stop: req.stop_at_contact_limit,
+            stop: set.stop_at_contact_limit,
             ..ContactLimit::default()
         },
         coupled: None,
-        identify: req.identify,
+        identify: set.identify,
         probe: req.probe,
         planned_wrench: None,
     };
@@ -320,8 +291,8 @@ pub fn prepare_machine_on(
             scenario.duration,
         )?);
     }
-    let rings = req.design == MachineDesign::Rings || req.controller.entry().machine_rings_only;
-    if rings && req.design == MachineDesign::PerSgpCoupled {
+    let rings = set.design == MachineDesign::Rings || set.controller.entry().machine_rings_only;
+    if rings && set.design == MachineDesign::PerSgpCoupled {
         return Err(
             "the rings' impedance is already the machine's computed torque: no -coupled with it"
                 .into(),
@@ -345,12 +316,12 @@ pub fn prepare_machine_on(
     let presets = crate::control::registry::Presets {
         impedance: machine_ic_gains(),
         mraic: machine_mraic_gains(),
-        identify: req.identify.unwrap_or_default(),
+        identify: set.identify.unwrap_or_default(),
     };
     let mut controllers = Vec::with_capacity(3);
     for (k, model) in sgps.iter().enumerate() {
         let model = model.clone();
-        let mut c = req
+        let mut c = set
             .controller
             .build(model, &presets)
             .map_err(|e| e.to_string())?;
@@ -364,7 +335,7 @@ pub fn prepare_machine_on(
         Ok(c) => c,
         Err(_) => unreachable!("three controllers"),
     };
-    if req.design == MachineDesign::PerSgpCoupled {
+    if set.design == MachineDesign::PerSgpCoupled {
         scenario.coupled = Some(super::machine_loop::CoupledModel {
             machine: model_machine(),
             sgps,
@@ -385,10 +356,10 @@ pub fn controllers_models(
         models.push(perturb_model(
             sgp,
             &Perturbation {
-                kinematic: req.perturbation,
-                inertial: req.inertial_perturbation.unwrap_or(req.perturbation),
-                seed: req.seed.wrapping_add(k as u64 * 0x9E37),
-                form: req.perturbation_form,
+                kinematic: req.settings.perturbation,
+                inertial: req.settings.inertial(),
+                seed: req.settings.seed.wrapping_add(k as u64 * 0x9E37),
+                form: req.settings.perturbation_form,
             },
         )?);
     }
@@ -426,10 +397,11 @@ fn rings_controller(
         MachineController, RingImpedanceController, RingVariable,
     };
     let base = machine_ic_gains();
-    let variable = if req.controller == ControllerKind::IC {
+    let variable = if req.settings.controller == ControllerKind::IC {
         None
-    } else if req.controller == ControllerKind::VIC {
+    } else if req.settings.controller == ControllerKind::VIC {
         let identify = req
+            .settings
             .identify
             .unwrap_or_else(crate::control::identify::IdentifySettings::rings);
         let stroke = req
@@ -448,7 +420,7 @@ fn rings_controller(
     } else {
         return Err(format!(
             "{} has no rings' form: the rings' impedance is ic-rings or vic",
-            req.controller
+            req.settings.controller
         ));
     };
     let mut c =
@@ -494,7 +466,7 @@ fn finish_machine(
     (scenario, mut controllers): (MachineScenario, MachineControl),
 ) -> MachineRunOutcome {
     let result = simulate_machine(&scenario, &mut controllers);
-    let suffix = if req.design == MachineDesign::PerSgpCoupled {
+    let suffix = if req.settings.design == MachineDesign::PerSgpCoupled {
         "-coupled"
     } else {
         ""
@@ -506,7 +478,7 @@ fn finish_machine(
     };
     MachineRunOutcome {
         force_band: std::array::from_fn(band),
-        kind: req.controller,
+        kind: req.settings.controller,
         controller: format!("{}{suffix}", controllers.name()),
         scenario,
         result,

@@ -16,4 +16,5 @@ pub mod perturb;
 pub mod plant;
 pub mod request;
 pub mod runs;
+pub mod settings;
 pub mod summary;

@@ -4,13 +4,12 @@
 
 use crate::control::Controller;
 use crate::control::impedance::ImpedanceGains;
-use crate::control::kalman::KalmanForm;
 use crate::model::pose::Vec6;
 use crate::model::trajectory::Trajectory;
 use crate::sim::closed_loop::{RunResult, Scenario, simulate};
-use crate::sim::perturb::{Perturbation, PerturbationForm, perturb_model};
-use crate::sim::plant::EnvironmentChange;
+use crate::sim::perturb::{Perturbation, perturb_model};
 use crate::sim::runs::{PaperRun, RunDReference, ic_gains, mraic_gains, scenario};
+pub use crate::sim::settings::RunSettings;
 
 pub use crate::control::registry::ControllerKind;
 
@@ -19,31 +18,13 @@ pub struct RunRequest {
     pub run: PaperRun,
     /// Replaces the run's motion (its duration becomes the run's).
     pub trajectory: Option<Trajectory>,
-    pub controller: ControllerKind,
-    pub seed: u64,
-    /// Control period (s); `None` keeps the run's.
-    pub dt: Option<f64>,
-    pub substeps: usize,
-    /// Relative perturbation of the controller's kinematic model, and of its inertial model
-    /// unless `inertial_perturbation` is set.
-    pub perturbation: f64,
-    pub inertial_perturbation: Option<f64>,
-    pub perturbation_form: PerturbationForm,
-    /// The environment's stiffness and damping scaled (the plane's Ke, Ce, or the torso's
-    /// springs and dampers), and the plane moved along its normal (m, positive: met later).
-    pub environment: EnvironmentChange,
-    pub kalman: KalmanForm,
+    /// The controller, seed, period, model error, noise, environment, limits.
+    pub settings: RunSettings,
     pub reference: RunDReference,
-    /// Stop at the 70 N contact-force limit (else only count).
-    pub stop_at_contact_limit: bool,
     /// Controller parameters set after the preset gains, by the names of
     /// [`Controller::parameters`] (e.g. `kd_x`, `am_z`, `p1_alpha`); each is checked by the
     /// controller and a refused one fails the request.
     pub parameters: Vec<(String, f64)>,
-    /// Scale of the run's measurement noise (1: the paper's, 0: none).
-    pub noise_scale: f64,
-    /// Identify the torso online beside the controller (`control::identify`).
-    pub identify: Option<crate::control::identify::IdentifySettings>,
     /// The small probing motion for the identification's excitation.
     pub probe: Option<crate::sim::closed_loop::Probe>,
     /// A torso to press on instead of the run's environment (rest pose: the motion's start).
@@ -55,20 +36,9 @@ impl RunRequest {
         Self {
             run,
             trajectory: None,
-            controller,
-            seed: 1,
-            dt: None,
-            substeps: 1,
-            perturbation: 0.3,
-            inertial_perturbation: None,
-            perturbation_form: PerturbationForm::Symmetric,
-            environment: EnvironmentChange::NONE,
-            kalman: KalmanForm::PerAxis,
+            settings: RunSettings::new(controller),
             reference: RunDReference::Paper,
-            stop_at_contact_limit: true,
             parameters: Vec::new(),
-            noise_scale: 1.0,
-            identify: None,
             probe: None,
             torso: None,
         }
@@ -131,57 +101,56 @@ pub fn parameter_specs(req: &RunRequest) -> Result<Vec<crate::control::ParamSpec
 
 /// Build the scenario and the controller of `req` (its parameters set and checked).
 pub fn prepare(req: &RunRequest) -> Result<Prepared, String> {
-    if req.substeps == 0 {
-        return Err("substeps must be at least 1".into());
+    let set = &req.settings;
+    set.check()?;
+    let choice_of = |design| crate::control::registry::Choice {
+        name: set.controller.name(),
+        kind: set.controller,
+        design,
+    };
+    if choice_of(set.design).machine_only() {
+        return Err(format!(
+            "{} with the {:?} design is a form of the whole machine: a single SGP's run takes its per-SGP form",
+            set.controller, set.design
+        ));
     }
-    let mut sc = scenario(req.run, req.seed);
+    let mut sc = scenario(req.run, set.seed);
     if let Some(t) = &req.trajectory {
         sc.trajectory = t.clone();
         sc.duration = t.duration();
     }
-    if let Some(dt) = req.dt {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(format!("control period dt = {dt} s must be positive"));
-        }
-        sc.dt = dt;
-    }
-    sc.substeps = req.substeps;
-    if !(req.noise_scale.is_finite() && req.noise_scale >= 0.0) {
-        return Err(format!(
-            "noise scale {} must be finite and not negative",
-            req.noise_scale
-        ));
-    }
-    sc.noise.pose *= req.noise_scale;
-    sc.noise.twist *= req.noise_scale;
-    sc.noise.wrench *= req.noise_scale;
-    sc.kalman.form = req.kalman;
+    sc.dt = set.dt_or(sc.dt);
+    sc.substeps = set.substeps;
+    sc.noise.pose *= set.noise_scale;
+    sc.noise.twist *= set.noise_scale;
+    sc.noise.wrench *= set.noise_scale;
+    sc.kalman.form = set.kalman;
     if let Some(t) = &req.torso {
         sc.environment = crate::sim::plant::EnvironmentModel::Torso(t.clone());
     }
-    req.environment.apply(&mut sc.environment)?;
-    sc.identify = req.identify;
+    set.environment.apply(&mut sc.environment)?;
+    sc.identify = set.identify;
     sc.probe = req.probe;
-    sc.contact_limit.stop = req.stop_at_contact_limit;
+    sc.contact_limit.stop = set.stop_at_contact_limit;
     let model = perturb_model(
         &sc.sgp,
         &Perturbation {
-            kinematic: req.perturbation,
-            inertial: req.inertial_perturbation.unwrap_or(req.perturbation),
-            seed: req.seed,
-            form: req.perturbation_form,
+            kinematic: set.perturbation,
+            inertial: set.inertial(),
+            seed: set.seed,
+            form: set.perturbation_form,
         },
     )?;
     let mut desired = ic_gains(req.run);
     let presets = crate::control::registry::Presets {
         impedance: desired,
         mraic: mraic_gains(req.run, req.reference),
-        identify: req.identify.unwrap_or_default(),
+        identify: set.identify.unwrap_or_default(),
     };
     // MRAIC's reference model, for the plots of em (the preset's, before any parameter).
     let reference =
-        (req.controller == ControllerKind::MRAIC).then_some((presets.mraic.am, presets.mraic.bm));
-    let mut controller = req
+        (set.controller == ControllerKind::MRAIC).then_some((presets.mraic.am, presets.mraic.bm));
+    let mut controller = set
         .controller
         .build(model, &presets)
         .map_err(|e| e.to_string())?;
@@ -190,7 +159,7 @@ pub fn prepare(req: &RunRequest) -> Result<Prepared, String> {
             .set_parameter(name, *value)
             .map_err(|e| format!("{}: {e}", controller.name()))?;
     }
-    if req.controller == ControllerKind::IC {
+    if set.controller == ControllerKind::IC {
         // The desired impedance is IC's own gains, as set.
         for spec in controller.parameters() {
             for (prefix, slot) in [

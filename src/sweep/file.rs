@@ -249,22 +249,21 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
         Some(p) => src.choice(p, "base.perturbation_form", "form", &PERTURBATION_FORMS)?,
         None => Default::default(),
     };
+    let mut run = crate::sim::settings::RunSettings::new(controller);
+    run.design = crate::sim::machine_runs::MachineDesign::per_sgp(coupled);
+    run.seed = b.seed.unwrap_or(1);
+    run.dt = positive(&b.dt, "base.dt")?;
+    run.stop_at_contact_limit = b.stop_at_contact_limit.unwrap_or(true);
+    if let Some(v) = &b.perturbation {
+        run.perturbation = src.finite(v, "base.perturbation")?;
+    }
+    if let Some(v) = &b.inertial_perturbation {
+        run.inertial_perturbation = Some(src.finite(v, "base.inertial_perturbation")?);
+    }
+    run.perturbation_form = perturbation_form;
+    run.noise_scale = not_negative(&b.noise_scale, "base.noise_scale", 1.0)?;
     let settings = Settings {
-        controller,
-        coupled,
-        seed: b.seed.unwrap_or(1),
-        dt: positive(&b.dt, "base.dt")?,
-        stop_at_contact_limit: b.stop_at_contact_limit.unwrap_or(true),
-        perturbation: match &b.perturbation {
-            Some(v) => src.finite(v, "base.perturbation")?,
-            None => 0.3,
-        },
-        inertial_perturbation: match &b.inertial_perturbation {
-            Some(v) => Some(src.finite(v, "base.inertial_perturbation")?),
-            None => None,
-        },
-        perturbation_form,
-        noise_scale: not_negative(&b.noise_scale, "base.noise_scale", 1.0)?,
+        run,
         gains: b
             .gains
             .iter()

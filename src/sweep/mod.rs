@@ -24,8 +24,6 @@ use crate::model::machine::{Exoskeleton, MachineTrajectory};
 use crate::model::trajectory::Trajectory;
 use crate::sim::machine_runs::MachineRun;
 use crate::sim::noise::SplitMix64;
-use crate::sim::perturb::PerturbationForm;
-use crate::sim::request::ControllerKind;
 use crate::sim::runs::PaperRun;
 
 /// The sweep format this build reads.
@@ -93,17 +91,10 @@ impl Base {
 /// The settings every run shares unless a dimension varies them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Settings {
-    pub controller: ControllerKind,
-    /// The machine's coupled computed torque (`ic-coupled`, `mraic-coupled`).
-    pub coupled: bool,
-    pub seed: u64,
-    /// Control period (s); `None` keeps the base's.
-    pub dt: Option<f64>,
-    pub stop_at_contact_limit: bool,
-    pub perturbation: f64,
-    pub inertial_perturbation: Option<f64>,
-    pub perturbation_form: PerturbationForm,
-    pub noise_scale: f64,
+    /// The controller and its design (the machine's coupled computed torque for `ic-coupled`,
+    /// `mraic-coupled`), seed, period (`None` keeps the base's), model error, noise and limit of
+    /// every run, before a dimension varies them.
+    pub run: crate::sim::settings::RunSettings,
     /// Gains set on every run before the varied ones (by the controller's names).
     pub gains: Vec<(String, f64)>,
 }

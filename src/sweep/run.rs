@@ -7,9 +7,11 @@ use super::table::{Cell, Column, Kind};
 use super::{Base, Parameter, Sweep, Value, Values};
 use crate::model::sgp::Sgp;
 use crate::sim::closed_loop::{RunError, Sample, simulate};
+use crate::sim::machine_runs::MachineDesign;
 use crate::sim::machine_runs::{MachineRunRequest, prepare_machine, prepare_machine_on};
-use crate::sim::plant::{EnvironmentChange, PlantError};
+use crate::sim::plant::PlantError;
 use crate::sim::request::{RunRequest, prepare};
+use crate::sim::settings::RunSettings;
 
 /// The axes' names in column names, x y z alpha beta gamma.
 pub const AXES: [&str; 6] = ["x", "y", "z", "alpha", "beta", "gamma"];
@@ -17,14 +19,10 @@ pub const AXES: [&str; 6] = ["x", "y", "z", "alpha", "beta", "gamma"];
 /// A point's settings, whichever base it runs on: what run `i` of the sweep is, exactly.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PointSettings {
-    pub seed: u64,
-    /// The law and whether its computed torque is the machine's.
-    pub controller: (crate::sim::request::ControllerKind, bool),
+    /// The base's settings with the point's values set (its inertial perturbation always
+    /// given).
+    pub settings: RunSettings,
     pub controller_name: String,
-    pub kinematic: f64,
-    pub inertial: f64,
-    pub noise_scale: f64,
-    pub environment: EnvironmentChange,
     /// The base's gains, then the varied ones, in order (a later one wins).
     pub gains: Vec<(String, f64)>,
 }
@@ -37,21 +35,19 @@ pub fn point_settings(sweep: &Sweep, i: u64) -> PointSettings {
 
 fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
     let s = &sweep.settings;
-    let name_of = |kind, coupled| {
+    let name_of = |set: &RunSettings| {
+        let coupled = set.design == MachineDesign::PerSgpCoupled;
         crate::control::registry::per_sgp_table()
             .iter()
-            .find(|(_, c)| *c == (kind, coupled))
+            .find(|(_, c)| *c == (set.controller, coupled))
             .map(|(n, _)| n.to_string())
             .unwrap_or_default()
     };
+    let mut settings = s.run;
+    settings.inertial_perturbation = Some(settings.inertial());
     let mut p = PointSettings {
-        seed: s.seed,
-        controller: (s.controller, s.coupled),
-        controller_name: name_of(s.controller, s.coupled),
-        kinematic: s.perturbation,
-        inertial: s.inertial_perturbation.unwrap_or(s.perturbation),
-        noise_scale: s.noise_scale,
-        environment: EnvironmentChange::NONE,
+        controller_name: name_of(&settings),
+        settings,
         gains: s.gains.clone(),
     };
     let (mut both, mut kin, mut inert) = (None, None, None);
@@ -64,7 +60,7 @@ fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
         };
         match &d.parameter {
             Parameter::Seed => {
-                p.seed = match v {
+                p.settings.seed = match v {
                     Value::Seed(s) => s,
                     _ => x as u64,
                 }
@@ -72,10 +68,10 @@ fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
             Parameter::Perturbation => both = Some(x),
             Parameter::KinematicPerturbation => kin = Some(x),
             Parameter::InertialPerturbation => inert = Some(x),
-            Parameter::NoiseScale => p.noise_scale = x,
-            Parameter::TorsoStiffnessScale => p.environment.stiffness_scale = x,
-            Parameter::TorsoDampingScale => p.environment.damping_scale = x,
-            Parameter::ContactOffsetMm => p.environment.plane_offset_m = x * 1e-3,
+            Parameter::NoiseScale => p.settings.noise_scale = x,
+            Parameter::TorsoStiffnessScale => p.settings.environment.stiffness_scale = x,
+            Parameter::TorsoDampingScale => p.settings.environment.damping_scale = x,
+            Parameter::ContactOffsetMm => p.settings.environment.plane_offset_m = x * 1e-3,
             Parameter::Controller => {
                 if let (Value::Label(i), Values::Labels(names)) = (v, &d.values) {
                     let name = &names[i];
@@ -83,7 +79,8 @@ fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
                         .iter()
                         .find(|(n, _)| *n == name)
                     {
-                        p.controller = *c;
+                        p.settings.controller = c.0;
+                        p.settings.design = MachineDesign::per_sgp(c.1);
                         p.controller_name = name.clone();
                     }
                 }
@@ -91,8 +88,9 @@ fn settings_of(sweep: &Sweep, values: &[(usize, Value)]) -> PointSettings {
             Parameter::Gain(name) => p.gains.push((name.clone(), x)),
         }
     }
-    p.kinematic = kin.or(both).unwrap_or(p.kinematic);
-    p.inertial = inert.or(both).unwrap_or(p.inertial);
+    let set = &mut p.settings;
+    set.perturbation = kin.or(both).unwrap_or(set.perturbation);
+    set.inertial_perturbation = inert.or(both).or(set.inertial_perturbation);
     p
 }
 
@@ -103,22 +101,15 @@ fn single_request(sweep: &Sweep, p: &PointSettings) -> Result<RunRequest, String
     else {
         unreachable!("single-SGP request of a machine base")
     };
-    if p.controller.1 {
+    if p.settings.design == MachineDesign::PerSgpCoupled {
         return Err("a coupled controller needs the machine".into());
     }
-    let mut req = RunRequest::new(*run, p.controller.0);
+    let mut req = RunRequest::new(*run, p.settings.controller);
     req.trajectory = trajectory.clone();
-    req.seed = p.seed;
-    req.dt = sweep.settings.dt;
-    req.perturbation = p.kinematic;
-    req.inertial_perturbation = Some(p.inertial);
-    req.perturbation_form = sweep.settings.perturbation_form;
-    req.environment = p.environment;
-    req.stop_at_contact_limit = sweep.settings.stop_at_contact_limit;
+    req.settings = p.settings;
     req.parameters = p.gains.clone();
-    req.noise_scale = p.noise_scale;
     // The variable impedance follows the torso it identifies, on the probing motion.
-    if req.controller.entry().identifies {
+    if req.settings.controller.entry().identifies {
         req.probe = Some(crate::sim::closed_loop::Probe::default_probe());
     }
     Ok(req)
@@ -130,22 +121,12 @@ fn machine_request(sweep: &Sweep, p: &PointSettings) -> Result<MachineRunRequest
         Base::Session { .. } => crate::sim::machine_runs::MachineRun::M,
         Base::Paper { .. } => unreachable!("machine request of a single-SGP base"),
     };
-    let mut req = MachineRunRequest::new(run, p.controller.0);
-    req.design = crate::sim::machine_runs::MachineDesign::per_sgp(p.controller.1);
-    req.seed = p.seed;
+    let mut req = MachineRunRequest::new(run, p.settings.controller);
+    req.settings = p.settings;
     // The rings' variable impedance follows the torso it identifies, on the rings' probe.
-    if req.controller.entry().identifies {
+    if req.settings.controller.entry().identifies {
         req.probe = Some(crate::sim::machine_loop::machine_default_probe());
     }
-    if let Some(dt) = sweep.settings.dt {
-        req.dt = dt;
-    }
-    req.perturbation = p.kinematic;
-    req.inertial_perturbation = Some(p.inertial);
-    req.perturbation_form = sweep.settings.perturbation_form;
-    req.torso = p.environment;
-    req.noise_scale = p.noise_scale;
-    req.stop_at_contact_limit = sweep.settings.stop_at_contact_limit;
     if let Base::Machine { correction, .. } = &sweep.base {
         req.correction = *correction;
     }
@@ -409,7 +390,7 @@ pub fn run_row(sweep: &Sweep, i: u64) -> Vec<Cell> {
     let p = settings_of(sweep, &values);
     let mut row = Vec::with_capacity(160);
     row.push(Cell::U64(i));
-    row.push(Cell::U64(p.seed));
+    row.push(Cell::U64(p.settings.seed));
     row.push(Cell::Str(Some(p.controller_name.clone())));
     for (d, v) in sweep.dimensions.iter().zip(&point) {
         if !matches!(d.parameter, Parameter::Seed | Parameter::Controller) {
