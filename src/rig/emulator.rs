@@ -346,9 +346,10 @@ impl RigSim {
                     self.tau = tau;
                     // A stroke end: the rig's limit switch stops that SGP's limbs; it holds
                     // where it was, with no force.
-                    for (k, sgp) in ex.sgps.iter().enumerate() {
-                        let l = inverse_kinematics(sgp, &self.state.machine.pose[k]).length;
-                        if sgp.outside_stroke(&l, 0.0).is_some() {
+                    let (_, outside) =
+                        crate::sim::stages::stroke_check(ex, &self.state.machine.pose);
+                    for (k, e) in outside.iter().enumerate() {
+                        if e.is_some() {
                             limit = true;
                             self.state.machine.pose[k] = before.machine.pose[k];
                             self.state.machine.twist[k] = Twist::default();

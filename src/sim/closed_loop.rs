@@ -5,13 +5,13 @@
 
 use super::noise::SplitMix64;
 use super::plant::{EnvironmentModel, Plant, PlantError};
+use super::stages::{ContactWatch, Reading, SgpTick, sense};
 use crate::control::identify::{IdentifySettings, TorsoEstimate, TorsoIdentifier};
 use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
-use crate::control::{ControlError, ControlInput, Controller, tracking_error};
-use crate::model::pose::{Pose, Twist, Vec3, Vec6};
+use crate::control::{ControlError, Controller};
+use crate::model::pose::{Pose, Twist, Vec6};
 use crate::model::sgp::Sgp;
 use crate::model::trajectory::Trajectory;
-use nalgebra::UnitQuaternion;
 use std::fmt;
 
 /// Measurement noise: value + scale * u, u uniform in [0, 1) as in the paper (`centered` false)
@@ -302,6 +302,16 @@ impl fmt::Display for RunError {
 
 impl std::error::Error for RunError {}
 
+impl RunError {
+    /// The controller's model could not be evaluated at `t` (a singular or unreachable pose).
+    pub fn control_dynamics(t: f64, e: crate::model::dynamics::DynamicsError) -> Self {
+        Self::Control {
+            t,
+            source: ControlError::Dynamics(e),
+        }
+    }
+}
+
 /// The samples of a run, and how it ended. A run that stops keeps the samples up to the stop.
 #[derive(Clone, Debug)]
 pub struct RunResult {
@@ -316,33 +326,6 @@ pub struct RunResult {
     pub contact_force_limit: f64,
     /// The torso's online estimate at each sample (empty without identification).
     pub identified: Vec<TorsoEstimate>,
-}
-
-pub(crate) fn noisy_pose(pose: &Pose, s: &Vec6, rng: &mut SplitMix64, centered: bool) -> Pose {
-    let mut u = || {
-        if centered {
-            rng.unit() - 0.5
-        } else {
-            rng.unit()
-        }
-    };
-    let dp = Vec3::new(s[0] * u(), s[1] * u(), s[2] * u());
-    let dr = Vec3::new(s[3] * u(), s[4] * u(), s[5] * u());
-    Pose {
-        position: pose.position + dp,
-        rotation: UnitQuaternion::from_scaled_axis(dr) * pose.rotation,
-    }
-}
-
-pub(crate) fn noisy(v: &Vec6, s: &Vec6, rng: &mut SplitMix64, centered: bool) -> Vec6 {
-    Vec6::from_fn(|k, _| {
-        v[k] + s[k]
-            * if centered {
-                rng.unit() - 0.5
-            } else {
-                rng.unit()
-            }
-    })
 }
 
 /// Number of control ticks of a scenario.
@@ -399,58 +382,46 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
     let mut samples = Vec::with_capacity(n);
     let mut identified = Vec::with_capacity(if identifier.is_some() { n } else { 0 });
     let dt = scenario.dt;
-    let noise = &scenario.noise;
     let mut error = None;
     let mut last_tau = [0.0; 6];
-    let (mut limit_ticks, mut limit_first) = (0u64, None);
+    let mut watch = ContactWatch::new(scenario.contact_limit);
     for k in 0..n {
         let t = k as f64 * dt;
         let mut desired = scenario.trajectory.sample(t);
         if let Some(p) = &scenario.probe {
             p.apply(&mut desired, t);
         }
-        let truth = plant.state;
-        let fe = match plant.wrench(&last_tau) {
-            Ok(f) => f,
+        let truth = match plant.wrench(&last_tau) {
+            Ok(wrench) => Reading {
+                pose: plant.state.pose,
+                twist: plant.state.twist,
+                wrench,
+            },
             Err(source) => {
                 error = Some(RunError::Plant { t, source });
                 break;
             }
         };
-        let pose_m = noisy_pose(&truth.pose, &noise.pose, &mut rng, noise.centered);
-        let twist_m = Twist::from_vector(&noisy(
-            &truth.twist.to_vector(),
-            &noise.twist,
-            &mut rng,
-            noise.centered,
-        ));
-        let fm = noisy(&fe, &noise.wrench, &mut rng, noise.centered);
-        let em = controller.diagnostics().em;
-        let input = ControlInput {
+        let tick = SgpTick {
             t,
-            dt,
             desired: &desired,
-            pose: &pose_m,
-            twist: &twist_m,
-            wrench: &fm,
-            planned_wrench: Vec6::zeros(),
+            truth,
+            sensed: sense(&truth, &scenario.noise, &mut rng),
+            em: controller.diagnostics().em,
         };
-        let command = match controller.step(&input) {
+        let command = match controller.step(&tick.sensed.input(t, dt, &desired, Vec6::zeros())) {
             Ok(c) => c,
             Err(source) => {
                 error = Some(RunError::Control { t, source });
                 break;
             }
         };
-        let (e_m, e_d_m) = tracking_error(&desired, &pose_m, &twist_m);
-        kalman.update(&e_m, &e_d_m, &fm, dt);
+        tick.estimate(&mut kalman, dt);
         if let Some(idf) = identifier.as_mut() {
-            idf.update(&pose_m.to_xyz_angles(), &twist_m.to_vector(), &fm, dt);
+            let s = &tick.sensed;
+            idf.update(&s.pose.to_xyz_angles(), &s.twist.to_vector(), &s.wrench, dt);
             identified.push(idf.estimate());
         }
-        let (e, _) = tracking_error(&desired, &truth.pose, &truth.twist);
-        let d = controller.diagnostics();
-        let (kal_md, kal_cd, kal_kd) = kalman.estimate();
         let contact = plant.in_contact();
         // The last tick records the state at the end; no force is applied after it.
         let applied = if k + 1 < n {
@@ -465,37 +436,11 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
             plant.limit(&command).0
         };
         last_tau = applied;
-        samples.push(Sample {
-            t,
-            chi_d: desired.chi,
-            chi: truth.pose.to_xyz_angles(),
-            twist: truth.twist,
-            e,
-            em,
-            fe,
-            tau: applied,
-            a_hat: d.a_hat,
-            b_hat: d.b_hat,
-            c_hat: d.c_hat,
-            kal_md,
-            kal_cd,
-            kal_kd,
-            contact,
-            fm,
-            kd: d.kd,
-            tank_j: d.tank_j,
-        });
-        let contact_force = fe.fixed_rows::<3>(0).norm();
-        if contact_force > scenario.contact_limit.max_force {
-            limit_ticks += 1;
-            limit_first.get_or_insert(t);
-            if scenario.contact_limit.stop && error.is_none() {
-                error = Some(RunError::ContactLimit {
-                    t,
-                    force: contact_force,
-                    limit: scenario.contact_limit.max_force,
-                });
-            }
+        samples.push(tick.sample(&controller.diagnostics(), &kalman, contact, applied));
+        if let Some(stop) = watch.observe(truth.wrench.fixed_rows::<3>(0).norm(), t)
+            && error.is_none()
+        {
+            error = Some(stop);
         }
         if error.is_some() {
             break;
@@ -506,8 +451,8 @@ pub fn simulate(scenario: &Scenario, controller: &mut dyn Controller) -> RunResu
         saturations: plant.saturations,
         error,
         wall_time_s: started.elapsed().as_secs_f64(),
-        contact_limit_ticks: limit_ticks,
-        contact_limit_first_s: limit_first,
+        contact_limit_ticks: watch.ticks,
+        contact_limit_first_s: watch.first,
         contact_force_limit: scenario.contact_limit.max_force,
         identified,
     }

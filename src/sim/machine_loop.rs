@@ -8,17 +8,16 @@
 
 use super::closed_loop::{
     ContactLimit, NoiseModel, PROBE_MAX_AMPLITUDE_M, Probe, RunError, Sample, add_translation,
-    noisy, noisy_pose,
 };
 use super::noise::SplitMix64;
 use super::plant::PlantError;
+use super::stages::{ContactWatch, Reading, SgpTick, first_outside, sense, stroke_check};
 pub use crate::control::identify::ring_chi;
 use crate::control::identify::{IdentifySettings, LevelInertia, RingsIdentifier, TorsoEstimate};
 use crate::control::kalman::{ImpedanceEstimator, KalmanSettings};
 use crate::control::ring_impedance::{MachineControlInput, MachineController};
-use crate::control::{ControlInput, Controller, Diagnostics, tracking_error};
+use crate::control::{Controller, Diagnostics};
 use crate::model::coupled_torso::CoupledTorso;
-use crate::model::kinematics::inverse_kinematics;
 use crate::model::machine::{Exoskeleton, MachineTrajectory, chain_motion, chain_velocities};
 use crate::model::machine_integrator::{
     MachineSimState, MassMatrixUpdate, StageStart, rk4_step_from,
@@ -518,6 +517,32 @@ impl MachineControl {
     }
 }
 
+impl MachineRunResult {
+    /// A run with nothing in it yet, under the contact limit `limit_n` (N).
+    pub fn empty(limit_n: f64) -> Self {
+        Self {
+            samples: Vec::new(),
+            saturations: [[0; 6]; 3],
+            error: None,
+            wall_time_s: 0.0,
+            contact_limit_ticks: 0,
+            contact_limit_first_s: None,
+            contact_force_limit: limit_n,
+            identified: Vec::new(),
+        }
+    }
+}
+
+impl MachineControllers<'_> {
+    /// Every controller back to its state at t = 0.
+    pub fn reset(&mut self) {
+        match self {
+            Self::PerSgp(controllers) => controllers.iter_mut().for_each(|c| c.reset()),
+            Self::Rings(c) => c.reset(),
+        }
+    }
+}
+
 /// What controls the machine: one controller per SGP (the decentralised design, with the
 /// scenario's coupled computed torque where it has one), or one controller of the whole machine
 /// (the rings' impedance in {H}: `control::ring_impedance`).
@@ -526,46 +551,20 @@ pub enum MachineControllers<'a> {
     Rings(&'a mut dyn MachineController),
 }
 
-/// The machine's closed loop under `control`, its samples sent where `samples` says.
-pub fn simulate_machine_with(
-    scenario: &MachineScenario,
-    mut control: MachineControllers<'_>,
-    mut samples: Samples<'_>,
-) -> MachineRunResult {
-    let started = std::time::Instant::now();
-    let limit_n = scenario.contact_limit.max_force;
-    let mut out = MachineRunResult {
-        samples: Vec::new(),
-        saturations: [[0; 6]; 3],
-        error: None,
-        wall_time_s: 0.0,
-        contact_limit_ticks: 0,
-        contact_limit_first_s: None,
-        contact_force_limit: limit_n,
-        identified: Vec::new(),
-    };
-    let bad = |out: &mut MachineRunResult, e: String| {
-        out.error = Some((None, RunError::BadSettings(e)));
-    };
+/// What a scenario cannot run with: a period or duration that is not a number of the right
+/// sign, a torso that is not one, a probe out of its bounds.
+fn check_scenario(scenario: &MachineScenario) -> Result<(), String> {
     if !(scenario.dt.is_finite() && scenario.dt > 0.0) {
-        bad(
-            &mut out,
-            format!("control period must be > 0 s, got {}", scenario.dt),
-        );
-        return out;
+        return Err(format!("control period must be > 0 s, got {}", scenario.dt));
     }
     if !(scenario.duration.is_finite() && scenario.duration >= 0.0) {
-        bad(
-            &mut out,
-            format!("duration must be >= 0 s, got {}", scenario.duration),
-        );
-        return out;
+        return Err(format!(
+            "duration must be >= 0 s, got {}",
+            scenario.duration
+        ));
     }
-    if let Some(t) = &scenario.torso
-        && let Err(e) = t.validate()
-    {
-        bad(&mut out, e);
-        return out;
+    if let Some(t) = &scenario.torso {
+        t.validate()?;
     }
     if let Some(e) = scenario
         .probe
@@ -573,20 +572,269 @@ pub fn simulate_machine_with(
         .flatten()
         .find_map(|p| p.check().err())
     {
-        bad(&mut out, e);
-        return out;
+        return Err(e);
     }
-    let mut identifier = match scenario
+    Ok(())
+}
+
+/// A machine run's failure: the SGP it came from (None: the machine's) and what it was.
+type MachineStop = (Option<usize>, RunError);
+
+/// What one tick of the machine's loop knows before its controllers step: the chain, the
+/// torso's forces, each SGP's desired point and planned wrench.
+struct MachineTickStart {
+    chain: crate::model::machine::ChainMotion,
+    forces: Option<crate::model::coupled_torso::TorsoForces>,
+    points: [TrajectoryPoint; 3],
+    planned: [Vec6; 3],
+}
+
+impl MachineTickStart {
+    /// At time `t` and `state`, each SGP's base `base_rest` (in {H}) turning the probe's offset.
+    fn at(
+        scenario: &MachineScenario,
+        state: &MachineSimState,
+        torso: Option<&CoupledTorso>,
+        base_rest: &[Pose; 3],
+        t: f64,
+    ) -> Self {
+        let ex = &scenario.machine;
+        let chain = chain_motion(ex, &state.machine, &[Accel::default(); 3]);
+        let rings = [chain.rings[1], chain.rings[2], chain.rings[3]];
+        let forces = torso.map(|tr| tr.forces(&rings, &state.torso));
+        let probe = scenario.probe.map(|p| p.map(|p| p.offset(t)));
+        let points = std::array::from_fn(|k| {
+            let mut d = desired(scenario, k, t);
+            if let Some(q) = &probe {
+                add_ring_probe(&mut d, k, q, &base_rest[k]);
+            }
+            d
+        });
+        let planned = scenario
+            .planned_wrench
+            .as_ref()
+            .map_or([Vec6::zeros(); 3], |p| p.at(t));
+        Self {
+            chain,
+            forces,
+            points,
+            planned,
+        }
+    }
+
+    /// Each SGP's tick: its desired point, truth, reading and its reference model's error
+    /// before the step (per-SGP controllers; none for the rings').
+    fn ticks(
+        &self,
+        t: f64,
+        truth: &[Reading; 3],
+        sensed: &[Reading; 3],
+        control: &MachineControllers<'_>,
+    ) -> [SgpTick<'_>; 3] {
+        std::array::from_fn(|k| SgpTick {
+            t,
+            desired: &self.points[k],
+            truth: truth[k],
+            sensed: sensed[k],
+            em: match control {
+                MachineControllers::PerSgp(c) => c[k].diagnostics().em,
+                MachineControllers::Rings(_) => Vec6::zeros(),
+            },
+        })
+    }
+
+    fn on_torso(&self) -> [Vec6; 3] {
+        self.forces.map_or([Vec6::zeros(); 3], |f| f.on_torso)
+    }
+
+    /// **Sense**: each SGP's truth (its pose, twist and the wrench its ring exerts on the torso,
+    /// at O_Bk, in {A_k}) and its reading.
+    fn sense(
+        &self,
+        state: &MachineSimState,
+        noise: &NoiseModel,
+        rng: &mut SplitMix64,
+    ) -> ([Reading; 3], [Reading; 3]) {
+        let on_torso = self.on_torso();
+        let truth: [Reading; 3] = std::array::from_fn(|k| Reading {
+            pose: state.machine.pose[k],
+            twist: state.machine.twist[k],
+            wrench: rotate_wrench(&self.chain.base[k].rotation.inverse(), &on_torso[k]),
+        });
+        let mut sensed = truth;
+        for (s, tr) in sensed.iter_mut().zip(&truth) {
+            *s = sense(tr, noise, rng);
+        }
+        (truth, sensed)
+    }
+}
+
+/// **Control**: the three SGPs' commanded forces from what was sensed, and the controllers'
+/// state after the step: each SGP's controller, or the rings' controller of the whole machine
+/// on the rings' motion and wrenches in {H} (`in_h`, made where it or the identification needs
+/// them).
+fn control_stage(
+    control: &mut MachineControllers<'_>,
+    ticks: &[SgpTick<'_>; 3],
+    points: &[TrajectoryPoint; 3],
+    planned: &[Vec6; 3],
+    measured: &crate::model::machine::MachineState,
+    in_h: Option<&[Vec6; 3]>,
+    dt: f64,
+) -> Result<([[f64; 6]; 3], [Diagnostics; 3]), MachineStop> {
+    let t = ticks[0].t;
+    let mut command = [[0.0; 6]; 3];
+    let mut diag = [Diagnostics::default(); 3];
+    match control {
+        MachineControllers::PerSgp(controllers) => {
+            for (k, c) in controllers.iter_mut().enumerate() {
+                let input = ticks[k].sensed.input(t, dt, &points[k], planned[k]);
+                command[k] = c
+                    .step(&input)
+                    .map_err(|source| (Some(k), RunError::Control { t, source }))?;
+            }
+            for (d, c) in diag.iter_mut().zip(controllers.iter()) {
+                *d = c.diagnostics();
+            }
+        }
+        MachineControllers::Rings(c) => {
+            let input = MachineControlInput {
+                t,
+                dt,
+                desired: points,
+                measured,
+                wrench: in_h.expect("made for the rings' controller"),
+            };
+            command = c
+                .step(&input)
+                .map_err(|source| (None, RunError::Control { t, source }))?;
+            diag = c.diagnostics();
+        }
+    }
+    Ok((command, diag))
+}
+
+/// The identification at each ring takes each ring's motion in {H} from the measured poses of
+/// the SGPs below it, and its measured wrench in {H}: its estimate after.
+fn identify_stage(
+    id: &mut RingsIdentifier,
+    measured: &crate::model::machine::ChainMotion,
+    wrench_h: &[Vec6; 3],
+    ring_rest: &[Pose; 4],
+    dt: f64,
+) -> [TorsoEstimate; 3] {
+    let chi = std::array::from_fn(|k| ring_chi(&measured.rings[k + 1].pose, &ring_rest[k + 1]));
+    let rate = std::array::from_fn(|k| measured.rings[k + 1].twist.to_vector());
+    id.update(&chi, &rate, wrench_h, dt);
+    id.estimate()
+}
+
+/// The machine's state as its sensors read it: each SGP's sensed pose and twist.
+fn measured_state(
+    truth: &crate::model::machine::MachineState,
+    sensed: &[Reading; 3],
+) -> crate::model::machine::MachineState {
+    let mut m = *truth;
+    for (k, s) in sensed.iter().enumerate() {
+        m.pose[k] = s.pose;
+        m.twist[k] = s.twist;
+    }
+    m
+}
+
+/// **Clamp**: each of the 18 forces to its actuator's +-max_force (a non-finite command gives
+/// 0), each limited one counted.
+fn clamp_stage(
+    ex: &Exoskeleton,
+    command: &[[f64; 6]; 3],
+    saturations: &mut [[u64; 6]; 3],
+) -> [[f64; 6]; 3] {
+    std::array::from_fn(|k| {
+        let (applied, limited) = ex.sgps[k].actuator.limit(&command[k]);
+        for (count, l) in saturations[k].iter_mut().zip(limited) {
+            *count += u64::from(l);
+        }
+        applied
+    })
+}
+
+/// The identification at each ring a scenario asks for, made for its torso and probe.
+fn scenario_identifier(scenario: &MachineScenario) -> Result<Option<RingsIdentifier>, String> {
+    scenario
         .identify
         .map(|s| {
             let held = held_rings(scenario);
             rings_identifier(s, scenario.torso.as_ref(), scenario.probe.as_ref(), &held)
         })
         .transpose()
+}
+
+/// **Integrate**: the machine and its torso over one control period, in `substeps` RK4 steps,
+/// the first from the chain and the torso's terms already made at the tick's state; then
+/// **check** the strokes: the limbs' lengths after, or the first SGP with a limb past its end.
+fn integrate_stage(
+    scenario: &MachineScenario,
+    torso: &mut Option<CoupledTorso>,
+    state: &MachineSimState,
+    start: &MachineTickStart,
+    tau: &[[f64; 6]; 3],
+    t: f64,
+) -> Result<(MachineSimState, [[f64; 6]; 3]), MachineStop> {
+    let first = &StageStart {
+        chain: start.chain,
+        on_torso: start.on_torso(),
+        u_dd: start.forces.map_or([Vec6::zeros(); 3], |f| f.u_dd),
+    };
+    let substeps = scenario.substeps.max(1);
+    let h = scenario.dt / substeps as f64;
+    let mut state = *state;
+    for i in 0..substeps {
+        if let Some(tr) = torso.as_mut() {
+            tr.time = t + i as f64 * h;
+        }
+        state = rk4_step_from(
+            &scenario.machine,
+            torso.as_ref(),
+            &state,
+            (i == 0).then_some(first),
+            tau,
+            h,
+            scenario.mass_update,
+        )
+        .map_err(|e| {
+            (
+                None,
+                RunError::Plant {
+                    t: t + scenario.dt,
+                    source: PlantError::Dynamics(e),
+                },
+            )
+        })?;
+    }
+    let (lengths, outside) = stroke_check(&scenario.machine, &state.machine.pose);
+    if let Some((k, e)) = first_outside(&outside) {
+        let source = PlantError::stroke_end(e);
+        let t = t + scenario.dt;
+        return Err((Some(k), RunError::Plant { t, source }));
+    }
+    Ok((state, lengths))
+}
+
+/// The machine's closed loop under `control`, its samples sent where `samples` says: each tick
+/// the stages of `sim::stages` (sense, control, estimate, record, clamp, integrate, check) over
+/// the three SGPs and the torso.
+pub fn simulate_machine_with(
+    scenario: &MachineScenario,
+    mut control: MachineControllers<'_>,
+    mut samples: Samples<'_>,
+) -> MachineRunResult {
+    let started = std::time::Instant::now();
+    let mut out = MachineRunResult::empty(scenario.contact_limit.max_force);
+    let mut identifier = match check_scenario(scenario).and_then(|_| scenario_identifier(scenario))
     {
         Ok(i) => i,
         Err(e) => {
-            bad(&mut out, e);
+            out.error = Some((None, RunError::BadSettings(e)));
             return out;
         }
     };
@@ -602,12 +850,8 @@ pub fn simulate_machine_with(
     };
     let mut kalman: [ImpedanceEstimator; 3] =
         std::array::from_fn(|_| ImpedanceEstimator::new(scenario.kalman));
-    match &mut control {
-        MachineControllers::PerSgp(controllers) => controllers.iter_mut().for_each(|c| c.reset()),
-        MachineControllers::Rings(c) => c.reset(),
-    }
+    control.reset();
     let mut rng = SplitMix64::new(scenario.noise.seed);
-    let noise = &scenario.noise;
     let n = machine_tick_count(scenario);
     if matches!(samples, Samples::Keep) {
         out.samples.reserve_exact(n);
@@ -616,189 +860,66 @@ pub fn simulate_machine_with(
         out.identified.reserve_exact(n);
     }
     let dt = scenario.dt;
-    let substeps = scenario.substeps.max(1);
+    let mut watch = ContactWatch::new(scenario.contact_limit);
     // The limbs' lengths at the tick's state: the stroke check's after each step.
-    let mut lengths: [[f64; 6]; 3] =
-        std::array::from_fn(|k| inverse_kinematics(&ex.sgps[k], &state.machine.pose[k]).length);
+    let (mut lengths, _) = stroke_check(ex, &state.machine.pose);
     for tick in 0..n {
         let t = tick as f64 * dt;
         if let Some(tr) = torso_now.as_mut() {
             tr.time = t;
         }
-        let torso = torso_now.as_ref();
-        let chain = chain_motion(ex, &state.machine, &[Accel::default(); 3]);
-        let rings = [chain.rings[1], chain.rings[2], chain.rings[3]];
-        let forces = torso.map(|tr| tr.forces(&rings, &state.torso));
-        let probe = scenario.probe.map(|p| p.map(|p| p.offset(t)));
-        let on_torso = forces.map_or([Vec6::zeros(); 3], |f| f.on_torso);
-        let pads = forces.map_or([[0.0; 6]; 3], |f| f.pads);
-        let mut command = [[0.0; 6]; 3];
-        let mut measured = state.machine;
-        let mut measured_wrench = [Vec6::zeros(); 3];
-        let mut desired_accel = [Accel::default(); 3];
-        let points: [TrajectoryPoint; 3] = std::array::from_fn(|k| {
-            let mut d = desired(scenario, k, t);
-            if let Some(q) = &probe {
-                add_ring_probe(&mut d, k, q, &base_rest[k]);
-            }
-            d
-        });
-        let mut em = [Vec6::zeros(); 3];
-        let planned = scenario
-            .planned_wrench
-            .as_ref()
-            .map_or([Vec6::zeros(); 3], |p| p.at(t));
-        for k in 0..3 {
-            desired_accel[k] = points[k].accel;
-            let (pose, twist) = (state.machine.pose[k], state.machine.twist[k]);
-            // The wrench ring k exerts on the torso, at O_Bk, in {A_k} (what SGP k's controller
-            // and its Kalman estimate take as F_e).
-            let fe = rotate_wrench(&chain.base[k].rotation.inverse(), &on_torso[k]);
-            let pose_m = noisy_pose(&pose, &noise.pose, &mut rng, noise.centered);
-            let twist_m = Twist::from_vector(&noisy(
-                &twist.to_vector(),
-                &noise.twist,
-                &mut rng,
-                noise.centered,
-            ));
-            let fm = noisy(&fe, &noise.wrench, &mut rng, noise.centered);
-            measured.pose[k] = pose_m;
-            measured.twist[k] = twist_m;
-            measured_wrench[k] = fm;
-            if let MachineControllers::PerSgp(controllers) = &mut control {
-                em[k] = controllers[k].diagnostics().em;
-                let input = ControlInput {
-                    t,
-                    dt,
-                    desired: &points[k],
-                    pose: &pose_m,
-                    twist: &twist_m,
-                    wrench: &fm,
-                    planned_wrench: planned[k],
-                };
-                match controllers[k].step(&input) {
-                    Ok(c) => command[k] = c,
-                    Err(source) => {
-                        out.error = Some((Some(k), RunError::Control { t, source }));
-                        break;
-                    }
-                }
-            }
-        }
-        if out.error.is_some() {
-            break;
-        }
+        let start = MachineTickStart::at(scenario, &state, torso_now.as_ref(), &base_rest, t);
+        let (truth, sensed) = start.sense(&state, &scenario.noise, &mut rng);
+        let ticks = start.ticks(t, &truth, &sensed, &control);
+        let measured = measured_state(&state.machine, &sensed);
         // The rings in {H} at the measured poses, and the measured wrenches turned from {A_k}
         // (as measured) into {H}: what the rings' controller and the identification take.
         let measured_chain = (matches!(control, MachineControllers::Rings(_))
             || identifier.is_some())
         .then(|| chain_velocities(ex, &measured));
         let wrench_h: Option<[Vec6; 3]> = measured_chain.as_ref().map(|m| {
-            std::array::from_fn(|k| rotate_wrench(&m.base[k].rotation, &measured_wrench[k]))
+            std::array::from_fn(|k| rotate_wrench(&m.base[k].rotation, &sensed[k].wrench))
         });
-        let mut diag = [Diagnostics::default(); 3];
-        match &mut control {
-            MachineControllers::PerSgp(controllers) => {
-                for k in 0..3 {
-                    diag[k] = controllers[k].diagnostics();
-                }
+        let (mut command, diag) = match control_stage(
+            &mut control,
+            &ticks,
+            &start.points,
+            &start.planned,
+            &measured,
+            wrench_h.as_ref(),
+            dt,
+        ) {
+            Ok(c) => c,
+            Err(e) => {
+                out.error = Some(e);
+                break;
             }
-            MachineControllers::Rings(c) => {
-                let in_h = wrench_h.expect("made for the rings' controller");
-                let input = MachineControlInput {
-                    t,
-                    dt,
-                    desired: &points,
-                    measured: &measured,
-                    wrench: &in_h,
-                };
-                match c.step(&input) {
-                    Ok(f) => command = f,
-                    Err(source) => {
-                        out.error = Some((None, RunError::Control { t, source }));
-                        break;
-                    }
-                }
-                diag = c.diagnostics();
-            }
-        }
-        let mut tick_samples = [Sample::default(); 3];
-        for k in 0..3 {
-            let d = &points[k];
-            let (pose, twist) = (state.machine.pose[k], state.machine.twist[k]);
-            let (pose_m, twist_m, fm) = (measured.pose[k], measured.twist[k], measured_wrench[k]);
-            let fe = rotate_wrench(&chain.base[k].rotation.inverse(), &on_torso[k]);
-            let (e_m, e_d_m) = tracking_error(d, &pose_m, &twist_m);
-            kalman[k].update(&e_m, &e_d_m, &fm, dt);
-            let (e, _) = tracking_error(d, &pose, &twist);
-            let diag = diag[k];
-            let (kal_md, kal_cd, kal_kd) = kalman[k].estimate();
-            tick_samples[k] = Sample {
-                t,
-                chi_d: d.chi,
-                chi: pose.to_xyz_angles(),
-                twist,
-                e,
-                em: em[k],
-                fe,
-                tau: [0.0; 6],
-                a_hat: diag.a_hat,
-                b_hat: diag.b_hat,
-                c_hat: diag.c_hat,
-                kal_md,
-                kal_cd,
-                kal_kd,
-                contact: torso.is_some(),
-                fm,
-                kd: diag.kd,
-                tank_j: diag.tank_j,
-            };
+        };
+        for (tk, kal) in ticks.iter().zip(kalman.iter_mut()) {
+            tk.estimate(kal, dt);
         }
         if let (Some(id), Some(m), Some(w)) = (identifier.as_mut(), &measured_chain, &wrench_h) {
-            // Each ring's motion in {H} from the measured poses of the SGPs below it, and its
-            // measured wrench in {H}.
-            let chi = std::array::from_fn(|k| ring_chi(&m.rings[k + 1].pose, &ring_rest[k + 1]));
-            let rate = std::array::from_fn(|k| m.rings[k + 1].twist.to_vector());
-            id.update(&chi, &rate, w, dt);
-            out.identified.push(id.estimate());
+            out.identified
+                .push(identify_stage(id, m, w, &ring_rest, dt));
         }
         if let (Some(model), MachineControllers::PerSgp(_)) = (&scenario.coupled, &control) {
-            match coupled_torque(
-                model,
-                &measured,
-                &desired_accel,
-                &measured_wrench,
-                &chain.base,
-                &command,
-            ) {
+            let accel = start.points.map(|p| p.accel);
+            let wrench = sensed.map(|s| s.wrench);
+            let base = &start.chain.base;
+            match coupled_torque(model, &measured, &accel, &wrench, base, &command) {
                 Ok(c) => command = c,
                 Err(e) => {
-                    out.error = Some((
-                        None,
-                        RunError::Control {
-                            t,
-                            source: crate::control::ControlError::Dynamics(e),
-                        },
-                    ));
+                    out.error = Some((None, RunError::control_dynamics(t, e)));
                     break;
                 }
             }
         }
-        // The actuators: each force clamped to +-max_force (a non-finite command gives 0).
-        let mut tau = [[0.0; 6]; 3];
-        for k in 0..3 {
-            let (applied, limited) = ex.sgps[k].actuator.limit(&command[k]);
-            tau[k] = applied;
-            for (count, l) in out.saturations[k].iter_mut().zip(limited) {
-                *count += u64::from(l);
-            }
-        }
-        for (s, tau) in tick_samples.iter_mut().zip(tau) {
-            s.tau = tau;
-        }
+        let tau = clamp_stage(ex, &command, &mut out.saturations);
+        let contact = torso_now.is_some();
+        let pads = start.forces.map_or([[0.0; 6]; 3], |f| f.pads);
         let sample = MachineRunSample {
             t,
-            sgp: tick_samples,
+            sgp: std::array::from_fn(|k| ticks[k].sample(&diag[k], &kalman[k], contact, tau[k])),
             pads,
             lengths,
             torso: state.torso,
@@ -808,76 +929,23 @@ pub fn simulate_machine_with(
             Samples::Observe(f) => f(&sample),
         }
         let peak_pad = pads.iter().flatten().fold(0.0_f64, |m, f| m.max(f.abs()));
-        if peak_pad > limit_n {
-            out.contact_limit_ticks += 1;
-            out.contact_limit_first_s.get_or_insert(t);
-            if scenario.contact_limit.stop {
-                out.error = Some((
-                    None,
-                    RunError::ContactLimit {
-                        t,
-                        force: peak_pad,
-                        limit: limit_n,
-                    },
-                ));
-                break;
-            }
+        if let Some(stop) = watch.observe(peak_pad, t) {
+            out.error = Some((None, stop));
+            break;
         }
         if tick + 1 == n {
             break; // the last tick records the state at the end
         }
-        let h = dt / substeps as f64;
-        // The first stage at the tick's state: the chain and the torso's terms sensed above.
-        let first = StageStart {
-            chain,
-            on_torso,
-            u_dd: forces.map_or([Vec6::zeros(); 3], |f| f.u_dd),
-        };
-        for i in 0..substeps {
-            if let Some(tr) = torso_now.as_mut() {
-                tr.time = t + i as f64 * h;
+        match integrate_stage(scenario, &mut torso_now, &state, &start, &tau, t) {
+            Ok((s, l)) => (state, lengths) = (s, l),
+            Err(e) => {
+                out.error = Some(e);
+                break;
             }
-            match rk4_step_from(
-                ex,
-                torso_now.as_ref(),
-                &state,
-                (i == 0).then_some(&first),
-                &tau,
-                h,
-                scenario.mass_update,
-            ) {
-                Ok(s) => state = s,
-                Err(e) => {
-                    out.error = Some((
-                        None,
-                        RunError::Plant {
-                            t: t + dt,
-                            source: PlantError::Dynamics(e),
-                        },
-                    ));
-                    break;
-                }
-            }
-        }
-        if out.error.is_some() {
-            break;
-        }
-        for (k, sgp) in ex.sgps.iter().enumerate() {
-            lengths[k] = inverse_kinematics(sgp, &state.machine.pose[k]).length;
-            if let (None, Some(e)) = (&out.error, sgp.outside_stroke(&lengths[k], 0.0)) {
-                out.error = Some((
-                    Some(k),
-                    RunError::Plant {
-                        t: t + dt,
-                        source: PlantError::stroke_end(e),
-                    },
-                ));
-            }
-        }
-        if out.error.is_some() {
-            break;
         }
     }
+    out.contact_limit_ticks = watch.ticks;
+    out.contact_limit_first_s = watch.first;
     out.wall_time_s = started.elapsed().as_secs_f64();
     out
 }

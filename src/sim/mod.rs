@@ -17,4 +17,5 @@ pub mod plant;
 pub mod request;
 pub mod runs;
 pub mod settings;
+pub mod stages;
 pub mod summary;
