@@ -9,6 +9,7 @@ use super::machine::{
     Exoskeleton, MachineAccel, MachineState, RingMotion, chain_motion, chain_velocities,
     forward_dynamics_with_mass,
 };
+use super::machine_trajectory::{MachinePoint, MachineTrajectory};
 use super::pose::{Accel, Pose, Twist, Vec3, Vec6, all_finite};
 use nalgebra::{Quaternion, UnitQuaternion};
 
@@ -310,6 +311,37 @@ pub fn torso_step_between(
         }
     }
     s
+}
+
+/// An analysis's step along a prescribed machine trajectory, from its sample `here` (sample `k`,
+/// at `k dt`) to the next: the next sample, its rings at the pads, and the torso's levels there
+/// (advanced from `levels` by [`torso_step_between`] in sub-steps of at most `substep`, the
+/// first stage's accelerations `u_dd` those already made at `here`). The one walk of the
+/// machine's inverse-dynamics analysis and of a plan check's.
+pub fn torso_to_next(
+    ex: &Exoskeleton,
+    torso: &CoupledTorso,
+    trajectory: &MachineTrajectory,
+    (here, here_rings): (&MachinePoint, &super::coupled_torso::RingsAtPads),
+    levels: &TorsoState,
+    u_dd: &[Vec6; 3],
+    (k, dt, substep): (usize, f64, f64),
+) -> (MachinePoint, super::coupled_torso::RingsAtPads, TorsoState) {
+    let t = k as f64 * dt;
+    let next = trajectory.sample(ex, (k + 1) as f64 * dt);
+    let next_rings = torso.at_pads(&ring_motion(ex, &next.state));
+    let levels = torso_step_between(
+        torso,
+        levels,
+        u_dd,
+        next_rings.pad_motion(),
+        pads_along(ex, torso, &here.state, here_rings.pad_motion(), |h| {
+            trajectory.sample(ex, t + h).state
+        }),
+        dt,
+        substep,
+    );
+    (next, next_rings, levels)
 }
 
 /// The `pads_at` of [`torso_step_between`] along a motion (`machine_at(t)`, t within the step)

@@ -16,7 +16,7 @@ use crate::model::machine::{
     DRIVEN_RING_NAMES, Exoskeleton, MachineAccel, MachineState, MachineTrajectory, MotionPass,
     motion_pass,
 };
-use crate::model::machine_integrator::{pads_along, ring_motion, torso_step_between};
+use crate::model::machine_integrator::{ring_motion, torso_to_next};
 use crate::model::pose::{Pose, Vec3};
 use crate::sim::limits::LimitWatch;
 use crate::sim::machine_runs::{MachineRun, MachineRunRequest, prepare_machine_on};
@@ -202,20 +202,15 @@ pub fn inverse_dynamics_peaks_within(
         if k + 1 == n {
             break;
         }
-        let next = trajectory.sample(ex, (k + 1) as f64 * ANALYSIS_DT);
-        let next_rings = torso.at_pads(&ring_motion(ex, &next.state));
-        levels = torso_step_between(
+        (p, rings, levels) = torso_to_next(
+            ex,
             torso,
+            trajectory,
+            (&p, &rings),
             &levels,
             &f.u_dd,
-            next_rings.pad_motion(),
-            pads_along(ex, torso, &p.state, rings.pad_motion(), |h| {
-                trajectory.sample(ex, t + h).state
-            }),
-            ANALYSIS_DT,
-            torso_substep,
+            (k, ANALYSIS_DT, torso_substep),
         );
-        (p, rings) = (next, next_rings);
     }
     Ok(peaks)
 }

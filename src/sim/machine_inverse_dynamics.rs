@@ -7,9 +7,7 @@ use super::inverse_dynamics_run::{AnalysisError, AnalysisOptions, sample_count};
 use crate::model::coupled_torso::{CoupledTorso, TorsoState};
 use crate::model::kinematics::{condition_number, jacobian};
 use crate::model::machine::{Exoskeleton, MachineState, MachineTrajectory, inverse_dynamics};
-use crate::model::machine_integrator::{
-    TORSO_SUBSTEP, pads_along, ring_motion, torso_step_between,
-};
+use crate::model::machine_integrator::{TORSO_SUBSTEP, ring_motion, torso_to_next};
 use crate::model::pose::{Twist, Vec6};
 use std::fmt;
 
@@ -103,23 +101,21 @@ pub fn run_machine_inverse_dynamics(
         if k + 1 == n {
             break;
         }
-        let next = trajectory.sample(ex, (k + 1) as f64 * dt);
-        let next_rings = at_pads(&next.state);
-        if let (Some(torso), Some(f), Some(here), Some(to)) = (torso, &forces, &rings, &next_rings)
-        {
-            torso_state = torso_step_between(
-                torso,
-                &torso_state,
-                &f.u_dd,
-                to.pad_motion(),
-                pads_along(ex, torso, &p.state, here.pad_motion(), |h| {
-                    trajectory.sample(ex, t + h).state
-                }),
-                dt,
-                TORSO_SUBSTEP,
-            );
+        match (torso, &forces, &rings) {
+            (Some(torso), Some(f), Some(here)) => {
+                let (next, next_rings, levels) = torso_to_next(
+                    ex,
+                    torso,
+                    trajectory,
+                    (&p, here),
+                    &torso_state,
+                    &f.u_dd,
+                    (k, dt, TORSO_SUBSTEP),
+                );
+                (p, rings, torso_state) = (next, Some(next_rings), levels);
+            }
+            _ => p = trajectory.sample(ex, (k + 1) as f64 * dt),
         }
-        (p, rings) = (next, next_rings);
     }
     Ok(out)
 }
