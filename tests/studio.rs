@@ -1085,3 +1085,17 @@ fn the_studio_shows_the_vics_band_and_tank_and_run_ms_identification() {
     let ky: Vec<f64> = kd[1].1.iter().map(|p| p[1]).collect();
     assert!(ky.iter().any(|x| (x - ky[0]).abs() > 1.0), "T7's Kd varies");
 }
+
+/// Every path the studio takes has the desktop's file dialog beside it: the study file (open
+/// and save as), the trajectory, the torso file, the scan, the landmarks and the plan file.
+#[test]
+fn every_path_field_has_a_file_dialog_beside_it() {
+    let mut h = harness(app("ic"));
+    h.run();
+    let browse = h.query_all_by_label("Browse").count();
+    assert_eq!(
+        browse, 6,
+        "study, trajectory, torso file, scan, landmarks, plan"
+    );
+    h.get_by_label("Save as");
+}

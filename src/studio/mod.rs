@@ -4,6 +4,7 @@
 //! thread; the window keeps drawing the last good run until the new one arrives.
 
 mod central;
+pub mod file_dialog;
 mod gains;
 pub mod live;
 mod panels;
@@ -52,9 +53,16 @@ pub struct StudioOptions {
     pub insecure_v1: bool,
 }
 
-/// A labelled path field for an optional file ("the run's own" when empty); true when an edit
-/// was committed (focus left the field).
-fn optional_path_field(ui: &mut egui::Ui, label: &str, path: &mut Option<PathBuf>) -> bool {
+/// A labelled path field for an optional file ("the run's own" when empty), with the desktop's
+/// file dialog beside it; true when an edit was committed (focus left the field, or the dialog
+/// gave a file).
+fn optional_path_field(
+    ui: &mut egui::Ui,
+    label: &str,
+    path: &mut Option<PathBuf>,
+    dialogs: &mut file_dialog::FileDialogs,
+    field: file_dialog::PathField,
+) -> bool {
     let mut text = path
         .as_ref()
         .map(|p| p.display().to_string())
@@ -71,6 +79,11 @@ fn optional_path_field(ui: &mut egui::Ui, label: &str, path: &mut Option<PathBuf
             .labelled_by(l.id);
         if r.lost_focus() {
             *path = (!text.trim().is_empty()).then(|| PathBuf::from(text.trim()));
+            changed = true;
+        }
+        dialogs.button(ui, field);
+        if let Some(p) = dialogs.take_for(field) {
+            *path = Some(p);
             changed = true;
         }
     });
@@ -194,6 +207,8 @@ pub struct StudioApp {
     pub live_save_dir: Option<PathBuf>,
     /// The treatment plan for the study's patient, and its background check.
     pub plan_editor: plan_editor::PlanEditor,
+    /// The desktop's file dialog, at most one open, for the path fields.
+    pub dialogs: file_dialog::FileDialogs,
     /// A sweep's table, its plots, and the run a click opens.
     pub sweeps: sweeps::SweepView,
 }
@@ -270,6 +285,7 @@ impl StudioApp {
             live_specs: Vec::new(),
             live_save_dir: None,
             sweeps: sweeps::SweepView::default(),
+            dialogs: Default::default(),
         };
         app.load_patient();
         app.rerun();
@@ -482,6 +498,11 @@ impl StudioApp {
                 .advance((now - last).as_secs_f64(), scene.duration());
         }
         self.last_frame = Some(now);
+        if self.dialogs.open() {
+            // The dialog's answer comes on its thread: look for it.
+            ui.ctx()
+                .request_repaint_after(std::time::Duration::from_millis(100));
+        }
         if self.transport.playing || self.worker.busy() || self.plan_editor.checking {
             ui.ctx().request_repaint();
         }
@@ -514,7 +535,7 @@ impl StudioApp {
             egui::Window::new("Sweep")
                 .open(&mut open)
                 .default_size([720.0, 520.0])
-                .show(ui.ctx(), |ui| row = self.sweeps.ui(ui));
+                .show(ui.ctx(), |ui| row = self.sweeps.ui(ui, &mut self.dialogs));
             self.sweeps.open = open;
             if let Some(row) = row {
                 self.open_sweep_run(row);
@@ -556,7 +577,18 @@ impl StudioApp {
             let l = ui.label("file");
             ui.add(egui::TextEdit::singleline(&mut self.file_path).desired_width(220.0))
                 .labelled_by(l.id);
-            if ui.button("Open study").clicked() {
+            self.dialogs.button(ui, file_dialog::PathField::OpenStudy);
+            let mut open = false;
+            if let Some(p) = self.dialogs.take_for(file_dialog::PathField::OpenStudy) {
+                self.file_path = p.display().to_string();
+                open = true;
+            }
+            let mut save = false;
+            if let Some(p) = self.dialogs.take_for(file_dialog::PathField::SaveStudy) {
+                self.file_path = p.display().to_string();
+                save = true;
+            }
+            if ui.button("Open study").clicked() || open {
                 let path = PathBuf::from(&self.file_path);
                 match Study::load(&path) {
                     Ok(s) => {
@@ -568,13 +600,14 @@ impl StudioApp {
                     Err(e) => self.message = e,
                 }
             }
-            if ui.button("Save study").clicked() {
+            if ui.button("Save study").clicked() || save {
                 let path = PathBuf::from(&self.file_path);
                 self.message = match self.study.save(&path) {
                     Ok(()) => format!("saved {}", path.display()),
                     Err(e) => e,
                 };
             }
+            self.dialogs.button(ui, file_dialog::PathField::SaveStudy);
             if ui.button("Export CSV").clicked() {
                 self.message =
                     self.export_csv(&PathBuf::from(&self.file_path).with_extension("csv"));
@@ -724,7 +757,13 @@ impl StudioApp {
                     .changed();
             }
         });
-        changed |= optional_path_field(ui, "trajectory", &mut self.study.run.trajectory);
+        changed |= optional_path_field(
+            ui,
+            "trajectory",
+            &mut self.study.run.trajectory,
+            &mut self.dialogs,
+            file_dialog::PathField::Trajectory,
+        );
         changed |= ui
             .add(egui::Slider::new(&mut self.study.run.seed, 0..=1000).text("seed"))
             .changed();
@@ -749,23 +788,43 @@ impl StudioApp {
                     .changed();
             });
         });
-        changed |= optional_path_field(ui, "torso file", &mut self.study.run.torso_file);
+        changed |= optional_path_field(
+            ui,
+            "torso file",
+            &mut self.study.run.torso_file,
+            &mut self.dialogs,
+            file_dialog::PathField::TorsoFile,
+        );
         ui.separator();
         ui.label("patient");
         let mut scan = self.study.patient.scan.display().to_string();
         let mut lm = self.study.patient.landmarks.display().to_string();
-        let a = ui.horizontal(|ui| {
-            let l = ui.label("scan");
-            ui.add(egui::TextEdit::singleline(&mut scan).desired_width(220.0))
-                .labelled_by(l.id)
-        });
-        let b = ui.horizontal(|ui| {
-            let l = ui.label("landmarks");
-            ui.add(egui::TextEdit::singleline(&mut lm).desired_width(190.0))
-                .labelled_by(l.id)
-        });
-        let (a, b) = (a.inner, b.inner);
-        if (a.lost_focus() || b.lost_focus())
+        let dialogs = &mut self.dialogs;
+        let mut chosen = false;
+        let mut field = |ui: &mut egui::Ui, label: &str, text: &mut String, width, which| {
+            ui.horizontal(|ui| {
+                let l = ui.label(label);
+                let r = ui
+                    .add(egui::TextEdit::singleline(text).desired_width(width))
+                    .labelled_by(l.id);
+                dialogs.button(ui, which);
+                if let Some(p) = dialogs.take_for(which) {
+                    *text = p.display().to_string();
+                    chosen = true;
+                }
+                r
+            })
+            .inner
+        };
+        let a = field(ui, "scan", &mut scan, 160.0, file_dialog::PathField::Scan);
+        let b = field(
+            ui,
+            "landmarks",
+            &mut lm,
+            130.0,
+            file_dialog::PathField::Landmarks,
+        );
+        if (a.lost_focus() || b.lost_focus() || chosen)
             && (scan != self.study.patient.scan.display().to_string()
                 || lm != self.study.patient.landmarks.display().to_string())
         {

@@ -397,7 +397,12 @@ impl StudioApp {
             let l = ui.label("plan file");
             ui.add(egui::TextEdit::singleline(&mut e.path).desired_width(140.0))
                 .labelled_by(l.id);
-            if ui.button("Open plan").clicked() {
+            self.dialogs.button(ui, super::file_dialog::PathField::Plan);
+            let chosen = self.dialogs.take_for(super::file_dialog::PathField::Plan);
+            if let Some(p) = &chosen {
+                e.path = p.display().to_string();
+            }
+            if ui.button("Open plan").clicked() || chosen.is_some() {
                 e.open();
             }
             if ui.button("Save plan").clicked() {

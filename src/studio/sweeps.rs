@@ -142,14 +142,24 @@ impl SweepView {
         best.1
     }
 
-    /// The window's contents; returns the row to open when a point was clicked.
-    pub fn ui(&mut self, ui: &mut egui::Ui) -> Option<usize> {
+    /// The window's contents (its table's path with the desktop's dialog beside it); returns
+    /// the row to open when a point was clicked.
+    pub fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        dialogs: &mut super::file_dialog::FileDialogs,
+    ) -> Option<usize> {
         let mut open_row = None;
         ui.horizontal(|ui| {
             let l = ui.label("table");
             ui.add(egui::TextEdit::singleline(&mut self.path).desired_width(260.0))
                 .labelled_by(l.id);
-            if ui.button("Open table").clicked() {
+            dialogs.button(ui, super::file_dialog::PathField::SweepTable);
+            let chosen = dialogs.take_for(super::file_dialog::PathField::SweepTable);
+            if let Some(p) = &chosen {
+                self.path = p.display().to_string();
+            }
+            if ui.button("Open table").clicked() || chosen.is_some() {
                 let path = std::path::PathBuf::from(self.path.trim());
                 if let Err(e) = self.load(&path) {
                     self.message = e;
