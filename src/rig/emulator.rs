@@ -263,7 +263,9 @@ impl RigSim {
         );
     }
 
-    /// One control tick: sense, control, act, step the machine; returns the telemetry.
+    /// One control tick: the watchdog and the ramp, **control** (each SGP's controller on what
+    /// the rig senses, the coupled computed torque), **clamp** and **integrate** (with the
+    /// stroke ends' limit switches), and the telemetry of the new state; returns the telemetry.
     pub fn tick(&mut self) -> Telemetry {
         let dt = TICK_US as f64 * 1e-6;
         let t = self.now_us as f64 * 1e-6;
@@ -281,7 +283,28 @@ impl RigSim {
         } else {
             1.0
         };
-        let mut limit = false;
+        let command = self.control_stage(t, dt, active);
+        let mut limit = self.act_stage(&command, dt);
+        let mut telemetry = self.telemetry_stage(&mut limit);
+        telemetry.status = (self.enabled as u8 * status::ENABLED)
+            | (limit as u8 * status::LIMIT_REACHED)
+            | (self.watchdog_tripped as u8 * status::WATCHDOG_TRIPPED)
+            | (self.estop as u8 * status::EMERGENCY_STOP)
+            | (self.target_clamped as u8 * status::TARGET_CLAMPED);
+        self.now_us += TICK_US;
+        if self.log.len() < self.log.capacity() {
+            self.log.push((self.now_us, self.truth));
+        }
+        if self.torso_log.len() < self.torso_log.capacity() {
+            self.torso_log.push((self.now_us, self.state.torso));
+        }
+        telemetry
+    }
+
+    /// **Control**: each SGP's controller on its pose and its ring's pads' wrench as the rig
+    /// senses them (nothing where the rig is not enabled, and zero force from a step that
+    /// fails), then the coupled computed torque where the set-point asks for it.
+    fn control_stage(&mut self, t: f64, dt: f64, active: bool) -> [[f64; 6]; 3] {
         // The torso's clock (its variation: a step, a drift, breathing).
         self.machine.torso.time = t;
         let probe = self.probe.offsets(&self.probes, t);
@@ -328,6 +351,14 @@ impl RigSim {
             )
             .unwrap_or([[0.0; 6]; 3]);
         }
+        command
+    }
+
+    /// **Clamp** each command (scaled by the ramp) to the actuators' limit, then **integrate**
+    /// the machine over the tick, an SGP at a stroke end held where it was with no force (the
+    /// rig's limit switch); whether a limit was reached.
+    fn act_stage(&mut self, command: &[[f64; 6]; 3], dt: f64) -> bool {
+        let mut limit = false;
         let mut tau = [[0.0; 6]; 3];
         for k in 0..3 {
             let scaled = command[k].map(|c| c * self.ramp);
@@ -364,6 +395,13 @@ impl RigSim {
                 }
             }
         }
+        limit
+    }
+
+    /// The telemetry of the state now: each limb's stroke through the potentiometer's
+    /// calibration (its faults applied), each actuator's duty, each pad's force through the FSR
+    /// curve; `limit` set where a pad is over its limit.
+    fn telemetry_stage(&mut self, limit: &mut bool) -> Telemetry {
         self.truth = self.state.machine.pose;
         let ex = &self.machine.exoskeleton;
         let chain = chain_motion(ex, &self.state.machine, &[Accel::default(); 3]);
@@ -412,21 +450,9 @@ impl RigSim {
                 telemetry.contact_n[ch] = read as f32;
                 self.pad_reading[ch] = read;
                 if f.abs() > PAD_LIMIT_N {
-                    limit = true;
+                    *limit = true;
                 }
             }
-        }
-        telemetry.status = (self.enabled as u8 * status::ENABLED)
-            | (limit as u8 * status::LIMIT_REACHED)
-            | (self.watchdog_tripped as u8 * status::WATCHDOG_TRIPPED)
-            | (self.estop as u8 * status::EMERGENCY_STOP)
-            | (self.target_clamped as u8 * status::TARGET_CLAMPED);
-        self.now_us += TICK_US;
-        if self.log.len() < self.log.capacity() {
-            self.log.push((self.now_us, self.truth));
-        }
-        if self.torso_log.len() < self.torso_log.capacity() {
-            self.torso_log.push((self.now_us, self.state.torso));
         }
         telemetry
     }
