@@ -69,14 +69,6 @@ fn controller_parser() -> impl clap::builder::TypedValueParser<Value = Controlle
 }
 
 impl ControllerChoice {
-    /// The control law, and whether its computed torque is the machine's.
-    pub fn kind(self) -> (crate::sim::request::ControllerKind, bool) {
-        (
-            self.0.kind,
-            self.0.design == crate::sim::machine_runs::MachineDesign::PerSgpCoupled,
-        )
-    }
-
     /// How it is laid over the machine (`vic` on the machine is the rings').
     pub fn design(self) -> crate::sim::machine_runs::MachineDesign {
         self.0.design
@@ -693,7 +685,7 @@ pub(super) fn machine_outcome(
                 ClosedLoopRun::D => MachineRun::Paper(PaperRun::D),
             };
             let choice = spec.required_controller()?;
-            let mut req = MachineRunRequest::new(run, choice.kind().0);
+            let mut req = MachineRunRequest::new(run, choice.0.kind);
             req.settings.design = choice.design();
             req.settings.seed = spec.seed;
             req.settings.perturbation = spec.perturbation;

@@ -127,6 +127,13 @@ pub enum MachineDesign {
 }
 
 impl MachineDesign {
+    /// Whether `kind` laid so is a machine's form only (a coupled computed torque, or the
+    /// rings' impedance of a law that has a per-SGP form too), which a single SGP's run cannot
+    /// take.
+    pub fn machine_only(self, kind: ControllerKind) -> bool {
+        self == Self::PerSgpCoupled || (self == Self::Rings && !kind.0.machine_rings_only)
+    }
+
     /// One per SGP, coupled or not.
     pub fn per_sgp(coupled: bool) -> Self {
         if coupled {
@@ -147,11 +154,9 @@ pub struct Choice {
 }
 
 impl Choice {
-    /// Whether it is a machine's form only (a coupled computed torque or the rings'
-    /// impedance), which a single SGP's run cannot take.
+    /// Whether it is a machine's form only, which a single SGP's run cannot take.
     pub fn machine_only(&self) -> bool {
-        self.design == MachineDesign::PerSgpCoupled
-            || (self.design == MachineDesign::Rings && !self.kind.0.machine_rings_only)
+        self.design.machine_only(self.kind)
     }
 }
 

@@ -661,10 +661,8 @@ impl MachineTickStart {
             twist: state.machine.twist[k],
             wrench: rotate_wrench(&self.chain.base[k].rotation.inverse(), &on_torso[k]),
         });
-        let mut sensed = truth;
-        for (s, tr) in sensed.iter_mut().zip(&truth) {
-            *s = sense(tr, noise, rng);
-        }
+        // from_fn calls in order: SGP1's noise is drawn first, as the runs' numbers need.
+        let sensed = std::array::from_fn(|k| sense(&truth[k], noise, rng));
         (truth, sensed)
     }
 }

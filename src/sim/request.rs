@@ -103,12 +103,7 @@ pub fn parameter_specs(req: &RunRequest) -> Result<Vec<crate::control::ParamSpec
 pub fn prepare(req: &RunRequest) -> Result<Prepared, String> {
     let set = &req.settings;
     set.check()?;
-    let choice_of = |design| crate::control::registry::Choice {
-        name: set.controller.name(),
-        kind: set.controller,
-        design,
-    };
-    if choice_of(set.design).machine_only() {
+    if set.design.machine_only(set.controller) {
         return Err(format!(
             "{} with the {:?} design is a form of the whole machine: a single SGP's run takes its per-SGP form",
             set.controller, set.design
