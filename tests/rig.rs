@@ -281,6 +281,7 @@ fn loopback(
             &mut rig,
             faults,
             seconds,
+            1.0,
         )
         .unwrap()
     });
@@ -962,7 +963,6 @@ fn the_software_rig_is_the_coupled_machine_moving_one_sgp_loads_its_neighbours()
 /// 2-core machine, more than a tenth of a millisecond, so at 10x the rig fell behind the
 /// host's 0.45 s and tripped when the host left (2 runs in 3, before this change as after).
 fn an_accelerated_rig_sends_every_tick_in_a_fifth_of_the_time_without_tripping_the_watchdog() {
-    use scolio_studio::rig::emulator::run_at;
     use scolio_studio::rig::host::run_live_on;
     let rig_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let host = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -970,7 +970,7 @@ fn an_accelerated_rig_sends_every_tick_in_a_fifth_of_the_time_without_tripping_t
     let emulator = std::thread::spawn(move || {
         let mut rig = RigSim::new(3);
         let t0 = std::time::Instant::now();
-        let report = run_at(
+        let report = run(
             &rig_socket,
             host_addr,
             &paired(),

@@ -355,7 +355,7 @@ pub(super) fn studio_command(_: &StudioArgs) -> Result<(), String> {
 }
 
 pub(super) fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String> {
-    use crate::rig::emulator::{LinkFaults, RigSim, SensorFaults, run_at};
+    use crate::rig::emulator::{LinkFaults, RigSim, SensorFaults, run};
     let p = |name: &str, v: f64| {
         if (0.0..=1.0).contains(&v) {
             Ok(v)
@@ -430,7 +430,7 @@ pub(super) fn rig_emulator_command(args: &RigEmulatorArgs) -> Result<(), String>
     if !(args.speed.is_finite() && (0.01..=100.0).contains(&args.speed)) {
         return Err(format!("--speed {} must be in [0.01, 100]", args.speed));
     }
-    let report = run_at(
+    let report = run(
         &socket,
         args.peer,
         &security,

@@ -357,6 +357,51 @@ pub fn parse_coupled_torso(
             ),
         ));
     }
+    let rest = rest_centres(&src, spine)?;
+    let rib = at_least(&src, &spine.rib_cage_factor, "spine.rib_cage_factor", false)?;
+    let in_vivo = at_least(&src, &spine.in_vivo_factor, "spine.in_vivo_factor", false)?;
+    let segments = segment_stiffness(&src, &f.segment)?;
+    let driven: Vec<&str> = f.level.iter().map(|l| l.name.get_ref().as_str()).collect();
+    let chain = SpineChain::new(
+        rest,
+        segments,
+        rib,
+        in_vivo,
+        [driven[0], driven[1], driven[2]],
+    )
+    .map_err(|e| {
+        let (span, key) = match &e {
+            spine_chain::ChainError::Segment(j, _) => {
+                (Some(f.segment[*j].name.span()), format!("segment[{j}]"))
+            }
+            spine_chain::ChainError::Rest(_) => {
+                (Some(spine.vertebrae.span()), "spine.vertebrae".into())
+            }
+            spine_chain::ChainError::Driven(_) => (None, "level".into()),
+        };
+        src.error(span, &key, e.to_string())
+    })?;
+    let levels = f
+        .level
+        .iter()
+        .enumerate()
+        .map(|(k, l)| torso_level(&src, k, l))
+        .collect::<Result<Vec<_>, _>>()?;
+    let levels: [TorsoLevel; 3] = levels.try_into().expect("three levels");
+    let mut torso = CoupledTorso::new(levels, chain, ring_rest);
+    torso.spine_damping_s = at_least(&src, &spine.damping_s, "spine.damping_s", true)?;
+    if let Some(p) = &spine.strap_preload_n {
+        torso.strap_preload_n = at_least(&src, p, "spine.strap_preload_n", true)?;
+    }
+    torso.validate().map_err(|e| src.error(None, "level", e))?;
+    if let Some(v) = &f.variation {
+        torso.variation = super::torso_toml::variation(&src, v)?;
+    }
+    Ok(torso)
+}
+
+/// `[spine] vertebrae`: the rest centres of C7..S1 in {H}, all finite.
+fn rest_centres(src: &Source, spine: &SpineToml) -> Result<[Vec3; 19], FileError> {
     let rest_list = spine.vertebrae.get_ref();
     if rest_list.len() != VERTEBRAE.len() {
         return Err(src.error(
@@ -380,10 +425,14 @@ pub fn parse_coupled_torso(
         }
         rest[i] = Vec3::from(*c);
     }
-    let rib = at_least(&src, &spine.rib_cage_factor, "spine.rib_cage_factor", false)?;
-    let in_vivo = at_least(&src, &spine.in_vivo_factor, "spine.in_vivo_factor", false)?;
+    Ok(rest)
+}
+
+/// The `[[segment]]` tables in the chain's order (T1-T2 first): each a diagonal `stiffness` or a
+/// full `matrix`.
+fn segment_stiffness(src: &Source, segment: &[SegmentToml]) -> Result<[Mat6; SEGMENTS], FileError> {
     let mut segments = [Mat6::zeros(); SEGMENTS];
-    for (j, seg) in f.segment.iter().enumerate() {
+    for (j, seg) in segment.iter().enumerate() {
         let key = |n: &str| format!("segment[{j}].{n}");
         let name = spine_chain::segment_name(j);
         if seg.name.get_ref() != &name {
@@ -397,7 +446,7 @@ pub fn parse_coupled_torso(
             ));
         }
         segments[j] = match (&seg.stiffness, &seg.matrix) {
-            (Some(d), None) => Mat6::from_diagonal(&non_negative6(&src, d, &key("stiffness"))?),
+            (Some(d), None) => Mat6::from_diagonal(&non_negative6(src, d, &key("stiffness"))?),
             (None, Some(m)) => {
                 let rows = m.get_ref();
                 if let Some((r, _)) = rows
@@ -422,78 +471,49 @@ pub fn parse_coupled_torso(
             }
         };
     }
-    let driven: Vec<&str> = f.level.iter().map(|l| l.name.get_ref().as_str()).collect();
-    let chain = SpineChain::new(
-        rest,
-        segments,
-        rib,
-        in_vivo,
-        [driven[0], driven[1], driven[2]],
-    )
-    .map_err(|e| {
-        let (span, key) = match &e {
-            spine_chain::ChainError::Segment(j, _) => {
-                (Some(f.segment[*j].name.span()), format!("segment[{j}]"))
-            }
-            spine_chain::ChainError::Rest(_) => {
-                (Some(spine.vertebrae.span()), "spine.vertebrae".into())
-            }
-            spine_chain::ChainError::Driven(_) => (None, "level".into()),
-        };
-        src.error(span, &key, e.to_string())
-    })?;
-    let mut levels = Vec::with_capacity(3);
-    for (k, l) in f.level.iter().enumerate() {
-        let key = |n: &str| format!("level[{k}].{n}");
-        let inertia = src.finite3(&l.inertia, &key("inertia"))?;
-        if let Some(i) = inertia.iter().position(|x| *x <= 0.0) {
+    Ok(segments)
+}
+
+/// One `[[level]]` table (a driven vertebra's ring: mass, inertia, pads).
+fn torso_level(src: &Source, k: usize, l: &LevelToml) -> Result<TorsoLevel, FileError> {
+    let key = |n: &str| format!("level[{k}].{n}");
+    let inertia = src.finite3(&l.inertia, &key("inertia"))?;
+    if let Some(i) = inertia.iter().position(|x| *x <= 0.0) {
+        return Err(src.error(
+            Some(l.inertia.span()),
+            &format!("{}[{i}]", key("inertia")),
+            "must be > 0",
+        ));
+    }
+    let mut pads = Vec::with_capacity(l.pad.len());
+    let mut areas = Vec::with_capacity(l.pad.len());
+    for (j, p) in l.pad.iter().enumerate() {
+        let pk = |n: &str| format!("level[{k}].pad[{j}].{n}");
+        let d = Vec3::from(src.finite3(&p.direction, &pk("direction"))?);
+        if d.norm() < 1e-9 {
             return Err(src.error(
-                Some(l.inertia.span()),
-                &format!("{}[{i}]", key("inertia")),
-                "must be > 0",
+                Some(p.direction.span()),
+                &pk("direction"),
+                "must not be zero",
             ));
         }
-        let mut pads = Vec::with_capacity(l.pad.len());
-        let mut areas = Vec::with_capacity(l.pad.len());
-        for (j, p) in l.pad.iter().enumerate() {
-            let pk = |n: &str| format!("level[{k}].pad[{j}].{n}");
-            let d = Vec3::from(src.finite3(&p.direction, &pk("direction"))?);
-            if d.norm() < 1e-9 {
-                return Err(src.error(
-                    Some(p.direction.span()),
-                    &pk("direction"),
-                    "must not be zero",
-                ));
-            }
-            pads.push(Pad {
-                point: Vec3::from(src.finite3(&p.point, &pk("point"))?),
-                direction: d.normalize(),
-                stiffness: at_least(&src, &p.stiffness, &pk("stiffness"), true)?,
-                damping: at_least(&src, &p.damping, &pk("damping"), true)?,
-                mass: 0.0,
-            });
-            areas.push(at_least(&src, &p.area_cm2, &pk("area_cm2"), false)? * 1e-4);
-        }
-        levels.push(TorsoLevel {
-            name: l.name.get_ref().clone(),
-            centre: Vec3::zeros(),
-            mass: at_least(&src, &l.mass, &key("mass"), false)?,
-            inertia: Vec3::from(inertia),
-            pads,
-            pad_area_m2: areas,
+        pads.push(Pad {
+            point: Vec3::from(src.finite3(&p.point, &pk("point"))?),
+            direction: d.normalize(),
+            stiffness: at_least(src, &p.stiffness, &pk("stiffness"), true)?,
+            damping: at_least(src, &p.damping, &pk("damping"), true)?,
+            mass: 0.0,
         });
+        areas.push(at_least(src, &p.area_cm2, &pk("area_cm2"), false)? * 1e-4);
     }
-    let levels: [TorsoLevel; 3] = levels.try_into().expect("three levels");
-    let mut torso = CoupledTorso::new(levels, chain, ring_rest);
-    torso.spine_damping_s = at_least(&src, &spine.damping_s, "spine.damping_s", true)?;
-    if let Some(p) = &spine.strap_preload_n {
-        torso.strap_preload_n = at_least(&src, p, "spine.strap_preload_n", true)?;
-    }
-    torso.validate().map_err(|e| src.error(None, "level", e))?;
-    if let Some(v) = &f.variation {
-        torso.variation = super::torso_toml::variation(&src, v)?;
-    }
-    Ok(torso)
+    Ok(TorsoLevel {
+        name: l.name.get_ref().clone(),
+        centre: Vec3::zeros(),
+        mass: at_least(src, &l.mass, &key("mass"), false)?,
+        inertia: Vec3::from(inertia),
+        pads,
+        pad_area_m2: areas,
+    })
 }
 
 pub fn load_coupled_torso(path: &Path, ring_rest: [Pose; 3]) -> Result<CoupledTorso, FileError> {

@@ -32,6 +32,7 @@ pub(super) struct VariationToml {
     step_at_s: Option<Spanned<f64>>,
     step_fraction: Option<Spanned<f64>>,
     step_rise_s: Option<Spanned<f64>>,
+    /// Every stiffness x (1 + drift_per_min t / 60 s): a slow linear drift, at least -1.
     drift_per_min: Option<Spanned<f64>>,
     /// Breathing: the rest pose moves along a direction of {A}.
     breathing_amplitude_mm: Option<Spanned<f64>>,

@@ -3,9 +3,34 @@
 //! closed form of `dynamics` (eqs 1-17) is checked; it never uses M, C or G.
 
 use super::dynamics::DynamicsError;
-use super::kinematics::{inverse_kinematics, jacobian};
-use super::pose::{Accel, Pose, Twist, Vec3, Vec6};
-use super::sgp::Sgp;
+use super::kinematics::{Limbs, inverse_kinematics, jacobian};
+use super::pose::{Accel, Mat3, Pose, Twist, Vec3, Vec6};
+use super::sgp::{Limb, Sgp};
+
+/// What both body-by-body formulations read at a pose: the limbs, the platform's inertia about
+/// its centre of mass in {A} (R I R^T), the limb's bodies, their summed transverse inertia, and
+/// gravity.
+struct BodiesAt<'a> {
+    limbs: Limbs,
+    inertia_a: Mat3,
+    limb: &'a Limb,
+    transverse: f64,
+    g: Vec3,
+}
+
+impl<'a> BodiesAt<'a> {
+    fn new(sgp: &'a Sgp, pose: &Pose) -> Self {
+        let r = pose.rotation_matrix();
+        let (it1, it2) = sgp.body_transverse_inertia();
+        Self {
+            limbs: inverse_kinematics(sgp, pose),
+            inertia_a: r * sgp.platform_inertia * r.transpose(),
+            limb: &sgp.limb,
+            transverse: it1 + it2,
+            g: sgp.gravity,
+        }
+    }
+}
 
 /// Velocities of one limb's bodies.
 #[derive(Clone, Copy, Debug)]
@@ -47,12 +72,9 @@ impl Energy {
 /// Energy of each body from its own velocity: platform 1/2 m v^2 + 1/2 w.I_A w; cylinder (centre
 /// a_i + c1 s_i) and piston (centre x_i - c2 s_i) translate and turn at the limb's rate s x s_dot.
 pub fn mechanical_energy(sgp: &Sgp, pose: &Pose, twist: &Twist) -> Energy {
-    let limbs = inverse_kinematics(sgp, pose);
-    let r = pose.rotation_matrix();
-    let inertia_a = r * sgp.platform_inertia * r.transpose();
-    let lb = &sgp.limb;
-    let (it1, it2) = sgp.body_transverse_inertia();
-    let g = sgp.gravity;
+    let at = BodiesAt::new(sgp, pose);
+    let (limbs, inertia_a, lb, transverse, g) =
+        (&at.limbs, at.inertia_a, at.limb, at.transverse, at.g);
     let mut kinetic = 0.5 * sgp.platform_mass * twist.linear.norm_squared()
         + 0.5 * twist.angular.dot(&(inertia_a * twist.angular));
     let mut potential = -sgp.platform_mass * g.dot(&pose.position);
@@ -63,7 +85,7 @@ pub fn mechanical_energy(sgp: &Sgp, pose: &Pose, twist: &Twist) -> Energy {
         let v2 = m.x_dot - m.s_dot * lb.piston_com;
         kinetic += 0.5 * lb.cylinder_mass * v1.norm_squared()
             + 0.5 * lb.piston_mass * v2.norm_squared()
-            + 0.5 * (it1 + it2) * omega_limb.norm_squared();
+            + 0.5 * transverse * omega_limb.norm_squared();
         let r1 = sgp.base_joints[i] + m.s * lb.cylinder_com;
         let r2 = limbs.joint[i] - m.s * lb.piston_com;
         potential -= lb.cylinder_mass * g.dot(&r1) + lb.piston_mass * g.dot(&r2);
@@ -82,12 +104,9 @@ pub fn inverse_dynamics_newton_euler(
     accel: &Accel,
     external: &Vec6,
 ) -> Result<[f64; 6], DynamicsError> {
-    let limbs = inverse_kinematics(sgp, pose);
-    let r = pose.rotation_matrix();
-    let inertia_a = r * sgp.platform_inertia * r.transpose();
-    let lb = &sgp.limb;
-    let (it1, it2) = sgp.body_transverse_inertia();
-    let g = sgp.gravity;
+    let at = BodiesAt::new(sgp, pose);
+    let (limbs, inertia_a, lb, transverse, g) =
+        (&at.limbs, at.inertia_a, at.limb, at.transverse, at.g);
     let (w, w_dot, v_dot) = (twist.angular, accel.angular, accel.linear);
     // Platform: what the limbs and the surroundings must supply.
     let force = sgp.platform_mass * (v_dot - g);
@@ -106,7 +125,7 @@ pub fn inverse_dynamics_newton_euler(
         // Moment about A_i of the limb's inertia and weight: l s x f = h.
         let h = (s * lb.cylinder_com).cross(&(lb.cylinder_mass * (a1 - g)))
             + (s * (l - lb.piston_com)).cross(&(lb.piston_mass * (a2 - g)))
-            + alpha_limb * (it1 + it2);
+            + alpha_limb * transverse;
         let f_perp = -s.cross(&h) / l;
         let f_axial = lb.piston_mass * (a2 - g).dot(&s);
         // Force of the platform on the limb, without the actuator's share: f_i = f0_i - tau_i s_i.
@@ -114,7 +133,7 @@ pub fn inverse_dynamics_newton_euler(
         let m0 = arm.cross(&f0);
         rhs += Vec6::new(f0.x, f0.y, f0.z, m0.x, m0.y, m0.z);
     }
-    let tau = jacobian(&limbs)
+    let tau = jacobian(limbs)
         .transpose()
         .lu()
         .solve(&rhs)

@@ -644,84 +644,28 @@ pub fn check_with(
             r
         }
     };
-    let Resolved {
-        moves,
-        meets_target,
-        gap,
-    } = resolved;
+    let moves = resolved.moves;
     let cobb_before = major_cobb(&plan.spine);
     // The vertebrae's Cobb angle, where the torso puts them with the rings at f of the moves.
     let cobb_at = |f: f64| super::vertebrae_cobb(&plan.machine, &plan.torso, &moves, f);
     let allowed = limit_peaks(&plan.limits).map(|p| p.allowed);
     let kept: &CheckCache = cache;
-    type Analysis = (SessionKey, Result<[LimitWatch; 4], String>);
-    let loop_key = |i: usize| {
-        (
-            (moves, plan.sessions[i]),
-            i,
-            plan.name.clone(),
-            plan.control,
-        )
-    };
-    let one = |i: usize| -> Result<(SessionCheck, Analysis, bool, bool), String> {
-        let session = plan.sessions[i];
-        let key = (moves, session);
-        let loop_key = loop_key(i);
-        let analysis = kept.analyses.iter().find(|(k, _)| *k == key).map(|x| &x.1);
-        let kept_loop = kept.closed_loops.iter().find(|(k, _)| *k == loop_key);
-        let run_loop = depth == Depth::Full && kept_loop.is_none() && wanted();
-        let trajectory = if analysis.is_none() || run_loop {
-            Some(trajectory_of(plan, &moves, &session)?)
-        } else {
-            None
-        };
-        let analyse = analysis.is_none();
-        let analysis = match (analysis, &trajectory) {
-            (Some(a), _) => a.clone(),
-            (None, Some(t)) => inverse_dynamics_peaks(plan, t),
-            (None, None) => unreachable!("a trajectory is made where no analysis is kept"),
-        };
-        let closed_loop = match (kept_loop, &trajectory) {
-            (Some((_, c)), _) => Some(c.clone()),
-            (None, Some(t)) if run_loop => Some(closed_loop(plan, t, &session, i)),
-            _ => None,
-        };
-        let (inverse_dynamics, inverse_dynamics_error) = match &analysis {
-            Ok(p) => (
-                p.iter()
-                    .zip(allowed)
-                    .map(|(p, a)| against(p.clone(), a))
-                    .collect(),
-                None,
-            ),
-            Err(e) => (Vec::new(), Some(e.clone())),
-        };
-        let spine_at_hold = super::spine_at_hold(plan, &moves, session.fraction)?;
-        Ok(SessionCheck {
-            session: i + 1,
-            times: session,
-            cobb_deg: spine_at_hold.cobb_deg,
-            hold_limits: hold_limits(plan, &spine_at_hold, session.ramp_s),
-            pressure_time_kpa_s: spine_at_hold
-                .pad_pressure_kpa
-                .iter()
-                .map(|p| p * session.hold_s)
-                .collect(),
-            spine_at_hold,
-            inverse_dynamics,
-            inverse_dynamics_error,
-            closed_loop: closed_loop.map(|mut c| {
-                c.limits = std::array::from_fn(|j| against(c.limits[j].clone(), allowed[j]));
-                c
-            }),
-        })
-        .map(|s| (s, (key, analysis), analyse, run_loop))
+    let inputs = SessionInputs {
+        plan,
+        moves,
+        depth,
+        wanted,
+        kept,
+        allowed,
     };
     // The sessions on the machine's cores (rayon's pool), in the plan's order.
     let n = plan.sessions.len();
     let results: Vec<_> = {
         use rayon::prelude::*;
-        (0..n).into_par_iter().map(one).collect::<Result<_, _>>()?
+        (0..n)
+            .into_par_iter()
+            .map(|i| check_session(&inputs, i))
+            .collect::<Result<_, _>>()?
     };
     let mut sessions = Vec::with_capacity(n);
     let (mut analyses, mut closed_loops) = (Vec::with_capacity(n), Vec::with_capacity(n));
@@ -729,54 +673,18 @@ pub fn check_with(
         cache.computed.analyses += usize::from(analysed);
         cache.computed.closed_loops += usize::from(looped);
         if let Some(c) = &s.closed_loop {
-            closed_loops.push((loop_key(i), c.clone()));
+            closed_loops.push((loop_key(plan, moves, i), c.clone()));
         }
         analyses.push(analysis);
         sessions.push(s);
     }
     cache.analyses = analyses;
     cache.closed_loops = closed_loops;
-    // A target no moves toward the body axis reach is the first thing the plan fails.
-    let unreachable = match plan.target {
-        super::Target::Cobb(target) if !meets_target => Some(Violation {
-            session: 0,
-            by: "planner",
-            limit: "target Cobb angle".into(),
-            at: match gap {
-                Some((before, after)) => format!(
-                    "no moves of T11, T7 and T4 toward the body axis reach it: toward the axis the major Cobb angle jumps from {before:.1} to {after:.1} deg, where a reversal of the tilt inside the curve reaches {:.0} deg and splits it; the whole straightening is checked",
-                    crate::patient::spine::MIN_REVERSAL_DEG
-                ),
-                None => "no moves of T11, T7 and T4 toward the body axis reach it; the whole straightening is checked".into(),
-            },
-            t_s: 0.0,
-            value: cobb_at(1.0)?,
-            allowed: target,
-        }),
-        _ => None,
-    };
+    let cobb_after = cobb_at(1.0)?;
+    let unreachable = unreachable_target(plan, &resolved, cobb_after);
     let first_violation =
         unreachable.or_else(|| sessions.iter().find_map(SessionCheck::first_violation));
-    let last = *plan.sessions.last().expect("at least one session");
-    // A last session at the full correction already had the analysis the bisection starts
-    // with: within every limit there, the fraction is 1 without running it again.
-    let full_within = sessions.last().is_some_and(|s| {
-        last.fraction == 1.0 && s.inverse_dynamics_error.is_none() && within(&s.inverse_dynamics)
-    });
-    let fraction_key = ((moves, last), plan.limits);
-    let fraction = if full_within {
-        1.0
-    } else {
-        match &cache.fraction {
-            Some((k, f)) if *k == fraction_key => *f,
-            _ => {
-                cache.computed.fraction = true;
-                let f = feasible_fraction(plan, &moves, &last);
-                cache.fraction = Some((fraction_key, f));
-                f
-            }
-        }
-    };
+    let fraction = cached_fraction(plan, &moves, &sessions, cache);
     let (load, peak_pad) = super::planner::torso_load(&plan.machine, &plan.torso, &moves, 1.0)
         .unwrap_or((f64::NAN, f64::NAN));
     let depth = if sessions.iter().all(|s| s.closed_loop.is_some()) {
@@ -794,7 +702,7 @@ pub fn check_with(
             super::Target::Moves(_) => None,
         },
         moves,
-        cobb_after_deg: cobb_at(1.0)?,
+        cobb_after_deg: cobb_after,
         limits: plan.limits,
         feasible: first_violation.is_none(),
         first_violation,
@@ -805,6 +713,151 @@ pub fn check_with(
         peak_static_pad_n: peak_pad,
         depth,
     })
+}
+
+/// What every session's check reads.
+#[derive(Clone, Copy)]
+struct SessionInputs<'a> {
+    plan: &'a Plan,
+    moves: [VertebraMove; 3],
+    depth: Depth,
+    wanted: &'a (dyn Fn() -> bool + Sync),
+    kept: &'a CheckCache,
+    allowed: [f64; 4],
+}
+
+/// A session's inverse-dynamics peaks under its key (the moves and the session's times).
+type Analysis = (SessionKey, Result<[LimitWatch; 4], String>);
+
+/// What a session's closed loop is kept under: its key, its place, the plan's name and control.
+fn loop_key(
+    plan: &Plan,
+    moves: [VertebraMove; 3],
+    i: usize,
+) -> (SessionKey, usize, String, super::PlanControl) {
+    (
+        (moves, plan.sessions[i]),
+        i,
+        plan.name.clone(),
+        plan.control,
+    )
+}
+
+/// Session `i` checked: its inverse dynamics and closed loop (each reused from what was kept,
+/// where it was), its hold. With the analysis to keep, and whether each part ran.
+fn check_session(
+    inputs: &SessionInputs,
+    i: usize,
+) -> Result<(SessionCheck, Analysis, bool, bool), String> {
+    let (plan, moves, kept, allowed) = (inputs.plan, inputs.moves, inputs.kept, inputs.allowed);
+    let session = plan.sessions[i];
+    let key = (moves, session);
+    let loop_key = loop_key(plan, moves, i);
+    let analysis = kept.analyses.iter().find(|(k, _)| *k == key).map(|x| &x.1);
+    let kept_loop = kept.closed_loops.iter().find(|(k, _)| *k == loop_key);
+    let run_loop = inputs.depth == Depth::Full && kept_loop.is_none() && (inputs.wanted)();
+    let trajectory = if analysis.is_none() || run_loop {
+        Some(trajectory_of(plan, &moves, &session)?)
+    } else {
+        None
+    };
+    let analyse = analysis.is_none();
+    let analysis = match (analysis, &trajectory) {
+        (Some(a), _) => a.clone(),
+        (None, Some(t)) => inverse_dynamics_peaks(plan, t),
+        (None, None) => unreachable!("a trajectory is made where no analysis is kept"),
+    };
+    let closed_loop = match (kept_loop, &trajectory) {
+        (Some((_, c)), _) => Some(c.clone()),
+        (None, Some(t)) if run_loop => Some(closed_loop(plan, t, &session, i)),
+        _ => None,
+    };
+    let (inverse_dynamics, inverse_dynamics_error) = match &analysis {
+        Ok(p) => (
+            p.iter()
+                .zip(allowed)
+                .map(|(p, a)| against(p.clone(), a))
+                .collect(),
+            None,
+        ),
+        Err(e) => (Vec::new(), Some(e.clone())),
+    };
+    let spine_at_hold = super::spine_at_hold(plan, &moves, session.fraction)?;
+    Ok(SessionCheck {
+        session: i + 1,
+        times: session,
+        cobb_deg: spine_at_hold.cobb_deg,
+        hold_limits: hold_limits(plan, &spine_at_hold, session.ramp_s),
+        pressure_time_kpa_s: spine_at_hold
+            .pad_pressure_kpa
+            .iter()
+            .map(|p| p * session.hold_s)
+            .collect(),
+        spine_at_hold,
+        inverse_dynamics,
+        inverse_dynamics_error,
+        closed_loop: closed_loop.map(|mut c| {
+            c.limits = std::array::from_fn(|j| against(c.limits[j].clone(), allowed[j]));
+            c
+        }),
+    })
+    .map(|s| (s, (key, analysis), analyse, run_loop))
+}
+
+/// A target no moves toward the body axis reach: the first thing the plan fails.
+fn unreachable_target(plan: &Plan, resolved: &Resolved, cobb_after: f64) -> Option<Violation> {
+    let Resolved {
+        meets_target, gap, ..
+    } = *resolved;
+    match plan.target {
+        super::Target::Cobb(target) if !meets_target => Some(Violation {
+            session: 0,
+            by: "planner",
+            limit: "target Cobb angle".into(),
+            at: match gap {
+                Some((before, after)) => format!(
+                    "no moves of T11, T7 and T4 toward the body axis reach it: toward the axis the major Cobb angle jumps from {before:.1} to {after:.1} deg, where a reversal of the tilt inside the curve reaches {:.0} deg and splits it; the whole straightening is checked",
+                    crate::patient::spine::MIN_REVERSAL_DEG
+                ),
+                None => "no moves of T11, T7 and T4 toward the body axis reach it; the whole straightening is checked".into(),
+            },
+            t_s: 0.0,
+            value: cobb_after,
+            allowed: target,
+        }),
+        _ => None,
+    }
+}
+
+/// The feasible fraction of the last session: 1 where its full correction is within every
+/// limit, else the bisection's, reused from `cache` where the moves, the session and the limits
+/// are the same.
+fn cached_fraction(
+    plan: &Plan,
+    moves: &[VertebraMove; 3],
+    sessions: &[SessionCheck],
+    cache: &mut CheckCache,
+) -> f64 {
+    let last = *plan.sessions.last().expect("at least one session");
+    // A last session at the full correction already had the analysis the bisection starts
+    // with: within every limit there, the fraction is 1 without running it again.
+    let full_within = sessions.last().is_some_and(|s| {
+        last.fraction == 1.0 && s.inverse_dynamics_error.is_none() && within(&s.inverse_dynamics)
+    });
+    let fraction_key = ((*moves, last), plan.limits);
+    if full_within {
+        1.0
+    } else {
+        match &cache.fraction {
+            Some((k, f)) if *k == fraction_key => *f,
+            _ => {
+                cache.computed.fraction = true;
+                let f = feasible_fraction(plan, moves, &last);
+                cache.fraction = Some((fraction_key, f));
+                f
+            }
+        }
+    }
 }
 
 /// The names of the limits checked at a session's hold, in the order of

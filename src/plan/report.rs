@@ -227,6 +227,9 @@ of 207). The model's calibration reproduces a Boston brace's 37 % at 58 N (Chase
 }
 
 #[cfg(feature = "figures")]
+type Line = (String, plotters::style::RGBColor, Vec<(f64, f64)>);
+
+#[cfg(feature = "figures")]
 fn figures(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
     use plotters::prelude::*;
     plotters::style::register_font(
@@ -235,66 +238,99 @@ fn figures(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
         epaint_default_fonts::UBUNTU_LIGHT,
     )
     .map_err(|_| "the bundled font cannot be read".to_string())?;
-    type Line = (String, RGBColor, Vec<(f64, f64)>);
-    let chart =
-        |title: &str, x: &str, y: &str, lines: &[Line], equal: bool| -> Result<String, String> {
-            let mut svg = String::new();
-            {
-                let root = SVGBackend::with_string(&mut svg, (420, 420)).into_drawing_area();
-                root.fill(&WHITE).map_err(|e| e.to_string())?;
-                let pts = lines.iter().flat_map(|l| l.2.iter());
-                let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-                for (a, b) in pts {
-                    x0 = x0.min(*a);
-                    x1 = x1.max(*a);
-                    y0 = y0.min(*b);
-                    y1 = y1.max(*b);
-                }
-                if x0 > x1 {
-                    (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
-                }
-                let pad = |lo: f64, hi: f64| {
-                    let d = (hi - lo).max(1e-6) * 0.08;
-                    (lo - d, hi + d)
-                };
-                let (mut xr, yr) = (pad(x0, x1), pad(y0, y1));
-                if equal {
-                    // The spine's views keep millimetres square.
-                    let half = 0.5 * (yr.1 - yr.0);
-                    let mid = 0.5 * (xr.0 + xr.1);
-                    xr = (mid - half, mid + half);
-                }
-                let mut ch = ChartBuilder::on(&root)
-                    .caption(title, ("sans-serif", 16))
-                    .margin(8)
-                    .x_label_area_size(34)
-                    .y_label_area_size(46)
-                    .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-                    .map_err(|e| e.to_string())?;
-                ch.configure_mesh()
-                    .x_desc(x)
-                    .y_desc(y)
-                    .draw()
-                    .map_err(|e| e.to_string())?;
-                for (name, color, points) in lines {
-                    let color = *color;
-                    ch.draw_series(LineSeries::new(
-                        points.iter().copied(),
-                        color.stroke_width(2),
-                    ))
-                    .map_err(|e| e.to_string())?
-                    .label(name.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
-                }
-                ch.configure_series_labels()
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(|e| e.to_string())?;
-                root.present().map_err(|e| e.to_string())?;
-            }
-            Ok(format!("<figure>{svg}</figure>"))
+    let [coronal, sagittal] = spine_lines(plan, c)?;
+    let mut h = chart(
+        "Coronal plane",
+        "y (mm, + to the patient's left; scale enlarged)",
+        "z (mm)",
+        &coronal,
+    )?;
+    h += &chart(
+        "Sagittal plane",
+        "x (mm, + anterior; scale enlarged)",
+        "z (mm)",
+        &sagittal,
+    )?;
+    h += &chart(
+        "Cobb angle per session",
+        "session",
+        "Cobb angle (deg)",
+        &[(
+            "major curve at the hold".into(),
+            RGBColor(31, 119, 180),
+            per_session(c, &|s| s.cobb_deg),
+        )],
+    )?;
+    h += &chart(
+        "Margin of each limit per session",
+        "session",
+        "margin (% of the limit)",
+        &margin_lines(c),
+    )?;
+    Ok(h)
+}
+
+/// One line chart as an inline SVG figure, with a legend.
+#[cfg(feature = "figures")]
+fn chart(title: &str, x: &str, y: &str, lines: &[Line]) -> Result<String, String> {
+    use plotters::prelude::*;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (420, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let pts = lines.iter().flat_map(|l| l.2.iter());
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for (a, b) in pts {
+            x0 = x0.min(*a);
+            x1 = x1.max(*a);
+            y0 = y0.min(*b);
+            y1 = y1.max(*b);
+        }
+        if x0 > x1 {
+            (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+        }
+        let pad = |lo: f64, hi: f64| {
+            let d = (hi - lo).max(1e-6) * 0.08;
+            (lo - d, hi + d)
         };
+        let (xr, yr) = (pad(x0, x1), pad(y0, y1));
+        let mut ch = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(34)
+            .y_label_area_size(46)
+            .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
+            .map_err(|e| e.to_string())?;
+        ch.configure_mesh()
+            .x_desc(x)
+            .y_desc(y)
+            .draw()
+            .map_err(|e| e.to_string())?;
+        for (name, color, points) in lines {
+            let color = *color;
+            ch.draw_series(LineSeries::new(
+                points.iter().copied(),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+        }
+        ch.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(format!("<figure>{svg}</figure>"))
+}
+
+/// The spine's centres before, the rings' curve, and the vertebrae with all of the correction
+/// (and within the limits, where that is less), coronal then sagittal.
+#[cfg(feature = "figures")]
+fn spine_lines(plan: &Plan, c: &PlanCheck) -> Result<[Vec<Line>; 2], String> {
+    use plotters::style::RGBColor;
     let before = &plan.spine;
     let at =
         |f: f64| super::vertebrae_at(&plan.machine, &plan.torso, &c.moves, f).map(|(s, _, _)| s);
@@ -342,37 +378,22 @@ fn figures(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
         }
         v
     };
-    let mut h = chart(
-        "Coronal plane",
-        "y (mm, + to the patient's left; scale enlarged)",
-        "z (mm)",
-        &spines(1),
-        false,
-    )?;
-    h += &chart(
-        "Sagittal plane",
-        "x (mm, + anterior; scale enlarged)",
-        "z (mm)",
-        &spines(0),
-        false,
-    )?;
-    let per_session = |f: &dyn Fn(&super::check::SessionCheck) -> f64| -> Vec<(f64, f64)> {
-        c.sessions
-            .iter()
-            .map(|s| (s.session as f64, f(s)))
-            .collect()
-    };
-    h += &chart(
-        "Cobb angle per session",
-        "session",
-        "Cobb angle (deg)",
-        &[(
-            "major curve at the hold".into(),
-            RGBColor(31, 119, 180),
-            per_session(&|s| s.cobb_deg),
-        )],
-        false,
-    )?;
+    Ok([spines(1), spines(0)])
+}
+
+/// A value per session, against the session's number.
+#[cfg(feature = "figures")]
+fn per_session(c: &PlanCheck, f: &dyn Fn(&super::check::SessionCheck) -> f64) -> Vec<(f64, f64)> {
+    c.sessions
+        .iter()
+        .map(|s| (s.session as f64, f(s)))
+        .collect()
+}
+
+/// Each limit's margin per session, by the inverse dynamics and (lighter) the closed loop.
+#[cfg(feature = "figures")]
+fn margin_lines(c: &PlanCheck) -> Vec<Line> {
+    use plotters::style::RGBColor;
     let colours = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
@@ -389,7 +410,7 @@ fn figures(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
         margins.push((
             format!("{name} (ID)"),
             colours[j],
-            per_session(&|s| {
+            per_session(c, &|s| {
                 s.inverse_dynamics
                     .get(j)
                     .map_or(f64::NAN, |p| 100.0 * p.margin / p.allowed)
@@ -400,7 +421,7 @@ fn figures(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
         margins.push((
             format!("{name} (CL)"),
             light[j],
-            per_session(&|s| {
+            per_session(c, &|s| {
                 s.closed_loop.as_ref().map_or(f64::NAN, |c| {
                     100.0 * c.limits[j].margin / c.limits[j].allowed
                 })
@@ -410,14 +431,7 @@ fn figures(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
     for m in &mut margins {
         m.2.retain(|p| p.1.is_finite());
     }
-    h += &chart(
-        "Margin of each limit per session",
-        "session",
-        "margin (% of the limit)",
-        &margins,
-        false,
-    )?;
-    Ok(h)
+    margins
 }
 
 #[cfg(not(feature = "figures"))]

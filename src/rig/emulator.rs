@@ -64,7 +64,7 @@ pub struct RigSim {
     pub controller: ControllerId,
     pub estop: bool,
     /// The watchdog's period in rig time (us): [`WATCHDOG_US`], or that many wall
-    /// microseconds on an accelerated rig ([`run_at`]).
+    /// microseconds on an accelerated rig ([`run`] faster than real time).
     pub watchdog_us: u64,
     pub watchdog_tripped: bool,
     /// The last set-point's targets were changed by the envelope (status TARGET_CLAMPED).
@@ -496,25 +496,13 @@ pub struct EmulatorReport {
 /// How often the rig reports its link counters to the host (version 2, kind 8): every 100 ticks.
 pub const LINK_REPORT_TICKS: u64 = 100;
 
-/// Run the rig at 1 kHz in real time for `duration_s`, receiving commands on `socket` from
+/// Run the rig at 1 kHz for `duration_s` of rig time, receiving commands on `socket` from
 /// `peer` only (and on a version-2 link only those tagged under the pairing key in the session
-/// the host opened) and sending telemetry to it.
-pub fn run(
-    socket: &std::net::UdpSocket,
-    peer: std::net::SocketAddr,
-    security: &Security,
-    rig: &mut RigSim,
-    faults: LinkFaults,
-    duration_s: f64,
-) -> std::io::Result<EmulatorReport> {
-    run_at(socket, peer, security, rig, faults, duration_s, 1.0)
-}
-
-/// [`run`] `speed` times faster than real time (a soak test: an hour's telemetry in minutes):
-/// `duration_s` of rig time, a tick every 1 ms / `speed` of wall time. The rig's clock (the
+/// the host opened) and sending telemetry to it. `speed` 1 is real time; above 1 a soak test (an
+/// hour's telemetry in minutes): a tick every 1 ms / `speed` of wall time. The rig's clock (the
 /// timestamps, the plans' durations) is rig time; the watchdog is scaled to stay 50 ms of wall
 /// time, since the host's heartbeats come in wall time.
-pub fn run_at(
+pub fn run(
     socket: &std::net::UdpSocket,
     peer: std::net::SocketAddr,
     security: &Security,
@@ -651,7 +639,7 @@ pub fn spawn(
     duration_s: f64,
 ) -> std::thread::JoinHandle<std::io::Result<(EmulatorReport, RigSim)>> {
     std::thread::spawn(move || {
-        let report = run(&socket, peer, &security, &mut rig, faults, duration_s)?;
+        let report = run(&socket, peer, &security, &mut rig, faults, duration_s, 1.0)?;
         Ok((report, rig))
     })
 }

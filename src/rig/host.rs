@@ -672,61 +672,122 @@ impl Drop for LiveSession {
     }
 }
 
+/// The host's side of the link on its own thread: keeps the link alive (hellos, heartbeats, the
+/// log's flush), opens what the rig sends, turns telemetry into frames, guards the contact limit,
+/// and insists on an emergency stop or a re-arm until the rig's status shows it.
+struct LinkLoop<'a> {
+    socket: &'a UdpSocket,
+    rig: SocketAddr,
+    link: Opener,
+    state: LiveState,
+    shared: &'a Mutex<LiveShared>,
+    outbox: &'a Mutex<Outbox>,
+    /// The set-points taken into `state` so far.
+    planned: u64,
+    next_hello: Instant,
+    next_beat: Instant,
+    next_log_flush: Instant,
+    last_rearm: Option<Instant>,
+    last_estop: Option<Instant>,
+}
+
+/// What the host wanted when a telemetry message came.
+#[derive(Clone, Copy)]
+struct Wanted {
+    set_point: SetPoint,
+    estop_requested: bool,
+    setpoints: u64,
+    options: LiveOptions,
+}
+
 /// The session's thread: the handshake (version 2), receive and account, heartbeats, re-arm,
-/// contact guard, e-stop repeat.
+/// contact guard, e-stop repeat, until `stop`; `wake` (the display's repaint) at most every 15 ms.
 #[allow(clippy::too_many_arguments)]
 fn link_loop(
     socket: &UdpSocket,
     rig: SocketAddr,
-    mut link: Opener,
-    mut state: LiveState,
+    link: Opener,
+    state: LiveState,
     shared: &Mutex<LiveShared>,
     outbox: &Mutex<Outbox>,
     stop: &AtomicBool,
     wake: &dyn Fn(),
 ) {
-    let mut planned = 0u64;
-    let mut next_hello = Instant::now();
-    let mut buf = [0u8; 2048];
-    let mut next_beat = Instant::now();
-    let mut next_log_flush = Instant::now();
-    let mut last_rearm: Option<Instant> = None;
-    let mut last_estop: Option<Instant> = None;
-    let mut last_wake = Instant::now();
-    // A failed send is counted; the watchdog and the repeats are what cover it.
-    let send = |payload: Payload| {
-        let _ = send_counted(outbox, shared, payload);
+    let now = Instant::now();
+    let mut l = LinkLoop {
+        socket,
+        rig,
+        link,
+        state,
+        shared,
+        outbox,
+        planned: 0,
+        next_hello: now,
+        next_beat: now,
+        next_log_flush: now,
+        last_rearm: None,
+        last_estop: None,
     };
+    let mut buf = [0u8; 2048];
+    let mut last_wake = Instant::now();
     while !stop.load(Ordering::Relaxed) {
-        let now = Instant::now();
+        l.keep_alive(Instant::now());
+        let Some((n, from)) = l.receive(&mut buf) else {
+            break;
+        };
+        if n == 0 {
+            continue;
+        }
+        l.take(&buf[..n], from);
+        if last_wake.elapsed() > Duration::from_millis(15) {
+            wake();
+            last_wake = Instant::now();
+        }
+    }
+    wake();
+}
+
+impl LinkLoop<'_> {
+    /// A failed send is counted; the watchdog and the repeats are what cover it.
+    fn send(&self, payload: Payload) {
+        let _ = send_counted(self.outbox, self.shared, payload);
+    }
+
+    /// Hellos, heartbeats and the log's flush, each when it is due.
+    fn keep_alive(&mut self, now: Instant) {
         // Version 2: open a session, and open a new one when the stream stops (the rig may have
         // restarted and forgotten it); the session so far is kept until the rig answers.
-        if link.authenticated()
-            && now >= next_hello
-            && (!link.paired() || lock(shared).stream_stopped())
+        if self.link.authenticated()
+            && now >= self.next_hello
+            && (!self.link.paired() || lock(self.shared).stream_stopped())
         {
-            if let Some(hello) = link.hello() {
-                send(hello);
+            if let Some(hello) = self.link.hello() {
+                self.send(hello);
             }
-            next_hello = now
-                + if link.paired() {
+            self.next_hello = now
+                + if self.link.paired() {
                     STREAM_TIMEOUT
                 } else {
                     HELLO_PERIOD
                 };
         }
-        if now >= next_beat && link.paired() {
+        if now >= self.next_beat && self.link.paired() {
             // A lost heartbeat is what the rig's watchdog is for.
-            send(Payload::Heartbeat);
-            next_beat = now + HEARTBEAT;
+            self.send(Payload::Heartbeat);
+            self.next_beat = now + HEARTBEAT;
         }
-        if now >= next_log_flush {
+        if now >= self.next_log_flush {
             // The log flushes itself as rows come; this covers a stream that stopped.
-            lock(outbox).logged(SessionLog::flush);
-            next_log_flush = now + Duration::from_secs_f64(super::session_log::FLUSH_S);
+            lock(self.outbox).logged(SessionLog::flush);
+            self.next_log_flush = now + Duration::from_secs_f64(super::session_log::FLUSH_S);
         }
-        let (n, from) = match socket.recv_from(&mut buf) {
-            Ok(r) => r,
+    }
+
+    /// The next datagram: its length and sender (length 0 when none came in the socket's
+    /// timeout), or None when the socket failed (said in the shared state).
+    fn receive(&self, buf: &mut [u8]) -> Option<(usize, SocketAddr)> {
+        match self.socket.recv_from(buf) {
+            Ok(r) => Some(r),
             Err(e)
                 if matches!(
                     e.kind(),
@@ -736,167 +797,200 @@ fn link_loop(
                         | std::io::ErrorKind::Interrupted
                 ) =>
             {
-                continue;
+                Some((0, self.rig))
             }
             Err(e) => {
-                lock(shared).error = Some(format!("the link to the rig at {rig} failed: {e}"));
-                break;
+                lock(self.shared).error =
+                    Some(format!("the link to the rig at {} failed: {e}", self.rig));
+                None
             }
-        };
+        }
+    }
+
+    /// One datagram: opened by the link (refused ones only counted), then acted on.
+    fn take(&mut self, datagram: &[u8], from: SocketAddr) {
         let arrived = Instant::now();
-        let received = link.receive(&buf[..n], from == rig);
-        let stats = link.stats;
+        let received = self.link.receive(datagram, from == self.rig);
+        let stats = self.link.stats;
         let Ok(msg) = received else {
-            lock(shared).stats = stats;
-            continue;
+            lock(self.shared).stats = stats;
+            return;
         };
         let telemetry = match &msg.payload {
-            Payload::Welcome { .. } => {
-                // Paired: seal in the session from now on, and send what waited for it (an
-                // emergency stop before anything else, or the last set-point).
-                lock(outbox).session = link.session();
-                let (estop, reason, wanted, setpoints) = {
-                    let mut s = lock(shared);
-                    s.session = link.session();
-                    s.stats = stats;
-                    (s.estop_requested, s.estop_reason, s.wanted, s.setpoints)
-                };
-                if estop {
-                    send(Payload::EmergencyStop { reason });
-                    last_estop = Some(Instant::now());
-                } else if setpoints > 0 {
-                    send(Payload::SetPoint(wanted));
-                }
-                send(Payload::Heartbeat);
-                next_beat = Instant::now() + HEARTBEAT;
-                next_hello = Instant::now() + STREAM_TIMEOUT;
-                continue;
-            }
+            Payload::Welcome { .. } => return self.welcomed(stats),
             Payload::LinkReport(r) => {
-                let mut s = lock(shared);
+                let mut s = lock(self.shared);
                 s.rig_link = Some(*r);
                 s.stats = stats;
-                continue;
+                return;
             }
             Payload::Telemetry(t) => {
-                lock(outbox)
+                lock(self.outbox)
                     .logged(|log| log.telemetry(arrived, msg.sequence, msg.timestamp_us, t));
                 *t
             }
             Payload::EmergencyStop { reason } => {
-                let mut s = lock(shared);
+                let mut s = lock(self.shared);
                 s.rig_estops += 1;
                 s.rig_estop_reason = Some(*reason);
                 s.stats = stats;
-                continue;
+                return;
             }
             _ => {
-                lock(shared).stats = stats;
-                continue;
+                lock(self.shared).stats = stats;
+                return;
             }
         };
-        let (wanted, estop_requested, setpoints, options) = {
-            let s = lock(shared);
-            (s.wanted, s.estop_requested, s.setpoints, s.options)
+        let wanted = {
+            let s = lock(self.shared);
+            Wanted {
+                set_point: s.wanted,
+                estop_requested: s.estop_requested,
+                setpoints: s.setpoints,
+                options: s.options,
+            }
         };
-        if setpoints != planned {
-            planned = setpoints;
-            state.set_targets(&wanted.targets);
-            state.set_probe(wanted.probe);
+        if wanted.setpoints != self.planned {
+            self.planned = wanted.setpoints;
+            self.state.set_targets(&wanted.set_point.targets);
+            self.state.set_probe(wanted.set_point.probe);
         }
-        let frame = state.update(msg.timestamp_us, &telemetry);
-        let mut guard: Option<ContactAction> = None;
-        {
-            let mut s = lock(shared);
+        let frame = self.state.update(msg.timestamp_us, &telemetry);
+        let guard = self.publish(frame, &telemetry, &wanted, stats, arrived);
+        self.guard(guard, &wanted.set_point);
+        self.insist(telemetry.status, &wanted);
+    }
+
+    /// Paired: seal in the session from now on, and send what waited for it (an emergency stop
+    /// before anything else, or the last set-point).
+    fn welcomed(&mut self, stats: LinkStats) {
+        lock(self.outbox).session = self.link.session();
+        let (estop, reason, wanted, setpoints) = {
+            let mut s = lock(self.shared);
+            s.session = self.link.session();
             s.stats = stats;
-            s.fk_failures = state.fk_failures;
-            s.rig_gains = Some((telemetry.gains_applied, telemetry.gains_refused));
-            if let Some(f) = frame {
-                if s.frames.len() >= FRAME_BACKLOG {
-                    // Nobody took them (a display that fell behind): the oldest half goes (the
-                    // session log has every message).
-                    s.frames.drain(..FRAME_BACKLOG / 2);
-                    s.frames_dropped += (FRAME_BACKLOG / 2) as u64;
+            (s.estop_requested, s.estop_reason, s.wanted, s.setpoints)
+        };
+        if estop {
+            self.send(Payload::EmergencyStop { reason });
+            self.last_estop = Some(Instant::now());
+        } else if setpoints > 0 {
+            self.send(Payload::SetPoint(wanted));
+        }
+        self.send(Payload::Heartbeat);
+        self.next_beat = Instant::now() + HEARTBEAT;
+        self.next_hello = Instant::now() + STREAM_TIMEOUT;
+    }
+
+    /// The frame and the link's figures into the shared state (the oldest half of the frames
+    /// dropped when nobody takes them); the contact guard's action, if a pad is at the limit.
+    fn publish(
+        &self,
+        frame: Option<LiveFrame>,
+        telemetry: &super::protocol::Telemetry,
+        wanted: &Wanted,
+        stats: LinkStats,
+        arrived: Instant,
+    ) -> Option<ContactAction> {
+        let mut s = lock(self.shared);
+        s.stats = stats;
+        s.fk_failures = self.state.fk_failures;
+        s.rig_gains = Some((telemetry.gains_applied, telemetry.gains_refused));
+        let f = frame?;
+        if s.frames.len() >= FRAME_BACKLOG {
+            // Nobody took them (a display that fell behind): the oldest half goes (the
+            // session log has every message).
+            s.frames.drain(..FRAME_BACKLOG / 2);
+            s.frames_dropped += (FRAME_BACKLOG / 2) as u64;
+        }
+        s.frames.push(f);
+        s.last_arrival = Some(arrived);
+        if s.recent_arrivals.len() == 2000 {
+            s.recent_arrivals.pop_front();
+        }
+        s.recent_arrivals.push_back(arrived);
+        push_latency(&mut s.processing_us, arrived.elapsed().as_secs_f64() * 1e6);
+        // The contact guard: a pad at the limit while the rig is enabled towards somewhere
+        // other than rest (retreat), or at all (stop, once).
+        let peak = f.pad_n.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let options = wanted.options;
+        let act = match options.on_contact_limit {
+            ContactAction::Retreat => {
+                wanted.set_point.enable
+                    && wanted.set_point.targets.iter().any(|t| t.pose != [0.0; 6])
+            }
+            ContactAction::EmergencyStop => !wanted.estop_requested,
+        };
+        if peak >= options.contact_limit_n && act {
+            s.contact_limit_at = Some(f.t);
+            return Some(options.on_contact_limit);
+        }
+        None
+    }
+
+    /// The contact guard acts: an emergency stop, or back to rest with the probing motion off.
+    fn guard(&mut self, action: Option<ContactAction>, wanted: &SetPoint) {
+        match action {
+            Some(ContactAction::EmergencyStop) => {
+                {
+                    let mut s = lock(self.shared);
+                    s.estop_requested = true;
+                    s.estop_reason = STOP_LIMIT;
                 }
-                s.frames.push(f);
-                s.last_arrival = Some(arrived);
-                if s.recent_arrivals.len() == 2000 {
-                    s.recent_arrivals.pop_front();
-                }
-                s.recent_arrivals.push_back(arrived);
-                push_latency(&mut s.processing_us, arrived.elapsed().as_secs_f64() * 1e6);
-                // The contact guard: a pad at the limit while the rig is enabled towards
-                // somewhere other than rest (retreat), or at all (stop, once).
-                let peak = f.pad_n.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-                let act = match options.on_contact_limit {
-                    ContactAction::Retreat => {
-                        wanted.enable && wanted.targets.iter().any(|t| t.pose != [0.0; 6])
-                    }
-                    ContactAction::EmergencyStop => !estop_requested,
+                self.send(Payload::EmergencyStop { reason: STOP_LIMIT });
+                self.last_estop = Some(Instant::now());
+            }
+            Some(ContactAction::Retreat) => {
+                let sp = SetPoint {
+                    targets: [Target {
+                        pose: [0.0; 6],
+                        duration_s: 1.0,
+                    }; 3],
+                    probe: false,
+                    ..*wanted
                 };
-                if peak >= options.contact_limit_n && act {
-                    s.contact_limit_at = Some(f.t);
-                    guard = Some(options.on_contact_limit);
+                {
+                    let mut s = lock(self.shared);
+                    s.wanted = sp;
+                    s.setpoints += 1;
                 }
+                self.send(Payload::SetPoint(sp));
             }
+            None => {}
         }
-        if guard == Some(ContactAction::EmergencyStop) {
-            {
-                let mut s = lock(shared);
-                s.estop_requested = true;
-                s.estop_reason = STOP_LIMIT;
-            }
-            send(Payload::EmergencyStop { reason: STOP_LIMIT });
-            last_estop = Some(Instant::now());
-        }
-        if guard == Some(ContactAction::Retreat) {
-            // Back to rest, the probing motion off.
-            let sp = SetPoint {
-                targets: [Target {
-                    pose: [0.0; 6],
-                    duration_s: 1.0,
-                }; 3],
-                probe: false,
-                ..wanted
-            };
-            {
-                let mut s = lock(shared);
-                s.wanted = sp;
-                s.setpoints += 1;
-            }
-            send(Payload::SetPoint(sp));
-        }
-        let st = telemetry.status;
-        if estop_requested
+    }
+
+    /// Until the rig's status shows it: the emergency stop asked for, sent again (at most every
+    /// 5 ms); after a tripped watchdog (it latches on the rig until a set-point), the host that
+    /// is alive again says once more what it wants (at most every 20 ms), and counts it.
+    fn insist(&mut self, st: u8, wanted: &Wanted) {
+        if wanted.estop_requested
             && st & status::EMERGENCY_STOP == 0
-            && last_estop.is_none_or(|at| at.elapsed() > Duration::from_millis(5))
+            && self
+                .last_estop
+                .is_none_or(|at| at.elapsed() > Duration::from_millis(5))
         {
-            let reason = lock(shared).estop_reason;
-            send(Payload::EmergencyStop { reason });
-            last_estop = Some(Instant::now());
+            let reason = lock(self.shared).estop_reason;
+            self.send(Payload::EmergencyStop { reason });
+            self.last_estop = Some(Instant::now());
         }
-        // A tripped watchdog latches on the rig until a set-point: the host that is alive again
-        // says once more what it wants (at most every 20 ms), and counts it.
-        if wanted.enable
-            && !estop_requested
+        if wanted.set_point.enable
+            && !wanted.estop_requested
             && st & status::WATCHDOG_TRIPPED != 0
             && st & status::EMERGENCY_STOP == 0
-            && last_rearm.is_none_or(|at| at.elapsed() > Duration::from_millis(20))
+            && self
+                .last_rearm
+                .is_none_or(|at| at.elapsed() > Duration::from_millis(20))
         {
-            send(Payload::SetPoint(wanted));
+            self.send(Payload::SetPoint(wanted.set_point));
             {
-                let mut s = lock(shared);
+                let mut s = lock(self.shared);
                 s.rearms += 1;
                 s.setpoints += 1;
             }
-            last_rearm = Some(Instant::now());
-        }
-        if last_wake.elapsed() > Duration::from_millis(15) {
-            wake();
-            last_wake = Instant::now();
+            self.last_rearm = Some(Instant::now());
         }
     }
-    wake();
 }
 
 /// What a live session gave.
@@ -974,28 +1068,12 @@ pub fn outcome_of_live(
     }
 }
 
-/// Talk to a rig that is `machine` for `duration_s`: enable `controller` with `targets`
-/// (clamped), keep it alive with heartbeats every 10 ms, turn its telemetry into frames, and
-/// disable it at the end.
-pub fn run_live(
-    bind: SocketAddr,
-    rig: SocketAddr,
-    security: Security,
-    machine: RigMachine,
-    controller: ControllerId,
-    targets: [Target; 3],
-    duration_s: f64,
-) -> Result<LiveRun, String> {
-    let socket = UdpSocket::bind(bind).map_err(|e| format!("cannot bind {bind}: {e}"))?;
-    run_live_on(
-        socket, rig, security, machine, controller, targets, duration_s,
-    )
-}
-
 /// How long a front end waits for the rig to answer the pairing handshake.
 pub const PAIRING_TIMEOUT: Duration = Duration::from_secs(3);
 
-/// [`run_live`] on a bound socket.
+/// Talk to a rig that is `machine`, over `socket`, for `duration_s`: enable `controller` with
+/// `targets` (clamped), keep it alive with heartbeats every 10 ms, turn its telemetry into
+/// frames, and disable it at the end.
 pub fn run_live_on(
     socket: UdpSocket,
     rig: SocketAddr,

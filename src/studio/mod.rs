@@ -355,8 +355,9 @@ impl StudioApp {
         let machine = Arc::new((ex, torso));
         self.worker.submit(
             worker::Request::Machine {
-                request: req,
+                request: Box::new(req),
                 machine,
+                on: None,
             },
             patient,
         );

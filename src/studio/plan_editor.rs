@@ -309,11 +309,10 @@ impl StudioApp {
         self.transport.t = 0.0;
         self.transport.playing = true;
         self.worker.submit(
-            super::worker::Request::MachineOn {
-                request: req,
+            super::worker::Request::Machine {
+                request: Box::new(req),
                 machine: std::sync::Arc::new((ex, torso)),
-                name,
-                trajectory: Box::new(trajectory),
+                on: Some((name, Box::new(trajectory))),
             },
             patient,
         );

@@ -14,16 +14,12 @@ use std::time::{Duration, Instant};
 /// What to run: one SGP's closed loop, or the whole machine's.
 pub enum Request {
     Single(Box<RunRequest>),
+    /// The machine on the request's run, or on `on` (a named trajectory: a plan's session), with
+    /// the request's controllers.
     Machine {
-        request: MachineRunRequest,
+        request: Box<MachineRunRequest>,
         machine: Arc<(Exoskeleton, Option<CoupledTorso>)>,
-    },
-    /// The machine on a given trajectory (a plan's session), with the request's controllers.
-    MachineOn {
-        request: MachineRunRequest,
-        machine: Arc<(Exoskeleton, Option<CoupledTorso>)>,
-        name: String,
-        trajectory: Box<crate::model::machine::MachineTrajectory>,
+        on: Option<(String, Box<crate::model::machine::MachineTrajectory>)>,
     },
 }
 
@@ -31,6 +27,39 @@ pub struct Job {
     pub generation: u64,
     pub request: Request,
     pub patient: Arc<PatientModel>,
+}
+
+impl Job {
+    /// Run the request and draw its scene on the job's patient.
+    fn run(&self) -> Result<Finished, String> {
+        match &self.request {
+            Request::Single(req) => run_request(req).map(|outcome| {
+                let scene = scene_of_run(&self.patient, &outcome);
+                (Outcome::Single(Box::new(outcome)), scene)
+            }),
+            Request::Machine {
+                request,
+                machine,
+                on,
+            } => {
+                let (ex, torso) = (&machine.0, machine.1.as_ref());
+                let run = match on {
+                    None => run_machine(ex, torso, request),
+                    Some((name, trajectory)) => crate::sim::machine_runs::run_machine_on(
+                        ex,
+                        torso,
+                        request,
+                        name.clone(),
+                        (**trajectory).clone(),
+                    ),
+                };
+                run.map(|m| {
+                    let scene = scene_of_machine_run(&self.patient, ex, torso, &m.result);
+                    (Outcome::Machine(Box::new(m)), scene)
+                })
+            }
+        }
+    }
 }
 
 /// What a finished run is: one SGP's, or the machine's (the studio shows one SGP's view of it).
@@ -71,44 +100,7 @@ impl Worker {
                         next = newer;
                     }
                     let (job, queued) = next;
-                    let result = match &job.request {
-                        Request::Single(req) => run_request(req).map(|outcome| {
-                            let scene = scene_of_run(&job.patient, &outcome);
-                            (Outcome::Single(Box::new(outcome)), scene)
-                        }),
-                        Request::Machine { request, machine } => {
-                            run_machine(&machine.0, machine.1.as_ref(), request).map(|m| {
-                                let scene = scene_of_machine_run(
-                                    &job.patient,
-                                    &machine.0,
-                                    machine.1.as_ref(),
-                                    &m.result,
-                                );
-                                (Outcome::Machine(Box::new(m)), scene)
-                            })
-                        }
-                        Request::MachineOn {
-                            request,
-                            machine,
-                            name,
-                            trajectory,
-                        } => crate::sim::machine_runs::run_machine_on(
-                            &machine.0,
-                            machine.1.as_ref(),
-                            request,
-                            name.clone(),
-                            (**trajectory).clone(),
-                        )
-                        .map(|m| {
-                            let scene = scene_of_machine_run(
-                                &job.patient,
-                                &machine.0,
-                                machine.1.as_ref(),
-                                &m.result,
-                            );
-                            (Outcome::Machine(Box::new(m)), scene)
-                        }),
-                    };
+                    let result = job.run();
                     let sent = done_tx.send(Done {
                         generation: job.generation,
                         result,

@@ -91,92 +91,10 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
     let f: SweepToml = src.parse()?;
     let dir = path.parent().unwrap_or(Path::new(""));
     let b = &f.base;
-    let located = |span: std::ops::Range<usize>, key: &str| {
-        let src = &src;
-        let key = key.to_string();
-        move |e: String| src.error(Some(span.clone()), &key, e)
-    };
     let base = match (&b.run, &b.machine, &b.plan) {
-        (Some(r), None, None) => {
-            let run = src.choice(r, "base.run", "run", &RUNS)?;
-            let trajectory = match &b.trajectory {
-                Some(t) => Some(
-                    crate::io::trajectory_toml::load_trajectory(&dir.join(t.get_ref()))
-                        .map_err(|e| src.error(Some(t.span()), "base.trajectory", e.to_string()))?,
-                ),
-                None => None,
-            };
-            Base::Paper {
-                run,
-                trajectory,
-                trajectory_file: b.trajectory.as_ref().map(|t| dir.join(t.get_ref())),
-            }
-        }
-        (None, Some(m), None) => {
-            let run = src.choice(m, "base.machine", "machine run", &MACHINE_RUNS)?;
-            let (machine, torso) = match &b.machine_file {
-                Some(p) => {
-                    let (ex, torso) =
-                        crate::io::machine_toml::load_machine_and_torso(&dir.join(p.get_ref()))
-                            .map_err(|e| {
-                                src.error(Some(p.span()), "base.machine_file", e.to_string())
-                            })?;
-                    (ex, torso)
-                }
-                None => {
-                    let (ex, torso) = crate::io::machine_toml::shipped_machine();
-                    (ex, Some(torso))
-                }
-            };
-            let correction = match &b.correction {
-                Some(c) => src.finite(c, "base.correction")?,
-                None => 1.0,
-            };
-            Base::Machine {
-                run,
-                machine: Box::new(machine),
-                torso: torso.map(Box::new),
-                correction,
-                machine_file: b.machine_file.as_ref().map(|p| dir.join(p.get_ref())),
-            }
-        }
-        (None, None, Some(p)) => {
-            let plan_path = dir.join(p.get_ref());
-            let (_, plan) = crate::plan::file::load_plan(&plan_path)
-                .map_err(|e| src.error(Some(p.span()), "base.plan", e.to_string()))?;
-            let Some(s) = &b.session else {
-                return Err(src.error(
-                    Some(p.span()),
-                    "base.session",
-                    format!(
-                        "a plan's sweep names its session (1 to {})",
-                        plan.sessions.len()
-                    ),
-                ));
-            };
-            let n = plan.sessions.len() as i64;
-            let k = *s.get_ref();
-            if !(1..=n).contains(&k) {
-                return Err(src.error(
-                    Some(s.span()),
-                    "base.session",
-                    format!("the plan has sessions 1 to {n}, not {k}"),
-                ));
-            }
-            let session = (k - 1) as usize;
-            let moves =
-                crate::plan::check::resolve_moves(&plan).map_err(located(p.span(), "base.plan"))?;
-            let trajectory =
-                crate::plan::check::trajectory_of(&plan, &moves, &plan.sessions[session])
-                    .map_err(located(p.span(), "base.plan"))?;
-            Base::Session {
-                plan: plan.name.clone(),
-                session,
-                machine: Box::new(plan.machine),
-                torso: Box::new(plan.torso),
-                trajectory: Box::new(trajectory),
-            }
-        }
+        (Some(r), None, None) => paper_base(&src, b, r, dir)?,
+        (None, Some(m), None) => machine_base(&src, b, m, dir)?,
+        (None, None, Some(p)) => session_base(&src, b, p, dir)?,
         _ => {
             return Err(src.error(
                 None,
@@ -185,6 +103,140 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
             ));
         }
     };
+    check_base_keys(&src, b, &base)?;
+    let settings = base_settings(&src, b, &base)?;
+    let sampling = sampling(&src, f.sampling.as_ref())?;
+    let dimensions = dimensions(&src, &f.vary, sampling.method)?;
+    let sweep = Sweep {
+        name: f.name.clone(),
+        base,
+        settings,
+        dimensions,
+        sampling,
+        spec_text: text.to_string(),
+        spec_path: path.to_path_buf(),
+    };
+    // Every name and every value a controller must accept, checked now by the controllers
+    // themselves: a sweep that fails does so before its first run, naming the line.
+    for (j, v) in f.vary.iter().enumerate() {
+        let span = v.parameter.span();
+        super::run::check_dimension(&sweep, j)
+            .map_err(|e| src.error(Some(span), &format!("vary[{j}].parameter"), e))?;
+    }
+    super::run::check_base(&sweep).map_err(|e| {
+        let span = b.gains.values().next().map(|v| v.span());
+        src.error(span, "base", e)
+    })?;
+    let total = sweep.total_runs();
+    if total == 0 {
+        return Err(src.error(None, "vary", "the sweep has no runs"));
+    }
+    Ok(sweep)
+}
+
+/// `[base] run = "B"`: one SGP on a paper run, or on a trajectory file.
+fn paper_base(
+    src: &Source,
+    b: &BaseToml,
+    r: &Spanned<String>,
+    dir: &Path,
+) -> Result<Base, FileError> {
+    let run = src.choice(r, "base.run", "run", &RUNS)?;
+    let trajectory = match &b.trajectory {
+        Some(t) => Some(
+            crate::io::trajectory_toml::load_trajectory(&dir.join(t.get_ref()))
+                .map_err(|e| src.error(Some(t.span()), "base.trajectory", e.to_string()))?,
+        ),
+        None => None,
+    };
+    Ok(Base::Paper {
+        run,
+        trajectory,
+        trajectory_file: b.trajectory.as_ref().map(|t| dir.join(t.get_ref())),
+    })
+}
+
+/// `[base] machine = "M"`: the machine, shipped or from `machine_file`.
+fn machine_base(
+    src: &Source,
+    b: &BaseToml,
+    m: &Spanned<String>,
+    dir: &Path,
+) -> Result<Base, FileError> {
+    let run = src.choice(m, "base.machine", "machine run", &MACHINE_RUNS)?;
+    let (machine, torso) = match &b.machine_file {
+        Some(p) => {
+            let (ex, torso) =
+                crate::io::machine_toml::load_machine_and_torso(&dir.join(p.get_ref()))
+                    .map_err(|e| src.error(Some(p.span()), "base.machine_file", e.to_string()))?;
+            (ex, torso)
+        }
+        None => {
+            let (ex, torso) = crate::io::machine_toml::shipped_machine();
+            (ex, Some(torso))
+        }
+    };
+    let correction = match &b.correction {
+        Some(c) => src.finite(c, "base.correction")?,
+        None => 1.0,
+    };
+    Ok(Base::Machine {
+        run,
+        machine: Box::new(machine),
+        torso: torso.map(Box::new),
+        correction,
+        machine_file: b.machine_file.as_ref().map(|p| dir.join(p.get_ref())),
+    })
+}
+
+/// `[base] plan = "FILE"` with `session = N`: the machine on a plan's session.
+fn session_base(
+    src: &Source,
+    b: &BaseToml,
+    p: &Spanned<String>,
+    dir: &Path,
+) -> Result<Base, FileError> {
+    let located = |span: std::ops::Range<usize>, key: &str| {
+        let key = key.to_string();
+        move |e: String| src.error(Some(span.clone()), &key, e)
+    };
+    let plan_path = dir.join(p.get_ref());
+    let (_, plan) = crate::plan::file::load_plan(&plan_path)
+        .map_err(|e| src.error(Some(p.span()), "base.plan", e.to_string()))?;
+    let Some(s) = &b.session else {
+        return Err(src.error(
+            Some(p.span()),
+            "base.session",
+            format!(
+                "a plan's sweep names its session (1 to {})",
+                plan.sessions.len()
+            ),
+        ));
+    };
+    let n = plan.sessions.len() as i64;
+    let k = *s.get_ref();
+    if !(1..=n).contains(&k) {
+        return Err(src.error(
+            Some(s.span()),
+            "base.session",
+            format!("the plan has sessions 1 to {n}, not {k}"),
+        ));
+    }
+    let session = (k - 1) as usize;
+    let moves = crate::plan::check::resolve_moves(&plan).map_err(located(p.span(), "base.plan"))?;
+    let trajectory = crate::plan::check::trajectory_of(&plan, &moves, &plan.sessions[session])
+        .map_err(located(p.span(), "base.plan"))?;
+    Ok(Base::Session {
+        plan: plan.name.clone(),
+        session,
+        machine: Box::new(plan.machine),
+        torso: Box::new(plan.torso),
+        trajectory: Box::new(trajectory),
+    })
+}
+
+/// The base's keys that go with one kind of base only.
+fn check_base_keys(src: &Source, b: &BaseToml, base: &Base) -> Result<(), FileError> {
     if b.trajectory.is_some() && !matches!(base, Base::Paper { .. }) {
         return Err(src.error(
             b.trajectory.as_ref().map(|t| t.span()),
@@ -213,6 +265,11 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
             "a machine file goes with a machine run (base.machine)",
         ));
     }
+    Ok(())
+}
+
+/// The run settings every run starts from: controller, seed, step, model error, noise, gains.
+fn base_settings(src: &Source, b: &BaseToml, base: &Base) -> Result<Settings, FileError> {
     let (controller, coupled) = match &b.controller {
         Some(c) => src.choice(
             c,
@@ -262,15 +319,19 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
     }
     run.perturbation_form = perturbation_form;
     run.noise_scale = not_negative(&b.noise_scale, "base.noise_scale", 1.0)?;
-    let settings = Settings {
+    Ok(Settings {
         run,
         gains: b
             .gains
             .iter()
             .map(|(k, v)| Ok((k.clone(), src.finite(v, &format!("base.gains.{k}"))?)))
             .collect::<Result<_, FileError>>()?,
-    };
-    let sampling = match &f.sampling {
+    })
+}
+
+/// `[sampling]`: a grid (the default), or so many random or latin-hypercube points.
+fn sampling(src: &Source, s: Option<&SamplingToml>) -> Result<Sampling, FileError> {
+    Ok(match s {
         None => Sampling {
             method: Method::Grid,
             points: 0,
@@ -308,9 +369,17 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
                 seed: s.seed.unwrap_or(1),
             }
         }
-    };
-    let mut dimensions: Vec<Dimension> = Vec::with_capacity(f.vary.len());
-    for (j, v) in f.vary.iter().enumerate() {
+    })
+}
+
+/// The `[[vary]]` dimensions, each named once, with their values.
+fn dimensions(
+    src: &Source,
+    vary: &[VaryToml],
+    method: Method,
+) -> Result<Vec<Dimension>, FileError> {
+    let mut dimensions: Vec<Dimension> = Vec::with_capacity(vary.len());
+    for (j, v) in vary.iter().enumerate() {
         let key = |n: &str| format!("vary[{j}].{n}");
         let name = v.parameter.get_ref().trim().to_string();
         let span = v.parameter.span();
@@ -326,38 +395,14 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Sweep, FileError> {
             .find(|(n, _)| *n == name)
             .map(|(_, p)| p.clone())
             .unwrap_or_else(|| Parameter::Gain(name.clone()));
-        let values = dimension_values(&src, v, j, &parameter, sampling.method)?;
+        let values = dimension_values(src, v, j, &parameter, method)?;
         dimensions.push(Dimension {
             name,
             parameter,
             values,
         });
     }
-    let sweep = Sweep {
-        name: f.name.clone(),
-        base,
-        settings,
-        dimensions,
-        sampling,
-        spec_text: text.to_string(),
-        spec_path: path.to_path_buf(),
-    };
-    // Every name and every value a controller must accept, checked now by the controllers
-    // themselves: a sweep that fails does so before its first run, naming the line.
-    for (j, v) in f.vary.iter().enumerate() {
-        let span = v.parameter.span();
-        super::run::check_dimension(&sweep, j)
-            .map_err(|e| src.error(Some(span), &format!("vary[{j}].parameter"), e))?;
-    }
-    super::run::check_base(&sweep).map_err(|e| {
-        let span = b.gains.values().next().map(|v| v.span());
-        src.error(span, "base", e)
-    })?;
-    let total = sweep.total_runs();
-    if total == 0 {
-        return Err(src.error(None, "vary", "the sweep has no runs"));
-    }
-    Ok(sweep)
+    Ok(dimensions)
 }
 
 fn dimension_values(
@@ -419,64 +464,7 @@ fn dimension_values(
         ));
     }
     if let Some(values) = &v.values {
-        let list = values.get_ref();
-        if list.is_empty() {
-            return Err(src.error(Some(values.span()), &key("values"), "no values"));
-        }
-        if *parameter == Parameter::Controller {
-            let mut names = Vec::with_capacity(list.len());
-            for (i, x) in list.iter().enumerate() {
-                let Some(s) = x.as_str() else {
-                    return Err(src.error(
-                        Some(values.span()),
-                        &format!("vary[{j}].values[{i}]"),
-                        "a controller is named by a string (\"ic\", \"mraic\", ...)",
-                    ));
-                };
-                if !crate::control::registry::per_sgp_table()
-                    .iter()
-                    .any(|(n, _)| *n == s)
-                {
-                    return Err(src.error(
-                        Some(values.span()),
-                        &format!("vary[{j}].values[{i}]"),
-                        format!(
-                            "unknown controller \"{s}\", expected one of {}",
-                            crate::control::registry::per_sgp_table()
-                                .iter()
-                                .map(|(n, _)| *n)
-                                .collect::<Vec<_>>()
-                                .join(", ")
-                        ),
-                    ));
-                }
-                names.push(s.to_string());
-            }
-            return Ok(Values::Labels(names));
-        }
-        let mut nums = Vec::with_capacity(list.len());
-        for (i, x) in list.iter().enumerate() {
-            let n = x
-                .as_float()
-                .or_else(|| x.as_integer().map(|i| i as f64))
-                .filter(|n| n.is_finite());
-            let Some(n) = n else {
-                return Err(src.error(
-                    Some(values.span()),
-                    &format!("vary[{j}].values[{i}]"),
-                    format!("{x} is not a finite number"),
-                ));
-            };
-            if *parameter == Parameter::Seed && (n < 0.0 || n.fract() != 0.0) {
-                return Err(src.error(
-                    Some(values.span()),
-                    &format!("vary[{j}].values[{i}]"),
-                    format!("{n} is not a seed (a whole number >= 0)"),
-                ));
-            }
-            nums.push(n);
-        }
-        return Ok(Values::List(nums));
+        return listed_values(src, values, j, parameter);
     }
     let r = v.range.as_ref().expect("one form is given");
     if matches!(parameter, Parameter::Seed | Parameter::Controller) {
@@ -506,6 +494,74 @@ fn dimension_values(
         None => None,
     };
     Ok(Values::Range { lo, hi, log, steps })
+}
+
+/// `values = [...]`: controllers by name, else finite numbers (seeds whole and >= 0).
+fn listed_values(
+    src: &Source,
+    values: &Spanned<Vec<toml::Value>>,
+    j: usize,
+    parameter: &Parameter,
+) -> Result<Values, FileError> {
+    let key = |n: &str| format!("vary[{j}].{n}");
+    let list = values.get_ref();
+    if list.is_empty() {
+        return Err(src.error(Some(values.span()), &key("values"), "no values"));
+    }
+    if *parameter == Parameter::Controller {
+        let mut names = Vec::with_capacity(list.len());
+        for (i, x) in list.iter().enumerate() {
+            let Some(s) = x.as_str() else {
+                return Err(src.error(
+                    Some(values.span()),
+                    &format!("vary[{j}].values[{i}]"),
+                    "a controller is named by a string (\"ic\", \"mraic\", ...)",
+                ));
+            };
+            if !crate::control::registry::per_sgp_table()
+                .iter()
+                .any(|(n, _)| *n == s)
+            {
+                return Err(src.error(
+                    Some(values.span()),
+                    &format!("vary[{j}].values[{i}]"),
+                    format!(
+                        "unknown controller \"{s}\", expected one of {}",
+                        crate::control::registry::per_sgp_table()
+                            .iter()
+                            .map(|(n, _)| *n)
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+            names.push(s.to_string());
+        }
+        return Ok(Values::Labels(names));
+    }
+    let mut nums = Vec::with_capacity(list.len());
+    for (i, x) in list.iter().enumerate() {
+        let n = x
+            .as_float()
+            .or_else(|| x.as_integer().map(|i| i as f64))
+            .filter(|n| n.is_finite());
+        let Some(n) = n else {
+            return Err(src.error(
+                Some(values.span()),
+                &format!("vary[{j}].values[{i}]"),
+                format!("{x} is not a finite number"),
+            ));
+        };
+        if *parameter == Parameter::Seed && (n < 0.0 || n.fract() != 0.0) {
+            return Err(src.error(
+                Some(values.span()),
+                &format!("vary[{j}].values[{i}]"),
+                format!("{n} is not a seed (a whole number >= 0)"),
+            ));
+        }
+        nums.push(n);
+    }
+    Ok(Values::List(nums))
 }
 
 /// The sweep a table came from, read back from its metadata: the spec's text parsed as if at

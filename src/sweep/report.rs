@@ -287,6 +287,28 @@ fn claims(t: &Table) -> (Vec<Share>, usize) {
     let Some(controller) = t.column("controller") else {
         return (Vec::new(), 0);
     };
+    let pairs = ic_mraic_pairs(t, controller);
+    if pairs.is_empty() {
+        return (Vec::new(), 0);
+    }
+    let list = claim_list(t, run_b);
+    let ran = |i: usize| t.column("stopped").and_then(|v| v.number(i)) == Some(0.0);
+    let n = pairs.len() as u64;
+    let shares = list
+        .iter()
+        .map(|(what, f)| {
+            let holds = pairs
+                .iter()
+                .filter(|&&(ic, mr)| ran(ic) && ran(mr) && f(ic, mr) == Some(true))
+                .count() as u64;
+            Share::new(what, holds, n)
+        })
+        .collect();
+    (shares, pairs.len())
+}
+
+/// The rows of IC and of MRAIC that share every other parameter, as (IC, MRAIC).
+fn ic_mraic_pairs(t: &Table, controller: &Values) -> Vec<(usize, usize)> {
     let keys: Vec<&String> = t
         .meta
         .parameters
@@ -308,18 +330,22 @@ fn claims(t: &Table) -> (Vec<Share>, usize) {
             _ => {}
         }
     }
-    let pairs: Vec<(usize, usize)> = pairs
+    pairs
         .into_values()
         .filter_map(|(a, b)| Some((a?, b?)))
-        .collect();
-    if pairs.is_empty() {
-        return (Vec::new(), 0);
-    }
-    let num = |name: &str, i: usize| t.column(name).and_then(|v| v.number(i));
+        .collect()
+}
+
+/// A claim: what it says, and whether it holds on a pair of rows (IC, MRAIC); None where a cell
+/// it reads is empty.
+type Claim<'a> = (&'static str, Box<dyn Fn(usize, usize) -> Option<bool> + 'a>);
+
+/// Run B's claims (run C's where `run_b` is false), on the table's cells.
+fn claim_list<'a>(t: &'a Table, run_b: bool) -> Vec<Claim<'a>> {
+    let num = move |name: &str, i: usize| t.column(name).and_then(|v| v.number(i));
     let axis =
-        |group: &str, k: usize, i: usize| num(&format!("{group}_{}", super::run::AXES[k]), i);
-    let ran = |i: usize| num("stopped", i) == Some(0.0);
-    let pos_norm = |group: &str, i: usize| -> Option<f64> {
+        move |group: &str, k: usize, i: usize| num(&format!("{group}_{}", super::run::AXES[k]), i);
+    let pos_norm = move |group: &str, i: usize| -> Option<f64> {
         let mut s = 0.0;
         for k in 0..3 {
             s += axis(group, k, i)?.powi(2);
@@ -332,12 +358,11 @@ fn claims(t: &Table) -> (Vec<Share>, usize) {
         crate::sim::runs::RunDReference::Paper,
     )
     .am;
-    type Claim<'a> = (&'a str, Box<dyn Fn(usize, usize) -> Option<bool> + 'a>);
-    let mut list: Vec<Claim> = Vec::new();
+    let mut list: Vec<Claim<'a>> = Vec::new();
     if run_b {
         list.push((
             "contact starts at 0.46 +- 0.02 s (both controllers)",
-            Box::new(|ic, mr| {
+            Box::new(move |ic, mr| {
                 Some(
                     (num("contact_time_s", ic)? - 0.46).abs() <= 0.02
                         && (num("contact_time_s", mr)? - 0.46).abs() <= 0.02,
@@ -346,7 +371,7 @@ fn claims(t: &Table) -> (Vec<Share>, usize) {
         ));
         list.push((
             "alike before contact: position rms of both < 0.3 mm, within a factor 4 per axis",
-            Box::new(|ic, mr| {
+            Box::new(move |ic, mr| {
                 let mut ok = true;
                 for k in 0..3 {
                     let (a, b) = (axis("rms_before", k, ic)?, axis("rms_before", k, mr)?);
@@ -358,7 +383,7 @@ fn claims(t: &Table) -> (Vec<Share>, usize) {
     } else {
         list.push((
             "contact before 0.46 s (both controllers)",
-            Box::new(|ic, mr| {
+            Box::new(move |ic, mr| {
                 Some(num("contact_time_s", ic)? < 0.46 && num("contact_time_s", mr)? < 0.46)
             }),
         ));
@@ -376,12 +401,12 @@ fn claims(t: &Table) -> (Vec<Share>, usize) {
     }
     list.push((
         "after contact MRAIC's position rms under half of IC's",
-        Box::new(|ic, mr| Some(pos_norm("rms_after", mr)? < 0.5 * pos_norm("rms_after", ic)?)),
+        Box::new(move |ic, mr| Some(pos_norm("rms_after", mr)? < 0.5 * pos_norm("rms_after", ic)?)),
     ));
     if run_b {
         list.push((
             "MRAIC's z error after contact larger than its x and y (the paper's gravity reading)",
-            Box::new(|_, mr| {
+            Box::new(move |_, mr| {
                 let (x, y, z) = (
                     axis("rms_after", 0, mr)?,
                     axis("rms_after", 1, mr)?,
@@ -392,7 +417,7 @@ fn claims(t: &Table) -> (Vec<Share>, usize) {
         ));
         list.push((
             "max |e - em| of MRAIC under 0.5 mm and 0.5 deg on every axis",
-            Box::new(|_, mr| {
+            Box::new(move |_, mr| {
                 let mut ok = true;
                 for k in 0..6 {
                     let x = axis("max_e_minus_em", k, mr)?;
@@ -407,7 +432,7 @@ fn claims(t: &Table) -> (Vec<Share>, usize) {
         ));
         list.push((
             "max |e - em| of MRAIC on z under the paper's 0.22 mm",
-            Box::new(|_, mr| Some(axis("max_e_minus_em", 2, mr)? < 0.22e-3)),
+            Box::new(move |_, mr| Some(axis("max_e_minus_em", 2, mr)? < 0.22e-3)),
         ));
         list.push((
             "A^ ends within 5 % of Am on every axis (figs 13-14)",
@@ -430,18 +455,7 @@ fn claims(t: &Table) -> (Vec<Share>, usize) {
             }),
         ));
     }
-    let n = pairs.len() as u64;
-    let shares = list
-        .iter()
-        .map(|(what, f)| {
-            let holds = pairs
-                .iter()
-                .filter(|&&(ic, mr)| ran(ic) && ran(mr) && f(ic, mr) == Some(true))
-                .count() as u64;
-            Share::new(what, holds, n)
-        })
-        .collect();
-    (shares, pairs.len())
+    list
 }
 
 /// The report of a table.

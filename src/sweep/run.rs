@@ -262,24 +262,43 @@ fn axis_unit(unit: &str, k: usize) -> &str {
     }
 }
 
+/// A column of the table: name, kind, unit.
+type ColumnSpec = (&'static str, Kind, &'static str);
+
+/// The machine run's limits, after the SGPs' metrics.
+const MACHINE_LIMIT_COLUMNS: &[ColumnSpec] = &[
+    ("peak_actuator_force_n", Kind::F64, "N"),
+    ("stroke_margin_mm", Kind::F64, "mm"),
+    ("peak_pad_force_n", Kind::F64, "N"),
+    ("peak_pad", Kind::Str, ""),
+    ("pad_limit_ticks", Kind::U64, ""),
+    ("pad_limit_first_s", Kind::F64, "s"),
+];
+
+/// One SGP's contact limit.
+const SGP_LIMIT_COLUMNS: &[ColumnSpec] = &[
+    ("contact_limit_ticks", Kind::U64, ""),
+    ("contact_limit_first_s", Kind::F64, "s"),
+];
+
+/// How every run ended.
+const END_COLUMNS: &[ColumnSpec] = &[
+    ("ticks", Kind::U64, ""),
+    ("stopped", Kind::Bool, ""),
+    ("stop_kind", Kind::Str, ""),
+    ("stop_time_s", Kind::F64, "s"),
+    ("stop_reason", Kind::Str, ""),
+];
+
 fn run_columns(machine: bool, out: &mut Vec<Column>) {
-    let mut add = |name: &str, kind, unit| out.push(Column::new(name, kind, unit));
-    if machine {
-        add("peak_actuator_force_n", Kind::F64, "N");
-        add("stroke_margin_mm", Kind::F64, "mm");
-        add("peak_pad_force_n", Kind::F64, "N");
-        add("peak_pad", Kind::Str, "");
-        add("pad_limit_ticks", Kind::U64, "");
-        add("pad_limit_first_s", Kind::F64, "s");
+    let limits = if machine {
+        MACHINE_LIMIT_COLUMNS
     } else {
-        add("contact_limit_ticks", Kind::U64, "");
-        add("contact_limit_first_s", Kind::F64, "s");
+        SGP_LIMIT_COLUMNS
+    };
+    for &(name, kind, unit) in limits.iter().chain(END_COLUMNS) {
+        out.push(Column::new(name, kind, unit));
     }
-    add("ticks", Kind::U64, "");
-    add("stopped", Kind::Bool, "");
-    add("stop_kind", Kind::Str, "");
-    add("stop_time_s", Kind::F64, "s");
-    add("stop_reason", Kind::Str, "");
 }
 
 /// Every column of the sweep's table, parameters first.
