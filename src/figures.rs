@@ -158,6 +158,88 @@ fn tracking(ic: &RunResult, mr: &RunResult) -> Vec<Panel> {
         .collect()
 }
 
+/// Fig 9: the six actuator forces.
+fn actuator_forces(ic: &RunResult, mr: &RunResult) -> Vec<Panel> {
+    (0..6)
+        .map(|i| Panel {
+            title: format!("tau{} (N)", i + 1),
+            series: vec![
+                line("IC", IC, &ic.samples, |s| s.tau[i]),
+                line("MRAIC", MRAIC, &mr.samples, |s| s.tau[i]),
+            ],
+        })
+        .collect()
+}
+
+/// Fig 10: the contact wrench's six components.
+fn contact_wrench(ic: &RunResult, mr: &RunResult) -> Vec<Panel> {
+    let wrench = [
+        "fx (N)", "fy (N)", "fz (N)", "mx (N m)", "my (N m)", "mz (N m)",
+    ];
+    (0..6)
+        .map(|k| Panel {
+            title: wrench[k].into(),
+            series: vec![
+                line("IC", IC, &ic.samples, |s| s.fe[k]),
+                line("MRAIC", MRAIC, &mr.samples, |s| s.fe[k]),
+            ],
+        })
+        .collect()
+}
+
+/// Fig 11: the Kalman estimate of the impedance IC realises on x and y, beside the desired one.
+fn kalman_ic(ic: &RunResult) -> Vec<Panel> {
+    let icg = ic_gains(PaperRun::B);
+    let mut panels = Vec::with_capacity(6);
+    for (axis, name) in ["x", "y"].iter().enumerate() {
+        let desired = [icg.md[axis], icg.cd[axis], icg.kd[axis]];
+        for (which, what) in ["Md", "Cd", "Kd"].iter().enumerate() {
+            panels.push(Panel {
+                title: format!("{what} ({name})"),
+                series: vec![
+                    line("estimate", IC, &ic.samples, |s| {
+                        [s.kal_md, s.kal_cd, s.kal_kd][which][axis]
+                    }),
+                    line("desired", REF, &ic.samples, |_| desired[which]),
+                ],
+            });
+        }
+    }
+    panels
+}
+
+/// Fig 12: MRAIC's error e and its reference model's em.
+fn e_and_em(mr: &RunResult) -> Vec<Panel> {
+    (0..6)
+        .map(|k| Panel {
+            title: format!("e {}", AXES[k]),
+            series: vec![
+                line("e", MRAIC, &mr.samples, |s| s.e[k] * unit(k)),
+                line("em", REF, &mr.samples, |s| s.em[k] * unit(k)),
+            ],
+        })
+        .collect()
+}
+
+/// Figs 13 and 14: MRAIC's adapted A^ (`b_hat` false) or B^ diagonal beside Am or Bm.
+fn adapted(mr: &RunResult, b_hat: bool, reference: crate::model::pose::Vec6) -> Vec<Panel> {
+    (0..6)
+        .map(|k| Panel {
+            title: format!(
+                "{} {}",
+                if b_hat { "B" } else { "A" },
+                &AXES[k][..AXES[k].find(' ').unwrap_or(AXES[k].len())]
+            ),
+            series: vec![
+                line("estimate", MRAIC, &mr.samples, |s| {
+                    if b_hat { s.b_hat[k] } else { s.a_hat[k] }
+                }),
+                line("reference", REF, &mr.samples, |_| reference[k]),
+            ],
+        })
+        .collect()
+}
+
 /// Write figures 8-15 into `dir`; returns their paths.
 pub fn write_figures(dir: &Path, seed: u64) -> Result<Vec<PathBuf>, String> {
     plotters::style::register_font(
@@ -170,128 +252,53 @@ pub fn write_figures(dir: &Path, seed: u64) -> Result<Vec<PathBuf>, String> {
     let (ic, mr) = runs(PaperRun::B, seed)?;
     let (ic_c, mr_c) = runs(PaperRun::C, seed)?;
     let gains = mraic_gains(PaperRun::B, RunDReference::Paper);
-    let icg = ic_gains(PaperRun::B);
-    let mut out = Vec::new();
-    let mut emit = |name: &str, title: &str, panels: Vec<Panel>| -> Result<(), String> {
-        let path = dir.join(name);
-        draw(&path, title, &panels)?;
-        out.push(path);
-        Ok(())
-    };
-    emit(
-        "fig08_tracking_run_b.png",
-        &format!("Fig 8: run B, pose tracking, IC and MRAIC (seed {seed})"),
-        tracking(&ic, &mr),
-    )?;
-    emit(
-        "fig09_actuator_forces.png",
-        "Fig 9: run B, actuator forces (N); limit 90 N",
-        (0..6)
-            .map(|i| Panel {
-                title: format!("tau{} (N)", i + 1),
-                series: vec![
-                    line("IC", IC, &ic.samples, |s| s.tau[i]),
-                    line("MRAIC", MRAIC, &mr.samples, |s| s.tau[i]),
-                ],
-            })
-            .collect(),
-    )?;
-    let wrench = [
-        "fx (N)", "fy (N)", "fz (N)", "mx (N m)", "my (N m)", "mz (N m)",
-    ];
-    emit(
-        "fig10_contact_wrench.png",
-        "Fig 10: run B, contact wrench F_e the platform exerts on the environment",
-        (0..6)
-            .map(|k| Panel {
-                title: wrench[k].into(),
-                series: vec![
-                    line("IC", IC, &ic.samples, |s| s.fe[k]),
-                    line("MRAIC", MRAIC, &mr.samples, |s| s.fe[k]),
-                ],
-            })
-            .collect(),
-    )?;
-    let kal = [
-        ("Md (x)", 0usize, icg.md[0]),
-        ("Cd (x)", 1, icg.cd[0]),
-        ("Kd (x)", 2, icg.kd[0]),
-    ];
-    let kal_y = [
-        ("Md (y)", 0usize, icg.md[1]),
-        ("Cd (y)", 1, icg.cd[1]),
-        ("Kd (y)", 2, icg.kd[1]),
-    ];
-    emit(
-        "fig11_kalman_ic.png",
-        "Fig 11: run B, Kalman estimate of the impedance realised by IC (per axis), and the desired one",
-        kal.iter()
-            .chain(kal_y.iter())
-            .map(|&(title, which, desired)| {
-                let axis = if title.contains("(y)") { 1 } else { 0 };
-                Panel {
-                    title: title.into(),
-                    series: vec![
-                        line("estimate", IC, &ic.samples, |s| {
-                            [s.kal_md, s.kal_cd, s.kal_kd][which][axis]
-                        }),
-                        line("desired", REF, &ic.samples, |_| desired),
-                    ],
-                }
-            })
-            .collect(),
-    )?;
-    emit(
-        "fig12_e_and_em.png",
-        "Fig 12: run B, MRAIC error e and reference-model error em",
-        (0..6)
-            .map(|k| Panel {
-                title: format!("e {}", AXES[k]),
-                series: vec![
-                    line("e", MRAIC, &mr.samples, |s| s.e[k] * unit(k)),
-                    line("em", REF, &mr.samples, |s| s.em[k] * unit(k)),
-                ],
-            })
-            .collect(),
-    )?;
-    for (name, title, which, reference) in [
+    let figures = [
+        (
+            "fig08_tracking_run_b.png",
+            format!("Fig 8: run B, pose tracking, IC and MRAIC (seed {seed})"),
+            tracking(&ic, &mr),
+        ),
+        (
+            "fig09_actuator_forces.png",
+            "Fig 9: run B, actuator forces (N); limit 90 N".into(),
+            actuator_forces(&ic, &mr),
+        ),
+        (
+            "fig10_contact_wrench.png",
+            "Fig 10: run B, contact wrench F_e the platform exerts on the environment".into(),
+            contact_wrench(&ic, &mr),
+        ),
+        (
+            "fig11_kalman_ic.png",
+            "Fig 11: run B, Kalman estimate of the impedance realised by IC (per axis), and the desired one".into(),
+            kalman_ic(&ic),
+        ),
+        (
+            "fig12_e_and_em.png",
+            "Fig 12: run B, MRAIC error e and reference-model error em".into(),
+            e_and_em(&mr),
+        ),
         (
             "fig13_a_hat.png",
-            "Fig 13: run B, A^ diagonal beside Am (printed gains)",
-            0,
-            gains.am,
+            "Fig 13: run B, A^ diagonal beside Am (printed gains)".into(),
+            adapted(&mr, false, gains.am),
         ),
         (
             "fig14_b_hat.png",
-            "Fig 14: run B, B^ diagonal beside Bm (printed gains)",
-            1,
-            gains.bm,
+            "Fig 14: run B, B^ diagonal beside Bm (printed gains)".into(),
+            adapted(&mr, true, gains.bm),
         ),
-    ] {
-        emit(
-            name,
-            title,
-            (0..6)
-                .map(|k| Panel {
-                    title: format!(
-                        "{} {}",
-                        if which == 0 { "A" } else { "B" },
-                        &AXES[k][..AXES[k].find(' ').unwrap()]
-                    ),
-                    series: vec![
-                        line("estimate", MRAIC, &mr.samples, |s| {
-                            if which == 0 { s.a_hat[k] } else { s.b_hat[k] }
-                        }),
-                        line("reference", REF, &mr.samples, |_| reference[k]),
-                    ],
-                })
-                .collect(),
-        )?;
+        (
+            "fig15_tracking_run_c.png",
+            format!("Fig 15: run C, pose tracking, IC and MRAIC (seed {seed})"),
+            tracking(&ic_c, &mr_c),
+        ),
+    ];
+    let mut out = Vec::with_capacity(figures.len());
+    for (name, title, panels) in figures {
+        let path = dir.join(name);
+        draw(&path, &title, &panels)?;
+        out.push(path);
     }
-    emit(
-        "fig15_tracking_run_c.png",
-        &format!("Fig 15: run C, pose tracking, IC and MRAIC (seed {seed})"),
-        tracking(&ic_c, &mr_c),
-    )?;
     Ok(out)
 }

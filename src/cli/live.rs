@@ -492,7 +492,7 @@ fn record_live(
 ) -> Result<(), String> {
     use crate::record::{LiveRecorder, LiveRecording};
     use crate::rig::host::LiveSession;
-    use crate::rig::protocol::{ControllerId, Target};
+    use crate::rig::protocol::ControllerId;
     use std::time::{Duration, Instant};
     let bind = udp_address("--source", source)?;
     if !(args.duration.is_finite() && args.duration > 0.0) {
@@ -509,25 +509,8 @@ fn record_live(
         None => None,
         Some(c) => Some(crate::rig::envelope::rig_controller(c.single()?)?),
     };
-    let mut gains: [Vec<(String, f64)>; 3] = Default::default();
-    if let Some(study) = args.spec.study()? {
-        let values: Vec<(String, f64)> = study.gains.into_iter().collect();
-        crate::sim::machine_runs::split_machine_parameters(&values, &mut gains)?;
-    }
-    crate::sim::machine_runs::split_machine_parameters(&args.spec.gain_values()?, &mut gains)?;
-    // The run's motion for SGP2 (its end point relative to the paper's rest, as an offset from
-    // the rig's SGP2 rest), SGP1 and SGP3 held at rest.
-    let run = crate::sim::runs::trajectory(args.spec.paper_run()?);
-    let end = run.sample(run.duration()).chi;
-    let q0 = crate::model::trajectory::PAPER_Q0;
-    let rest = Target {
-        pose: [0.0; 6],
-        duration_s: 1.0,
-    };
-    let sgp2 = Target {
-        pose: std::array::from_fn(|i| (end[i] - q0[i]) as f32),
-        duration_s: 1.0,
-    };
+    let gains = live_gains(args)?;
+    let targets = paper_run_targets(args)?;
     let log_dir = args
         .log_dir
         .clone()
@@ -559,24 +542,14 @@ fn record_live(
     // Without a controller given, the one the rig reports running (its first telemetry).
     let controller = match chosen {
         Some(c) => c,
-        None => loop {
-            let frames = session.drain_frames();
-            recorder.append(&frames)?;
-            if let Some(f) = frames.first() {
-                break f.controller;
-            }
-            if Instant::now() >= end_at {
-                break ControllerId::None;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        },
+        None => reported_controller(&session, &mut recorder, end_at)?,
     };
     if controller == ControllerId::None {
         eprintln!(
             "warning: the rig runs no controller and none was given (--controller ic|mraic): it stays where it is"
         );
     }
-    session.set_point(true, controller, &[rest, sgp2, rest])?;
+    session.set_point(true, controller, &targets)?;
     for (k, values) in gains.iter().enumerate() {
         if !values.is_empty() {
             if controller == ControllerId::None {
@@ -600,6 +573,87 @@ fn record_live(
     }
     recorder.append(&live.frames)?;
     let report = recorder.finish()?;
+    print_live_report(&live, &report, &rig, controller, &log_dir, args, t0);
+    if let Some(e) = log_error {
+        return Err(format!("{e} (the log holds the session up to there)"));
+    }
+    if let Some(e) = live.error {
+        return Err(format!("{e} (the files hold the session up to there)"));
+    }
+    if report.messages == 0 {
+        return Err(format!(
+            "no telemetry from the rig at {rig} in {} s",
+            args.duration
+        ));
+    }
+    Ok(())
+}
+
+/// The gains to send to each SGP: the study's, then `--gain` (SGP-prefixed names).
+#[cfg(feature = "record")]
+fn live_gains(args: &RecordArgs) -> Result<[Vec<(String, f64)>; 3], String> {
+    let mut gains: [Vec<(String, f64)>; 3] = Default::default();
+    if let Some(study) = args.spec.study()? {
+        let values: Vec<(String, f64)> = study.gains.into_iter().collect();
+        crate::sim::machine_runs::split_machine_parameters(&values, &mut gains)?;
+    }
+    crate::sim::machine_runs::split_machine_parameters(&args.spec.gain_values()?, &mut gains)?;
+    Ok(gains)
+}
+
+/// The run's motion for SGP2 (its end point relative to the paper's rest, as an offset from the
+/// rig's SGP2 rest), SGP1 and SGP3 held at rest.
+#[cfg(feature = "record")]
+fn paper_run_targets(args: &RecordArgs) -> Result<[crate::rig::protocol::Target; 3], String> {
+    use crate::rig::protocol::Target;
+    let run = crate::sim::runs::trajectory(args.spec.paper_run()?);
+    let end = run.sample(run.duration()).chi;
+    let q0 = crate::model::trajectory::PAPER_Q0;
+    let rest = Target {
+        pose: [0.0; 6],
+        duration_s: 1.0,
+    };
+    let sgp2 = Target {
+        pose: std::array::from_fn(|i| (end[i] - q0[i]) as f32),
+        duration_s: 1.0,
+    };
+    Ok([rest, sgp2, rest])
+}
+
+/// The controller the rig reports running in its first telemetry (recorded as it comes), or
+/// none by `end_at`.
+#[cfg(feature = "record")]
+fn reported_controller(
+    session: &crate::rig::host::LiveSession,
+    recorder: &mut crate::record::LiveRecorder,
+    end_at: std::time::Instant,
+) -> Result<crate::rig::protocol::ControllerId, String> {
+    use crate::rig::protocol::ControllerId;
+    use std::time::{Duration, Instant};
+    loop {
+        let frames = session.drain_frames();
+        recorder.append(&frames)?;
+        if let Some(f) = frames.first() {
+            return Ok(f.controller);
+        }
+        if Instant::now() >= end_at {
+            return Ok(ControllerId::None);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// What a live recording gave, on stderr: both ends' link counters, the renderer, the counts.
+#[cfg(feature = "record")]
+fn print_live_report(
+    live: &crate::rig::host::LiveRun,
+    report: &crate::record::LiveRecordReport,
+    rig: &str,
+    controller: crate::rig::protocol::ControllerId,
+    log_dir: &std::path::Path,
+    args: &RecordArgs,
+    t0: std::time::Instant,
+) {
     eprintln!(
         "live: host link: {}; {} poses not solved",
         link_counters(&live.stats.report()),
@@ -624,17 +678,4 @@ fn record_live(
         args.rrd.display(),
         t0.elapsed().as_secs_f64()
     );
-    if let Some(e) = log_error {
-        return Err(format!("{e} (the log holds the session up to there)"));
-    }
-    if let Some(e) = live.error {
-        return Err(format!("{e} (the files hold the session up to there)"));
-    }
-    if report.messages == 0 {
-        return Err(format!(
-            "no telemetry from the rig at {rig} in {} s",
-            args.duration
-        ));
-    }
-    Ok(())
 }

@@ -161,28 +161,10 @@ fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
     use crate::rig::session_run::{SessionTimes, run_session};
     let rig = super::live::udp_address("--rig", &a.rig)?;
     let (_, plan) = load_plan(&a.plan).map_err(|e| e.to_string())?;
-    let index = a
-        .session
-        .checked_sub(1)
-        .filter(|i| *i < plan.sessions.len())
-        .ok_or(format!(
-            "--session {}: the plan has sessions 1 to {}",
-            a.session,
-            plan.sessions.len()
-        ))?;
     let controller = crate::rig::envelope::rig_controller(plan.control.run.controller)
         .map_err(|e| format!("the plan's controller: {e}"))?;
+    let (index, moves) = checked_session(a, &plan)?;
     let session = plan.sessions[index];
-    // Nothing goes to the rig that the plan's check finds beyond a limit (its inverse dynamics
-    // and its hold, as `plan check` judges them; the closed loop is the rig's own here).
-    let check = crate::plan::check::check_at(&plan, crate::plan::check::Depth::Preview, &|| true)?;
-    let moves = check.moves;
-    if let Some(v) = check.sessions[index].first_violation() {
-        return Err(format!(
-            "session {}: {} passed at {} at t = {:.2} s ({}: {:.1} against {:.1}), as `scolio plan check` finds it: not sent to the rig",
-            v.session, v.limit, v.at, v.t_s, v.by, v.value, v.allowed
-        ));
-    }
     let ex = &plan.machine;
     let targets = crate::plan::sgp_targets(ex, &plan.torso, &moves, session.fraction);
     let machine = crate::rig::envelope::RigMachine {
@@ -190,16 +172,7 @@ fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
         torso: plan.torso.clone(),
     };
     let offsets = crate::rig::session_run::targets_to(&machine, &targets, session.ramp_s);
-    let log_dir = a.log_dir.clone().unwrap_or_else(|| {
-        let stem = a
-            .plan
-            .file_stem()
-            .map_or("plan".into(), |s| s.to_string_lossy());
-        let stamp = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_millis());
-        PathBuf::from("plan-runs").join(format!("{stem}-session_{:02}-{stamp}", a.session))
-    });
+    let log_dir = plan_log_dir(a);
     let security = a.link.security()?;
     let live = crate::rig::host::LiveSession::connect_logged(
         a.bind,
@@ -254,6 +227,66 @@ fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
         &outcome.hold.poses,
         &outcome.hold.pad_n,
     )?;
+    write_delivery(a, &plan, controller, coupled, &outcome, &delivery, &log_dir)?;
+    Ok(if delivery.rings_within_tolerance {
+        0
+    } else {
+        NOT_DELIVERED
+    })
+}
+
+/// The session `--session` names, its index and the plan's moves, where the plan's check
+/// (its inverse dynamics and its hold, as `plan check` judges them; the closed loop is the
+/// rig's own here) finds it within every limit: nothing else goes to the rig.
+fn checked_session(
+    a: &PlanRunArgs,
+    plan: &crate::plan::Plan,
+) -> Result<(usize, [VertebraMove; 3]), String> {
+    let index = a
+        .session
+        .checked_sub(1)
+        .filter(|i| *i < plan.sessions.len())
+        .ok_or(format!(
+            "--session {}: the plan has sessions 1 to {}",
+            a.session,
+            plan.sessions.len()
+        ))?;
+    let check = crate::plan::check::check_at(plan, crate::plan::check::Depth::Preview, &|| true)?;
+    let moves = check.moves;
+    if let Some(v) = check.sessions[index].first_violation() {
+        return Err(format!(
+            "session {}: {} passed at {} at t = {:.2} s ({}: {:.1} against {:.1}), as `scolio plan check` finds it: not sent to the rig",
+            v.session, v.limit, v.at, v.t_s, v.by, v.value, v.allowed
+        ));
+    }
+    Ok((index, moves))
+}
+
+/// `--log-dir`, else plan-runs/STEM-session_NN-MILLIS.
+fn plan_log_dir(a: &PlanRunArgs) -> PathBuf {
+    a.log_dir.clone().unwrap_or_else(|| {
+        let stem = a
+            .plan
+            .file_stem()
+            .map_or("plan".into(), |s| s.to_string_lossy());
+        let stamp = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis());
+        PathBuf::from("plan-runs").join(format!("{stem}-session_{:02}-{stamp}", a.session))
+    })
+}
+
+/// The delivery's table and the session's peaks on stdout, and all of it in
+/// LOG_DIR/delivery.json.
+fn write_delivery(
+    a: &PlanRunArgs,
+    plan: &crate::plan::Plan,
+    controller: crate::rig::protocol::ControllerId,
+    coupled: bool,
+    outcome: &crate::rig::session_run::SessionOutcome,
+    delivery: &crate::plan::delivery::Delivery,
+    log_dir: &std::path::Path,
+) -> Result<(), String> {
     print!("{}", delivery.table());
     println!(
         "  over the session: largest pad {:.1} N (limit {:.0}), largest actuator {:.1} N (limit {:.0}); {} telemetry messages with a limit reached{}",
@@ -291,11 +324,7 @@ fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
     )
     .map_err(|e| format!("{}: {e}", path.display()))?;
     eprintln!("plan run: {} written", path.display());
-    Ok(if delivery.rings_within_tolerance {
-        0
-    } else {
-        NOT_DELIVERED
-    })
+    Ok(())
 }
 
 /// A `--move` value.

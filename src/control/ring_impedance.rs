@@ -260,59 +260,15 @@ impl RingImpedanceController {
         if input.t < v.start_after_s {
             return;
         }
-        // The band's stiffness per ring, and the force its floor is worked out for (the larger
-        // of the measured force's size and the band's top).
-        let mut wanted = [[None; 3]; 3];
-        let mut force = [0.0; 3];
-        for k in 0..3 {
-            let g = v.gains[k];
-            let mut est = v.estimate[k];
-            for (j, &x) in chi[k].iter().take(3).enumerate() {
-                // max/min, not clamp: a non-finite measurement must not panic here (the law's
-                // non-finite forces report it as a divergence).
-                est.rest[j] = est.rest[j]
-                    .max(x - v.max_rest_offset_m)
-                    .min(x + v.max_rest_offset_m);
-            }
-            let p = desired_rings[k].position;
-            wanted[k] = band_stiffness(&g, &est, &[p.x, p.y, p.z], v.min_axis_stiffness);
-            let a = input.dt / (v.kd_smoothing_s + input.dt);
-            for (w, s) in wanted[k].iter_mut().zip(&mut v.smoothed[k]) {
-                *s = match (*w, *s) {
-                    (Some(w), Some(s)) => Some(s * (w / s).powf(a)),
-                    (w, _) => w,
-                };
-                *w = *s;
-            }
-            force[k] = input.wrench[k].fixed_rows::<3>(0).norm().max(g.band_hi_n);
-        }
-        // The yield each ring may take. A translation of ring k by y moves the platform points of
-        // SGP k (ring k on top) and the base points of SGP k+1, and so their limb lengths, by at
-        // most y; SGP j's limbs move with both its rings (j-1 below, the hip for SGP1, and j),
-        // so SGP j's stroke left is shared between them, in proportion to the yield each would
-        // take at the band's stiffness: y_(j-1) + y_j <= left_j on every SGP, whichever yields.
+        let (wanted, force) = v.band(&chi, desired_rings, input);
+        // The yield each ring may take: the stroke shared in proportion to the yield each ring
+        // would take at the band's stiffness (`shared_yield`).
         let wish: [f64; 3] = std::array::from_fn(|k| {
             (0..3)
                 .map(|j| force[k] / wanted[k][j].unwrap_or(self.gains[k].kd[j]).max(1.0))
                 .fold(0.0, f64::max)
         });
-        let share = |j: usize, ring: usize| {
-            if j == 0 {
-                return stroke[0];
-            }
-            let (lo, hi) = (wish[j - 1], wish[j]);
-            let w = if lo + hi > 0.0 {
-                (if ring == j { hi } else { lo }) / (lo + hi)
-            } else {
-                0.5
-            };
-            stroke[j] * w
-        };
-        let yield_max = [
-            share(0, 0).min(share(1, 0)),
-            share(1, 1).min(share(2, 1)),
-            share(2, 2),
-        ];
+        let yield_max = shared_yield(&stroke, &wish);
         // The guard on what is measured: an SGP already within the reserve of a stroke end at
         // its measured pose (the yield larger than the floor foresaw: the model's error, the
         // torso's own motion) stiffens both its rings to kd_max, whatever the floor says.
@@ -328,36 +284,118 @@ impl RingImpedanceController {
             } else {
                 g.kd_max
             };
-            let wanted = wanted[k];
-            let (e, e_d) = &errors[k];
-            for j in 0..3 {
-                let gk = &mut self.gains[k];
-                v.tanks[k].refill(gk.cd[j] * e_d[j] * e_d[j] * input.dt, &g);
-                let want = match wanted[j] {
-                    Some(w) => w.max(floor),
-                    // No band's stiffness: at least the floor (a rise to it paid for as any).
-                    None if gk.kd[j] < floor => floor,
-                    None => continue,
-                };
-                if want == gk.kd[j] {
-                    continue;
-                }
-                if !v.tanks[k].pay(gk.kd[j], want, e[j], &g) {
-                    // A rise the tank cannot pay: refused, but never below the stroke floor
-                    // (safety over passivity; the ledger books the energy forced).
-                    if gk.kd[j] >= floor {
-                        continue;
-                    }
-                    v.tanks[k].force(gk.kd[j], floor, e[j], &g);
-                    gk.kd[j] = floor;
-                    gk.cd[j] = 2.0 * g.zeta * (floor * gk.md[j]).sqrt();
-                    continue;
-                }
-                gk.kd[j] = want;
-                gk.cd[j] = 2.0 * g.zeta * (want * gk.md[j]).sqrt();
-            }
+            v.stiffen(
+                k,
+                &mut self.gains[k],
+                &wanted[k],
+                floor,
+                &errors[k],
+                input.dt,
+            );
         }
     }
+}
+
+impl RingVariable {
+    /// The band's stiffness per ring (smoothed), and the force its floor is worked out for (the
+    /// larger of the measured force's size and the band's top).
+    fn band(
+        &mut self,
+        chi: &[[f64; 6]; 3],
+        desired_rings: &[Pose; 3],
+        input: &MachineControlInput,
+    ) -> ([[Option<f64>; 3]; 3], [f64; 3]) {
+        let mut wanted = [[None; 3]; 3];
+        let mut force = [0.0; 3];
+        for k in 0..3 {
+            let g = self.gains[k];
+            let mut est = self.estimate[k];
+            for (j, &x) in chi[k].iter().take(3).enumerate() {
+                // max/min, not clamp: a non-finite measurement must not panic here (the law's
+                // non-finite forces report it as a divergence).
+                est.rest[j] = est.rest[j]
+                    .max(x - self.max_rest_offset_m)
+                    .min(x + self.max_rest_offset_m);
+            }
+            let p = desired_rings[k].position;
+            wanted[k] = band_stiffness(&g, &est, &[p.x, p.y, p.z], self.min_axis_stiffness);
+            let a = input.dt / (self.kd_smoothing_s + input.dt);
+            for (w, s) in wanted[k].iter_mut().zip(&mut self.smoothed[k]) {
+                *s = match (*w, *s) {
+                    (Some(w), Some(s)) => Some(s * (w / s).powf(a)),
+                    (w, _) => w,
+                };
+                *w = *s;
+            }
+            force[k] = input.wrench[k].fixed_rows::<3>(0).norm().max(g.band_hi_n);
+        }
+        (wanted, force)
+    }
+
+    /// Ring k's stiffness moved to the band's (at least `floor`) on each translation, each rise
+    /// paid from its tank; a rise the tank cannot pay is refused, but never below the floor.
+    fn stiffen(
+        &mut self,
+        k: usize,
+        gk: &mut ImpedanceGains,
+        wanted: &[Option<f64>; 3],
+        floor: f64,
+        (e, e_d): &(Vec6, Vec6),
+        dt: f64,
+    ) {
+        let g = self.gains[k];
+        let tank = &mut self.tanks[k];
+        for j in 0..3 {
+            tank.refill(gk.cd[j] * e_d[j] * e_d[j] * dt, &g);
+            let want = match wanted[j] {
+                Some(w) => w.max(floor),
+                // No band's stiffness: at least the floor (a rise to it paid for as any).
+                None if gk.kd[j] < floor => floor,
+                None => continue,
+            };
+            if want == gk.kd[j] {
+                continue;
+            }
+            if !tank.pay(gk.kd[j], want, e[j], &g) {
+                // A rise the tank cannot pay: refused, but never below the stroke floor
+                // (safety over passivity; the ledger books the energy forced).
+                if gk.kd[j] >= floor {
+                    continue;
+                }
+                tank.force(gk.kd[j], floor, e[j], &g);
+                gk.kd[j] = floor;
+                gk.cd[j] = 2.0 * g.zeta * (floor * gk.md[j]).sqrt();
+                continue;
+            }
+            gk.kd[j] = want;
+            gk.cd[j] = 2.0 * g.zeta * (want * gk.md[j]).sqrt();
+        }
+    }
+}
+
+/// The yield each ring may take. A translation of ring k by y moves the platform points of SGP k
+/// (ring k on top) and the base points of SGP k+1, and so their limb lengths, by at most y; SGP
+/// j's limbs move with both its rings (j-1 below, the hip for SGP1, and j), so SGP j's stroke
+/// left is shared between them, in proportion to the yield each would take at the band's
+/// stiffness (`wish`): y_(j-1) + y_j <= left_j on every SGP, whichever yields.
+fn shared_yield(stroke: &[f64; 3], wish: &[f64; 3]) -> [f64; 3] {
+    let share = |j: usize, ring: usize| {
+        if j == 0 {
+            return stroke[0];
+        }
+        let (lo, hi) = (wish[j - 1], wish[j]);
+        let w = if lo + hi > 0.0 {
+            (if ring == j { hi } else { lo }) / (lo + hi)
+        } else {
+            0.5
+        };
+        stroke[j] * w
+    };
+    [
+        share(0, 0).min(share(1, 0)),
+        share(1, 1).min(share(2, 1)),
+        share(2, 2),
+    ]
 }
 
 /// Ring pose error in {H}: position and the rotation vector of R_d R^T; the twist's error.

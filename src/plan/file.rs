@@ -109,7 +109,21 @@ pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
     let f: PlanToml = src.parse()?;
     let dir = path.parent().unwrap_or(Path::new(""));
     let resolve = |p: &Spanned<String>| dir.join(p.get_ref());
-    let target = match (&f.target.cobb_deg, f.target.moves.is_empty()) {
+    Ok(PlanFile {
+        name: f.name,
+        landmarks: resolve(&f.patient.landmarks),
+        machine: resolve(&f.patient.machine),
+        scan: f.patient.scan.as_ref().map(resolve),
+        target: target(&src, &f.target)?,
+        sessions: sessions(&src, &f.session)?,
+        limits: limits(&src, f.limits.as_ref())?,
+        control: control(&src, f.control.as_ref())?,
+    })
+}
+
+/// `[target]`: a Cobb angle, or moves of the driven vertebrae (not both).
+fn target(src: &Source, t: &TargetToml) -> Result<Target, FileError> {
+    Ok(match (&t.cobb_deg, t.moves.is_empty()) {
         (Some(_), false) => {
             return Err(src.error(
                 None,
@@ -131,47 +145,52 @@ pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
             }
             Target::Cobb(v)
         }
-        (None, false) => {
-            let mut moves = [VertebraMove::default(); 3];
-            let mut seen = [false; 3];
-            for (j, m) in f.target.moves.iter().enumerate() {
-                let key = |n: &str| format!("target.move[{j}].{n}");
-                let name = m.vertebra.get_ref().as_str();
-                let Some(k) = DRIVEN_RING_NAMES.iter().position(|v| *v == name) else {
-                    return Err(src.error(
-                        Some(m.vertebra.span()),
-                        &key("vertebra"),
-                        format!(
-                            "\"{name}\" is not a driven vertebra: the rings move T11, T7 and T4"
-                        ),
-                    ));
-                };
-                if seen[k] {
-                    return Err(src.error(
-                        Some(m.vertebra.span()),
-                        &key("vertebra"),
-                        format!("{name} is moved twice"),
-                    ));
-                }
-                seen[k] = true;
-                let value = |v: &Option<Spanned<f64>>, n: &str| -> Result<f64, FileError> {
-                    v.as_ref().map_or(Ok(0.0), |v| src.finite(v, &key(n)))
-                };
-                moves[k] = VertebraMove {
-                    coronal_mm: value(&m.coronal_mm, "coronal_mm")?,
-                    sagittal_mm: value(&m.sagittal_mm, "sagittal_mm")?,
-                    axial_mm: value(&m.axial_mm, "axial_mm")?,
-                    derotation_deg: value(&m.derotation_deg, "derotation_deg")?,
-                };
-            }
-            Target::Moves(moves)
+        (None, false) => return target_moves(src, t),
+    })
+}
+
+/// `[[target.move]]`: each driven vertebra moved once at most; what is not given is 0.
+fn target_moves(src: &Source, t: &TargetToml) -> Result<Target, FileError> {
+    let mut moves = [VertebraMove::default(); 3];
+    let mut seen = [false; 3];
+    for (j, m) in t.moves.iter().enumerate() {
+        let key = |n: &str| format!("target.move[{j}].{n}");
+        let name = m.vertebra.get_ref().as_str();
+        let Some(k) = DRIVEN_RING_NAMES.iter().position(|v| *v == name) else {
+            return Err(src.error(
+                Some(m.vertebra.span()),
+                &key("vertebra"),
+                format!("\"{name}\" is not a driven vertebra: the rings move T11, T7 and T4"),
+            ));
+        };
+        if seen[k] {
+            return Err(src.error(
+                Some(m.vertebra.span()),
+                &key("vertebra"),
+                format!("{name} is moved twice"),
+            ));
         }
-    };
-    if f.session.is_empty() {
+        seen[k] = true;
+        let value = |v: &Option<Spanned<f64>>, n: &str| -> Result<f64, FileError> {
+            v.as_ref().map_or(Ok(0.0), |v| src.finite(v, &key(n)))
+        };
+        moves[k] = VertebraMove {
+            coronal_mm: value(&m.coronal_mm, "coronal_mm")?,
+            sagittal_mm: value(&m.sagittal_mm, "sagittal_mm")?,
+            axial_mm: value(&m.axial_mm, "axial_mm")?,
+            derotation_deg: value(&m.derotation_deg, "derotation_deg")?,
+        };
+    }
+    Ok(Target::Moves(moves))
+}
+
+/// `[[session]]`: at least one; a fraction of the correction in [0, 1], times in seconds.
+fn sessions(src: &Source, sessions_toml: &[SessionToml]) -> Result<Vec<Session>, FileError> {
+    if sessions_toml.is_empty() {
         return Err(src.error(None, "session", "a plan needs at least one [[session]]"));
     }
-    let mut sessions = Vec::with_capacity(f.session.len());
-    for (i, s) in f.session.iter().enumerate() {
+    let mut sessions = Vec::with_capacity(sessions_toml.len());
+    for (i, s) in sessions_toml.iter().enumerate() {
         let key = |n: &str| format!("session[{i}].{n}");
         let fraction = src.finite(&s.fraction, &key("fraction"))?;
         if !(0.0..=1.0).contains(&fraction) {
@@ -195,9 +214,14 @@ pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
             release_s: time(&s.release_s, "release_s", 0.1)?,
         });
     }
+    Ok(sessions)
+}
+
+/// `[limits]`: each only stricter than the exoskeleton's (the default where not given).
+fn limits(src: &Source, l: Option<&LimitsToml>) -> Result<Limits, FileError> {
     let default = Limits::default();
     let mut limits = default;
-    if let Some(l) = &f.limits {
+    if let Some(l) = l {
         let stricter = |v: &Option<Spanned<f64>>, n: &str, max: f64| -> Result<f64, FileError> {
             let Some(v) = v else { return Ok(max) };
             let key = format!("limits.{n}");
@@ -225,8 +249,13 @@ pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
             c7_offset_mm: stricter(&l.c7_offset_mm, "c7_offset_mm", default.c7_offset_mm)?,
         };
     }
+    Ok(limits)
+}
+
+/// `[control]`: the controller, its seed, the mass-matrix update and the yield compensation.
+fn control(src: &Source, c: Option<&ControlToml>) -> Result<PlanControl, FileError> {
     let mut control = PlanControl::default();
-    if let Some(c) = &f.control {
+    if let Some(c) = c {
         if let Some(name) = &c.controller {
             let (kind, coupled) = src.choice(
                 name,
@@ -252,16 +281,7 @@ pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
             control.yield_compensation = y;
         }
     }
-    Ok(PlanFile {
-        name: f.name,
-        landmarks: resolve(&f.patient.landmarks),
-        machine: resolve(&f.patient.machine),
-        scan: f.patient.scan.as_ref().map(resolve),
-        target,
-        sessions,
-        limits,
-        control,
-    })
+    Ok(control)
 }
 
 /// Read a plan and load its patient: the landmarks' spine and the machine with its coupled torso

@@ -78,26 +78,42 @@ fn esc(s: &str) -> String {
 
 /// The HTML report, figures inline as SVG.
 pub fn report_html(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
-    let mut h = String::new();
-    let verdict = if c.feasible {
+    let mut h = summary_html(c);
+    moves_table(&mut h, c);
+    sessions_table(&mut h, c);
+    h += "</table><h2>Figures</h2>";
+    h += &figures(plan, c)?;
+    h += "<h2>Files</h2><p><code>report.json</code> (all of the above), <code>session_NN.toml</code> (each session's machine trajectory, ready for the rig), <code>corrected.landmarks.json</code> (the spine with all of the correction).</p></body></html>\n";
+    Ok(h)
+}
+
+/// The verdict: feasible, or the first limit passed (or the target out of reach).
+fn verdict_html(c: &PlanCheck) -> String {
+    if c.feasible {
         "<p class=ok>Feasible: every session stays within every limit.</p>".to_string()
     } else {
         let v = c.first_violation.as_ref();
         format!(
-            "<p class=bad>Not feasible. {}</p>",
-            v.map_or(String::new(), |v| esc(&if v.by == "planner" {
-                format!(
-                    "The target of {:.1} deg is out of reach ({}): the moves reach {:.1} deg.",
-                    v.allowed, v.at, v.value
-                )
-            } else {
-                format!(
-                    "First limit passed: {} at {} in session {} at t = {:.2} s ({}: {:.1} against {:.1}).",
-                    v.limit, v.at, v.session, v.t_s, v.by, v.value, v.allowed
-                )
-            }))
-        )
-    };
+        "<p class=bad>Not feasible. {}</p>",
+        v.map_or(String::new(), |v| esc(&if v.by == "planner" {
+            format!(
+                "The target of {:.1} deg is out of reach ({}): the moves reach {:.1} deg.",
+                v.allowed, v.at, v.value
+            )
+        } else {
+            format!(
+                "First limit passed: {} at {} in session {} at t = {:.2} s ({}: {:.1} against {:.1}).",
+                v.limit, v.at, v.session, v.t_s, v.by, v.value, v.allowed
+            )
+        }))
+    )
+    }
+}
+
+/// The document's head, the verdict and the summary of the correction.
+fn summary_html(c: &PlanCheck) -> String {
+    let mut h = String::new();
+    let verdict = verdict_html(c);
     let _ = write!(
         h,
         "<!doctype html><html><head><meta charset=utf-8><title>{name}</title><style>
@@ -135,95 +151,105 @@ of 207). The model's calibration reproduces a Boston brace's 37 % at 58 N (Chase
         mass = c.mass_matrix,
         pad = c.peak_static_pad_n,
     );
-    h += "<h2>The rings' moves (patient frame)</h2><table><tr><th>ring at</th><th>coronal (mm, + left)</th><th>sagittal (mm, + anterior)</th><th>axial (mm, + cranial)</th><th>derotation (deg)</th></tr>";
+    h
+}
+
+/// The rings' moves in the patient's frame.
+fn moves_table(h: &mut String, c: &PlanCheck) {
+    *h += "<h2>The rings' moves (patient frame)</h2><table><tr><th>ring at</th><th>coronal (mm, + left)</th><th>sagittal (mm, + anterior)</th><th>axial (mm, + cranial)</th><th>derotation (deg)</th></tr>";
     for (v, m) in DRIVEN_RING_NAMES.iter().zip(&c.moves) {
         let _ = write!(
-            h,
+            *h,
             "<tr><td>{v}</td><td>{:.2}</td><td>{:.2}</td><td>{:.2}</td><td>{:.2}</td></tr>",
             m.coronal_mm, m.sagittal_mm, m.axial_mm, m.derotation_deg
         );
     }
-    h += "</table><h2>Sessions</h2><p>Margin = limit less peak; the inverse dynamics (ID) is what the motion needs, the closed loop (CL) what the exoskeleton with its controllers does. Red: passed.</p><table><tr><th>session</th><th>fraction</th><th>Cobb (deg)</th>";
+}
+
+/// Every session's row: its limits by the inverse dynamics and the closed loop, the hold's.
+fn sessions_table(h: &mut String, c: &PlanCheck) {
+    *h += "</table><h2>Sessions</h2><p>Margin = limit less peak; the inverse dynamics (ID) is what the motion needs, the closed loop (CL) what the exoskeleton with its controllers does. Red: passed.</p><table><tr><th>session</th><th>fraction</th><th>Cobb (deg)</th>";
     for name in LIMIT_NAMES {
-        let _ = write!(h, "<th>{name} ID</th>");
+        let _ = write!(*h, "<th>{name} ID</th>");
     }
     for name in &LIMIT_NAMES[..3] {
-        let _ = write!(h, "<th>{name} CL</th>");
+        let _ = write!(*h, "<th>{name} CL</th>");
     }
-    h += "<th>CL rms error (mm)</th><th>stopped</th><th>CL at the hold: Cobb (deg), rings' error T11 / T7 / T4 (mm)</th>";
+    *h += "<th>CL rms error (mm)</th><th>stopped</th><th>CL at the hold: Cobb (deg), rings' error T11 / T7 / T4 (mm)</th>";
     for name in super::check::HOLD_LIMIT_NAMES {
-        let _ = write!(h, "<th>{name} at the hold</th>");
+        let _ = write!(*h, "<th>{name} at the hold</th>");
     }
-    h += "<th>peak pressure-time (kPa s)</th></tr>";
+    *h += "<th>peak pressure-time (kPa s)</th></tr>";
     for s in &c.sessions {
+        session_row(h, s);
+    }
+}
+
+/// One session's row of the sessions' table.
+fn session_row(h: &mut String, s: &super::check::SessionCheck) {
+    let _ = write!(
+        *h,
+        "<tr><td>{}</td><td>{:.0} %</td><td>{:.1}</td>",
+        s.session,
+        s.times.fraction * 100.0,
+        s.cobb_deg
+    );
+    let cell = |p: &crate::sim::limits::LimitWatch| {
+        format!(
+            "<td{} title=\"{} at t = {:.2} s\">{:.1} of {:.0} {}</td>",
+            if p.passed() { " class=neg" } else { "" },
+            esc(&p.at),
+            p.t_s,
+            p.peak,
+            p.allowed,
+            p.unit
+        )
+    };
+    if s.inverse_dynamics.is_empty() {
         let _ = write!(
-            h,
-            "<tr><td>{}</td><td>{:.0} %</td><td>{:.1}</td>",
-            s.session,
-            s.times.fraction * 100.0,
-            s.cobb_deg
+            *h,
+            "<td colspan=4 class=neg>{}</td>",
+            esc(s.inverse_dynamics_error.as_deref().unwrap_or(""))
         );
-        let cell = |p: &crate::sim::limits::LimitWatch| {
-            format!(
-                "<td{} title=\"{} at t = {:.2} s\">{:.1} of {:.0} {}</td>",
-                if p.passed() { " class=neg" } else { "" },
-                esc(&p.at),
-                p.t_s,
-                p.peak,
-                p.allowed,
-                p.unit
-            )
-        };
-        if s.inverse_dynamics.is_empty() {
+    }
+    for p in &s.inverse_dynamics {
+        *h += &cell(p);
+    }
+    match &s.closed_loop {
+        Some(cl) => {
+            for p in &cl.limits {
+                *h += &cell(p);
+            }
+            let e = cl.rms_error_mm;
             let _ = write!(
                 h,
-                "<td colspan=4 class=neg>{}</td>",
-                esc(s.inverse_dynamics_error.as_deref().unwrap_or(""))
+                "<td>{:.2} / {:.2} / {:.2}</td><td>{}</td>",
+                e[0],
+                e[1],
+                e[2],
+                esc(cl.stopped.as_deref().unwrap_or(""))
             );
-        }
-        for p in &s.inverse_dynamics {
-            h += &cell(p);
-        }
-        match &s.closed_loop {
-            Some(cl) => {
-                for p in &cl.limits {
-                    h += &cell(p);
+            match &cl.at_hold {
+                Some(a) => {
+                    let _ = write!(
+                        h,
+                        "<td>{:.1}; {:.1} / {:.1} / {:.1}</td>",
+                        a.cobb_deg, a.ring_error_mm[0], a.ring_error_mm[1], a.ring_error_mm[2]
+                    );
                 }
-                let e = cl.rms_error_mm;
-                let _ = write!(
-                    h,
-                    "<td>{:.2} / {:.2} / {:.2}</td><td>{}</td>",
-                    e[0],
-                    e[1],
-                    e[2],
-                    esc(cl.stopped.as_deref().unwrap_or(""))
-                );
-                match &cl.at_hold {
-                    Some(a) => {
-                        let _ = write!(
-                            h,
-                            "<td>{:.1}; {:.1} / {:.1} / {:.1}</td>",
-                            a.cobb_deg, a.ring_error_mm[0], a.ring_error_mm[1], a.ring_error_mm[2]
-                        );
-                    }
-                    None => h += "<td>the run stopped before the hold's end</td>",
-                }
+                None => *h += "<td>the run stopped before the hold's end</td>",
             }
-            None => h += "<td colspan=6>closed loop not run (a preview)</td>",
         }
-        for p in &s.hold_limits {
-            h += &cell(p);
-        }
-        let _ = write!(
-            h,
-            "<td>{:.0}</td></tr>",
-            s.pressure_time_kpa_s.iter().fold(0.0f64, |a, b| a.max(*b))
-        );
+        None => *h += "<td colspan=6>closed loop not run (a preview)</td>",
     }
-    h += "</table><h2>Figures</h2>";
-    h += &figures(plan, c)?;
-    h += "<h2>Files</h2><p><code>report.json</code> (all of the above), <code>session_NN.toml</code> (each session's machine trajectory, ready for the rig), <code>corrected.landmarks.json</code> (the spine with all of the correction).</p></body></html>\n";
-    Ok(h)
+    for p in &s.hold_limits {
+        *h += &cell(p);
+    }
+    let _ = write!(
+        *h,
+        "<td>{:.0}</td></tr>",
+        s.pressure_time_kpa_s.iter().fold(0.0f64, |a, b| a.max(*b))
+    );
 }
 
 #[cfg(feature = "figures")]

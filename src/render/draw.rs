@@ -248,6 +248,141 @@ impl Builder {
             self.push(MeshId::Cone, false, Instance::new(m, c));
         }
     }
+
+    /// The rings at their poses.
+    fn rings(&mut self, frame: &SceneFrame) {
+        for (k, pose) in frame.rings.iter().enumerate() {
+            let m = pose_matrix(pose);
+            self.push(
+                MeshId::Ring(k),
+                false,
+                Instance::new(m, palette::RING.extend(1.0)),
+            );
+        }
+    }
+
+    /// Each limb a cylinder coloured by its utilisation, its joints spheres.
+    fn limbs(&mut self, frame: &SceneFrame) {
+        for sgp in &frame.limbs {
+            for limb in sgp {
+                if let Some(m) = along(v3(&limb.base), v3(&limb.platform), 0.006) {
+                    let c = utilisation_color(limb.utilisation).extend(1.0);
+                    self.push(MeshId::Cylinder, false, Instance::new(m, c));
+                }
+            }
+        }
+        for sgp in &frame.limbs {
+            for limb in sgp {
+                for p in [limb.base, limb.platform] {
+                    let m = Mat4::from_scale_rotation_translation(
+                        Vec3::splat(0.008),
+                        Quat::IDENTITY,
+                        v3(&p),
+                    );
+                    self.push(
+                        MeshId::Sphere,
+                        false,
+                        Instance::new(m, Vec4::new(0.7, 0.7, 0.72, 1.0)),
+                    );
+                }
+            }
+        }
+    }
+
+    /// Each pad a disc 30 mm across, 5 mm thick, coloured by its utilisation.
+    fn pads(&mut self, frame: &SceneFrame) {
+        for ring in &frame.pads {
+            for pad in ring {
+                let n = v3(&pad.normal).normalize_or_zero();
+                let p = v3(&pad.position);
+                // A disc 30 mm across, 5 mm thick, its face on the skin side.
+                if let Some(m) = along(p - 0.005 * n, p, 0.015) {
+                    let c = utilisation_color(pad.utilisation).extend(1.0);
+                    self.push(MeshId::Cylinder, false, Instance::new(m, c));
+                }
+            }
+        }
+    }
+
+    /// Each contact wrench: its force and its moment as arrows.
+    fn wrenches(&mut self, frame: &SceneFrame, scale: &ArrowScale) {
+        for w in frame.wrenches.iter().flatten() {
+            let o = v3(&w.origin);
+            self.arrow(o, v3(&w.force) * scale.force as f32, 0.004, palette::FORCE);
+            self.arrow(
+                o,
+                v3(&w.moment) * scale.moment as f32,
+                0.003,
+                palette::MOMENT,
+            );
+        }
+    }
+
+    /// The vertebrae (the driven ones larger) and the line through them.
+    fn spine(&mut self, frame: &SceneFrame) {
+        let driven: Vec<usize> = crate::model::machine::RING_NAMES[1..]
+            .iter()
+            .filter_map(|l| crate::patient::spine::vertebra_index(l))
+            .collect();
+        for (i, c) in frame.spine.iter().enumerate() {
+            let is_driven = driven.contains(&i);
+            let r = if is_driven { 0.011 } else { 0.007 };
+            let color = if is_driven {
+                palette::DRIVEN
+            } else {
+                palette::SPINE
+            };
+            let m = Mat4::from_scale_rotation_translation(Vec3::splat(r), Quat::IDENTITY, v3(c));
+            self.push(MeshId::Sphere, false, Instance::new(m, color.extend(1.0)));
+        }
+        for w in frame.spine.windows(2) {
+            self.line(v3(&w[0]), v3(&w[1]), palette::SPINE);
+        }
+    }
+
+    /// A floor grid under the scan, 50 mm a square, and the axes of {P} at S1.
+    fn grid(&mut self, lo: Vec3, hi: Vec3) {
+        let z = lo.z - 0.02;
+        let step = 0.05;
+        let half = 10;
+        let c = 0.5 * (lo + hi);
+        let (cx, cy) = ((c.x / step).round() * step, (c.y / step).round() * step);
+        for i in -half..=half {
+            let o = i as f32 * step;
+            let e = half as f32 * step;
+            let color = if i % 2 == 0 {
+                palette::GRID
+            } else {
+                palette::GRID * 0.6
+            };
+            self.line(
+                Vec3::new(cx + o, cy - e, z),
+                Vec3::new(cx + o, cy + e, z),
+                color,
+            );
+            self.line(
+                Vec3::new(cx - e, cy + o, z),
+                Vec3::new(cx + e, cy + o, z),
+                color,
+            );
+        }
+        // {P}'s axes at S1: x anterior red, y left green, z cranial blue, 100 mm.
+        self.line(Vec3::ZERO, Vec3::X * 0.1, Vec3::new(0.9, 0.1, 0.1));
+        self.line(Vec3::ZERO, Vec3::Y * 0.1, Vec3::new(0.1, 0.8, 0.1));
+        self.line(Vec3::ZERO, Vec3::Z * 0.1, Vec3::new(0.2, 0.3, 1.0));
+    }
+
+    /// The planned rings, ghosted (the hip has none).
+    fn ghost(&mut self, frame: &SceneFrame) {
+        for (k, pose) in frame.ghost.iter().enumerate().skip(1) {
+            let m = pose_matrix(pose);
+            self.push(
+                MeshId::Ring(k),
+                true,
+                Instance::new(m, palette::GHOST.extend(0.25)),
+            );
+        }
+    }
 }
 
 /// The draw list of one frame.
@@ -262,126 +397,26 @@ pub fn build(
     };
     let (lo, hi) = scan_bounds(statics);
     if layers.rings {
-        for (k, pose) in frame.rings.iter().enumerate() {
-            let m = pose_matrix(pose);
-            b.push(
-                MeshId::Ring(k),
-                false,
-                Instance::new(m, palette::RING.extend(1.0)),
-            );
-        }
+        b.rings(frame);
     }
     if layers.limbs {
-        for sgp in &frame.limbs {
-            for limb in sgp {
-                if let Some(m) = along(v3(&limb.base), v3(&limb.platform), 0.006) {
-                    let c = utilisation_color(limb.utilisation).extend(1.0);
-                    b.push(MeshId::Cylinder, false, Instance::new(m, c));
-                }
-            }
-        }
-        for sgp in &frame.limbs {
-            for limb in sgp {
-                for p in [limb.base, limb.platform] {
-                    let m = Mat4::from_scale_rotation_translation(
-                        Vec3::splat(0.008),
-                        Quat::IDENTITY,
-                        v3(&p),
-                    );
-                    b.push(
-                        MeshId::Sphere,
-                        false,
-                        Instance::new(m, Vec4::new(0.7, 0.7, 0.72, 1.0)),
-                    );
-                }
-            }
-        }
+        b.limbs(frame);
     }
     if layers.pads {
-        for ring in &frame.pads {
-            for pad in ring {
-                let n = v3(&pad.normal).normalize_or_zero();
-                let p = v3(&pad.position);
-                // A disc 30 mm across, 5 mm thick, its face on the skin side.
-                if let Some(m) = along(p - 0.005 * n, p, 0.015) {
-                    let c = utilisation_color(pad.utilisation).extend(1.0);
-                    b.push(MeshId::Cylinder, false, Instance::new(m, c));
-                }
-            }
-        }
+        b.pads(frame);
     }
     if layers.wrenches {
-        for w in frame.wrenches.iter().flatten() {
-            let o = v3(&w.origin);
-            b.arrow(o, v3(&w.force) * scale.force as f32, 0.004, palette::FORCE);
-            b.arrow(
-                o,
-                v3(&w.moment) * scale.moment as f32,
-                0.003,
-                palette::MOMENT,
-            );
-        }
+        b.wrenches(frame, scale);
     }
     if layers.spine {
-        let driven: Vec<usize> = crate::model::machine::RING_NAMES[1..]
-            .iter()
-            .filter_map(|l| crate::patient::spine::vertebra_index(l))
-            .collect();
-        for (i, c) in frame.spine.iter().enumerate() {
-            let is_driven = driven.contains(&i);
-            let r = if is_driven { 0.011 } else { 0.007 };
-            let color = if is_driven {
-                palette::DRIVEN
-            } else {
-                palette::SPINE
-            };
-            let m = Mat4::from_scale_rotation_translation(Vec3::splat(r), Quat::IDENTITY, v3(c));
-            b.push(MeshId::Sphere, false, Instance::new(m, color.extend(1.0)));
-        }
-        for w in frame.spine.windows(2) {
-            b.line(v3(&w[0]), v3(&w[1]), palette::SPINE);
-        }
+        b.spine(frame);
     }
     if layers.grid {
-        let z = lo.z - 0.02;
-        let step = 0.05;
-        let half = 10;
-        let c = 0.5 * (lo + hi);
-        let (cx, cy) = ((c.x / step).round() * step, (c.y / step).round() * step);
-        for i in -half..=half {
-            let o = i as f32 * step;
-            let e = half as f32 * step;
-            let color = if i % 2 == 0 {
-                palette::GRID
-            } else {
-                palette::GRID * 0.6
-            };
-            b.line(
-                Vec3::new(cx + o, cy - e, z),
-                Vec3::new(cx + o, cy + e, z),
-                color,
-            );
-            b.line(
-                Vec3::new(cx - e, cy + o, z),
-                Vec3::new(cx + e, cy + o, z),
-                color,
-            );
-        }
-        // {P}'s axes at S1: x anterior red, y left green, z cranial blue, 100 mm.
-        b.line(Vec3::ZERO, Vec3::X * 0.1, Vec3::new(0.9, 0.1, 0.1));
-        b.line(Vec3::ZERO, Vec3::Y * 0.1, Vec3::new(0.1, 0.8, 0.1));
-        b.line(Vec3::ZERO, Vec3::Z * 0.1, Vec3::new(0.2, 0.3, 1.0));
+        b.grid(lo, hi);
     }
     // Transparent layers last: the ghost rings, then the torso.
     if layers.ghost {
-        for (k, pose) in frame.ghost.iter().enumerate().skip(1) {
-            let m = pose_matrix(pose);
-            b.push(
-                MeshId::Ring(k),
-                true,
-                Instance::new(m, palette::GHOST.extend(0.25)),
-            );
-        }
+        b.ghost(frame);
     }
     if layers.scan && layers.torso_opacity > 0.0 {
         let a = layers.torso_opacity.clamp(0.0, 1.0);

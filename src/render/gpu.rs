@@ -371,68 +371,68 @@ pub struct SceneRenderer {
     line_capacity: u64,
 }
 
-impl SceneRenderer {
-    pub fn new(gpu: &Gpu, statics: &SceneStatic) -> Self {
-        let device = &gpu.device;
-        let samples = gpu.sample_count();
-        let globals = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("globals"),
-            size: std::mem::size_of::<Globals>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("globals"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            }],
-        });
-        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("globals"),
-            layout: &layout,
-            entries: &[wgpu::BindGroupEntry {
-                binding: 0,
-                resource: globals.as_entire_binding(),
-            }],
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("scene"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let mesh_shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("mesh.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(
-                concat!(
-                    include_str!("../../shaders/srgb.wgsl"),
-                    include_str!("../../shaders/mesh.wgsl")
-                )
-                .into(),
-            ),
-        });
-        let line_shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("lines.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(
-                concat!(
-                    include_str!("../../shaders/srgb.wgsl"),
-                    include_str!("../../shaders/lines.wgsl")
-                )
-                .into(),
-            ),
-        });
+/// The globals' uniform buffer, its layout and its bind group (binding 0, both stages).
+fn globals_binding(
+    device: &wgpu::Device,
+) -> (wgpu::Buffer, wgpu::BindGroupLayout, wgpu::BindGroup) {
+    let globals = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("globals"),
+        size: std::mem::size_of::<Globals>() as u64,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("globals"),
+        entries: &[wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        }],
+    });
+    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("globals"),
+        layout: &layout,
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: globals.as_entire_binding(),
+        }],
+    });
+    (globals, layout, bind_group)
+}
+
+/// A WGSL module: the shared sRGB helpers, then `body`.
+fn wgsl(device: &wgpu::Device, label: &str, body: &str) -> wgpu::ShaderModule {
+    let source = format!("{}{body}", include_str!("../../shaders/srgb.wgsl"));
+    device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(label),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    })
+}
+
+/// What the scene's pipelines share: the layout, the target's format, the multisampling and
+/// the shaders' override constants.
+struct Pipelines<'a> {
+    device: &'a wgpu::Device,
+    layout: &'a wgpu::PipelineLayout,
+    format: wgpu::TextureFormat,
+    multisample: wgpu::MultisampleState,
+    options: wgpu::PipelineCompilationOptions<'a>,
+}
+
+impl Pipelines<'_> {
+    /// Instanced meshes, opaque or (`blend`) alpha-blended without depth writes.
+    fn mesh(&self, shader: &wgpu::ShaderModule, blend: bool) -> wgpu::RenderPipeline {
         let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
         let instance_attrs = wgpu::vertex_attr_array![
             2 => Float32x4, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
             6 => Float32x4, 7 => Float32x4, 8 => Float32x4, 9 => Float32x4
         ];
-        let mesh_buffers = [
+        let buffers = [
             Some(wgpu::VertexBufferLayout {
                 array_stride: std::mem::size_of::<MeshVertex>() as u64,
                 step_mode: wgpu::VertexStepMode::Vertex,
@@ -444,33 +444,15 @@ impl SceneRenderer {
                 attributes: &instance_attrs,
             }),
         ];
-        let multisample = wgpu::MultisampleState {
-            count: samples,
-            ..Default::default()
-        };
-        // The downlevel path: the shaders encode sRGB (their `srgb_encode` override).
-        let format = gpu.color_format();
-        let constants: &[(&str, f64)] = &[(
-            "srgb_encode",
-            if gpu.encodes_srgb_in_shader() {
-                1.0
-            } else {
-                0.0
-            },
-        )];
-        let fragment_options = wgpu::PipelineCompilationOptions {
-            constants,
-            ..Default::default()
-        };
-        let mesh_pipeline = |blend: bool| {
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        self.device
+            .create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(if blend { "mesh (blended)" } else { "mesh" }),
-                layout: Some(&pipeline_layout),
+                layout: Some(self.layout),
                 vertex: wgpu::VertexState {
-                    module: &mesh_shader,
+                    module: shader,
                     entry_point: Some("vs_main"),
                     compilation_options: Default::default(),
-                    buffers: &mesh_buffers,
+                    buffers: &buffers,
                 },
                 primitive: wgpu::PrimitiveState {
                     topology: wgpu::PrimitiveTopology::TriangleList,
@@ -485,13 +467,13 @@ impl SceneRenderer {
                     stencil: Default::default(),
                     bias: Default::default(),
                 }),
-                multisample,
+                multisample: self.multisample,
                 fragment: Some(wgpu::FragmentState {
-                    module: &mesh_shader,
+                    module: shader,
                     entry_point: Some("fs_main"),
-                    compilation_options: fragment_options.clone(),
+                    compilation_options: self.options.clone(),
                     targets: &[Some(wgpu::ColorTargetState {
-                        format,
+                        format: self.format,
                         blend: blend.then_some(wgpu::BlendState::ALPHA_BLENDING),
                         write_mask: wgpu::ColorWrites::ALL,
                     })],
@@ -499,48 +481,94 @@ impl SceneRenderer {
                 multiview_mask: None,
                 cache: None,
             })
-        };
-        let mesh_pipeline_opaque = mesh_pipeline(false);
-        let mesh_pipeline_blend = mesh_pipeline(true);
+    }
+
+    /// Coloured line segments, alpha-blended.
+    fn lines(&self, shader: &wgpu::ShaderModule) -> wgpu::RenderPipeline {
         let line_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x4];
-        let line_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("lines"),
-            layout: Some(&pipeline_layout),
-            vertex: wgpu::VertexState {
-                module: &line_shader,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: std::mem::size_of::<LineVertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &line_attrs,
-                })],
+        self.device
+            .create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("lines"),
+                layout: Some(self.layout),
+                vertex: wgpu::VertexState {
+                    module: shader,
+                    entry_point: Some("vs_main"),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(wgpu::VertexBufferLayout {
+                        array_stride: std::mem::size_of::<LineVertex>() as u64,
+                        step_mode: wgpu::VertexStepMode::Vertex,
+                        attributes: &line_attrs,
+                    })],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::LineList,
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::LessEqual),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: self.multisample,
+                fragment: Some(wgpu::FragmentState {
+                    module: shader,
+                    entry_point: Some("fs_main"),
+                    compilation_options: self.options.clone(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: self.format,
+                        blend: Some(wgpu::BlendState::ALPHA_BLENDING),
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+    }
+}
+
+impl SceneRenderer {
+    pub fn new(gpu: &Gpu, statics: &SceneStatic) -> Self {
+        let device = &gpu.device;
+        let samples = gpu.sample_count();
+        let (globals, layout, bind_group) = globals_binding(device);
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("scene"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let mesh_shader = wgsl(device, "mesh.wgsl", include_str!("../../shaders/mesh.wgsl"));
+        let line_shader = wgsl(
+            device,
+            "lines.wgsl",
+            include_str!("../../shaders/lines.wgsl"),
+        );
+        // The downlevel path: the shaders encode sRGB (their `srgb_encode` override).
+        let constants: &[(&str, f64)] = &[(
+            "srgb_encode",
+            if gpu.encodes_srgb_in_shader() {
+                1.0
+            } else {
+                0.0
             },
-            primitive: wgpu::PrimitiveState {
-                topology: wgpu::PrimitiveTopology::LineList,
+        )];
+        let pipelines = Pipelines {
+            device,
+            layout: &pipeline_layout,
+            format: gpu.color_format(),
+            multisample: wgpu::MultisampleState {
+                count: samples,
                 ..Default::default()
             },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::LessEqual),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample,
-            fragment: Some(wgpu::FragmentState {
-                module: &line_shader,
-                entry_point: Some("fs_main"),
-                compilation_options: fragment_options.clone(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format,
-                    blend: Some(wgpu::BlendState::ALPHA_BLENDING),
-                    write_mask: wgpu::ColorWrites::ALL,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+            options: wgpu::PipelineCompilationOptions {
+                constants,
+                ..Default::default()
+            },
+        };
+        let mesh_pipeline_opaque = pipelines.mesh(&mesh_shader, false);
+        let mesh_pipeline_blend = pipelines.mesh(&mesh_shader, true);
+        let line_pipeline = pipelines.lines(&line_shader);
         let (instances, instance_capacity) = Self::buffer(device, "instances", 256, 128);
         let (lines, line_capacity) = Self::buffer(device, "lines", 1024, 28);
         Self {

@@ -65,6 +65,7 @@ pub fn targets_to(
     })
 }
 
+/// The hold's last HOLD_WINDOW_S: the sums of the rings' poses and the pads' forces.
 #[derive(Default)]
 struct Window {
     chi: [[f64; 6]; 3],
@@ -73,18 +74,52 @@ struct Window {
     last_us: u64,
 }
 
-/// Send `targets` (each an offset from its SGP's rest, reached in `times.ramp_s`) with
-/// `controller`, follow the hold, then send every SGP back to rest in `times.release_s` and
-/// follow that. `on_frames` sees every frame as it comes (a recorder, a plot); its error ends
-/// the session. An emergency stop (the rig's or the host's), a silent rig or a lost link ends
-/// it with an error saying which; the caller's [`LiveSession::finish`] then disables the rig.
-pub fn run_session(
-    session: &LiveSession,
-    controller: ControllerId,
-    targets: &[Target; 3],
-    times: SessionTimes,
-    mut on_frames: impl FnMut(&[LiveFrame]) -> Result<(), String>,
-) -> Result<SessionOutcome, String> {
+impl Window {
+    fn add(&mut self, f: &LiveFrame) {
+        for (sum, pose) in self.chi.iter_mut().zip(&f.poses) {
+            for (s, c) in sum.iter_mut().zip(pose.to_xyz_angles()) {
+                *s += c;
+            }
+        }
+        for (s, p) in self.pad.iter_mut().zip(f.pad_n) {
+            *s += p;
+        }
+        self.n += 1;
+        self.last_us = f.rig_time_us;
+    }
+
+    /// The window's means; an error where no telemetry came in it.
+    fn reading(&self) -> Result<HoldReading, String> {
+        if self.n == 0 {
+            return Err("no telemetry came in the hold's last half second".into());
+        }
+        let n = self.n as f64;
+        Ok(HoldReading {
+            rig_time_us: self.last_us,
+            poses: std::array::from_fn(|k| Pose::from_xyz_angles(&self.chi[k].map(|v| v / n))),
+            pad_n: self.pad.map(|v| v / n),
+            frames: self.n,
+        })
+    }
+}
+
+impl SessionOutcome {
+    /// A frame's share of the session's peaks and counts (`released`: the targets' clamp
+    /// counts only before the release).
+    fn count(&mut self, f: &LiveFrame, released: bool) {
+        self.frames += 1;
+        self.clamped |= f.status & status::TARGET_CLAMPED != 0 && !released;
+        self.limit_frames += u64::from(f.status & status::LIMIT_REACHED != 0);
+        self.peak_pad_n = f.pad_n.iter().fold(self.peak_pad_n, |m, v| m.max(v.abs()));
+        self.peak_actuator_n = f
+            .actuator_n
+            .iter()
+            .fold(self.peak_actuator_n, |m, v| m.max(v.abs()));
+    }
+}
+
+/// Every time positive, and the hold at least the window its reading averages over.
+fn check_times(times: &SessionTimes) -> Result<(), String> {
     for (name, v) in [
         ("ramp", times.ramp_s),
         ("hold", times.hold_s),
@@ -100,6 +135,22 @@ pub fn run_session(
             times.hold_s
         ));
     }
+    Ok(())
+}
+
+/// Send `targets` (each an offset from its SGP's rest, reached in `times.ramp_s`) with
+/// `controller`, follow the hold, then send every SGP back to rest in `times.release_s` and
+/// follow that. `on_frames` sees every frame as it comes (a recorder, a plot); its error ends
+/// the session. An emergency stop (the rig's or the host's), a silent rig or a lost link ends
+/// it with an error saying which; the caller's [`LiveSession::finish`] then disables the rig.
+pub fn run_session(
+    session: &LiveSession,
+    controller: ControllerId,
+    targets: &[Target; 3],
+    times: SessionTimes,
+    mut on_frames: impl FnMut(&[LiveFrame]) -> Result<(), String>,
+) -> Result<SessionOutcome, String> {
+    check_times(&times)?;
     let to: [Target; 3] = std::array::from_fn(|k| Target {
         duration_s: times.ramp_s as f32,
         ..targets[k]
@@ -157,14 +208,7 @@ pub fn run_session(
         for f in &frames {
             let t0 = *start_us.get_or_insert(f.rig_time_us);
             let t = f.rig_time_us.saturating_sub(t0);
-            out.frames += 1;
-            out.clamped |= f.status & status::TARGET_CLAMPED != 0 && !released;
-            out.limit_frames += u64::from(f.status & status::LIMIT_REACHED != 0);
-            out.peak_pad_n = f.pad_n.iter().fold(out.peak_pad_n, |m, v| m.max(v.abs()));
-            out.peak_actuator_n = f
-                .actuator_n
-                .iter()
-                .fold(out.peak_actuator_n, |m, v| m.max(v.abs()));
+            out.count(f, released);
             if f.status & status::EMERGENCY_STOP != 0 {
                 return Err(format!(
                     "the rig reports an emergency stop {:.2} s into the session: it is stopped \
@@ -173,30 +217,10 @@ pub fn run_session(
                 ));
             }
             if (window_from..=hold_end).contains(&t) && !released {
-                for (sum, pose) in window.chi.iter_mut().zip(&f.poses) {
-                    for (s, c) in sum.iter_mut().zip(pose.to_xyz_angles()) {
-                        *s += c;
-                    }
-                }
-                for (s, p) in window.pad.iter_mut().zip(f.pad_n) {
-                    *s += p;
-                }
-                window.n += 1;
-                window.last_us = f.rig_time_us;
+                window.add(f);
             }
             if t >= hold_end && !released {
-                if window.n == 0 {
-                    return Err("no telemetry came in the hold's last half second".into());
-                }
-                let n = window.n as f64;
-                out.hold = HoldReading {
-                    rig_time_us: window.last_us,
-                    poses: std::array::from_fn(|k| {
-                        Pose::from_xyz_angles(&window.chi[k].map(|v| v / n))
-                    }),
-                    pad_n: window.pad.map(|v| v / n),
-                    frames: window.n,
-                };
+                out.hold = window.reading()?;
                 session.set_point(true, controller, &[Target::rest(times.release_s as f32); 3])?;
                 released = true;
             }
