@@ -28,8 +28,29 @@ fn harness(app: StudioApp) -> Harness<'static, StudioApp> {
         .build_ui_state(|ui, app: &mut StudioApp| app.show(ui), app)
 }
 
+/// The samples of the run shown (one SGP's).
+fn shown_samples(app: &StudioApp) -> &[scolio_studio::sim::closed_loop::Sample] {
+    &app.shown
+        .outcome
+        .as_ref()
+        .expect("a run is shown")
+        .result
+        .samples
+}
+
+/// The name of the run shown (which SGP's view of a machine run).
+fn shown_name(app: &StudioApp) -> &str {
+    &app.shown
+        .outcome
+        .as_ref()
+        .expect("a run is shown")
+        .scenario
+        .name
+}
+
 fn last_e_x(app: &StudioApp) -> f64 {
-    app.outcome
+    app.shown
+        .outcome
         .as_ref()
         .unwrap()
         .result
@@ -56,7 +77,11 @@ fn moving_a_gain_slider_reruns_the_simulation_and_changes_the_plots() {
     let mut h = harness(app("ic"));
     h.run();
     let before_e = last_e_x(h.state());
-    let before_plot = plot_series(h.state().outcome.as_ref().unwrap(), PlotKind::Kalman, 0);
+    let before_plot = plot_series(
+        h.state().shown.outcome.as_ref().unwrap(),
+        PlotKind::Kalman,
+        0,
+    );
     h.get_by_role_and_label(Role::Slider, "kd_x")
         .set_value_accesskit(10_000.0);
     // The run is queued and the window keeps drawing (a spinner) while it runs.
@@ -65,10 +90,10 @@ fn moving_a_gain_slider_reruns_the_simulation_and_changes_the_plots() {
     assert_eq!(h.state().study.gains.get("kd_x"), Some(&10_000.0));
     assert!(h.state_mut().wait_for_run(Duration::from_secs(60)));
     h.run();
-    let o = h.state().outcome.as_ref().unwrap();
+    let o = h.state().shown.outcome.as_ref().unwrap();
     eprintln!(
         "gain change to updated run: {:.1} ms",
-        h.state().last_latency_ms.unwrap()
+        h.state().shown.latency_ms.unwrap()
     );
     assert_eq!(o.desired.kd[0], 10_000.0, "the run used the new gain");
     let after_e = last_e_x(h.state());
@@ -86,13 +111,13 @@ fn moving_a_gain_slider_reruns_the_simulation_and_changes_the_plots() {
 fn scrubbing_the_timeline_moves_the_rings() {
     let mut h = harness(app("mraic"));
     h.run();
-    let at0 = h.state().scene.as_ref().unwrap().at(0.0).rings[2];
+    let at0 = h.state().shown.scene.as_ref().unwrap().at(0.0).rings[2];
     h.get_by_role_and_label(Role::Slider, "time (s)")
         .set_value_accesskit(1.5);
     h.run();
     let t = h.state().transport.t;
     assert!((t - 1.5).abs() < 1e-9, "{t}");
-    let scene = h.state().scene.as_ref().unwrap();
+    let scene = h.state().shown.scene.as_ref().unwrap();
     let now = scene.at(t).rings[2];
     let moved = (now.position - at0.position).norm();
     // Run B moves T7's ring by [-10, -20, 10] mm: at 1.5 s it has arrived (up to the plane).
@@ -116,7 +141,7 @@ fn an_invalid_typed_gain_is_refused_where_it_is_typed_and_nothing_runs() {
         h.run();
         h.key_press(egui::Key::Enter);
         h.run();
-        let refused = h.state().refused.get("kd_x").cloned();
+        let refused = h.state().gains.refused.get("kd_x").cloned();
         assert!(
             refused.as_deref().is_some_and(|r| r.contains(why)),
             "{typed}: {refused:?}"
@@ -183,7 +208,7 @@ fn safety_indicators_agree_with_the_run() {
     study.run.controller = "ic".into();
     let mut a = StudioApp::new(study, egui::Context::default());
     assert!(a.wait_for_run(Duration::from_secs(60)));
-    let o = a.outcome.as_ref().unwrap();
+    let o = a.shown.outcome.as_ref().unwrap();
     let [stroke, force, contact] = safety(o);
     // Run C as published passes the 70 N limit and stops there (docs/results.md).
     assert_eq!(contact.reached_at, o.result.contact_limit_first_s);
@@ -338,7 +363,7 @@ fn clicking_where_a_limb_is_drawn_picks_that_limb_and_empty_space_picks_nothing(
     use scolio_studio::render::draw;
     use scolio_studio::studio::viewport::{Picked, pick, pick_meshes};
     let a = app("mraic");
-    let scene = a.scene.as_ref().unwrap();
+    let scene = a.shown.scene.as_ref().unwrap();
     let frame = scene.at(1.0);
     let camera = draw::default_camera(&scene.statics);
     let rings = pick_meshes(scene);
@@ -389,6 +414,7 @@ fn step_until(
 
 fn live_status(app: &StudioApp) -> u8 {
     app.live
+        .view
         .as_ref()
         .and_then(|l| l.snapshot.as_ref())
         .and_then(|s| s.stats.last_status)
@@ -414,34 +440,35 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     app.study.live.rig = rig_addr.to_string();
     app.study.live.key = Some(live_key());
     let save_dir = std::env::temp_dir().join(format!("scolio-live-{}", std::process::id()));
-    app.live_save_dir = Some(save_dir.clone());
+    app.live.save_dir = Some(save_dir.clone());
     let mut h = harness(app);
     h.run();
     h.get_by_label("live rig").click();
     h.run();
     h.get_by_label("Connect").click();
     assert!(
-        step_until(&mut h, Duration::from_secs(3), |a| a.scene.is_some()),
+        step_until(&mut h, Duration::from_secs(3), |a| a.shown.scene.is_some()),
         "telemetry arrives: {}",
-        h.state().message
+        h.state().top.message
     );
     // The link panel streams at the rig's rate, all three SGPs and the pads are in the scene.
     assert!(step_until(&mut h, Duration::from_secs(3), |a| {
         a.live
+            .view
             .as_ref()
             .and_then(|l| l.snapshot.as_ref())
             .is_some_and(|s| s.rate_hz() > 500.0)
     }));
     h.get_by_label("streaming");
     h.get_by_label("message rate");
-    let frame = h.state().scene.as_ref().unwrap().frames()[0].clone();
+    let frame = h.state().shown.scene.as_ref().unwrap().frames()[0].clone();
     assert!(frame.pads.iter().flatten().all(|p| p.force.is_some()));
     assert!(frame.limbs.iter().flatten().all(|l| l.force.is_some()));
     // Targets from the plan (run B's motion for SGP2), an out-of-envelope one typed for SGP3,
     // then enable: the rig moves the T7 ring, and the SGP3 target is sent clamped.
     h.get_by_label("targets from the plan").click();
     h.step();
-    h.state_mut().live.as_mut().unwrap().control.targets[2] = [0.0, 0.0, 0.0, 0.0, 0.0, 35.0];
+    h.state_mut().live.view.as_mut().unwrap().control.targets[2] = [0.0, 0.0, 0.0, 0.0, 0.0, 35.0];
     // The click is re-made (up to 3 times) when the frame after it sent nothing: twice on
     // 2026-12-22, under scripts/test's load, the frame after the click had no set-point and no
     // message, the cause not found. Each click is a whole set-point; the claims below are on
@@ -449,17 +476,17 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     for _ in 0..3 {
         h.get_by_label("Enable and send").click();
         h.step();
-        if h.state().live.as_ref().unwrap().control.sent.is_some() {
+        if h.state().live.view.as_ref().unwrap().control.sent.is_some() {
             break;
         }
         h.step();
     }
-    let control = &h.state().live.as_ref().unwrap().control;
+    let control = &h.state().live.view.as_ref().unwrap().control;
     let sent = control.sent.unwrap_or_else(|| {
         panic!(
             "nothing sent: {} (the studio: {})",
             control.message,
-            h.state().message
+            h.state().top.message
         )
     });
     assert!(sent.enable);
@@ -467,19 +494,20 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     assert!(
         h.state()
             .live
+            .view
             .as_ref()
             .unwrap()
             .control
             .message
             .contains("SGP3 clamped"),
         "{}",
-        h.state().live.as_ref().unwrap().control.message
+        h.state().live.view.as_ref().unwrap().control.message
     );
     let t7_start = frame.rings[2].position;
     // The rig runs in real time beside the other studio tests (17 on two cores under
     // scripts/test): 3 s once did not see the 1 s move through; the rig runs 15 s.
     assert!(step_until(&mut h, Duration::from_secs(8), |a| {
-        let s = a.scene.as_ref().unwrap();
+        let s = a.shown.scene.as_ref().unwrap();
         (s.at(s.duration()).rings[2].position - t7_start).norm() > 0.012
     }));
     assert!(live_status(h.state()) & status::ENABLED != 0);
@@ -489,21 +517,24 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
         .set_value_accesskit(30_000.0);
     h.step();
     h.step();
-    let c = &h.state().live.as_ref().unwrap().control;
+    let c = &h.state().live.view.as_ref().unwrap().control;
     assert_eq!(c.gains[1][0].get("kd_x"), Some(&30_000.0), "{}", c.message);
     assert!(c.message.contains("gains of SGP2 sent"));
     // The Kalman plot's desired impedance follows the rig's SGP2 IC.
-    assert_eq!(h.state().outcome.as_ref().unwrap().desired.kd[0], 30_000.0);
+    assert_eq!(
+        h.state().shown.outcome.as_ref().unwrap().desired.kd[0],
+        30_000.0
+    );
     assert!(h.state_mut().live_gain("kd_x", -5.0).is_err());
     assert_eq!(
-        h.state().live.as_ref().unwrap().control.gains[1][0].get("kd_x"),
+        h.state().live.view.as_ref().unwrap().control.gains[1][0].get("kd_x"),
         Some(&30_000.0)
     );
     // The plots follow the chosen SGP (issue 30): SGP3's own history, as long as SGP2's (kept
     // beside it all along), then SGP2's again, whole.
-    let sgp2 = h.state().outcome.as_ref().unwrap().result.samples.clone();
+    let sgp2 = shown_samples(h.state()).to_vec();
     h.state_mut().show_sgp(2);
-    let o = h.state().outcome.as_ref().unwrap();
+    let o = h.state().shown.outcome.as_ref().unwrap();
     assert!(o.scenario.name.contains("SGP3"), "{}", o.scenario.name);
     assert_eq!(o.result.samples.len(), sgp2.len());
     assert_ne!(
@@ -512,7 +543,7 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     );
     h.step();
     h.state_mut().show_sgp(1);
-    let o = h.state().outcome.as_ref().unwrap();
+    let o = h.state().shown.outcome.as_ref().unwrap();
     assert!(o.scenario.name.contains("SGP2"), "{}", o.scenario.name);
     assert!(o.result.samples.len() > sgp2.len() && o.result.samples[..sgp2.len()] == sgp2[..]);
     // The emergency-stop key: the rig reports it and every actuator is at zero force.
@@ -521,7 +552,7 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
         live_status(a) & status::EMERGENCY_STOP != 0
     }));
     assert!(step_until(&mut h, Duration::from_secs(1), |a| {
-        let o = a.outcome.as_ref().unwrap();
+        let o = a.shown.outcome.as_ref().unwrap();
         o.result
             .samples
             .last()
@@ -534,7 +565,7 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
     let (report, _) = emulator.join().unwrap().unwrap();
     assert_eq!(report.refused, 0, "{report:?}");
     assert!(step_until(&mut h, Duration::from_secs(2), |a| {
-        a.live.as_ref().unwrap().stopped()
+        a.live.view.as_ref().unwrap().stopped()
     }));
     h.step();
     // Said twice: over the 3D view and in the link panel.
@@ -542,7 +573,7 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
         h.query_all_by_label_contains("the stream stopped").count(),
         2
     );
-    let n = h.state().outcome.as_ref().unwrap().result.samples.len();
+    let n = shown_samples(h.state()).len();
     assert!(n > 2000, "{n} samples recorded");
     h.get_by_label("Disconnect").click();
     h.step();
@@ -558,7 +589,7 @@ fn the_studio_shows_the_live_rig_and_drives_it_within_the_envelope() {
         commands.lines().any(|l| l.contains(",setpoint,1,")),
         "{commands}"
     );
-    assert!(h.state().message.contains("live session saved to"));
+    assert!(h.state().top.message.contains("live session saved to"));
     std::fs::remove_dir_all(&save_dir).unwrap();
     assert_eq!(
         h.query_all_by_label_contains("replaying its recording")
@@ -583,9 +614,9 @@ fn the_studio_opens_on_run_m_and_tunes_each_sgp_of_the_machine() {
     let mut a = StudioApp::new(study, egui::Context::default());
     assert!(a.wait_for_run(Duration::from_secs(120)), "run M arrives");
     assert!(a.study.is_machine());
-    let m = a.machine.as_ref().expect("a machine run is shown");
+    let m = a.shown.machine.as_ref().expect("a machine run is shown");
     assert!(m.result.error.is_none(), "{:?}", m.result.error);
-    let scene = a.scene.as_ref().unwrap();
+    let scene = a.shown.scene.as_ref().unwrap();
     let (first, last) = (&scene.frames()[0], scene.frames().last().unwrap());
     for k in 1..4 {
         assert!(
@@ -593,9 +624,9 @@ fn the_studio_opens_on_run_m_and_tunes_each_sgp_of_the_machine() {
             "ring {k}"
         );
     }
-    assert!(a.outcome.as_ref().unwrap().scenario.name.contains("SGP2"));
+    assert!(shown_name(&a).contains("SGP2"));
     // The safety panel covers the 18 actuators and the 18 pads.
-    let limits = a.limits.as_ref().unwrap();
+    let limits = a.shown.limits.as_ref().unwrap();
     let peak_tau = m
         .result
         .samples
@@ -613,9 +644,9 @@ fn the_studio_opens_on_run_m_and_tunes_each_sgp_of_the_machine() {
     assert!((limits[2].peak - peak_pad).abs() < 1e-12 && peak_pad > 1.0);
     // SGP1's view, and its gains.
     a.show_sgp(0);
-    assert!(a.outcome.as_ref().unwrap().scenario.name.contains("SGP1"));
+    assert!(shown_name(&a).contains("SGP1"));
     let rms = |a: &StudioApp| {
-        let s = &a.outcome.as_ref().unwrap().result.samples;
+        let s = &a.shown.outcome.as_ref().unwrap().result.samples;
         (s.iter().map(|x| x.e[1] * x.e[1]).sum::<f64>() / s.len() as f64).sqrt()
     };
     let before = rms(&a);
@@ -631,7 +662,7 @@ fn the_studio_opens_on_run_m_and_tunes_each_sgp_of_the_machine() {
     // The whole UI draws on a machine run.
     let mut h = harness(a);
     h.run();
-    assert_eq!(h.state().sgp, 0);
+    assert_eq!(h.state().shown.sgp, 0);
 }
 
 #[test]
@@ -681,14 +712,19 @@ fn the_treatment_plan_is_edited_checked_in_the_background_and_a_session_played()
     // Paused, so that the harness settles.
     h.state_mut().transport.playing = false;
     h.run();
-    let m = h.state().machine.as_ref().expect("a machine run is shown");
+    let m = h
+        .state()
+        .shown
+        .machine
+        .as_ref()
+        .expect("a machine run is shown");
     assert!(
         m.scenario.name.contains("session 12"),
         "{}",
         m.scenario.name
     );
     assert!((m.scenario.duration - 9.0).abs() < 1e-9);
-    assert!(h.state().picked.is_some());
+    assert!(h.state().view.picked.is_some());
     // The plan saves and opens again as the same plan.
     let dir = std::env::temp_dir().join(format!("scolio-studio-plan-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -739,13 +775,14 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
     h.run();
     h.get_by_label("Connect").click();
     assert!(step_until(&mut h, Duration::from_secs(3), |a| a
+        .shown
         .scene
         .is_some()));
-    let t7_start = h.state().scene.as_ref().unwrap().frames()[0].rings[2].position;
+    let t7_start = h.state().shown.scene.as_ref().unwrap().frames()[0].rings[2].position;
     // "to rig 12": the last session, all of the correction, in its 2 s ramp.
     h.get_by_label("to rig 12").click();
     h.step();
-    let control = &h.state().live.as_ref().unwrap().control;
+    let control = &h.state().live.view.as_ref().unwrap().control;
     let sent = control
         .sent
         .unwrap_or_else(|| panic!("nothing sent: {}", control.message));
@@ -755,7 +792,7 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
     assert!(planned.abs() > 2e-3, "{planned}");
     assert!(
         step_until(&mut h, Duration::from_secs(4), |a| {
-            let s = a.scene.as_ref().unwrap();
+            let s = a.shown.scene.as_ref().unwrap();
             let dy = s.at(s.duration()).rings[2].position.y - t7_start.y;
             // Toward the plan, at least half of it: the rig's impedance controllers yield to
             // the coupled torso (Kd is imposed against the measured force only), which holds
@@ -764,7 +801,7 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
         }),
         "T7 moves by the plan's {planned} m: it moved {} m",
         {
-            let s = h.state().scene.as_ref().unwrap();
+            let s = h.state().shown.scene.as_ref().unwrap();
             s.at(s.duration()).rings[2].position.y - t7_start.y
         }
     );
@@ -785,6 +822,7 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
     let pending = h
         .state()
         .live
+        .view
         .as_ref()
         .unwrap()
         .release
@@ -795,6 +833,7 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
     // to rest in the session's release time, by itself.
     h.state_mut()
         .live
+        .view
         .as_mut()
         .unwrap()
         .release
@@ -802,7 +841,7 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
         .unwrap()
         .at = std::time::Instant::now();
     h.step();
-    let live = h.state().live.as_ref().unwrap();
+    let live = h.state().live.view.as_ref().unwrap();
     assert!(live.release.is_none(), "released once");
     let sent = live.control.sent.unwrap();
     assert!(sent.enable && sent.targets.iter().all(|t| t.pose == [0.0; 6]));
@@ -833,9 +872,9 @@ fn a_plan_session_goes_to_the_live_rig_and_planned_sits_beside_measured() {
     // An emergency stop cancels a pending release: nothing scheduled re-enables a stopped rig.
     h.get_by_label("to rig 12").click();
     h.step();
-    assert!(h.state().live.as_ref().unwrap().release.is_some());
+    assert!(h.state().live.view.as_ref().unwrap().release.is_some());
     h.state_mut().live_emergency_stop().unwrap();
-    assert!(h.state().live.as_ref().unwrap().release.is_none());
+    assert!(h.state().live.view.as_ref().unwrap().release.is_none());
     h.state_mut().disconnect_live();
     let _ = emulator.join();
 }
@@ -846,7 +885,7 @@ fn a_live_history_stays_bounded_however_long_the_session() {
     // the full-rate window and the thinned older part, and the newest window is whole.
     use scolio_studio::studio::live::{FULL_RATE_S, OLDER_SAMPLES, bound_history};
     let a = app("ic");
-    let proto = a.outcome.as_ref().unwrap().result.samples[0];
+    let proto = a.shown.outcome.as_ref().unwrap().result.samples[0];
     let mut samples = Vec::new();
     let mut peak = 0;
     for k in 0..3_600_000u64 {
@@ -936,14 +975,14 @@ fn a_sweep_table_opens_and_a_clicked_point_opens_that_exact_run() {
         h.state().sweeps.selected,
         Some(row),
         "{}",
-        h.state().message
+        h.state().top.message
     );
     let study = &h.state().study;
     assert_eq!((study.run.seed, study.run.controller.as_str()), (4, "ic"));
     assert_eq!(study.run.contact_offset_mm, 1.5);
     assert!(h.state_mut().wait_for_run(Duration::from_secs(60)));
     h.run();
-    let o = h.state().outcome.as_ref().unwrap();
+    let o = h.state().shown.outcome.as_ref().unwrap();
     let after: Vec<f64> = o
         .result
         .samples
@@ -974,9 +1013,9 @@ fn the_studio_identifies_the_torso_and_plots_the_estimate_beside_the_truth() {
     assert!(
         a.wait_for_run(Duration::from_secs(120)),
         "{:?}",
-        a.run_error
+        a.shown.error
     );
-    let o = a.outcome.as_ref().expect("the run arrives");
+    let o = a.shown.outcome.as_ref().expect("the run arrives");
     assert_eq!(o.result.identified.len(), o.result.samples.len());
     for axis in 0..2 {
         let s = plot_series(o, PlotKind::TorsoIdentified, axis);
@@ -998,9 +1037,9 @@ fn the_studio_identifies_the_torso_and_plots_the_estimate_beside_the_truth() {
     );
     // The window draws the new plots.
     let mut h = harness(a);
-    h.state_mut().plot = PlotKind::TorsoIdentified;
+    h.state_mut().plots.kind = PlotKind::TorsoIdentified;
     h.run();
-    h.state_mut().plot = PlotKind::Excitation;
+    h.state_mut().plots.kind = PlotKind::Excitation;
     h.run();
 }
 
@@ -1020,9 +1059,9 @@ fn the_studio_shows_the_vics_band_and_tank_and_run_ms_identification() {
     assert!(
         a.wait_for_run(Duration::from_secs(120)),
         "{:?}",
-        a.run_error
+        a.shown.error
     );
-    let o = a.outcome.as_ref().expect("the run arrives");
+    let o = a.shown.outcome.as_ref().expect("the run arrives");
     assert_eq!(o.force_band, Some((20.0, 40.0)));
     let w = plot_series(o, PlotKind::Wrench, 0);
     let names: Vec<&str> = w.iter().map(|s| s.0.as_str()).collect();
@@ -1043,7 +1082,7 @@ fn the_studio_shows_the_vics_band_and_tank_and_run_ms_identification() {
         "the VIC's Kd varies"
     );
     let mut h = harness(a);
-    h.state_mut().plot = PlotKind::Channels("tank");
+    h.state_mut().plots.kind = PlotKind::Channels("tank");
     h.run();
     // Run M with the identification: the estimate alone, for the chosen SGP's ring.
     let mut study = Study::default();
@@ -1054,9 +1093,9 @@ fn the_studio_shows_the_vics_band_and_tank_and_run_ms_identification() {
     assert!(
         m.wait_for_run(Duration::from_secs(180)),
         "{:?}",
-        m.run_error
+        m.shown.error
     );
-    let o = m.outcome.as_ref().expect("run M arrives");
+    let o = m.shown.outcome.as_ref().expect("run M arrives");
     assert_eq!(o.result.identified.len(), o.result.samples.len());
     let s = plot_series(o, PlotKind::TorsoIdentified, 0);
     assert_eq!(s.len(), 2, "stiffness and damping, no truth");
@@ -1071,9 +1110,9 @@ fn the_studio_shows_the_vics_band_and_tank_and_run_ms_identification() {
     assert!(
         v.wait_for_run(Duration::from_secs(180)),
         "{:?}",
-        v.run_error
+        v.shown.error
     );
-    let o = v.outcome.as_ref().expect("run M under vic arrives");
+    let o = v.shown.outcome.as_ref().expect("run M under vic arrives");
     assert!(o.controller.contains("vic-rings"), "{}", o.controller);
     assert_eq!(o.force_band, Some((20.0, 40.0)));
     let names: Vec<String> = plot_series(o, PlotKind::Wrench, 0)

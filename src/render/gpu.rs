@@ -444,69 +444,66 @@ impl Pipelines<'_> {
                 attributes: &instance_attrs,
             }),
         ];
-        self.device
-            .create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(if blend { "mesh (blended)" } else { "mesh" }),
-                layout: Some(self.layout),
-                vertex: wgpu::VertexState {
-                    module: shader,
-                    entry_point: Some("vs_main"),
-                    compilation_options: Default::default(),
-                    buffers: &buffers,
-                },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::TriangleList,
-                    // Blended surfaces show their front only, so a torso does not double up.
-                    cull_mode: None,
-                    ..Default::default()
-                },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(!blend),
-                    depth_compare: Some(wgpu::CompareFunction::LessEqual),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: self.multisample,
-                fragment: Some(wgpu::FragmentState {
-                    module: shader,
-                    entry_point: Some("fs_main"),
-                    compilation_options: self.options.clone(),
-                    targets: &[Some(wgpu::ColorTargetState {
-                        format: self.format,
-                        blend: blend.then_some(wgpu::BlendState::ALPHA_BLENDING),
-                        write_mask: wgpu::ColorWrites::ALL,
-                    })],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
+        self.build(
+            if blend { "mesh (blended)" } else { "mesh" },
+            shader,
+            &buffers,
+            wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                // Blended surfaces show their front only, so a torso does not double up.
+                cull_mode: None,
+                ..Default::default()
+            },
+            !blend,
+            blend.then_some(wgpu::BlendState::ALPHA_BLENDING),
+        )
     }
 
     /// Coloured line segments, alpha-blended.
     fn lines(&self, shader: &wgpu::ShaderModule) -> wgpu::RenderPipeline {
         let line_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x4];
+        self.build(
+            "lines",
+            shader,
+            &[Some(wgpu::VertexBufferLayout {
+                array_stride: std::mem::size_of::<LineVertex>() as u64,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &line_attrs,
+            })],
+            wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::LineList,
+                ..Default::default()
+            },
+            true,
+            Some(wgpu::BlendState::ALPHA_BLENDING),
+        )
+    }
+
+    /// A pipeline of `shader`'s vs_main and fs_main on the shared layout, depth-tested
+    /// (LessEqual), writing depth where `depth_write`, blending with `blend`.
+    fn build(
+        &self,
+        label: &str,
+        shader: &wgpu::ShaderModule,
+        buffers: &[Option<wgpu::VertexBufferLayout>],
+        primitive: wgpu::PrimitiveState,
+        depth_write: bool,
+        blend: Option<wgpu::BlendState>,
+    ) -> wgpu::RenderPipeline {
         self.device
             .create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some("lines"),
+                label: Some(label),
                 layout: Some(self.layout),
                 vertex: wgpu::VertexState {
                     module: shader,
                     entry_point: Some("vs_main"),
                     compilation_options: Default::default(),
-                    buffers: &[Some(wgpu::VertexBufferLayout {
-                        array_stride: std::mem::size_of::<LineVertex>() as u64,
-                        step_mode: wgpu::VertexStepMode::Vertex,
-                        attributes: &line_attrs,
-                    })],
+                    buffers,
                 },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::LineList,
-                    ..Default::default()
-                },
+                primitive,
                 depth_stencil: Some(wgpu::DepthStencilState {
                     format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(true),
+                    depth_write_enabled: Some(depth_write),
                     depth_compare: Some(wgpu::CompareFunction::LessEqual),
                     stencil: Default::default(),
                     bias: Default::default(),
@@ -518,7 +515,7 @@ impl Pipelines<'_> {
                     compilation_options: self.options.clone(),
                     targets: &[Some(wgpu::ColorTargetState {
                         format: self.format,
-                        blend: Some(wgpu::BlendState::ALPHA_BLENDING),
+                        blend,
                         write_mask: wgpu::ColorWrites::ALL,
                     })],
                 }),

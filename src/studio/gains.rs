@@ -6,6 +6,84 @@ use std::collections::BTreeMap;
 
 const AXES: [&str; 6] = crate::control::AXES;
 
+/// The gains panel's own state: the controller's parameters (each SGP's on a machine), and what
+/// is typed in each field.
+#[derive(Default)]
+pub struct GainsPanel {
+    /// The controller's parameters for the current study (names, units, ranges, values): on a
+    /// machine, the shown SGP's.
+    pub specs: Vec<ParamSpec>,
+    /// Each SGP's controller parameters, for a machine study.
+    pub machine_specs: [Vec<ParamSpec>; 3],
+    /// Set one value for all six axes of a gain.
+    pub shared_axes: bool,
+    /// What is typed in each gain's field, and why a typed value was refused.
+    pub typed: BTreeMap<String, String>,
+    pub refused: BTreeMap<String, String>,
+}
+
+/// What the gains panel asks of the app.
+#[derive(Clone, Debug, PartialEq)]
+pub enum GainAction {
+    /// Set a parameter (the six axes of it with `shared_axes`) and re-run.
+    Set(String, f64),
+    /// Back to the run's presets.
+    Reset,
+    /// Show and tune SGP k (0-based) of a machine run.
+    ShowSgp(usize),
+}
+
+impl GainsPanel {
+    /// The panel: on a machine (`sgp` the SGP shown) the SGP's buttons, the shared-axes box, the
+    /// reset, a widget per parameter; what the user did.
+    pub fn ui(&mut self, ui: &mut egui::Ui, sgp: Option<usize>) -> Option<GainAction> {
+        ui.heading("Gains");
+        let mut action = sgp
+            .and_then(|k| sgp_selector(ui, "gains of", k))
+            .map(GainAction::ShowSgp);
+        ui.checkbox(&mut self.shared_axes, "one value for all six axes");
+        if ui.button("reset to the run's presets").clicked() {
+            self.typed.clear();
+            self.refused.clear();
+            action = Some(GainAction::Reset);
+        }
+        let set = gain_widgets(
+            ui,
+            &self.specs,
+            self.shared_axes,
+            &mut self.typed,
+            &mut self.refused,
+        );
+        set.map(|(name, value)| GainAction::Set(name, value))
+            .or(action)
+    }
+
+    /// What became of a value set: shown as typed, or refused with the reason.
+    pub fn settled(&mut self, name: String, value: f64, result: Result<(), String>) {
+        match result {
+            Ok(()) => {
+                self.refused.remove(&name);
+                self.typed.insert(name, format!("{value}"));
+            }
+            Err(why) => {
+                self.refused.insert(name, why);
+            }
+        }
+    }
+}
+
+/// Which SGP (0-based) of a machine run to show: `k` now, the one clicked if another.
+pub(crate) fn sgp_selector(ui: &mut egui::Ui, label: &str, k: usize) -> Option<usize> {
+    let mut j = k;
+    ui.horizontal(|ui| {
+        ui.label(label);
+        for i in 0..3 {
+            ui.selectable_value(&mut j, i, format!("SGP{}", i + 1));
+        }
+    });
+    (j != k).then_some(j)
+}
+
 /// The parameters a gain widget sets: `name`, or with `shared_axes` the six axes of its group
 /// (`kd_x` -> `kd_x` .. `kd_gamma`).
 pub(crate) fn gain_targets(name: &str, shared_axes: bool) -> Vec<String> {

@@ -17,6 +17,33 @@ pub const SCENE_FRAME_S: f64 = 0.01;
 /// The plots follow the live stream over this window (s).
 pub const PLOT_WINDOW_S: f64 = 10.0;
 
+/// The live source's part of the studio: which source the source panel shows, the live view
+/// while connected and after (its recording stays shown), and where its sessions are saved.
+pub struct LivePanel {
+    pub source: super::SourceKind,
+    pub view: Option<LiveView>,
+    /// Numbers the live views, so a scene shown is redrawn when a new one starts.
+    pub generation: u64,
+    /// The rig's controller parameters for the control panel's SGP.
+    pub specs: Vec<ParamSpec>,
+    /// Where a live session's samples are saved (CSV) when it ends, so a session is never lost
+    /// by switching back to the simulation; `None` saves nothing (the window sets
+    /// `live-sessions/`).
+    pub save_dir: Option<std::path::PathBuf>,
+}
+
+impl Default for LivePanel {
+    fn default() -> Self {
+        Self {
+            source: super::SourceKind::Simulation,
+            view: None,
+            generation: 0,
+            specs: Vec::new(),
+            save_dir: None,
+        }
+    }
+}
+
 /// What the control panel holds: the commands as the engineer sets them.
 #[derive(Clone, Debug)]
 pub struct ControlState {
@@ -184,7 +211,7 @@ impl StudioApp {
         };
         let ctx = self.ctx.clone();
         let wake = move || ctx.request_repaint();
-        let log_dir = self.live_save_dir.as_ref().map(|dir| {
+        let log_dir = self.live.save_dir.as_ref().map(|dir| {
             let stamp = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_millis());
@@ -198,8 +225,8 @@ impl StudioApp {
             None => LiveSession::connect(bind, rig, security, machine.clone(), wake),
         }?;
         self.disconnect_live();
-        self.live_generation += 1;
-        self.live = Some(LiveView {
+        self.live.generation += 1;
+        self.live.view = Some(LiveView {
             log_dir,
             release: None,
             others: [None, None, None],
@@ -207,21 +234,22 @@ impl StudioApp {
             rig: rig.to_string(),
             machine,
             snapshot: None,
-            generation: (1 << 63) + self.live_generation,
+            generation: (1 << 63) + self.live.generation,
             follow: true,
             control: ControlState::default(),
             error: None,
         });
-        self.outcome = None;
-        self.scene = None;
-        self.limits = self
+        self.shown.outcome = None;
+        self.shown.scene = None;
+        self.shown.limits = self
             .live
+            .view
             .as_ref()
             .map(|l| live_limits_start(&l.machine.exoskeleton));
         self.transport.playing = false;
         self.transport.t = 0.0;
-        self.picked = None;
-        self.run_error = None;
+        self.view.picked = None;
+        self.shown.error = None;
         self.refresh_live_specs();
         Ok(())
     }
@@ -229,7 +257,7 @@ impl StudioApp {
     /// End the session (the rig is disabled first); its recording stays shown, to scrub and
     /// export like a simulation.
     pub fn disconnect_live(&mut self) {
-        let Some(live) = &mut self.live else {
+        let Some(live) = &mut self.live.view else {
             return;
         };
         let Some(session) = live.session.take() else {
@@ -248,13 +276,13 @@ impl StudioApp {
     /// The session's log, written as the session went (closed by its end): where it is, in
     /// the message line.
     fn save_live_session(&mut self, log_error: Option<String>) {
-        let Some(live) = &mut self.live else {
+        let Some(live) = &mut self.live.view else {
             return;
         };
         let Some(dir) = live.log_dir.take() else {
             return;
         };
-        self.message = match log_error {
+        self.top.message = match log_error {
             None => format!(
                 "live session saved to {} (telemetry.csv: every message; commands.csv)",
                 dir.display()
@@ -266,16 +294,16 @@ impl StudioApp {
     /// Back to the simulation.
     pub fn use_simulation(&mut self) {
         self.disconnect_live();
-        self.live = None;
-        self.outcome = None;
-        self.scene = None;
-        self.limits = None;
+        self.live.view = None;
+        self.shown.outcome = None;
+        self.shown.scene = None;
+        self.shown.limits = None;
         self.rerun();
     }
 
     /// Append what arrived since the last drawn frame to the shown run and scene.
     pub fn pump_live(&mut self) {
-        let Some(live) = &mut self.live else {
+        let Some(live) = &mut self.live.view else {
             return;
         };
         let Some(session) = &live.session else {
@@ -307,7 +335,7 @@ impl StudioApp {
     /// The hold of a plan session sent to the rig is over: every SGP back to rest in the
     /// session's release time (a set-point like any other, clamped and logged).
     fn release_plan_session(&mut self, r: PendingRelease) {
-        let Some(live) = &mut self.live else {
+        let Some(live) = &mut self.live.view else {
             return;
         };
         live.control.targets = [[0.0; 6]; 3];
@@ -319,7 +347,7 @@ impl StudioApp {
             ),
             Err(e) => format!("session {}: the release could not be sent: {e}", r.session),
         };
-        if let Some(l) = &mut self.live {
+        if let Some(l) = &mut self.live.view {
             l.control.message = msg;
         }
     }
@@ -329,7 +357,7 @@ impl StudioApp {
         let Some(patient) = self.patient.clone() else {
             return;
         };
-        let Some(live) = &mut self.live else {
+        let Some(live) = &mut self.live.view else {
             return;
         };
         if frames.is_empty() {
@@ -338,7 +366,7 @@ impl StudioApp {
         let (recent_s, older) = (self.study.live.history_s, self.study.live.history_older);
         // The plots follow the chosen SGP; the other two SGPs' histories are kept beside it
         // (`LiveView::others`), so `show_sgp` swaps them in whole.
-        let k = self.sgp;
+        let k = self.shown.sgp;
         // The whole bounded history at once (1 kHz): no doubling of a large buffer later.
         let bound = (recent_s * 1000.0 * 1.05) as usize + older + 4096;
         let (rig, machine, controller) = (&live.rig, &live.machine, frames[0].controller);
@@ -347,8 +375,8 @@ impl StudioApp {
             o.result.identified.reserve_exact(bound);
             o
         };
-        if self.outcome.is_none() {
-            self.outcome = Some(new_outcome(k));
+        if self.shown.outcome.is_none() {
+            self.shown.outcome = Some(new_outcome(k));
         }
         for j in (0..3).filter(|&j| j != k) {
             if live.others[j].is_none() {
@@ -357,21 +385,24 @@ impl StudioApp {
         }
         let ex = &live.machine.exoskeleton;
         let torso = Some(&live.machine.torso);
-        let limits = self.limits.get_or_insert_with(|| live_limits_start(ex));
+        let limits = self
+            .shown
+            .limits
+            .get_or_insert_with(|| live_limits_start(ex));
         let mut new_scene = false;
         for f in &frames {
             live_limits_update(limits, ex, f);
             if let Some(sent) = &mut self.plan_editor.sent {
                 live_limits_update(&mut sent.measured, ex, f);
             }
-            match &mut self.scene {
+            match &mut self.shown.scene {
                 Some(scene) => {
                     if f.t >= scene.duration() + SCENE_FRAME_S {
                         scene.push(live_frame(&patient, ex, torso, f));
                     }
                 }
                 None => {
-                    self.scene = Scene::new(
+                    self.shown.scene = Scene::new(
                         live_statics(&patient, ex, &live.rig),
                         vec![live_frame(&patient, ex, torso, f)],
                     );
@@ -379,22 +410,22 @@ impl StudioApp {
                 }
             }
         }
-        if let Some(scene) = &mut self.scene {
+        if let Some(scene) = &mut self.shown.scene {
             scene.bound_history(recent_s, older / 10);
         }
         let first_over = limits[2].reached_at;
-        let shown = self.outcome.iter_mut().map(|o| (k, o));
+        let shown = self.shown.outcome.iter_mut().map(|o| (k, o));
         let others = live.others.iter_mut().enumerate();
         for (j, o) in shown.chain(others.filter_map(|(j, o)| o.as_mut().map(|o| (j, o)))) {
             push_live_frames(o, &frames, j, recent_s, older, first_over);
         }
-        if let Some(scene) = &self.scene {
+        if let Some(scene) = &self.shown.scene {
             if new_scene {
-                self.home =
+                self.view.home =
                     super::viewport::home(scene, crate::render::camera::ViewPreset::Oblique);
-                self.camera = self.home;
-                self.pick_meshes = super::viewport::pick_meshes(scene);
-                if let Some(g) = &mut self.gpu {
+                self.view.camera = self.view.home;
+                self.view.pick_meshes = super::viewport::pick_meshes(scene);
+                if let Some(g) = &mut self.view.gpu {
                     g.set_scene(scene);
                 }
             }
@@ -404,14 +435,47 @@ impl StudioApp {
         }
     }
 
+    /// Do what the live control panel asked; a refusal goes to the message line, a gain's to
+    /// its field.
+    fn live_action(&mut self, action: LiveAction) {
+        let result = match action {
+            LiveAction::EmergencyStop => self.live_emergency_stop(),
+            LiveAction::TargetsFromPlan => self.live_targets_from_plan(),
+            LiveAction::SetPoint(enable) => self.live_set_point(enable).map(|_| ()),
+            LiveAction::RefreshSpecs => {
+                self.refresh_live_specs();
+                Ok(())
+            }
+            LiveAction::Gain(name, value) => {
+                let result = self.live_gain(&name, value);
+                if let Some(live) = &mut self.live.view {
+                    let c = &mut live.control;
+                    match result {
+                        Ok(()) => {
+                            c.refused.remove(&name);
+                            c.typed.insert(name, format!("{value}"));
+                        }
+                        Err(why) => {
+                            c.refused.insert(name, why);
+                        }
+                    }
+                }
+                Ok(())
+            }
+        };
+        if let Err(e) = result {
+            self.top.message = e;
+        }
+    }
+
     /// The rig's parameters for the control panel's SGP and controller.
     pub fn refresh_live_specs(&mut self) {
-        let Some(live) = &mut self.live else {
+        let Some(live) = &mut self.live.view else {
             return;
         };
         let c = &live.control;
         match crate::rig::host::rig_parameter_specs(c.controller, &c.gain_values()) {
-            Ok(specs) => self.live_specs = specs,
+            Ok(specs) => self.live.specs = specs,
             Err(e) => live.control.message = e,
         }
     }
@@ -419,7 +483,7 @@ impl StudioApp {
     /// Send the control panel's set-point: `enable` with its controller and targets (clamped
     /// to the envelope by the session; the panel says when a target was changed by it).
     pub fn live_set_point(&mut self, enable: bool) -> Result<SetPoint, String> {
-        let live = self.live.as_mut().ok_or("no live session")?;
+        let live = self.live.view.as_mut().ok_or("no live session")?;
         live.release = None;
         let session = live.session.as_ref().ok_or("the live session ended")?;
         let c = &mut live.control;
@@ -454,7 +518,7 @@ impl StudioApp {
 
     /// The emergency stop (button and key).
     pub fn live_emergency_stop(&mut self) -> Result<(), String> {
-        let live = self.live.as_mut().ok_or("no live session")?;
+        let live = self.live.view.as_mut().ok_or("no live session")?;
         // First of all, nothing scheduled may re-enable the rig after a stop.
         live.release = None;
         let session = live.session.as_ref().ok_or("the live session ended")?;
@@ -466,8 +530,8 @@ impl StudioApp {
     /// Set one rig gain (or its six axes when shared) on the control panel's SGP and send the
     /// SGP's whole parameter set; a value the controller refuses sends nothing.
     pub fn live_gain(&mut self, name: &str, value: f64) -> Result<(), String> {
-        let shared = self.shared_axes;
-        let live = self.live.as_mut().ok_or("no live session")?;
+        let shared = self.gains.shared_axes;
+        let live = self.live.view.as_mut().ok_or("no live session")?;
         let session = live.session.as_ref().ok_or("the live session ended")?;
         let c = &mut live.control;
         let slot = c.slot().ok_or("choose IC or MRAIC to set its gains")?;
@@ -484,9 +548,9 @@ impl StudioApp {
         let sgp2_ic = c.gains_sgp == 2 && c.controller == ControllerId::Ic;
         self.refresh_live_specs();
         // The plots' desired impedance is SGP2's IC (what the Kalman estimate is held against).
-        if sgp2_ic && let Some(o) = &mut self.outcome {
+        if sgp2_ic && let Some(o) = &mut self.shown.outcome {
             use crate::control::axis_of;
-            for p in &self.live_specs {
+            for p in &self.live.specs {
                 let d = &mut o.desired;
                 for (prefix, v) in [("md", &mut d.md), ("cd", &mut d.cd), ("kd", &mut d.kd)] {
                     if let Some(axis) = axis_of(&p.name, prefix) {
@@ -507,11 +571,11 @@ impl StudioApp {
             .unwrap_or_else(|| crate::sim::runs::trajectory(req.run));
         let start = traj.sample(0.0).chi;
         let end = traj.sample(traj.duration()).chi;
-        let live = self.live.as_mut().ok_or("no live session")?;
+        let live = self.live.view.as_mut().ok_or("no live session")?;
         let c = &mut live.control;
         c.targets = [[0.0; 6]; 3];
         // The plan's single-SGP motion on the SGP the plots show.
-        c.targets[self.sgp] = std::array::from_fn(|i| {
+        c.targets[self.shown.sgp] = std::array::from_fn(|i| {
             let d = end[i] - start[i];
             if i < 3 { d * 1e3 } else { d.to_degrees() }
         });
@@ -521,7 +585,7 @@ impl StudioApp {
     }
 
     pub(super) fn live_source_panel(&mut self, ui: &mut egui::Ui) {
-        let connected = self.live.as_ref().is_some_and(LiveView::connected);
+        let connected = self.live.view.as_ref().is_some_and(LiveView::connected);
         ui.add_enabled_ui(!connected, |ui| {
             ui.horizontal(|ui| {
                 let l = ui.label("host (bind)");
@@ -542,27 +606,47 @@ impl StudioApp {
             } else if ui.button("Connect").clicked()
                 && let Err(e) = self.connect_live()
             {
-                self.message = e;
+                self.top.message = e;
             }
         });
-        let Some(live) = &self.live else {
+        let Some(live) = &self.live.view else {
             ui.small(
                 "udp://, protocol v1 (docs/protocol.md); telemetry only from the rig's address",
             );
             return;
         };
         ui.separator();
-        self.link_panel(ui);
+        self.live.link_ui(ui);
         if connected {
             ui.separator();
-            self.control_panel(ui);
+            let actions = self.live.control_ui(ui, &mut self.gains.shared_axes);
+            for action in actions {
+                self.live_action(action);
+            }
         } else if let Some(e) = &live.error {
             ui.colored_label(egui::Color32::LIGHT_RED, e);
         }
     }
+}
 
-    fn link_panel(&self, ui: &mut egui::Ui) {
-        let Some(live) = &self.live else {
+/// What the live control panel asks of the app.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LiveAction {
+    EmergencyStop,
+    /// The targets of the plan's session, into the control panel.
+    TargetsFromPlan,
+    /// Send the set-point, enabled or not.
+    SetPoint(bool),
+    /// The controller or the SGP tuned changed: read the rig's parameters again.
+    RefreshSpecs,
+    /// Set one of the rig's gains (the six axes of it when shared).
+    Gain(String, f64),
+}
+
+impl LivePanel {
+    /// The link panel: the stream's state, its rate, loss and latency, both ends' counters.
+    pub fn link_ui(&self, ui: &mut egui::Ui) {
+        let Some(live) = &self.view else {
             return;
         };
         ui.heading("Link");
@@ -714,7 +798,11 @@ impl StudioApp {
         }
     }
 
-    fn control_panel(&mut self, ui: &mut egui::Ui) {
+    /// The control panel: the emergency stop, the contact guard's action, the controller, the
+    /// targets, enable and disable, the rig's gains (`shared_axes` the gains panel's); what the
+    /// user asked of the app, in order.
+    pub fn control_ui(&mut self, ui: &mut egui::Ui, shared_axes: &mut bool) -> Vec<LiveAction> {
+        let mut actions = Vec::new();
         ui.heading("Control");
         let estop = egui::Button::new(
             egui::RichText::new("EMERGENCY STOP (Esc)")
@@ -724,13 +812,11 @@ impl StudioApp {
         )
         .fill(egui::Color32::from_rgb(200, 30, 30))
         .min_size(egui::vec2(ui.available_width(), 52.0));
-        if ui.add(estop).clicked()
-            && let Err(e) = self.live_emergency_stop()
-        {
-            self.message = e;
+        if ui.add(estop).clicked() {
+            actions.push(LiveAction::EmergencyStop);
         }
-        let Some(live) = &mut self.live else {
-            return;
+        let Some(live) = &mut self.view else {
+            return actions;
         };
         ui.checkbox(&mut live.follow, "follow the live stream");
         if let Some(session) = &live.session {
@@ -795,36 +881,20 @@ impl StudioApp {
                 .logarithmic(true)
                 .text("time to reach (s)"),
         );
-        let mut action: Option<&str> = None;
         ui.horizontal(|ui| {
             if ui.button("targets from the plan").clicked() {
-                action = Some("plan");
+                actions.push(LiveAction::TargetsFromPlan);
             }
             if ui.button("Enable and send").clicked() {
-                action = Some("enable");
+                actions.push(LiveAction::SetPoint(true));
             }
             if ui.button("Disable").clicked() {
-                action = Some("disable");
+                actions.push(LiveAction::SetPoint(false));
             }
         });
         ui.label(&c.message);
-        let result = match action {
-            Some("plan") => self.live_targets_from_plan(),
-            Some("enable") => self.live_set_point(true).map(|_| ()),
-            Some("disable") => self.live_set_point(false).map(|_| ()),
-            _ => Ok(()),
-        };
-        if let Err(e) = result {
-            self.message = e;
-        }
-        if controller_changed {
-            self.refresh_live_specs();
-        }
         ui.separator();
         ui.heading("Rig gains");
-        let Some(live) = &mut self.live else {
-            return;
-        };
         let mut sgp_changed = false;
         ui.horizontal(|ui| {
             ui.label("SGP");
@@ -837,35 +907,24 @@ impl StudioApp {
         if sgp_changed {
             live.control.typed.clear();
             live.control.refused.clear();
-            self.refresh_live_specs();
         }
-        if self.live_specs.is_empty() {
+        if controller_changed || sgp_changed {
+            // The specs shown below are the old controller's or SGP's until the app refreshes
+            // them, next frame.
+            actions.push(LiveAction::RefreshSpecs);
+        }
+        if self.specs.is_empty() {
             ui.label("no controller: nothing to tune");
-            return;
+            return actions;
         }
-        ui.checkbox(&mut self.shared_axes, "one value for all six axes");
-        let specs: Vec<ParamSpec> = self.live_specs.clone();
-        let Some(live) = &mut self.live else {
-            return;
-        };
+        ui.checkbox(shared_axes, "one value for all six axes");
         let c = &mut live.control;
         if let Some((name, value)) =
-            super::gain_widgets(ui, &specs, self.shared_axes, &mut c.typed, &mut c.refused)
+            super::gain_widgets(ui, &self.specs, *shared_axes, &mut c.typed, &mut c.refused)
         {
-            match self.live_gain(&name, value) {
-                Ok(()) => {
-                    if let Some(live) = &mut self.live {
-                        live.control.refused.remove(&name);
-                        live.control.typed.insert(name, format!("{value}"));
-                    }
-                }
-                Err(why) => {
-                    if let Some(live) = &mut self.live {
-                        live.control.refused.insert(name, why);
-                    }
-                }
-            }
+            actions.push(LiveAction::Gain(name, value));
         }
+        actions
     }
 }
 

@@ -16,9 +16,7 @@ mod timeline;
 pub mod viewport;
 pub mod worker;
 
-use crate::control::ParamSpec;
-use crate::render::camera::{OrbitCamera, ViewPreset};
-use crate::render::draw::Layers;
+use crate::render::camera::ViewPreset;
 use crate::scene::{PatientModel, Scene};
 use crate::sim::request::RunOutcome;
 pub use plots::{MAX_PLOT_POINTS, PlotKind, Series, plot_series, plot_series_in};
@@ -27,10 +25,8 @@ pub(crate) use gains::{gain_targets, gain_widgets};
 
 const AXES: [&str; 6] = crate::control::AXES;
 use state::{Study, Transport, safety};
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use viewport::{GpuView, Picked};
 use worker::Worker;
 
 /// How the studio is started.
@@ -131,13 +127,13 @@ pub fn run(options: StudioOptions) -> Result<(), String> {
         native,
         Box::new(move |cc| {
             let mut app = StudioApp::new(study, cc.egui_ctx.clone());
-            app.wgpu = cc.wgpu_render_state.clone();
-            app.screenshot = options.screenshot.clone();
-            app.exit_after_frames = options.exit_after_frames;
-            app.live_save_dir = Some(PathBuf::from("live-sessions"));
+            app.view.wgpu = cc.wgpu_render_state.clone();
+            app.frames.screenshot = options.screenshot.clone();
+            app.frames.exit_after = options.exit_after_frames;
+            app.live.save_dir = Some(PathBuf::from("live-sessions"));
             app.sweeps = sweep_view;
             if options.live.is_some() {
-                app.source = SourceKind::Live;
+                app.live.source = SourceKind::Live;
                 app.connect_live()?;
             }
             Ok(Box::new(app))
@@ -149,68 +145,156 @@ pub fn run(options: StudioOptions) -> Result<(), String> {
 /// The studio's whole state. `ui` draws it; everything else is plain data, so the tests can
 /// drive the real UI code in a harness without a window or a GPU.
 pub struct StudioApp {
+    /// What is run and shown: the patient's files, the run's settings, the gains, the link.
     pub study: Study,
+    /// The study's patient as loaded, or why it could not be.
     pub patient: Option<Arc<PatientModel>>,
     pub patient_error: Option<String>,
     pub worker: Worker,
-    /// The outcome the plots read: the run's, or for a machine run the shown SGP's view of it.
-    pub outcome: Option<RunOutcome>,
-    /// The machine run shown (run M): all three SGPs; `outcome` is SGP `sgp`'s view of it.
-    pub machine: Option<crate::sim::machine_runs::MachineRunOutcome>,
-    /// Which SGP (0-based) a machine run's plots show and its gains panel tunes.
-    pub sgp: usize,
-    /// Each SGP's controller parameters, for a machine study.
-    pub machine_specs: [Vec<ParamSpec>; 3],
-    /// The safety limits of the run shown, computed once when it arrives (stroke needs inverse
-    /// kinematics at every tick, too much for every drawn frame).
-    pub limits: Option<[crate::sim::limits::LimitWatch; 3]>,
-    pub scene: Option<Scene>,
-    pub run_error: Option<String>,
-    /// Request-to-result time of the run shown (ms).
-    pub last_latency_ms: Option<f64>,
+    /// The run shown: its outcome, its scene, its limits.
+    pub shown: RunShown,
     pub transport: Transport,
-    pub layers: Layers,
-    pub camera: OrbitCamera,
-    home: OrbitCamera,
-    pub wgpu: Option<egui_wgpu::RenderState>,
-    gpu: Option<GpuView>,
-    pick_meshes: Vec<parry3d::shape::TriMesh>,
-    pub picked: Option<Picked>,
-    pub plot: PlotKind,
-    pub plot_axis: usize,
-    /// The controller's parameters for the current study (names, units, ranges, values).
-    pub specs: Vec<ParamSpec>,
-    /// Set one value for all six axes of a gain.
-    pub shared_axes: bool,
-    /// What is typed in each gain's field, and why a typed value was refused.
-    pub typed: BTreeMap<String, String>,
-    pub refused: BTreeMap<String, String>,
-    pub file_path: String,
-    pub message: String,
-    screenshot: Option<PathBuf>,
-    exit_after_frames: u64,
-    frames_since_run: u64,
-    shot: Arc<Mutex<Option<Result<PathBuf, String>>>>,
-    shot_requested: bool,
-    last_frame: Option<std::time::Instant>,
+    /// The central 3D view.
+    pub view: viewport::View3d,
+    /// The bottom panel's plot.
+    pub plots: plots::PlotsPanel,
+    /// The gains panel: the controller's parameters and what is typed in them.
+    pub gains: gains::GainsPanel,
+    /// The top bar: the study's file and the last message.
+    pub top: TopBar,
+    /// The window's frames: when the last was drawn, and the screenshot they lead to.
+    frames: Frames,
     ctx: egui::Context,
-    /// Which source the source panel shows.
-    pub source: SourceKind,
-    /// The live source, while connected and after (its recording stays shown).
-    pub live: Option<live::LiveView>,
-    live_generation: u64,
-    /// The rig's controller parameters for the control panel's SGP.
-    pub live_specs: Vec<ParamSpec>,
-    /// Where a live session's samples are saved (CSV) when it ends, so a session is never lost
-    /// by switching back to the simulation; `None` saves nothing (the window sets
-    /// `live-sessions/`).
-    pub live_save_dir: Option<PathBuf>,
+    /// The live rig: its link, its control panel, where its sessions are saved.
+    pub live: live::LivePanel,
     /// The treatment plan for the study's patient, and its background check.
     pub plan_editor: plan_editor::PlanEditor,
     /// The desktop's file dialog, at most one open, for the path fields.
     pub dialogs: file_dialog::FileDialogs,
     /// A sweep's table, its plots, and the run a click opens.
     pub sweeps: sweeps::SweepView,
+}
+
+/// The run shown: the plots', the 3D view's and the safety panel's.
+pub struct RunShown {
+    /// The outcome the plots read: the run's, or for a machine run the shown SGP's view of it.
+    pub outcome: Option<RunOutcome>,
+    /// The machine run shown (run M): all three SGPs; `outcome` is SGP `sgp`'s view of it.
+    pub machine: Option<crate::sim::machine_runs::MachineRunOutcome>,
+    /// Which SGP (0-based) a machine run's plots show and its gains panel tunes.
+    pub sgp: usize,
+    /// The safety limits of the run shown, computed once when it arrives (stroke needs inverse
+    /// kinematics at every tick, too much for every drawn frame).
+    pub limits: Option<[crate::sim::limits::LimitWatch; 3]>,
+    pub scene: Option<Scene>,
+    /// Why the run shown stopped, or why none could be run.
+    pub error: Option<String>,
+    /// Request-to-result time of the run shown (ms).
+    pub latency_ms: Option<f64>,
+}
+
+impl Default for RunShown {
+    fn default() -> Self {
+        Self {
+            outcome: None,
+            machine: None,
+            sgp: 1,
+            limits: None,
+            scene: None,
+            error: None,
+            latency_ms: None,
+        }
+    }
+}
+
+/// The top bar's own state: the study file's path as typed, and the last message.
+pub struct TopBar {
+    pub file_path: String,
+    pub message: String,
+}
+
+/// What the top bar asks of the app.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TopAction {
+    Open(PathBuf),
+    Save(PathBuf),
+    ExportCsv(PathBuf),
+    ExportRrd(PathBuf),
+    ToggleSweep,
+    Screenshot(PathBuf),
+}
+
+impl Default for TopBar {
+    fn default() -> Self {
+        Self {
+            file_path: "study.toml".into(),
+            message: String::new(),
+        }
+    }
+}
+
+impl TopBar {
+    /// The bar: the file field with its dialogs, the buttons; what was clicked.
+    fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        dialogs: &mut file_dialog::FileDialogs,
+    ) -> Option<TopAction> {
+        let mut action = None;
+        ui.horizontal(|ui| {
+            ui.strong("scolio-studio");
+            ui.separator();
+            let l = ui.label("file");
+            ui.add(egui::TextEdit::singleline(&mut self.file_path).desired_width(220.0))
+                .labelled_by(l.id);
+            dialogs.button(ui, file_dialog::PathField::OpenStudy);
+            let mut open = false;
+            if let Some(p) = dialogs.take_for(file_dialog::PathField::OpenStudy) {
+                self.file_path = p.display().to_string();
+                open = true;
+            }
+            let mut save = false;
+            if let Some(p) = dialogs.take_for(file_dialog::PathField::SaveStudy) {
+                self.file_path = p.display().to_string();
+                save = true;
+            }
+            let path = PathBuf::from(&self.file_path);
+            if ui.button("Open study").clicked() || open {
+                action = Some(TopAction::Open(path.clone()));
+            }
+            if ui.button("Save study").clicked() || save {
+                action = Some(TopAction::Save(path.clone()));
+            }
+            dialogs.button(ui, file_dialog::PathField::SaveStudy);
+            if ui.button("Export CSV").clicked() {
+                action = Some(TopAction::ExportCsv(path.with_extension("csv")));
+            }
+            if ui.button("Export .rrd").clicked() {
+                action = Some(TopAction::ExportRrd(path.with_extension("rrd")));
+            }
+            if ui.button("Sweep").clicked() {
+                action = Some(TopAction::ToggleSweep);
+            }
+            if ui.button("Screenshot").clicked() {
+                action = Some(TopAction::Screenshot(path.with_extension("png")));
+            }
+            ui.separator();
+            ui.label(&self.message);
+        });
+        action
+    }
+}
+
+/// The window's frames: when the last was drawn, how many since the run shown arrived, and the
+/// screenshot `--screenshot FILE --exit-after-frames N` takes after N of them.
+#[derive(Default)]
+struct Frames {
+    last: Option<std::time::Instant>,
+    since_run: u64,
+    screenshot: Option<PathBuf>,
+    exit_after: u64,
+    shot: Arc<Mutex<Option<Result<PathBuf, String>>>>,
+    shot_requested: bool,
 }
 
 /// The two sources of a studio: a simulation or the live rig.
@@ -240,50 +324,15 @@ impl StudioApp {
             patient: None,
             patient_error: None,
             worker,
-            outcome: None,
-            machine: None,
-            sgp: 1,
-            machine_specs: Default::default(),
-            limits: None,
-            scene: None,
-            run_error: None,
-            last_latency_ms: None,
+            shown: RunShown::default(),
             transport: Transport::default(),
-            layers: Layers::default(),
-            camera: OrbitCamera::framing(
-                glam::Vec3::splat(-0.2),
-                glam::Vec3::splat(0.2),
-                ViewPreset::Oblique,
-            ),
-            home: OrbitCamera::framing(
-                glam::Vec3::splat(-0.2),
-                glam::Vec3::splat(0.2),
-                ViewPreset::Oblique,
-            ),
-            wgpu: None,
-            gpu: None,
-            pick_meshes: Vec::new(),
-            picked: None,
-            plot: PlotKind::ErrorAndReference,
-            plot_axis: 0,
-            specs: Vec::new(),
-            shared_axes: false,
-            typed: BTreeMap::new(),
-            refused: BTreeMap::new(),
-            file_path: "study.toml".into(),
-            message: String::new(),
-            screenshot: None,
-            exit_after_frames: 0,
-            frames_since_run: 0,
-            shot: Arc::new(Mutex::new(None)),
-            shot_requested: false,
-            last_frame: None,
+            view: viewport::View3d::default(),
+            plots: plots::PlotsPanel::default(),
+            gains: gains::GainsPanel::default(),
+            top: TopBar::default(),
+            frames: Frames::default(),
             ctx,
-            source: SourceKind::Simulation,
-            live: None,
-            live_generation: 0,
-            live_specs: Vec::new(),
-            live_save_dir: None,
+            live: live::LivePanel::default(),
             sweeps: sweeps::SweepView::default(),
             dialogs: Default::default(),
         };
@@ -309,7 +358,7 @@ impl StudioApp {
     /// Queue a run of the current study (the one running, if any, is superseded).
     pub fn rerun(&mut self) {
         let Some(patient) = self.patient.clone() else {
-            self.run_error = Some("no patient loaded".into());
+            self.shown.error = Some("no patient loaded".into());
             return;
         };
         if self.study.is_machine() {
@@ -319,16 +368,16 @@ impl StudioApp {
         match self.study.request() {
             Ok(req) => {
                 match crate::sim::request::parameter_specs(&req) {
-                    Ok(specs) => self.specs = specs,
+                    Ok(specs) => self.gains.specs = specs,
                     Err(e) => {
-                        self.run_error = Some(e);
+                        self.shown.error = Some(e);
                         return;
                     }
                 }
                 self.worker
                     .submit(worker::Request::Single(Box::new(req)), patient);
             }
-            Err(e) => self.run_error = Some(e),
+            Err(e) => self.shown.error = Some(e),
         }
     }
 
@@ -338,17 +387,17 @@ impl StudioApp {
         let (req, ex, torso) = match self.study.machine_request() {
             Ok(x) => x,
             Err(e) => {
-                self.run_error = Some(e);
+                self.shown.error = Some(e);
                 return;
             }
         };
         match crate::sim::machine_runs::prepare_machine(&ex, torso.as_ref(), &req) {
             Ok((_, controllers)) => {
-                self.machine_specs = std::array::from_fn(|k| controllers.parameters(k));
-                self.specs = self.machine_specs[self.sgp].clone();
+                self.gains.machine_specs = std::array::from_fn(|k| controllers.parameters(k));
+                self.gains.specs = self.gains.machine_specs[self.shown.sgp].clone();
             }
             Err(e) => {
-                self.run_error = Some(e);
+                self.shown.error = Some(e);
                 return;
             }
         }
@@ -365,19 +414,19 @@ impl StudioApp {
 
     /// Show SGP `k` (0-based) of a machine run in the plots and the gains panel (no re-run).
     pub fn show_sgp(&mut self, k: usize) {
-        let old = self.sgp;
-        self.sgp = k.min(2);
-        if let Some(m) = &self.machine {
-            self.outcome = Some(m.sgp_outcome(self.sgp));
-        } else if let Some(live) = self.live.as_mut()
-            && old != self.sgp
+        let old = self.shown.sgp;
+        self.shown.sgp = k.min(2);
+        if let Some(m) = &self.shown.machine {
+            self.shown.outcome = Some(m.sgp_outcome(self.shown.sgp));
+        } else if let Some(live) = self.live.view.as_mut()
+            && old != self.shown.sgp
         {
             // The live plots: the new SGP's history in, the old one's kept beside the others.
-            live.others[old] = self.outcome.take();
-            self.outcome = live.others[self.sgp].take();
+            live.others[old] = self.shown.outcome.take();
+            self.shown.outcome = live.others[self.shown.sgp].take();
         }
         if self.study.is_machine() {
-            self.specs = self.machine_specs[self.sgp].clone();
+            self.gains.specs = self.gains.machine_specs[self.shown.sgp].clone();
         }
     }
 
@@ -402,57 +451,57 @@ impl StudioApp {
     }
 
     fn accept(&mut self, done: worker::Done) {
-        if self.live.is_some() {
+        if self.live.view.is_some() {
             // The live source is shown; a simulation that finishes meanwhile is not.
             return;
         }
-        self.last_latency_ms = Some(done.latency.as_secs_f64() * 1e3);
-        self.frames_since_run = 0;
+        self.shown.latency_ms = Some(done.latency.as_secs_f64() * 1e3);
+        self.frames.since_run = 0;
         match done.result {
             Ok((shown, scene)) => {
-                let first = self.scene.is_none();
+                let first = self.shown.scene.is_none();
                 if first {
-                    self.home = viewport::home(&scene, ViewPreset::Oblique);
-                    self.camera = self.home;
+                    self.view.home = viewport::home(&scene, ViewPreset::Oblique);
+                    self.view.camera = self.view.home;
                 }
-                if first || self.pick_meshes.is_empty() {
-                    self.pick_meshes = viewport::pick_meshes(&scene);
+                if first || self.view.pick_meshes.is_empty() {
+                    self.view.pick_meshes = viewport::pick_meshes(&scene);
                 }
-                if let Some(g) = &mut self.gpu {
+                if let Some(g) = &mut self.view.gpu {
                     g.set_scene(&scene);
                 }
                 self.transport.t = self.transport.t.min(scene.duration());
                 let outcome = match shown {
                     worker::Outcome::Machine(m) => {
-                        self.limits = Some(state::machine_safety(&m));
-                        let view = m.sgp_outcome(self.sgp);
-                        self.machine = Some(*m);
+                        self.shown.limits = Some(state::machine_safety(&m));
+                        let view = m.sgp_outcome(self.shown.sgp);
+                        self.shown.machine = Some(*m);
                         view
                     }
                     worker::Outcome::Single(outcome) => {
-                        self.limits = Some(safety(&outcome));
-                        self.machine = None;
+                        self.shown.limits = Some(safety(&outcome));
+                        self.shown.machine = None;
                         *outcome
                     }
                 };
-                self.run_error = outcome
+                self.shown.error = outcome
                     .result
                     .error
                     .as_ref()
                     .map(|e| format!("run stopped: {e}"));
-                self.outcome = Some(outcome);
-                self.scene = Some(scene);
+                self.shown.outcome = Some(outcome);
+                self.shown.scene = Some(scene);
             }
-            Err(e) => self.run_error = Some(e),
+            Err(e) => self.shown.error = Some(e),
         }
     }
 
     /// Set one gain (or the six axes of it when shared) and re-run; a value outside the
     /// controller's range is refused here, with the reason, and nothing runs.
     pub fn set_gain(&mut self, name: &str, value: f64) -> Result<(), String> {
-        let names = gain_targets(name, self.shared_axes);
+        let names = gain_targets(name, self.gains.shared_axes);
         for n in &names {
-            let Some(spec) = self.specs.iter().find(|s| &s.name == n) else {
+            let Some(spec) = self.gains.specs.iter().find(|s| &s.name == n) else {
                 return Err(format!("{n} is not a parameter of this controller"));
             };
             if !(value.is_finite() && value >= spec.min && value <= spec.max) {
@@ -464,7 +513,7 @@ impl StudioApp {
         }
         for n in names {
             let key = if self.study.is_machine() {
-                state::machine_gain_key(self.sgp, &n)
+                state::machine_gain_key(self.shown.sgp, &n)
             } else {
                 n
             };
@@ -479,26 +528,31 @@ impl StudioApp {
         self.poll();
         self.plan_editor.poll();
         self.pump_live();
-        let connected = self.live.as_ref().is_some_and(live::LiveView::connected);
+        let connected = self
+            .live
+            .view
+            .as_ref()
+            .is_some_and(live::LiveView::connected);
         // The emergency-stop key works wherever the focus is.
         if connected
             && ui.input(|i| i.key_pressed(egui::Key::Escape))
             && let Err(e) = self.live_emergency_stop()
         {
-            self.message = e;
+            self.top.message = e;
         }
         let following = self
             .live
+            .view
             .as_ref()
             .is_some_and(|l| l.connected() && l.follow);
         let now = std::time::Instant::now();
-        if let (Some(last), Some(scene)) = (self.last_frame, &self.scene)
+        if let (Some(last), Some(scene)) = (self.frames.last, &self.shown.scene)
             && !following
         {
             self.transport
                 .advance((now - last).as_secs_f64(), scene.duration());
         }
-        self.last_frame = Some(now);
+        self.frames.last = Some(now);
         if self.dialogs.open() {
             // The dialog's answer comes on its thread: look for it.
             ui.ctx()
@@ -512,7 +566,12 @@ impl StudioApp {
             ui.ctx()
                 .request_repaint_after(std::time::Duration::from_millis(100));
         }
-        egui::Panel::top("menu").show(ui, |ui| self.top_bar(ui));
+        let top = egui::Panel::top("menu")
+            .show(ui, |ui| self.top.ui(ui, &mut self.dialogs))
+            .inner;
+        if let Some(action) = top {
+            self.top_action(ui.ctx(), action);
+        }
         egui::Panel::left("source")
             .resizable(true)
             .default_size(300.0)
@@ -565,78 +624,45 @@ impl StudioApp {
             Ok(s) => {
                 self.study = s;
                 self.rerun();
-                self.message = format!("sweep run {i}: {}", sweeps::row_summary(&t, row));
+                self.top.message = format!("sweep run {i}: {}", sweeps::row_summary(&t, row));
             }
-            Err(e) => self.message = e,
+            Err(e) => self.top.message = e,
         }
     }
 
-    fn top_bar(&mut self, ui: &mut egui::Ui) {
-        ui.horizontal(|ui| {
-            ui.strong("scolio-studio");
-            ui.separator();
-            let l = ui.label("file");
-            ui.add(egui::TextEdit::singleline(&mut self.file_path).desired_width(220.0))
-                .labelled_by(l.id);
-            self.dialogs.button(ui, file_dialog::PathField::OpenStudy);
-            let mut open = false;
-            if let Some(p) = self.dialogs.take_for(file_dialog::PathField::OpenStudy) {
-                self.file_path = p.display().to_string();
-                open = true;
-            }
-            let mut save = false;
-            if let Some(p) = self.dialogs.take_for(file_dialog::PathField::SaveStudy) {
-                self.file_path = p.display().to_string();
-                save = true;
-            }
-            if ui.button("Open study").clicked() || open {
-                let path = PathBuf::from(&self.file_path);
-                match Study::load(&path) {
-                    Ok(s) => {
-                        self.study = s;
-                        self.load_patient();
-                        self.rerun();
-                        self.message = format!("opened {}", path.display());
-                    }
-                    Err(e) => self.message = e,
+    /// Do what the top bar asked.
+    fn top_action(&mut self, ctx: &egui::Context, action: TopAction) {
+        match action {
+            TopAction::Open(path) => match Study::load(&path) {
+                Ok(s) => {
+                    self.study = s;
+                    self.load_patient();
+                    self.rerun();
+                    self.top.message = format!("opened {}", path.display());
                 }
-            }
-            if ui.button("Save study").clicked() || save {
-                let path = PathBuf::from(&self.file_path);
-                self.message = match self.study.save(&path) {
+                Err(e) => self.top.message = e,
+            },
+            TopAction::Save(path) => {
+                self.top.message = match self.study.save(&path) {
                     Ok(()) => format!("saved {}", path.display()),
                     Err(e) => e,
                 };
             }
-            self.dialogs.button(ui, file_dialog::PathField::SaveStudy);
-            if ui.button("Export CSV").clicked() {
-                self.message =
-                    self.export_csv(&PathBuf::from(&self.file_path).with_extension("csv"));
-            }
-            if ui.button("Export .rrd").clicked() {
-                self.message =
-                    self.export_rrd(&PathBuf::from(&self.file_path).with_extension("rrd"));
-            }
-            if ui.button("Sweep").clicked() {
-                self.sweeps.open = !self.sweeps.open;
-            }
-            if ui.button("Screenshot").clicked() {
-                let path = PathBuf::from(&self.file_path).with_extension("png");
-                self.request_screenshot(ui.ctx(), path);
-            }
-            ui.separator();
-            ui.label(&self.message);
-        });
+            TopAction::ExportCsv(path) => self.top.message = self.export_csv(&path),
+            TopAction::ExportRrd(path) => self.top.message = self.export_rrd(&path),
+            TopAction::ToggleSweep => self.sweeps.open = !self.sweeps.open,
+            TopAction::Screenshot(path) => self.request_screenshot(ctx, path),
+        }
     }
 
     pub fn export_csv(&self, path: &std::path::Path) -> String {
-        if let Some(m) = &self.machine {
+        if let Some(m) = &self.shown.machine {
             return match crate::tables::write_machine_closed_loop(path, &m.result.samples) {
                 Ok(()) => format!("wrote {} (all three SGPs)", path.display()),
                 Err(e) => e.to_string(),
             };
         }
-        match &self.outcome {
+        match &self.shown.outcome {
             Some(o) => match crate::tables::write_closed_loop(path, &o.result.samples) {
                 Ok(()) => format!("wrote {}", path.display()),
                 Err(e) => e.to_string(),
@@ -646,13 +672,13 @@ impl StudioApp {
     }
 
     pub fn export_rrd(&self, path: &std::path::Path) -> String {
-        match (&self.outcome, &self.scene) {
+        match (&self.shown.outcome, &self.shown.scene) {
             (Some(o), Some(s)) => {
                 let options = crate::record::RecordOptions {
-                    layers: self.layers,
+                    layers: self.view.layers,
                     ..Default::default()
                 };
-                let written = match &self.machine {
+                let written = match &self.shown.machine {
                     Some(m) => crate::record::record_machine_run(path, s, m, &options),
                     None => crate::record::record(path, s, o, &options),
                 };
@@ -672,7 +698,7 @@ impl StudioApp {
     }
 
     fn request_screenshot(&mut self, ctx: &egui::Context, path: PathBuf) {
-        let slot = self.shot.clone();
+        let slot = self.frames.shot.clone();
         let wake = ctx.clone();
         ctx.request_screenshot(move |image| {
             let result = save_color_image(&image, &path).map(|()| path);
@@ -686,32 +712,32 @@ impl StudioApp {
     /// `--screenshot FILE --exit-after-frames N`: once the first run is shown and N frames have
     /// been drawn with it, take the window's screenshot, save it and close.
     fn screenshot_mode(&mut self, ctx: &egui::Context) {
-        let taken = self.shot.lock().ok().and_then(|mut s| s.take());
+        let taken = self.frames.shot.lock().ok().and_then(|mut s| s.take());
         if let Some(result) = taken {
-            self.message = match &result {
+            self.top.message = match &result {
                 Ok(p) => format!("screenshot saved to {}", p.display()),
                 Err(e) => e.clone(),
             };
-            if self.screenshot.is_some() {
+            if self.frames.screenshot.is_some() {
                 if let Err(e) = &result {
                     eprintln!("error: {e}");
                 } else {
-                    eprintln!("{}", self.message);
+                    eprintln!("{}", self.top.message);
                 }
                 ctx.send_viewport_cmd(egui::ViewportCommand::Close);
             }
             return;
         }
-        let Some(path) = self.screenshot.clone() else {
+        let Some(path) = self.frames.screenshot.clone() else {
             return;
         };
-        if self.scene.is_none() && self.run_error.is_none() {
+        if self.shown.scene.is_none() && self.shown.error.is_none() {
             ctx.request_repaint();
             return;
         }
-        self.frames_since_run += 1;
-        if self.frames_since_run >= self.exit_after_frames.max(1) && !self.shot_requested {
-            self.shot_requested = true;
+        self.frames.since_run += 1;
+        if self.frames.since_run >= self.frames.exit_after.max(1) && !self.frames.shot_requested {
+            self.frames.shot_requested = true;
             self.request_screenshot(ctx, path);
         }
         ctx.request_repaint();
@@ -719,15 +745,18 @@ impl StudioApp {
 
     fn source_panel(&mut self, ui: &mut egui::Ui) {
         ui.heading("Source");
-        let before = self.source;
+        let before = self.live.source;
         ui.horizontal(|ui| {
-            ui.selectable_value(&mut self.source, SourceKind::Simulation, "simulation");
-            ui.selectable_value(&mut self.source, SourceKind::Live, "live rig");
+            ui.selectable_value(&mut self.live.source, SourceKind::Simulation, "simulation");
+            ui.selectable_value(&mut self.live.source, SourceKind::Live, "live rig");
         });
-        if before != self.source && self.source == SourceKind::Simulation && self.live.is_some() {
+        if before != self.live.source
+            && self.live.source == SourceKind::Simulation
+            && self.live.view.is_some()
+        {
             self.use_simulation();
         }
-        if self.source == SourceKind::Live {
+        if self.live.source == SourceKind::Live {
             self.live_source_panel(ui);
             return;
         }
@@ -842,10 +871,10 @@ impl StudioApp {
         }
         if changed {
             // A new run or controller starts from its own presets.
-            let specs: Vec<String> = self.specs.iter().map(|s| s.name.clone()).collect();
+            let specs: Vec<String> = self.gains.specs.iter().map(|s| s.name.clone()).collect();
             let machine: Vec<String> = (0..3)
                 .flat_map(|k| {
-                    self.machine_specs[k]
+                    self.gains.machine_specs[k]
                         .iter()
                         .map(move |s| state::machine_gain_key(k, &s.name))
                 })
@@ -860,48 +889,24 @@ impl StudioApp {
     }
 
     fn gains_panel(&mut self, ui: &mut egui::Ui) {
-        ui.heading("Gains");
-        if self.study.is_machine() {
-            self.sgp_selector(ui, "gains of");
-        }
-        ui.checkbox(&mut self.shared_axes, "one value for all six axes");
-        if ui.button("reset to the run's presets").clicked() {
-            self.study.gains.clear();
-            self.typed.clear();
-            self.refused.clear();
-            self.rerun();
-        }
-        let specs = self.specs.clone();
-        let set = gain_widgets(
-            ui,
-            &specs,
-            self.shared_axes,
-            &mut self.typed,
-            &mut self.refused,
-        );
-        if let Some((name, value)) = set {
-            match self.set_gain(&name, value) {
-                Ok(()) => {
-                    self.refused.remove(&name);
-                    self.typed.insert(name, format!("{value}"));
-                }
-                Err(why) => {
-                    self.refused.insert(name, why);
-                }
+        let sgp = self.study.is_machine().then_some(self.shown.sgp);
+        match self.gains.ui(ui, sgp) {
+            Some(gains::GainAction::Set(name, value)) => {
+                let result = self.set_gain(&name, value);
+                self.gains.settled(name, value, result);
             }
+            Some(gains::GainAction::Reset) => {
+                self.study.gains.clear();
+                self.rerun();
+            }
+            Some(gains::GainAction::ShowSgp(k)) => self.show_sgp(k),
+            None => {}
         }
     }
 
     /// Which SGP of a machine run the plots show and the gains panel tunes.
     fn sgp_selector(&mut self, ui: &mut egui::Ui, label: &str) {
-        let mut k = self.sgp;
-        ui.horizontal(|ui| {
-            ui.label(label);
-            for j in 0..3 {
-                ui.selectable_value(&mut k, j, format!("SGP{}", j + 1));
-            }
-        });
-        if k != self.sgp {
+        if let Some(k) = gains::sgp_selector(ui, label, self.shown.sgp) {
             self.show_sgp(k);
         }
     }
@@ -915,9 +920,14 @@ impl eframe::App for StudioApp {
     /// Closing the window with a live session connected ends it as *Disconnect* does: the rig
     /// is disabled and the session's samples are saved.
     fn on_exit(&mut self) {
-        if self.live.as_ref().is_some_and(live::LiveView::connected) {
+        if self
+            .live
+            .view
+            .as_ref()
+            .is_some_and(live::LiveView::connected)
+        {
             self.disconnect_live();
-            eprintln!("{}", self.message);
+            eprintln!("{}", self.top.message);
         }
     }
 }

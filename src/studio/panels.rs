@@ -7,10 +7,23 @@ use super::viewport::Picked;
 
 impl StudioApp {
     pub(super) fn plan_panel(&mut self, ui: &mut egui::Ui) {
-        self.treatment_panel(ui);
+        let live = self
+            .live
+            .view
+            .as_ref()
+            .is_some_and(super::live::LiveView::connected);
+        match self.plan_editor.ui(ui, &mut self.dialogs, live) {
+            Some(super::plan_editor::PlanAction::Play(k)) => self.play_session(k),
+            Some(super::plan_editor::PlanAction::ToRig(k)) => {
+                if let Err(err) = self.send_session_to_rig(k) {
+                    self.top.message = err;
+                }
+            }
+            None => {}
+        }
         ui.separator();
         ui.heading("At the time shown");
-        match (&self.patient, &self.scene) {
+        match (&self.patient, &self.shown.scene) {
             (Some(p), Some(scene)) => {
                 let plan = plan_at(p, scene.at(0.0), scene.at(self.transport.t));
                 let f = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{x:.1} deg"));
@@ -76,7 +89,7 @@ impl StudioApp {
         }
         ui.separator();
         ui.heading("Safety");
-        if let Some(limits) = &self.limits {
+        if let Some(limits) = &self.shown.limits {
             for l in limits {
                 let reached = l.reached_at.is_some();
                 let color = if reached {
@@ -100,7 +113,7 @@ impl StudioApp {
             }
             ui.small("stroke: travel from mid-stroke, doubled (50 mm at either end)");
         }
-        if let Some(e) = &self.run_error {
+        if let Some(e) = &self.shown.error {
             ui.colored_label(egui::Color32::LIGHT_RED, e);
         }
         ui.separator();
@@ -108,7 +121,7 @@ impl StudioApp {
         self.selection(ui);
         ui.separator();
         ui.heading("Layers");
-        let l = &mut self.layers;
+        let l = &mut self.view.layers;
         ui.checkbox(&mut l.scan, "scan");
         ui.checkbox(&mut l.rings, "rings");
         ui.checkbox(&mut l.limbs, "limbs");
@@ -118,7 +131,7 @@ impl StudioApp {
         ui.checkbox(&mut l.ghost, "ghost (desired)");
         ui.checkbox(&mut l.grid, "grid");
         ui.add(egui::Slider::new(&mut l.torso_opacity, 0.0..=1.0).text("torso opacity"));
-        if let Some(scene) = &self.scene {
+        if let Some(scene) = &self.shown.scene {
             ui.separator();
             for label in &scene.statics.labels {
                 ui.small(label);
@@ -127,7 +140,7 @@ impl StudioApp {
     }
 
     pub(super) fn selection(&self, ui: &mut egui::Ui) {
-        let (Some(scene), Some(p)) = (&self.scene, self.picked) else {
+        let (Some(scene), Some(p)) = (&self.shown.scene, self.view.picked) else {
             ui.label("click a ring, limb or pad");
             return;
         };

@@ -276,12 +276,12 @@ impl StudioApp {
         let (req, ex, torso) = match self.study.machine_request() {
             Ok(x) => x,
             Err(e) => {
-                self.run_error = Some(e);
+                self.shown.error = Some(e);
                 return;
             }
         };
         let Some(torso_model) = torso.clone() else {
-            self.run_error = Some("the study's machine has no coupled torso".into());
+            self.shown.error = Some("the study's machine has no coupled torso".into());
             return;
         };
         let Some(session) = self.plan_editor.file.sessions.get(k).copied() else {
@@ -291,12 +291,12 @@ impl StudioApp {
         let trajectory = match crate::plan::session_trajectory(&ex, &targets, &session) {
             Ok(t) => t,
             Err(e) => {
-                self.run_error = Some(e);
+                self.shown.error = Some(e);
                 return;
             }
         };
         let name = format!("{}: session {}", self.plan_editor.file.name, k + 1);
-        self.picked = check
+        self.view.picked = check
             .sessions
             .get(k)
             .and_then(|s| {
@@ -339,7 +339,7 @@ impl StudioApp {
             .get(k)
             .cloned()
             .ok_or(format!("the check has no session {}", k + 1))?;
-        let live = self.live.as_mut().ok_or("connect to the rig first")?;
+        let live = self.live.view.as_mut().ok_or("connect to the rig first")?;
         let m = &live.machine;
         let measured = super::state::live_limits_start(&m.exoskeleton);
         let targets =
@@ -362,7 +362,7 @@ impl StudioApp {
             planned,
             measured,
         });
-        if let Some(l) = &mut self.live {
+        if let Some(l) = &mut self.live.view {
             // Timed: the release follows the hold by itself (any other command cancels it).
             l.release = Some(super::live::PendingRelease {
                 at: std::time::Instant::now()
@@ -382,22 +382,36 @@ impl StudioApp {
         }
         Ok(())
     }
+}
 
-    /// The treatment plan's panel.
-    pub(super) fn treatment_panel(&mut self, ui: &mut egui::Ui) {
+/// What the treatment panel asks of the app.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlanAction {
+    /// Play session k (0-based) through the worker.
+    Play(usize),
+    /// Send session k (0-based) to the connected rig.
+    ToRig(usize),
+}
+
+impl PlanEditor {
+    /// The treatment panel: the plan file, the target, the schedule, the limits, the check and
+    /// its sessions; `live` when a rig is connected (a session can go to it). What the user
+    /// asked of the app: play a session, or send it to the rig.
+    pub fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        dialogs: &mut super::file_dialog::FileDialogs,
+        live: bool,
+    ) -> Option<PlanAction> {
         ui.heading("Treatment plan");
-        let live = self
-            .live
-            .as_ref()
-            .is_some_and(super::live::LiveView::connected);
         let mut edited = false;
-        let e = &mut self.plan_editor;
+        let e = self;
         ui.horizontal(|ui| {
             let l = ui.label("plan file");
             ui.add(egui::TextEdit::singleline(&mut e.path).desired_width(140.0))
                 .labelled_by(l.id);
-            self.dialogs.button(ui, super::file_dialog::PathField::Plan);
-            let chosen = self.dialogs.take_for(super::file_dialog::PathField::Plan);
+            dialogs.button(ui, super::file_dialog::PathField::Plan);
+            let chosen = dialogs.take_for(super::file_dialog::PathField::Plan);
             if let Some(p) = &chosen {
                 e.path = p.display().to_string();
             }
@@ -600,14 +614,7 @@ impl StudioApp {
         if let (true, Some(sent)) = (live, &e.sent) {
             planned_beside_measured(ui, sent);
         }
-        if let Some(k) = play {
-            self.play_session(k);
-        }
-        if let Some(k) = to_rig
-            && let Err(err) = self.send_session_to_rig(k)
-        {
-            self.message = err;
-        }
+        play.map(PlanAction::Play).or(to_rig.map(PlanAction::ToRig))
     }
 }
 

@@ -27,6 +27,22 @@ pub enum PlotKind {
     Excitation,
 }
 
+/// The bottom panel's plot: which one, and which axis of a per-axis plot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlotsPanel {
+    pub kind: PlotKind,
+    pub axis: usize,
+}
+
+impl Default for PlotsPanel {
+    fn default() -> Self {
+        Self {
+            kind: PlotKind::ErrorAndReference,
+            axis: 0,
+        }
+    }
+}
+
 /// The groups the paper's plots (and [`PlotKind::Pose`]) show.
 const SHOWN: [&str; 12] = [
     "e",

@@ -18,6 +18,35 @@ pub enum Picked {
     Pad(usize, usize),
 }
 
+/// The central 3D view's own state: what it draws, from where, and what a click picked.
+pub struct View3d {
+    pub layers: Layers,
+    pub camera: OrbitCamera,
+    /// Where a double-click takes the camera back to (the scene's framing).
+    pub home: OrbitCamera,
+    /// eframe's wgpu device, where the window has one (none in the tests' harness).
+    pub wgpu: Option<egui_wgpu::RenderState>,
+    pub gpu: Option<GpuView>,
+    /// The scene's ring meshes for picking, made once a scene arrives.
+    pub pick_meshes: Vec<parry3d::shape::TriMesh>,
+    pub picked: Option<Picked>,
+}
+
+impl Default for View3d {
+    fn default() -> Self {
+        let camera = OrbitCamera::framing(Vec3::splat(-0.2), Vec3::splat(0.2), ViewPreset::Oblique);
+        Self {
+            layers: Layers::default(),
+            camera,
+            home: camera,
+            wgpu: None,
+            gpu: None,
+            pick_meshes: Vec::new(),
+            picked: None,
+        }
+    }
+}
+
 pub struct GpuView {
     gpu: Gpu,
     renderer: SceneRenderer,
