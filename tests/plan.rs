@@ -421,6 +421,12 @@ fn bad_plan_files_are_refused_with_the_line_and_key() {
         ("[target]\ncobb_deg = -3.0", "", "target.cobb_deg", ">= 0"),
         (
             "[target]\ncobb_deg = 20.0",
+            "[limits]\ncontact_newtons = 50.0",
+            "limits.contact_newtons",
+            "the limits are contact_n, actuator_n",
+        ),
+        (
+            "[target]\ncobb_deg = 20.0",
             "[control]\ncontroller = \"pid\"",
             "control.controller",
             "pid",
@@ -458,6 +464,58 @@ fn bad_plan_files_are_refused_with_the_line_and_key() {
     );
     let e = parse_plan(&std::fs::read_to_string(&both).unwrap(), &both).unwrap_err();
     assert_eq!(e.key.as_deref(), Some("target"));
+}
+
+/// Each key of `[limits]` sets its own limit and no other: every key at a distinct fraction of
+/// its default reads back as that fraction, field by field (a table entry pointing at the wrong
+/// field makes two limits wrong).
+#[test]
+fn every_limit_key_sets_its_own_limit() {
+    use scolio_studio::plan::Limits;
+    let dir = scratch("limit-keys");
+    let default = Limits::default();
+    let fraction = |j: usize| 0.5 + 0.05 * j as f64;
+    let mut table = String::from("[limits]\n");
+    let names = [
+        "contact_n",
+        "actuator_n",
+        "stroke_mm",
+        "condition",
+        "pressure_kpa",
+        "kyphosis_change_deg",
+        "c7_offset_mm",
+    ];
+    let defaults = [
+        default.contact_n,
+        default.actuator_n,
+        default.stroke_mm,
+        default.condition,
+        default.pressure_kpa,
+        default.kyphosis_change_deg,
+        default.c7_offset_mm,
+    ];
+    for (j, (name, d)) in names.iter().zip(defaults).enumerate() {
+        table += &format!("{name} = {}\n", d * fraction(j));
+    }
+    let p = shipped_plan(&dir, "[target]\ncobb_deg = 20.0", &table);
+    let l = parse_plan(&std::fs::read_to_string(&p).unwrap(), &p)
+        .unwrap()
+        .limits;
+    let read = [
+        l.contact_n,
+        l.actuator_n,
+        l.stroke_mm,
+        l.condition,
+        l.pressure_kpa,
+        l.kyphosis_change_deg,
+        l.c7_offset_mm,
+    ];
+    for (j, (name, d)) in names.iter().zip(defaults).enumerate() {
+        assert_eq!(read[j], d * fraction(j), "{name}");
+    }
+    // The table names every key the plan format documents, once.
+    let keys: Vec<&str> = Limits::KEYS.iter().map(|(k, _)| *k).collect();
+    assert_eq!(keys, names);
 }
 
 /// `scolio plan new` then `scolio plan check` for a patient (its machine derived from the scan

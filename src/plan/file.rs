@@ -21,7 +21,8 @@ struct PlanToml {
     target: TargetToml,
     session: Vec<SessionToml>,
     #[serde(default)]
-    limits: Option<LimitsToml>,
+    /// `[limits]`: each key one of `Limits::KEYS`.
+    limits: Option<std::collections::BTreeMap<Spanned<String>, Spanned<f64>>>,
     #[serde(default)]
     control: Option<ControlToml>,
 }
@@ -65,18 +66,6 @@ struct SessionToml {
     ramp_s: Spanned<f64>,
     hold_s: Spanned<f64>,
     release_s: Spanned<f64>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct LimitsToml {
-    contact_n: Option<Spanned<f64>>,
-    actuator_n: Option<Spanned<f64>>,
-    stroke_mm: Option<Spanned<f64>>,
-    condition: Option<Spanned<f64>>,
-    pressure_kpa: Option<Spanned<f64>>,
-    kyphosis_change_deg: Option<Spanned<f64>>,
-    c7_offset_mm: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -218,36 +207,32 @@ fn sessions(src: &Source, sessions_toml: &[SessionToml]) -> Result<Vec<Session>,
 }
 
 /// `[limits]`: each only stricter than the exoskeleton's (the default where not given).
-fn limits(src: &Source, l: Option<&LimitsToml>) -> Result<Limits, FileError> {
+fn limits(
+    src: &Source,
+    table: Option<&std::collections::BTreeMap<Spanned<String>, Spanned<f64>>>,
+) -> Result<Limits, FileError> {
     let default = Limits::default();
     let mut limits = default;
-    if let Some(l) = l {
-        let stricter = |v: &Option<Spanned<f64>>, n: &str, max: f64| -> Result<f64, FileError> {
-            let Some(v) = v else { return Ok(max) };
-            let key = format!("limits.{n}");
-            let x = src.finite(v, &key)?;
-            if !(x > 0.0 && x <= max) {
-                return Err(src.error(
-                    Some(v.span()),
-                    &key,
-                    format!("{x} is not within (0, {max}]: a plan may only make the exoskeleton's limits stricter"),
-                ));
-            }
-            Ok(x)
+    for (name, v) in table.into_iter().flatten() {
+        let key = format!("limits.{}", name.get_ref());
+        let Some((_, field)) = Limits::KEYS.iter().find(|(k, _)| k == name.get_ref()) else {
+            let known: Vec<&str> = Limits::KEYS.iter().map(|(k, _)| *k).collect();
+            return Err(src.error(
+                Some(name.span()),
+                &key,
+                format!("not a limit: the limits are {}", known.join(", ")),
+            ));
         };
-        limits = Limits {
-            contact_n: stricter(&l.contact_n, "contact_n", default.contact_n)?,
-            actuator_n: stricter(&l.actuator_n, "actuator_n", default.actuator_n)?,
-            stroke_mm: stricter(&l.stroke_mm, "stroke_mm", default.stroke_mm)?,
-            condition: stricter(&l.condition, "condition", default.condition)?,
-            pressure_kpa: stricter(&l.pressure_kpa, "pressure_kpa", default.pressure_kpa)?,
-            kyphosis_change_deg: stricter(
-                &l.kyphosis_change_deg,
-                "kyphosis_change_deg",
-                default.kyphosis_change_deg,
-            )?,
-            c7_offset_mm: stricter(&l.c7_offset_mm, "c7_offset_mm", default.c7_offset_mm)?,
-        };
+        let max = *field(&mut default.clone());
+        let x = src.finite(v, &key)?;
+        if !(x > 0.0 && x <= max) {
+            return Err(src.error(
+                Some(v.span()),
+                &key,
+                format!("{x} is not within (0, {max}]: a plan may only make the exoskeleton's limits stricter"),
+            ));
+        }
+        *field(&mut limits) = x;
     }
     Ok(limits)
 }

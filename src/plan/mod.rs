@@ -128,6 +128,23 @@ pub struct Limits {
     pub c7_offset_mm: f64,
 }
 
+/// A limit's field in [`Limits`].
+pub type LimitField = fn(&mut Limits) -> &mut f64;
+
+impl Limits {
+    /// Every limit by its key in a plan's `[limits]` table, in the table's order: a limit added
+    /// to `Limits` is read from plan files once it is named here.
+    pub const KEYS: [(&'static str, LimitField); 7] = [
+        ("contact_n", |l| &mut l.contact_n),
+        ("actuator_n", |l| &mut l.actuator_n),
+        ("stroke_mm", |l| &mut l.stroke_mm),
+        ("condition", |l| &mut l.condition),
+        ("pressure_kpa", |l| &mut l.pressure_kpa),
+        ("kyphosis_change_deg", |l| &mut l.kyphosis_change_deg),
+        ("c7_offset_mm", |l| &mut l.c7_offset_mm),
+    ];
+}
+
 /// The pads' pressure limit by default (kPa): the highest interface pressure measured inside
 /// a TLSO in wear (14 to 124 kPa; docs/plans.md "Limits" gives the sources).
 pub const PAD_PRESSURE_LIMIT_KPA: f64 = 124.0;
