@@ -467,8 +467,9 @@ fn bad_plan_files_are_refused_with_the_line_and_key() {
 }
 
 /// Each key of `[limits]` sets its own limit and no other: every key at a distinct fraction of
-/// its default reads back as that fraction, field by field (a table entry pointing at the wrong
-/// field makes two limits wrong).
+/// its default reads back as that fraction, field by field, and a plan written and read again
+/// keeps them. The mechanism is the table `Limits::KEYS`: with stroke_mm's entry pointed at
+/// the condition's field this fails on stroke_mm (checked once).
 #[test]
 fn every_limit_key_sets_its_own_limit() {
     use scolio_studio::plan::Limits;
@@ -513,8 +514,13 @@ fn every_limit_key_sets_its_own_limit() {
     for (j, (name, d)) in names.iter().zip(defaults).enumerate() {
         assert_eq!(read[j], d * fraction(j), "{name}");
     }
+    let file = parse_plan(&std::fs::read_to_string(&p).unwrap(), &p).unwrap();
+    let again = dir.join("again.toml");
+    std::fs::write(&again, scolio_studio::plan::file::plan_toml(&file, &dir)).unwrap();
+    let back = parse_plan(&std::fs::read_to_string(&again).unwrap(), &again).unwrap();
+    assert_eq!(back.limits, l);
     // The table names every key the plan format documents, once.
-    let keys: Vec<&str> = Limits::KEYS.iter().map(|(k, _)| *k).collect();
+    let keys: Vec<&str> = Limits::KEYS.iter().map(|(k, _, _)| *k).collect();
     assert_eq!(keys, names);
 }
 

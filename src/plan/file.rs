@@ -215,8 +215,8 @@ fn limits(
     let mut limits = default;
     for (name, v) in table.into_iter().flatten() {
         let key = format!("limits.{}", name.get_ref());
-        let Some((_, field)) = Limits::KEYS.iter().find(|(k, _)| k == name.get_ref()) else {
-            let known: Vec<&str> = Limits::KEYS.iter().map(|(k, _)| *k).collect();
+        let Some((_, field, _)) = Limits::KEYS.iter().find(|(k, _, _)| k == name.get_ref()) else {
+            let known: Vec<&str> = Limits::KEYS.iter().map(|(k, _, _)| *k).collect();
             return Err(src.error(
                 Some(name.span()),
                 &key,
@@ -356,17 +356,12 @@ pub fn plan_toml(f: &PlanFile, dir: &Path) -> String {
             }
         }
     }
-    let l = &f.limits;
-    t += &format!(
-        "\n[limits]   # at most the exoskeleton's: 70 N per pad, 90 N per actuator, 50 mm stroke\ncontact_n = {}\nactuator_n = {}\nstroke_mm = {}\ncondition = {}\n# at each session's hold: pad pressure, kyphosis T4-T12 change, C7 offset from S1's line\npressure_kpa = {}\nkyphosis_change_deg = {}\nc7_offset_mm = {}\n",
-        l.contact_n,
-        l.actuator_n,
-        l.stroke_mm,
-        l.condition,
-        l.pressure_kpa,
-        l.kyphosis_change_deg,
-        l.c7_offset_mm
-    );
+    t +=
+        "\n[limits]   # at most the exoskeleton's: 70 N per pad, 90 N per actuator, 50 mm stroke\n";
+    let mut limits = f.limits;
+    for (key, field, what) in Limits::KEYS {
+        t += &format!("{key} = {}   # {what}\n", field(&mut limits));
+    }
     t += &format!(
         "\n[control]   # the closed loop of the check: ic, mraic, ic-coupled, mraic-coupled\ncontroller = \"{}\"\nseed = {}\nmass_matrix = \"{}\"   # the plant's, in an RK4 step: once-per-step or every-stage\nyield_compensation = {}   # IC yields by the torso's departure from its planned wrench only\n",
         f.control.name(),

@@ -132,16 +132,45 @@ pub struct Limits {
 pub type LimitField = fn(&mut Limits) -> &mut f64;
 
 impl Limits {
-    /// Every limit by its key in a plan's `[limits]` table, in the table's order: a limit added
-    /// to `Limits` is read from plan files once it is named here.
-    pub const KEYS: [(&'static str, LimitField); 7] = [
-        ("contact_n", |l| &mut l.contact_n),
-        ("actuator_n", |l| &mut l.actuator_n),
-        ("stroke_mm", |l| &mut l.stroke_mm),
-        ("condition", |l| &mut l.condition),
-        ("pressure_kpa", |l| &mut l.pressure_kpa),
-        ("kyphosis_change_deg", |l| &mut l.kyphosis_change_deg),
-        ("c7_offset_mm", |l| &mut l.c7_offset_mm),
+    /// Every limit by its key in a plan's `[limits]` table, in the table's order, with what it
+    /// bounds: a limit added to `Limits` is read from plan files and written to them once it is
+    /// named here.
+    pub const KEYS: [(&'static str, LimitField, &'static str); 7] = [
+        (
+            "contact_n",
+            |l| &mut l.contact_n,
+            "|force| of each of the 18 pads (N)",
+        ),
+        (
+            "actuator_n",
+            |l| &mut l.actuator_n,
+            "|force| of each of the 18 actuators (N)",
+        ),
+        (
+            "stroke_mm",
+            |l| &mut l.stroke_mm,
+            "each limb's stroke used (mm)",
+        ),
+        (
+            "condition",
+            |l| &mut l.condition,
+            "each SGP's Jacobian condition number",
+        ),
+        (
+            "pressure_kpa",
+            |l| &mut l.pressure_kpa,
+            "each pad's pressure at a hold (kPa)",
+        ),
+        (
+            "kyphosis_change_deg",
+            |l| &mut l.kyphosis_change_deg,
+            "the change of the kyphosis T4-T12 at a hold (deg)",
+        ),
+        (
+            "c7_offset_mm",
+            |l| &mut l.c7_offset_mm,
+            "C7's offset from S1's line at a hold (mm)",
+        ),
     ];
 }
 
