@@ -6,6 +6,8 @@
 //! - [`io`]: TOML and CSV at the edge.
 
 pub mod cli;
+#[cfg(feature = "clinic")]
+pub mod clinic;
 pub mod control;
 #[cfg(feature = "figures")]
 pub mod figures;

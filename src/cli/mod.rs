@@ -3,6 +3,8 @@
 //! (synthesize, cobb, rings), `live` (record, studio, rig-emulator); this file parses and
 //! dispatches.
 
+#[cfg(feature = "clinic")]
+mod clinic;
 mod engine;
 mod live;
 mod patient;
@@ -66,6 +68,10 @@ pub enum Command {
     /// Sweeps: thousands of runs across model error, noise, gains, torso and contact, one
     /// Parquet row each, on every core or as shards of a cluster job (docs/sweeps.md).
     Sweep(SweepArgs),
+    /// The clinic's records: patients under pseudonymous codes, follow-up radiographs, the audit
+    /// trail, in a SQLite file (feature `clinic`; docs/clinic.md).
+    #[cfg(feature = "clinic")]
+    Clinic(clinic::ClinicArgs),
 }
 
 /// Run the parsed command: the exit code (0, or 3 for a plan that is not feasible), or the
@@ -113,6 +119,8 @@ fn run_command(command: Option<Command>) -> Result<(), String> {
         Command::Plan(args) => plan::plan_command(&args).map(|_| ()),
         Command::Serve(args) => plan::serve_command(&args),
         Command::Sweep(args) => sweep::sweep_command(&args),
+        #[cfg(feature = "clinic")]
+        Command::Clinic(args) => clinic::clinic_command(&args),
     }
 }
 

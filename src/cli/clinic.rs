@@ -1,0 +1,168 @@
+//! `scolio clinic`: the clinic's records (docs/clinic.md), a thin layer over `clinic::Store`.
+
+use crate::clinic::{Patient, Radiograph, Store, os_user};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct ClinicArgs {
+    /// The clinic store: a SQLite file, created (mode 0600) where it does not exist.
+    #[arg(long, default_value = "clinic.sqlite", global = true)]
+    pub db: String,
+    /// Who the changes are audited under (default: the OS user).
+    #[arg(long, global = true)]
+    pub user: Option<String>,
+    #[command(subcommand)]
+    pub command: ClinicCommand,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum ClinicCommand {
+    /// Create the store (or bring an older one up to this build's schema) and print its version.
+    Init,
+    /// The patients: add, list, show.
+    Patient {
+        #[command(subcommand)]
+        command: PatientCommand,
+    },
+    /// A follow-up radiograph's measurement.
+    Radiograph {
+        #[command(subcommand)]
+        command: RadiographCommand,
+    },
+    /// The audit trail: every change with who made it and when (of one record with --key).
+    Audit {
+        #[arg(long)]
+        key: Option<String>,
+    },
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum PatientCommand {
+    /// File a patient under a pseudonymous code (no name is stored).
+    Add {
+        code: String,
+        #[arg(long)]
+        birth_year: i32,
+        /// F, M or X.
+        #[arg(long)]
+        sex: String,
+        /// The curve's type (Lenke or King class, "right thoracic", ...).
+        #[arg(long)]
+        curve: String,
+        /// Risser grade, 0 to 5.
+        #[arg(long)]
+        risser: u8,
+    },
+    /// Every patient, one line each.
+    List,
+    /// One patient and their radiographs, as JSON.
+    Show { code: String },
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum RadiographCommand {
+    /// Record a radiograph's Cobb angle for a patient.
+    Add {
+        code: String,
+        /// The day it was taken, YYYY-MM-DD.
+        #[arg(long)]
+        date: String,
+        /// The major curve's Cobb angle (deg).
+        #[arg(long)]
+        cobb: f64,
+        /// Who measured it (default: the user).
+        #[arg(long)]
+        measurer: Option<String>,
+    },
+}
+
+/// The store `--db` names. A database URL (`postgres://...`) is not a file: this build's store
+/// is SQLite, and a URL is refused rather than taken as a file name.
+fn open(args: &ClinicArgs, user: &str) -> Result<Store, String> {
+    if args.db.contains("://") {
+        return Err(format!(
+            "--db {}: this build's clinic store is a SQLite file (a path); database URLs are not read",
+            args.db
+        ));
+    }
+    Store::open(&PathBuf::from(&args.db), user).map_err(|e| e.to_string())
+}
+
+pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
+    let user = args.user.clone().unwrap_or_else(os_user);
+    let mut store = open(args, &user)?;
+    let e = |e: crate::clinic::ClinicError| e.to_string();
+    match &args.command {
+        ClinicCommand::Init => {
+            let v = store.version().map_err(e)?;
+            println!(
+                "{}: schema version {v} (this build's: {})",
+                store.path().display(),
+                crate::clinic::SCHEMA_VERSION
+            );
+        }
+        ClinicCommand::Patient { command } => match command {
+            PatientCommand::Add {
+                code,
+                birth_year,
+                sex,
+                curve,
+                risser,
+            } => {
+                store
+                    .add_patient(&Patient {
+                        code: code.clone(),
+                        birth_year: *birth_year,
+                        sex: sex.clone(),
+                        curve_type: curve.clone(),
+                        risser: *risser,
+                    })
+                    .map_err(e)?;
+                eprintln!("patient {code} filed by {user}");
+            }
+            PatientCommand::List => {
+                for p in store.patients().map_err(e)? {
+                    println!(
+                        "{}\tborn {}\t{}\t{}\tRisser {}",
+                        p.code, p.birth_year, p.sex, p.curve_type, p.risser
+                    );
+                }
+            }
+            PatientCommand::Show { code } => {
+                let json = serde_json::json!({
+                    "patient": store.patient(code).map_err(e)?,
+                    "radiographs": store.radiographs(code).map_err(e)?,
+                });
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?
+                );
+            }
+        },
+        ClinicCommand::Radiograph { command } => match command {
+            RadiographCommand::Add {
+                code,
+                date,
+                cobb,
+                measurer,
+            } => {
+                let r = Radiograph {
+                    date: date.clone(),
+                    cobb_deg: *cobb,
+                    measurer: measurer.clone().unwrap_or_else(|| user.clone()),
+                };
+                store.add_radiograph(code, &r).map_err(e)?;
+                eprintln!("radiograph of {code} on {date} filed by {user}");
+            }
+        },
+        ClinicCommand::Audit { key } => {
+            for a in store.audit_trail(key.as_deref()).map_err(e)? {
+                println!(
+                    "{}\t{}\t{}\t{}\t{}\t{}",
+                    a.at, a.user, a.action, a.entity, a.key, a.detail
+                );
+            }
+        }
+    }
+    Ok(())
+}
