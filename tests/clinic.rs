@@ -34,6 +34,14 @@ fn patient(code: &str) -> Patient {
     }
 }
 
+fn radiograph(date: &str, cobb_deg: f64) -> Radiograph {
+    Radiograph {
+        date: date.into(),
+        cobb_deg,
+        measurer: "dr-c".into(),
+    }
+}
+
 /// A second connection of SQLite's own, to read what the store wrote without going through it.
 fn raw(db: &Path) -> rusqlite::Connection {
     rusqlite::Connection::open(db).unwrap()
@@ -195,11 +203,6 @@ fn bad_records_are_refused_naming_the_field_and_nothing_is_written() {
         let e = store.add_patient(&p).unwrap_err().to_string();
         assert!(e.contains(words), "{p:?}: {e}");
     }
-    let radiograph = |date: &str, cobb: f64| Radiograph {
-        date: date.into(),
-        cobb_deg: cobb,
-        measurer: "dr-a".into(),
-    };
     for (code, r, words) in [
         ("P-9", radiograph("2026-01-02", 30.0), "no patient"),
         ("P-1", radiograph("2026-13-02", 30.0), "date"),
@@ -239,6 +242,64 @@ fn bad_records_are_refused_naming_the_field_and_nothing_is_written() {
     let url = scolio(Path::new("postgres://clinic/db"), &["init"]);
     assert_eq!(url.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&url.stderr).contains("SQLite file"));
+}
+
+/// Export writes every record of the patient; delete removes the patient and, by the foreign
+/// key's cascade, their radiographs, and audits it, keeping the trail. With `ON DELETE CASCADE`
+/// taken off `radiographs.patient_id`, the deletion fails on the foreign key and so does this
+/// (checked once). (Dropping `foreign_keys = ON` from `Store::open` does not: rusqlite's
+/// bundled SQLite turns foreign keys on by default; the pragma keeps them on with any SQLite.)
+#[test]
+fn a_patient_is_exported_whole_then_deleted_with_the_deletion_audited() {
+    let dir = scratch("export");
+    let db = dir.join("clinic.sqlite");
+    let mut store = Store::open(&db, "dr-a").unwrap();
+    store.add_patient(&patient("P-7")).unwrap();
+    store.add_patient(&patient("P-8")).unwrap();
+    for (date, cobb) in [("2026-09-01", 34.0), ("2026-12-01", 29.5)] {
+        store
+            .add_radiograph("P-7", &radiograph(date, cobb))
+            .unwrap();
+    }
+    store
+        .add_radiograph("P-8", &radiograph("2026-10-10", 40.0))
+        .unwrap();
+    drop(store);
+    let out = dir.join("P-7");
+    let to = out.to_str().unwrap();
+    let e = scolio(&db, &["patient", "export", "P-7", "--out-dir", to]);
+    assert!(e.status.success(), "{e:?}");
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("patient.json")).unwrap()).unwrap();
+    assert_eq!(p["patient"]["code"], "P-7");
+    let cobbs: Vec<f64> = p["radiographs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["cobb_deg"].as_f64().unwrap())
+        .collect();
+    assert_eq!(cobbs, [34.0, 29.5]);
+    let audit: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("audit.json")).unwrap()).unwrap();
+    assert_eq!(audit.as_array().unwrap().len(), 3, "{audit}");
+    let d = scolio(&db, &["--user", "dr-b", "patient", "delete", "P-7"]);
+    assert!(d.status.success(), "{d:?}");
+    assert!(String::from_utf8_lossy(&d.stderr).contains("2 radiographs"));
+    let gone = scolio(&db, &["patient", "show", "P-7"]);
+    assert_eq!(gone.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&gone.stderr).contains("no patient"));
+    // Only P-8's radiograph is left; P-7's went with P-7.
+    assert_eq!(count(&db, "radiographs"), 1);
+    assert_eq!(count(&db, "patients"), 1);
+    let store = Store::open(&db, "dr-a").unwrap();
+    let trail = store.audit_trail(Some("P-7")).unwrap();
+    let last = trail.last().unwrap();
+    assert_eq!(
+        (last.action.as_str(), last.user.as_str()),
+        ("delete", "dr-b")
+    );
+    assert_eq!(trail.len(), 4, "filed, two radiographs, deleted: {trail:?}");
+    assert_eq!(store.integrity_check().unwrap(), "ok");
 }
 
 /// The schema's version is the guard: a file one version ahead of this build (a newer scolio

@@ -57,6 +57,15 @@ pub enum PatientCommand {
     List,
     /// One patient and their radiographs, as JSON.
     Show { code: String },
+    /// Every record of a patient into one folder: patient.json (the patient and their
+    /// radiographs, as `show` prints them) and audit.json (every audit row of theirs).
+    Export {
+        code: String,
+        #[arg(long)]
+        out_dir: PathBuf,
+    },
+    /// Remove a patient and every record of theirs; the removal is audited.
+    Delete { code: String },
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -86,6 +95,15 @@ fn open(args: &ClinicArgs, user: &str) -> Result<Store, String> {
         ));
     }
     Store::open(&PathBuf::from(&args.db), user).map_err(|e| e.to_string())
+}
+
+/// A patient and their radiographs, as `patient show` prints them.
+fn patient_json(store: &Store, code: &str) -> Result<String, String> {
+    let json = serde_json::json!({
+        "patient": store.patient(code).map_err(|e| e.to_string())?,
+        "radiographs": store.radiographs(code).map_err(|e| e.to_string())?,
+    });
+    serde_json::to_string_pretty(&json).map_err(|e| e.to_string())
 }
 
 pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
@@ -129,14 +147,24 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
                 }
             }
             PatientCommand::Show { code } => {
-                let json = serde_json::json!({
-                    "patient": store.patient(code).map_err(e)?,
-                    "radiographs": store.radiographs(code).map_err(e)?,
-                });
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?
-                );
+                println!("{}", patient_json(&store, code)?);
+            }
+            PatientCommand::Export { code, out_dir } => {
+                let patient = patient_json(&store, code)?;
+                let trail = store.audit_trail(Some(code)).map_err(e)?;
+                let audit = serde_json::to_string_pretty(&trail).map_err(|e| e.to_string())?;
+                std::fs::create_dir_all(out_dir)
+                    .map_err(|e| format!("{}: {e}", out_dir.display()))?;
+                for (name, text) in [("patient.json", patient), ("audit.json", audit)] {
+                    let path = out_dir.join(name);
+                    std::fs::write(&path, text + "\n")
+                        .map_err(|e| format!("{}: {e}", path.display()))?;
+                }
+                eprintln!("patient {code} exported to {}", out_dir.display());
+            }
+            PatientCommand::Delete { code } => {
+                let radiographs = store.delete_patient(code).map_err(e)?;
+                eprintln!("patient {code} and {radiographs} radiographs deleted by {user}");
             }
         },
         ClinicCommand::Radiograph { command } => match command {

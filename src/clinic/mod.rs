@@ -244,10 +244,7 @@ impl Store {
     /// File a new patient; a code that exists is refused and nothing is written.
     pub fn add_patient(&mut self, p: &Patient) -> Result<(), ClinicError> {
         p.check()?;
-        let tx = self
-            .conn
-            .transaction_with_behavior(TransactionBehavior::Immediate)
-            .map_err(sql("starting to add a patient"))?;
+        let tx = write(&mut self.conn, "starting to add a patient")?;
         let exists: Option<i64> = tx
             .query_row(
                 "SELECT id FROM patients WHERE code = ?1",
@@ -313,19 +310,8 @@ impl Store {
                 why: "who measured the radiograph is recorded: give --measurer".into(),
             });
         }
-        let tx = self
-            .conn
-            .transaction_with_behavior(TransactionBehavior::Immediate)
-            .map_err(sql("starting to add a radiograph"))?;
-        let id: i64 = tx
-            .query_row(
-                "SELECT id FROM patients WHERE code = ?1",
-                params![code],
-                |row| row.get(0),
-            )
-            .optional()
-            .map_err(sql("looking the patient up"))?
-            .ok_or_else(|| ClinicError::NoPatient(code.to_string()))?;
+        let tx = write(&mut self.conn, "starting to add a radiograph")?;
+        let id = patient_id(&tx, code)?;
         tx.execute(
             "INSERT INTO radiographs (patient_id, taken_on, cobb_deg, measurer) VALUES (?1, ?2, ?3, ?4)",
             params![id, r.date, r.cobb_deg, r.measurer.trim()],
@@ -364,6 +350,27 @@ impl Store {
             .map_err(sql("reading a radiograph"))
     }
 
+    /// Remove the patient under `code` and every record of theirs (the radiographs go with them,
+    /// by the foreign key's cascade), audited with what was removed. The audit trail keeps the
+    /// patient's earlier rows: it records that they were filed and removed, and by whom.
+    pub fn delete_patient(&mut self, code: &str) -> Result<usize, ClinicError> {
+        let tx = write(&mut self.conn, "starting to delete a patient")?;
+        let id = patient_id(&tx, code)?;
+        let radiographs: i64 = tx
+            .query_row(
+                "SELECT COUNT(*) FROM radiographs WHERE patient_id = ?1",
+                params![id],
+                |row| row.get(0),
+            )
+            .map_err(sql("counting the radiographs"))?;
+        tx.execute("DELETE FROM patients WHERE id = ?1", params![id])
+            .map_err(sql("deleting a patient"))?;
+        let detail = format!("the patient and {radiographs} radiographs");
+        audit(&tx, &self.user, "delete", "patients", code, &detail)?;
+        tx.commit().map_err(sql("committing a deletion"))?;
+        Ok(radiographs as usize)
+    }
+
     /// The audit trail, oldest first; of one record's key where given.
     pub fn audit_trail(&self, key: Option<&str>) -> Result<Vec<AuditEntry>, ClinicError> {
         let mut st = self
@@ -395,6 +402,28 @@ impl Store {
             .query_row("PRAGMA integrity_check", [], |r| r.get(0))
             .map_err(sql("checking the file's integrity"))
     }
+}
+
+/// A write: an immediate transaction (the write lock taken at its start, waiting up to the busy
+/// timeout for another writer).
+fn write<'c>(
+    conn: &'c mut Connection,
+    what: &'static str,
+) -> Result<rusqlite::Transaction<'c>, ClinicError> {
+    conn.transaction_with_behavior(TransactionBehavior::Immediate)
+        .map_err(sql(what))
+}
+
+/// The row id of the patient under `code`, in the caller's transaction.
+fn patient_id(tx: &rusqlite::Transaction, code: &str) -> Result<i64, ClinicError> {
+    tx.query_row(
+        "SELECT id FROM patients WHERE code = ?1",
+        params![code],
+        |row| row.get(0),
+    )
+    .optional()
+    .map_err(sql("looking the patient up"))?
+    .ok_or_else(|| ClinicError::NoPatient(code.to_string()))
 }
 
 fn patient_row(r: &rusqlite::Row) -> rusqlite::Result<Patient> {
