@@ -60,14 +60,26 @@ impl GainsPanel {
 
     /// What became of a value set: shown as typed, or refused with the reason.
     pub fn settled(&mut self, name: String, value: f64, result: Result<(), String>) {
-        match result {
-            Ok(()) => {
-                self.refused.remove(&name);
-                self.typed.insert(name, format!("{value}"));
-            }
-            Err(why) => {
-                self.refused.insert(name, why);
-            }
+        settle(&mut self.typed, &mut self.refused, name, value, result);
+    }
+}
+
+/// What became of a value a gain widget set (the simulation's and the rig's alike): shown as
+/// typed, or refused with the reason beside it.
+pub(crate) fn settle(
+    typed: &mut BTreeMap<String, String>,
+    refused: &mut BTreeMap<String, String>,
+    name: String,
+    value: f64,
+    result: Result<(), String>,
+) {
+    match result {
+        Ok(()) => {
+            refused.remove(&name);
+            typed.insert(name, format!("{value}"));
+        }
+        Err(why) => {
+            refused.insert(name, why);
         }
     }
 }

@@ -450,15 +450,7 @@ impl StudioApp {
                 let result = self.live_gain(&name, value);
                 if let Some(live) = &mut self.live.view {
                     let c = &mut live.control;
-                    match result {
-                        Ok(()) => {
-                            c.refused.remove(&name);
-                            c.typed.insert(name, format!("{value}"));
-                        }
-                        Err(why) => {
-                            c.refused.insert(name, why);
-                        }
-                    }
+                    super::gains::settle(&mut c.typed, &mut c.refused, name, value, result);
                 }
                 Ok(())
             }
