@@ -635,6 +635,7 @@ fn the_shipped_patients_and_a_synthesized_one_are_planned_and_checked() {
 fn plan_check_rrd_writes_each_session_as_a_recording_of_the_checked_run() {
     use rerun::external::re_log_encoding::DecoderApp;
     use rerun::log::{Chunk, LogMsg};
+    use scolio_studio::record::rerun;
     let dir = scratch("rrd");
     let scan = root().join("scans/synthetic_right_thoracic_35deg.ply");
     let plan = shipped_plan(

@@ -4,6 +4,7 @@
 
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
+use scolio_studio::record::rerun;
 use scolio_studio::record::{RecordOptions, TIMELINE, record};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -384,21 +385,23 @@ fn bad_record_requests_fail_with_a_clear_message_and_write_nothing() {
 
 #[test]
 fn recording_phones_nowhere_and_leaves_no_analytics_state() {
-    // The SDK is built without its `analytics` feature ...
-    let manifest: toml::Table =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"))
+    // Rerun's analytics crate is not built at all: the recorder takes Rerun's logging SDK
+    // (re_sdk) without the `rerun` crate, whose `analytics` feature would bring it, and the
+    // lock file, which lists every package any feature of this build could use, has no
+    // re_analytics ...
+    let lock: toml::Table =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.lock"))
             .unwrap()
             .parse()
             .unwrap();
-    let rerun = &manifest["dependencies"]["rerun"];
-    assert_eq!(rerun["default-features"].as_bool(), Some(false));
-    let features: Vec<&str> = rerun["features"]
+    let packages: Vec<&str> = lock["package"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|f| f.as_str().unwrap())
+        .map(|p| p["name"].as_str().unwrap())
         .collect();
-    assert!(!features.contains(&"analytics") && !features.contains(&"default"));
+    assert!(packages.contains(&"re_sdk"), "the lock file is read");
+    assert!(!packages.contains(&"re_analytics"), "{packages:?}");
     // ... and a recording in a fresh home writes no Rerun configuration or analytics data there
     // (Rerun's analytics keep their id and queue under the config and data directories).
     let home = tmp("home");

@@ -11,6 +11,7 @@
 //! that ends cleanly ([`LiveRecorder::finish`]) is written once more with Rerun's footer (its
 //! manifest of every chunk), read back message by message, and put in place of the stream.
 
+use super::rerun::{self, RecordingStream};
 use super::{
     APP_ID, PlotSet, RecordOptions, TIMELINE, err, log_plots, log_scene_frames, log_static,
     send_blueprint,
@@ -20,7 +21,6 @@ use crate::rig::envelope::RigMachine;
 use crate::rig::live_state::LiveFrame;
 use crate::scene::{PatientModel, Scene, SceneStatic, live_frame};
 use crate::sim::closed_loop::Sample;
-use rerun::RecordingStream;
 use std::path::PathBuf;
 use std::time::Instant;
 

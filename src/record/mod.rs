@@ -17,6 +17,7 @@ use std::path::Path;
 use std::time::Instant;
 
 mod live;
+pub mod rerun;
 pub use live::{FLUSH_S, LiveRecordReport, LiveRecorder, LiveRecording};
 
 /// The timeline every time-varying entity is logged on (seconds of simulated time).
