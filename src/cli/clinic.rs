@@ -5,7 +5,9 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct ClinicArgs {
-    /// The clinic store: a SQLite file, created (mode 0600) where it does not exist.
+    /// The clinic store: a SQLite file, created (mode 0600) where it does not exist, or a
+    /// PostgreSQL database, postgres://USER[:PASSWORD]@HOST[:PORT]/DATABASE (it must exist;
+    /// its tables are created on first use).
     #[arg(long, default_value = "clinic.sqlite", global = true)]
     pub db: String,
     /// Who the changes are audited under (default: the OS user).
@@ -85,20 +87,14 @@ pub enum RadiographCommand {
     },
 }
 
-/// The store `--db` names. A database URL (`postgres://...`) is not a file: this build's store
-/// is SQLite, and a URL is refused rather than taken as a file name.
+/// The store `--db` names: a PostgreSQL URL, or a SQLite file's path.
 fn open(args: &ClinicArgs, user: &str) -> Result<Store, String> {
-    if args.db.contains("://") {
-        return Err(format!(
-            "--db {}: this build's clinic store is a SQLite file (a path); database URLs are not read",
-            args.db
-        ));
-    }
-    Store::open(&PathBuf::from(&args.db), user).map_err(|e| e.to_string())
+    let location = crate::clinic::Location::parse(&args.db).map_err(|e| format!("--db {e}"))?;
+    Store::open(location, user).map_err(|e| e.to_string())
 }
 
 /// A patient and their radiographs, as `patient show` prints them.
-fn patient_json(store: &Store, code: &str) -> Result<String, String> {
+fn patient_json(store: &mut Store, code: &str) -> Result<String, String> {
     let json = serde_json::json!({
         "patient": store.patient(code).map_err(|e| e.to_string())?,
         "radiographs": store.radiographs(code).map_err(|e| e.to_string())?,
@@ -115,7 +111,7 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
             let v = store.version().map_err(e)?;
             println!(
                 "{}: schema version {v} (this build's: {})",
-                store.path().display(),
+                store.location(),
                 crate::clinic::SCHEMA_VERSION
             );
         }
@@ -147,10 +143,10 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
                 }
             }
             PatientCommand::Show { code } => {
-                println!("{}", patient_json(&store, code)?);
+                println!("{}", patient_json(&mut store, code)?);
             }
             PatientCommand::Export { code, out_dir } => {
-                let patient = patient_json(&store, code)?;
+                let patient = patient_json(&mut store, code)?;
                 let trail = store.audit_trail(Some(code)).map_err(e)?;
                 let audit = serde_json::to_string_pretty(&trail).map_err(|e| e.to_string())?;
                 std::fs::create_dir_all(out_dir)

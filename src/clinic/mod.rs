@@ -1,29 +1,29 @@
 //! The clinic's records (feature `clinic`; docs/clinic.md): patients under a pseudonymous code
-//! and the follow-up radiographs measured on them, in one SQLite file, each change written with
-//! who made it and when in an audit table in the same transaction. The schema is versioned: the
-//! migrations below run on open, in order, each in its own transaction, and a file of a newer
-//! schema than this build's is refused, never read as this one.
+//! and the follow-up radiographs measured on them, each change written with who made it and when
+//! in an audit table in the same transaction. One schema and one set of queries on two back
+//! ends ([`db`]): a SQLite file (the default) or a PostgreSQL database (`postgres://...`, for
+//! several workstations). The schema is versioned: the migrations run on open, in order, each in
+//! its own transaction, and a store of a newer schema than this build's is refused, never read
+//! as this one.
 
+pub mod db;
 mod schema;
 
-use rusqlite::{Connection, OptionalExtension, TransactionBehavior, params};
+use db::{Conn, DbError, DbErrorKind, Tx, Value};
 use std::fmt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
+pub use db::{BUSY_TIMEOUT_MS, Location};
 pub use schema::{MIGRATIONS, SCHEMA_VERSION};
-
-/// How long a writer waits for another one (the studio and the CLI side by side) before it
-/// gives up with "database is locked" (ms).
-pub const BUSY_TIMEOUT_MS: u32 = 10_000;
 
 /// What went wrong, and where.
 #[derive(Debug)]
 pub enum ClinicError {
-    /// The database file could not be opened or created.
-    Open(PathBuf, String),
-    /// The file's schema is newer than this build's.
+    /// The store could not be opened or created.
+    Open(Location, String),
+    /// The store's schema is newer than this build's.
     NewerSchema {
-        path: PathBuf,
+        path: Location,
         found: i64,
         known: i64,
     },
@@ -33,19 +33,18 @@ pub enum ClinicError {
     Exists(String),
     /// No patient under this code.
     NoPatient(String),
-    /// SQLite's own error, with what was being done.
-    Sql(&'static str, rusqlite::Error),
+    /// The back end's own error, with what was being done.
+    Sql(&'static str, DbError),
 }
 
 impl fmt::Display for ClinicError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::Open(p, e) => write!(f, "{}: cannot open the clinic store: {e}", p.display()),
+            Self::Open(p, e) => write!(f, "{p}: cannot open the clinic store: {e}"),
             Self::NewerSchema { path, found, known } => write!(
                 f,
-                "{}: the clinic store's schema is version {found}, newer than this build's {known}: \
-                 open it with a newer scolio (nothing was changed)",
-                path.display()
+                "{path}: the clinic store's schema is version {found}, newer than this build's \
+                 {known}: open it with a newer scolio (nothing was changed)"
             ),
             Self::Invalid { field, why } => write!(f, "{field}: {why}"),
             Self::Exists(code) => write!(
@@ -60,8 +59,8 @@ impl fmt::Display for ClinicError {
 
 impl std::error::Error for ClinicError {}
 
-fn sql(what: &'static str) -> impl FnOnce(rusqlite::Error) -> ClinicError {
-    move |e| ClinicError::Sql(what, e)
+fn sql<E: Into<DbError>>(what: &'static str) -> impl FnOnce(E) -> ClinicError {
+    move |e| ClinicError::Sql(what, e.into())
 }
 
 /// A patient as the clinic knows them: a pseudonymous code, no name.
@@ -139,11 +138,11 @@ pub struct AuditEntry {
     pub detail: String,
 }
 
-/// The clinic's store: one SQLite file, opened with WAL, foreign keys on and a busy timeout;
-/// `user` is who every change of this handle is audited under.
+/// The clinic's store on either back end; `user` is who every change of this handle is
+/// audited under.
 pub struct Store {
-    conn: Connection,
-    path: PathBuf,
+    conn: Conn,
+    location: Location,
     user: String,
 }
 
@@ -155,65 +154,63 @@ pub fn os_user() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
+const PATIENT_COLUMNS: &str = "code, birth_year, sex, curve_type, risser";
+
 impl Store {
-    /// Open (creating it, readable and writable by its owner only) the store at `path` and bring
-    /// its schema up to this build's. A store of a newer schema is refused unchanged.
-    pub fn open(path: &Path, user: &str) -> Result<Self, ClinicError> {
+    /// Open the store at `location` and bring its schema up to this build's. A SQLite file is
+    /// created readable and writable by its owner only; a PostgreSQL database must exist (its
+    /// tables are created on first open). A store of a newer schema is refused unchanged.
+    pub fn open(location: impl Into<Location>, user: &str) -> Result<Self, ClinicError> {
+        let location = location.into();
         if user.trim().is_empty() {
             return Err(ClinicError::Invalid {
                 field: "user",
                 why: "every change is audited under a user: give --user".into(),
             });
         }
-        create_private(path)?;
-        let conn = Connection::open(path)
-            .map_err(|e| ClinicError::Open(path.to_path_buf(), e.to_string()))?;
-        conn.busy_timeout(std::time::Duration::from_millis(BUSY_TIMEOUT_MS.into()))
-            .map_err(sql("setting the busy timeout"))?;
-        // WAL: readers beside a writer, and a commit survives a kill of the process. FULL: and
-        // a power loss.
-        let mode: String = conn
-            .query_row("PRAGMA journal_mode = WAL", [], |r| r.get(0))
-            .map_err(sql("switching to WAL"))?;
-        if !mode.eq_ignore_ascii_case("wal") {
-            return Err(ClinicError::Open(
-                path.to_path_buf(),
-                format!("the journal stays {mode}, not WAL (a file system without shared memory?)"),
-            ));
-        }
-        conn.execute_batch("PRAGMA synchronous = FULL; PRAGMA foreign_keys = ON;")
-            .map_err(sql("setting the pragmas"))?;
+        let opened = match &location {
+            Location::Sqlite(path) => {
+                create_private(&location, path)?;
+                Conn::sqlite(path)
+            }
+            Location::Postgres(url) => Conn::postgres(url),
+        };
+        let conn = opened.map_err(|e| ClinicError::Open(location.clone(), e.message))?;
         let mut store = Self {
             conn,
-            path: path.to_path_buf(),
+            location,
             user: user.trim().to_string(),
         };
         store.migrate()?;
         Ok(store)
     }
 
-    pub fn path(&self) -> &Path {
-        &self.path
+    /// Where the store is (a PostgreSQL URL without its password).
+    pub fn location(&self) -> &Location {
+        &self.location
     }
 
-    /// The schema version of the file: the last migration applied.
-    pub fn version(&self) -> Result<i64, ClinicError> {
-        schema::applied_version(&self.conn).map_err(sql("reading the schema version"))
+    /// The schema version of the store: the last migration applied.
+    pub fn version(&mut self) -> Result<i64, ClinicError> {
+        let mut tx = self
+            .conn
+            .read()
+            .map_err(sql("reading the schema version"))?;
+        schema::applied_version(&mut tx).map_err(sql("reading the schema version"))
     }
 
     fn migrate(&mut self) -> Result<(), ClinicError> {
-        // The check and the migrations in one immediate transaction each: two processes opening
-        // a new file at once do not both apply a migration.
+        // The check and each migration in one write transaction: two processes opening a new
+        // store at once do not both apply a migration.
         loop {
-            let tx = self
-                .conn
-                .transaction_with_behavior(TransactionBehavior::Immediate)
-                .map_err(sql("starting a migration"))?;
-            schema::ensure_migrations_table(&tx).map_err(sql("creating the migrations table"))?;
-            let found = schema::applied_version(&tx).map_err(sql("reading the schema version"))?;
+            let mut tx = self.conn.write().map_err(sql("starting a migration"))?;
+            schema::ensure_migrations_table(&mut tx)
+                .map_err(sql("creating the migrations table"))?;
+            let found =
+                schema::applied_version(&mut tx).map_err(sql("reading the schema version"))?;
             if found > SCHEMA_VERSION {
                 return Err(ClinicError::NewerSchema {
-                    path: self.path.clone(),
+                    path: self.location.clone(),
                     found,
                     known: SCHEMA_VERSION,
                 });
@@ -222,15 +219,14 @@ impl Store {
             else {
                 return Ok(());
             };
-            tx.execute_batch(sql_text)
-                .map_err(sql("applying a migration"))?;
-            tx.execute(
-                "INSERT INTO schema_migrations (version, name, applied_at) VALUES (?1, ?2, strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))",
-                params![version, name],
+            tx.batch(sql_text).map_err(sql("applying a migration"))?;
+            tx.exec(
+                "INSERT INTO schema_migrations (version, name, applied_at) VALUES ($1, $2, {now})",
+                &[version.into(), name.into()],
             )
             .map_err(sql("recording a migration"))?;
             audit(
-                &tx,
+                &mut tx,
                 &self.user,
                 "migrate",
                 "schema_migrations",
@@ -244,55 +240,59 @@ impl Store {
     /// File a new patient; a code that exists is refused and nothing is written.
     pub fn add_patient(&mut self, p: &Patient) -> Result<(), ClinicError> {
         p.check()?;
-        let tx = write(&mut self.conn, "starting to add a patient")?;
-        let exists: Option<i64> = tx
-            .query_row(
-                "SELECT id FROM patients WHERE code = ?1",
-                params![p.code],
-                |r| r.get(0),
+        let mut tx = self
+            .conn
+            .write()
+            .map_err(sql("starting to add a patient"))?;
+        let exists = tx
+            .row(
+                "SELECT id FROM patients WHERE code = $1",
+                &[p.code.as_str().into()],
             )
-            .optional()
             .map_err(sql("looking the code up"))?;
         if exists.is_some() {
             return Err(ClinicError::Exists(p.code.clone()));
         }
-        tx.execute(
-            "INSERT INTO patients (code, birth_year, sex, curve_type, risser) VALUES (?1, ?2, ?3, ?4, ?5)",
-            params![p.code, p.birth_year, p.sex, p.curve_type, p.risser],
+        tx.exec(
+            "INSERT INTO patients (code, birth_year, sex, curve_type, risser) VALUES ($1, $2, $3, $4, $5)",
+            &[
+                p.code.as_str().into(),
+                p.birth_year.into(),
+                p.sex.as_str().into(),
+                p.curve_type.as_str().into(),
+                p.risser.into(),
+            ],
         )
-        .map_err(sql("adding a patient"))?;
+        .map_err(|e| match e.kind {
+            // Filed by another workstation between the look-up and here.
+            DbErrorKind::Unique => ClinicError::Exists(p.code.clone()),
+            _ => ClinicError::Sql("adding a patient", e),
+        })?;
         let detail = format!(
             "born {}, sex {}, curve {}, Risser {}",
             p.birth_year, p.sex, p.curve_type, p.risser
         );
-        audit(&tx, &self.user, "insert", "patients", &p.code, &detail)?;
+        audit(&mut tx, &self.user, "insert", "patients", &p.code, &detail)?;
         tx.commit().map_err(sql("committing a patient"))
     }
 
     /// Every patient, by code.
-    pub fn patients(&self) -> Result<Vec<Patient>, ClinicError> {
-        let mut st = self
-            .conn
-            .prepare("SELECT code, birth_year, sex, curve_type, risser FROM patients ORDER BY code")
-            .map_err(sql("listing the patients"))?;
-        let rows = st
-            .query_map([], patient_row)
-            .map_err(sql("listing the patients"))?;
-        rows.collect::<Result<_, _>>()
-            .map_err(sql("reading a patient"))
+    pub fn patients(&mut self) -> Result<Vec<Patient>, ClinicError> {
+        let mut tx = self.conn.read().map_err(sql("listing the patients"))?;
+        tx.rows(
+            &format!("SELECT {PATIENT_COLUMNS} FROM patients ORDER BY code"),
+            &[],
+        )
+        .map_err(sql("listing the patients"))?
+        .iter()
+        .map(patient_row)
+        .collect()
     }
 
     /// The patient under `code`.
-    pub fn patient(&self, code: &str) -> Result<Patient, ClinicError> {
-        self.conn
-            .query_row(
-                "SELECT code, birth_year, sex, curve_type, risser FROM patients WHERE code = ?1",
-                params![code],
-                patient_row,
-            )
-            .optional()
-            .map_err(sql("reading a patient"))?
-            .ok_or_else(|| ClinicError::NoPatient(code.to_string()))
+    pub fn patient(&mut self, code: &str) -> Result<Patient, ClinicError> {
+        let mut tx = self.conn.read().map_err(sql("reading a patient"))?;
+        patient_in(&mut tx, code)
     }
 
     /// Record a radiograph's measurement for the patient under `code`.
@@ -310,11 +310,19 @@ impl Store {
                 why: "who measured the radiograph is recorded: give --measurer".into(),
             });
         }
-        let tx = write(&mut self.conn, "starting to add a radiograph")?;
-        let id = patient_id(&tx, code)?;
-        tx.execute(
-            "INSERT INTO radiographs (patient_id, taken_on, cobb_deg, measurer) VALUES (?1, ?2, ?3, ?4)",
-            params![id, r.date, r.cobb_deg, r.measurer.trim()],
+        let mut tx = self
+            .conn
+            .write()
+            .map_err(sql("starting to add a radiograph"))?;
+        let id = patient_id(&mut tx, code)?;
+        tx.exec(
+            "INSERT INTO radiographs (patient_id, taken_on, cobb_deg, measurer) VALUES ($1, $2, $3, $4)",
+            &[
+                id.into(),
+                r.date.as_str().into(),
+                r.cobb_deg.into(),
+                r.measurer.trim().into(),
+            ],
         )
         .map_err(sql("adding a radiograph"))?;
         let detail = format!(
@@ -323,131 +331,162 @@ impl Store {
             r.cobb_deg,
             r.measurer.trim()
         );
-        audit(&tx, &self.user, "insert", "radiographs", code, &detail)?;
+        audit(&mut tx, &self.user, "insert", "radiographs", code, &detail)?;
         tx.commit().map_err(sql("committing a radiograph"))
     }
 
     /// The patient's radiographs, oldest first.
-    pub fn radiographs(&self, code: &str) -> Result<Vec<Radiograph>, ClinicError> {
-        self.patient(code)?;
-        let mut st = self
-            .conn
-            .prepare(
-                "SELECT r.taken_on, r.cobb_deg, r.measurer FROM radiographs r \
-                 JOIN patients p ON p.id = r.patient_id WHERE p.code = ?1 ORDER BY r.taken_on, r.id",
-            )
-            .map_err(sql("listing the radiographs"))?;
-        let rows = st
-            .query_map(params![code], |r| {
-                Ok(Radiograph {
-                    date: r.get(0)?,
-                    cobb_deg: r.get(1)?,
-                    measurer: r.get(2)?,
-                })
+    pub fn radiographs(&mut self, code: &str) -> Result<Vec<Radiograph>, ClinicError> {
+        let mut tx = self.conn.read().map_err(sql("listing the radiographs"))?;
+        let id = patient_id(&mut tx, code)?;
+        tx.rows(
+            "SELECT taken_on, cobb_deg, measurer FROM radiographs \
+             WHERE patient_id = $1 ORDER BY taken_on, id",
+            &[id.into()],
+        )
+        .map_err(sql("listing the radiographs"))?
+        .iter()
+        .map(|r| -> Result<Radiograph, DbError> {
+            Ok(Radiograph {
+                date: r.text(0)?,
+                cobb_deg: r.real(1)?,
+                measurer: r.text(2)?,
             })
-            .map_err(sql("listing the radiographs"))?;
-        rows.collect::<Result<_, _>>()
-            .map_err(sql("reading a radiograph"))
+        })
+        .collect::<Result<_, _>>()
+        .map_err(sql("reading a radiograph"))
     }
 
     /// Remove the patient under `code` and every record of theirs (the radiographs go with them,
     /// by the foreign key's cascade), audited with what was removed. The audit trail keeps the
     /// patient's earlier rows: it records that they were filed and removed, and by whom.
     pub fn delete_patient(&mut self, code: &str) -> Result<usize, ClinicError> {
-        let tx = write(&mut self.conn, "starting to delete a patient")?;
-        let id = patient_id(&tx, code)?;
-        let radiographs: i64 = tx
-            .query_row(
-                "SELECT COUNT(*) FROM radiographs WHERE patient_id = ?1",
-                params![id],
-                |row| row.get(0),
+        let mut tx = self
+            .conn
+            .write()
+            .map_err(sql("starting to delete a patient"))?;
+        let id = patient_id(&mut tx, code)?;
+        let radiographs = tx
+            .row(
+                "SELECT COUNT(*) FROM radiographs WHERE patient_id = $1",
+                &[id.into()],
             )
+            .and_then(|r| r.map_or(Ok(0), |r| r.int(0)))
             .map_err(sql("counting the radiographs"))?;
-        tx.execute("DELETE FROM patients WHERE id = ?1", params![id])
+        tx.exec("DELETE FROM patients WHERE id = $1", &[id.into()])
             .map_err(sql("deleting a patient"))?;
         let detail = format!("the patient and {radiographs} radiographs");
-        audit(&tx, &self.user, "delete", "patients", code, &detail)?;
+        audit(&mut tx, &self.user, "delete", "patients", code, &detail)?;
         tx.commit().map_err(sql("committing a deletion"))?;
         Ok(radiographs as usize)
     }
 
     /// The audit trail, oldest first; of one record's key where given.
-    pub fn audit_trail(&self, key: Option<&str>) -> Result<Vec<AuditEntry>, ClinicError> {
-        let mut st = self
-            .conn
-            .prepare(
-                "SELECT at, user, action, entity, key, detail FROM audit \
-                 WHERE ?1 IS NULL OR key = ?1 ORDER BY id",
-            )
-            .map_err(sql("reading the audit trail"))?;
-        let rows = st
-            .query_map(params![key], |r| {
+    pub fn audit_trail(&mut self, key: Option<&str>) -> Result<Vec<AuditEntry>, ClinicError> {
+        let mut tx = self.conn.read().map_err(sql("reading the audit trail"))?;
+        let select = "SELECT at, \"user\", action, entity, key, detail FROM audit";
+        let rows = match key {
+            Some(k) => tx.rows(&format!("{select} WHERE key = $1 ORDER BY id"), &[k.into()]),
+            None => tx.rows(&format!("{select} ORDER BY id"), &[]),
+        };
+        rows.map_err(sql("reading the audit trail"))?
+            .iter()
+            .map(|r| -> Result<AuditEntry, DbError> {
                 Ok(AuditEntry {
-                    at: r.get(0)?,
-                    user: r.get(1)?,
-                    action: r.get(2)?,
-                    entity: r.get(3)?,
-                    key: r.get(4)?,
-                    detail: r.get(5)?,
+                    at: r.text(0)?,
+                    user: r.text(1)?,
+                    action: r.text(2)?,
+                    entity: r.text(3)?,
+                    key: r.text(4)?,
+                    detail: r.text(5)?,
                 })
             })
-            .map_err(sql("reading the audit trail"))?;
-        rows.collect::<Result<_, _>>()
+            .collect::<Result<_, _>>()
             .map_err(sql("reading an audit entry"))
     }
 
-    /// SQLite's own check of the whole file: "ok", or what is wrong.
-    pub fn integrity_check(&self) -> Result<String, ClinicError> {
-        self.conn
-            .query_row("PRAGMA integrity_check", [], |r| r.get(0))
-            .map_err(sql("checking the file's integrity"))
+    /// The back end's own check of the store: for SQLite, `PRAGMA integrity_check` over the
+    /// whole file ("ok", or what is wrong); PostgreSQL checks its pages as it reads them and
+    /// has no such statement, so there the check is that every table can be read through
+    /// ("ok"). Either way, every row's references are checked to point at a row.
+    pub fn integrity_check(&mut self) -> Result<String, ClinicError> {
+        let mut tx = self.conn.read().map_err(sql("checking the store"))?;
+        let mut verdict = match tx.dialect() {
+            db::Dialect::Sqlite => tx
+                .row("PRAGMA integrity_check", &[])
+                .and_then(|r| r.map_or(Ok("no answer".into()), |r| r.text(0)))
+                .map_err(sql("checking the file's integrity"))?,
+            db::Dialect::Postgres => "ok".to_string(),
+        };
+        for table in ["patients", "radiographs", "audit", "schema_migrations"] {
+            tx.rows(&format!("SELECT COUNT(*) FROM {table}"), &[])
+                .map_err(sql("reading every table"))?;
+        }
+        let orphans = tx
+            .row(
+                "SELECT COUNT(*) FROM radiographs r \
+                 WHERE NOT EXISTS (SELECT 1 FROM patients p WHERE p.id = r.patient_id)",
+                &[],
+            )
+            .and_then(|r| r.map_or(Ok(0), |r| r.int(0)))
+            .map_err(sql("checking the references"))?;
+        if orphans > 0 && verdict == "ok" {
+            verdict = format!("{orphans} radiographs of no patient");
+        }
+        Ok(verdict)
     }
 }
 
-/// A write: an immediate transaction (the write lock taken at its start, waiting up to the busy
-/// timeout for another writer).
-fn write<'c>(
-    conn: &'c mut Connection,
-    what: &'static str,
-) -> Result<rusqlite::Transaction<'c>, ClinicError> {
-    conn.transaction_with_behavior(TransactionBehavior::Immediate)
-        .map_err(sql(what))
-}
-
 /// The row id of the patient under `code`, in the caller's transaction.
-fn patient_id(tx: &rusqlite::Transaction, code: &str) -> Result<i64, ClinicError> {
-    tx.query_row(
-        "SELECT id FROM patients WHERE code = ?1",
-        params![code],
-        |row| row.get(0),
-    )
-    .optional()
-    .map_err(sql("looking the patient up"))?
-    .ok_or_else(|| ClinicError::NoPatient(code.to_string()))
+fn patient_id(tx: &mut Tx, code: &str) -> Result<i64, ClinicError> {
+    tx.row("SELECT id FROM patients WHERE code = $1", &[code.into()])
+        .and_then(|r| r.map(|r| r.int(0)).transpose())
+        .map_err(sql("looking the patient up"))?
+        .ok_or_else(|| ClinicError::NoPatient(code.to_string()))
 }
 
-fn patient_row(r: &rusqlite::Row) -> rusqlite::Result<Patient> {
-    Ok(Patient {
-        code: r.get(0)?,
-        birth_year: r.get(1)?,
-        sex: r.get(2)?,
-        curve_type: r.get(3)?,
-        risser: r.get(4)?,
-    })
+fn patient_in(tx: &mut Tx, code: &str) -> Result<Patient, ClinicError> {
+    let row = tx
+        .row(
+            &format!("SELECT {PATIENT_COLUMNS} FROM patients WHERE code = $1"),
+            &[code.into()],
+        )
+        .map_err(sql("reading a patient"))?
+        .ok_or_else(|| ClinicError::NoPatient(code.to_string()))?;
+    patient_row(&row)
+}
+
+fn patient_row(r: &db::Row) -> Result<Patient, ClinicError> {
+    let read = || -> Result<Patient, DbError> {
+        Ok(Patient {
+            code: r.text(0)?,
+            birth_year: r.int(1)? as i32,
+            sex: r.text(2)?,
+            curve_type: r.text(3)?,
+            risser: r.int(4)? as u8,
+        })
+    };
+    read().map_err(sql("reading a patient"))
 }
 
 /// One audit row, in the caller's transaction: the change and its record commit together.
 fn audit(
-    tx: &rusqlite::Transaction,
+    tx: &mut Tx,
     user: &str,
     action: &str,
     entity: &str,
     key: &str,
     detail: &str,
 ) -> Result<(), ClinicError> {
-    tx.execute(
-        "INSERT INTO audit (at, user, action, entity, key, detail) VALUES (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), ?1, ?2, ?3, ?4, ?5)",
-        params![user, action, entity, key, detail],
+    tx.exec(
+        "INSERT INTO audit (at, \"user\", action, entity, key, detail) VALUES ({now}, $1, $2, $3, $4, $5)",
+        &[
+            user.into(),
+            action.into(),
+            entity.into(),
+            key.into(),
+            Value::from(detail),
+        ],
     )
     .map(|_| ())
     .map_err(sql("writing the audit trail"))
@@ -476,13 +515,13 @@ fn check_date(d: &str) -> Result<(), ClinicError> {
 /// Create the file with mode 0600 before SQLite opens it (SQLite would create it 0644); an
 /// existing file is left as it is. The WAL and shared-memory files SQLite makes beside it take
 /// the database file's permissions.
-fn create_private(path: &Path) -> Result<(), ClinicError> {
+fn create_private(location: &Location, path: &Path) -> Result<(), ClinicError> {
     if path.exists() {
         return Ok(());
     }
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
-            .map_err(|e| ClinicError::Open(path.to_path_buf(), e.to_string()))?;
+            .map_err(|e| ClinicError::Open(location.clone(), e.to_string()))?;
     }
     let mut options = std::fs::OpenOptions::new();
     options.write(true).create_new(true);
@@ -495,6 +534,6 @@ fn create_private(path: &Path) -> Result<(), ClinicError> {
         Ok(_) => Ok(()),
         // Another process created it between the check and here: theirs stands.
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(()),
-        Err(e) => Err(ClinicError::Open(path.to_path_buf(), e.to_string())),
+        Err(e) => Err(ClinicError::Open(location.clone(), e.to_string())),
     }
 }
