@@ -4,9 +4,10 @@
 //! once losing nothing.
 #![cfg(feature = "clinic")]
 
+mod common;
 mod pg;
 
-use scolio_studio::clinic::{Location, Patient, Radiograph, SCHEMA_VERSION, Store};
+use scolio_studio::clinic::{Location, MIGRATIONS, Patient, Radiograph, SCHEMA_VERSION, Store};
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
@@ -123,6 +124,13 @@ on_both_back_ends!(
     a_patient_is_exported_whole_then_deleted_with_the_deletion_audited,
     a_store_of_a_newer_schema_is_refused_unchanged,
     two_processes_writing_at_once_lose_nothing,
+    a_live_session_is_filed_with_its_figures_once,
+    a_folder_that_is_not_a_whole_session_is_refused_and_nothing_is_written,
+    a_session_cut_by_a_crash_is_filed_as_interrupted,
+    a_kill_during_an_import_leaves_the_whole_session_or_none,
+    two_processes_importing_at_once_lose_no_session,
+    a_course_report_shows_the_sessions_and_the_cobb_angle_over_time,
+    a_plan_is_attached_only_to_the_patient_whose_scan_it_was_checked_on,
 );
 
 fn patient(code: &str) -> Patient {
@@ -168,13 +176,15 @@ fn init_makes_a_store_at_this_builds_schema(backend: Backend) {
         db.query_int("SELECT MAX(version) FROM schema_migrations"),
         SCHEMA_VERSION
     );
-    // The migration is itself audited, under the user given.
+    // Each migration is itself audited, under the user given.
     let mut store = db.open("dr-b");
     let trail = store.audit_trail(None).unwrap();
-    assert_eq!(trail.len(), 1);
-    assert_eq!(
-        (trail[0].action.as_str(), trail[0].user.as_str()),
-        ("migrate", "dr-a")
+    assert_eq!(trail.len(), MIGRATIONS.len());
+    assert!(
+        trail
+            .iter()
+            .all(|a| (a.action.as_str(), a.user.as_str()) == ("migrate", "dr-a")),
+        "{trail:?}"
     );
     // Opening again applies nothing more.
     assert_eq!(store.version().unwrap(), SCHEMA_VERSION);
@@ -419,8 +429,16 @@ fn a_store_of_a_newer_schema_is_refused_unchanged(backend: Backend) {
             "nothing was changed"
         );
     }
-    assert_eq!(db.count("audit"), 1, "only the first open's migration");
-    assert_eq!(db.count("schema_migrations"), 2, "nothing was changed");
+    assert_eq!(
+        db.count("audit"),
+        SCHEMA_VERSION,
+        "only the first open's migrations"
+    );
+    assert_eq!(
+        db.count("schema_migrations"),
+        SCHEMA_VERSION + 1,
+        "nothing was changed"
+    );
 }
 
 /// Two processes filing 40 patients each into the same new store at once: all 80 are there,
@@ -466,6 +484,615 @@ fn two_processes_writing_at_once_lose_nothing(backend: Backend) {
     let mut store = db.open("check");
     let trail = store.audit_trail(None).unwrap();
     assert_eq!(trail.iter().filter(|a| a.action == "insert").count(), 80);
-    assert_eq!(trail.iter().filter(|a| a.action == "migrate").count(), 1);
+    assert_eq!(
+        trail.iter().filter(|a| a.action == "migrate").count(),
+        MIGRATIONS.len()
+    );
     assert_eq!(store.integrity_check().unwrap(), "ok");
+}
+
+/// A live session's log folder, recorded once per test process: the software rig (`scolio
+/// rig-emulator`) and `scolio record --source` for 4 s (the set-points of the paper's run sent,
+/// the rings moved and held), as a clinic would bring it to be filed.
+fn recorded_session() -> &'static std::path::Path {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("scolio-clinic-{}-live", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let key = common::test_key_file(&dir.join("key"));
+        let port = || {
+            std::net::UdpSocket::bind("127.0.0.1:0")
+                .unwrap()
+                .local_addr()
+                .unwrap()
+                .port()
+        };
+        let (rig, host) = (port(), port());
+        let emulator = Command::new(env!("CARGO_BIN_EXE_scolio"))
+            .args(["rig-emulator", "--duration", "6"])
+            .arg("--key")
+            .arg(&key)
+            .args(["--bind", &format!("127.0.0.1:{rig}")])
+            .args(["--peer", &format!("127.0.0.1:{host}")])
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_scolio"))
+            .arg("record")
+            .args(["--source", &format!("udp://127.0.0.1:{host}")])
+            .args(["--rig", &format!("127.0.0.1:{rig}")])
+            .args(["--duration", "4", "--controller", "mraic", "--frames", "0"])
+            .arg("--key")
+            .arg(&key)
+            .arg("--rrd")
+            .arg(dir.join("live.rrd"))
+            .output()
+            .unwrap();
+        let _ = emulator.wait_with_output();
+        assert!(out.status.success(), "{out:?}");
+        dir.join("live.session")
+    })
+}
+
+/// A copy of the recorded session to change, in the test's folder.
+fn session_copy(db: &Db, name: &str) -> PathBuf {
+    let to = db.dir.join(name);
+    std::fs::create_dir_all(&to).unwrap();
+    for f in ["telemetry.csv", "commands.csv", "session.json"] {
+        std::fs::copy(recorded_session().join(f), to.join(f)).unwrap();
+    }
+    to
+}
+
+/// A copy of the recorded session that is a session of its own: one stroke of its first row
+/// changed by `i + 1` um (its telemetry's SHA-256 differs).
+fn distinct_copy(db: &Db, name: &str, i: usize) -> PathBuf {
+    let dir = session_copy(db, name);
+    let text = std::fs::read_to_string(dir.join("telemetry.csv")).unwrap();
+    let (header, rest) = text.split_once('\n').unwrap();
+    let (first, others) = rest.split_once('\n').unwrap();
+    let mut f: Vec<String> = first.split(',').map(String::from).collect();
+    f[5] = format!("{}", f[5].parse::<f32>().unwrap() + 0.001 * (i + 1) as f32);
+    std::fs::write(
+        dir.join("telemetry.csv"),
+        format!("{header}\n{}\n{others}", f.join(",")),
+    )
+    .unwrap();
+    dir
+}
+
+fn file_patient(db: &Db, code: &str) {
+    db.open("dr-a").add_patient(&patient(code)).unwrap();
+}
+
+fn import(db: &Db, code: &str, dir: &std::path::Path) -> Output {
+    db.scolio(&[
+        "--user",
+        "dr-r",
+        "session",
+        "import",
+        code,
+        dir.to_str().unwrap(),
+        "--session",
+        "1",
+    ])
+}
+
+/// The telemetry rows' pad forces, read here with the csv crate alone: the largest and its
+/// channel, and the number of rows.
+fn pads_by_hand(dir: &std::path::Path) -> (f64, usize, usize) {
+    let mut r = csv::Reader::from_path(dir.join("telemetry.csv")).unwrap();
+    let header = r.headers().unwrap().clone();
+    let pads: Vec<usize> = (1..=18)
+        .map(|i| {
+            header
+                .iter()
+                .position(|h| h == format!("pad_n_{i}"))
+                .unwrap()
+        })
+        .collect();
+    let (mut peak, mut channel, mut rows) = (0.0f64, 0, 0);
+    for row in r.records() {
+        let row = row.unwrap();
+        rows += 1;
+        for (c, i) in pads.iter().enumerate() {
+            let f: f64 = row[*i].parse::<f32>().unwrap() as f64;
+            if f > peak {
+                (peak, channel) = (f, c + 1);
+            }
+        }
+    }
+    (peak, channel, rows)
+}
+
+/// A session is filed with the figures its log holds: the count of messages, the largest pad
+/// force and its channel (both checked against the log read here by the csv crate alone), the
+/// telemetry's SHA-256 (against sha2 over the file), the rings at the hold (the achieved
+/// within a few mm of the planned: the software rig tracks its targets), the torso identified
+/// or withheld with a reason, and an audit row. The same log again is refused, nothing written.
+fn a_live_session_is_filed_with_its_figures_once(backend: Backend) {
+    use sha2::Digest;
+    let db = Db::new(backend, "sessions");
+    file_patient(&db, "P-5");
+    let dir = session_copy(&db, "live-1");
+    let out = import(&db, "P-5", &dir);
+    assert!(out.status.success(), "{out:?}");
+    let mut store = db.open("dr-a");
+    let sessions = store.sessions("P-5").unwrap();
+    assert_eq!(sessions.len(), 1);
+    let s = &sessions[0];
+    let (peak, channel, rows) = pads_by_hand(&dir);
+    assert_eq!(s.messages as usize, rows);
+    assert!(rows > 2000, "{rows} messages in 4 s at 1 kHz");
+    assert_eq!(
+        (s.peak_pad_n as f32, s.peak_pad as usize),
+        (peak as f32, channel)
+    );
+    let sha = sha2::Sha256::digest(std::fs::read(dir.join("telemetry.csv")).unwrap());
+    let hex: String = sha.iter().map(|b| format!("{b:02x}")).collect();
+    assert_eq!(s.telemetry_sha256, hex);
+    assert!(
+        !s.interrupted && s.ended_unix_ms.is_some() && s.cut_rows == 0,
+        "{s:?}"
+    );
+    assert_eq!(s.plan_session, Some(1));
+    assert_eq!(s.rings.len(), 3);
+    assert!(s.hold_t_s.is_some(), "the rings held: {s:?}");
+    for g in &s.rings {
+        let (p, a) = (g.planned.unwrap(), g.achieved.unwrap());
+        for i in 0..3 {
+            assert!(
+                (p[i] - a[i]).abs() < 5.0,
+                "{}: planned {p:?}, achieved {a:?}",
+                g.ring
+            );
+        }
+        // An axis is either identified (a positive stiffness) or withheld with its reason.
+        for i in 0..6 {
+            match (&g.stiffness[i], &g.withheld[i]) {
+                (Some(k), None) => assert!(*k > 0.0, "{g:?}"),
+                (None, Some(why)) => assert!(!why.is_empty()),
+                other => panic!("{}: axis {i}: {other:?}", g.ring),
+            }
+        }
+    }
+    assert!(
+        s.cobb_planned_deg.is_some() && s.cobb_achieved_deg.is_some(),
+        "{s:?}"
+    );
+    let trail = store.audit_trail(Some("P-5")).unwrap();
+    let last = trail.last().unwrap();
+    assert_eq!(
+        (last.user.as_str(), last.entity.as_str()),
+        ("dr-r", "sessions")
+    );
+    // Again: refused, nothing written.
+    let audit_before = db.count("audit");
+    let again = import(&db, "P-5", &dir);
+    assert_eq!(again.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&again.stderr).contains("filed already"),
+        "{again:?}"
+    );
+    assert_eq!(db.count("sessions"), 1);
+    assert_eq!(db.count("audit"), audit_before);
+    // The patient's show and export carry it; the deletion takes it with the patient.
+    let show: serde_json::Value =
+        serde_json::from_slice(&db.scolio(&["patient", "show", "P-5"]).stdout).unwrap();
+    assert_eq!(show["sessions"][0]["messages"], s.messages);
+    let d = db.scolio(&["patient", "delete", "P-5"]);
+    assert!(
+        String::from_utf8_lossy(&d.stderr).contains("1 sessions"),
+        "{d:?}"
+    );
+    assert_eq!(db.count("sessions") + db.count("session_rings"), 0);
+}
+
+/// What is not a whole live session is refused, naming the file, and nothing is written: a
+/// folder without its manifest, without commands.csv, a header that is not a session log's, a
+/// row damaged in the middle (rows follow it), a log without one whole row, a patient not
+/// filed.
+fn a_folder_that_is_not_a_whole_session_is_refused_and_nothing_is_written(backend: Backend) {
+    let db = Db::new(backend, "bad_sessions");
+    file_patient(&db, "P-6");
+    let audit_before = db.count("audit");
+    type Spoil = Box<dyn Fn(&std::path::Path)>;
+    let cases: Vec<(&str, Spoil, &str)> = vec![
+        (
+            "no-manifest",
+            Box::new(|d| std::fs::remove_file(d.join("session.json")).unwrap()),
+            "session.json",
+        ),
+        (
+            "no-commands",
+            Box::new(|d| std::fs::remove_file(d.join("commands.csv")).unwrap()),
+            "commands.csv",
+        ),
+        (
+            "bad-header",
+            Box::new(|d| std::fs::write(d.join("telemetry.csv"), "a,b,c\n1,2,3\n").unwrap()),
+            "not a session log",
+        ),
+        (
+            "damaged-row",
+            Box::new(|d| {
+                let text = std::fs::read_to_string(d.join("telemetry.csv")).unwrap();
+                let mut lines: Vec<String> = text.lines().map(String::from).collect();
+                lines[100] = lines[100].replacen(',', ",x", 3);
+                std::fs::write(d.join("telemetry.csv"), lines.join("\n") + "\n").unwrap();
+            }),
+            "row 101 is not a whole row",
+        ),
+        (
+            "header-only",
+            Box::new(|d| {
+                let text = std::fs::read_to_string(d.join("telemetry.csv")).unwrap();
+                let header = text.lines().next().unwrap().to_string();
+                std::fs::write(d.join("telemetry.csv"), header + "\n").unwrap();
+            }),
+            "no whole telemetry row",
+        ),
+    ];
+    for (name, spoil, words) in cases {
+        let dir = session_copy(&db, name);
+        spoil(&dir);
+        let out = import(&db, "P-6", &dir);
+        let said = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{name}: {said}");
+        assert!(said.contains(words), "{name}: {said}");
+    }
+    let out = import(&db, "P-404", &session_copy(&db, "whole"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no patient"));
+    assert_eq!(db.count("sessions"), 0);
+    assert_eq!(db.count("audit"), audit_before);
+}
+
+/// A session cut by a crash (its manifest without an end, the last row cut mid-number) is filed
+/// as interrupted, its whole rows read and the cut one counted.
+fn a_session_cut_by_a_crash_is_filed_as_interrupted(backend: Backend) {
+    let db = Db::new(backend, "crashed");
+    file_patient(&db, "P-7");
+    let dir = session_copy(&db, "live-crashed");
+    let manifest = std::fs::read_to_string(dir.join("session.json")).unwrap();
+    let mut m: serde_json::Value = serde_json::from_str(&manifest).unwrap();
+    m["ended_unix_ms"] = serde_json::Value::Null;
+    std::fs::write(dir.join("session.json"), m.to_string()).unwrap();
+    let text = std::fs::read_to_string(dir.join("telemetry.csv")).unwrap();
+    let rows = text.lines().count() - 1;
+    let cut = text.trim_end().rfind(',').unwrap() - 3;
+    std::fs::write(dir.join("telemetry.csv"), &text[..cut]).unwrap();
+    let out = import(&db, "P-7", &dir);
+    assert!(out.status.success(), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("interrupted"));
+    let s = &db.open("dr-a").sessions("P-7").unwrap()[0];
+    assert!(s.interrupted && s.ended_unix_ms.is_none());
+    assert_eq!((s.messages as usize, s.cut_rows), (rows - 1, 1));
+}
+
+/// A longer log (the recorded one, its rows written 15 times over at later times, about 60,000
+/// messages), imported by a child process that is killed at 12 points of its import. After each
+/// kill the store passes its check and holds no session, or the whole one: a session and its
+/// three rings are filed in one transaction after the log is read. Then an import to the end
+/// files it once. The rows of a session without its rings are what the check counts (removing
+/// the transaction, filing the rings in their own, shows them: checked once).
+fn a_kill_during_an_import_leaves_the_whole_session_or_none(backend: Backend) {
+    let db = Db::new(backend, "killed");
+    file_patient(&db, "P-8");
+    let dir = session_copy(&db, "long");
+    let text = std::fs::read_to_string(recorded_session().join("telemetry.csv")).unwrap();
+    let mut lines = text.lines();
+    let mut long = String::from(lines.next().unwrap());
+    long.push('\n');
+    let rows: Vec<&str> = lines.collect();
+    let span: u64 = rows
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    for copy in 0..15u64 {
+        for row in &rows {
+            let (host, rest) = row.split_once(',').unwrap();
+            let host: u64 = host.parse().unwrap();
+            long.push_str(&format!("{},{rest}\n", host + copy * (span + 1000)));
+        }
+    }
+    std::fs::write(dir.join("telemetry.csv"), long).unwrap();
+    let started = std::time::Instant::now();
+    assert!(import_killed_after(&db, &dir, None).success());
+    let whole = started.elapsed();
+    db.raw_exec("DELETE FROM sessions");
+    let mut filed = 0;
+    for i in 1..=12u32 {
+        let at = whole.mul_f64(f64::from(i) / 12.0);
+        import_killed_after(&db, &dir, Some(at));
+        let mut store = db.open("dr-a");
+        assert_eq!(store.integrity_check().unwrap(), "ok", "killed at {at:?}");
+        let n = db.count("sessions");
+        assert!(n <= 1, "{n}");
+        if n == 1 {
+            assert_eq!(db.count("session_rings"), 3);
+            filed += 1;
+            db.raw_exec("DELETE FROM sessions");
+        }
+    }
+    eprintln!("{filed} of 12 killed imports had committed (a whole import: {whole:?})");
+    assert!(import_killed_after(&db, &dir, None).success());
+    assert_eq!(db.count("sessions"), 1);
+}
+
+/// Run `session import` of `dir` in a child, killed (SIGKILL) after `kill_at` where given.
+fn import_killed_after(
+    db: &Db,
+    dir: &std::path::Path,
+    kill_at: Option<std::time::Duration>,
+) -> std::process::ExitStatus {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(["clinic", "--db", &db.at, "session", "import", "P-8"])
+        .arg(dir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    if let Some(at) = kill_at {
+        std::thread::sleep(at);
+        let _ = child.kill();
+    }
+    child.wait().unwrap()
+}
+
+/// Two processes importing three sessions each into one store at once: all six are filed, each
+/// once, with their rings.
+fn two_processes_importing_at_once_lose_no_session(backend: Backend) {
+    let db = std::sync::Arc::new(Db::new(backend, "imports"));
+    file_patient(&db, "P-9");
+    // Six different logs.
+    let dirs: Vec<PathBuf> = (0..6)
+        .map(|i| distinct_copy(&db, &format!("live-{i}"), i))
+        .collect();
+    let writers: Vec<_> = dirs
+        .chunks(3)
+        .map(|chunk| {
+            let (db, chunk) = (db.clone(), chunk.to_vec());
+            std::thread::spawn(move || {
+                for dir in chunk {
+                    let out = import(&db, "P-9", &dir);
+                    assert!(out.status.success(), "{}: {out:?}", dir.display());
+                }
+            })
+        })
+        .collect();
+    for w in writers {
+        w.join().unwrap();
+    }
+    assert_eq!(db.count("sessions"), 6);
+    assert_eq!(db.count("session_rings"), 18);
+    assert_eq!(db.open("dr-a").integrity_check().unwrap(), "ok");
+}
+
+/// The course report of a patient with two sessions and two radiographs: the sessions in the
+/// order they started, each with its rings; the Cobb angle over time holds both sessions'
+/// estimates (the achieved ones, as filed) and both radiographs, in date order, days counted
+/// from the first; the HTML page has the figure and every session.
+fn a_course_report_shows_the_sessions_and_the_cobb_angle_over_time(backend: Backend) {
+    let db = Db::new(backend, "course");
+    file_patient(&db, "P-3");
+    let mut store = db.open("dr-a");
+    // One radiograph before the sessions, one long after (the sessions start today).
+    store
+        .add_radiograph("P-3", &radiograph("2020-01-15", 38.0))
+        .unwrap();
+    store
+        .add_radiograph("P-3", &radiograph("2099-06-01", 22.5))
+        .unwrap();
+    for i in 0..2 {
+        let dir = distinct_copy(&db, &format!("course-{i}"), i);
+        assert!(import(&db, "P-3", &dir).status.success());
+    }
+    let out = db.dir.join("report");
+    let r = db.scolio(&[
+        "course",
+        "report",
+        "P-3",
+        "--out-dir",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{r:?}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let filed = store.sessions("P-3").unwrap();
+    let sessions = v["sessions"].as_array().unwrap();
+    assert_eq!(sessions.len(), 2);
+    for (s, f) in sessions.iter().zip(&filed) {
+        assert_eq!(s["id"], f.id);
+        assert_eq!(s["rings"].as_array().unwrap().len(), 3);
+        assert!(s["started_at"].as_str().unwrap().ends_with('Z'));
+    }
+    let points = v["cobb_over_time"].as_array().unwrap();
+    let kinds: Vec<&str> = points.iter().map(|p| p["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["radiograph", "estimate", "estimate", "radiograph"]);
+    assert_eq!(points[0]["day"], 0.0);
+    assert_eq!(points[3]["cobb_deg"], 22.5);
+    let estimates: Vec<f64> = points[1..3]
+        .iter()
+        .map(|p| p["cobb_deg"].as_f64().unwrap())
+        .collect();
+    // As filed (to the last digits serde_json's default float reader rounds).
+    for (e, s) in estimates.iter().zip(&filed) {
+        assert!(
+            (e - s.cobb_achieved_deg.unwrap()).abs() < 1e-12,
+            "{e} {s:?}"
+        );
+    }
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("<svg") && html.contains("Course of P-3"),
+        "{html}"
+    );
+    assert!(html.contains("radiographs (measured)"));
+}
+
+fn repo(path: &str) -> PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+fn sha_of(path: &std::path::Path) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(std::fs::read(path).unwrap())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// A plan checked on P-1's scan is attached to P-1 (its plan file, report and machine stored by
+/// their SHA-256, as sha2 computes them here; the verdict and Cobb angles those of its
+/// report.json), and refused for P-2, whose scan it is not, naming whose it is, with nothing
+/// written; refused again once attached, and once its plan file has changed since the check. A
+/// session names it; the export writes every file back byte for byte; the deletion removes the
+/// files no other patient has.
+fn a_plan_is_attached_only_to_the_patient_whose_scan_it_was_checked_on(backend: Backend) {
+    let db = Db::new(backend, "plans");
+    file_patient(&db, "P-1");
+    file_patient(&db, "P-2");
+    let rt = (
+        "scans/synthetic_right_thoracic_35deg.ply",
+        "scans/synthetic_right_thoracic_35deg.landmarks.json",
+    );
+    let dc = (
+        "scans/synthetic_double_curve.ply",
+        "scans/synthetic_double_curve.landmarks.json",
+    );
+    for (code, (scan, lm)) in [("P-1", rt), ("P-2", dc)] {
+        let out = db.scolio(&[
+            "scan",
+            "add",
+            code,
+            "--scan",
+            repo(scan).to_str().unwrap(),
+            "--landmarks",
+            repo(lm).to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{out:?}");
+    }
+    let plan = db.dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        format!(
+            "format = 1\nname = \"P-1 course\"\n[patient]\nlandmarks = \"{}\"\nmachine = \"{}\"\nscan = \"{}\"\n[target]\ncobb_deg = 30.0\n[[session]]\nfraction = 1.0\nramp_s = 0.5\nhold_s = 0.5\nrelease_s = 0.5\n",
+            repo(rt.1).display(),
+            repo("assets/exoskeleton/machine.toml").display(),
+            repo(rt.0).display()
+        ),
+    )
+    .unwrap();
+    let check = db.dir.join("check");
+    let out = Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(["plan", "check"])
+        .arg(&plan)
+        .arg("--out-dir")
+        .arg(&check)
+        .output()
+        .unwrap();
+    assert!(check.join("inputs.json").exists(), "{out:?}");
+    let attach = |code: &str| db.scolio(&["plan", "attach", code, check.to_str().unwrap()]);
+    let audit_before = db.count("audit");
+    let other = attach("P-2");
+    let said = String::from_utf8_lossy(&other.stderr);
+    assert_eq!(other.status.code(), Some(1), "{said}");
+    assert!(
+        said.contains("a plan of another scan") && said.contains("P-1's"),
+        "{said}"
+    );
+    assert_eq!(db.count("plans"), 0);
+    assert_eq!(db.count("audit"), audit_before);
+    let ours = attach("P-1");
+    assert!(ours.status.success(), "{ours:?}");
+    let mut store = db.open("dr-a");
+    let plans = store.plans("P-1").unwrap();
+    assert_eq!(plans.len(), 1);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(check.join("report.json")).unwrap()).unwrap();
+    assert_eq!(plans[0].feasible, report["feasible"].as_bool().unwrap());
+    assert_eq!(
+        plans[0].cobb_after_deg,
+        report["cobb_after_deg"].as_f64().unwrap()
+    );
+    assert_eq!(plans[0].plan_sha256, sha_of(&plan));
+    assert_eq!(plans[0].report_sha256, sha_of(&check.join("report.json")));
+    assert_eq!(
+        plans[0].scan_sha256.as_deref(),
+        Some(sha_of(&repo(rt.0)).as_str())
+    );
+    let files = store.files("P-1").unwrap();
+    let kinds: Vec<&str> = files.iter().map(|f| f.kind.as_str()).collect();
+    for kind in ["scan", "landmarks", "plan", "report", "machine"] {
+        assert!(kinds.contains(&kind), "{kinds:?}");
+    }
+    let lm = files.iter().find(|f| f.kind == "landmarks").unwrap();
+    assert!(
+        lm.frame.as_deref().unwrap().starts_with("patient"),
+        "{lm:?}"
+    );
+    let again = attach("P-1");
+    assert!(String::from_utf8_lossy(&again.stderr).contains("attached already"));
+    let text = std::fs::read_to_string(&plan).unwrap();
+    std::fs::write(&plan, text + "# edited after the check\n").unwrap();
+    let changed = attach("P-1");
+    assert!(
+        String::from_utf8_lossy(&changed.stderr).contains("changed since the check"),
+        "{changed:?}"
+    );
+    assert_eq!(db.count("plans"), 1);
+    // A session of the plan; a plan that is not the patient's is refused.
+    let dir = session_copy(&db, "of-plan");
+    let with = |plan: &str| {
+        db.scolio(&[
+            "session",
+            "import",
+            "P-1",
+            dir.to_str().unwrap(),
+            "--plan",
+            plan,
+            "--session",
+            "1",
+        ])
+    };
+    assert!(String::from_utf8_lossy(&with("99").stderr).contains("has no plan 99"));
+    assert!(with(&plans[0].id.to_string()).status.success());
+    assert_eq!(store.sessions("P-1").unwrap()[0].plan_id, Some(plans[0].id));
+    // The export gives every file back as filed.
+    let out = db.dir.join("export");
+    let e = db.scolio(&[
+        "patient",
+        "export",
+        "P-1",
+        "--out-dir",
+        out.to_str().unwrap(),
+    ]);
+    assert!(e.status.success(), "{e:?}");
+    let exported: Vec<PathBuf> = std::fs::read_dir(out.join("files"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(exported.len(), files.len());
+    let scan = exported
+        .iter()
+        .find(|p| {
+            p.file_name()
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .starts_with("scan-")
+        })
+        .unwrap();
+    assert_eq!(
+        std::fs::read(scan).unwrap(),
+        std::fs::read(repo(rt.0)).unwrap()
+    );
+    // Deleting P-1 leaves P-2's two files alone.
+    assert!(db.scolio(&["patient", "delete", "P-1"]).status.success());
+    assert_eq!(db.count("files"), 2);
+    assert_eq!(db.count("plans"), 0);
 }

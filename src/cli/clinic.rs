@@ -26,6 +26,26 @@ pub enum ClinicCommand {
         #[command(subcommand)]
         command: PatientCommand,
     },
+    /// The patient's torso scans and their landmarks, stored by their SHA-256.
+    Scan {
+        #[command(subcommand)]
+        command: ScanCommand,
+    },
+    /// The patient's plans: attach a checked plan, list them.
+    Plan {
+        #[command(subcommand)]
+        command: PlanCommand,
+    },
+    /// The patient's rig sessions: import a live session's log folder, list them.
+    Session {
+        #[command(subcommand)]
+        command: SessionCommand,
+    },
+    /// The patient's course: report.json and report.html.
+    Course {
+        #[command(subcommand)]
+        command: CourseCommand,
+    },
     /// A follow-up radiograph's measurement.
     Radiograph {
         #[command(subcommand)]
@@ -59,8 +79,9 @@ pub enum PatientCommand {
     List,
     /// One patient and their radiographs, as JSON.
     Show { code: String },
-    /// Every record of a patient into one folder: patient.json (the patient and their
-    /// radiographs, as `show` prints them) and audit.json (every audit row of theirs).
+    /// Every record and file of a patient into one folder: patient.json (as `show` prints it),
+    /// audit.json (every audit row of theirs) and files/ (each file as it was filed,
+    /// KIND-HASH12-NAME).
     Export {
         code: String,
         #[arg(long)]
@@ -68,6 +89,62 @@ pub enum PatientCommand {
     },
     /// Remove a patient and every record of theirs; the removal is audited.
     Delete { code: String },
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum ScanCommand {
+    /// File a scan and its landmarks for a patient (each read first as the planner reads it).
+    Add {
+        code: String,
+        #[arg(long)]
+        scan: PathBuf,
+        #[arg(long)]
+        landmarks: PathBuf,
+    },
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum PlanCommand {
+    /// Attach the plan checked into DIR (`scolio plan check --out-dir DIR`) to a patient: the
+    /// plan file, its report and machine stored by their SHA-256, its scan and landmarks
+    /// checked to be the patient's.
+    Attach { code: String, dir: PathBuf },
+    /// The patient's plans, one line each.
+    List { code: String },
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum SessionCommand {
+    /// File a live session for a patient: the studio's live-sessions/live-*/ folder or
+    /// `scolio record --source`'s log folder (FILE.session/), read whole and filed at once.
+    Import {
+        code: String,
+        dir: PathBuf,
+        /// The machine file the session ran on (`scolio rings`; default: the shipped machine).
+        #[arg(long)]
+        machine: Option<PathBuf>,
+        /// The plan it delivered (its number: `scolio clinic plan list`).
+        #[arg(long)]
+        plan: Option<i64>,
+        /// Which of the plan's sessions it delivered (1-based).
+        #[arg(long)]
+        session: Option<i64>,
+    },
+    /// The patient's sessions, one line each, in the order they started.
+    List { code: String },
+    /// One session with its rings and emergency stops, as JSON.
+    Show { id: i64 },
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum CourseCommand {
+    /// The sessions in order, each planned against achieved, and the Cobb angle over the course
+    /// (the sessions' estimates and the radiographs), into DIR: report.json and report.html.
+    Report {
+        code: String,
+        #[arg(long)]
+        out_dir: PathBuf,
+    },
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -93,11 +170,14 @@ fn open(args: &ClinicArgs, user: &str) -> Result<Store, String> {
     Store::open(location, user).map_err(|e| e.to_string())
 }
 
-/// A patient and their radiographs, as `patient show` prints them.
+/// A patient, their radiographs and their sessions, as `patient show` prints them.
 fn patient_json(store: &mut Store, code: &str) -> Result<String, String> {
     let json = serde_json::json!({
         "patient": store.patient(code).map_err(|e| e.to_string())?,
         "radiographs": store.radiographs(code).map_err(|e| e.to_string())?,
+        "sessions": store.sessions(code).map_err(|e| e.to_string())?,
+        "plans": store.plans(code).map_err(|e| e.to_string())?,
+        "files": store.files(code).map_err(|e| e.to_string())?,
     });
     serde_json::to_string_pretty(&json).map_err(|e| e.to_string())
 }
@@ -156,13 +236,76 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
                     std::fs::write(&path, text + "\n")
                         .map_err(|e| format!("{}: {e}", path.display()))?;
                 }
+                // Every file of theirs, under its kind and hash, as it was filed.
+                let files = store.files(code).map_err(e)?;
+                if !files.is_empty() {
+                    let dir = out_dir.join("files");
+                    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+                    for f in files {
+                        let path = dir.join(format!("{}-{}-{}", f.kind, &f.sha256[..12], f.name));
+                        let bytes = store.file_content(&f.sha256).map_err(e)?;
+                        std::fs::write(&path, bytes)
+                            .map_err(|e| format!("{}: {e}", path.display()))?;
+                    }
+                }
                 eprintln!("patient {code} exported to {}", out_dir.display());
             }
             PatientCommand::Delete { code } => {
-                let radiographs = store.delete_patient(code).map_err(e)?;
-                eprintln!("patient {code} and {radiographs} radiographs deleted by {user}");
+                let d = store.delete_patient(code).map_err(e)?;
+                eprintln!(
+                    "patient {code}, {} radiographs, {} sessions, {} plans and {} files deleted by {user}",
+                    d.radiographs, d.sessions, d.plans, d.files
+                );
             }
         },
+        ClinicCommand::Session { command } => session_command(&mut store, &user, command)?,
+        ClinicCommand::Scan {
+            command:
+                ScanCommand::Add {
+                    code,
+                    scan,
+                    landmarks,
+                },
+        } => {
+            let (s, l) = store.add_scan(code, scan, landmarks).map_err(e)?;
+            eprintln!("scan {s} and landmarks {l} of {code} filed by {user}");
+        }
+        ClinicCommand::Plan { command } => match command {
+            PlanCommand::Attach { code, dir } => {
+                let p = store.attach_plan(code, dir).map_err(e)?;
+                eprintln!(
+                    "plan {} \"{}\" attached to {code} by {user}: {}, Cobb {:.1} -> {:.1} deg",
+                    p.id,
+                    p.name,
+                    p.verdict(),
+                    p.cobb_before_deg,
+                    p.cobb_after_deg
+                );
+                println!("{}", p.id);
+            }
+            PlanCommand::List { code } => {
+                for p in store.plans(code).map_err(e)? {
+                    println!(
+                        "{}\t{}\t{}\tCobb {:.1} -> {:.1} deg\tchecked {}\tplan {}",
+                        p.id,
+                        p.name,
+                        p.verdict(),
+                        p.cobb_before_deg,
+                        p.cobb_after_deg,
+                        p.checked_at,
+                        p.plan_sha256
+                    );
+                }
+            }
+        },
+        ClinicCommand::Course {
+            command: CourseCommand::Report { code, out_dir },
+        } => {
+            let report = store.course(code).map_err(e)?;
+            for path in crate::clinic::course::write_course_report(out_dir, &report)? {
+                println!("{}", path.display());
+            }
+        }
         ClinicCommand::Radiograph { command } => match command {
             RadiographCommand::Add {
                 code,
@@ -186,6 +329,67 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
                     a.at, a.user, a.action, a.entity, a.key, a.detail
                 );
             }
+        }
+    }
+    Ok(())
+}
+
+fn session_command(store: &mut Store, user: &str, command: &SessionCommand) -> Result<(), String> {
+    let e = |e: crate::clinic::ClinicError| e.to_string();
+    match command {
+        SessionCommand::Import {
+            code,
+            dir,
+            machine,
+            plan,
+            session,
+        } => {
+            let machine = match machine {
+                Some(path) => crate::rig::envelope::RigMachine::load(path)?,
+                None => crate::rig::envelope::RigMachine::shipped(),
+            };
+            let s = store
+                .import_session(code, dir, machine, *plan, *session)
+                .map_err(e)?;
+            eprintln!(
+                "session {} of {code} filed by {user}: {} messages, {:.1} s{}",
+                s.id,
+                s.messages,
+                s.duration_s,
+                if s.interrupted {
+                    " (interrupted: the session did not end cleanly)"
+                } else {
+                    ""
+                }
+            );
+            println!("{}", s.id);
+        }
+        SessionCommand::List { code } => {
+            for s in store.sessions(code).map_err(e)? {
+                let cobb = |c: Option<f64>| c.map_or("-".to_string(), |c| format!("{c:.1}"));
+                println!(
+                    "{}\tstarted {}\t{:.1} s\t{}\tpeak pad {:.1} N\tCobb planned {} achieved {} deg\t{}",
+                    s.id,
+                    s.started_unix_ms,
+                    s.duration_s,
+                    if s.interrupted {
+                        "interrupted"
+                    } else {
+                        "ended"
+                    },
+                    s.peak_pad_n,
+                    cobb(s.cobb_planned_deg),
+                    cobb(s.cobb_achieved_deg),
+                    s.log_dir
+                );
+            }
+        }
+        SessionCommand::Show { id } => {
+            let s = store.session(*id).map_err(e)?;
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?
+            );
         }
     }
     Ok(())

@@ -461,6 +461,7 @@ fn plan_check(a: &PlanCheckArgs) -> Result<u8, String> {
     let (file, plan) = load_plan(&a.plan).map_err(|e| e.to_string())?;
     let check = crate::plan::check::check(&plan)?;
     let mut files = crate::plan::report::write_report(&a.out_dir, &plan, &check)?;
+    files.push(crate::plan::file::PlanInputs::of(&a.plan, &file)?.write(&a.out_dir)?);
     if a.rrd || a.web.is_some() {
         files.extend(record_sessions(&file, &plan, &check, &a.out_dir)?);
     }

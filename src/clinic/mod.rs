@@ -6,8 +6,11 @@
 //! its own transaction, and a store of a newer schema than this build's is refused, never read
 //! as this one.
 
+pub mod course;
 pub mod db;
+pub mod files;
 mod schema;
+pub mod session;
 
 use db::{Conn, DbError, DbErrorKind, Tx, Value};
 use std::fmt;
@@ -144,6 +147,15 @@ pub struct Store {
     conn: Conn,
     location: Location,
     user: String,
+}
+
+/// What a patient's deletion removed with them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Deleted {
+    pub radiographs: usize,
+    pub sessions: usize,
+    pub plans: usize,
+    pub files: usize,
 }
 
 /// The user a change is audited under where none is given: the OS user.
@@ -357,28 +369,46 @@ impl Store {
         .map_err(sql("reading a radiograph"))
     }
 
-    /// Remove the patient under `code` and every record of theirs (the radiographs go with them,
-    /// by the foreign key's cascade), audited with what was removed. The audit trail keeps the
+    /// Remove the patient under `code` and every record of theirs (the radiographs and the
+    /// sessions go with them, by the foreign keys' cascade), audited with what was removed. The audit trail keeps the
     /// patient's earlier rows: it records that they were filed and removed, and by whom.
-    pub fn delete_patient(&mut self, code: &str) -> Result<usize, ClinicError> {
+    pub fn delete_patient(&mut self, code: &str) -> Result<Deleted, ClinicError> {
         let mut tx = self
             .conn
             .write()
             .map_err(sql("starting to delete a patient"))?;
         let id = patient_id(&mut tx, code)?;
-        let radiographs = tx
-            .row(
-                "SELECT COUNT(*) FROM radiographs WHERE patient_id = $1",
+        let mut count = |table: &str| {
+            tx.row(
+                &format!("SELECT COUNT(*) FROM {table} WHERE patient_id = $1"),
                 &[id.into()],
             )
             .and_then(|r| r.map_or(Ok(0), |r| r.int(0)))
-            .map_err(sql("counting the radiographs"))?;
+            .map(|n| n as usize)
+            .map_err(sql("counting the patient's records"))
+        };
+        let deleted = Deleted {
+            radiographs: count("radiographs")?,
+            sessions: count("sessions")?,
+            plans: count("plans")?,
+            files: count("patient_files")?,
+        };
         tx.exec("DELETE FROM patients WHERE id = $1", &[id.into()])
             .map_err(sql("deleting a patient"))?;
-        let detail = format!("the patient and {radiographs} radiographs");
+        // Their files' contents, where no other patient has them.
+        tx.exec(
+            "DELETE FROM files WHERE NOT EXISTS \
+             (SELECT 1 FROM patient_files f WHERE f.sha256 = files.sha256)",
+            &[],
+        )
+        .map_err(sql("deleting a patient's files"))?;
+        let detail = format!(
+            "the patient, {} radiographs, {} sessions, {} plans and {} files",
+            deleted.radiographs, deleted.sessions, deleted.plans, deleted.files
+        );
         audit(&mut tx, &self.user, "delete", "patients", code, &detail)?;
         tx.commit().map_err(sql("committing a deletion"))?;
-        Ok(radiographs as usize)
+        Ok(deleted)
     }
 
     /// The audit trail, oldest first; of one record's key where given.
@@ -418,20 +448,47 @@ impl Store {
                 .map_err(sql("checking the file's integrity"))?,
             db::Dialect::Postgres => "ok".to_string(),
         };
-        for table in ["patients", "radiographs", "audit", "schema_migrations"] {
+        for table in [
+            "patients",
+            "radiographs",
+            "sessions",
+            "session_rings",
+            "session_stops",
+            "files",
+            "patient_files",
+            "plans",
+            "audit",
+            "schema_migrations",
+        ] {
             tx.rows(&format!("SELECT COUNT(*) FROM {table}"), &[])
                 .map_err(sql("reading every table"))?;
         }
-        let orphans = tx
-            .row(
+        // Every reference points at a row, and every session has its three rings (a session is
+        // filed whole or not at all).
+        for (what, query) in [
+            (
+                "radiographs of no patient",
                 "SELECT COUNT(*) FROM radiographs r \
                  WHERE NOT EXISTS (SELECT 1 FROM patients p WHERE p.id = r.patient_id)",
-                &[],
-            )
-            .and_then(|r| r.map_or(Ok(0), |r| r.int(0)))
-            .map_err(sql("checking the references"))?;
-        if orphans > 0 && verdict == "ok" {
-            verdict = format!("{orphans} radiographs of no patient");
+            ),
+            (
+                "sessions of no patient",
+                "SELECT COUNT(*) FROM sessions s \
+                 WHERE NOT EXISTS (SELECT 1 FROM patients p WHERE p.id = s.patient_id)",
+            ),
+            (
+                "sessions without their three rings",
+                "SELECT COUNT(*) FROM sessions s \
+                 WHERE (SELECT COUNT(*) FROM session_rings g WHERE g.session_id = s.id) <> 3",
+            ),
+        ] {
+            let n = tx
+                .row(query, &[])
+                .and_then(|r| r.map_or(Ok(0), |r| r.int(0)))
+                .map_err(sql("checking the references"))?;
+            if n > 0 && verdict == "ok" {
+                verdict = format!("{n} {what}");
+            }
         }
         Ok(verdict)
     }
@@ -492,17 +549,11 @@ fn audit(
     .map_err(sql("writing the audit trail"))
 }
 
-/// A calendar date, YYYY-MM-DD.
+/// A calendar date, YYYY-MM-DD (a day that exists: no 2026-02-30).
 fn check_date(d: &str) -> Result<(), ClinicError> {
-    let parts: Vec<&str> = d.split('-').collect();
-    let num = |s: &str, n: usize| s.len() == n && s.chars().all(|c| c.is_ascii_digit());
-    let ok = parts.len() == 3
-        && num(parts[0], 4)
-        && num(parts[1], 2)
-        && num(parts[2], 2)
-        && (1..=12).contains(&parts[1].parse::<u32>().unwrap_or(0))
-        && (1..=31).contains(&parts[2].parse::<u32>().unwrap_or(0));
-    if ok {
+    let exact = chrono::NaiveDate::parse_from_str(d, "%Y-%m-%d")
+        .is_ok_and(|day| day.format("%Y-%m-%d").to_string() == d);
+    if exact {
         Ok(())
     } else {
         Err(ClinicError::Invalid {

@@ -6,13 +6,14 @@
 use super::db::{DbError, Tx};
 
 /// The schema this build writes and reads: the last migration's version.
-pub const SCHEMA_VERSION: i64 = 1;
+pub const SCHEMA_VERSION: i64 = 3;
 
 /// (version, name, SQL), in order from 1.
-pub const MIGRATIONS: &[(i64, &str, &str)] = &[(
-    1,
-    "patients, radiographs and the audit trail",
-    "CREATE TABLE patients (
+pub const MIGRATIONS: &[(i64, &str, &str)] = &[
+    (
+        1,
+        "patients, radiographs and the audit trail",
+        "CREATE TABLE patients (
         id {id},
         code TEXT NOT NULL UNIQUE,
         birth_year INTEGER NOT NULL CHECK (birth_year BETWEEN 1900 AND 2100),
@@ -38,7 +39,90 @@ pub const MIGRATIONS: &[(i64, &str, &str)] = &[(
         detail TEXT NOT NULL
     );
     CREATE INDEX audit_by_key ON audit (key);",
-)];
+    ),
+    (
+        2,
+        "rig sessions: each ring at the hold, the torso identified, the emergency stops",
+        "CREATE TABLE sessions (
+        id {id},
+        patient_id BIGINT NOT NULL REFERENCES patients (id) ON DELETE CASCADE,
+        telemetry_sha256 TEXT NOT NULL UNIQUE,
+        plan_session INTEGER CHECK (plan_session >= 1),
+        started_unix_ms BIGINT NOT NULL,
+        ended_unix_ms BIGINT,
+        interrupted INTEGER NOT NULL CHECK (interrupted IN (0, 1)),
+        duration_s {real} NOT NULL,
+        messages BIGINT NOT NULL,
+        cut_rows INTEGER NOT NULL,
+        log_dir TEXT NOT NULL,
+        log_bytes BIGINT NOT NULL,
+        recording TEXT,
+        peak_pad_n {real} NOT NULL,
+        peak_pad INTEGER NOT NULL,
+        peak_actuator_n {real} NOT NULL,
+        peak_actuator INTEGER NOT NULL,
+        hold_t_s {real},
+        cobb_planned_deg {real},
+        cobb_achieved_deg {real},
+        fk_failures BIGINT NOT NULL,
+        imported_at TEXT NOT NULL
+    );
+    CREATE INDEX sessions_by_patient ON sessions (patient_id, started_unix_ms);
+    CREATE TABLE session_rings (
+        session_id BIGINT NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+        ring TEXT NOT NULL CHECK (ring IN ('T11', 'T7', 'T4')),
+        planned TEXT,
+        achieved TEXT,
+        stiffness TEXT NOT NULL,
+        damping TEXT NOT NULL,
+        excitation TEXT NOT NULL,
+        withheld TEXT NOT NULL,
+        PRIMARY KEY (session_id, ring)
+    );
+    CREATE TABLE session_stops (
+        session_id BIGINT NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+        t_s {real} NOT NULL,
+        stopped_by TEXT NOT NULL CHECK (stopped_by IN ('host', 'rig')),
+        reason INTEGER
+    );
+    CREATE INDEX session_stops_by_session ON session_stops (session_id);",
+    ),
+    (
+        3,
+        "files by content (scans, landmarks, machine files, plans, reports) and the plans",
+        "CREATE TABLE files (
+        sha256 TEXT PRIMARY KEY,
+        bytes BIGINT NOT NULL,
+        content {blob} NOT NULL
+    );
+    CREATE TABLE patient_files (
+        patient_id BIGINT NOT NULL REFERENCES patients (id) ON DELETE CASCADE,
+        sha256 TEXT NOT NULL REFERENCES files (sha256),
+        kind TEXT NOT NULL CHECK (kind IN ('scan', 'landmarks', 'machine', 'plan', 'report')),
+        name TEXT NOT NULL,
+        frame TEXT,
+        filed_at TEXT NOT NULL,
+        PRIMARY KEY (patient_id, sha256, kind)
+    );
+    CREATE TABLE plans (
+        id {id},
+        patient_id BIGINT NOT NULL REFERENCES patients (id) ON DELETE CASCADE,
+        name TEXT NOT NULL,
+        plan_sha256 TEXT NOT NULL REFERENCES files (sha256),
+        report_sha256 TEXT NOT NULL REFERENCES files (sha256),
+        machine_sha256 TEXT NOT NULL REFERENCES files (sha256),
+        landmarks_sha256 TEXT NOT NULL,
+        scan_sha256 TEXT,
+        feasible INTEGER NOT NULL CHECK (feasible IN (0, 1)),
+        cobb_before_deg {real} NOT NULL,
+        cobb_after_deg {real} NOT NULL,
+        checked_at TEXT NOT NULL,
+        attached_at TEXT NOT NULL,
+        UNIQUE (patient_id, report_sha256)
+    );
+    ALTER TABLE sessions ADD COLUMN plan_id BIGINT REFERENCES plans (id) ON DELETE SET NULL;",
+    ),
+];
 
 pub(super) fn ensure_migrations_table(tx: &mut Tx) -> Result<(), DbError> {
     tx.batch(

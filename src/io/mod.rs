@@ -2,6 +2,7 @@
 //! landmarks (the run tables are `crate::tables`). Every error names the file, the line and the
 //! key.
 
+pub mod hash;
 pub mod landmarks;
 pub mod machine_toml;
 pub mod mesh_io;

@@ -413,3 +413,81 @@ mod tests {
         }
     }
 }
+
+/// `inputs.json`, written by `plan check` beside its report (docs/plans.md): the files the check
+/// read, each by its path and SHA-256, so that the report can be tied to the patient's files
+/// (`scolio clinic plan attach` checks them against the patient's scans).
+pub const INPUTS: &str = "inputs.json";
+
+/// The format of `inputs.json` this build writes and reads.
+pub const INPUTS_FORMAT: u32 = 1;
+
+/// One file a check read.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputFile {
+    /// Absolute, as the check read it.
+    pub path: PathBuf,
+    /// Its SHA-256, lower-case hex.
+    pub sha256: String,
+}
+
+impl InputFile {
+    pub fn of(path: &Path) -> Result<Self, String> {
+        let path = path
+            .canonicalize()
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(Self {
+            sha256: crate::io::hash::sha256_file(&path)?,
+            path,
+        })
+    }
+}
+
+/// What `inputs.json` holds.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanInputs {
+    pub format: u32,
+    pub plan: InputFile,
+    pub landmarks: InputFile,
+    pub machine: InputFile,
+    /// The plan's scan, where it names one.
+    pub scan: Option<InputFile>,
+}
+
+impl PlanInputs {
+    /// The inputs of the plan file at `plan_path` (parsed as `file`).
+    pub fn of(plan_path: &Path, file: &PlanFile) -> Result<Self, String> {
+        Ok(Self {
+            format: INPUTS_FORMAT,
+            plan: InputFile::of(plan_path)?,
+            landmarks: InputFile::of(&file.landmarks)?,
+            machine: InputFile::of(&file.machine)?,
+            scan: file.scan.as_deref().map(InputFile::of).transpose()?,
+        })
+    }
+
+    pub fn write(&self, dir: &Path) -> Result<PathBuf, String> {
+        let path = dir.join(INPUTS);
+        let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())? + "\n";
+        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(path)
+    }
+
+    pub fn read(dir: &Path) -> Result<Self, String> {
+        let path = dir.join(INPUTS);
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let inputs: Self =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        if inputs.format != INPUTS_FORMAT {
+            return Err(format!(
+                "{}: format {}, this build reads {INPUTS_FORMAT}",
+                path.display(),
+                inputs.format
+            ));
+        }
+        Ok(inputs)
+    }
+}

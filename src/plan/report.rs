@@ -252,18 +252,25 @@ fn session_row(h: &mut String, s: &super::check::SessionCheck) {
     );
 }
 
+/// A chart's line: its legend, colour and points.
 #[cfg(feature = "figures")]
-type Line = (String, plotters::style::RGBColor, Vec<(f64, f64)>);
+pub(crate) type Line = (String, plotters::style::RGBColor, Vec<(f64, f64)>);
+
+/// The bundled font as the charts' sans-serif (once is enough; again is harmless).
+#[cfg(feature = "figures")]
+fn register_font() -> Result<(), String> {
+    plotters::style::register_font(
+        "sans-serif",
+        plotters::style::FontStyle::Normal,
+        epaint_default_fonts::UBUNTU_LIGHT,
+    )
+    .map_err(|_| "the bundled font cannot be read".to_string())
+}
 
 #[cfg(feature = "figures")]
 fn figures(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
     use plotters::prelude::*;
-    plotters::style::register_font(
-        "sans-serif",
-        FontStyle::Normal,
-        epaint_default_fonts::UBUNTU_LIGHT,
-    )
-    .map_err(|_| "the bundled font cannot be read".to_string())?;
+    register_font()?;
     let [coronal, sagittal] = spine_lines(plan, c)?;
     let mut h = chart(
         "Coronal plane",
@@ -299,6 +306,30 @@ fn figures(plan: &Plan, c: &PlanCheck) -> Result<String, String> {
 /// One line chart as an inline SVG figure, with a legend.
 #[cfg(feature = "figures")]
 fn chart(title: &str, x: &str, y: &str, lines: &[Line]) -> Result<String, String> {
+    line_chart(title, x, y, lines, false)
+}
+
+/// The same with a marker at every point (a series of few, uneven points: a course's Cobb
+/// angles).
+#[cfg(feature = "figures")]
+pub(crate) fn chart_with_points(
+    title: &str,
+    x: &str,
+    y: &str,
+    lines: &[Line],
+) -> Result<String, String> {
+    register_font()?;
+    line_chart(title, x, y, lines, true)
+}
+
+#[cfg(feature = "figures")]
+fn line_chart(
+    title: &str,
+    x: &str,
+    y: &str,
+    lines: &[Line],
+    markers: bool,
+) -> Result<String, String> {
     use plotters::prelude::*;
     let mut svg = String::new();
     {
@@ -341,6 +372,10 @@ fn chart(title: &str, x: &str, y: &str, lines: &[Line]) -> Result<String, String
             .map_err(|e| e.to_string())?
             .label(name.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+            if markers {
+                ch.draw_series(points.iter().map(|p| Circle::new(*p, 4, color.filled())))
+                    .map_err(|e| e.to_string())?;
+            }
         }
         ch.configure_series_labels()
             .background_style(WHITE.mix(0.8))

@@ -128,6 +128,16 @@ impl LiveState {
         &self.machine
     }
 
+    /// Every SGP holds at the frame time `t` (s): the rig's plan towards the last set-point has
+    /// reached its target (or no set-point has come yet), so the desired poses stand still.
+    pub fn holding(&self, t: f64) -> bool {
+        self.pending.is_none()
+            && self
+                .plans
+                .iter()
+                .all(|p| p.sample(t - self.since).chi_d.iter().all(|v| *v == 0.0))
+    }
+
     /// A set-point was sent with these (clamped) targets: from the next message on, the desired
     /// poses follow the rig's plan towards them (the ghost, and SGP2's tracking error for the
     /// impedance estimate).

@@ -14,6 +14,62 @@ use std::time::Instant;
 /// The longest either file goes unflushed (s of wall time).
 pub const FLUSH_S: f64 = 0.5;
 
+/// The session's manifest in its folder: when it started, and when it ended cleanly.
+pub const MANIFEST: &str = "session.json";
+
+/// `session.json`: written when the log is created, and again when the session ends cleanly
+/// (each time whole, to a temporary file renamed over it). A session whose manifest has no
+/// end did not end cleanly: a crash, a kill or a power loss cut it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// The manifest's format: 1.
+    pub format: u32,
+    /// When the session started (ms since 1970-01-01 UTC): `host_time_us` 0 of both files.
+    pub started_unix_ms: i64,
+    /// When it ended cleanly; `null` while it runs, and for ever after a crash.
+    pub ended_unix_ms: Option<i64>,
+}
+
+/// The manifest format this build writes and reads.
+pub const MANIFEST_FORMAT: u32 = 1;
+
+fn unix_ms_now() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+impl Manifest {
+    pub fn read(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let m: Self =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        if m.format != MANIFEST_FORMAT {
+            return Err(format!(
+                "{}: manifest format {}, this build reads {MANIFEST_FORMAT}",
+                path.display(),
+                m.format
+            ));
+        }
+        Ok(m)
+    }
+
+    fn write(&self, dir: &Path) -> Result<(), String> {
+        let path = dir.join(MANIFEST);
+        let tmp = dir.join(format!("{MANIFEST}.tmp"));
+        let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())? + "\n";
+        let written = std::fs::File::create(&tmp).and_then(|mut f| {
+            use std::io::Write;
+            f.write_all(text.as_bytes())?;
+            f.sync_all()
+        });
+        written
+            .and_then(|()| std::fs::rename(&tmp, &path))
+            .map_err(|e| format!("{}: cannot write: {e}", path.display()))
+    }
+}
+
 /// The columns of `telemetry.csv`, in order.
 pub fn telemetry_columns() -> Vec<String> {
     let mut c: Vec<String> = [
@@ -68,6 +124,7 @@ pub struct SessionLog {
     row: Vec<String>,
     pub messages: u64,
     pub sent: u64,
+    manifest: Manifest,
 }
 
 fn controller_code(c: ControllerId) -> &'static str {
@@ -79,10 +136,17 @@ fn controller_code(c: ControllerId) -> &'static str {
 }
 
 impl SessionLog {
-    /// Create `dir` (if needed) and both files in it, with their headers; `started` is time
-    /// zero of `host_time_us` (the session's start).
+    /// Create `dir` (if needed) and both files in it, with their headers, and the manifest;
+    /// `started` is time zero of `host_time_us` (the session's start).
     pub fn create(dir: &Path, started: Instant) -> Result<Self, String> {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let manifest = Manifest {
+            format: MANIFEST_FORMAT,
+            started_unix_ms: unix_ms_now()
+                - started.elapsed().as_millis().min(i64::MAX as u128) as i64,
+            ended_unix_ms: None,
+        };
+        manifest.write(dir)?;
         let open = |name: &str, columns: Vec<String>| -> Result<_, String> {
             let path = dir.join(name);
             let mut w = csv::Writer::from_path(&path)
@@ -101,7 +165,18 @@ impl SessionLog {
             row: Vec::with_capacity(5 + 4 * CHANNELS),
             messages: 0,
             sent: 0,
+            manifest,
         })
+    }
+
+    /// The session ended cleanly: both files to disk, and the manifest's end written.
+    pub fn finish(&mut self) -> Result<(), String> {
+        self.flush()?;
+        if self.manifest.ended_unix_ms.is_none() {
+            self.manifest.ended_unix_ms = Some(unix_ms_now());
+            self.manifest.write(&self.dir)?;
+        }
+        Ok(())
     }
 
     pub fn dir(&self) -> &Path {
@@ -216,5 +291,49 @@ impl SessionLog {
             .map_err(|e| self.error("commands.csv", e))?;
         self.last_flush = Instant::now();
         Ok(())
+    }
+}
+
+impl Drop for SessionLog {
+    /// A log dropped as its session ends is finished; one dropped by a panic is not (its
+    /// manifest keeps no end: the session did not end cleanly).
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = self.finish();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The manifest has no end while the session runs, and after a panic; a session that ends
+    /// (the log dropped) has one. Without the `panicking` check in `Drop`, the panicked
+    /// session reads as ended cleanly and this fails (checked once).
+    #[test]
+    fn only_a_session_that_ends_cleanly_has_an_end() {
+        let base = std::env::temp_dir().join(format!("scolio-manifest-{}", std::process::id()));
+        let (clean, crashed) = (base.join("clean"), base.join("crashed"));
+        let log = SessionLog::create(&clean, Instant::now()).unwrap();
+        let running = Manifest::read(&clean.join(MANIFEST)).unwrap();
+        assert_eq!(running.ended_unix_ms, None);
+        drop(log);
+        let ended = Manifest::read(&clean.join(MANIFEST)).unwrap();
+        assert!(ended.ended_unix_ms.unwrap() >= running.started_unix_ms);
+        let dir = crashed.clone();
+        let panicked = std::thread::spawn(move || {
+            let _log = SessionLog::create(&dir, Instant::now()).unwrap();
+            panic!("the host crashed");
+        })
+        .join();
+        assert!(panicked.is_err());
+        assert_eq!(
+            Manifest::read(&crashed.join(MANIFEST))
+                .unwrap()
+                .ended_unix_ms,
+            None
+        );
+        std::fs::remove_dir_all(&base).unwrap();
     }
 }

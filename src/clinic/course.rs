@@ -1,0 +1,276 @@
+//! The course report (`scolio clinic course report`, docs/clinic.md "The course report"): a
+//! patient's sessions in the order they started, each planned against achieved (the rings at
+//! the hold, the forces, the vertebrae's Cobb estimate) with the torso identified at each ring,
+//! and across the course the Cobb angle over time: the sessions' estimates and the
+//! radiographs' measurements on one figure. `report.json` holds it all; `report.html` shows it.
+
+use super::session::{RINGS, SessionRecord};
+use super::{ClinicError, Patient, Radiograph, Store};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// One point of the Cobb angle over the course.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct CobbPoint {
+    /// The day, YYYY-MM-DD (UTC for a session: the day it started).
+    pub date: String,
+    /// Days since the course's first point.
+    pub day: f64,
+    /// "estimate" (a session's, the model's vertebrae at the hold with the rings as achieved)
+    /// or "radiograph" (a clinician's measurement).
+    pub kind: &'static str,
+    pub cobb_deg: f64,
+    /// The session's number, for an estimate.
+    pub session: Option<i64>,
+}
+
+/// A session as the report shows it: the record, and when it started, in words.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct CourseSession {
+    /// UTC, RFC 3339.
+    pub started_at: String,
+    #[serde(flatten)]
+    pub record: SessionRecord,
+}
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct CourseReport {
+    pub patient: Patient,
+    pub sessions: Vec<CourseSession>,
+    pub radiographs: Vec<Radiograph>,
+    /// Estimates and measurements together, in time order.
+    pub cobb_over_time: Vec<CobbPoint>,
+}
+
+/// UTC, RFC 3339 with milliseconds, of a time in ms since 1970.
+pub fn rfc3339_ms(unix_ms: i64) -> String {
+    chrono::DateTime::from_timestamp_millis(unix_ms).map_or_else(
+        || format!("{unix_ms} ms since 1970"),
+        |t| t.to_rfc3339_opts(chrono::SecondsFormat::Millis, true),
+    )
+}
+
+fn day_of(date: &str) -> Option<chrono::NaiveDate> {
+    chrono::NaiveDate::parse_from_str(date, "%Y-%m-%d").ok()
+}
+
+impl Store {
+    /// The patient's course, read in one view of the store.
+    pub fn course(&mut self, code: &str) -> Result<CourseReport, ClinicError> {
+        let patient = self.patient(code)?;
+        let radiographs = self.radiographs(code)?;
+        let sessions: Vec<CourseSession> = self
+            .sessions(code)?
+            .into_iter()
+            .map(|record| CourseSession {
+                started_at: rfc3339_ms(record.started_unix_ms),
+                record,
+            })
+            .collect();
+        let mut points: Vec<(chrono::NaiveDate, CobbPoint)> = Vec::new();
+        for s in &sessions {
+            let (Some(cobb), Some(start)) = (
+                s.record.cobb_achieved_deg,
+                chrono::DateTime::from_timestamp_millis(s.record.started_unix_ms),
+            ) else {
+                continue;
+            };
+            let date = start.date_naive();
+            points.push((
+                date,
+                CobbPoint {
+                    date: date.format("%Y-%m-%d").to_string(),
+                    day: 0.0,
+                    kind: "estimate",
+                    cobb_deg: cobb,
+                    session: Some(s.record.id),
+                },
+            ));
+        }
+        for r in &radiographs {
+            if let Some(date) = day_of(&r.date) {
+                points.push((
+                    date,
+                    CobbPoint {
+                        date: r.date.clone(),
+                        day: 0.0,
+                        kind: "radiograph",
+                        cobb_deg: r.cobb_deg,
+                        session: None,
+                    },
+                ));
+            }
+        }
+        points.sort_by_key(|(d, p)| (*d, p.kind));
+        let first = points.first().map(|(d, _)| *d);
+        let cobb_over_time = points
+            .into_iter()
+            .map(|(d, mut p)| {
+                p.day = first.map_or(0.0, |f| (d - f).num_days() as f64);
+                p
+            })
+            .collect();
+        Ok(CourseReport {
+            patient,
+            sessions,
+            radiographs,
+            cobb_over_time,
+        })
+    }
+}
+
+/// Write `report.json` and `report.html` of the patient's course into `dir`.
+pub fn write_course_report(dir: &Path, report: &CourseReport) -> Result<Vec<PathBuf>, String> {
+    let at = |p: &Path, e: &dyn std::fmt::Display| format!("{}: {e}", p.display());
+    std::fs::create_dir_all(dir).map_err(|e| at(dir, &e))?;
+    let json = dir.join("report.json");
+    let text = serde_json::to_string_pretty(report).map_err(|e| at(&json, &e))?;
+    std::fs::write(&json, text + "\n").map_err(|e| at(&json, &e))?;
+    let html = dir.join("report.html");
+    std::fs::write(&html, course_html(report)?).map_err(|e| at(&html, &e))?;
+    Ok(vec![json, html])
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "&ndash;".to_string(), |v| format!("{v:.digits$}"))
+}
+
+/// The report as one HTML page, its figure inline as SVG.
+pub fn course_html(r: &CourseReport) -> Result<String, String> {
+    let p = &r.patient;
+    let mut h = String::new();
+    let _ = write!(
+        h,
+        "<!doctype html><html><head><meta charset=utf-8><title>Course of {code}</title><style>
+body{{font-family:sans-serif;margin:2em;max-width:80em}} table{{border-collapse:collapse;margin-bottom:1em}}
+td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right}} .bad{{color:#a11;font-weight:bold}}
+figure{{display:inline-block;margin:0 1em 1em 0}}
+</style></head><body><h1>Course of {code}</h1>
+<p>Born {born}, sex {sex}, curve {curve}, Risser {risser}. {n} sessions, {m} radiographs.</p>
+<p>The Cobb estimates are the model's: the vertebrae where the machine's torso puts them with the
+rings held as planned or as achieved at each session's hold. A rig measures no vertebra; the
+radiographs are the measurements.</p>",
+        code = esc(&p.code),
+        born = p.birth_year,
+        sex = esc(&p.sex),
+        curve = esc(&p.curve_type),
+        risser = p.risser,
+        n = r.sessions.len(),
+        m = r.radiographs.len(),
+    );
+    h += "<h2>Cobb angle over the course</h2>";
+    h += &cobb_figure(r)?;
+    h += "<h2>Sessions</h2><table><tr><th>#</th><th>started (UTC)</th><th>plan's session</th>\
+          <th>duration (s)</th><th>ended</th><th>peak pad (N)</th><th>peak actuator (N)</th>\
+          <th>emergency stops</th><th>Cobb planned (deg)</th><th>Cobb achieved (deg)</th></tr>";
+    for s in &r.sessions {
+        let x = &s.record;
+        let _ = write!(
+            h,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:.1} (pad {})</td>\
+             <td>{:.1} (actuator {})</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            x.id,
+            esc(&s.started_at),
+            x.plan_session.map_or("&ndash;".into(), |n| n.to_string()),
+            x.duration_s,
+            if x.interrupted {
+                "<span class=bad>interrupted</span>"
+            } else {
+                "cleanly"
+            },
+            x.peak_pad_n,
+            x.peak_pad,
+            x.peak_actuator_n,
+            x.peak_actuator,
+            x.emergency_stops.len(),
+            opt(x.cobb_planned_deg, 1),
+            opt(x.cobb_achieved_deg, 1),
+        );
+    }
+    h += "</table><h2>Each ring at the hold, planned against achieved</h2>\
+          <p>Position in {H} (mm); the torso's stiffness identified at the ring at the session's end \
+          (N/mm for x, y, z), &ndash; where it is withheld (no contact or no excitation: no estimate).</p>\
+          <table><tr><th>#</th><th>ring</th><th>planned x, y, z</th><th>achieved x, y, z</th>\
+          <th>error (mm)</th><th>k_x</th><th>k_y</th><th>k_z</th></tr>";
+    for s in &r.sessions {
+        for g in &s.record.rings {
+            let xyz = |v: &Option<[f64; 6]>| {
+                v.map_or("&ndash;".into(), |v| {
+                    format!("{:.1}, {:.1}, {:.1}", v[0], v[1], v[2])
+                })
+            };
+            let err = match (g.planned, g.achieved) {
+                (Some(a), Some(b)) => format!(
+                    "{:.2}",
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+                ),
+                _ => "&ndash;".into(),
+            };
+            let k = |i: usize| opt(g.stiffness[i].map(|k| k * 1e-3), 2);
+            let _ = write!(
+                h,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{err}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                s.record.id,
+                esc(&g.ring),
+                xyz(&g.planned),
+                xyz(&g.achieved),
+                k(0),
+                k(1),
+                k(2)
+            );
+        }
+    }
+    h += "</table><h2>Radiographs</h2><table><tr><th>date</th><th>Cobb (deg)</th><th>measured by</th></tr>";
+    for x in &r.radiographs {
+        let _ = write!(
+            h,
+            "<tr><td>{}</td><td>{:.1}</td><td>{}</td></tr>",
+            esc(&x.date),
+            x.cobb_deg,
+            esc(&x.measurer)
+        );
+    }
+    h += "</table><p><code>report.json</code> holds all of the above.</p></body></html>\n";
+    debug_assert_eq!(RINGS.len(), 3);
+    Ok(h)
+}
+
+#[cfg(feature = "figures")]
+fn cobb_figure(r: &CourseReport) -> Result<String, String> {
+    let line = |kind: &str, color| -> crate::plan::report::Line {
+        let label = if kind == "estimate" {
+            "sessions' estimates (model)"
+        } else {
+            "radiographs (measured)"
+        };
+        (
+            label.into(),
+            color,
+            r.cobb_over_time
+                .iter()
+                .filter(|p| p.kind == kind)
+                .map(|p| (p.day, p.cobb_deg))
+                .collect(),
+        )
+    };
+    crate::plan::report::chart_with_points(
+        "Cobb angle over the course",
+        "days since the first",
+        "major Cobb angle (deg)",
+        &[
+            line("estimate", plotters::style::RGBColor(31, 119, 180)),
+            line("radiograph", plotters::style::RGBColor(214, 39, 40)),
+        ],
+    )
+}
+
+#[cfg(not(feature = "figures"))]
+fn cobb_figure(_: &CourseReport) -> Result<String, String> {
+    Ok("<p>(This build has no figures: feature <code>figures</code>.)</p>".into())
+}
