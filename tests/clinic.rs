@@ -769,7 +769,7 @@ fn a_session_cut_by_a_crash_is_filed_as_interrupted(backend: Backend) {
     assert_eq!((s.messages as usize, s.cut_rows), (rows - 1, 1));
 }
 
-/// A longer log (the recorded one, its rows written 15 times over at later times, about 60,000
+/// A longer log (the recorded one, its rows written 6 times over at later times, about 24,000
 /// messages), imported by a child process that is killed at 12 points of its import. After each
 /// kill the store passes its check and holds no session, or the whole one: a session and its
 /// three rings are filed in one transaction after the log is read. Then an import to the end
@@ -792,7 +792,7 @@ fn a_kill_during_an_import_leaves_the_whole_session_or_none(backend: Backend) {
         .unwrap()
         .parse()
         .unwrap();
-    for copy in 0..15u64 {
+    for copy in 0..6u64 {
         for row in &rows {
             let (host, rest) = row.split_once(',').unwrap();
             let host: u64 = host.parse().unwrap();

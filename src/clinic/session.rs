@@ -9,8 +9,9 @@
 use super::db::{DbError, Row, Tx};
 use super::{ClinicError, Store, audit, patient_id, sql};
 use crate::control::identify::TorsoEstimate;
+use crate::model::pose::Pose;
 use crate::rig::envelope::RigMachine;
-use crate::rig::live_state::{LiveFrame, LiveState};
+use crate::rig::live_state::LiveState;
 use crate::rig::protocol::{CHANNELS, ControllerId, Target, Telemetry};
 use crate::rig::session_log::{MANIFEST, Manifest, command_columns, telemetry_columns};
 use sha2::{Digest, Sha256};
@@ -287,7 +288,8 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
         identified: Default::default(),
         fk_failures: 0,
     };
-    let mut last_hold: Option<LiveFrame> = None;
+    // The last frame that held: its time, the SGPs' poses and where the plan had them.
+    let mut last_hold: Option<(f64, [Pose; 3], [Pose; 3])> = None;
     let mut rig_stopped = false;
     while let Some((host_us, _rig_us, t)) = tel.take(telemetry_row).map_err(named)? {
         // The commands sent before this message arrived.
@@ -327,9 +329,8 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
                 (s.peak_actuator_n, s.peak_actuator) = (frame.actuator_n[i], i + 1);
             }
         }
-        s.identified = frame.identified;
         if state.holding(frame.t) {
-            last_hold = Some(frame);
+            last_hold = Some((frame.t, frame.poses, frame.desired));
         }
     }
     // The commands after the last message (an emergency stop as the session ended).
@@ -359,14 +360,15 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
             at("telemetry.csv").display()
         ));
     }
-    s.hold = last_hold.map(|f| hold(state.machine(), &f));
+    s.identified = state.identified_now();
+    s.hold = last_hold.map(|(t, poses, desired)| hold(state.machine(), t, &poses, &desired));
     Ok(s)
 }
 
-fn hold(machine: &RigMachine, f: &LiveFrame) -> Hold {
+fn hold(machine: &RigMachine, t_s: f64, poses: &[Pose; 3], desired: &[Pose; 3]) -> Hold {
     let ex = &machine.exoskeleton;
-    let (planned, achieved) = (ex.ring_poses(&f.desired), ex.ring_poses(&f.poses));
-    let shown = |p: &crate::model::pose::Pose| -> [f64; 6] {
+    let (planned, achieved) = (ex.ring_poses(desired), ex.ring_poses(poses));
+    let shown = |p: &Pose| -> [f64; 6] {
         let c = p.to_xyz_angles();
         [
             c[0] * 1e3,
@@ -377,13 +379,13 @@ fn hold(machine: &RigMachine, f: &LiveFrame) -> Hold {
             c[5].to_degrees(),
         ]
     };
-    let cobb = |rings: &[crate::model::pose::Pose; 4]| {
+    let cobb = |rings: &[Pose; 4]| {
         crate::plan::vertebrae_held(&machine.torso, &[rings[1], rings[2], rings[3]])
             .ok()
             .map(|(spine, _)| crate::plan::major_cobb(&spine))
     };
     Hold {
-        t_s: f.t,
+        t_s,
         planned: std::array::from_fn(|k| shown(&planned[k + 1])),
         achieved: std::array::from_fn(|k| shown(&achieved[k + 1])),
         cobb_planned_deg: cobb(&planned),

@@ -39,11 +39,16 @@ pub struct LiveFrame {
     /// Each SGP as a simulation's sample (plots), with its own Kalman estimate.
     pub samples: [Sample; 3],
     /// The torso identified at each ring (T11, T7, T4), in {H}: stiffness, damping, rest pose
-    /// and excitation per axis.
+    /// and excitation per axis; as of the last of every [`ESTIMATE_EVERY`] messages (at most
+    /// 9 ms old at 1 kHz), the identification having taken every message.
     pub identified: [TorsoEstimate; 3],
     /// The rings' probing motion is on (as the host last asked for it).
     pub probe: bool,
 }
+
+/// How often (in messages) a frame's identification estimate is computed again: every 10 ms at
+/// the rig's 1 kHz, the rate of the recorder's plots and faster than the studio draws.
+pub const ESTIMATE_EVERY: u32 = 10;
 
 /// Telemetry to live frames, message by message.
 pub struct LiveState {
@@ -64,6 +69,10 @@ pub struct LiveState {
     pending: Option<[Target; 3]>,
     pub fk_failures: u64,
     identifier: RingsIdentifier,
+    /// The identification's estimate as the frames give it, and the messages since it was
+    /// computed ([`ESTIMATE_EVERY`]).
+    identified: [TorsoEstimate; 3],
+    estimate_age: u32,
     /// Each ring's pose as identified (position, rotation from rest in {H}) at the previous
     /// message, for its rate.
     prev_rings: Option<[[f64; 6]; 3]>,
@@ -109,6 +118,8 @@ impl LiveState {
             .or_else(|_| RingsIdentifier::new(IdentifySettings::rings()))
             .expect("the default identification settings are valid"),
             prev_rings: None,
+            identified: Default::default(),
+            estimate_age: 0,
             probe: Default::default(),
             probe_pending: None,
             base_rest: crate::sim::machine_loop::base_rest(&machine.exoskeleton),
@@ -126,6 +137,23 @@ impl LiveState {
 
     pub fn machine(&self) -> &RigMachine {
         &self.machine
+    }
+
+    /// The identification's estimate for this message's frame: computed again every
+    /// [`ESTIMATE_EVERY`] messages (its excitation measures invert a matrix per axis and ring,
+    /// the largest part of a message's work), the one before in between. The identification
+    /// itself takes every message.
+    fn identified_every(&mut self) -> [TorsoEstimate; 3] {
+        if self.estimate_age == 0 {
+            self.identified = self.identifier.estimate();
+        }
+        self.estimate_age = (self.estimate_age + 1) % ESTIMATE_EVERY;
+        self.identified
+    }
+
+    /// The identification's estimate after the last message, computed now.
+    pub fn identified_now(&self) -> [TorsoEstimate; 3] {
+        self.identifier.estimate()
     }
 
     /// Every SGP holds at the frame time `t` (s): the rig's plan towards the last set-point has
@@ -268,7 +296,7 @@ impl LiveState {
             status: t.status,
             controller: t.controller,
             samples,
-            identified: self.identifier.estimate(),
+            identified: self.identified_every(),
             probe: self.probe.is_on(),
         })
     }
