@@ -238,6 +238,83 @@ fn command_row(r: &csv::ByteRecord) -> Option<(u64, Command)> {
     Some((host, c))
 }
 
+/// What the log's reader hands the replay, in the order it happened.
+enum Event {
+    SetPoint([Target; 3]),
+    /// An emergency stop the host sent: its host time (s) and reason.
+    HostStop(f64, u8),
+    Telemetry(u64, Telemetry),
+}
+
+/// What the reader learnt of the files as a whole.
+struct ReadOut {
+    commands: u64,
+    cut_rows: u64,
+    bytes: u64,
+    sha256: String,
+}
+
+/// The events per batch sent from the reader to the replay.
+const BATCH: usize = 512;
+
+/// Both files row by row, merged by host time (the commands sent before a message arrived come
+/// before it), in batches to `sent`; then the rest of the telemetry file through the hash.
+fn read_events<C: Read>(
+    mut tel: Rows<Hashing<std::io::BufReader<std::fs::File>>>,
+    mut cmd: Rows<C>,
+    sent: &std::sync::mpsc::SyncSender<Result<Vec<Event>, String>>,
+) -> Result<ReadOut, String> {
+    let mut batch = Vec::with_capacity(BATCH);
+    let mut commands = 0;
+    let send = |batch: &mut Vec<Event>| {
+        // The replay stopped (an error of its own): nothing more to read for it.
+        sent.send(Ok(std::mem::replace(batch, Vec::with_capacity(BATCH))))
+            .map_err(|_| "the replay stopped".to_string())
+    };
+    let mut command = |cmd: &mut Rows<C>, batch: &mut Vec<Event>| -> Result<(), String> {
+        match cmd.take(command_row)? {
+            Some((_, Command::SetPoint(targets))) => batch.push(Event::SetPoint(targets)),
+            Some((c_us, Command::EmergencyStop(reason))) => {
+                batch.push(Event::HostStop(c_us as f64 * 1e-6, reason))
+            }
+            Some((_, Command::Other)) | None => {}
+        }
+        commands += 1;
+        Ok(())
+    };
+    let result = (|| -> Result<(), String> {
+        while let Some((host_us, _rig_us, t)) = tel.take(telemetry_row)? {
+            while cmd.peek_time().is_some_and(|c| c <= host_us) {
+                command(&mut cmd, &mut batch)?;
+            }
+            batch.push(Event::Telemetry(host_us, t));
+            if batch.len() >= BATCH {
+                send(&mut batch)?;
+            }
+        }
+        // The commands after the last message (an emergency stop as the session ended).
+        while cmd.peek_time().is_some() {
+            command(&mut cmd, &mut batch)?;
+        }
+        send(&mut batch)
+    })();
+    if let Err(e) = result {
+        let _ = sent.send(Err(e.clone()));
+        return Err(e);
+    }
+    // The hash covers the whole file: read what the CSV reader left.
+    let cut_rows = tel.cut + cmd.cut;
+    let mut telemetry = tel.reader.into_inner();
+    std::io::copy(&mut telemetry, &mut std::io::sink())
+        .map_err(|e| format!("telemetry.csv: {e}"))?;
+    Ok(ReadOut {
+        commands,
+        cut_rows,
+        bytes: telemetry.bytes,
+        sha256: crate::io::hash::hex(&telemetry.hash.finalize()),
+    })
+}
+
 /// Read the session log in `dir` with the machine it ran on. Refused, naming the file: a folder
 /// without the manifest or either file, a header that is not a session log's, a damaged row
 /// with rows after it, a log without one whole telemetry row.
@@ -266,8 +343,8 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
         bytes: 0,
     };
     let named = |e: String| format!("{}/{e}", dir.display());
-    let mut tel = Rows::open(telemetry, "telemetry.csv", &telemetry_columns()).map_err(named)?;
-    let mut cmd =
+    let tel = Rows::open(telemetry, "telemetry.csv", &telemetry_columns()).map_err(named)?;
+    let cmd =
         Rows::open(open("commands.csv")?, "commands.csv", &command_columns()).map_err(named)?;
     let mut state = LiveState::new(machine);
     let mut s = SessionSummary {
@@ -291,68 +368,60 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
     // The last frame that held: its time, the SGPs' poses and where the plan had them.
     let mut last_hold: Option<(f64, [Pose; 3], [Pose; 3])> = None;
     let mut rig_stopped = false;
-    while let Some((host_us, _rig_us, t)) = tel.take(telemetry_row).map_err(named)? {
-        // The commands sent before this message arrived.
-        while cmd.peek_time().is_some_and(|c| c <= host_us) {
-            match cmd.take(command_row).map_err(named)? {
-                Some((_, Command::SetPoint(targets))) => state.set_targets(&targets),
-                Some((c_us, Command::EmergencyStop(reason))) => {
-                    s.emergency_stops.push(EmergencyStop {
-                        t_s: c_us as f64 * 1e-6,
+    // Two stages on two threads: this one replays; a reader parses both files (and hashes the
+    // telemetry) into batches of events in the order they happened, a few batches ahead at
+    // most (the channel's bound: memory stays flat).
+    let (sent, got) = std::sync::mpsc::sync_channel::<Result<Vec<Event>, String>>(4);
+    let read = std::thread::scope(|scope| {
+        let reader = scope.spawn(move || read_events(tel, cmd, &sent));
+        for batch in got {
+            for event in batch.map_err(named)? {
+                match event {
+                    Event::SetPoint(targets) => state.set_targets(&targets),
+                    Event::HostStop(t_s, reason) => s.emergency_stops.push(EmergencyStop {
+                        t_s,
                         by: "host",
                         reason: Some(reason),
-                    })
+                    }),
+                    Event::Telemetry(host_us, t) => {
+                        s.messages += 1;
+                        s.duration_s = host_us as f64 * 1e-6;
+                        let stopped = t.status & crate::rig::protocol::status::EMERGENCY_STOP != 0;
+                        if stopped && !rig_stopped {
+                            s.emergency_stops.push(EmergencyStop {
+                                t_s: s.duration_s,
+                                by: "rig",
+                                reason: None,
+                            });
+                        }
+                        rig_stopped = stopped;
+                        let Some(frame) = state.update(host_us, &t) else {
+                            continue;
+                        };
+                        for i in 0..CHANNELS {
+                            if frame.pad_n[i] > s.peak_pad_n {
+                                (s.peak_pad_n, s.peak_pad) = (frame.pad_n[i], i + 1);
+                            }
+                            if frame.actuator_n[i].abs() > s.peak_actuator_n.abs() {
+                                (s.peak_actuator_n, s.peak_actuator) = (frame.actuator_n[i], i + 1);
+                            }
+                        }
+                        if state.holding(frame.t) {
+                            last_hold = Some((frame.t, frame.poses, frame.desired));
+                        }
+                    }
                 }
-                Some((_, Command::Other)) | None => {}
-            }
-            s.commands += 1;
-        }
-        s.messages += 1;
-        s.duration_s = host_us as f64 * 1e-6;
-        let stopped = t.status & crate::rig::protocol::status::EMERGENCY_STOP != 0;
-        if stopped && !rig_stopped {
-            s.emergency_stops.push(EmergencyStop {
-                t_s: s.duration_s,
-                by: "rig",
-                reason: None,
-            });
-        }
-        rig_stopped = stopped;
-        let Some(frame) = state.update(host_us, &t) else {
-            continue;
-        };
-        for i in 0..CHANNELS {
-            if frame.pad_n[i] > s.peak_pad_n {
-                (s.peak_pad_n, s.peak_pad) = (frame.pad_n[i], i + 1);
-            }
-            if frame.actuator_n[i].abs() > s.peak_actuator_n.abs() {
-                (s.peak_actuator_n, s.peak_actuator) = (frame.actuator_n[i], i + 1);
             }
         }
-        if state.holding(frame.t) {
-            last_hold = Some((frame.t, frame.poses, frame.desired));
-        }
-    }
-    // The commands after the last message (an emergency stop as the session ended).
-    while cmd.peek_time().is_some() {
-        if let Some((c_us, Command::EmergencyStop(reason))) =
-            cmd.take(command_row).map_err(named)?
-        {
-            s.emergency_stops.push(EmergencyStop {
-                t_s: c_us as f64 * 1e-6,
-                by: "host",
-                reason: Some(reason),
-            });
-        }
-        s.commands += 1;
-    }
-    // The hash covers the whole file: read what the CSV reader left.
-    let mut telemetry = tel.reader.into_inner();
-    std::io::copy(&mut telemetry, &mut std::io::sink())
-        .map_err(|e| format!("{}: {e}", at("telemetry.csv").display()))?;
-    s.cut_rows = tel.cut + cmd.cut;
-    s.bytes = telemetry.bytes;
-    s.telemetry_sha256 = crate::io::hash::hex(&telemetry.hash.finalize());
+        reader
+            .join()
+            .map_err(|_| named("the log's reader stopped".into()))?
+            .map_err(named)
+    })?;
+    s.commands = read.commands;
+    s.cut_rows = read.cut_rows;
+    s.bytes = read.bytes;
+    s.telemetry_sha256 = read.sha256;
     s.fk_failures = state.fk_failures;
     if s.messages == 0 {
         return Err(format!(
