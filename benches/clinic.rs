@@ -25,18 +25,14 @@ fn software_rig_log(dir: &std::path::Path, seconds: u32) {
     let mut rig = RigSim::new(7);
     let started = Instant::now();
     let mut log = SessionLog::create(dir, started).unwrap();
-    let machine = RigMachine::shipped();
     let set_point = SetPoint {
         enable: true,
         controller: ControllerId::Mraic,
-        targets: std::array::from_fn(|k| {
-            let mut pose = machine.rest_chi(k).map(|v| v as f32);
-            pose[1] += 0.005;
-            Target {
-                pose,
-                duration_s: 2.0,
-            }
-        }),
+        targets: [Target {
+            // A set-point is an offset from rest (docs/protocol.md "Set-point").
+            pose: [0.0, 0.005, 0.0, 0.0, 0.0, 0.0],
+            duration_s: 2.0,
+        }; 3],
         probe: true,
         coupled: false,
     };

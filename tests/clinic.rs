@@ -1096,3 +1096,88 @@ fn a_plan_is_attached_only_to_the_patient_whose_scan_it_was_checked_on(backend: 
     assert_eq!(db.count("files"), 2);
     assert_eq!(db.count("plans"), 0);
 }
+
+/// A session that moves: the software rig logged in this process (`SessionLog`, as a live
+/// session writes it) with a set-point 5 mm to the patient's left on every SGP in 2 s, then
+/// held to 6 s. Its summary finds the hold after the move, the planned T11 ring 5 mm from its
+/// rest as the set-point put it (the first SGP carries T11 alone), and the rings achieved within
+/// 2 mm of planned: the rig's MRAIC holds its targets under the torso's load. (The session
+/// recorded through `record --source` above holds at rest: its run's targets end where they
+/// start.)
+#[test]
+fn the_hold_of_a_moving_session_is_where_its_set_point_put_the_rings() {
+    use scolio_studio::rig::emulator::RigSim;
+    use scolio_studio::rig::envelope::RigMachine;
+    use scolio_studio::rig::protocol::{ControllerId, Message, Payload, SetPoint, Target};
+    use scolio_studio::rig::session_log::SessionLog;
+    use std::time::{Duration, Instant};
+    let dir = std::env::temp_dir().join(format!("scolio-clinic-{}-moving", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let machine = RigMachine::shipped();
+    let mut rig = RigSim::new(3);
+    let started = Instant::now();
+    let mut log = SessionLog::create(&dir, started).unwrap();
+    let targets: [Target; 3] = [Target {
+        // A set-point is an offset from rest (docs/protocol.md "Set-point").
+        pose: [0.0, 0.005, 0.0, 0.0, 0.0, 0.0],
+        duration_s: 2.0,
+    }; 3];
+    let mut sequence = 0;
+    let mut send = |rig: &mut RigSim, log: &mut SessionLog, at: Instant, payload: Payload| {
+        sequence += 1;
+        log.command(at, sequence, &payload).unwrap();
+        rig.apply(&Message {
+            sequence,
+            timestamp_us: 0,
+            payload,
+        })
+        .unwrap();
+    };
+    let set_point = SetPoint {
+        enable: true,
+        controller: ControllerId::Mraic,
+        targets,
+        probe: false,
+        coupled: false,
+    };
+    send(&mut rig, &mut log, started, Payload::SetPoint(set_point));
+    for i in 0..6000u32 {
+        let at = started + Duration::from_millis(i.into());
+        if i % 10 == 0 {
+            send(&mut rig, &mut log, at, Payload::Heartbeat);
+        }
+        let t = rig.tick();
+        log.telemetry(at, i, u64::from(i) * 1000, &t).unwrap();
+    }
+    drop(log);
+    let s = scolio_studio::clinic::session::summarize(&dir, machine.clone()).unwrap();
+    assert!(!s.interrupted());
+    let hold = s.hold.expect("the rings held after the move");
+    assert!(
+        hold.t_s > 2.0,
+        "the hold is after the 2 s move: {}",
+        hold.t_s
+    );
+    let rest = machine
+        .exoskeleton
+        .ring_poses(&machine.exoskeleton.rest)
+        .map(|p| p.position * 1e3);
+    // The set-point moved SGP1's platform 5 mm in its base frame; T11's ring, on that platform,
+    // moves the same 5 mm in {H} (turned by the base's mount).
+    let moved = ((hold.planned[0][0] - rest[1].x).powi(2)
+        + (hold.planned[0][1] - rest[1].y).powi(2)
+        + (hold.planned[0][2] - rest[1].z).powi(2))
+    .sqrt();
+    assert!(
+        (moved - 5.0).abs() < 0.5,
+        "T11 planned {moved} mm from rest"
+    );
+    for k in 0..3 {
+        let d: f64 = (0..3)
+            .map(|i| (hold.planned[k][i] - hold.achieved[k][i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(d < 2.0, "ring {k}: achieved {d} mm from planned: {hold:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
