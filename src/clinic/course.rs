@@ -6,6 +6,7 @@
 
 use super::session::{RINGS, SessionRecord};
 use super::{ClinicError, Patient, Radiograph, Store};
+use crate::plan::report::esc;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -55,7 +56,8 @@ fn day_of(date: &str) -> Option<chrono::NaiveDate> {
 }
 
 impl Store {
-    /// The patient's course, read in one view of the store.
+    /// The patient's course: the patient, their radiographs and their sessions, each read in
+    /// a read transaction of its own.
     pub fn course(&mut self, code: &str) -> Result<CourseReport, ClinicError> {
         let patient = self.patient(code)?;
         let radiographs = self.radiographs(code)?;
@@ -129,12 +131,6 @@ pub fn write_course_report(dir: &Path, report: &CourseReport) -> Result<Vec<Path
     let html = dir.join("report.html");
     std::fs::write(&html, course_html(report)?).map_err(|e| at(&html, &e))?;
     Ok(vec![json, html])
-}
-
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {

@@ -70,7 +70,8 @@ pub fn write_report(dir: &Path, plan: &Plan, check: &PlanCheck) -> Result<Vec<Pa
     Ok(out)
 }
 
-fn esc(s: &str) -> String {
+/// Text as HTML shows it (`&`, `<`, `>` escaped).
+pub(crate) fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
