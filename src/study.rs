@@ -20,6 +20,41 @@ pub struct Study {
     /// Where the live rig is.
     #[serde(default)]
     pub live: LiveSettings,
+    /// The clinic store the study's patient is filed in (docs/clinic.md).
+    #[serde(default, skip_serializing_if = "ClinicSettings::is_default")]
+    pub clinic: ClinicSettings,
+}
+
+/// `[clinic]`: which clinic store, which patient in it, and who works in it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClinicSettings {
+    /// The store, as `scolio clinic --db` takes it: a SQLite file's path or a PostgreSQL URL
+    /// (postgres://USER@HOST/DATABASE; a password belongs in ~/.pgpass or PGPASSWORD, not
+    /// here) [default: clinic.sqlite].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub db: Option<String>,
+    /// The patient's code in the store: the studio picks them, their live sessions are filed
+    /// for them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub patient: Option<String>,
+    /// Who changes are audited under [default: the OS user].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub user: Option<String>,
+}
+
+/// The clinic store where none is named.
+pub const DEFAULT_CLINIC_DB: &str = "clinic.sqlite";
+
+impl ClinicSettings {
+    fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The store's location as given [default: clinic.sqlite].
+    pub fn db(&self) -> &str {
+        self.db.as_deref().unwrap_or(DEFAULT_CLINIC_DB)
+    }
 }
 
 /// The live source's addresses (docs/protocol.md): the host binds `bind` and accepts telemetry
@@ -251,6 +286,7 @@ impl Default for Study {
             },
             gains: BTreeMap::new(),
             live: LiveSettings::default(),
+            clinic: ClinicSettings::default(),
         }
     }
 }
@@ -371,6 +407,7 @@ impl Study {
             },
             gains,
             live: LiveSettings::default(),
+            clinic: ClinicSettings::default(),
         })
     }
 

@@ -7,6 +7,7 @@
 mod common;
 mod pg;
 
+use scolio_studio::clinic::live::{LiveState, STALE_AFTER_MS};
 use scolio_studio::clinic::{Location, MIGRATIONS, Patient, Radiograph, SCHEMA_VERSION, Store};
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -131,6 +132,8 @@ on_both_back_ends!(
     two_processes_importing_at_once_lose_no_session,
     a_course_report_shows_the_sessions_and_the_cobb_angle_over_time,
     a_plan_is_attached_only_to_the_patient_whose_scan_it_was_checked_on,
+    a_live_session_is_filed_running_at_its_start_and_completed_at_its_end,
+    a_recorder_killed_mid_session_leaves_it_interrupted_with_its_log_filed,
 );
 
 fn patient(code: &str) -> Patient {
@@ -494,40 +497,55 @@ fn two_processes_writing_at_once_lose_nothing(backend: Backend) {
 /// A live session's log folder, recorded once per test process: the software rig (`scolio
 /// rig-emulator`) and `scolio record --source` for 4 s (the set-points of the paper's run sent,
 /// the rings moved and held), as a clinic would bring it to be filed.
+/// The software rig (`scolio rig-emulator`, running `rig_s`) and `scolio record --source` on it
+/// for `record_s`, both on loopback under a test key in `dir`, the recording `dir/live.rrd` (its
+/// log `dir/live.session`); `extra`: more of the recorder's arguments. (rig, recorder)
+fn rig_and_recorder(
+    dir: &std::path::Path,
+    rig_s: u32,
+    record_s: u32,
+    extra: &[&str],
+) -> (std::process::Child, Command) {
+    let key = common::test_key_file(&dir.join("key"));
+    let port = || {
+        std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    };
+    let (rig, host) = (port(), port());
+    let emulator = Command::new(env!("CARGO_BIN_EXE_scolio"))
+        .args(["rig-emulator", "--duration", &rig_s.to_string()])
+        .arg("--key")
+        .arg(&key)
+        .args(["--bind", &format!("127.0.0.1:{rig}")])
+        .args(["--peer", &format!("127.0.0.1:{host}")])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut recorder = Command::new(env!("CARGO_BIN_EXE_scolio"));
+    recorder
+        .arg("record")
+        .args(["--source", &format!("udp://127.0.0.1:{host}")])
+        .args(["--rig", &format!("127.0.0.1:{rig}")])
+        .args(["--duration", &record_s.to_string()])
+        .args(["--controller", "mraic", "--frames", "0"])
+        .arg("--key")
+        .arg(&key)
+        .arg("--rrd")
+        .arg(dir.join("live.rrd"))
+        .args(extra);
+    (emulator, recorder)
+}
+
 fn recorded_session() -> &'static std::path::Path {
     static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     DIR.get_or_init(|| {
         let dir = std::env::temp_dir().join(format!("scolio-clinic-{}-live", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let key = common::test_key_file(&dir.join("key"));
-        let port = || {
-            std::net::UdpSocket::bind("127.0.0.1:0")
-                .unwrap()
-                .local_addr()
-                .unwrap()
-                .port()
-        };
-        let (rig, host) = (port(), port());
-        let emulator = Command::new(env!("CARGO_BIN_EXE_scolio"))
-            .args(["rig-emulator", "--duration", "6"])
-            .arg("--key")
-            .arg(&key)
-            .args(["--bind", &format!("127.0.0.1:{rig}")])
-            .args(["--peer", &format!("127.0.0.1:{host}")])
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
-        let out = Command::new(env!("CARGO_BIN_EXE_scolio"))
-            .arg("record")
-            .args(["--source", &format!("udp://127.0.0.1:{host}")])
-            .args(["--rig", &format!("127.0.0.1:{rig}")])
-            .args(["--duration", "4", "--controller", "mraic", "--frames", "0"])
-            .arg("--key")
-            .arg(&key)
-            .arg("--rrd")
-            .arg(dir.join("live.rrd"))
-            .output()
-            .unwrap();
+        let (emulator, mut recorder) = rig_and_recorder(&dir, 6, 4, &[]);
+        let out = recorder.output().unwrap();
         let _ = emulator.wait_with_output();
         assert!(out.status.success(), "{out:?}");
         dir.join("live.session")
@@ -1180,4 +1198,196 @@ fn the_hold_of_a_moving_session_is_where_its_set_point_put_the_rings() {
         assert!(d < 2.0, "ring {k}: achieved {d} mm from planned: {hold:?}");
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A live session is filed at its start as a row marked running (this process its owner), its
+/// log folder taken (a second row for it is refused); at its end the log is read and filed as a
+/// session, the row completed and linked to it, once. A live session whose rig sent nothing
+/// completes with a note saying so and files nothing; so does one whose log is not there.
+fn a_live_session_is_filed_running_at_its_start_and_completed_at_its_end(backend: Backend) {
+    let db = Db::new(backend, "live_row");
+    file_patient(&db, "P-7");
+    let mut store = db.open("dr-l");
+    let dir = db.dir.join("live-sessions/live-1");
+    let id = store
+        .begin_live_session("P-7", &dir, None, None, None)
+        .unwrap();
+    let row = store.live_session(id).unwrap();
+    assert_eq!(row.state, LiveState::Running);
+    assert_eq!(row.pid, i64::from(std::process::id()));
+    assert_eq!(row.log_dir, dir.display().to_string());
+    assert_eq!((db.count("sessions"), row.session_id), (0, None));
+    let again = store.begin_live_session("P-7", &dir, None, None, None);
+    assert!(
+        again.unwrap_err().to_string().contains("filed already"),
+        "a log folder is one live session's"
+    );
+    assert_eq!(db.count("live_sessions"), 1);
+    // This process is alive and beats: recovery leaves its row alone.
+    assert_eq!(store.live_heartbeat(id).unwrap(), LiveState::Running);
+    assert!(
+        store
+            .recover_live_sessions(STALE_AFTER_MS)
+            .unwrap()
+            .is_empty()
+    );
+    // The log as the session wrote it, then the end.
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in ["telemetry.csv", "commands.csv", "session.json"] {
+        std::fs::copy(recorded_session().join(f), dir.join(f)).unwrap();
+    }
+    let done = store.complete_live_session(id, Some(2)).unwrap();
+    assert_eq!(
+        (done.state, done.note.as_deref()),
+        (LiveState::Completed, None)
+    );
+    let s = store.session(done.session_id.unwrap()).unwrap();
+    assert_eq!(s.telemetry_sha256, sha_of(&dir.join("telemetry.csv")));
+    assert!(!s.interrupted && s.messages > 1000, "{s:?}");
+    assert_eq!((s.plan_session, done.plan_session), (Some(2), Some(2)));
+    assert!(store.complete_live_session(id, None).is_err());
+    assert_eq!(store.live_heartbeat(id).unwrap(), LiveState::Completed);
+    assert_eq!(db.count("sessions"), 1);
+    let trail = store.audit_trail(Some("P-7")).unwrap();
+    let live: Vec<_> = trail
+        .iter()
+        .filter(|a| a.entity == "live_sessions")
+        .map(|a| (a.user.as_str(), a.action.as_str()))
+        .collect();
+    assert_eq!(live, [("dr-l", "insert"), ("dr-l", "update")]);
+    // A rig that sent nothing: a log of headers only.
+    let quiet = db.dir.join("live-sessions/live-2");
+    let id = store
+        .begin_live_session("P-7", &quiet, None, None, None)
+        .unwrap();
+    let mut log =
+        scolio_studio::rig::session_log::SessionLog::create(&quiet, std::time::Instant::now())
+            .unwrap();
+    log.finish().unwrap();
+    drop(log);
+    let done = store.complete_live_session(id, None).unwrap();
+    assert_eq!((done.state, done.session_id), (LiveState::Completed, None));
+    assert!(
+        done.note
+            .as_deref()
+            .unwrap()
+            .contains("no telemetry arrived"),
+        "{done:?}"
+    );
+    // A log folder that was never written.
+    let missing = db.dir.join("live-sessions/live-3");
+    let id = store
+        .begin_live_session("P-7", &missing, None, None, None)
+        .unwrap();
+    let done = store.complete_live_session(id, None).unwrap();
+    assert!(
+        done.note.as_deref().unwrap().contains("could not be read"),
+        "{done:?}"
+    );
+    assert_eq!(db.count("sessions"), 1);
+    assert_eq!(store.integrity_check().unwrap(), "ok");
+}
+
+/// `scolio record --source --clinic-patient` files its live session running at its start; a
+/// SIGKILL in the middle leaves the row running and its log cut on disk. `clinic session
+/// recover` finds it (its process is gone: the mechanism; with the process check removed, a
+/// recovery with an hour's stale window finds nothing and this fails), files what the log holds
+/// as an interrupted session and marks the row interrupted with a note naming the log. A second
+/// recovery settles nothing. A running row of a live owner is left alone; one whose heartbeat
+/// stopped a minute ago on another workstation is taken (the heartbeat's staleness: the second
+/// mechanism), its missing log noted and nothing filed.
+fn a_recorder_killed_mid_session_leaves_it_interrupted_with_its_log_filed(backend: Backend) {
+    let db = Db::new(backend, "live_kill");
+    file_patient(&db, "P-7");
+    let log = db.dir.join("live.session");
+    let (mut emulator, mut recorder) = rig_and_recorder(
+        &db.dir,
+        40,
+        30,
+        &[
+            "--clinic-patient",
+            "P-7",
+            "--clinic-db",
+            &db.at,
+            "--clinic-user",
+            "dr-k",
+        ],
+    );
+    let mut recorder = recorder
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Killed once the log holds about a second of telemetry (1 kHz).
+    let t0 = std::time::Instant::now();
+    let rows = || {
+        std::fs::read(log.join("telemetry.csv"))
+            .map_or(0, |b| b.iter().filter(|&&c| c == b'\n').count())
+    };
+    while rows() < 1000 {
+        assert!(
+            t0.elapsed().as_secs() < 60 && recorder.try_wait().unwrap().is_none(),
+            "the recorder logged no second of telemetry"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    recorder.kill().unwrap();
+    recorder.wait().unwrap();
+    let _ = emulator.kill();
+    let _ = emulator.wait();
+    let mut store = db.open("dr-r");
+    let rows_before = store.live_sessions("P-7").unwrap();
+    assert_eq!(rows_before.len(), 1);
+    assert_eq!(rows_before[0].state, LiveState::Running);
+    assert_eq!(db.count("sessions"), 0);
+    let out = db.scolio(&["--user", "dr-r", "session", "recover", "--stale-s", "3600"]);
+    assert!(out.status.success(), "{out:?}");
+    let printed = String::from_utf8_lossy(&out.stdout);
+    assert!(printed.starts_with("live 1\tinterrupted"), "{printed}");
+    let row = &store.live_sessions("P-7").unwrap()[0];
+    assert_eq!(row.state, LiveState::Interrupted);
+    let note = row.note.as_deref().unwrap();
+    assert!(
+        note.contains("its process") && note.contains(&log.display().to_string()),
+        "{note}"
+    );
+    let s = store.session(row.session_id.unwrap()).unwrap();
+    assert!(
+        s.interrupted && s.ended_unix_ms.is_none() && s.messages >= 900,
+        "{s:?}"
+    );
+    assert_eq!(s.telemetry_sha256, sha_of(&log.join("telemetry.csv")));
+    assert_eq!(store.integrity_check().unwrap(), "ok");
+    assert!(store.recover_live_sessions(0).unwrap().is_empty());
+    let mine = store
+        .begin_live_session("P-7", &db.dir.join("elsewhere"), None, None, None)
+        .unwrap();
+    assert!(
+        store
+            .recover_live_sessions(STALE_AFTER_MS)
+            .unwrap()
+            .is_empty()
+    );
+    let silent = unix_ms_now() - STALE_AFTER_MS - 1000;
+    db.raw_exec(&format!(
+        "UPDATE live_sessions SET host = 'ws-2', heartbeat_unix_ms = {silent} WHERE id = {mine}"
+    ));
+    let settled = store.recover_live_sessions(STALE_AFTER_MS).unwrap();
+    assert_eq!(settled.len(), 1);
+    let note = settled[0].note.as_deref().unwrap();
+    assert!(
+        note.contains("not been heard from") && note.contains("nothing filed"),
+        "{note}"
+    );
+    assert_eq!(
+        (settled[0].state, settled[0].session_id),
+        (LiveState::Interrupted, None)
+    );
+    assert_eq!(db.count("sessions"), 1);
+}
+
+fn unix_ms_now() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as i64
 }

@@ -1138,3 +1138,139 @@ fn every_path_field_has_a_file_dialog_beside_it() {
     );
     h.get_by_label("Save as");
 }
+
+#[test]
+fn the_clinic_patient_is_picked_from_the_store_and_a_live_session_is_filed_running_then_completed()
+{
+    // The mechanisms: the patient's files are read from the store (not the study's paths), and
+    // `connect_live` files the live session running; without `begin_live` in `connect_live` no
+    // row is filed and the wait for it after *Connect* fails (checked once).
+    use scolio_studio::clinic::live::LiveState;
+    use scolio_studio::clinic::{Patient, Store};
+    let dir = std::env::temp_dir().join(format!("scolio-studio-clinic-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let db = dir.join("clinic.sqlite");
+    let shipped = Study::default().patient;
+    {
+        let mut store = Store::open(db.as_path(), "dr-s").unwrap();
+        store
+            .add_patient(&Patient {
+                code: "P-3".into(),
+                birth_year: 2011,
+                sex: "F".into(),
+                curve_type: "right thoracic".into(),
+                risser: 2,
+            })
+            .unwrap();
+        store
+            .add_scan("P-3", &shipped.scan, &shipped.landmarks)
+            .unwrap();
+    }
+    let mut study = Study::default();
+    study.run.run = "B".into();
+    study.run.controller = "ic".into();
+    study.clinic.db = Some(db.display().to_string());
+    study.clinic.patient = Some("P-3".into());
+    study.clinic.user = Some("dr-s".into());
+    let mut app = StudioApp::new(study, egui::Context::default());
+    app.clinic.cache_dir = dir.join("files");
+    assert!(
+        app.wait_for_clinic(Duration::from_secs(60)),
+        "{}",
+        app.clinic.message
+    );
+    // The study's patient is now the store's files, byte for byte.
+    let scan = app.study.patient.scan.clone();
+    assert!(scan.starts_with(dir.join("files")), "{}", scan.display());
+    assert_eq!(
+        std::fs::read(&scan).unwrap(),
+        std::fs::read(&shipped.scan).unwrap()
+    );
+    assert!(app.patient.is_some(), "{:?}", app.patient_error);
+    assert_eq!(
+        app.clinic.course.as_ref().unwrap().report.patient.code,
+        "P-3"
+    );
+    assert!(app.wait_for_run(Duration::from_secs(60)));
+
+    let (host_addr, rig_addr, emulator) = software_rig(11, 8.0);
+    app.study.live.bind = host_addr.to_string();
+    app.study.live.rig = rig_addr.to_string();
+    app.study.live.key = Some(live_key());
+    app.live.save_dir = Some(dir.join("live-sessions"));
+    let mut h = harness(app);
+    h.run();
+    h.get_by_label("Course").click();
+    h.run();
+    h.get_by_label_contains("P-3: born 2011");
+    // Closed again: the window lies over the source panel.
+    h.get_by_label("Course").click();
+    h.run();
+    assert!(!h.state().clinic.course_open);
+    h.get_by_label("live rig").click();
+    h.run();
+    h.get_by_label("Connect").click();
+    assert!(step_until(&mut h, Duration::from_secs(5), |a| {
+        a.shown.scene.is_some() && matches!(a.clinic.live, Some(Some(_)))
+    }));
+    // Filed running at its start, with its log folder.
+    let log_dir = h
+        .state()
+        .live
+        .view
+        .as_ref()
+        .unwrap()
+        .log_dir
+        .clone()
+        .unwrap();
+    let rows = Store::open(db.as_path(), "t")
+        .unwrap()
+        .live_sessions("P-3")
+        .unwrap();
+    assert_eq!(rows.len(), 1);
+    assert_eq!(rows[0].state, LiveState::Running);
+    assert_eq!(
+        std::path::Path::new(&rows[0].log_dir),
+        std::path::absolute(&log_dir).unwrap()
+    );
+    assert!(
+        h.query_all_by_label_contains("filed, running").count() >= 1,
+        "{}",
+        h.state().clinic.message
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    h.step();
+    h.get_by_label("Disconnect").click();
+    h.step();
+    assert!(h.state_mut().wait_for_clinic(Duration::from_secs(60)));
+    h.run();
+    // Completed at its end: its log filed as the patient's session, the course shows it.
+    let mut store = Store::open(db.as_path(), "t").unwrap();
+    let row = store.live_sessions("P-3").unwrap().remove(0);
+    assert_eq!(row.state, LiveState::Completed, "{:?}", row.note);
+    let sessions = store.sessions("P-3").unwrap();
+    assert_eq!(sessions.len(), 1);
+    assert_eq!(row.session_id, Some(sessions[0].id));
+    assert!(sessions[0].messages > 100, "{}", sessions[0].messages);
+    assert_eq!(
+        h.state()
+            .clinic
+            .course
+            .as_ref()
+            .unwrap()
+            .report
+            .sessions
+            .len(),
+        1
+    );
+    assert!(
+        h.query_all_by_label_contains("completed, filed as session")
+            .count()
+            >= 1,
+        "{}",
+        h.state().clinic.message
+    );
+    let _ = emulator.join();
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,5 +1,6 @@
 //! `scolio clinic`: the clinic's records (docs/clinic.md), a thin layer over `clinic::Store`.
 
+use crate::clinic::live::LiveState;
 use crate::clinic::{Patient, Radiograph, Store, os_user};
 use std::path::PathBuf;
 
@@ -8,11 +9,16 @@ pub struct ClinicArgs {
     /// The clinic store: a SQLite file, created (mode 0600) where it does not exist, or a
     /// PostgreSQL database, postgres://USER[:PASSWORD]@HOST[:PORT]/DATABASE (it must exist;
     /// its tables are created on first use).
-    #[arg(long, default_value = "clinic.sqlite", global = true)]
-    pub db: String,
-    /// Who the changes are audited under (default: the OS user).
+    /// [default: the study's `[clinic] db` with --study, else clinic.sqlite]
+    #[arg(long, global = true)]
+    pub db: Option<String>,
+    /// Who the changes are audited under (default: the study's `[clinic] user` with --study,
+    /// else the OS user).
     #[arg(long, global = true)]
     pub user: Option<String>,
+    /// A study file (docs/studio.md) whose `[clinic]` section names the store and the user.
+    #[arg(long, global = true)]
+    pub study: Option<PathBuf>,
     #[command(subcommand)]
     pub command: ClinicCommand,
 }
@@ -130,8 +136,17 @@ pub enum SessionCommand {
         #[arg(long)]
         session: Option<i64>,
     },
-    /// The patient's sessions, one line each, in the order they started.
+    /// The patient's sessions, one line each, in the order they started; then their live
+    /// sessions that are running, were interrupted or filed nothing, one line each.
     List { code: String },
+    /// Settle the live sessions whose studio or recorder stopped without ending them (its
+    /// process gone on this host, or silent longer than --stale-s on any): what each log holds
+    /// is filed and the live session marked interrupted, with a note.
+    Recover {
+        /// A running live session silent this long (s) is taken for dead.
+        #[arg(long, default_value_t = crate::clinic::live::STALE_AFTER_MS as f64 / 1000.0)]
+        stale_s: f64,
+    },
     /// One session with its rings and emergency stops, as JSON.
     Show { id: i64 },
 }
@@ -164,10 +179,22 @@ pub enum RadiographCommand {
     },
 }
 
-/// The store `--db` names: a PostgreSQL URL, or a SQLite file's path.
-fn open(args: &ClinicArgs, user: &str) -> Result<Store, String> {
-    let location = crate::clinic::Location::parse(&args.db).map_err(|e| format!("--db {e}"))?;
-    Store::open(location, user).map_err(|e| e.to_string())
+/// The store `--db` names (or the study's `[clinic] db`): a PostgreSQL URL, or a SQLite file's
+/// path; and who changes are audited under.
+fn open(args: &ClinicArgs) -> Result<(Store, String), String> {
+    let settings = match &args.study {
+        Some(path) => crate::study::Study::load(path)?.clinic,
+        None => crate::study::ClinicSettings::default(),
+    };
+    let db = args.db.as_deref().unwrap_or(settings.db());
+    let user = args
+        .user
+        .clone()
+        .or(settings.user.clone())
+        .unwrap_or_else(os_user);
+    let location = crate::clinic::Location::parse(db).map_err(|e| format!("--db {e}"))?;
+    let store = Store::open(location, &user).map_err(|e| e.to_string())?;
+    Ok((store, user))
 }
 
 /// A patient, their radiographs and their sessions, as `patient show` prints them.
@@ -176,6 +203,7 @@ fn patient_json(store: &mut Store, code: &str) -> Result<String, String> {
         "patient": store.patient(code).map_err(|e| e.to_string())?,
         "radiographs": store.radiographs(code).map_err(|e| e.to_string())?,
         "sessions": store.sessions(code).map_err(|e| e.to_string())?,
+        "live_sessions": store.live_sessions(code).map_err(|e| e.to_string())?,
         "plans": store.plans(code).map_err(|e| e.to_string())?,
         "files": store.files(code).map_err(|e| e.to_string())?,
     });
@@ -183,8 +211,7 @@ fn patient_json(store: &mut Store, code: &str) -> Result<String, String> {
 }
 
 pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
-    let user = args.user.clone().unwrap_or_else(os_user);
-    let mut store = open(args, &user)?;
+    let (mut store, user) = open(args)?;
     let e = |e: crate::clinic::ClinicError| e.to_string();
     match &args.command {
         ClinicCommand::Init => {
@@ -334,6 +361,19 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// A live session as `session list` and `session recover` print it.
+fn live_line(l: &crate::clinic::live::LiveSessionRow) -> String {
+    format!(
+        "live {}\t{}\tfiled {}\t{}\tsession {}\t{}",
+        l.id,
+        l.state.as_str(),
+        l.started_at,
+        l.log_dir,
+        l.session_id.map_or("-".into(), |s| s.to_string()),
+        l.note.as_deref().unwrap_or("")
+    )
+}
+
 fn session_command(store: &mut Store, user: &str, command: &SessionCommand) -> Result<(), String> {
     let e = |e: crate::clinic::ClinicError| e.to_string();
     match command {
@@ -383,6 +423,24 @@ fn session_command(store: &mut Store, user: &str, command: &SessionCommand) -> R
                     s.log_dir
                 );
             }
+            for l in store.live_sessions(code).map_err(e)? {
+                if l.state == LiveState::Completed && l.session_id.is_some() {
+                    continue;
+                }
+                println!("{}", live_line(&l));
+            }
+        }
+        SessionCommand::Recover { stale_s } => {
+            if !(stale_s.is_finite() && *stale_s >= 0.0) {
+                return Err(format!("--stale-s {stale_s} must be a duration (s)"));
+            }
+            let settled = store
+                .recover_live_sessions((stale_s * 1000.0) as i64)
+                .map_err(e)?;
+            for l in &settled {
+                println!("{}", live_line(l));
+            }
+            eprintln!("{} live sessions recovered by {user}", settled.len());
         }
         SessionCommand::Show { id } => {
             let s = store.session(*id).map_err(e)?;

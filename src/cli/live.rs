@@ -221,6 +221,24 @@ pub struct RecordArgs {
     /// With --source: the link's pairing key (--key FILE) or --insecure-v1.
     #[command(flatten)]
     pub link: LinkArgs,
+    /// With --source: file the session in the clinic store for this patient (their code): a
+    /// live session marked running at its start, completed and filed at its end; a recorder
+    /// killed on the way leaves it running until `scolio clinic session recover` marks it
+    /// interrupted and files its log (docs/clinic.md "Live sessions").
+    #[arg(long, requires = "source")]
+    pub clinic_patient: Option<String>,
+    /// With --clinic-patient: the clinic store (as `scolio clinic --db`).
+    #[arg(long, default_value = crate::study::DEFAULT_CLINIC_DB, requires = "clinic_patient")]
+    pub clinic_db: String,
+    /// With --clinic-patient: who the filing is audited under (default: the OS user).
+    #[arg(long, requires = "clinic_patient")]
+    pub clinic_user: Option<String>,
+    /// With --clinic-patient: the plan the session delivers (its number in the store).
+    #[arg(long, requires = "clinic_patient")]
+    pub clinic_plan: Option<i64>,
+    /// With --clinic-plan: which of its sessions (1-based).
+    #[arg(long, requires = "clinic_plan")]
+    pub clinic_session: Option<i64>,
     /// Record a run of the whole machine (as `scolio simulate --machine`): all three SGPs move,
     /// plots under /plots/sgp1, /plots/sgp2, /plots/sgp3.
     #[arg(long, conflicts_with = "source")]
@@ -534,6 +552,9 @@ fn record_live(
         log_dir.display()
     );
     let security = args.link.security()?;
+    // Declared before the session: on an early return the session is dropped (its log closed)
+    // first, then the filing completes.
+    let mut filing = LiveFiling::begin(args, &log_dir)?;
     let session =
         LiveSession::connect_logged(bind, args.rig, security, machine.clone(), || {}, &log_dir)?;
     session.wait_paired(crate::rig::host::PAIRING_TIMEOUT)?;
@@ -565,9 +586,11 @@ fn record_live(
             failed = Some(e);
             break;
         }
+        filing.beat();
     }
     let log_error = session.log_error();
     let live = session.finish();
+    filing.complete();
     if let Some(e) = failed {
         return Err(format!("{e} (the files hold the session up to there)"));
     }
@@ -587,6 +610,96 @@ fn record_live(
         ));
     }
     Ok(())
+}
+
+/// `record --source --clinic-patient`: the live session's row in the clinic store, running from
+/// before the link opens until its log is closed. What the store refuses at the start stops the
+/// recording before it starts; a failure later (the store unreachable) is said and the session
+/// goes on, its log on disk to import by hand.
+#[cfg(feature = "record")]
+struct LiveFiling {
+    #[cfg(feature = "clinic")]
+    row: Option<(crate::clinic::Store, i64, std::time::Instant)>,
+}
+
+#[cfg(feature = "record")]
+impl LiveFiling {
+    #[cfg(feature = "clinic")]
+    fn begin(args: &RecordArgs, log_dir: &std::path::Path) -> Result<Self, String> {
+        let Some(code) = &args.clinic_patient else {
+            return Ok(Self { row: None });
+        };
+        let user = args
+            .clinic_user
+            .clone()
+            .unwrap_or_else(crate::clinic::os_user);
+        let location = crate::clinic::Location::parse(&args.clinic_db)
+            .map_err(|e| format!("--clinic-db {e}"))?;
+        let mut store = crate::clinic::Store::open(location, &user).map_err(|e| e.to_string())?;
+        let id = store
+            .begin_live_session(
+                code,
+                log_dir,
+                args.rig_machine.as_deref(),
+                args.clinic_plan,
+                args.clinic_session,
+            )
+            .map_err(|e| e.to_string())?;
+        eprintln!(
+            "clinic: live session {id} of {code} filed running in {}",
+            store.location()
+        );
+        Ok(Self {
+            row: Some((store, id, std::time::Instant::now())),
+        })
+    }
+
+    #[cfg(not(feature = "clinic"))]
+    fn begin(args: &RecordArgs, _: &std::path::Path) -> Result<Self, String> {
+        match &args.clinic_patient {
+            Some(_) => Err("--clinic-patient needs a build with the clinic feature".into()),
+            None => Ok(Self {}),
+        }
+    }
+
+    /// The heartbeat, every HEARTBEAT_MS.
+    fn beat(&mut self) {
+        #[cfg(feature = "clinic")]
+        if let Some((store, id, last)) = &mut self.row
+            && last.elapsed().as_millis() as i64 >= crate::clinic::live::HEARTBEAT_MS
+        {
+            *last = std::time::Instant::now();
+            if let Err(e) = store.live_heartbeat(*id) {
+                eprintln!("warning: clinic: live session {id}'s heartbeat: {e}");
+            }
+        }
+    }
+
+    /// The session's end: its log filed and the row completed (once).
+    fn complete(&mut self) {
+        #[cfg(feature = "clinic")]
+        if let Some((mut store, id, _)) = self.row.take() {
+            match store.complete_live_session(id, None) {
+                Ok(row) => eprintln!(
+                    "clinic: live session {id} completed{}{}",
+                    row.session_id
+                        .map_or(String::new(), |s| format!(", filed as session {s}")),
+                    row.note.map_or(String::new(), |n| format!(" ({n})"))
+                ),
+                Err(e) => eprintln!(
+                    "warning: clinic: live session {id} could not be completed: {e} (its log \
+                     stays on disk: scolio clinic session recover, or session import)"
+                ),
+            }
+        }
+    }
+}
+
+#[cfg(feature = "record")]
+impl Drop for LiveFiling {
+    fn drop(&mut self) {
+        self.complete();
+    }
 }
 
 /// The gains to send to each SGP: the study's, then `--gain` (SGP-prefixed names).

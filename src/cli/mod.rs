@@ -42,7 +42,7 @@ pub enum Command {
     InverseDynamics(InverseDynamicsArgs),
     /// Closed-loop interaction control (IC or MRAIC) of one SGP on one of the paper's runs, or with
     /// --machine of the whole machine (run M, or B-D with SGP1 and SGP3 held).
-    Simulate(SimulateArgs),
+    Simulate(Box<SimulateArgs>),
     /// The paper's figures 8-15 redrawn from our runs B and C, as PNG (feature `figures`).
     Figures(FiguresArgs),
     /// Generate a synthetic patient: the torso surface (binary PLY) and its landmarks (JSON).
@@ -52,7 +52,7 @@ pub enum Command {
     /// Fit the four rings to a scan: ring STLs (mm) and the derived SGP TOMLs, with a summary.
     Rings(RingsArgs),
     /// A run on the patient as a Rerun recording (.rrd): meshes, motion, plots, rendered frames.
-    Record(RecordArgs),
+    Record(Box<RecordArgs>),
     /// The interactive studio: the patient, the correction, the gains (feature `studio`).
     Studio(StudioArgs),
     /// The software rig: the whole machine at 1 kHz in real time over UDP (docs/protocol.md).

@@ -9,6 +9,7 @@
 pub mod course;
 pub mod db;
 pub mod files;
+pub mod live;
 mod schema;
 pub mod session;
 
@@ -457,6 +458,7 @@ impl Store {
             "files",
             "patient_files",
             "plans",
+            "live_sessions",
             "audit",
             "schema_migrations",
         ] {

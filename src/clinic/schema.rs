@@ -6,7 +6,7 @@
 use super::db::{DbError, Tx};
 
 /// The schema this build writes and reads: the last migration's version.
-pub const SCHEMA_VERSION: i64 = 3;
+pub const SCHEMA_VERSION: i64 = 4;
 
 /// (version, name, SQL), in order from 1.
 pub const MIGRATIONS: &[(i64, &str, &str)] = &[
@@ -121,6 +121,28 @@ pub const MIGRATIONS: &[(i64, &str, &str)] = &[
         UNIQUE (patient_id, report_sha256)
     );
     ALTER TABLE sessions ADD COLUMN plan_id BIGINT REFERENCES plans (id) ON DELETE SET NULL;",
+    ),
+    (
+        4,
+        "live sessions: filed running at their start, completed or interrupted",
+        "CREATE TABLE live_sessions (
+        id {id},
+        patient_id BIGINT NOT NULL REFERENCES patients (id) ON DELETE CASCADE,
+        log_dir TEXT NOT NULL UNIQUE,
+        machine TEXT,
+        plan_id BIGINT REFERENCES plans (id) ON DELETE SET NULL,
+        plan_session INTEGER CHECK (plan_session >= 1),
+        started_at TEXT NOT NULL,
+        host TEXT NOT NULL,
+        pid BIGINT NOT NULL,
+        heartbeat_unix_ms BIGINT NOT NULL,
+        state TEXT NOT NULL CHECK (state IN ('running', 'completed', 'interrupted')),
+        ended_at TEXT,
+        session_id BIGINT REFERENCES sessions (id) ON DELETE SET NULL,
+        note TEXT
+    );
+    CREATE INDEX live_sessions_by_state ON live_sessions (state);
+    CREATE INDEX live_sessions_by_patient ON live_sessions (patient_id, id);",
     ),
 ];
 

@@ -571,113 +571,8 @@ impl Store {
             .write()
             .map_err(sql("starting to file a session"))?;
         let patient = patient_id(&mut tx, code)?;
-        if let Some(plan) = plan {
-            let theirs = tx
-                .row(
-                    "SELECT 1 FROM plans WHERE id = $1 AND patient_id = $2",
-                    &[plan.into(), patient.into()],
-                )
-                .map_err(sql("looking the plan up"))?;
-            if theirs.is_none() {
-                return Err(ClinicError::Invalid {
-                    field: "plan",
-                    why: format!("{code} has no plan {plan} (scolio clinic plan list {code})"),
-                });
-            }
-        }
-        let filed = tx
-            .row(
-                "SELECT s.id, p.code FROM sessions s JOIN patients p ON p.id = s.patient_id \
-                 WHERE s.telemetry_sha256 = $1",
-                &[s.telemetry_sha256.as_str().into()],
-            )
-            .map_err(sql("looking the session up"))?;
-        if let Some(r) = filed {
-            return Err(ClinicError::Invalid {
-                field: "live session",
-                why: format!(
-                    "{}: filed already, as session {} of {} (its telemetry's SHA-256 {}); nothing was written",
-                    dir.display(),
-                    r.int(0).map_err(sql("reading a session"))?,
-                    r.text(1).map_err(sql("reading a session"))?,
-                    s.telemetry_sha256
-                ),
-            });
-        }
-        let hold = s.hold.as_ref();
-        let row = tx
-            .row(
-                "INSERT INTO sessions (patient_id, telemetry_sha256, plan_session, started_unix_ms, \
-                 ended_unix_ms, interrupted, duration_s, messages, cut_rows, log_dir, log_bytes, \
-                 recording, peak_pad_n, peak_pad, peak_actuator_n, peak_actuator, hold_t_s, \
-                 cobb_planned_deg, cobb_achieved_deg, fk_failures, imported_at, plan_id) VALUES \
-                 ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, \
-                 $18, $19, $20, {now}, $21) RETURNING id",
-                &[
-                    patient.into(),
-                    s.telemetry_sha256.as_str().into(),
-                    plan_session.into(),
-                    s.started_unix_ms.into(),
-                    s.ended_unix_ms.into(),
-                    s.interrupted().into(),
-                    s.duration_s.into(),
-                    (s.messages as i64).into(),
-                    (s.cut_rows as i64).into(),
-                    dir.display().to_string().into(),
-                    (s.bytes as i64).into(),
-                    recording_beside(&dir).into(),
-                    s.peak_pad_n.into(),
-                    (s.peak_pad as i64).into(),
-                    s.peak_actuator_n.into(),
-                    (s.peak_actuator as i64).into(),
-                    hold.map(|h| h.t_s).into(),
-                    hold.and_then(|h| h.cobb_planned_deg).into(),
-                    hold.and_then(|h| h.cobb_achieved_deg).into(),
-                    (s.fk_failures as i64).into(),
-                    plan.into(),
-                ],
-            )
-            .map_err(sql("filing a session"))?;
-        let id = row
-            .ok_or_else(|| ClinicError::Sql("filing a session", DbError::other("no id".into())))?
-            .int(0)
-            .map_err(sql("filing a session"))?;
-        for (k, ring) in RINGS.iter().enumerate() {
-            let est = &s.identified[k];
-            let shown = |v: &crate::model::pose::Vec6| -> [Option<f64>; 6] {
-                std::array::from_fn(|i| est.withheld[i].is_none().then_some(v[i]))
-            };
-            let withheld: [Option<&str>; 6] =
-                std::array::from_fn(|i| est.withheld[i].map(|w| w.reason()));
-            let excitation: [f64; 6] = std::array::from_fn(|i| est.excitation[i]);
-            tx.exec(
-                "INSERT INTO session_rings (session_id, ring, planned, achieved, stiffness, \
-                 damping, excitation, withheld) VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
-                &[
-                    id.into(),
-                    (*ring).into(),
-                    hold.map(|h| json(&h.planned[k])).into(),
-                    hold.map(|h| json(&h.achieved[k])).into(),
-                    json(&shown(&est.stiffness)).into(),
-                    json(&shown(&est.damping)).into(),
-                    json(&excitation).into(),
-                    json(&withheld).into(),
-                ],
-            )
-            .map_err(sql("filing a session's rings"))?;
-        }
-        for stop in &s.emergency_stops {
-            tx.exec(
-                "INSERT INTO session_stops (session_id, t_s, stopped_by, reason) VALUES ($1, $2, $3, $4)",
-                &[
-                    id.into(),
-                    stop.t_s.into(),
-                    stop.by.into(),
-                    stop.reason.map(i64::from).into(),
-                ],
-            )
-            .map_err(sql("filing a session's emergency stops"))?;
-        }
+        check_plan(&mut tx, code, patient, plan)?;
+        let id = file_summary(&mut tx, patient, &dir, &s, plan, plan_session)?;
         let detail = format!(
             "session {id} from {}: {} messages, {:.1} s{}",
             dir.display(),
@@ -724,6 +619,137 @@ impl Store {
             .collect::<Result<_, _>>()
             .map_err(sql("reading a session"))
     }
+}
+
+/// The plan `plan` (the store's number), where given, is the patient's.
+pub(super) fn check_plan(
+    tx: &mut Tx,
+    code: &str,
+    patient: i64,
+    plan: Option<i64>,
+) -> Result<(), ClinicError> {
+    if let Some(plan) = plan {
+        let theirs = tx
+            .row(
+                "SELECT 1 FROM plans WHERE id = $1 AND patient_id = $2",
+                &[plan.into(), patient.into()],
+            )
+            .map_err(sql("looking the plan up"))?;
+        if theirs.is_none() {
+            return Err(ClinicError::Invalid {
+                field: "plan",
+                why: format!("{code} has no plan {plan} (scolio clinic plan list {code})"),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// File the session `s` read from `dir` for the patient `patient` in the caller's transaction:
+/// the session row, its three rings and its emergency stops (no audit row, no commit). The
+/// same telemetry filed already (by its SHA-256) is refused.
+pub(super) fn file_summary(
+    tx: &mut Tx,
+    patient: i64,
+    dir: &Path,
+    s: &SessionSummary,
+    plan: Option<i64>,
+    plan_session: Option<i64>,
+) -> Result<i64, ClinicError> {
+    let filed = tx
+        .row(
+            "SELECT s.id, p.code FROM sessions s JOIN patients p ON p.id = s.patient_id \
+             WHERE s.telemetry_sha256 = $1",
+            &[s.telemetry_sha256.as_str().into()],
+        )
+        .map_err(sql("looking the session up"))?;
+    if let Some(r) = filed {
+        return Err(ClinicError::Invalid {
+            field: "live session",
+            why: format!(
+                "{}: filed already, as session {} of {} (its telemetry's SHA-256 {}); nothing was written",
+                dir.display(),
+                r.int(0).map_err(sql("reading a session"))?,
+                r.text(1).map_err(sql("reading a session"))?,
+                s.telemetry_sha256
+            ),
+        });
+    }
+    let hold = s.hold.as_ref();
+    let row = tx
+        .row(
+            "INSERT INTO sessions (patient_id, telemetry_sha256, plan_session, started_unix_ms, \
+             ended_unix_ms, interrupted, duration_s, messages, cut_rows, log_dir, log_bytes, \
+             recording, peak_pad_n, peak_pad, peak_actuator_n, peak_actuator, hold_t_s, \
+             cobb_planned_deg, cobb_achieved_deg, fk_failures, imported_at, plan_id) VALUES \
+             ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, \
+             $18, $19, $20, {now}, $21) RETURNING id",
+            &[
+                patient.into(),
+                s.telemetry_sha256.as_str().into(),
+                plan_session.into(),
+                s.started_unix_ms.into(),
+                s.ended_unix_ms.into(),
+                s.interrupted().into(),
+                s.duration_s.into(),
+                (s.messages as i64).into(),
+                (s.cut_rows as i64).into(),
+                dir.display().to_string().into(),
+                (s.bytes as i64).into(),
+                recording_beside(dir).into(),
+                s.peak_pad_n.into(),
+                (s.peak_pad as i64).into(),
+                s.peak_actuator_n.into(),
+                (s.peak_actuator as i64).into(),
+                hold.map(|h| h.t_s).into(),
+                hold.and_then(|h| h.cobb_planned_deg).into(),
+                hold.and_then(|h| h.cobb_achieved_deg).into(),
+                (s.fk_failures as i64).into(),
+                plan.into(),
+            ],
+        )
+        .map_err(sql("filing a session"))?;
+    let id = row
+        .ok_or_else(|| ClinicError::Sql("filing a session", DbError::other("no id".into())))?
+        .int(0)
+        .map_err(sql("filing a session"))?;
+    for (k, ring) in RINGS.iter().enumerate() {
+        let est = &s.identified[k];
+        let shown = |v: &crate::model::pose::Vec6| -> [Option<f64>; 6] {
+            std::array::from_fn(|i| est.withheld[i].is_none().then_some(v[i]))
+        };
+        let withheld: [Option<&str>; 6] =
+            std::array::from_fn(|i| est.withheld[i].map(|w| w.reason()));
+        let excitation: [f64; 6] = std::array::from_fn(|i| est.excitation[i]);
+        tx.exec(
+            "INSERT INTO session_rings (session_id, ring, planned, achieved, stiffness, \
+             damping, excitation, withheld) VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
+            &[
+                id.into(),
+                (*ring).into(),
+                hold.map(|h| json(&h.planned[k])).into(),
+                hold.map(|h| json(&h.achieved[k])).into(),
+                json(&shown(&est.stiffness)).into(),
+                json(&shown(&est.damping)).into(),
+                json(&excitation).into(),
+                json(&withheld).into(),
+            ],
+        )
+        .map_err(sql("filing a session's rings"))?;
+    }
+    for stop in &s.emergency_stops {
+        tx.exec(
+            "INSERT INTO session_stops (session_id, t_s, stopped_by, reason) VALUES ($1, $2, $3, $4)",
+            &[
+                id.into(),
+                stop.t_s.into(),
+                stop.by.into(),
+                stop.reason.map(i64::from).into(),
+            ],
+        )
+        .map_err(sql("filing a session's emergency stops"))?;
+    }
+    Ok(id)
 }
 
 fn session_in(tx: &mut Tx, r: &Row) -> Result<SessionRecord, DbError> {

@@ -225,6 +225,11 @@ impl StudioApp {
             None => LiveSession::connect(bind, rig, security, machine.clone(), wake),
         }?;
         self.disconnect_live();
+        if let Some(dir) = &log_dir {
+            let wake = self.waker();
+            let machine = self.study.run.machine.clone();
+            self.clinic.begin_live(dir, machine.as_deref(), wake);
+        }
         self.live.generation += 1;
         self.live.view = Some(LiveView {
             log_dir,
@@ -282,6 +287,14 @@ impl StudioApp {
         let Some(dir) = live.log_dir.take() else {
             return;
         };
+        // The plan session sent in it, where it delivers a plan of the store's.
+        let plan_session = self
+            .clinic
+            .plan
+            .and(self.plan_editor.sent.as_ref())
+            .map(|s| s.session as i64);
+        let wake = self.waker();
+        self.clinic.complete_live(plan_session, wake);
         self.top.message = match log_error {
             None => format!(
                 "live session saved to {} (telemetry.csv: every message; commands.csv)",

@@ -4,6 +4,7 @@
 //! thread; the window keeps drawing the last good run until the new one arrives.
 
 mod central;
+pub mod clinic;
 pub mod file_dialog;
 mod gains;
 pub mod live;
@@ -173,6 +174,8 @@ pub struct StudioApp {
     pub dialogs: file_dialog::FileDialogs,
     /// A sweep's table, its plots, and the run a click opens.
     pub sweeps: sweeps::SweepView,
+    /// The clinic store, its patient picked, their course; the live session filed in it.
+    pub clinic: clinic::ClinicPanel,
 }
 
 /// The run shown: the plots', the 3D view's and the safety panel's.
@@ -335,10 +338,63 @@ impl StudioApp {
             live: live::LivePanel::default(),
             sweeps: sweeps::SweepView::default(),
             dialogs: Default::default(),
+            clinic: clinic::ClinicPanel::default(),
         };
         app.load_patient();
         app.rerun();
+        app.open_study_clinic();
         app
+    }
+
+    /// Something for a background thread to wake the window with.
+    pub fn waker(&self) -> impl Fn() + Send + Clone + 'static {
+        let ctx = self.ctx.clone();
+        move || ctx.request_repaint()
+    }
+
+    /// The study's `[clinic]`: its store opened where it names one or a patient, and that
+    /// patient picked once the store answers.
+    pub fn open_study_clinic(&mut self) {
+        let c = &self.study.clinic;
+        self.clinic.db = c.db().to_string();
+        if let Some(user) = &c.user {
+            self.clinic.user = user.clone();
+        }
+        self.clinic.picked = c.patient.clone();
+        if c.db.is_some() || c.patient.is_some() {
+            let wake = self.waker();
+            self.clinic.open(wake);
+        }
+    }
+
+    /// The clinic store's answers: a patient's files picked become the study's patient.
+    pub fn pump_clinic(&mut self) {
+        let events = self.clinic.poll(self.waker());
+        self.clinic_events(events);
+    }
+
+    /// Wait until the clinic store answered everything asked of it (a test's, the exit's).
+    pub fn wait_for_clinic(&mut self, timeout: std::time::Duration) -> bool {
+        let events = self.clinic.wait(timeout, self.waker());
+        self.clinic_events(events);
+        self.clinic.pending == 0
+    }
+
+    fn clinic_events(&mut self, events: Vec<clinic::ClinicEvent>) {
+        for e in events {
+            match e {
+                clinic::ClinicEvent::PatientFiles { scan, landmarks } => {
+                    self.study.clinic.patient = self.clinic.picked.clone();
+                    self.study.clinic.db = Some(self.clinic.db.trim().to_string());
+                    self.plan_editor.file.landmarks = landmarks.clone();
+                    self.plan_editor.file.scan = Some(scan.clone());
+                    self.study.patient.scan = scan;
+                    self.study.patient.landmarks = landmarks;
+                    self.load_patient();
+                    self.rerun();
+                }
+            }
+        }
     }
 
     /// (Re)load the study's patient: scan, landmarks, rings, derived SGPs.
@@ -528,6 +584,7 @@ impl StudioApp {
         self.poll();
         self.plan_editor.poll();
         self.pump_live();
+        self.pump_clinic();
         let connected = self
             .live
             .view
@@ -601,6 +658,7 @@ impl StudioApp {
                 self.open_sweep_run(row);
             }
         }
+        self.clinic.course_window(ui.ctx());
         self.screenshot_mode(ui.ctx());
     }
 
@@ -744,6 +802,11 @@ impl StudioApp {
     }
 
     fn source_panel(&mut self, ui: &mut egui::Ui) {
+        let wake = self.waker();
+        egui::CollapsingHeader::new("Clinic")
+            .default_open(true)
+            .show(ui, |ui| self.clinic.ui(ui, wake));
+        ui.separator();
         ui.heading("Source");
         let before = self.live.source;
         ui.horizontal(|ui| {
@@ -928,6 +991,11 @@ impl eframe::App for StudioApp {
         {
             self.disconnect_live();
             eprintln!("{}", self.top.message);
+        }
+        // The live session's filing (its log read and filed) finishes before the window goes.
+        if self.clinic.pending > 0 {
+            self.wait_for_clinic(std::time::Duration::from_secs(120));
+            eprintln!("{}", self.clinic.message);
         }
     }
 }
