@@ -1133,8 +1133,8 @@ fn every_path_field_has_a_file_dialog_beside_it() {
     h.run();
     let browse = h.query_all_by_label("Browse").count();
     assert_eq!(
-        browse, 6,
-        "study, trajectory, torso file, scan, landmarks, plan"
+        browse, 7,
+        "study, clinic store, trajectory, torso file, scan, landmarks, plan"
     );
     h.get_by_label("Save as");
 }
@@ -1201,8 +1201,8 @@ fn the_clinic_patient_is_picked_from_the_store_and_a_live_session_is_filed_runni
     app.live.save_dir = Some(dir.join("live-sessions"));
     let mut h = harness(app);
     h.run();
-    h.get_by_label("Course").click();
-    h.run();
+    // A study of a patient opens on their course.
+    assert!(h.state().clinic.course_open);
     h.get_by_label_contains("P-3: born 2011");
     // Closed again: the window lies over the source panel.
     h.get_by_label("Course").click();

@@ -531,17 +531,29 @@ impl ClinicPanel {
         events
     }
 
-    /// The source panel's section: the store, its patients.
-    pub fn ui(&mut self, ui: &mut egui::Ui, wake: impl Fn() + Send + Clone + 'static) {
+    /// The source panel's section: the store (typed, or a SQLite file from the dialog), its
+    /// patients.
+    pub fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        dialogs: &mut super::file_dialog::FileDialogs,
+        wake: impl Fn() + Send + Clone + 'static,
+    ) {
+        let field = super::file_dialog::PathField::ClinicStore;
         ui.horizontal(|ui| {
             let l = ui.label("store");
             ui.add(
                 egui::TextEdit::singleline(&mut self.db)
                     .hint_text("clinic.sqlite or postgres://...")
-                    .desired_width(170.0),
+                    .desired_width(120.0),
             )
             .labelled_by(l.id);
-            if ui.button("Open store").clicked() {
+            dialogs.button(ui, field);
+            let chosen = dialogs.take_for(field);
+            if let Some(p) = &chosen {
+                self.db = p.display().to_string();
+            }
+            if ui.button("Open store").clicked() || chosen.is_some() {
                 self.open(wake.clone());
             }
         });
@@ -680,35 +692,47 @@ impl ClinicPanel {
         };
         ui.label(title);
         let figure = self.figure;
+        // Per ring: (planned, achieved) over the sessions.
+        let series: Vec<(Series, Series)> = (0..RINGS.len())
+            .map(|k| {
+                let (mut planned, mut achieved) = (Vec::new(), Vec::new());
+                for (n, s) in c.report.sessions.iter().enumerate() {
+                    let Some(r) = s.record.rings.get(k) else {
+                        continue;
+                    };
+                    let x = (n + 1) as f64;
+                    match figure {
+                        RingFigure::Pose(i) => {
+                            if let Some(v) = r.planned {
+                                planned.push([x, v[i]]);
+                            }
+                            if let Some(v) = r.achieved {
+                                achieved.push([x, v[i]]);
+                            }
+                        }
+                        RingFigure::Stiffness(i) => {
+                            if let Some(v) = r.stiffness[i] {
+                                achieved.push([x, v]);
+                            }
+                        }
+                    }
+                }
+                (planned, achieved)
+            })
+            .collect();
+        let ys: Vec<f64> = series
+            .iter()
+            .flat_map(|(p, a)| p.iter().chain(a).map(|v| v[1]))
+            .collect();
         egui_plot::Plot::new(("course rings", format!("{figure:?}")))
             .height(220.0)
+            .include_y(headroom(&ys))
             .legend(egui_plot::Legend::default())
             .x_axis_label("session")
             .y_axis_label(unit)
             .show(ui, |plot| {
                 for (k, ring) in RINGS.iter().enumerate() {
-                    let (mut planned, mut achieved) = (Vec::new(), Vec::new());
-                    for (n, s) in c.report.sessions.iter().enumerate() {
-                        let Some(r) = s.record.rings.get(k) else {
-                            continue;
-                        };
-                        let x = (n + 1) as f64;
-                        match figure {
-                            RingFigure::Pose(i) => {
-                                if let Some(v) = r.planned {
-                                    planned.push([x, v[i]]);
-                                }
-                                if let Some(v) = r.achieved {
-                                    achieved.push([x, v[i]]);
-                                }
-                            }
-                            RingFigure::Stiffness(i) => {
-                                if let Some(v) = r.stiffness[i] {
-                                    achieved.push([x, v]);
-                                }
-                            }
-                        }
-                    }
+                    let (planned, achieved) = series[k].clone();
                     let color = RING_COLORS[k];
                     if !planned.is_empty() {
                         plot.line(
@@ -736,11 +760,28 @@ impl ClinicPanel {
     }
 }
 
+/// A figure's points, (x, y).
+type Series = Vec<[f64; 2]>;
+
 const RING_COLORS: [egui::Color32; 3] = [
     egui::Color32::from_rgb(230, 120, 60),
     egui::Color32::from_rgb(90, 170, 90),
     egui::Color32::from_rgb(80, 140, 230),
 ];
+
+/// A y value above `ys` that leaves the plot's top for its legend (the top right corner), so
+/// that no point is drawn under it.
+fn headroom(ys: &[f64]) -> f64 {
+    let (lo, hi) = ys
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &y| {
+            (lo.min(y), hi.max(y))
+        });
+    if !lo.is_finite() {
+        return 0.0;
+    }
+    hi + 0.8 * (hi - lo).max(0.1 * hi.abs()).max(1.0)
+}
 
 fn plan_text(p: &PlanRecord) -> String {
     format!("plan {}: {} ({})", p.id, p.name, p.verdict())
@@ -831,8 +872,10 @@ fn cobb_plot(ui: &mut egui::Ui, c: &Course) {
             Some([p.day, s.record.cobb_planned_deg?])
         })
         .collect();
+    let all: Vec<f64> = points.iter().map(|p| p.cobb_deg).collect();
     egui_plot::Plot::new("course cobb")
         .height(250.0)
+        .include_y(headroom(&all))
         .legend(egui_plot::Legend::default())
         .x_axis_label("day")
         .y_axis_label("deg")

@@ -22,6 +22,8 @@ pub enum PathField {
     Plan,
     /// A sweep's Parquet table.
     SweepTable,
+    /// The clinic store's SQLite file (a PostgreSQL store is typed as its URL).
+    ClinicStore,
 }
 
 impl PathField {
@@ -35,6 +37,7 @@ impl PathField {
             Self::Landmarks => ("landmarks", &["json"]),
             Self::Plan => ("plan", &["toml"]),
             Self::SweepTable => ("sweep table", &["parquet"]),
+            Self::ClinicStore => ("clinic store (SQLite)", &["sqlite", "db"]),
         }
     }
 
@@ -48,6 +51,7 @@ impl PathField {
             Self::Landmarks => "The patient's landmarks",
             Self::Plan => "A treatment plan",
             Self::SweepTable => "A sweep's table",
+            Self::ClinicStore => "The clinic store (a SQLite file)",
         }
     }
 }

@@ -361,6 +361,8 @@ impl StudioApp {
             self.clinic.user = user.clone();
         }
         self.clinic.picked = c.patient.clone();
+        // A study of a patient opens on their course.
+        self.clinic.course_open = c.patient.is_some();
         if c.db.is_some() || c.patient.is_some() {
             let wake = self.waker();
             self.clinic.open(wake);
@@ -805,7 +807,7 @@ impl StudioApp {
         let wake = self.waker();
         egui::CollapsingHeader::new("Clinic")
             .default_open(true)
-            .show(ui, |ui| self.clinic.ui(ui, wake));
+            .show(ui, |ui| self.clinic.ui(ui, &mut self.dialogs, wake));
         ui.separator();
         ui.heading("Source");
         let before = self.live.source;
