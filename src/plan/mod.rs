@@ -6,6 +6,7 @@
 //! load; the check (`check`) runs every session through the machine, its inverse dynamics and its
 //! closed loop, against every limit. No I/O here but in `file` (the plan file) and `report`.
 
+pub mod adapt;
 pub mod check;
 pub mod delivery;
 pub mod file;
