@@ -134,6 +134,7 @@ on_both_back_ends!(
     a_plan_is_attached_only_to_the_patient_whose_scan_it_was_checked_on,
     a_live_session_is_filed_running_at_its_start_and_completed_at_its_end,
     a_recorder_killed_mid_session_leaves_it_interrupted_with_its_log_filed,
+    the_torso_is_revised_from_each_session_that_identified_it,
 );
 
 fn patient(code: &str) -> Patient {
@@ -1115,29 +1116,20 @@ fn a_plan_is_attached_only_to_the_patient_whose_scan_it_was_checked_on(backend: 
     assert_eq!(db.count("plans"), 0);
 }
 
-/// A session that moves: the software rig logged in this process (`SessionLog`, as a live
-/// session writes it) with a set-point 5 mm to the patient's left on every SGP in 2 s, then
-/// held to 6 s. Its summary finds the hold after the move, the planned T11 ring 5 mm from its
-/// rest as the set-point put it (the first SGP carries T11 alone), and the rings achieved within
-/// 2 mm of planned: the rig's MRAIC holds its targets under the torso's load. (The session
-/// recorded through `record --source` above holds at rest: its run's targets end where they
-/// start.)
-#[test]
-fn the_hold_of_a_moving_session_is_where_its_set_point_put_the_rings() {
+/// A session of the software rig run in this process, faster than real time, logged into `dir`
+/// as the studio logs one: one set-point (MRAIC, every SGP to `offset` from rest in 2 s; the
+/// rings' probe where `probe`), heartbeats every 10 ms, `ticks` ms of telemetry.
+fn in_process_session(dir: &std::path::Path, seed: u64, offset: [f32; 6], probe: bool, ticks: u32) {
     use scolio_studio::rig::emulator::RigSim;
-    use scolio_studio::rig::envelope::RigMachine;
     use scolio_studio::rig::protocol::{ControllerId, Message, Payload, SetPoint, Target};
     use scolio_studio::rig::session_log::SessionLog;
     use std::time::{Duration, Instant};
-    let dir = std::env::temp_dir().join(format!("scolio-clinic-{}-moving", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let machine = RigMachine::shipped();
-    let mut rig = RigSim::new(3);
+    let mut rig = RigSim::new(seed);
     let started = Instant::now();
-    let mut log = SessionLog::create(&dir, started).unwrap();
+    let mut log = SessionLog::create(dir, started).unwrap();
     let targets: [Target; 3] = [Target {
         // A set-point is an offset from rest (docs/protocol.md "Set-point").
-        pose: [0.0, 0.005, 0.0, 0.0, 0.0, 0.0],
+        pose: offset,
         duration_s: 2.0,
     }; 3];
     let mut sequence = 0;
@@ -1155,11 +1147,11 @@ fn the_hold_of_a_moving_session_is_where_its_set_point_put_the_rings() {
         enable: true,
         controller: ControllerId::Mraic,
         targets,
-        probe: false,
+        probe,
         coupled: false,
     };
     send(&mut rig, &mut log, started, Payload::SetPoint(set_point));
-    for i in 0..6000u32 {
+    for i in 0..ticks {
         let at = started + Duration::from_millis(i.into());
         if i % 10 == 0 {
             send(&mut rig, &mut log, at, Payload::Heartbeat);
@@ -1168,6 +1160,22 @@ fn the_hold_of_a_moving_session_is_where_its_set_point_put_the_rings() {
         log.telemetry(at, i, u64::from(i) * 1000, &t).unwrap();
     }
     drop(log);
+}
+
+/// A session that moves: the software rig logged in this process (`SessionLog`, as a live
+/// session writes it) with a set-point 5 mm to the patient's left on every SGP in 2 s, then
+/// held to 6 s. Its summary finds the hold after the move, the planned T11 ring 5 mm from its
+/// rest as the set-point put it (the first SGP carries T11 alone), and the rings achieved within
+/// 2 mm of planned: the rig's MRAIC holds its targets under the torso's load. (The session
+/// recorded through `record --source` above holds at rest: its run's targets end where they
+/// start.)
+#[test]
+fn the_hold_of_a_moving_session_is_where_its_set_point_put_the_rings() {
+    use scolio_studio::rig::envelope::RigMachine;
+    let dir = std::env::temp_dir().join(format!("scolio-clinic-{}-moving", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let machine = RigMachine::shipped();
+    in_process_session(&dir, 3, [0.0, 0.005, 0.0, 0.0, 0.0, 0.0], false, 6000);
     let s = scolio_studio::clinic::session::summarize(&dir, machine.clone()).unwrap();
     assert!(!s.interrupted());
     let hold = s.hold.expect("the rings held after the move");
@@ -1390,4 +1398,71 @@ fn unix_ms_now() -> i64 {
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
         .as_millis() as i64
+}
+
+/// The patient's torso learnt from their sessions (docs/clinic.md "Torso revisions"): a session
+/// without the probe identifies nothing and is not used, saying why; a probed one (the software
+/// rig in this process, its torso the shipped one) is a revision, kept with its session, whose
+/// belief holds the truth (every scale 1) within 3 of its own sd and is narrower than the prior
+/// where the data tell (the spine). A second update finds nothing new; revisions of one
+/// machine are not continued on another. Without the probe the session identifies nothing
+/// and no revision is made (the first session here shows it).
+fn the_torso_is_revised_from_each_session_that_identified_it(backend: Backend) {
+    use scolio_studio::plan::adapt::{AdaptSettings, TorsoBelief};
+    let db = Db::new(backend, "torso_rev");
+    file_patient(&db, "P-9");
+    let flat = session_copy(&db, "flat");
+    assert!(import(&db, "P-9", &flat).status.success());
+    let probed = db.dir.join("probed");
+    in_process_session(&probed, 4, [0.0; 6], true, 6000);
+    assert!(import(&db, "P-9", &probed).status.success());
+    let out = db.scolio(&["--user", "dr-t", "course", "update", "P-9"]);
+    assert!(out.status.success(), "{out:?}");
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 2, "{text}");
+    assert!(
+        lines[0].contains("not used") && lines[0].contains("nothing identified"),
+        "{text}"
+    );
+    assert!(lines[1].contains("revision 1\t1 sessions"), "{text}");
+    let mut store = db.open("t");
+    let sessions = store.sessions("P-9").unwrap();
+    let revs = store.torso_revisions("P-9").unwrap();
+    assert_eq!(revs.len(), 1);
+    assert_eq!(revs[0].session_id, Some(sessions[1].id));
+    assert_eq!(revs[0].machine, "shipped");
+    let prior = TorsoBelief::prior(&AdaptSettings::default());
+    for i in 0..4 {
+        let z = revs[0].belief.mean[i] / revs[0].belief.sd(i);
+        assert!(z.abs() < 3.0, "scale {i}: {:?}", revs[0]);
+    }
+    assert!(revs[0].belief.sd(3) < 0.5 * prior.sd(3), "{:?}", revs[0]);
+    assert!(revs[0].note.contains("after session"), "{}", revs[0].note);
+    let audit = store.audit_trail(Some("P-9")).unwrap();
+    assert!(
+        audit
+            .iter()
+            .any(|a| a.entity == "torso_revisions" && a.user == "dr-t"),
+        "{audit:?}"
+    );
+    // Nothing new.
+    let again = db.scolio(&["course", "update", "P-9"]);
+    assert!(again.status.success());
+    assert!(String::from_utf8(again.stdout).unwrap().is_empty());
+    assert_eq!(store.torso_revisions("P-9").unwrap().len(), 1);
+    // Another machine's torso is not the one these scales are of.
+    let other = db.scolio(&[
+        "course",
+        "update",
+        "P-9",
+        "--machine",
+        repo("assets/exoskeleton/machine.toml").to_str().unwrap(),
+    ]);
+    assert!(!other.status.success());
+    assert!(
+        String::from_utf8(other.stderr)
+            .unwrap()
+            .contains("revisions are of machine shipped"),
+    );
 }

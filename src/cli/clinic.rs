@@ -160,6 +160,16 @@ pub enum CourseCommand {
         #[arg(long)]
         out_dir: PathBuf,
     },
+    /// Update the patient's torso from their sessions filed since the last revision
+    /// (docs/clinic.md "Torso revisions"): one revision per session that teaches something,
+    /// each kept with the session it came from; a session that does not is said, with why.
+    Update {
+        code: String,
+        /// The machine file the sessions ran on (its torso is the plan's) [default: the
+        /// shipped machine].
+        #[arg(long)]
+        machine: Option<PathBuf>,
+    },
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -204,6 +214,7 @@ fn patient_json(store: &mut Store, code: &str) -> Result<String, String> {
         "radiographs": store.radiographs(code).map_err(|e| e.to_string())?,
         "sessions": store.sessions(code).map_err(|e| e.to_string())?,
         "live_sessions": store.live_sessions(code).map_err(|e| e.to_string())?,
+        "torso_revisions": store.torso_revisions(code).map_err(|e| e.to_string())?,
         "plans": store.plans(code).map_err(|e| e.to_string())?,
         "files": store.files(code).map_err(|e| e.to_string())?,
     });
@@ -325,6 +336,43 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
                 }
             }
         },
+        ClinicCommand::Course {
+            command: CourseCommand::Update { code, machine },
+        } => {
+            use crate::clinic::torso::SessionOutcome;
+            let (rig, name) = match machine {
+                Some(path) => {
+                    let sha = crate::io::hash::sha256_file(path)?;
+                    (crate::rig::envelope::RigMachine::load(path)?, sha)
+                }
+                None => (
+                    crate::rig::envelope::RigMachine::shipped(),
+                    "shipped".into(),
+                ),
+            };
+            let settings = crate::plan::adapt::AdaptSettings::default();
+            let outcomes = store
+                .course_update(code, &rig, &name, &settings)
+                .map_err(e)?;
+            if outcomes.is_empty() {
+                eprintln!("{code}: no session filed since the last torso revision");
+            }
+            for o in &outcomes {
+                match o {
+                    SessionOutcome::Revised(r) => println!(
+                        "session {}\trevision {}\t{} sessions\t{}\t{}",
+                        r.session_id.map_or("-".into(), |s| s.to_string()),
+                        r.revision,
+                        r.sessions_used,
+                        r.scales_text(),
+                        r.note
+                    ),
+                    SessionOutcome::NotUsed { session, why } => {
+                        println!("session {session}\tnot used\t{why}")
+                    }
+                }
+            }
+        }
         ClinicCommand::Course {
             command: CourseCommand::Report { code, out_dir },
         } => {

@@ -12,6 +12,7 @@ pub mod files;
 pub mod live;
 mod schema;
 pub mod session;
+pub mod torso;
 
 use db::{Conn, DbError, DbErrorKind, Tx, Value};
 use std::fmt;
@@ -459,6 +460,7 @@ impl Store {
             "patient_files",
             "plans",
             "live_sessions",
+            "torso_revisions",
             "audit",
             "schema_migrations",
         ] {

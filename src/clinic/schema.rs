@@ -6,7 +6,7 @@
 use super::db::{DbError, Tx};
 
 /// The schema this build writes and reads: the last migration's version.
-pub const SCHEMA_VERSION: i64 = 4;
+pub const SCHEMA_VERSION: i64 = 5;
 
 /// (version, name, SQL), in order from 1.
 pub const MIGRATIONS: &[(i64, &str, &str)] = &[
@@ -143,6 +143,24 @@ pub const MIGRATIONS: &[(i64, &str, &str)] = &[
     );
     CREATE INDEX live_sessions_by_state ON live_sessions (state);
     CREATE INDEX live_sessions_by_patient ON live_sessions (patient_id, id);",
+    ),
+    (
+        5,
+        "torso revisions: the patient's torso learnt from their sessions",
+        "CREATE TABLE torso_revisions (
+        id {id},
+        patient_id BIGINT NOT NULL REFERENCES patients (id) ON DELETE CASCADE,
+        revision INTEGER NOT NULL CHECK (revision >= 1),
+        session_id BIGINT REFERENCES sessions (id) ON DELETE SET NULL,
+        sessions_used INTEGER NOT NULL CHECK (sessions_used >= 1),
+        machine TEXT NOT NULL,
+        log_scales TEXT NOT NULL,
+        covariance TEXT NOT NULL,
+        settings TEXT NOT NULL,
+        note TEXT NOT NULL,
+        created_at TEXT NOT NULL,
+        UNIQUE (patient_id, revision)
+    );",
     ),
 ];
 
