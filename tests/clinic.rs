@@ -1446,6 +1446,25 @@ fn the_torso_is_revised_from_each_session_that_identified_it(backend: Backend) {
             .any(|a| a.entity == "torso_revisions" && a.user == "dr-t"),
         "{audit:?}"
     );
+    // The course report shows the revision and its reason.
+    let out_dir = db.dir.join("course");
+    let r = db.scolio(&[
+        "course",
+        "report",
+        "P-9",
+        "--out-dir",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{r:?}");
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("report.json")).unwrap()).unwrap();
+    let revisions = json["torso_revisions"].as_array().unwrap();
+    assert_eq!(revisions.len(), 1);
+    assert_eq!(revisions[0]["session_id"], sessions[1].id);
+    assert_eq!(revisions[0]["belief"]["mean"].as_array().unwrap().len(), 4);
+    let html = std::fs::read_to_string(out_dir.join("report.html")).unwrap();
+    assert!(html.contains("The torso learnt from the sessions"));
+    assert!(html.contains(&format!("after session {}", sessions[1].id)));
     // Nothing new.
     let again = db.scolio(&["course", "update", "P-9"]);
     assert!(again.status.success());

@@ -1204,6 +1204,8 @@ fn the_clinic_patient_is_picked_from_the_store_and_a_live_session_is_filed_runni
     // A study of a patient opens on their course.
     assert!(h.state().clinic.course_open);
     h.get_by_label_contains("P-3: born 2011");
+    // No session has taught the torso anything yet: the plan's torso stands, and says so.
+    h.get_by_label_contains("no revision yet");
     // Closed again: the window lies over the source panel.
     h.get_by_label("Course").click();
     h.run();

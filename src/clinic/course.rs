@@ -41,6 +41,9 @@ pub struct CourseReport {
     pub radiographs: Vec<Radiograph>,
     /// Estimates and measurements together, in time order.
     pub cobb_over_time: Vec<CobbPoint>,
+    /// The patient's torso learnt from the sessions, each revision with its session and reason
+    /// (`course update`), oldest first.
+    pub torso_revisions: Vec<super::torso::TorsoRevision>,
 }
 
 /// UTC, RFC 3339 with milliseconds, of a time in ms since 1970.
@@ -112,11 +115,13 @@ impl Store {
                 p
             })
             .collect();
+        let torso_revisions = self.torso_revisions(code)?;
         Ok(CourseReport {
             patient,
             sessions,
             radiographs,
             cobb_over_time,
+            torso_revisions,
         })
     }
 }
@@ -222,7 +227,43 @@ radiographs are the measurements.</p>",
             );
         }
     }
-    h += "</table><h2>Radiographs</h2><table><tr><th>date</th><th>Cobb (deg)</th><th>measured by</th></tr>";
+    h += "</table><h2>The torso learnt from the sessions</h2>\
+          <p>Each revision is the belief on the patient's torso given every session used up to it \
+          (<code>scolio clinic course update</code>): a scale on the plan's torso for the tissue \
+          under each ring's pads and for the spine, with its relative standard deviation.</p>";
+    if r.torso_revisions.is_empty() {
+        h += "<p>No revision yet: the plan's torso stands.</p>";
+    } else {
+        h += "<table><tr><th>revision</th><th>session</th><th>sessions used</th>";
+        for name in crate::plan::adapt::SCALE_NAMES {
+            let _ = write!(h, "<th>{name}</th>");
+        }
+        h += "<th>reason</th></tr>";
+        for v in &r.torso_revisions {
+            let _ = write!(
+                h,
+                "<tr><td>{}</td><td>{}</td><td>{}</td>",
+                v.revision,
+                v.session_id.map_or("&ndash;".into(), |s| s.to_string()),
+                v.sessions_used
+            );
+            for i in 0..crate::plan::adapt::SCALES {
+                let _ = write!(
+                    h,
+                    "<td>&times;{:.3} &plusmn; {:.0} %</td>",
+                    v.belief.scale(i),
+                    v.belief.sd(i) * 100.0
+                );
+            }
+            let _ = write!(
+                h,
+                "<td style=\"text-align:left\">{}</td></tr>",
+                esc(&v.note)
+            );
+        }
+        h += "</table>";
+    }
+    h += "<h2>Radiographs</h2><table><tr><th>date</th><th>Cobb (deg)</th><th>measured by</th></tr>";
     for x in &r.radiographs {
         let _ = write!(
             h,

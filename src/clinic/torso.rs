@@ -283,20 +283,23 @@ impl Store {
     }
 }
 
-/// The revision's reason in words: the scale that moved most, and the session's axis (of its
-/// `own` measurements, the last of those used) that the model predicted worst before it.
+/// The revision's reason in words: the scale furthest from the plan's torso (and how far the
+/// session moved it), and the session's axis (of its `own` measurements, the last of those
+/// used) that the plan's torso predicted worst.
 fn change_note(before: &TorsoBelief, u: &adapt::Update, session: i64, own: usize) -> String {
     let after = &u.belief;
     let (i, _) = (0..SCALES)
-        .map(|i| (i, (after.mean[i] - before.mean[i]).abs()))
+        .map(|i| (i, after.mean[i].abs()))
         .fold((0, -1.0), |a, b| if b.1 > a.1 { b } else { a });
+    let moved = (after.scale(i) / before.scale(i) - 1.0) * 100.0;
     let pct = (after.scale(i) - 1.0) * 100.0;
     let mut note = format!(
-        "{} {:.0} % {} than planned (sd {:.0} %) after session {session}",
+        "{} {:.0} % {} than planned (sd {:.0} %) after session {session}, which moved it {:+.1} %",
         SCALE_NAMES[i],
         pct.abs(),
         if pct >= 0.0 { "stiffer" } else { "softer" },
         after.sd(i) * 100.0,
+        moved
     );
     let first = u.used.len().saturating_sub(own);
     let worst = u.used[first..]

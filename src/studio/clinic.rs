@@ -610,11 +610,15 @@ impl ClinicPanel {
         egui::Window::new(title)
             .id(egui::Id::unique("clinic course"))
             .open(&mut open)
-            .default_size([760.0, 560.0])
+            .default_size([960.0, 600.0])
             // Over the 3D view, beside the source panel (which holds its toggle).
             .default_pos([330.0, 60.0])
             .show(ctx, |ui| match self.course.clone() {
-                Some(c) => self.course_ui(ui, &c),
+                Some(c) => {
+                    egui::ScrollArea::vertical()
+                        .id_salt("course window")
+                        .show(ui, |ui| self.course_ui(ui, &c));
+                }
                 None => {
                     ui.label("reading the course from the store...");
                 }
@@ -657,10 +661,14 @@ impl ClinicPanel {
             .max_height(170.0)
             .show(ui, |ui| sessions_grid(ui, c));
         ui.separator();
-        ui.columns(2, |cols| {
+        ui.columns(3, |cols| {
             cobb_plot(&mut cols[0], c);
             self.ring_plot(&mut cols[1], c);
+            torso_plot(&mut cols[2], c);
         });
+        for r in &c.report.torso_revisions {
+            ui.small(format!("torso revision {}: {}", r.revision, r.note));
+        }
     }
 
     fn ring_plot(&mut self, ui: &mut egui::Ui, c: &Course) {
@@ -758,6 +766,59 @@ impl ClinicPanel {
                 }
             });
     }
+}
+
+/// The patient's torso learnt over the sessions (`clinic course update`): each scale of the
+/// plan's torso at each revision, its mean with a bar of one sd either side, and the revisions'
+/// reasons.
+fn torso_plot(ui: &mut egui::Ui, c: &Course) {
+    use crate::plan::adapt::{SCALE_NAMES, SCALES};
+    let revisions = &c.report.torso_revisions;
+    if revisions.is_empty() {
+        ui.label("torso: no revision yet, the plan's torso stands (scolio clinic course update)");
+        return;
+    }
+    ui.label("the torso learnt: each scale on the plan's torso, +- 1 sd");
+    // A revision's x: the number of the session it came from in the course's order.
+    let x_of = |r: &crate::clinic::torso::TorsoRevision| {
+        r.session_id
+            .and_then(|id| c.report.sessions.iter().position(|s| s.record.id == id))
+            .map_or(r.revision as f64, |n| (n + 1) as f64)
+    };
+    const COLORS: [egui::Color32; SCALES] = [
+        RING_COLORS[0],
+        RING_COLORS[1],
+        RING_COLORS[2],
+        egui::Color32::from_rgb(200, 200, 200),
+    ];
+    egui_plot::Plot::new("course torso")
+        .height(250.0)
+        .legend(egui_plot::Legend::default())
+        .x_axis_label("session")
+        .y_axis_label("scale")
+        .include_y(1.0)
+        .show(ui, |plot| {
+            for (i, name) in SCALE_NAMES.iter().enumerate() {
+                let means: Series = revisions
+                    .iter()
+                    .map(|r| [x_of(r), r.belief.scale(i)])
+                    .collect();
+                for r in revisions {
+                    let (m, sd) = (r.belief.mean[i], r.belief.sd(i));
+                    let x = x_of(r);
+                    plot.line(
+                        egui_plot::Line::new(*name, vec![[x, (m - sd).exp()], [x, (m + sd).exp()]])
+                            .color(COLORS[i]),
+                    );
+                }
+                plot.line(egui_plot::Line::new(*name, means.clone()).color(COLORS[i]));
+                plot.points(
+                    egui_plot::Points::new(*name, means)
+                        .color(COLORS[i])
+                        .radius(3.0),
+                );
+            }
+        });
 }
 
 /// A figure's points, (x, y).
