@@ -1439,6 +1439,13 @@ fn the_torso_is_revised_from_each_session_that_identified_it(backend: Backend) {
     }
     assert!(revs[0].belief.sd(3) < 0.5 * prior.sd(3), "{:?}", revs[0]);
     assert!(revs[0].note.contains("after session"), "{}", revs[0].note);
+    // The learnt torso's vertebrae at the session's hold: the rig's torso is the plan's, so
+    // within a degree of the plan's torso's estimate (the scales are 1 within their sd).
+    let (p, a) = (
+        revs[0].cobb_predicted_deg.expect("the probed session held"),
+        sessions[1].cobb_achieved_deg.unwrap(),
+    );
+    assert!((p - a).abs() < 1.0, "{p} against {a}");
     let audit = store.audit_trail(Some("P-9")).unwrap();
     assert!(
         audit

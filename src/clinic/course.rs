@@ -238,7 +238,7 @@ radiographs are the measurements.</p>",
         for name in crate::plan::adapt::SCALE_NAMES {
             let _ = write!(h, "<th>{name}</th>");
         }
-        h += "<th>reason</th></tr>";
+        h += "<th>Cobb at its hold, learnt torso (deg)</th><th>reason</th></tr>";
         for v in &r.torso_revisions {
             let _ = write!(
                 h,
@@ -257,7 +257,8 @@ radiographs are the measurements.</p>",
             }
             let _ = write!(
                 h,
-                "<td style=\"text-align:left\">{}</td></tr>",
+                "<td>{}</td><td style=\"text-align:left\">{}</td></tr>",
+                opt(v.cobb_predicted_deg, 1),
                 esc(&v.note)
             );
         }

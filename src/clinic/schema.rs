@@ -158,6 +158,7 @@ pub const MIGRATIONS: &[(i64, &str, &str)] = &[
         covariance TEXT NOT NULL,
         settings TEXT NOT NULL,
         note TEXT NOT NULL,
+        cobb_predicted_deg {real},
         created_at TEXT NOT NULL,
         UNIQUE (patient_id, revision)
     );",

@@ -27,6 +27,10 @@ pub struct TorsoRevision {
     pub belief: TorsoBelief,
     /// What changed, in words.
     pub note: String,
+    /// The vertebrae's major Cobb angle (deg) at the session's hold with the rings as achieved,
+    /// on this revision's torso: the learnt torso's estimate of the spine (the session's own
+    /// `cobb_achieved_deg` is the plan's torso's). `None` without a hold or an equilibrium.
+    pub cobb_predicted_deg: Option<f64>,
     pub created_at: String,
 }
 
@@ -63,20 +67,10 @@ pub fn evidence(record: &SessionRecord, machine: &RigMachine) -> Result<SessionE
             record.emergency_stops.len()
         ));
     }
-    let mut rings = machine.torso.ring_rest;
+    let rings = held_rings(record).unwrap_or(machine.torso.ring_rest);
     let mut identified = Vec::new();
     let mut withheld: Vec<String> = Vec::new();
     for (k, ring) in record.rings.iter().enumerate().take(3) {
-        if let Some(a) = ring.achieved {
-            rings[k] = Pose::from_xyz_angles(&[
-                a[0] * 1e-3,
-                a[1] * 1e-3,
-                a[2] * 1e-3,
-                a[3].to_radians(),
-                a[4].to_radians(),
-                a[5].to_radians(),
-            ]);
-        }
         for axis in 0..6 {
             match ring.stiffness[axis] {
                 Some(v) => identified.push(RingStiffness {
@@ -110,6 +104,23 @@ pub fn evidence(record: &SessionRecord, machine: &RigMachine) -> Result<SessionE
     Ok(SessionEvidence { rings, identified })
 }
 
+/// The rings in {H} at the session's hold, as achieved; `None` without a hold.
+fn held_rings(s: &SessionRecord) -> Option<[Pose; 3]> {
+    let mut rings = [Pose::identity(); 3];
+    for (k, ring) in s.rings.iter().enumerate().take(3) {
+        let a = ring.achieved?;
+        rings[k] = Pose::from_xyz_angles(&[
+            a[0] * 1e-3,
+            a[1] * 1e-3,
+            a[2] * 1e-3,
+            a[3].to_radians(),
+            a[4].to_radians(),
+            a[5].to_radians(),
+        ]);
+    }
+    (s.rings.len() == 3).then_some(rings)
+}
+
 fn revision_row(r: &super::db::Row) -> Result<TorsoRevision, super::DbError> {
     let parse = |s: String| -> Result<Vec<f64>, super::DbError> {
         serde_json::from_str(&s).map_err(|e| super::DbError::other(format!("a revision: {e}")))
@@ -131,7 +142,8 @@ fn revision_row(r: &super::db::Row) -> Result<TorsoRevision, super::DbError> {
             covariance: std::array::from_fn(|i| std::array::from_fn(|j| cov[i * SCALES + j])),
         },
         note: r.text(6)?,
-        created_at: r.text(7)?,
+        cobb_predicted_deg: r.opt_real(7)?,
+        created_at: r.text(8)?,
     })
 }
 
@@ -142,7 +154,8 @@ impl Store {
         let patient = patient_id(&mut tx, code)?;
         tx.rows(
             "SELECT revision, session_id, sessions_used, machine, log_scales, covariance, note, \
-             created_at FROM torso_revisions WHERE patient_id = $1 ORDER BY revision",
+             cobb_predicted_deg, created_at FROM torso_revisions WHERE patient_id = $1 \
+             ORDER BY revision",
             &[patient.into()],
         )
         .map_err(sql("listing torso revisions"))?
@@ -217,8 +230,19 @@ impl Store {
                 }
             };
             revision += 1;
-            let note = change_note(&previous, &u, s.id, own);
+            let mut note = change_note(&previous, &u, s.id, own);
             previous = u.belief;
+            let cobb_predicted_deg = held_rings(s).and_then(|rings| {
+                crate::plan::vertebrae_held(&u.belief.torso(&machine.torso), &rings)
+                    .ok()
+                    .map(|(spine, _)| crate::plan::major_cobb(&spine))
+            });
+            if let (Some(p), Some(a)) = (cobb_predicted_deg, s.cobb_achieved_deg) {
+                note += &format!(
+                    "; its vertebrae at the hold: Cobb {p:.1} deg on the learnt torso, {a:.1} on \
+                     the plan's"
+                );
+            }
             let rev = TorsoRevision {
                 revision,
                 session_id: Some(s.id),
@@ -226,6 +250,7 @@ impl Store {
                 machine: machine_name.to_string(),
                 belief: u.belief,
                 note,
+                cobb_predicted_deg,
                 created_at: String::new(),
             };
             self.file_revision(code, &rev, settings)?;
@@ -250,8 +275,8 @@ impl Store {
         let patient = patient_id(&mut tx, code)?;
         tx.exec(
             "INSERT INTO torso_revisions (patient_id, revision, session_id, sessions_used, \
-             machine, log_scales, covariance, settings, note, created_at) VALUES \
-             ($1, $2, $3, $4, $5, $6, $7, $8, $9, {now})",
+             machine, log_scales, covariance, settings, note, cobb_predicted_deg, created_at) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, {now})",
             &[
                 patient.into(),
                 rev.revision.into(),
@@ -262,6 +287,7 @@ impl Store {
                 json(&cov).into(),
                 json(settings).into(),
                 rev.note.as_str().into(),
+                rev.cobb_predicted_deg.into(),
             ],
         )
         .map_err(sql("filing a torso revision"))?;

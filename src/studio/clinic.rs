@@ -934,6 +934,19 @@ fn cobb_plot(ui: &mut egui::Ui, c: &Course) {
         })
         .collect();
     let all: Vec<f64> = points.iter().map(|p| p.cobb_deg).collect();
+    // Each torso revision's estimate, on the day of the session it came from.
+    let learnt: Vec<[f64; 2]> = c
+        .report
+        .torso_revisions
+        .iter()
+        .filter_map(|r| {
+            let day = points
+                .iter()
+                .find(|p| p.kind == "estimate" && p.session == r.session_id)?
+                .day;
+            Some([day, r.cobb_predicted_deg?])
+        })
+        .collect();
     egui_plot::Plot::new("course cobb")
         .height(250.0)
         .include_y(headroom(&all))
@@ -950,6 +963,13 @@ fn cobb_plot(ui: &mut egui::Ui, c: &Course) {
             }
             if !estimates.is_empty() {
                 plot.points(egui_plot::Points::new("achieved (model)", estimates).radius(3.5));
+            }
+            if !learnt.is_empty() {
+                plot.points(
+                    egui_plot::Points::new("achieved (learnt torso)", learnt)
+                        .shape(egui_plot::MarkerShape::Cross)
+                        .radius(4.0),
+                );
             }
             if !radiographs.is_empty() {
                 plot.points(
