@@ -7,12 +7,17 @@
 //!   The filing that follows is one transaction of five rows, whatever the log's length.
 //! - `course report` of a patient with 50 sessions and 6 radiographs in a SQLite store (the
 //!   store read, report.json and report.html with its figure written):                  < 2 s
+//! - `course update` (issue 32) of a patient with twelve new probed sessions: twelve
+//!   revisions, each the posterior of every session up to it (`plan::adapt`), as
+//!   `Store::course_update` computes them (its twelve one-row transactions are the store's
+//!   ordinary writes, timed by the imports above):                                     < 3 s
 //!
 //! Run: `cargo bench --bench clinic`.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use scolio_studio::clinic::session::summarize;
 use scolio_studio::clinic::{Patient, Radiograph, Store};
+use scolio_studio::plan::adapt::{AdaptSettings, TorsoBelief, course_posterior};
 use scolio_studio::rig::emulator::RigSim;
 use scolio_studio::rig::envelope::RigMachine;
 use scolio_studio::rig::protocol::{ControllerId, Message, Payload, SetPoint, Target};
@@ -83,7 +88,42 @@ fn bench(c: &mut Criterion) {
         })
     });
     group.finish();
+    let evidence = probed_evidence(&dir);
+    let mut group = c.benchmark_group("clinic");
+    group.sample_size(10);
+    let machine = RigMachine::shipped();
+    let settings = AdaptSettings::default();
+    let prior = TorsoBelief::prior(&settings);
+    group.bench_function("course update: 12 sessions, 12 revisions", |b| {
+        b.iter(|| {
+            for k in 1..=evidence.len() {
+                course_posterior(&machine.torso, &prior, &evidence[..k], &settings).unwrap();
+            }
+        })
+    });
+    group.finish();
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Twelve probed 4 s sessions of the software rig, filed, as `course update` reads them.
+fn probed_evidence(dir: &std::path::Path) -> Vec<scolio_studio::plan::adapt::SessionEvidence> {
+    let mut store = Store::open(dir.join("torso.sqlite"), "bench").unwrap();
+    store
+        .add_patient(&Patient {
+            code: "P-2".into(),
+            birth_year: 2012,
+            sex: "F".into(),
+            curve_type: "right thoracic".into(),
+            risser: 1,
+        })
+        .unwrap();
+    let long = dir.join("probed");
+    software_rig_log(&long, 4);
+    let record = store
+        .import_session("P-2", &long, RigMachine::shipped(), None, None)
+        .unwrap();
+    let ev = scolio_studio::clinic::torso::evidence(&record, &RigMachine::shipped()).unwrap();
+    vec![ev; 12]
 }
 
 /// A SQLite store with one patient, 6 radiographs and 50 sessions (a 2 s log of the software
