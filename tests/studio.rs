@@ -1273,6 +1273,24 @@ fn the_clinic_patient_is_picked_from_the_store_and_a_live_session_is_filed_runni
         "{}",
         h.state().clinic.message
     );
+    // The course offers a torso update once a session is filed; this one ran without the
+    // probe, so it identified nothing, and the update says so and revises nothing.
+    assert!(h.state().clinic.offer_update);
+    h.get_by_label("Course").click();
+    h.run();
+    h.get_by_label("Update the torso from the new sessions")
+        .click();
+    h.run();
+    assert!(h.state_mut().wait_for_clinic(Duration::from_secs(60)));
+    h.run();
+    let lines = h.state().clinic.update_lines.clone();
+    assert_eq!(lines.len(), 1, "{lines:?} {}", h.state().clinic.message);
+    assert!(
+        lines[0].contains("not used") && lines[0].contains("nothing identified"),
+        "{lines:?}"
+    );
+    assert!(!h.state().clinic.offer_update);
+    assert!(store.torso_revisions("P-3").unwrap().is_empty());
     let _ = emulator.join();
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -339,17 +339,7 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
         ClinicCommand::Course {
             command: CourseCommand::Update { code, machine },
         } => {
-            use crate::clinic::torso::SessionOutcome;
-            let (rig, name) = match machine {
-                Some(path) => {
-                    let sha = crate::io::hash::sha256_file(path)?;
-                    (crate::rig::envelope::RigMachine::load(path)?, sha)
-                }
-                None => (
-                    crate::rig::envelope::RigMachine::shipped(),
-                    "shipped".into(),
-                ),
-            };
+            let (rig, name) = crate::clinic::torso::machine_named(machine.as_deref())?;
             let settings = crate::plan::adapt::AdaptSettings::default();
             let outcomes = store
                 .course_update(code, &rig, &name, &settings)
@@ -358,19 +348,7 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
                 eprintln!("{code}: no session filed since the last torso revision");
             }
             for o in &outcomes {
-                match o {
-                    SessionOutcome::Revised(r) => println!(
-                        "session {}\trevision {}\t{} sessions\t{}\t{}",
-                        r.session_id.map_or("-".into(), |s| s.to_string()),
-                        r.revision,
-                        r.sessions_used,
-                        r.scales_text(),
-                        r.note
-                    ),
-                    SessionOutcome::NotUsed { session, why } => {
-                        println!("session {session}\tnot used\t{why}")
-                    }
-                }
+                println!("{}", crate::clinic::torso::outcome_line(o));
             }
         }
         ClinicCommand::Course {

@@ -12,6 +12,30 @@ use crate::plan::adapt::{
 };
 use crate::rig::envelope::RigMachine;
 
+/// The machine a course update's sessions ran on and its name in the revisions: the file's
+/// (its SHA-256), or the shipped machine (`shipped`) where none is given.
+pub fn machine_named(path: Option<&std::path::Path>) -> Result<(RigMachine, String), String> {
+    match path {
+        Some(p) => Ok((RigMachine::load(p)?, crate::io::hash::sha256_file(p)?)),
+        None => Ok((RigMachine::shipped(), "shipped".into())),
+    }
+}
+
+/// An update's outcome for one session, one line as `scolio clinic course update` prints it.
+pub fn outcome_line(o: &SessionOutcome) -> String {
+    match o {
+        SessionOutcome::Revised(r) => format!(
+            "session {}\trevision {}\t{} sessions\t{}\t{}",
+            r.session_id.map_or("-".into(), |s| s.to_string()),
+            r.revision,
+            r.sessions_used,
+            r.scales_text(),
+            r.note
+        ),
+        SessionOutcome::NotUsed { session, why } => format!("session {session}\tnot used\t{why}"),
+    }
+}
+
 /// One revision of a patient's torso.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct TorsoRevision {

@@ -35,6 +35,11 @@ enum StoreJob {
         machine: Option<PathBuf>,
         plan: Option<i64>,
     },
+    /// Update the patient's torso from their new sessions (`clinic course update`).
+    CourseUpdate {
+        code: String,
+        machine: Option<PathBuf>,
+    },
     /// Complete the live session filed last.
     CompleteLive {
         plan_session: Option<i64>,
@@ -62,6 +67,11 @@ enum Reply {
     /// Recovery (another studio's, or `clinic session recover`) took the row for dead.
     LiveTaken(i64, LiveState),
     LiveCompleted(Box<LiveSessionRow>),
+    /// A course update's outcome, a line per session.
+    CourseUpdated {
+        code: String,
+        lines: Vec<String>,
+    },
     /// A completion asked for where no live session was filed (its filing failed, and said so).
     NothingToComplete,
     Failed(String),
@@ -190,6 +200,23 @@ fn serve(inbox: &Receiver<Job>, reply: &dyn Fn(Reply)) {
                 }
                 Err(e) => Reply::Failed(format!("the live session could not be filed: {e}")),
             },
+            StoreJob::CourseUpdate { code, machine } => {
+                let run = |s: &mut Store| -> Result<Vec<String>, String> {
+                    let (rig, name) = crate::clinic::torso::machine_named(machine.as_deref())?;
+                    let settings = crate::plan::adapt::AdaptSettings::default();
+                    let outcomes = s
+                        .course_update(&code, &rig, &name, &settings)
+                        .map_err(|e| e.to_string())?;
+                    Ok(outcomes
+                        .iter()
+                        .map(crate::clinic::torso::outcome_line)
+                        .collect())
+                };
+                match run(s) {
+                    Ok(lines) => Reply::CourseUpdated { code, lines },
+                    Err(e) => Reply::Failed(format!("{code}'s torso update: {e}")),
+                }
+            }
             StoreJob::CompleteLive { plan_session } => match live.take() {
                 Some(id) => match s.complete_live_session(id, plan_session) {
                     Ok(row) => Reply::LiveCompleted(Box::new(row)),
@@ -309,6 +336,13 @@ pub struct ClinicPanel {
     pub pending: usize,
     /// Where the patients' files from the store are written to be loaded.
     pub cache_dir: PathBuf,
+    /// The machine file the sessions run on (the study's; `None`: the shipped machine), for a
+    /// torso update.
+    pub machine: Option<PathBuf>,
+    /// A session was filed since the last torso update: the course window offers one.
+    pub offer_update: bool,
+    /// The last torso update's lines, a line per session.
+    pub update_lines: Vec<String>,
 }
 
 impl Default for ClinicPanel {
@@ -328,6 +362,9 @@ impl Default for ClinicPanel {
             message: String::new(),
             pending: 0,
             cache_dir: std::env::temp_dir().join("scolio-clinic-files"),
+            machine: None,
+            offer_update: false,
+            update_lines: Vec::new(),
         }
     }
 }
@@ -407,6 +444,16 @@ impl ClinicPanel {
             }),
             wake,
         );
+    }
+
+    /// Update the picked patient's torso from their sessions filed since its last revision.
+    pub fn update_torso(&mut self, wake: impl Fn() + Send + 'static) {
+        let Some(code) = self.picked.clone() else {
+            return;
+        };
+        let machine = self.machine.clone();
+        self.message = format!("updating {code}'s torso...");
+        self.send(Job::On(StoreJob::CourseUpdate { code, machine }), wake);
     }
 
     /// The live session filed running ended: its log is filed and the row completed.
@@ -505,6 +552,18 @@ impl ClinicPanel {
                             .map_or(String::new(), |n| format!(" ({n})"))
                     );
                     let code = row.patient.clone();
+                    self.offer_update |= row.session_id.is_some();
+                    if self.picked.as_deref() == Some(code.as_str()) {
+                        self.send(Job::On(StoreJob::Course(code)), wake.clone());
+                    }
+                }
+                Reply::CourseUpdated { code, lines } => {
+                    self.offer_update = false;
+                    self.message = match lines.len() {
+                        0 => format!("{code}: no session filed since the last torso revision"),
+                        n => format!("{code}'s torso: {n} session(s) read (below)"),
+                    };
+                    self.update_lines = lines;
                     if self.picked.as_deref() == Some(code.as_str()) {
                         self.send(Job::On(StoreJob::Course(code)), wake.clone());
                     }
@@ -598,7 +657,7 @@ impl ClinicPanel {
 
     /// The course window: the sessions in order, the live sessions not completed, and the
     /// planned-against-achieved figures.
-    pub fn course_window(&mut self, ctx: &egui::Context) {
+    pub fn course_window(&mut self, ctx: &egui::Context, wake: impl Fn() + Send + 'static) {
         if !self.course_open {
             return;
         }
@@ -617,7 +676,7 @@ impl ClinicPanel {
                 Some(c) => {
                     egui::ScrollArea::vertical()
                         .id_salt("course window")
-                        .show(ui, |ui| self.course_ui(ui, &c));
+                        .show(ui, |ui| self.course_ui(ui, &c, wake));
                 }
                 None => {
                     ui.label("reading the course from the store...");
@@ -626,7 +685,7 @@ impl ClinicPanel {
         self.course_open = open;
     }
 
-    fn course_ui(&mut self, ui: &mut egui::Ui, c: &Course) {
+    fn course_ui(&mut self, ui: &mut egui::Ui, c: &Course, wake: impl Fn() + Send + 'static) {
         let p = &c.report.patient;
         ui.label(format!(
             "{}: born {}, {}, {}, Risser {}; {} session(s), {} radiograph(s)",
@@ -655,6 +714,23 @@ impl ClinicPanel {
                 .response
                 .labelled_by(l.id);
         });
+        let mut update = false;
+        ui.horizontal(|ui| {
+            let label = "Update the torso from the new sessions";
+            update = ui
+                .add(egui::Button::new(label).selected(self.offer_update))
+                .on_hover_text("scolio clinic course update: docs/clinic.md \"Torso revisions\"")
+                .clicked();
+            if self.offer_update {
+                ui.small("a session was filed: what it identified can update the torso");
+            }
+        });
+        if update {
+            self.update_torso(wake);
+        }
+        for line in &self.update_lines {
+            ui.small(line.replace('\t', "  "));
+        }
         ui.separator();
         egui::ScrollArea::vertical()
             .id_salt("course sessions")

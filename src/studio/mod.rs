@@ -660,7 +660,10 @@ impl StudioApp {
                 self.open_sweep_run(row);
             }
         }
-        self.clinic.course_window(ui.ctx());
+        // A torso update is of the machine the study runs.
+        self.clinic.machine = self.study.run.machine.clone();
+        let wake = self.waker();
+        self.clinic.course_window(ui.ctx(), wake);
         self.screenshot_mode(ui.ctx());
     }
 
