@@ -122,7 +122,12 @@ fn probed_evidence(dir: &std::path::Path) -> Vec<scolio_studio::plan::adapt::Ses
     let record = store
         .import_session("P-2", &long, RigMachine::shipped(), None, None)
         .unwrap();
-    let ev = scolio_studio::clinic::torso::evidence(&record, &RigMachine::shipped()).unwrap();
+    let ev = scolio_studio::clinic::torso::evidence(
+        &record,
+        &RigMachine::shipped(),
+        &AdaptSettings::default(),
+    )
+    .unwrap();
     vec![ev; 12]
 }
 

@@ -9,6 +9,7 @@
 use super::session::{check_plan, file_summary, summarize};
 use super::{ClinicError, Store, audit, patient_id, sql};
 use crate::rig::envelope::RigMachine;
+use crate::rig::session_log::unix_ms_now;
 use std::path::{Path, PathBuf};
 
 /// A running row whose heartbeat is older than this (ms) is taken for dead by recovery even
@@ -111,12 +112,6 @@ pub fn host_name() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-fn unix_ms_now() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as i64)
-}
-
 /// Whether the process `pid` of this host is gone, where that can be told (Linux's /proc);
 /// `None` where it cannot.
 fn process_gone(pid: i64) -> Option<bool> {
@@ -126,10 +121,11 @@ fn process_gone(pid: i64) -> Option<bool> {
         .then(|| !proc.join(pid.to_string()).exists())
 }
 
-fn live_state(tx: &mut super::db::Tx, id: i64) -> Result<LiveState, ClinicError> {
+/// The live session's state and the session filed from it, read in the caller's transaction.
+fn live_state(tx: &mut super::db::Tx, id: i64) -> Result<(LiveState, Option<i64>), ClinicError> {
     let row = tx
         .row(
-            "SELECT state FROM live_sessions WHERE id = $1",
+            "SELECT state, session_id FROM live_sessions WHERE id = $1",
             &[id.into()],
         )
         .map_err(sql("reading a live session"))?
@@ -137,8 +133,9 @@ fn live_state(tx: &mut super::db::Tx, id: i64) -> Result<LiveState, ClinicError>
             field: "live session",
             why: format!("no live session {id}"),
         })?;
-    LiveState::parse(&row.text(0).map_err(sql("reading a live session"))?)
-        .map_err(sql("reading a live session"))
+    let read =
+        || -> Result<_, super::DbError> { Ok((LiveState::parse(&row.text(0)?)?, row.opt_int(1)?)) };
+    read().map_err(sql("reading a live session"))
 }
 
 /// What a finished log gives the store: a summary to file, or why there is none.
@@ -278,7 +275,7 @@ impl Store {
             .conn
             .write()
             .map_err(sql("a live session's heartbeat"))?;
-        let state = live_state(&mut tx, id)?;
+        let (state, _) = live_state(&mut tx, id)?;
         if state == LiveState::Running {
             tx.exec(
                 "UPDATE live_sessions SET heartbeat_unix_ms = $1 WHERE id = $2",
@@ -386,7 +383,9 @@ impl Store {
         plan_session: Option<i64>,
     ) -> Result<bool, ClinicError> {
         let mut tx = self.conn.write().map_err(sql("settling a live session"))?;
-        let now_state = live_state(&mut tx, row.id)?;
+        // `earlier`: a prefix recovery filed before its owner came back, replaced below by
+        // the whole session.
+        let (now_state, earlier) = live_state(&mut tx, row.id)?;
         let takes = match state {
             LiveState::Interrupted => now_state == LiveState::Running,
             _ => now_state != LiveState::Completed,
@@ -395,17 +394,6 @@ impl Store {
             return Ok(false);
         }
         let patient = patient_id(&mut tx, &row.patient)?;
-        // A prefix recovery filed before its owner came back is replaced by the whole session.
-        let earlier = tx
-            .row(
-                "SELECT session_id FROM live_sessions WHERE id = $1",
-                &[row.id.into()],
-            )
-            .map_err(sql("reading a live session"))?
-            .map(|r| r.opt_int(0))
-            .transpose()
-            .map_err(sql("reading a live session"))?
-            .flatten();
         let dir = Path::new(&row.log_dir);
         let (session, said) = match filing {
             Filing::Summary(s) => {

@@ -84,7 +84,12 @@ pub enum SessionOutcome {
 
 /// What a filed session tells of the torso: the rings where they held (their rest where it held
 /// none) and every axis identified, with its excitation. `Err`: why it tells nothing.
-pub fn evidence(record: &SessionRecord, machine: &RigMachine) -> Result<SessionEvidence, String> {
+/// Only the axes `settings` uses count: a session with none of them identified tells nothing.
+pub fn evidence(
+    record: &SessionRecord,
+    machine: &RigMachine,
+    settings: &AdaptSettings,
+) -> Result<SessionEvidence, String> {
     if !record.emergency_stops.is_empty() {
         return Err(format!(
             "{} emergency stop(s): what was identified before a stop is not taken",
@@ -92,10 +97,11 @@ pub fn evidence(record: &SessionRecord, machine: &RigMachine) -> Result<SessionE
         ));
     }
     let rings = held_rings(record).unwrap_or(machine.torso.ring_rest);
+    let used = settings.axes;
     let mut identified = Vec::new();
     let mut withheld: Vec<String> = Vec::new();
     for (k, ring) in record.rings.iter().enumerate().take(3) {
-        for axis in 0..6 {
+        for (axis, counts) in used.iter().enumerate() {
             match ring.stiffness[axis] {
                 Some(v) => identified.push(RingStiffness {
                     ring: k,
@@ -105,7 +111,7 @@ pub fn evidence(record: &SessionRecord, machine: &RigMachine) -> Result<SessionE
                 }),
                 None => {
                     if let Some(why) = &ring.withheld[axis]
-                        && axis < 2
+                        && *counts
                         && !withheld.contains(why)
                     {
                         withheld.push(why.clone());
@@ -114,7 +120,6 @@ pub fn evidence(record: &SessionRecord, machine: &RigMachine) -> Result<SessionE
             }
         }
     }
-    let used = AdaptSettings::default().axes;
     if !identified.iter().any(|m| used[m.axis]) {
         return Err(format!(
             "nothing identified on x and y of the rings ({}): no probe, or no contact",
@@ -225,14 +230,14 @@ impl Store {
             .map_or(0, |i| i + 1);
         let mut taken: Vec<SessionEvidence> = sessions[..start]
             .iter()
-            .filter_map(|s| evidence(s, machine).ok())
+            .filter_map(|s| evidence(s, machine, settings).ok())
             .collect();
         let mut revision = revisions.last().map_or(0, |r| r.revision);
         let prior = TorsoBelief::prior(settings);
         let mut previous = revisions.last().map_or(prior, |r| r.belief);
         let mut out = Vec::new();
         for s in &sessions[start..] {
-            let ev = match evidence(s, machine) {
+            let ev = match evidence(s, machine, settings) {
                 Ok(ev) => ev,
                 Err(why) => {
                     out.push(SessionOutcome::NotUsed { session: s.id, why });
@@ -277,44 +282,49 @@ impl Store {
                 cobb_predicted_deg,
                 created_at: String::new(),
             };
-            self.file_revision(code, &rev, settings)?;
-            let filed = self
-                .torso_revisions(code)?
-                .pop()
-                .ok_or_else(|| invalid("revision", "not filed".into()))?;
+            let filed = self.file_revision(code, rev, settings)?;
             out.push(SessionOutcome::Revised(Box::new(filed)));
         }
         Ok(out)
     }
 
+    /// File `rev` with its audit row; it comes back with the time it was filed.
     fn file_revision(
         &mut self,
         code: &str,
-        rev: &TorsoRevision,
+        mut rev: TorsoRevision,
         settings: &AdaptSettings,
-    ) -> Result<(), ClinicError> {
+    ) -> Result<TorsoRevision, ClinicError> {
         let mean: Vec<f64> = rev.belief.mean.to_vec();
         let cov: Vec<f64> = rev.belief.covariance.iter().flatten().copied().collect();
         let mut tx = self.conn.write().map_err(sql("filing a torso revision"))?;
         let patient = patient_id(&mut tx, code)?;
-        tx.exec(
-            "INSERT INTO torso_revisions (patient_id, revision, session_id, sessions_used, \
+        let filed = tx
+            .row(
+                "INSERT INTO torso_revisions (patient_id, revision, session_id, sessions_used, \
              machine, log_scales, covariance, settings, note, cobb_predicted_deg, created_at) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, {now})",
-            &[
-                patient.into(),
-                rev.revision.into(),
-                rev.session_id.into(),
-                rev.sessions_used.into(),
-                rev.machine.as_str().into(),
-                json(&mean).into(),
-                json(&cov).into(),
-                json(settings).into(),
-                rev.note.as_str().into(),
-                rev.cobb_predicted_deg.into(),
-            ],
-        )
-        .map_err(sql("filing a torso revision"))?;
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, {now}) RETURNING created_at",
+                &[
+                    patient.into(),
+                    rev.revision.into(),
+                    rev.session_id.into(),
+                    rev.sessions_used.into(),
+                    rev.machine.as_str().into(),
+                    json(&mean).into(),
+                    json(&cov).into(),
+                    json(settings).into(),
+                    rev.note.as_str().into(),
+                    rev.cobb_predicted_deg.into(),
+                ],
+            )
+            .map_err(sql("filing a torso revision"))?
+            .ok_or_else(|| {
+                ClinicError::Sql(
+                    "filing a torso revision",
+                    super::DbError::other("no row".into()),
+                )
+            })?;
+        rev.created_at = filed.text(0).map_err(sql("filing a torso revision"))?;
         let detail = format!(
             "torso revision {} from session {}: {}",
             rev.revision,
@@ -329,7 +339,8 @@ impl Store {
             code,
             &detail,
         )?;
-        tx.commit().map_err(sql("committing a torso revision"))
+        tx.commit().map_err(sql("committing a torso revision"))?;
+        Ok(rev)
     }
 }
 

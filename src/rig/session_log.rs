@@ -34,7 +34,8 @@ pub struct Manifest {
 /// The manifest format this build writes and reads.
 pub const MANIFEST_FORMAT: u32 = 1;
 
-fn unix_ms_now() -> i64 {
+/// Now, in ms since 1970 (UTC), as the manifest and the clinic's heartbeats write it.
+pub fn unix_ms_now() -> i64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_millis() as i64)

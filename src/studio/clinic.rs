@@ -336,9 +336,6 @@ pub struct ClinicPanel {
     pub pending: usize,
     /// Where the patients' files from the store are written to be loaded.
     pub cache_dir: PathBuf,
-    /// The machine file the sessions run on (the study's; `None`: the shipped machine), for a
-    /// torso update.
-    pub machine: Option<PathBuf>,
     /// A session was filed since the last torso update: the course window offers one.
     pub offer_update: bool,
     /// The last torso update's lines, a line per session.
@@ -362,7 +359,6 @@ impl Default for ClinicPanel {
             message: String::new(),
             pending: 0,
             cache_dir: std::env::temp_dir().join("scolio-clinic-files"),
-            machine: None,
             offer_update: false,
             update_lines: Vec::new(),
         }
@@ -446,12 +442,13 @@ impl ClinicPanel {
         );
     }
 
-    /// Update the picked patient's torso from their sessions filed since its last revision.
-    pub fn update_torso(&mut self, wake: impl Fn() + Send + 'static) {
+    /// Update the picked patient's torso from their sessions filed since its last revision,
+    /// which ran on `machine` (`None`: the shipped machine).
+    pub fn update_torso(&mut self, machine: Option<&Path>, wake: impl Fn() + Send + 'static) {
         let Some(code) = self.picked.clone() else {
             return;
         };
-        let machine = self.machine.clone();
+        let machine = machine.map(Path::to_path_buf);
         self.message = format!("updating {code}'s torso...");
         self.send(Job::On(StoreJob::CourseUpdate { code, machine }), wake);
     }
@@ -657,7 +654,13 @@ impl ClinicPanel {
 
     /// The course window: the sessions in order, the live sessions not completed, and the
     /// planned-against-achieved figures.
-    pub fn course_window(&mut self, ctx: &egui::Context, wake: impl Fn() + Send + 'static) {
+    /// `machine`: the machine file the sessions run on (the study's), for a torso update.
+    pub fn course_window(
+        &mut self,
+        ctx: &egui::Context,
+        machine: Option<&Path>,
+        wake: impl Fn() + Send + 'static,
+    ) {
         if !self.course_open {
             return;
         }
@@ -676,7 +679,7 @@ impl ClinicPanel {
                 Some(c) => {
                     egui::ScrollArea::vertical()
                         .id_salt("course window")
-                        .show(ui, |ui| self.course_ui(ui, &c, wake));
+                        .show(ui, |ui| self.course_ui(ui, &c, machine, wake));
                 }
                 None => {
                     ui.label("reading the course from the store...");
@@ -685,7 +688,13 @@ impl ClinicPanel {
         self.course_open = open;
     }
 
-    fn course_ui(&mut self, ui: &mut egui::Ui, c: &Course, wake: impl Fn() + Send + 'static) {
+    fn course_ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        c: &Course,
+        machine: Option<&Path>,
+        wake: impl Fn() + Send + 'static,
+    ) {
         let p = &c.report.patient;
         ui.label(format!(
             "{}: born {}, {}, {}, Risser {}; {} session(s), {} radiograph(s)",
@@ -726,7 +735,7 @@ impl ClinicPanel {
             }
         });
         if update {
-            self.update_torso(wake);
+            self.update_torso(machine, wake);
         }
         for line in &self.update_lines {
             ui.small(line.replace('\t', "  "));

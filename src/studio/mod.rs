@@ -661,9 +661,9 @@ impl StudioApp {
             }
         }
         // A torso update is of the machine the study runs.
-        self.clinic.machine = self.study.run.machine.clone();
         let wake = self.waker();
-        self.clinic.course_window(ui.ctx(), wake);
+        self.clinic
+            .course_window(ui.ctx(), self.study.run.machine.as_deref(), wake);
         self.screenshot_mode(ui.ctx());
     }
 
