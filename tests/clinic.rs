@@ -1375,7 +1375,7 @@ fn a_recorder_killed_mid_session_leaves_it_interrupted_with_its_log_filed(backen
             .unwrap()
             .is_empty()
     );
-    let silent = unix_ms_now() - STALE_AFTER_MS - 1000;
+    let silent = scolio_studio::rig::session_log::unix_ms_now() - STALE_AFTER_MS - 1000;
     db.raw_exec(&format!(
         "UPDATE live_sessions SET host = 'ws-2', heartbeat_unix_ms = {silent} WHERE id = {mine}"
     ));
@@ -1391,13 +1391,6 @@ fn a_recorder_killed_mid_session_leaves_it_interrupted_with_its_log_filed(backen
         (LiveState::Interrupted, None)
     );
     assert_eq!(db.count("sessions"), 1);
-}
-
-fn unix_ms_now() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_millis() as i64
 }
 
 /// The patient's torso learnt from their sessions (docs/clinic.md "Torso revisions"): a session
