@@ -9,6 +9,10 @@
 //! - the full check with classical RK4 in the closed loops (the mass matrix at every stage, the
 //!   plan file's `mass_matrix = "every-stage"`): reported, beside the first.
 //! - the planner alone (least torso load for 25 deg): reported.
+//! - `clinic course update`'s re-check and re-plan (issue 32): the shipped plan's sessions 2-12
+//!   re-checked on a learnt torso (the spine 80 % stiffer: session 12 falls 1.1 deg short) and
+//!   planned again there, the revision's full check included (with the torso update's own
+//!   0.1 s per session, benches/clinic.rs, the whole command's target is < 3 s):        < 2.5 s
 //!
 //! Run: `cargo bench --no-default-features --bench plan`.
 
@@ -90,6 +94,26 @@ fn bench(c: &mut Criterion) {
             )
         })
     });
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let (file, shipped) =
+        scolio_studio::plan::file::load_plan(&root.join("assets/plans/shipped_25deg.toml"))
+            .unwrap();
+    let scales = scolio_studio::plan::TorsoScales {
+        revision: Some(1),
+        scales: [1.0, 1.3, 0.8, 1.8],
+    };
+    let learnt = scales.apply(&shipped.torso);
+    group.bench_function(
+        "course update's re-check and re-plan (sessions 2-12, spine x1.8)",
+        |b| {
+            b.iter(|| {
+                use scolio_studio::plan::revise::{COBB_TOLERANCE_DEG, recheck, revise};
+                let r = recheck(&shipped, &learnt, 2, COBB_TOLERANCE_DEG).unwrap();
+                let because = r.revise_because.expect("1.1 deg short");
+                black_box(revise(&file, &shipped, &shipped.torso, scales, 2, &because, "").unwrap())
+            })
+        },
+    );
     group.finish();
 }
 

@@ -1110,6 +1110,73 @@ fn a_plan_is_attached_only_to_the_patient_whose_scan_it_was_checked_on(backend: 
         std::fs::read(scan).unwrap(),
         std::fs::read(repo(rt.0)).unwrap()
     );
+    // A new version of the plan (docs/clinic.md "Plan versions"): attached with --revises and
+    // its reason, linked to the plan it revises, starting after the session filed of it; a
+    // version that loosens a limit of the plan it revises is refused, naming the limit, and
+    // nothing is written. (Without `check_revision`'s test of the limits the third attach
+    // succeeds: checked once.)
+    let version = |name: &str, limits: &str| {
+        let path = db.dir.join(format!("{name}.toml"));
+        let text = std::fs::read_to_string(&plan)
+            .unwrap()
+            .replace("P-1 course", name);
+        std::fs::write(&path, format!("{text}\n[limits]\n{limits}\n")).unwrap();
+        let check = db.dir.join(format!("{name}-check"));
+        let out = Command::new(env!("CARGO_BIN_EXE_scolio"))
+            .args(["plan", "check"])
+            .arg(&path)
+            .arg("--out-dir")
+            .arg(&check)
+            .output()
+            .unwrap();
+        assert!(check.join("inputs.json").exists(), "{out:?}");
+        check
+    };
+    let v2 = version("P-1 course v2", "contact_n = 60.0");
+    let revise = |dir: &std::path::Path, of: i64| {
+        db.scolio(&[
+            "plan",
+            "attach",
+            "P-1",
+            dir.to_str().unwrap(),
+            "--revises",
+            &of.to_string(),
+            "--reason",
+            "T7 tissue stiffer than planned",
+        ])
+    };
+    let out = revise(&v2, plans[0].id);
+    assert!(out.status.success(), "{out:?}");
+    let versions = store.plans("P-1").unwrap();
+    assert_eq!(versions.len(), 2);
+    let v = &versions[1];
+    assert_eq!(
+        (v.revises, v.first_session, v.reason.as_deref()),
+        (Some(plans[0].id), 2, Some("T7 tissue stiffer than planned"))
+    );
+    assert_eq!((versions[0].revises, versions[0].first_session), (None, 1));
+    let listed = db.scolio(&["plan", "list", "P-1"]);
+    assert!(
+        String::from_utf8_lossy(&listed.stdout)
+            .contains(&format!("revises plan {} from session 2", plans[0].id)),
+        "{listed:?}"
+    );
+    let v3 = version("P-1 course v3", "contact_n = 65.0");
+    let (audit, files_before) = (db.count("audit"), db.count("files"));
+    let looser = revise(&v3, v.id);
+    let said = String::from_utf8_lossy(&looser.stderr);
+    assert_eq!(looser.status.code(), Some(1), "{said}");
+    assert!(
+        said.contains("may not loosen a limit")
+            && said.contains("contact_n 65 against the old plan's 60"),
+        "{said}"
+    );
+    assert_eq!(
+        (db.count("plans"), db.count("audit"), db.count("files")),
+        (2, audit, files_before)
+    );
+    let missing = revise(&v3, 99);
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("has no plan 99"));
     // Deleting P-1 leaves P-2's two files alone.
     assert!(db.scolio(&["patient", "delete", "P-1"]).status.success());
     assert_eq!(db.count("files"), 2);
@@ -1413,12 +1480,17 @@ fn the_torso_is_revised_from_each_session_that_identified_it(backend: Backend) {
     assert!(out.status.success(), "{out:?}");
     let text = String::from_utf8(out.stdout).unwrap();
     let lines: Vec<&str> = text.lines().collect();
-    assert_eq!(lines.len(), 2, "{text}");
+    assert_eq!(lines.len(), 3, "{text}");
     assert!(
         lines[0].contains("not used") && lines[0].contains("nothing identified"),
         "{text}"
     );
     assert!(lines[1].contains("revision 1\t1 sessions"), "{text}");
+    // The plan is re-checked after a revision; this patient has none.
+    assert!(
+        lines[2].contains("not re-checked") && lines[2].contains("no plan attached"),
+        "{text}"
+    );
     let mut store = db.open("t");
     let sessions = store.sessions("P-9").unwrap();
     let revs = store.torso_revisions("P-9").unwrap();

@@ -45,6 +45,7 @@ fn a_session_of_the_shipped_plan_reaches_its_rings_within_1_mm_and_its_vertebrae
         ramp_s: session.ramp_s,
         hold_s: session.hold_s,
         release_s: session.release_s,
+        probe: false,
     };
     let seconds = times.ramp_s + times.hold_s + times.release_s + 1.5;
     let mut rig = RigSim::with_machine(1, machine.clone());
@@ -271,14 +272,7 @@ fn plan_run_refuses_a_session_beyond_the_plans_limits_before_sending_anything() 
     let dir = std::env::temp_dir().join(format!("scolio-plan-run-limits-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("assets/plans/shipped_25deg.toml"))
-        .unwrap()
-        .replace("../../scans", &root.join("scans").display().to_string())
-        .replace(
-            "../exoskeleton",
-            &root.join("assets/exoskeleton").display().to_string(),
-        );
+    let text = common::shipped_plan_text();
     let plan = dir.join("strict.toml");
     std::fs::write(&plan, format!("{text}\n[limits]\ncontact_n = 5.0\n")).unwrap();
     let err = refused_run(&dir, plan.to_str().unwrap(), "12", "udp://127.0.0.1:9");
@@ -289,6 +283,30 @@ fn plan_run_refuses_a_session_beyond_the_plans_limits_before_sending_anything() 
     assert!(
         !err.contains("plan run: session"),
         "nothing was started: {err}"
+    );
+    // A hold too short to probe the torso in (2 s: the probe needs 2 s, 1 s to stop, and the
+    // reading's 0.5 s) is refused with --probe, before anything is sent.
+    let short = dir.join("short.toml");
+    std::fs::write(&short, text.replace("hold_s = 5.0", "hold_s = 2.0")).unwrap();
+    let out = common::scolio_in(
+        &[
+            "plan",
+            "run",
+            short.to_str().unwrap(),
+            "--session",
+            "1",
+            "--probe",
+            "--rig",
+            "udp://127.0.0.1:9",
+            "--insecure-v1",
+        ],
+        &dir,
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("too short to probe the torso") && err.contains("not sent to the rig"),
+        "{err}"
     );
 }
 
@@ -312,6 +330,7 @@ fn a_session_the_contact_guard_interrupts_is_an_error_not_a_delivery() {
         ramp_s: 1.0,
         hold_s: 1.0,
         release_s: 1.0,
+        probe: false,
     };
     let (live, emulator) = paired(
         RigSim::with_machine(1, machine.clone()),

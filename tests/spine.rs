@@ -256,3 +256,29 @@ fn a_bad_spine_in_a_torso_file_names_the_file_line_and_key() {
     let e = parse("description = \"old\"\n[[level]]\nname = \"T11\"\n");
     assert!(e.contains("[spine]"), "{e}");
 }
+
+/// A torso scaled as a course learns it (each ring's tissue and the spine, `plan::adapt::scaled`)
+/// written as a torso file and read back is the same torso: the spine's factor (`[spine] scale`)
+/// included. (Without the key the file reads back with the spine as published, and a software
+/// rig given it presses on another patient than the one meant: this fails.)
+#[test]
+fn a_scaled_torso_written_and_read_back_is_the_same_torso() {
+    let (_, torso) = shipped_machine();
+    let scaled =
+        scolio_studio::plan::adapt::scaled(&torso, &[0.1, 1.3f64.ln(), 0.8f64.ln(), 1.8f64.ln()]);
+    assert!((scaled.spine_scale - 1.8).abs() < 1e-12);
+    let text = scolio_studio::io::machine_toml::torso_toml(&scaled);
+    let back =
+        parse_coupled_torso(&text, std::path::Path::new("scaled.toml"), torso.ring_rest).unwrap();
+    assert!((back.spine_scale - scaled.spine_scale).abs() < 1e-12);
+    for (a, b) in back.levels.iter().zip(&scaled.levels) {
+        for (p, q) in a.pads.iter().zip(&b.pads) {
+            assert!((p.stiffness / q.stiffness - 1.0).abs() < 1e-9);
+        }
+    }
+    let bad = text.replace("scale = 1.8", "scale = -1");
+    let e = parse_coupled_torso(&bad, std::path::Path::new("scaled.toml"), torso.ring_rest)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("spine.scale"), "{e}");
+}

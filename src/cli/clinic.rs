@@ -114,7 +114,21 @@ pub enum PlanCommand {
     /// Attach the plan checked into DIR (`scolio plan check --out-dir DIR`) to a patient: the
     /// plan file, its report and machine stored by their SHA-256, its scan and landmarks
     /// checked to be the patient's.
-    Attach { code: String, dir: PathBuf },
+    Attach {
+        code: String,
+        dir: PathBuf,
+        /// Attach it as a new version of the patient's plan N (its remaining sessions planned
+        /// again): refused where it loosens one of plan N's limits.
+        #[arg(long, value_name = "N", requires = "reason")]
+        revises: Option<i64>,
+        /// Why it revises plan N (with --revises).
+        #[arg(long, requires = "revises")]
+        reason: Option<String>,
+        /// The course's session its session 1 is (with --revises) [default: the one after the
+        /// last filed session of plan N].
+        #[arg(long, requires = "revises")]
+        first_session: Option<i64>,
+    },
     /// The patient's plans, one line each.
     List { code: String },
 }
@@ -169,6 +183,14 @@ pub enum CourseCommand {
         /// shipped machine].
         #[arg(long)]
         machine: Option<PathBuf>,
+        /// The plan under treatment is revised where the vertebrae's Cobb angle at a remaining
+        /// session's hold, on the learnt torso, departs from its plan's by more than this (deg).
+        #[arg(long, default_value_t = crate::plan::revise::COBB_TOLERANCE_DEG)]
+        tolerance_deg: f64,
+        /// Where a revised plan is written (DIR/CODE-plan-N-torso-R/: plan.toml, the landmarks,
+        /// check/ with its report).
+        #[arg(long, default_value = "revised-plans")]
+        plans_dir: PathBuf,
     },
 }
 
@@ -309,8 +331,28 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
             eprintln!("scan {s} and landmarks {l} of {code} filed by {user}");
         }
         ClinicCommand::Plan { command } => match command {
-            PlanCommand::Attach { code, dir } => {
-                let p = store.attach_plan(code, dir).map_err(e)?;
+            PlanCommand::Attach {
+                code,
+                dir,
+                revises,
+                reason,
+                first_session,
+            } => {
+                let p = match (revises, reason) {
+                    (Some(revises), Some(reason)) => {
+                        let first_session = match first_session {
+                            Some(n) => *n,
+                            None => store.next_session_of(code, *revises).map_err(e)?,
+                        };
+                        let version = crate::clinic::files::PlanVersion {
+                            revises: *revises,
+                            reason: reason.clone(),
+                            first_session,
+                        };
+                        store.attach_revision(code, dir, &version).map_err(e)?
+                    }
+                    _ => store.attach_plan(code, dir).map_err(e)?,
+                };
                 eprintln!(
                     "plan {} \"{}\" attached to {code} by {user}: {}, Cobb {:.1} -> {:.1} deg",
                     p.id,
@@ -324,31 +366,48 @@ pub fn clinic_command(args: &ClinicArgs) -> Result<(), String> {
             PlanCommand::List { code } => {
                 for p in store.plans(code).map_err(e)? {
                     println!(
-                        "{}\t{}\t{}\tCobb {:.1} -> {:.1} deg\tchecked {}\tplan {}",
+                        "{}\t{}\t{}\tCobb {:.1} -> {:.1} deg\tchecked {}\tplan {}{}",
                         p.id,
                         p.name,
                         p.verdict(),
                         p.cobb_before_deg,
                         p.cobb_after_deg,
                         p.checked_at,
-                        p.plan_sha256
+                        p.plan_sha256,
+                        p.revises.map_or(String::new(), |r| format!(
+                            "\trevises plan {r} from session {}: {}",
+                            p.first_session,
+                            p.reason.as_deref().unwrap_or("")
+                        ))
                     );
                 }
             }
         },
         ClinicCommand::Course {
-            command: CourseCommand::Update { code, machine },
+            command:
+                CourseCommand::Update {
+                    code,
+                    machine,
+                    tolerance_deg,
+                    plans_dir,
+                },
         } => {
-            let (rig, name) = crate::clinic::torso::machine_named(machine.as_deref())?;
-            let settings = crate::plan::adapt::AdaptSettings::default();
-            let outcomes = store
-                .course_update(code, &rig, &name, &settings)
-                .map_err(e)?;
-            if outcomes.is_empty() {
+            let replan = crate::clinic::replan::ReplanSettings {
+                tolerance_deg: *tolerance_deg,
+                plans_dir: plans_dir.clone(),
+            };
+            let lines = crate::clinic::replan::course_update(
+                &mut store,
+                code,
+                machine.as_deref(),
+                &Default::default(),
+                &replan,
+            )?;
+            if lines.is_empty() {
                 eprintln!("{code}: no session filed since the last torso revision");
             }
-            for o in &outcomes {
-                println!("{}", crate::clinic::torso::outcome_line(o));
+            for line in &lines {
+                println!("{line}");
             }
         }
         ClinicCommand::Course {

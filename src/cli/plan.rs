@@ -46,6 +46,12 @@ pub struct PlanRunArgs {
     /// own weight and yield to the torso by about 1 to 2 mm).
     #[arg(long)]
     pub uncoupled: bool,
+    /// Probe the torso through the ramp and the hold (the rings' 1 mm probing motion,
+    /// docs/protocol.md "Set-point"), switched off 1 s before the hold's reading: the session
+    /// then identifies the torso's stiffness at every ring (what `scolio clinic course update`
+    /// learns the patient's torso from). The hold must be at least 3.5 s.
+    #[arg(long)]
+    pub probe: bool,
     #[command(flatten)]
     pub link: super::live::LinkArgs,
 }
@@ -172,6 +178,15 @@ fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
         torso: plan.torso.clone(),
     };
     let offsets = crate::rig::session_run::targets_to(&machine, &targets, session.ramp_s);
+    let times = SessionTimes {
+        ramp_s: session.ramp_s,
+        hold_s: session.hold_s,
+        release_s: session.release_s,
+        probe: a.probe,
+    };
+    times
+        .check()
+        .map_err(|e| format!("session {}: {e}: not sent to the rig", a.session))?;
     let log_dir = plan_log_dir(a);
     let security = a.link.security()?;
     let live = crate::rig::host::LiveSession::connect_logged(
@@ -186,7 +201,7 @@ fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
     let coupled = !a.uncoupled;
     live.set_coupling(coupled);
     eprintln!(
-        "plan run: session {} of {} ({:.0} %: {} s ramp, {} s hold, {} s release) on the rig at {rig} with {controller:?}{}; log in {}",
+        "plan run: session {} of {} ({:.0} %: {} s ramp, {} s hold, {} s release) on the rig at {rig} with {controller:?}{}{}; log in {}",
         a.session,
         plan.sessions.len(),
         session.fraction * 100.0,
@@ -198,13 +213,9 @@ fn plan_run(a: &PlanRunArgs) -> Result<u8, String> {
         } else {
             ", uncoupled"
         },
+        if a.probe { ", probing the torso" } else { "" },
         log_dir.display()
     );
-    let times = SessionTimes {
-        ramp_s: session.ramp_s,
-        hold_s: session.hold_s,
-        release_s: session.release_s,
-    };
     let outcome = run_session(&live, controller, &offsets, times, |_| Ok(()));
     let log_error = live.log_error();
     let run = live.finish();
@@ -306,6 +317,7 @@ fn write_delivery(
         "rig": a.rig,
         "controller": format!("{controller:?}"),
         "coupled": coupled,
+        "probe": a.probe,
         "hold_reading": {
             "rig_time_us": outcome.hold.rig_time_us,
             "frames": outcome.hold.frames,
@@ -435,6 +447,7 @@ fn plan_new(a: &PlanNewArgs) -> Result<(), String> {
             c.run.design = crate::sim::machine_runs::MachineDesign::per_sgp(coupled);
             c
         },
+        torso: None,
     };
     // Refuse now what the check would: a sessions' time out of range, a patient that cannot be
     // opened.

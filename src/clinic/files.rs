@@ -43,6 +43,26 @@ pub struct PlanRecord {
     /// When the check wrote its report (UTC, RFC 3339).
     pub checked_at: String,
     pub attached_at: String,
+    /// The plan this one revises (a new version of it: its remaining sessions planned again),
+    /// and why; `None` for a plan of its own.
+    pub revises: Option<i64>,
+    pub reason: Option<String>,
+    /// The course's session its session 1 is (1 for the plan that starts the course; a
+    /// revision after session 4 of its plan starts at 5).
+    pub first_session: i64,
+    /// The patient's torso revision it was planned on (its plan file's `[torso]`), if any.
+    pub torso_revision: Option<i64>,
+}
+
+/// What makes an attached plan a version of another: [`Store::attach_revision`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanVersion {
+    /// The plan it revises (the patient's).
+    pub revises: i64,
+    /// Why, in words.
+    pub reason: String,
+    /// The course's session its session 1 is.
+    pub first_session: i64,
 }
 
 impl PlanRecord {
@@ -201,6 +221,28 @@ impl Store {
     /// differ from inputs.json); a plan of a scan or landmarks that are not this patient's
     /// (their hashes are not among the patient's files); a plan attached already.
     pub fn attach_plan(&mut self, code: &str, dir: &Path) -> Result<PlanRecord, ClinicError> {
+        self.attach(code, dir, None)
+    }
+
+    /// Attach the plan checked into `dir` as a new version of the patient's plan
+    /// `version.revises` (`scolio clinic plan attach --revises`, and `course update`'s
+    /// revisions), refused as [`Store::attach_plan`] refuses, and where it loosens a limit of
+    /// the plan it revises (a revision may keep or tighten each, never loosen one).
+    pub fn attach_revision(
+        &mut self,
+        code: &str,
+        dir: &Path,
+        version: &PlanVersion,
+    ) -> Result<PlanRecord, ClinicError> {
+        self.attach(code, dir, Some(version))
+    }
+
+    fn attach(
+        &mut self,
+        code: &str,
+        dir: &Path,
+        version: Option<&PlanVersion>,
+    ) -> Result<PlanRecord, ClinicError> {
         let not_a_check = |e: String| {
             invalid(
                 "plan",
@@ -247,6 +289,11 @@ impl Store {
         };
         let plan_bytes = unchanged(&inputs.plan)?;
         let machine_bytes = unchanged(&inputs.machine)?;
+        let plan_file = plan_file_of(&plan_bytes, &inputs.plan.path)?;
+        if let Some(v) = version {
+            self.check_revision(code, v, &plan_file, dir)?;
+        }
+        let torso_revision = plan_file.torso.and_then(|t| t.revision);
         let mut tx = self
             .conn
             .write()
@@ -301,8 +348,9 @@ impl Store {
             .row(
                 "INSERT INTO plans (patient_id, name, plan_sha256, report_sha256, machine_sha256, \
                  landmarks_sha256, scan_sha256, feasible, cobb_before_deg, cobb_after_deg, \
-                 checked_at, attached_at) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, \
-                 {now}) RETURNING id",
+                 checked_at, attached_at, revises, first_session, torso_revision, reason) \
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, {now}, $12, $13, $14, \
+                 $15) RETURNING id",
                 &[
                     patient.into(),
                     name.as_str().into(),
@@ -315,15 +363,25 @@ impl Store {
                     before.into(),
                     after.into(),
                     checked_at.as_str().into(),
+                    version.map(|v| v.revises).into(),
+                    version.map_or(1, |v| v.first_session).into(),
+                    torso_revision.into(),
+                    version.map(|v| v.reason.as_str()).into(),
                 ],
             )
             .and_then(|r| r.map_or(Err(DbError::other("no id".into())), |r| r.int(0)))
             .map_err(sql("attaching a plan"))?;
-        let detail = format!(
+        let mut detail = format!(
             "plan {id} \"{name}\" from {}: {}, Cobb {before:.1} -> {after:.1} deg",
             dir.display(),
             if feasible { "feasible" } else { "not feasible" }
         );
+        if let Some(v) = version {
+            detail += &format!(
+                ", revising plan {} from the course's session {}: {}",
+                v.revises, v.first_session, v.reason
+            );
+        }
         audit(&mut tx, &self.user, "insert", "plans", code, &detail)?;
         tx.commit().map_err(sql("committing a plan"))?;
         self.plans(code)?
@@ -332,13 +390,58 @@ impl Store {
             .ok_or_else(|| ClinicError::Sql("reading a plan", DbError::other("gone".into())))
     }
 
+    /// A revision's plan against the plan it revises: the patient's, and no limit loosened.
+    fn check_revision(
+        &mut self,
+        code: &str,
+        v: &PlanVersion,
+        new: &crate::plan::file::PlanFile,
+        dir: &Path,
+    ) -> Result<(), ClinicError> {
+        if v.first_session < 1 {
+            return Err(invalid(
+                "plan",
+                format!("a first session {}: sessions count from 1", v.first_session),
+            ));
+        }
+        let old = self
+            .plans(code)?
+            .into_iter()
+            .find(|p| p.id == v.revises)
+            .ok_or_else(|| {
+                invalid(
+                    "plan",
+                    format!(
+                        "{code} has no plan {} to revise; nothing was written",
+                        v.revises
+                    ),
+                )
+            })?;
+        let old_bytes = self.file_content(&old.plan_sha256)?;
+        let old_file = plan_file_of(&old_bytes, Path::new(&old.name))?;
+        let looser = crate::plan::revise::loosened(&old_file.limits, &new.limits);
+        if !looser.is_empty() {
+            return Err(invalid(
+                "plan",
+                format!(
+                    "{}: a revision of plan {} may not loosen a limit ({}); nothing was written",
+                    dir.display(),
+                    v.revises,
+                    looser.join(", ")
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// The patient's plans, in the order they were attached.
     pub fn plans(&mut self, code: &str) -> Result<Vec<PlanRecord>, ClinicError> {
         let mut tx = self.conn.read().map_err(sql("listing the plans"))?;
         let patient = patient_id(&mut tx, code)?;
         tx.rows(
             "SELECT id, name, plan_sha256, report_sha256, machine_sha256, landmarks_sha256, \
-             scan_sha256, feasible, cobb_before_deg, cobb_after_deg, checked_at, attached_at \
+             scan_sha256, feasible, cobb_before_deg, cobb_after_deg, checked_at, attached_at, \
+             revises, first_session, torso_revision, reason \
              FROM plans WHERE patient_id = $1 ORDER BY id",
             &[patient.into()],
         )
@@ -396,6 +499,13 @@ impl Store {
     }
 }
 
+/// A stored or checked plan file's bytes read as a plan file (its paths are not used).
+fn plan_file_of(bytes: &[u8], path: &Path) -> Result<crate::plan::file::PlanFile, ClinicError> {
+    let text = std::str::from_utf8(bytes)
+        .map_err(|e| invalid("plan", format!("{}: not UTF-8 ({e})", path.display())))?;
+    crate::plan::file::parse_plan(text, path).map_err(|e| invalid("plan", e.to_string()))
+}
+
 fn plan_row(r: &Row) -> Result<PlanRecord, DbError> {
     Ok(PlanRecord {
         id: r.int(0)?,
@@ -410,5 +520,9 @@ fn plan_row(r: &Row) -> Result<PlanRecord, DbError> {
         cobb_after_deg: r.real(9)?,
         checked_at: r.text(10)?,
         attached_at: r.text(11)?,
+        revises: r.opt_int(12)?,
+        first_session: r.int(13)?,
+        torso_revision: r.opt_int(14)?,
+        reason: r.opt_text(15)?,
     })
 }

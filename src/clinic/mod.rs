@@ -10,6 +10,7 @@ pub mod course;
 pub mod db;
 pub mod files;
 pub mod live;
+pub mod replan;
 mod schema;
 pub mod session;
 pub mod torso;

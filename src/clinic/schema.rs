@@ -6,7 +6,7 @@
 use super::db::{DbError, Tx};
 
 /// The schema this build writes and reads: the last migration's version.
-pub const SCHEMA_VERSION: i64 = 5;
+pub const SCHEMA_VERSION: i64 = 6;
 
 /// (version, name, SQL), in order from 1.
 pub const MIGRATIONS: &[(i64, &str, &str)] = &[
@@ -162,6 +162,14 @@ pub const MIGRATIONS: &[(i64, &str, &str)] = &[
         created_at TEXT NOT NULL,
         UNIQUE (patient_id, revision)
     );",
+    ),
+    (
+        6,
+        "plan versions: a plan revised on the learnt torso, linked to the plan it revises",
+        "ALTER TABLE plans ADD COLUMN revises BIGINT REFERENCES plans (id) ON DELETE SET NULL;
+    ALTER TABLE plans ADD COLUMN first_session INTEGER NOT NULL DEFAULT 1 CHECK (first_session >= 1);
+    ALTER TABLE plans ADD COLUMN torso_revision INTEGER;
+    ALTER TABLE plans ADD COLUMN reason TEXT;",
     ),
 ];
 

@@ -21,7 +21,7 @@ use std::path::Path;
 /// The rings at the session's last hold: where the plan had them and where they were.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Hold {
-    /// Frame time of the hold (s since the first telemetry).
+    /// Frame time of the hold (s of the rig's clock since the first telemetry).
     pub t_s: f64,
     /// Each moving ring (T11, T7, T4) in {H}, as the plan had it: x, y, z (mm), alpha, beta,
     /// gamma (deg).
@@ -70,8 +70,10 @@ pub struct SessionSummary {
     pub peak_actuator_n: f64,
     pub peak_actuator: usize,
     pub emergency_stops: Vec<EmergencyStop>,
-    /// The torso identified at each ring (T11, T7, T4) at the end of the session; an axis
-    /// without contact or excitation is withheld, with its reason.
+    /// The torso identified at each ring (T11, T7, T4) at the session's hold (the last frame of
+    /// `hold`: where the rings were when it was identified, and before the release's motion
+    /// and the rest after it weigh in), else at the end of the session; an axis without contact
+    /// or excitation is withheld, with its reason.
     #[serde(skip)]
     pub identified: [TorsoEstimate; 3],
     /// Messages whose strokes had no pose (forward kinematics failed): not in the figures.
@@ -243,7 +245,8 @@ enum Event {
     SetPoint([Target; 3]),
     /// An emergency stop the host sent: its host time (s) and reason.
     HostStop(f64, u8),
-    Telemetry(u64, Telemetry),
+    /// The host's time of arrival and the rig's own timestamp (us), and the message.
+    Telemetry(u64, u64, Telemetry),
 }
 
 /// What the reader learnt of the files as a whole.
@@ -283,11 +286,11 @@ fn read_events<C: Read>(
         Ok(())
     };
     let result = (|| -> Result<(), String> {
-        while let Some((host_us, _rig_us, t)) = tel.take(telemetry_row)? {
+        while let Some((host_us, rig_us, t)) = tel.take(telemetry_row)? {
             while cmd.peek_time().is_some_and(|c| c <= host_us) {
                 command(&mut cmd, &mut batch)?;
             }
-            batch.push(Event::Telemetry(host_us, t));
+            batch.push(Event::Telemetry(host_us, rig_us, t));
             if batch.len() >= BATCH {
                 send(&mut batch)?;
             }
@@ -365,8 +368,13 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
         identified: Default::default(),
         fk_failures: 0,
     };
-    // The last frame that held: its time, the SGPs' poses and where the plan had them.
-    let mut last_hold: Option<(f64, [Pose; 3], [Pose; 3])> = None;
+    // The last frame that held: its time, the SGPs' poses, where the plan had them and the
+    // torso identified then; of the holds away from rest (a set-point with an offset) and, where
+    // the session had none, of those at rest. (A plan's session holds at its targets and then
+    // comes back to rest, where it holds again: its hold is the first.)
+    type Held = (f64, [Pose; 3], [Pose; 3], [TorsoEstimate; 3]);
+    let (mut away_hold, mut rest_hold): (Option<Held>, Option<Held>) = (None, None);
+    let mut away = false;
     let mut rig_stopped = false;
     // Two stages on two threads: this one replays; a reader parses both files (and hashes the
     // telemetry) into batches of events in the order they happened, a few batches ahead at
@@ -377,13 +385,16 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
         for batch in got {
             for event in batch.map_err(named)? {
                 match event {
-                    Event::SetPoint(targets) => state.set_targets(&targets),
+                    Event::SetPoint(targets) => {
+                        away = targets.iter().any(|t| t.pose.iter().any(|v| *v != 0.0));
+                        state.set_targets(&targets)
+                    }
                     Event::HostStop(t_s, reason) => s.emergency_stops.push(EmergencyStop {
                         t_s,
                         by: "host",
                         reason: Some(reason),
                     }),
-                    Event::Telemetry(host_us, t) => {
+                    Event::Telemetry(host_us, rig_us, t) => {
                         s.messages += 1;
                         s.duration_s = host_us as f64 * 1e-6;
                         let stopped = t.status & crate::rig::protocol::status::EMERGENCY_STOP != 0;
@@ -395,7 +406,10 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
                             });
                         }
                         rig_stopped = stopped;
-                        let Some(frame) = state.update(host_us, &t) else {
+                        // The rig's clock, as the live host's state took it: the torso's
+                        // motion is in it (a rig run faster than real time, `--speed`, shows
+                        // it in less of the host's).
+                        let Some(frame) = state.update(rig_us, &t) else {
                             continue;
                         };
                         for i in 0..CHANNELS {
@@ -407,7 +421,9 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
                             }
                         }
                         if state.holding(frame.t) {
-                            last_hold = Some((frame.t, frame.poses, frame.desired));
+                            let held =
+                                (frame.t, frame.poses, frame.desired, state.identified_now());
+                            *if away { &mut away_hold } else { &mut rest_hold } = Some(held);
                         }
                     }
                 }
@@ -429,8 +445,13 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
             at("telemetry.csv").display()
         ));
     }
-    s.identified = state.identified_now();
-    s.hold = last_hold.map(|(t, poses, desired)| hold(state.machine(), t, &poses, &desired));
+    match away_hold.or(rest_hold) {
+        Some((t, poses, desired, identified)) => {
+            s.identified = identified;
+            s.hold = Some(hold(state.machine(), t, &poses, &desired));
+        }
+        None => s.identified = state.identified_now(),
+    }
     Ok(s)
 }
 

@@ -134,7 +134,7 @@ pub fn evidence(
 }
 
 /// The rings in {H} at the session's hold, as achieved; `None` without a hold.
-fn held_rings(s: &SessionRecord) -> Option<[Pose; 3]> {
+pub fn held_rings(s: &SessionRecord) -> Option<[Pose; 3]> {
     let mut rings = [Pose::identity(); 3];
     for (k, ring) in s.rings.iter().enumerate().take(3) {
         let a = ring.achieved?;

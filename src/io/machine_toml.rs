@@ -276,6 +276,10 @@ struct SpineToml {
     damping_s: Spanned<f64>,
     #[serde(default)]
     strap_preload_n: Option<Spanned<f64>>,
+    /// A factor on the whole chain's stiffness (1 where not given): a patient's spine stiffer
+    /// or softer than the published segments and factors give.
+    #[serde(default)]
+    scale: Option<Spanned<f64>>,
 }
 
 /// One motion segment: its published diagonal stiffness, or a whole 6 x 6 matrix.
@@ -390,6 +394,9 @@ pub fn parse_coupled_torso(
     let levels: [TorsoLevel; 3] = levels.try_into().expect("three levels");
     let mut torso = CoupledTorso::new(levels, chain, ring_rest);
     torso.spine_damping_s = at_least(&src, &spine.damping_s, "spine.damping_s", true)?;
+    if let Some(scale) = &spine.scale {
+        torso.spine_scale = at_least(&src, scale, "spine.scale", false)?;
+    }
     if let Some(p) = &spine.strap_preload_n {
         torso.strap_preload_n = at_least(&src, p, "spine.strap_preload_n", true)?;
     }
@@ -538,8 +545,8 @@ pub fn torso_toml(t: &CoupledTorso) -> String {
         s += &format!("  {},   # {name}\n", v3(c));
     }
     s += &format!(
-        "]\nrib_cage_factor = {rib}     # on T1-T2 .. T10-T11's bending and axial rotation\nin_vivo_factor = {in_vivo}     # on every segment's bending and axial rotation (the calibration)\ndamping_s = {}     # the spine's damping, beta K\nstrap_preload_n = {}     # each pad's; 0: compression-only from rest\n",
-        t.spine_damping_s, t.strap_preload_n
+        "]\nrib_cage_factor = {rib}     # on T1-T2 .. T10-T11's bending and axial rotation\nin_vivo_factor = {in_vivo}     # on every segment's bending and axial rotation (the calibration)\ndamping_s = {}     # the spine's damping, beta K\nstrap_preload_n = {}     # each pad's; 0: compression-only from rest\nscale = {}     # a factor on the whole chain's stiffness (1: as the segments and factors give it)\n",
+        t.spine_damping_s, t.strap_preload_n, t.spine_scale
     );
     for j in 0..SEGMENTS {
         s += &format!(

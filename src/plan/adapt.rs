@@ -18,6 +18,8 @@ use nalgebra::{DMatrix, DVector};
 pub const SCALES: usize = 4;
 /// What each scale is of.
 pub const SCALE_NAMES: [&str; SCALES] = ["T11 tissue", "T7 tissue", "T4 tissue", "spine"];
+/// Each scale's key in a plan file's `[torso]` (docs/plans.md).
+pub const SCALE_KEYS: [&str; SCALES] = ["t11_tissue", "t7_tissue", "t4_tissue", "spine"];
 
 /// The update's parameters (docs/model.md "The torso over a course": where each comes from).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

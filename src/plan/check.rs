@@ -588,6 +588,23 @@ impl CheckCache {
         self.computed
     }
 
+    /// A cache whose moves for `plan`'s target are `moves`: a check with it checks `plan`'s
+    /// sessions with those moves, not its planner's (another plan's moves re-checked on this
+    /// plan's torso: `plan::revise`).
+    pub fn with_moves(plan: &Plan, moves: [VertebraMove; 3]) -> Self {
+        let mut cache = Self::default();
+        cache.for_patient(plan);
+        cache.resolved = Some((
+            plan.target.clone(),
+            Resolved {
+                moves,
+                meets_target: true,
+                gap: None,
+            },
+        ));
+        cache
+    }
+
     /// Keep what was computed for `plan`'s patient; empty it for another.
     fn for_patient(&mut self, plan: &Plan) {
         let same = self

@@ -2,7 +2,9 @@
 //! sessions, the limits (only stricter than the exoskeleton's) and the controllers. A bad file
 //! is refused with its file, line and key.
 
-use super::{DRIVEN_RING_NAMES, Limits, Plan, PlanControl, Session, Target, VertebraMove};
+use super::{
+    DRIVEN_RING_NAMES, Limits, Plan, PlanControl, Session, Target, TorsoScales, VertebraMove,
+};
 use crate::io::{FileError, Source, read_text};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -25,6 +27,25 @@ struct PlanToml {
     limits: Option<std::collections::BTreeMap<Spanned<String>, Spanned<f64>>>,
     #[serde(default)]
     control: Option<ControlToml>,
+    #[serde(default)]
+    torso: Option<TorsoToml>,
+}
+
+/// `[torso]`: the machine's torso scaled, each scale a key of `adapt::SCALE_KEYS` (1 where not
+/// given), and the torso revision they are.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TorsoToml {
+    #[serde(default)]
+    revision: Option<Spanned<i64>>,
+    #[serde(default)]
+    t11_tissue: Option<Spanned<f64>>,
+    #[serde(default)]
+    t7_tissue: Option<Spanned<f64>>,
+    #[serde(default)]
+    t4_tissue: Option<Spanned<f64>>,
+    #[serde(default)]
+    spine: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -88,6 +109,8 @@ pub struct PlanFile {
     pub sessions: Vec<Session>,
     pub limits: Limits,
     pub control: PlanControl,
+    /// The machine's torso scaled as learnt over the course (`[torso]`); `None`: as it is.
+    pub torso: Option<TorsoScales>,
 }
 
 /// Parse a plan; its paths are relative to `path`'s folder.
@@ -107,7 +130,35 @@ pub fn parse_plan(text: &str, path: &Path) -> Result<PlanFile, FileError> {
         sessions: sessions(&src, &f.session)?,
         limits: limits(&src, f.limits.as_ref())?,
         control: control(&src, f.control.as_ref())?,
+        torso: f.torso.as_ref().map(|t| torso(&src, t)).transpose()?,
     })
+}
+
+/// `[torso]`: every scale finite and within [`TorsoScales::RANGE`], the revision >= 1.
+fn torso(src: &Source, t: &TorsoToml) -> Result<TorsoScales, FileError> {
+    let given = [&t.t11_tissue, &t.t7_tissue, &t.t4_tissue, &t.spine];
+    let mut scales = [1.0; super::adapt::SCALES];
+    let (lo, hi) = TorsoScales::RANGE;
+    for ((v, scale), name) in given.iter().zip(&mut scales).zip(super::adapt::SCALE_KEYS) {
+        let Some(v) = v else { continue };
+        let key = format!("torso.{name}");
+        let x = src.finite(v, &key)?;
+        if !(lo..=hi).contains(&x) {
+            return Err(src.error(
+                Some(v.span()),
+                &key,
+                format!("{x} is not a scale within [{lo}, {hi}] of the machine's torso"),
+            ));
+        }
+        *scale = x;
+    }
+    let revision = match &t.revision {
+        Some(r) if *r.get_ref() < 1 => {
+            return Err(src.error(Some(r.span()), "torso.revision", "must be >= 1"));
+        }
+        r => r.as_ref().map(|r| *r.get_ref()),
+    };
+    Ok(TorsoScales { revision, scales })
 }
 
 /// `[target]`: a Cobb angle, or moves of the driven vertebrae (not both).
@@ -287,6 +338,11 @@ pub fn open_plan(file: &PlanFile) -> Result<Plan, FileError> {
         key: Some("torso".into()),
         message: "a plan's machine names its coupled torso (scolio rings writes it)".into(),
     })?;
+    // The torso learnt over the course, where the plan has it (`[torso]`).
+    let torso = match file.torso {
+        Some(scales) => scales.apply(&torso),
+        None => torso,
+    };
     Ok(Plan {
         name: file.name.clone(),
         spine: landmarks.spine,
@@ -369,6 +425,17 @@ pub fn plan_toml(f: &PlanFile, dir: &Path) -> String {
         f.control.mass_matrix_name(),
         f.control.yield_compensation
     );
+    if let Some(torso) = &f.torso {
+        t += "\n[torso]   # the machine's torso scaled as learnt from the patient's sessions\n";
+        if let Some(r) = torso.revision {
+            t += &format!(
+                "revision = {r}   # the patient's torso revision (scolio clinic course update)\n"
+            );
+        }
+        for (key, scale) in super::adapt::SCALE_KEYS.iter().zip(torso.scales) {
+            t += &format!("{key} = {scale}\n");
+        }
+    }
     for s in &f.sessions {
         t += &format!(
             "\n[[session]]\nfraction = {}\nramp_s = {}\nhold_s = {}\nrelease_s = {}\n",
@@ -406,6 +473,12 @@ mod tests {
                     yield_compensation: mass == super::super::MassMatrixUpdate::EveryStage,
                     ..PlanControl::default()
                 },
+                torso: (mass == super::super::MassMatrixUpdate::EveryStage).then_some(
+                    TorsoScales {
+                        revision: Some(3),
+                        scales: [1.06, 1.3, 0.8, 0.975],
+                    },
+                ),
             };
             let text = plan_toml(&f, dir);
             let back = parse_plan(&text, &dir.join("plan.toml")).unwrap();

@@ -12,6 +12,7 @@ pub mod delivery;
 pub mod file;
 pub mod planner;
 pub mod report;
+pub mod revise;
 
 use crate::model::coupled_torso::CoupledTorso;
 use crate::model::machine::{Exoskeleton, MachineTrajectory};
@@ -255,6 +256,29 @@ impl PlanControl {
         } else {
             base.to_string()
         }
+    }
+}
+
+/// A plan's torso as learnt over the patient's course: the machine's torso with each of
+/// [`adapt::SCALE_NAMES`] scaled (`adapt::scaled`), as a torso revision of the clinic's store has
+/// it (`scolio clinic course update` writes it into the plans it revises; docs/plans.md
+/// "`[torso]`").
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct TorsoScales {
+    /// The patient's torso revision the scales are, where they are one.
+    pub revision: Option<i64>,
+    /// Each scale (1: the machine's torso), in [`adapt::SCALE_NAMES`]' order.
+    pub scales: [f64; adapt::SCALES],
+}
+
+impl TorsoScales {
+    /// The range a scale may take: beyond a factor of ten either way no torso is that far from
+    /// its scan's.
+    pub const RANGE: (f64, f64) = (0.1, 10.0);
+
+    /// `base` scaled.
+    pub fn apply(&self, base: &CoupledTorso) -> CoupledTorso {
+        adapt::scaled(base, &self.scales.map(f64::ln))
     }
 }
 

@@ -538,6 +538,12 @@ impl LiveSession {
         lock(&self.shared).wanted.coupled = on;
     }
 
+    /// The rings' probing motion on or off from the next set-point on, as
+    /// [`LiveSession::set_coupling`]: nothing is sent now.
+    pub fn probe_from_next(&self, on: bool) {
+        lock(&self.shared).wanted.probe = on;
+    }
+
     /// Switch the rings' probing motion on or off (docs/protocol.md "Set-point": 1 mm per ring
     /// at its own frequencies, ramped in and out over 0.5 s), for the torso's identification:
     /// the last set-point sent again with the probe's flag. Like any set-point it restarts the

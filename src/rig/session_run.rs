@@ -15,13 +15,27 @@ pub const HOLD_WINDOW_S: f64 = 0.5;
 /// With no telemetry for this long the session is abandoned (wall time).
 pub const SILENCE_LIMIT: Duration = Duration::from_secs(1);
 
-/// A session's times (s).
+/// A session's times (s), and whether it probes the torso.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SessionTimes {
     pub ramp_s: f64,
     pub hold_s: f64,
     pub release_s: f64,
+    /// The rings' probing motion (docs/protocol.md "Set-point") through the ramp and the hold,
+    /// for the torso's identification at the hold: switched off [`PROBE_STOP_BEFORE_S`] before
+    /// the hold's reading, so that the reading sees the rings at rest on their targets.
+    pub probe: bool,
 }
+
+/// A probing session switches the probe off this long before the hold's reading starts (s of
+/// rig time): its 0.5 s ramp-out, the set-point's restart ([`PROBE_SETTLE_S`]) and the rings'
+/// settling.
+pub const PROBE_STOP_BEFORE_S: f64 = 1.0;
+/// The set-point that switches the probe off sends the rings to their targets from where they
+/// are in this long (s): they are there but for the probe's 1 mm.
+pub const PROBE_SETTLE_S: f64 = 0.25;
+/// A probing session's hold probes at least this long (s).
+pub const MIN_PROBE_S: f64 = 2.0;
 
 /// What the rig read over the last [`HOLD_WINDOW_S`] of the hold.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -118,7 +132,15 @@ impl SessionOutcome {
     }
 }
 
-/// Every time positive, and the hold at least the window its reading averages over.
+impl SessionTimes {
+    /// Every time positive, the hold at least the window its reading averages over, and, to
+    /// probe, long enough for the probe and its stop before the reading: what
+    /// [`run_session`] refuses before it sends anything.
+    pub fn check(&self) -> Result<(), String> {
+        check_times(self)
+    }
+}
+
 fn check_times(times: &SessionTimes) -> Result<(), String> {
     for (name, v) in [
         ("ramp", times.ramp_s),
@@ -135,12 +157,20 @@ fn check_times(times: &SessionTimes) -> Result<(), String> {
             times.hold_s
         ));
     }
+    let probing = HOLD_WINDOW_S + PROBE_STOP_BEFORE_S + MIN_PROBE_S;
+    if times.probe && times.hold_s < probing {
+        return Err(format!(
+            "the session's hold {} s is too short to probe the torso: it needs {probing} s ({MIN_PROBE_S} s probing, {PROBE_STOP_BEFORE_S} s for the probe to stop, the reading's {HOLD_WINDOW_S} s)",
+            times.hold_s
+        ));
+    }
     Ok(())
 }
 
 /// Send `targets` (each an offset from its SGP's rest, reached in `times.ramp_s`) with
 /// `controller`, follow the hold, then send every SGP back to rest in `times.release_s` and
-/// follow that. `on_frames` sees every frame as it comes (a recorder, a plot); its error ends
+/// follow that; with `times.probe`, the rings probe the torso through the ramp and the hold
+/// until [`PROBE_STOP_BEFORE_S`] before its reading. `on_frames` sees every frame as it comes (a recorder, a plot); its error ends
 /// the session. An emergency stop (the rig's or the host's), a silent rig or a lost link ends
 /// it with an error saying which; the caller's [`LiveSession::finish`] then disables the rig.
 pub fn run_session(
@@ -155,6 +185,7 @@ pub fn run_session(
         duration_s: times.ramp_s as f32,
         ..targets[k]
     });
+    session.probe_from_next(times.probe);
     let sent = session.set_point(true, controller, &to)?;
     let mut out = SessionOutcome {
         hold: HoldReading {
@@ -175,6 +206,8 @@ pub fn run_session(
     let hold_end = ((times.ramp_s + times.hold_s) * 1e6) as u64;
     let release_end = hold_end + (times.release_s * 1e6) as u64;
     let window_from = hold_end - (HOLD_WINDOW_S * 1e6) as u64;
+    let probe_end = window_from - (PROBE_STOP_BEFORE_S * 1e6) as u64;
+    let mut probing = times.probe;
     let mut window = Window::default();
     let mut released = false;
     let mut heard = Instant::now();
@@ -215,6 +248,15 @@ pub fn run_session(
                      where it was (no release sent)",
                     t as f64 * 1e-6
                 ));
+            }
+            if probing && t >= probe_end {
+                session.probe_from_next(false);
+                let settle = to.map(|x| Target {
+                    duration_s: PROBE_SETTLE_S as f32,
+                    ..x
+                });
+                session.set_point(true, controller, &settle)?;
+                probing = false;
             }
             if (window_from..=hold_end).contains(&t) && !released {
                 window.add(f);

@@ -201,18 +201,14 @@ fn serve(inbox: &Receiver<Job>, reply: &dyn Fn(Reply)) {
                 Err(e) => Reply::Failed(format!("the live session could not be filed: {e}")),
             },
             StoreJob::CourseUpdate { code, machine } => {
-                let run = |s: &mut Store| -> Result<Vec<String>, String> {
-                    let (rig, name) = crate::clinic::torso::machine_named(machine.as_deref())?;
-                    let settings = crate::plan::adapt::AdaptSettings::default();
-                    let outcomes = s
-                        .course_update(&code, &rig, &name, &settings)
-                        .map_err(|e| e.to_string())?;
-                    Ok(outcomes
-                        .iter()
-                        .map(crate::clinic::torso::outcome_line)
-                        .collect())
-                };
-                match run(s) {
+                let lines = crate::clinic::replan::course_update(
+                    s,
+                    &code,
+                    machine.as_deref(),
+                    &Default::default(),
+                    &Default::default(),
+                );
+                match lines {
                     Ok(lines) => Reply::CourseUpdated { code, lines },
                     Err(e) => Reply::Failed(format!("{code}'s torso update: {e}")),
                 }

@@ -124,6 +124,7 @@ impl PlanEditor {
             sessions: Vec::new(),
             limits: Limits::default(),
             control: PlanControl::default(),
+            torso: None,
         };
         let before = crate::io::landmarks::load_landmarks(&file.landmarks)
             .map(|l| crate::plan::major_cobb(&l.spine))

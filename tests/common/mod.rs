@@ -31,6 +31,19 @@ pub fn scolio_in(args: &[&str], dir: &std::path::Path) -> std::process::Output {
         .unwrap()
 }
 
+/// The shipped plan's text with its patient's paths made absolute: written anywhere, it opens
+/// the same patient.
+pub fn shipped_plan_text() -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    std::fs::read_to_string(root.join("assets/plans/shipped_25deg.toml"))
+        .unwrap()
+        .replace("../../scans", &root.join("scans").display().to_string())
+        .replace(
+            "../exoskeleton",
+            &root.join("assets/exoskeleton").display().to_string(),
+        )
+}
+
 /// Deterministic pseudo-random numbers (the engine's seeded generator), so every run tests the
 /// same poses.
 pub struct Rng(SplitMix64);
