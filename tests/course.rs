@@ -101,5 +101,21 @@ fn a_course_on_a_patient_stiffer_than_planned_is_revised_and_reaches_the_target(
     // un-updated course gives; docs/results.md runs it on the rig).
     let without = cobb_on(&c.truth, &held);
     assert!(without - TARGET_DEG > 1.0, "without the update: {without}");
+    // What the clinician reads: the course report's plans, the version linked to the plan it
+    // revises with its reason, and each session's prediction on the learnt torso.
+    let mut store = scolio_studio::clinic::Store::open(dir.join("clinic.sqlite"), "t").unwrap();
+    let report = store.course("P1").unwrap();
+    let out = dir.join("report");
+    scolio_studio::clinic::course::write_course_report(&out, &report).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let plans = json["plans"].as_array().unwrap();
+    assert_eq!(plans.len(), 2);
+    assert_eq!(plans[1]["revises"], plans[0]["id"]);
+    assert_eq!(plans[1]["first_session"], *after as i64 + 1);
+    let reason = plans[1]["reason"].as_str().unwrap();
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("<h2>Plans</h2>") && html.contains("Cobb predicted, learnt torso"));
+    assert!(html.contains(&reason[..40]), "{reason}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -44,6 +44,9 @@ pub struct CourseReport {
     /// The patient's torso learnt from the sessions, each revision with its session and reason
     /// (`course update`), oldest first.
     pub torso_revisions: Vec<super::torso::TorsoRevision>,
+    /// The patient's plans in the order they were attached, each version with the plan it
+    /// revises and why (docs/clinic.md "Plan versions").
+    pub plans: Vec<super::files::PlanRecord>,
 }
 
 /// UTC, RFC 3339 with milliseconds, of a time in ms since 1970.
@@ -116,12 +119,14 @@ impl Store {
             })
             .collect();
         let torso_revisions = self.torso_revisions(code)?;
+        let plans = self.plans(code)?;
         Ok(CourseReport {
             patient,
             sessions,
             radiographs,
             cobb_over_time,
             torso_revisions,
+            plans,
         })
     }
 }
@@ -167,18 +172,31 @@ radiographs are the measurements.</p>",
     );
     h += "<h2>Cobb angle over the course</h2>";
     h += &cobb_figure(r)?;
-    h += "<h2>Sessions</h2><table><tr><th>#</th><th>started (UTC)</th><th>plan's session</th>\
+    h += "<h2>Sessions</h2><p>The vertebrae's Cobb angle at each hold: planned and achieved on the \
+          plan's torso (the machine file's), predicted on the torso learnt up to that session.</p>\
+          <table><tr><th>#</th><th>started (UTC)</th><th>plan: its session</th>\
           <th>duration (s)</th><th>ended</th><th>peak pad (N)</th><th>peak actuator (N)</th>\
-          <th>emergency stops</th><th>Cobb planned (deg)</th><th>Cobb achieved (deg)</th></tr>";
+          <th>emergency stops</th><th>Cobb planned (deg)</th><th>Cobb achieved (deg)</th>\
+          <th>Cobb predicted, learnt torso (deg)</th></tr>";
     for s in &r.sessions {
         let x = &s.record;
+        let predicted = r
+            .torso_revisions
+            .iter()
+            .find(|v| v.session_id == Some(x.id))
+            .and_then(|v| v.cobb_predicted_deg);
         let _ = write!(
             h,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:.1} (pad {})</td>\
-             <td>{:.1} (actuator {})</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+             <td>{:.1} (actuator {})</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             x.id,
             esc(&s.started_at),
-            x.plan_session.map_or("&ndash;".into(), |n| n.to_string()),
+            match (x.plan_id, x.plan_session) {
+                (Some(p), Some(n)) => format!("{p}: {n}"),
+                (None, Some(n)) => format!("&ndash;: {n}"),
+                (Some(p), None) => format!("{p}: &ndash;"),
+                (None, None) => "&ndash;".into(),
+            },
             x.duration_s,
             if x.interrupted {
                 "<span class=bad>interrupted</span>"
@@ -192,10 +210,11 @@ radiographs are the measurements.</p>",
             x.emergency_stops.len(),
             opt(x.cobb_planned_deg, 1),
             opt(x.cobb_achieved_deg, 1),
+            opt(predicted, 1),
         );
     }
     h += "</table><h2>Each ring at the hold, planned against achieved</h2>\
-          <p>Position in {H} (mm); the torso's stiffness identified at the ring at the session's end \
+          <p>Position in {H} (mm); the torso's stiffness identified at the ring at the session's hold \
           (N/mm for x, y, z), &ndash; where it is withheld (no contact or no excitation: no estimate).</p>\
           <table><tr><th>#</th><th>ring</th><th>planned x, y, z</th><th>achieved x, y, z</th>\
           <th>error (mm)</th><th>k_x</th><th>k_y</th><th>k_z</th></tr>";
@@ -260,6 +279,31 @@ radiographs are the measurements.</p>",
                 "<td>{}</td><td style=\"text-align:left\">{}</td></tr>",
                 opt(v.cobb_predicted_deg, 1),
                 esc(&v.note)
+            );
+        }
+        h += "</table>";
+    }
+    h += "<h2>Plans</h2>";
+    if r.plans.is_empty() {
+        h += "<p>No plan attached.</p>";
+    } else {
+        h += "<table><tr><th>plan</th><th>name</th><th>verdict</th><th>Cobb before, after (deg)</th>\
+              <th>revises</th><th>from the course's session</th><th>torso revision</th>\
+              <th>reason</th></tr>";
+        for p in &r.plans {
+            let _ = write!(
+                h,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.1}, {:.1}</td><td>{}</td><td>{}</td>\
+                 <td>{}</td><td style=\"text-align:left\">{}</td></tr>",
+                p.id,
+                esc(&p.name),
+                p.verdict(),
+                p.cobb_before_deg,
+                p.cobb_after_deg,
+                p.revises.map_or("&ndash;".into(), |x| format!("plan {x}")),
+                p.first_session,
+                p.torso_revision.map_or("&ndash;".into(), |x| x.to_string()),
+                esc(p.reason.as_deref().unwrap_or(""))
             );
         }
         h += "</table>";

@@ -750,6 +750,15 @@ impl ClinicPanel {
         for r in &c.report.torso_revisions {
             ui.small(format!("torso revision {}: {}", r.revision, r.note));
         }
+        for p in c.plans.iter().filter(|p| p.revises.is_some()) {
+            ui.small(format!(
+                "plan {} revises plan {} from the course's session {}: {}",
+                p.id,
+                p.revises.unwrap_or_default(),
+                p.first_session,
+                p.reason.as_deref().unwrap_or("")
+            ));
+        }
     }
 
     fn ring_plot(&mut self, ui: &mut egui::Ui, c: &Course) {
@@ -942,7 +951,7 @@ fn sessions_grid(ui: &mut egui::Ui, c: &Course) {
             for h in [
                 "#",
                 "started (UTC)",
-                "plan session",
+                "plan: session",
                 "s",
                 "ended",
                 "peak pad N",
@@ -950,6 +959,7 @@ fn sessions_grid(ui: &mut egui::Ui, c: &Course) {
                 "e-stops",
                 "Cobb planned",
                 "Cobb achieved",
+                "Cobb predicted",
             ] {
                 ui.strong(h);
             }
@@ -958,7 +968,11 @@ fn sessions_grid(ui: &mut egui::Ui, c: &Course) {
                 let r = &s.record;
                 ui.label(format!("{}", n + 1));
                 ui.label(s.started_at.get(..19).unwrap_or(&s.started_at));
-                ui.label(r.plan_session.map_or("-".into(), |k| k.to_string()));
+                ui.label(format!(
+                    "{}: {}",
+                    r.plan_id.map_or("-".into(), |k| k.to_string()),
+                    r.plan_session.map_or("-".into(), |k| k.to_string())
+                ));
                 ui.label(format!("{:.1}", r.duration_s));
                 if r.interrupted {
                     ui.colored_label(egui::Color32::LIGHT_RED, "interrupted");
@@ -970,6 +984,14 @@ fn sessions_grid(ui: &mut egui::Ui, c: &Course) {
                 ui.label(r.emergency_stops.len().to_string());
                 ui.label(opt(r.cobb_planned_deg, 1));
                 ui.label(opt(r.cobb_achieved_deg, 1));
+                let predicted = c
+                    .report
+                    .torso_revisions
+                    .iter()
+                    .find(|v| v.session_id == Some(r.id))
+                    .and_then(|v| v.cobb_predicted_deg);
+                ui.label(opt(predicted, 1))
+                    .on_hover_text("the vertebrae at the hold on the torso learnt up to it");
                 ui.end_row();
             }
         });
