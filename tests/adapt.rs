@@ -91,8 +91,8 @@ fn twelve_sessions_on_a_stiffer_t7_and_a_softer_t4_predict_the_rings_as_the_trut
     // identification's 5 % error (AdaptSettings::sd_at_reference). What the sessions tell well
     // is the rings' stiffness, which is what a plan's correction depends on: after twelve, the
     // updated torso predicts T7's y stiffness within 2.5 % of the truth's on every one of 8
-    // seeds (measured: worst 0.95 %), and the six axes' RMS error below 0.6 of the plan's
-    // torso's (measured: worst 0.49). The mechanism is the update: the plan's torso (the
+    // seeds (measured: worst 1.08 %), and the six axes' RMS error below 0.6 of the plan's
+    // torso's (measured: worst 0.43). The mechanism is the update: the plan's torso (the
     // ablation, no update) is 4.95 % off at T7 y and 3.15 % RMS, which both bounds refuse (the
     // spine carries most of the rings' stiffness, so 30 % more tissue is 5 % more ring). What
     // they tell poorly is how the tissue and the spine share
@@ -157,6 +157,7 @@ fn a_noise_free_session_finds_the_tissue_scales_it_was_made_on() {
     let truth = scaled(&base, &truth_scales.map(f64::ln));
     let s = AdaptSettings {
         sd_at_reference: 1e-4,
+        sd_persistent: 0.0,
         iterations: 20,
         ..Default::default()
     };
@@ -243,4 +244,59 @@ fn a_session_with_nothing_identified_updates_nothing_and_says_why() {
     };
     let e = update(&base, &TorsoBelief::prior(&s), &nan, &s).unwrap_err();
     assert!(e.contains("no measurement"), "{e}");
+}
+
+/// The persistent error (`AdaptSettings::sd_persistent`) against a second formulation: twelve
+/// sessions that identified the same stiffness, each with its own error sd and the error they
+/// share, tell what one session tells whose error has the variance sd^2 / 12 + persistent^2
+/// (the mean of twelve measurements with one shared error), to 1e-8 in the belief's mean and
+/// covariance. The mechanism bounds what repetition tells: without it (persistent 0) the twelve
+/// claim a spine's sd of 0.59 of what they claim with it (for one linear measurement,
+/// (sd^2 / 12)^0.5 against (sd^2 / 12 + persistent^2)^0.5: 0.58); asserted below 0.7.
+#[test]
+fn sessions_that_share_an_error_tell_what_their_mean_tells() {
+    let base = shipped();
+    let truth = scaled(&base, &[0.0, 1.3f64.ln(), 0.8f64.ln(), 0.2]);
+    let s = AdaptSettings::default();
+    let ev = session_on(
+        &truth,
+        &mut SplitMix64::new(3),
+        0.03,
+        s.reference_excitation,
+    );
+    let prior = TorsoBelief::prior(&s);
+    let twelve = vec![ev.clone(); 12];
+    let many = course_posterior(&base, &prior, &twelve, &s).unwrap().belief;
+    let one_sd = (s.sd_at_reference.powi(2) / 12.0 + s.sd_persistent.powi(2)).sqrt();
+    let single = AdaptSettings {
+        sd_at_reference: one_sd,
+        sd_persistent: 0.0,
+        ..s
+    };
+    let one = course_posterior(&base, &prior, &[ev], &single)
+        .unwrap()
+        .belief;
+    for i in 0..SCALES {
+        assert!(
+            (many.mean[i] - one.mean[i]).abs() < 1e-8,
+            "{many:?} against {one:?}"
+        );
+        for j in 0..SCALES {
+            assert!(
+                (many.covariance[i][j] - one.covariance[i][j]).abs() < 1e-8,
+                "{many:?} against {one:?}"
+            );
+        }
+    }
+    let independent = AdaptSettings {
+        sd_persistent: 0.0,
+        ..s
+    };
+    let claimed = course_posterior(&base, &prior, &twelve, &independent)
+        .unwrap()
+        .belief;
+    assert!(
+        claimed.sd(3) < 0.7 * many.sd(3),
+        "{claimed:?} against {many:?}"
+    );
 }

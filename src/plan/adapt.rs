@@ -33,6 +33,14 @@ pub struct AdaptSettings {
     pub sd_at_reference: f64,
     /// The excitation that error was measured at: 0.024, the lowest of those runs after 2 s.
     pub reference_excitation: f64,
+    /// A persistent error of each ring's axis (sd of ln K), the same in every session: the
+    /// identification's own bias at that ring, which repeating sessions does not average
+    /// away. 0.02: on the software rig over a twelve-session course the identified stiffness
+    /// stayed within 0.4 % of its own mean from session to session while that mean was off the
+    /// rig's truth by up to 1.3 % (T4's x; docs/results.md "The adaptive course"), rounded up.
+    /// Without it twelve sessions claim twelve times the information one has, and the tissue
+    /// scales, which the rings' stiffness barely tells, were reported up to 2.9 sd off.
+    pub sd_persistent: f64,
     /// The axes of a ring's stiffness used (x, y, z, alpha, beta, gamma): the pads' plane, x and
     /// y (the pads do not hold z; rotations are not identified on the rings).
     pub axes: [bool; 6],
@@ -46,6 +54,7 @@ impl Default for AdaptSettings {
             prior_sd: [1.5f64.ln(), 1.5f64.ln(), 1.5f64.ln(), 2f64.ln()],
             sd_at_reference: 0.05,
             reference_excitation: 0.024,
+            sd_persistent: 0.02,
             axes: [true, true, false, false, false, false],
             iterations: 6,
         }
@@ -224,10 +233,18 @@ pub fn course_posterior(
         );
     }
     let z = DVector::from_iterator(used.len(), used.iter().map(|(m, _)| m.stiffness.ln()));
-    let r = DMatrix::from_diagonal(&DVector::from_iterator(
-        used.len(),
-        used.iter().map(|(_, sd)| sd * sd),
-    ));
+    // Each measurement's own variance, and the persistent error that every session's
+    // measurement of the same ring and axis shares.
+    let r = DMatrix::from_fn(used.len(), used.len(), |i, j| {
+        let (a, b) = (&used[i].0, &used[j].0);
+        let own = if i == j { used[i].1.powi(2) } else { 0.0 };
+        let shared = if (a.ring, a.axis) == (b.ring, b.axis) {
+            s.sd_persistent.powi(2)
+        } else {
+            0.0
+        };
+        own + shared
+    });
     let m0 = DVector::from_row_slice(&prior.mean);
     let p0 = DMatrix::from_fn(SCALES, SCALES, |i, j| prior.covariance[i][j]);
     let h = |x: &DVector<f64>| -> Result<DVector<f64>, String> {
