@@ -107,10 +107,19 @@ fn bench(c: &mut Criterion) {
         "course update's re-check and re-plan (sessions 2-12, spine x1.8)",
         |b| {
             b.iter(|| {
-                use scolio_studio::plan::revise::{COBB_TOLERANCE_DEG, recheck, revise};
+                use scolio_studio::plan::revise::{
+                    COBB_TOLERANCE_DEG, RevisionInputs, recheck, revise,
+                };
                 let r = recheck(&shipped, &learnt, 2, COBB_TOLERANCE_DEG).unwrap();
                 let because = r.revise_because.expect("1.1 deg short");
-                black_box(revise(&file, &shipped, &shipped.torso, scales, 2, &because, "").unwrap())
+                let inputs = RevisionInputs {
+                    scales,
+                    first_session: 2,
+                    course_session: 2,
+                    because: &because,
+                    learnt_note: "",
+                };
+                black_box(revise(&file, &shipped, &shipped.torso, &inputs).unwrap())
             })
         },
     );

@@ -113,6 +113,10 @@ fn a_course_on_a_patient_stiffer_than_planned_is_revised_and_reaches_the_target(
     assert_eq!(plans.len(), 2);
     assert_eq!(plans[1]["revises"], plans[0]["id"]);
     assert_eq!(plans[1]["first_session"], *after as i64 + 1);
+    let name = plans[1]["name"].as_str().unwrap();
+    assert!(name.contains(&format!("sessions {}-12", after + 1)), "{name}");
+    // Only the revision is written to disk: the re-checks where the plan stood leave nothing.
+    assert_eq!(std::fs::read_dir(dir.join("revised-plans")).unwrap().count(), 1);
     let reason = plans[1]["reason"].as_str().unwrap();
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("<h2>Plans</h2>") && html.contains("Cobb predicted, learnt torso"));

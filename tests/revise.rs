@@ -7,7 +7,7 @@ mod common;
 
 use scolio_studio::plan::adapt::scaled;
 use scolio_studio::plan::file::{load_plan, parse_plan};
-use scolio_studio::plan::revise::{COBB_TOLERANCE_DEG, loosened, recheck, revise};
+use scolio_studio::plan::revise::{COBB_TOLERANCE_DEG, RevisionInputs, loosened, recheck, revise};
 use scolio_studio::plan::{Limits, Plan, TorsoScales, vertebrae_cobb};
 use std::path::Path;
 
@@ -67,10 +67,13 @@ fn a_stiffer_spine_falls_short_and_the_revision_reaches_the_target_on_it() {
         &file,
         &plan,
         &plan.torso,
-        scales,
-        5,
-        &because,
-        "spine 80 % stiffer",
+        &RevisionInputs {
+            scales,
+            first_session: 5,
+            course_session: 5,
+            because: &because,
+            learnt_note: "spine 80 % stiffer",
+        },
     )
     .unwrap();
     assert_eq!(v.file.sessions.len(), 8);
@@ -135,10 +138,13 @@ fn a_limit_the_learnt_torso_passes_lowers_the_remaining_fractions() {
         &file,
         &plan,
         &plan.torso,
-        scales,
-        9,
-        &because,
-        "spine 100 % stiffer",
+        &RevisionInputs {
+            scales,
+            first_session: 9,
+            course_session: 9,
+            because: &because,
+            learnt_note: "spine 100 % stiffer",
+        },
     )
     .unwrap();
     assert!(!v.lowered.is_empty(), "{v:?}");

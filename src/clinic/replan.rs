@@ -106,6 +106,15 @@ pub fn plan_lines(o: &PlanOutcome) -> Vec<String> {
     }
 }
 
+/// A folder removed when it goes out of scope (the re-check's copy of a stored plan).
+struct Scratch(PathBuf);
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// The machine file the sessions ran on: the one given, else the shipped machine's.
 fn machine_file(given: Option<&Path>) -> PathBuf {
     given.map_or_else(
@@ -158,7 +167,15 @@ impl Store {
             "{code}-plan-{}-torso-{}",
             record.id, revision.revision
         ));
-        let (file, plan) = self.plan_on_disk(code, &record, &path, &dir)?;
+        // The stored plan is opened from a folder of its own for the re-check, and only a
+        // revision is written under `plans_dir`.
+        let work = std::env::temp_dir().join(format!(
+            "scolio-recheck-{}-{code}-plan-{}",
+            std::process::id(),
+            record.id
+        ));
+        let _cleanup = Scratch(work.clone());
+        let (file, plan) = self.plan_on_disk(code, &record, &path, &work)?;
         let first = done as usize + 1;
         if first > plan.sessions.len() {
             return not(format!(
@@ -186,20 +203,23 @@ impl Store {
             scales: std::array::from_fn(|i| revision.belief.scale(i)),
         };
         let learnt_note = revision.note.split(" after session").next().unwrap_or("");
-        let revised = revise::revise(
-            &file,
-            &plan,
-            &machine.torso,
+        let inputs = revise::RevisionInputs {
             scales,
-            first,
-            &because,
+            first_session: first,
+            course_session: (record.first_session + done) as usize,
+            because: &because,
             learnt_note,
-        )
-        .map_err(invalid)?;
-        // The new version as `plan new` and `plan check` would leave it.
+        };
+        let mut revised = revise::revise(&file, &plan, &machine.torso, &inputs).map_err(invalid)?;
+        // The new version as `plan new` and `plan check` would leave it, its landmarks beside it.
+        let io = |why: String| ClinicError::Invalid { field: "plan", why };
+        std::fs::create_dir_all(&dir).map_err(|e| io(format!("{}: {e}", dir.display())))?;
+        let landmarks = dir.join(file.landmarks.file_name().unwrap_or_default());
+        std::fs::copy(&file.landmarks, &landmarks)
+            .map_err(|e| io(format!("{}: {e}", landmarks.display())))?;
+        revised.file.landmarks = landmarks;
         let plan_path = dir.join("plan.toml");
         let check_dir = dir.join("check");
-        let io = |why: String| ClinicError::Invalid { field: "plan", why };
         std::fs::write(&plan_path, plan_toml(&revised.file, &dir))
             .map_err(|e| io(format!("{}: {e}", plan_path.display())))?;
         crate::plan::report::write_report(&check_dir, &revised.plan, &revised.check).map_err(io)?;

@@ -159,29 +159,43 @@ pub struct Revised {
     pub reason: String,
 }
 
-/// Plan `file`'s sessions from `first_session` again on the learnt torso (`scales` of
+/// What a revision is made with.
+#[derive(Clone, Copy, Debug)]
+pub struct RevisionInputs<'a> {
+    /// The learnt torso: scales of the machine file's own torso.
+    pub scales: TorsoScales,
+    /// The plan's first session to revise (1-based, in the plan).
+    pub first_session: usize,
+    /// The course's number of that session (the plan's own, for a plan that starts the course),
+    /// for the revision's name.
+    pub course_session: usize,
+    /// The re-check's reason to revise ([`Recheck::revise_because`]).
+    pub because: &'a str,
+    /// What the torso revision says of the torso (its note's finding).
+    pub learnt_note: &'a str,
+}
+
+/// Plan `file`'s sessions from `r.first_session` again on the learnt torso (`r.scales` of
 /// `machine_torso`, the machine file's own torso): the target, limits and controllers kept, the
 /// moves the planner's (or, for explicit vertebral moves, the rings' that put the vertebrae
 /// there) on that torso. Where its check finds a remaining session past a limit, the
 /// remaining sessions' fractions are capped at the largest within every limit and it is checked
-/// again. `because` is the recheck's reason, `learnt_note` what the torso revision says of the
-/// torso; both go into the reason.
+/// again. The reason says what the torso revision found, why, and what changed.
 pub fn revise(
     file: &PlanFile,
     plan: &Plan,
     machine_torso: &CoupledTorso,
-    scales: TorsoScales,
-    first_session: usize,
-    because: &str,
-    learnt_note: &str,
+    r: &RevisionInputs,
 ) -> Result<Revised, String> {
+    let (scales, first_session) = (r.scales, r.first_session);
     let remaining = remaining(plan, first_session)?.to_vec();
+    let last_in_course = r.course_session + remaining.len() - 1;
     let old_moves = check::resolve_moves(plan)?;
     let mut new_file = PlanFile {
         name: format!(
-            "{}, sessions {first_session}-{} on torso revision {}",
+            "{}, sessions {}-{last_in_course} on torso revision {}",
             base_name(&file.name),
-            plan.sessions.len(),
+            r.course_session,
             scales.revision.map_or("-".into(), |r| r.to_string())
         ),
         sessions: remaining,
@@ -230,7 +244,14 @@ pub fn revise(
         .map(|(i, (a, s))| (first_session + i, *a, s.fraction))
         .collect();
     let new_moves = c.moves;
-    let reason = reason_of(because, learnt_note, &old_moves, &new_moves, &lowered, &c);
+    let reason = reason_of(
+        r.because,
+        r.learnt_note,
+        &old_moves,
+        &new_moves,
+        &lowered,
+        &c,
+    );
     Ok(Revised {
         file: new_file,
         plan: new_plan,
