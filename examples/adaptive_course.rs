@@ -79,7 +79,7 @@ fn table(out: &mut String, title: &str, spec: &CourseSpec, c: &Course) {
             r.plan_session,
             r.fraction * 100.0,
             r.planned_deg,
-            r.estimate_machine_torso_deg,
+            r.estimate_plan_torso_deg,
             r.truth_deg,
             r.peak_pad_n
         );

@@ -46,10 +46,18 @@ fn a_course_on_a_patient_stiffer_than_planned_is_revised_and_reaches_the_target(
     let c = run_course(bin, root, &dir, &spec).unwrap();
     let lines = c.update_lines.join("\n");
     assert_eq!(c.rows.len(), 12, "{lines}");
-    // Every session within every limit, delivered, without a stop.
+    // Every session within every limit, delivered, without a stop; and the clinic's estimate of
+    // its vertebrae, on the torso of the plan it delivered, where that plan has them (the rings
+    // within 1 mm). The mechanism is `Store::plan_machine`: without it the revised plan's
+    // sessions are read on the machine file's torso, 1.3 deg below their plan at session 12
+    // (checked once).
     for r in &c.rows {
         assert!(r.peak_pad_n <= 70.0 && r.peak_actuator_n <= 90.0, "{r:?}");
         assert_eq!((r.emergency_stops, r.run_exit), (0, 0), "{r:?}");
+        assert!(
+            (r.estimate_plan_torso_deg - r.planned_deg).abs() < 0.3,
+            "{r:?}"
+        );
     }
     // One revision of the plan, made after the first session, that raises T7's move.
     assert_eq!(c.revisions.len(), 1, "{lines}");
@@ -114,9 +122,17 @@ fn a_course_on_a_patient_stiffer_than_planned_is_revised_and_reaches_the_target(
     assert_eq!(plans[1]["revises"], plans[0]["id"]);
     assert_eq!(plans[1]["first_session"], *after as i64 + 1);
     let name = plans[1]["name"].as_str().unwrap();
-    assert!(name.contains(&format!("sessions {}-12", after + 1)), "{name}");
+    assert!(
+        name.contains(&format!("sessions {}-12", after + 1)),
+        "{name}"
+    );
     // Only the revision is written to disk: the re-checks where the plan stood leave nothing.
-    assert_eq!(std::fs::read_dir(dir.join("revised-plans")).unwrap().count(), 1);
+    assert_eq!(
+        std::fs::read_dir(dir.join("revised-plans"))
+            .unwrap()
+            .count(),
+        1
+    );
     let reason = plans[1]["reason"].as_str().unwrap();
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("<h2>Plans</h2>") && html.contains("Cobb predicted, learnt torso"));

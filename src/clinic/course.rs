@@ -173,7 +173,8 @@ radiographs are the measurements.</p>",
     h += "<h2>Cobb angle over the course</h2>";
     h += &cobb_figure(r)?;
     h += "<h2>Sessions</h2><p>The vertebrae's Cobb angle at each hold: planned and achieved on the \
-          plan's torso (the machine file's), predicted on the torso learnt up to that session.</p>\
+          torso of the plan it delivered (the machine file's, or the learnt torso a plan version \
+          was made on), predicted on the torso learnt up to that session.</p>\
           <table><tr><th>#</th><th>started (UTC)</th><th>plan: its session</th>\
           <th>duration (s)</th><th>ended</th><th>peak pad (N)</th><th>peak actuator (N)</th>\
           <th>emergency stops</th><th>Cobb planned (deg)</th><th>Cobb achieved (deg)</th>\

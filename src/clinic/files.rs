@@ -500,7 +500,10 @@ impl Store {
 }
 
 /// A stored or checked plan file's bytes read as a plan file (its paths are not used).
-fn plan_file_of(bytes: &[u8], path: &Path) -> Result<crate::plan::file::PlanFile, ClinicError> {
+pub(super) fn plan_file_of(
+    bytes: &[u8],
+    path: &Path,
+) -> Result<crate::plan::file::PlanFile, ClinicError> {
     let text = std::str::from_utf8(bytes)
         .map_err(|e| invalid("plan", format!("{}: not UTF-8 ({e})", path.display())))?;
     crate::plan::file::parse_plan(text, path).map_err(|e| invalid("plan", e.to_string()))

@@ -144,13 +144,19 @@ enum Filing {
     Nothing(String),
 }
 
-fn read_log(dir: &Path, machine: Option<&str>) -> Filing {
+/// The log in `dir` read on its machine (its file, or the shipped machine), its torso its
+/// plan's (`Store::plan_machine`).
+fn read_log(store: &mut Store, dir: &Path, machine: Option<&str>, plan: Option<i64>) -> Filing {
     let machine = match machine {
         Some(path) => match RigMachine::load(Path::new(path)) {
             Ok(m) => m,
             Err(e) => return Filing::Nothing(format!("its machine file: {e}")),
         },
         None => RigMachine::shipped(),
+    };
+    let machine = match store.plan_machine(machine, plan) {
+        Ok(m) => m,
+        Err(e) => return Filing::Nothing(format!("its plan's torso: {e}")),
     };
     const NONE_ARRIVED: &str = "no telemetry arrived from the rig: nothing to file";
     match summarize(dir, machine) {
@@ -305,7 +311,12 @@ impl Store {
                 why: format!("live session {id} is completed already"),
             });
         }
-        let filing = read_log(Path::new(&row.log_dir), row.machine.as_deref());
+        let filing = read_log(
+            self,
+            Path::new(&row.log_dir),
+            row.machine.as_deref(),
+            row.plan_id,
+        );
         let plan_session = plan_session.or(row.plan_session);
         self.settle(&row, filing, LiveState::Completed, None, plan_session)?;
         self.live_session(id)
@@ -352,7 +363,12 @@ impl Store {
             } else {
                 continue;
             };
-            let filing = read_log(Path::new(&row.log_dir), row.machine.as_deref());
+            let filing = read_log(
+                self,
+                Path::new(&row.log_dir),
+                row.machine.as_deref(),
+                row.plan_id,
+            );
             let note = format!(
                 "interrupted: its studio or recorder stopped without ending it ({why}); its log \
                  is on disk at {}",

@@ -583,6 +583,7 @@ impl Store {
             field: "live session",
             why: format!("{}: {e}", dir.display()),
         })?;
+        let machine = self.plan_machine(machine, plan)?;
         let s = summarize(&dir, machine).map_err(|why| ClinicError::Invalid {
             field: "live session",
             why,
@@ -639,6 +640,41 @@ impl Store {
             .map(|r| session_in(&mut tx, r))
             .collect::<Result<_, _>>()
             .map_err(sql("reading a session"))
+    }
+}
+
+impl Store {
+    /// The machine a session of plan `plan` is read on: `machine`, its torso the plan's where
+    /// its plan file scales it (`[torso]`: a plan version planned on a torso revision), so that
+    /// the session's Cobb estimates at the hold are on the torso its plan was made on. The
+    /// identification does not depend on it (the pads' stiffness is what it measures).
+    pub fn plan_machine(
+        &mut self,
+        mut machine: RigMachine,
+        plan: Option<i64>,
+    ) -> Result<RigMachine, ClinicError> {
+        let Some(plan) = plan else {
+            return Ok(machine);
+        };
+        let sha = {
+            let mut tx = self.conn.read().map_err(sql("reading a plan's torso"))?;
+            tx.row(
+                "SELECT plan_sha256 FROM plans WHERE id = $1",
+                &[plan.into()],
+            )
+            .and_then(|r| r.map(|r| r.text(0)).transpose())
+            .map_err(sql("reading a plan's torso"))?
+        };
+        // A plan not filed is refused by the filing's own check.
+        let Some(sha) = sha else {
+            return Ok(machine);
+        };
+        let bytes = self.file_content(&sha)?;
+        let file = super::files::plan_file_of(&bytes, Path::new(&format!("plan {plan}")))?;
+        if let Some(scales) = file.torso {
+            machine.torso = scales.apply(&machine.torso);
+        }
+        Ok(machine)
     }
 }
 

@@ -39,8 +39,9 @@ pub struct SessionRow {
     /// The vertebrae's major Cobb angle at the hold (deg): as its plan has it (the plan's
     /// check, on the plan's torso) ...
     pub planned_deg: f64,
-    /// ... the clinic's estimate from the rings achieved, on the machine file's torso ...
-    pub estimate_machine_torso_deg: f64,
+    /// ... the clinic's estimate from the rings achieved, on the torso of the plan it delivered
+    /// (the machine file's, or the learnt torso a plan version was made on) ...
+    pub estimate_plan_torso_deg: f64,
     /// ... on the torso learnt from the sessions up to it (the course update's revision) ...
     pub predicted_deg: Option<f64>,
     /// ... and where the rig's true torso puts them with the rings achieved.
@@ -281,7 +282,7 @@ pub fn run_course(
             plan_session: ps,
             fraction: planned["fraction"].as_f64().unwrap(),
             planned_deg: planned["cobb_deg"].as_f64().unwrap(),
-            estimate_machine_torso_deg: s.cobb_achieved_deg.unwrap(),
+            estimate_plan_torso_deg: s.cobb_achieved_deg.unwrap(),
             predicted_deg: revision.and_then(|r| r.cobb_predicted_deg),
             truth_deg: cobb_on(&truth, &achieved),
             peak_pad_n: s.peak_pad_n,
