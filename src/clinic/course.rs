@@ -15,7 +15,8 @@ use std::path::{Path, PathBuf};
 pub struct CobbPoint {
     /// The day, YYYY-MM-DD (UTC for a session: the day it started).
     pub date: String,
-    /// Days since the course's first point.
+    /// Days since the course's first point, fractional: a session at its start, a radiograph
+    /// (a date without a time) at noon UTC of its day.
     pub day: f64,
     /// "estimate" (a session's, the model's vertebrae at the hold with the rings as achieved)
     /// or "radiograph" (a clinician's measurement).
@@ -75,7 +76,9 @@ impl Store {
                 record,
             })
             .collect();
-        let mut points: Vec<(chrono::NaiveDate, CobbPoint)> = Vec::new();
+        // Each point at its time (ms since 1970): a session's start; a radiograph, which has a
+        // date and no time, at noon UTC of its day.
+        let mut points: Vec<(i64, CobbPoint)> = Vec::new();
         for s in &sessions {
             let (Some(cobb), Some(start)) = (
                 s.record.cobb_achieved_deg,
@@ -83,11 +86,10 @@ impl Store {
             ) else {
                 continue;
             };
-            let date = start.date_naive();
             points.push((
-                date,
+                s.record.started_unix_ms,
                 CobbPoint {
-                    date: date.format("%Y-%m-%d").to_string(),
+                    date: start.date_naive().format("%Y-%m-%d").to_string(),
                     day: 0.0,
                     kind: "estimate",
                     cobb_deg: cobb,
@@ -96,9 +98,9 @@ impl Store {
             ));
         }
         for r in &radiographs {
-            if let Some(date) = day_of(&r.date) {
+            if let Some(noon) = day_of(&r.date).and_then(|d| d.and_hms_opt(12, 0, 0)) {
                 points.push((
-                    date,
+                    noon.and_utc().timestamp_millis(),
                     CobbPoint {
                         date: r.date.clone(),
                         day: 0.0,
@@ -109,12 +111,12 @@ impl Store {
                 ));
             }
         }
-        points.sort_by_key(|(d, p)| (*d, p.kind));
-        let first = points.first().map(|(d, _)| *d);
+        points.sort_by_key(|(ms, p)| (*ms, p.kind));
+        let first = points.first().map(|(ms, _)| *ms);
         let cobb_over_time = points
             .into_iter()
-            .map(|(d, mut p)| {
-                p.day = first.map_or(0.0, |f| (d - f).num_days() as f64);
+            .map(|(ms, mut p)| {
+                p.day = first.map_or(0.0, |f| (ms - f) as f64 / 86_400_000.0);
                 p
             })
             .collect();
