@@ -111,12 +111,11 @@ fn bench(c: &mut Criterion) {
                     COBB_TOLERANCE_DEG, RevisionInputs, recheck, revise,
                 };
                 let r = recheck(&shipped, &learnt, 2, COBB_TOLERANCE_DEG).unwrap();
-                let because = r.revise_because.expect("1.1 deg short");
+                assert!(r.revise_because.is_some(), "1.1 deg short");
                 let inputs = RevisionInputs {
                     scales,
-                    first_session: 2,
+                    recheck: &r,
                     course_session: 2,
-                    because: &because,
                     learnt_note: "",
                 };
                 black_box(revise(&file, &shipped, &shipped.torso, &inputs).unwrap())

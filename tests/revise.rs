@@ -69,9 +69,8 @@ fn a_stiffer_spine_falls_short_and_the_revision_reaches_the_target_on_it() {
         &plan.torso,
         &RevisionInputs {
             scales,
-            first_session: 5,
+            recheck: &r,
             course_session: 5,
-            because: &because,
             learnt_note: "spine 80 % stiffer",
         },
     )
@@ -121,7 +120,7 @@ fn a_limit_the_learnt_torso_passes_lowers_the_remaining_fractions() {
     let scales = spine_times(2.0);
     let learnt = scales.apply(&plan.torso);
     let r = recheck(&plan, &learnt, 9, COBB_TOLERANCE_DEG).unwrap();
-    let because = r.revise_because.unwrap();
+    assert!(r.revise_because.is_some(), "{r:?}");
     let on_learnt = Plan {
         torso: learnt.clone(),
         sessions: plan.sessions[8..].to_vec(),
@@ -140,9 +139,8 @@ fn a_limit_the_learnt_torso_passes_lowers_the_remaining_fractions() {
         &plan.torso,
         &RevisionInputs {
             scales,
-            first_session: 9,
+            recheck: &r,
             course_session: 9,
-            because: &because,
             learnt_note: "spine 100 % stiffer",
         },
     )

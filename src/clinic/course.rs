@@ -50,6 +50,17 @@ pub struct CourseReport {
     pub plans: Vec<super::files::PlanRecord>,
 }
 
+impl CourseReport {
+    /// Session `session`'s vertebral Cobb angle at its hold on the torso learnt up to it (its
+    /// torso revision's), where it made one.
+    pub fn predicted_deg(&self, session: i64) -> Option<f64> {
+        self.torso_revisions
+            .iter()
+            .find(|v| v.session_id == Some(session))
+            .and_then(|v| v.cobb_predicted_deg)
+    }
+}
+
 /// UTC, RFC 3339 with milliseconds, of a time in ms since 1970.
 pub fn rfc3339_ms(unix_ms: i64) -> String {
     chrono::DateTime::from_timestamp_millis(unix_ms).map_or_else(
@@ -183,11 +194,7 @@ radiographs are the measurements.</p>",
           <th>Cobb predicted, learnt torso (deg)</th></tr>";
     for s in &r.sessions {
         let x = &s.record;
-        let predicted = r
-            .torso_revisions
-            .iter()
-            .find(|v| v.session_id == Some(x.id))
-            .and_then(|v| v.cobb_predicted_deg);
+        let predicted = r.predicted_deg(x.id);
         let _ = write!(
             h,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:.1} (pad {})</td>\

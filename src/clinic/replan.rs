@@ -6,7 +6,7 @@
 
 use super::files::{PlanRecord, PlanVersion};
 use super::{ClinicError, Store};
-use crate::plan::file::{PlanInputs, open_plan, parse_plan, plan_toml};
+use crate::plan::file::{PlanInputs, open_plan, plan_toml};
 use crate::plan::revise::{self, Recheck};
 use crate::rig::envelope::RigMachine;
 use std::path::{Path, PathBuf};
@@ -191,7 +191,7 @@ impl Store {
         let learnt = revision.belief.torso(&machine.torso);
         let recheck =
             revise::recheck(&plan, &learnt, first, settings.tolerance_deg).map_err(invalid)?;
-        let Some(because) = recheck.revise_because.clone() else {
+        if recheck.revise_because.is_none() {
             return Ok(PlanOutcome::Stands {
                 plan: record.id,
                 torso_revision: revision.revision,
@@ -203,11 +203,12 @@ impl Store {
             scales: std::array::from_fn(|i| revision.belief.scale(i)),
         };
         let learnt_note = revision.note.split(" after session").next().unwrap_or("");
+        // The course's number of the plan's first session not yet filed.
+        let course_session = record.first_session + done;
         let inputs = revise::RevisionInputs {
             scales,
-            first_session: first,
-            course_session: (record.first_session + done) as usize,
-            because: &because,
+            recheck: &recheck,
+            course_session: course_session as usize,
             learnt_note,
         };
         let mut revised = revise::revise(&file, &plan, &machine.torso, &inputs).map_err(invalid)?;
@@ -229,7 +230,7 @@ impl Store {
         let version = PlanVersion {
             revises: record.id,
             reason: revised.reason.clone(),
-            first_session: record.first_session + done,
+            first_session: course_session,
         };
         let new = self.attach_revision(code, &check_dir, &version)?;
         Ok(PlanOutcome::Revised {
@@ -297,10 +298,9 @@ impl Store {
         let bytes = self.file_content(&record.landmarks_sha256)?;
         std::fs::write(&landmarks, bytes)
             .map_err(|e| invalid(format!("{}: {e}", landmarks.display())))?;
-        let text = String::from_utf8(self.file_content(&record.plan_sha256)?)
-            .map_err(|e| invalid(format!("its plan file is not UTF-8: {e}")))?;
         let stored = dir.join(format!("plan-{}.toml", record.id));
-        let mut file = parse_plan(&text, &stored).map_err(|e| invalid(e.to_string()))?;
+        let mut file =
+            super::files::plan_file_of(&self.file_content(&record.plan_sha256)?, &stored)?;
         file.landmarks = landmarks;
         file.machine = std::path::absolute(machine).unwrap_or_else(|_| machine.to_path_buf());
         file.scan = None;

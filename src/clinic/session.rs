@@ -372,9 +372,14 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
     // torso identified then; of the holds away from rest (a set-point with an offset) and, where
     // the session had none, of those at rest. (A plan's session holds at its targets and then
     // comes back to rest, where it holds again: its hold is the first.)
-    type Held = (f64, [Pose; 3], [Pose; 3], [TorsoEstimate; 3]);
+    type Held = (f64, [Pose; 3], [Pose; 3]);
     let (mut away_hold, mut rest_hold): (Option<Held>, Option<Held>) = (None, None);
     let mut away = false;
+    // The torso identified at a hold's last frame, away from rest and at rest: taken when the
+    // hold ends (at the next set-point, or the log's end), the identifier unchanged since that
+    // frame (a hold lasts until a set-point), rather than at every frame of it.
+    let mut identified_at: [Option<[TorsoEstimate; 3]>; 2] = [None; 2];
+    let mut holding = false;
     let mut rig_stopped = false;
     // Two stages on two threads: this one replays; a reader parses both files (and hashes the
     // telemetry) into batches of events in the order they happened, a few batches ahead at
@@ -386,6 +391,9 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
             for event in batch.map_err(named)? {
                 match event {
                     Event::SetPoint(targets) => {
+                        if std::mem::take(&mut holding) {
+                            identified_at[usize::from(away)] = Some(state.identified_now());
+                        }
                         away = targets.iter().any(|t| t.pose.iter().any(|v| *v != 0.0));
                         state.set_targets(&targets)
                     }
@@ -420,9 +428,9 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
                                 (s.peak_actuator_n, s.peak_actuator) = (frame.actuator_n[i], i + 1);
                             }
                         }
-                        if state.holding(frame.t) {
-                            let held =
-                                (frame.t, frame.poses, frame.desired, state.identified_now());
+                        holding = state.holding(frame.t);
+                        if holding {
+                            let held = (frame.t, frame.poses, frame.desired);
                             *if away { &mut away_hold } else { &mut rest_hold } = Some(held);
                         }
                     }
@@ -445,13 +453,15 @@ pub fn summarize(dir: &Path, machine: RigMachine) -> Result<SessionSummary, Stri
             at("telemetry.csv").display()
         ));
     }
-    match away_hold.or(rest_hold) {
-        Some((t, poses, desired, identified)) => {
-            s.identified = identified;
-            s.hold = Some(hold(state.machine(), t, &poses, &desired));
-        }
-        None => s.identified = state.identified_now(),
+    if holding {
+        identified_at[usize::from(away)] = Some(state.identified_now());
     }
+    let (held, identified) = match away_hold {
+        Some(h) => (Some(h), identified_at[1]),
+        None => (rest_hold, identified_at[0]),
+    };
+    s.identified = identified.unwrap_or_else(|| state.identified_now());
+    s.hold = held.map(|(t, poses, desired)| hold(state.machine(), t, &poses, &desired));
     Ok(s)
 }
 

@@ -164,18 +164,17 @@ pub struct Revised {
 pub struct RevisionInputs<'a> {
     /// The learnt torso: scales of the machine file's own torso.
     pub scales: TorsoScales,
-    /// The plan's first session to revise (1-based, in the plan).
-    pub first_session: usize,
-    /// The course's number of that session (the plan's own, for a plan that starts the course),
-    /// for the revision's name.
+    /// The re-check the revision follows, on that torso: its sessions are the ones revised
+    /// (from its first), its moves the plan's, its reason to revise the revision's trigger.
+    pub recheck: &'a Recheck,
+    /// The course's number of the first session revised (the plan's own, for a plan that
+    /// starts the course), for the revision's name.
     pub course_session: usize,
-    /// The re-check's reason to revise ([`Recheck::revise_because`]).
-    pub because: &'a str,
     /// What the torso revision says of the torso (its note's finding).
     pub learnt_note: &'a str,
 }
 
-/// Plan `file`'s sessions from `r.first_session` again on the learnt torso (`r.scales` of
+/// Plan `file`'s sessions from the re-check's first again on the learnt torso (`r.scales` of
 /// `machine_torso`, the machine file's own torso): the target, limits and controllers kept, the
 /// moves the planner's (or, for explicit vertebral moves, the rings' that put the vertebrae
 /// there) on that torso. Where its check finds a remaining session past a limit, the
@@ -187,10 +186,16 @@ pub fn revise(
     machine_torso: &CoupledTorso,
     r: &RevisionInputs,
 ) -> Result<Revised, String> {
-    let (scales, first_session) = (r.scales, r.first_session);
+    let scales = r.scales;
+    let first_session = r.recheck.sessions.first().map_or(0, |s| s.session);
     let remaining = remaining(plan, first_session)?.to_vec();
     let last_in_course = r.course_session + remaining.len() - 1;
-    let old_moves = check::resolve_moves(plan)?;
+    let old_moves = r.recheck.moves;
+    let because = r
+        .recheck
+        .revise_because
+        .as_deref()
+        .ok_or("the re-check found no reason to revise the plan")?;
     let mut new_file = PlanFile {
         name: format!(
             "{}, sessions {}-{last_in_course} on torso revision {}",
@@ -244,14 +249,7 @@ pub fn revise(
         .map(|(i, (a, s))| (first_session + i, *a, s.fraction))
         .collect();
     let new_moves = c.moves;
-    let reason = reason_of(
-        r.because,
-        r.learnt_note,
-        &old_moves,
-        &new_moves,
-        &lowered,
-        &c,
-    );
+    let reason = reason_of(because, r.learnt_note, &old_moves, &new_moves, &lowered, &c);
     Ok(Revised {
         file: new_file,
         plan: new_plan,

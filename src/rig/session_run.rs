@@ -137,34 +137,30 @@ impl SessionTimes {
     /// probe, long enough for the probe and its stop before the reading: what
     /// [`run_session`] refuses before it sends anything.
     pub fn check(&self) -> Result<(), String> {
-        check_times(self)
-    }
-}
-
-fn check_times(times: &SessionTimes) -> Result<(), String> {
-    for (name, v) in [
-        ("ramp", times.ramp_s),
-        ("hold", times.hold_s),
-        ("release", times.release_s),
-    ] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(format!("the session's {name} time {v} s must be positive"));
+        for (name, v) in [
+            ("ramp", self.ramp_s),
+            ("hold", self.hold_s),
+            ("release", self.release_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("the session's {name} time {v} s must be positive"));
+            }
         }
+        if self.hold_s < HOLD_WINDOW_S {
+            return Err(format!(
+                "the session's hold {} s is shorter than the {HOLD_WINDOW_S} s its reading averages over",
+                self.hold_s
+            ));
+        }
+        let probing = HOLD_WINDOW_S + PROBE_STOP_BEFORE_S + MIN_PROBE_S;
+        if self.probe && self.hold_s < probing {
+            return Err(format!(
+                "the session's hold {} s is too short to probe the torso: it needs {probing} s ({MIN_PROBE_S} s probing, {PROBE_STOP_BEFORE_S} s for the probe to stop, the reading's {HOLD_WINDOW_S} s)",
+                self.hold_s
+            ));
+        }
+        Ok(())
     }
-    if times.hold_s < HOLD_WINDOW_S {
-        return Err(format!(
-            "the session's hold {} s is shorter than the {HOLD_WINDOW_S} s its reading averages over",
-            times.hold_s
-        ));
-    }
-    let probing = HOLD_WINDOW_S + PROBE_STOP_BEFORE_S + MIN_PROBE_S;
-    if times.probe && times.hold_s < probing {
-        return Err(format!(
-            "the session's hold {} s is too short to probe the torso: it needs {probing} s ({MIN_PROBE_S} s probing, {PROBE_STOP_BEFORE_S} s for the probe to stop, the reading's {HOLD_WINDOW_S} s)",
-            times.hold_s
-        ));
-    }
-    Ok(())
 }
 
 /// Send `targets` (each an offset from its SGP's rest, reached in `times.ramp_s`) with
@@ -180,7 +176,7 @@ pub fn run_session(
     times: SessionTimes,
     mut on_frames: impl FnMut(&[LiveFrame]) -> Result<(), String>,
 ) -> Result<SessionOutcome, String> {
-    check_times(&times)?;
+    times.check()?;
     let to: [Target; 3] = std::array::from_fn(|k| Target {
         duration_s: times.ramp_s as f32,
         ..targets[k]

@@ -984,13 +984,7 @@ fn sessions_grid(ui: &mut egui::Ui, c: &Course) {
                 ui.label(r.emergency_stops.len().to_string());
                 ui.label(opt(r.cobb_planned_deg, 1));
                 ui.label(opt(r.cobb_achieved_deg, 1));
-                let predicted = c
-                    .report
-                    .torso_revisions
-                    .iter()
-                    .find(|v| v.session_id == Some(r.id))
-                    .and_then(|v| v.cobb_predicted_deg);
-                ui.label(opt(predicted, 1))
+                ui.label(opt(c.report.predicted_deg(r.id), 1))
                     .on_hover_text("the vertebrae at the hold on the torso learnt up to it");
                 ui.end_row();
             }
